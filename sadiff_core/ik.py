@@ -1,0 +1,166 @@
+"""Inverse kinematics on pinocchio through pin-pink (differential IK as a QP).
+
+pink solves one velocity QP per control tick with the frame task, a light posture task
+that keeps the arm near its ready pose (resolving the Panda's redundancy), and the joint
+position and velocity limits as constraints, so every produced trajectory respects the
+limits MuJoCo does not enforce.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+import pink
+from pink.limits import ConfigurationLimit, VelocityLimit
+from pink.tasks import FrameTask, PostureTask
+
+__all__ = ["IKConfig", "ArmIK", "IKError"]
+
+
+class IKError(RuntimeError):
+    """A target the arm cannot reach within tolerance."""
+
+
+@dataclass(frozen=True)
+class IKConfig:
+    """Differential-IK settings.
+
+    Attributes:
+        dt_s: control period of one IK step, seconds.
+        position_cost: frame-task weight on position error (per metre).
+        orientation_cost: frame-task weight on orientation error (per radian).
+        posture_cost: weight pulling toward the ready pose (redundancy resolution).
+        damping: Levenberg–Marquardt damping of the QP.
+        velocity_scale: fraction of the URDF joint velocity limits the IK may use.
+        solver: qpsolvers backend.
+    """
+
+    dt_s: float = 0.01
+    position_cost: float = 1.0
+    orientation_cost: float = 0.5
+    posture_cost: float = 1e-3
+    damping: float = 1e-6
+    velocity_scale: float = 0.5
+    solver: str = "daqp"
+
+    def __post_init__(self) -> None:
+        if self.dt_s <= 0:
+            raise ValueError(f"dt_s must be positive, got {self.dt_s}")
+        if not 0 < self.velocity_scale <= 1:
+            raise ValueError(f"velocity_scale must lie in (0, 1], got {self.velocity_scale}")
+
+
+class ArmIK:
+    """IK of one arm's TCP frame over its arm joints (fingers locked).
+
+    Args:
+        urdf: URDF text (see :func:`scenes.robots.robot_urdf`).
+        arm_joints: names of the joints IK moves, base to flange.
+        tcp_frame: frame to place.
+        q_rest: (n,) ready pose for the posture task, radians.
+        max_vel_rad_s: (n,) joint velocity limits, rad/s.
+    """
+
+    def __init__(
+        self,
+        urdf: str,
+        arm_joints: tuple[str, ...],
+        tcp_frame: str,
+        q_rest: np.ndarray,
+        max_vel_rad_s: np.ndarray,
+        cfg: IKConfig | None = None,
+    ) -> None:
+        self.cfg = cfg or IKConfig()
+        full = pin.buildModelFromXML(urdf)
+        lock = [full.getJointId(n) for n in full.names[1:] if n not in arm_joints]
+        self.model = pin.buildReducedModel(full, lock, pin.neutral(full))
+        if self.model.nq != len(arm_joints):
+            raise ValueError(f"reduced model has {self.model.nq} joints, expected {len(arm_joints)}")
+        self.model.velocityLimit = np.asarray(max_vel_rad_s, float) * self.cfg.velocity_scale
+        self.data = self.model.createData()
+        if not self.model.existFrame(tcp_frame):
+            raise ValueError(f"frame {tcp_frame!r} not in the URDF")
+        self.tcp_frame = tcp_frame
+        self.tcp_id = self.model.getFrameId(tcp_frame)
+        self.q_rest = np.asarray(q_rest, float)
+        self.q_lower = self.model.lowerPositionLimit.copy()
+        self.q_upper = self.model.upperPositionLimit.copy()
+        self._frame_task = FrameTask(tcp_frame, position_cost=self.cfg.position_cost, orientation_cost=self.cfg.orientation_cost)
+        self._posture = PostureTask(cost=self.cfg.posture_cost)
+        self._posture.set_target(self.q_rest)
+        self._limits = [ConfigurationLimit(self.model), VelocityLimit(self.model)]
+
+    @property
+    def nq(self) -> int:
+        return self.model.nq
+
+    def fk(self, q: np.ndarray) -> np.ndarray:
+        """T_base_tcp: (4, 4) pose of the TCP for joint positions q (n,)."""
+        pin.framesForwardKinematics(self.model, self.data, np.asarray(q, float))
+        return self.data.oMf[self.tcp_id].homogeneous.copy()
+
+    def step(self, q: np.ndarray, T_base_target: np.ndarray, dt_s: float | None = None) -> np.ndarray:
+        """One differential-IK step of dt from q (n,) toward the target; returns the next q (n,)."""
+        dt = self.cfg.dt_s if dt_s is None else dt_s
+        conf = pink.Configuration(self.model, self.data, np.asarray(q, float))
+        self._frame_task.set_target(pin.SE3(T_base_target[:3, :3], T_base_target[:3, 3]))
+        v = pink.solve_ik(
+            conf,
+            [self._frame_task, self._posture],
+            dt,
+            solver=self.cfg.solver,
+            damping=self.cfg.damping,
+            limits=self._limits,
+            safety_break=False,
+        )
+        q_next = pin.integrate(self.model, np.asarray(q, float), v * dt)
+        return np.clip(q_next, self.q_lower, self.q_upper)
+
+    @staticmethod
+    def pose_error(T_a: np.ndarray, T_b: np.ndarray) -> tuple[float, float]:
+        """(position error in metres, rotation error in radians) between two poses."""
+        dp = float(np.linalg.norm(T_a[:3, 3] - T_b[:3, 3]))
+        R = T_a[:3, :3].T @ T_b[:3, :3]
+        dr = float(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
+        return dp, dr
+
+    def solve(
+        self,
+        q0: np.ndarray,
+        T_base_target: np.ndarray,
+        *,
+        tol_m: float = 1e-3,
+        tol_rad: float = 1e-2,
+        max_iters: int = 400,
+    ) -> tuple[np.ndarray, bool]:
+        """Iterate :meth:`step` until the TCP reaches the target; returns (q (n,), converged)."""
+        q = np.asarray(q0, float)
+        for _ in range(max_iters):
+            dp, dr = self.pose_error(self.fk(q), T_base_target)
+            if dp < tol_m and dr < tol_rad:
+                return q, True
+            q = self.step(q, T_base_target, dt_s=0.05)
+        dp, dr = self.pose_error(self.fk(q), T_base_target)
+        return q, bool(dp < tol_m and dr < tol_rad)
+
+    def track(self, q0: np.ndarray, T_base_targets: np.ndarray, substeps: int = 2) -> tuple[np.ndarray, np.ndarray]:
+        """Follow a TCP path sampled at the control rate.
+
+        Args:
+            q0: (n,) start joint positions.
+            T_base_targets: (K, 4, 4) TCP targets, one per control tick.
+            substeps: IK steps per tick (each limited by the joint velocity limits).
+        Returns:
+            q: (K, n) joint positions; err_m: (K,) position error at each tick, metres.
+        """
+        q = np.asarray(q0, float)
+        out = np.empty((len(T_base_targets), self.nq))
+        err = np.empty(len(T_base_targets))
+        for k, T in enumerate(T_base_targets):
+            for _ in range(substeps):
+                q = self.step(q, T, dt_s=self.cfg.dt_s / substeps)
+            out[k] = q
+            err[k] = self.pose_error(self.fk(q), T)[0]
+        return out, err

@@ -1,0 +1,77 @@
+"""TCP paths for the oracles: straight minimum-jerk segments, arcs about an axis, grasp frames.
+
+Poses are (4, 4) homogeneous transforms in the base frame. The TCP frame is the Panda
+hand's: z out of the palm (the approach direction), y the direction the fingers close along.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
+
+__all__ = ["min_jerk", "linear_path", "arc_path", "pose", "top_down", "facing", "rot_z", "wrap_grasp_yaw"]
+
+
+def min_jerk(n: int) -> np.ndarray:
+    """(n,) minimum-jerk time scaling from 0 to 1 (zero velocity and acceleration at both ends)."""
+    s = np.linspace(0.0, 1.0, max(n, 2))[1:] if n > 1 else np.ones(1)
+    return 10 * s**3 - 15 * s**4 + 6 * s**5
+
+
+def linear_path(T0: np.ndarray, T1: np.ndarray, duration_s: float, dt_s: float) -> np.ndarray:
+    """(K, 4, 4) poses from T0 (excluded) to T1 (included): position lerp, rotation slerp."""
+    n = max(1, int(round(duration_s / dt_s)))
+    s = min_jerk(n + 1) if n > 1 else np.ones(1)
+    slerp = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([T0[:3, :3], T1[:3, :3]])))
+    out = np.tile(np.eye(4), (len(s), 1, 1))
+    out[:, :3, :3] = slerp(s).as_matrix()
+    out[:, :3, 3] = T0[:3, 3] + s[:, None] * (T1[:3, 3] - T0[:3, 3])
+    return out
+
+
+def arc_path(T0: np.ndarray, axis_point: np.ndarray, axis_dir: np.ndarray, angle_rad: float, duration_s: float,
+             dt_s: float) -> np.ndarray:
+    """(K, 4, 4) poses of T0 carried rigidly about the line (axis_point, axis_dir) by 0 → angle."""
+    n = max(1, int(round(duration_s / dt_s)))
+    s = min_jerk(n + 1) if n > 1 else np.ones(1)
+    u = np.asarray(axis_dir, float) / np.linalg.norm(axis_dir)
+    out = np.empty((len(s), 4, 4))
+    for k, sk in enumerate(s):
+        R = Rotation.from_rotvec(u * angle_rad * sk).as_matrix()
+        out[k] = np.eye(4)
+        out[k, :3, :3] = R @ T0[:3, :3]
+        out[k, :3, 3] = axis_point + R @ (T0[:3, 3] - axis_point)
+    return out
+
+
+def pose(R: np.ndarray, p) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = p
+    return T
+
+
+def rot_z(yaw_rad: float) -> np.ndarray:
+    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def wrap_grasp_yaw(yaw_rad: float, period: float = np.pi) -> float:
+    """The yaw equivalent under the gripper's symmetry closest to 0 (keeps the wrist centred)."""
+    return float((yaw_rad + period / 2) % period - period / 2)
+
+
+def top_down(yaw_rad: float) -> np.ndarray:
+    """(3, 3) TCP orientation pointing straight down, fingers closing along (−sin yaw, cos yaw, 0)."""
+    return rot_z(yaw_rad) @ np.diag([1.0, -1.0, -1.0])
+
+
+def facing(approach: np.ndarray, close_dir: np.ndarray) -> np.ndarray:
+    """(3, 3) TCP orientation with z along ``approach`` and y along ``close_dir`` (made orthogonal)."""
+    z = np.asarray(approach, float)
+    z = z / np.linalg.norm(z)
+    y = np.asarray(close_dir, float)
+    y = y - z * (y @ z)
+    y = y / np.linalg.norm(y)
+    x = np.cross(y, z)
+    return np.stack([x, y, z], axis=1)
