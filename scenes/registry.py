@@ -1,4 +1,8 @@
-"""Registry of every task of the skill suite: task id → task instance."""
+"""Registry of every task of the skill suite: task id → task instance.
+
+Tasks live in the modules of ``scenes/tasks/``, one module per skill, each exporting a list
+``TASKS``; the registry collects them in skill order.
+"""
 
 from __future__ import annotations
 
@@ -11,18 +15,26 @@ __all__ = ["TASKS", "get_task", "tasks_for_skill", "make_episode", "task_names"]
 
 @functools.cache
 def _registry() -> dict[str, Task]:
-    from scenes.tasks import pick_place
+    import importlib
+    import pkgutil
 
-    modules = [pick_place]
+    import scenes.tasks
+
+    # Every module of scenes.tasks that defines TASKS contributes its tasks.
+    modules = [
+        importlib.import_module(f"scenes.tasks.{m.name}")
+        for m in sorted(pkgutil.iter_modules(scenes.tasks.__path__), key=lambda m: m.name)
+    ]
     out: dict[str, Task] = {}
-    for module in modules:
+    for module in (m for m in modules if hasattr(m, "TASKS")):
         for task in module.TASKS:
             if task.name in out:
                 raise RuntimeError(f"task {task.name!r} registered twice")
             if task.skill not in SKILLS + UNSEEN_SKILLS:
                 raise RuntimeError(f"task {task.name!r} has unknown skill {task.skill!r}")
             out[task.name] = task
-    return out
+    order = SKILLS + UNSEEN_SKILLS
+    return dict(sorted(out.items(), key=lambda kv: order.index(kv[1].skill)))
 
 
 def task_names(include_unseen: bool = True) -> list[str]:

@@ -264,18 +264,18 @@ class Episode:
         return float(lo), float(hi)
 
     def geom_object_map(self) -> np.ndarray:
-        """(ngeom,) int index into ``layout.objects`` of each geom's object, −1 for none."""
+        """(ngeom,) int index into ``layout.objects`` of each geom's object, −1 for none.
+
+        A geom belongs to the nearest object root on its body's parent chain, so the drawer
+        of a cabinet (its own object, rooted at the drawer body) is told apart from the carcass.
+        """
+        root_obj = {self.model.body(o.body).id: i for i, o in enumerate(self.layout.objects)}
         body_obj = -np.ones(self.model.nbody, dtype=np.int32)
-        for i, obj in enumerate(self.layout.objects):
-            root = self.model.body(obj.body).id
-            for b in range(self.model.nbody):
-                # A body belongs to the object whose root is on its parent chain.
-                c = b
-                while c != 0:
-                    if c == root:
-                        body_obj[b] = i
-                        break
-                    c = self.model.body_parentid[c]
+        for b in range(self.model.nbody):
+            c = b
+            while c != 0 and c not in root_obj:
+                c = self.model.body_parentid[c]
+            body_obj[b] = root_obj.get(c, -1)
         return body_obj[self.model.geom_bodyid]
 
     # ---------------------------------------------------------------- control
