@@ -301,7 +301,7 @@ class DemoDataset:
         self.store = DemoStore.open(path, mode="r")
         done = self.store.done()
         if tasks is not None:
-            task_of = np.asarray(self.store.group["meta/task"][:]).astype(str)
+            task_of = np.array(self.store.group["meta/task"][:].tolist(), dtype=object)
             unknown = sorted(set(tasks) - set(self.store.info.get("tasks", [])))
             if unknown:
                 raise StoreError(f"tasks {unknown} are not in this dataset; it has {self.store.info.get('tasks')}")
