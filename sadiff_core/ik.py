@@ -145,6 +145,40 @@ class ArmIK:
         dp, dr = self.pose_error(self.fk(q), T_base_target)
         return q, bool(dp < tol_m and dr < tol_rad)
 
+    def solve_multi(
+        self,
+        q0: np.ndarray,
+        T_base_target: np.ndarray,
+        *,
+        n_random: int = 8,
+        seed: int = 0,
+        tol_m: float = 1e-3,
+        tol_rad: float = 1e-2,
+    ) -> tuple[np.ndarray, bool]:
+        """:meth:`solve` from q0, then from the rest pose, then from random seeds inside the limits.
+
+        Differential IK can stall in a local minimum at a joint limit; restarting elsewhere
+        escapes it. Returns the converged solution closest to q0 (or the best failure).
+        """
+        rng = np.random.default_rng(seed)
+        starts = [np.asarray(q0, float), self.q_rest]
+        lo = np.where(np.isfinite(self.q_lower), self.q_lower, -np.pi)
+        hi = np.where(np.isfinite(self.q_upper), self.q_upper, np.pi)
+        starts += [rng.uniform(lo, hi) for _ in range(n_random)]
+        best: tuple[float, np.ndarray] | None = None
+        for k, start in enumerate(starts):
+            q, ok = self.solve(start, T_base_target, tol_m=tol_m, tol_rad=tol_rad)
+            if ok:
+                cost = float(np.abs(q - q0).max())
+                if best is None or cost < best[0]:
+                    best = (cost, q)
+                if k == 0:
+                    break  # the local solution from q0 is the smoothest possible
+        if best is None:
+            q, _ = self.solve(q0, T_base_target, tol_m=tol_m, tol_rad=tol_rad)
+            return q, False
+        return best[1], True
+
     def track(self, q0: np.ndarray, T_base_targets: np.ndarray, substeps: int = 2) -> tuple[np.ndarray, np.ndarray]:
         """Follow a TCP path sampled at the control rate.
 

@@ -32,6 +32,9 @@ __all__ = [
     "add_sliding_lid_box",
     "add_hinged_door_cabinet",
     "add_hinged_lid_chest",
+    "JointDynamics",
+    "SLIDE_DYNAMICS",
+    "HINGE_DYNAMICS",
 ]
 
 COLOURS: dict[str, tuple[float, float, float, float]] = {
@@ -180,7 +183,8 @@ def add_round_container(
     """
     body = _body(spec, name, pos_bottom, yaw, free)
     m_wall = mass * 0.75 / n_walls
-    _geom(body, f"{name}_bottom", CYL, (radius_m, wall_m / 2, 0), pos=(0, 0, wall_m / 2), rgba=rgba, mass=mass * 0.25)
+    bottom_m = max(wall_m, 0.008)
+    _geom(body, f"{name}_bottom", CYL, (radius_m, bottom_m / 2, 0), pos=(0, 0, bottom_m / 2), rgba=rgba, mass=mass * 0.25)
     chord = 2 * radius_m * np.tan(np.pi / n_walls) * 1.04
     for i in range(n_walls):
         a = 2 * np.pi * i / n_walls
@@ -189,8 +193,8 @@ def add_round_container(
             body,
             f"{name}_wall{i}",
             BOX,
-            (wall_m / 2, chord / 2, height_m / 2),
-            pos=(r_c * np.cos(a), r_c * np.sin(a), height_m / 2),
+            (wall_m / 2, chord / 2, (height_m - bottom_m) / 2),
+            pos=(r_c * np.cos(a), r_c * np.sin(a), (height_m + bottom_m) / 2),
             rgba=rgba,
             mass=m_wall,
         )
@@ -205,13 +209,15 @@ def add_box_container(spec, name, pos_bottom, yaw, half_xy_m, height_m, rgba, *,
     """An open rectangular box (basket, tray, bin): bottom plus four walls."""
     body = _body(spec, name, pos_bottom, yaw, free)
     hx, hy = half_xy_m
-    _geom(body, f"{name}_bottom", BOX, (hx, hy, wall_m / 2), pos=(0, 0, wall_m / 2), rgba=rgba, mass=mass * 0.4)
+    bottom_m = max(wall_m, 0.008)
+    _geom(body, f"{name}_bottom", BOX, (hx, hy, bottom_m / 2), pos=(0, 0, bottom_m / 2), rgba=rgba, mass=mass * 0.4)
     m = mass * 0.15
     for i, (px, py, sx, sy) in enumerate(
         [(hx - wall_m / 2, 0, wall_m / 2, hy), (-hx + wall_m / 2, 0, wall_m / 2, hy),
          (0, hy - wall_m / 2, hx, wall_m / 2), (0, -hy + wall_m / 2, hx, wall_m / 2)]
     ):
-        _geom(body, f"{name}_wall{i}", BOX, (sx, sy, height_m / 2), pos=(px, py, height_m / 2), rgba=rgba, mass=m)
+        _geom(body, f"{name}_wall{i}", BOX, (sx, sy, (height_m - bottom_m) / 2), pos=(px, py, (height_m + bottom_m) / 2),
+              rgba=rgba, mass=m)
     return body
 
 
@@ -230,6 +236,9 @@ def add_beads(spec, prefix, centre_bottom, n, radius_m, rgba, spacing_m, mass=0.
         g = body.add_geom(name=f"{name}_g", type=SPHERE, size=[radius_m, 0, 0], rgba=list(rgba), mass=mass)
         g.friction = [0.5, 0.005, 0.0001]
         g.condim = 3
+        # Stiff contacts (time constant 2 × timestep): with MuJoCo's default 20 ms a bead
+        # landing at 1.5 m/s sinks through a thin container bottom.
+        g.solref = [0.004, 1.0]
         names.append(name)
     return names
 
@@ -245,8 +254,45 @@ def add_marker(spec, name, pos, yaw, half_m, rgba, shape: str = "cylinder"):
     return body
 
 
+@dataclass(frozen=True)
+class JointDynamics:
+    """Passive dynamics of an articulation's joint.
+
+    Attributes:
+        damping: viscous damping, N·s/m (slide) or N·m·s/rad (hinge).
+        frictionloss: dry friction, N (slide) or N·m (hinge); holds a part where it is left.
+        armature: added inertia, kg (slide) or kg·m² (hinge); keeps light parts stable.
+    """
+
+    damping: float = 4.0
+    frictionloss: float = 0.5
+    armature: float = 0.01
+
+    def __post_init__(self) -> None:
+        if min(self.damping, self.frictionloss, self.armature) < 0:
+            raise ValueError(f"joint dynamics must be non-negative, got {self}")
+
+
+SLIDE_DYNAMICS = JointDynamics(damping=4.0, frictionloss=0.5, armature=0.01)
+HINGE_DYNAMICS = JointDynamics(damping=0.4, frictionloss=0.08, armature=0.002)
+"""Defaults: a part moves freely under the gripper but stays where it is released."""
+
+
+def _articulate(part, name: str, jtype, axis, range_, dyn: JointDynamics):
+    j = part.add_joint(name=f"{name}_joint", type=jtype, axis=list(axis), range=list(range_))
+    j.limited = mujoco.mjtLimited.mjLIMITED_TRUE
+    j.damping = np.array([dyn.damping, 0.0, 0.0]) if np.ndim(j.damping) else dyn.damping
+    j.frictionloss = dyn.frictionloss
+    j.armature = dyn.armature
+    return j
+
+
 def _shell(body, name, half, wall, rgba, open_side: str = "-x"):
-    """A fixed cabinet carcass of half extents ``half`` open on ``open_side`` (local frame)."""
+    """A fixed carcass of half extents ``half`` (centred on the body) open on ``open_side``.
+
+    ``open_side`` is ``"-x"`` (the front, which faces local −x), ``"top"`` or any other
+    plate key; the remaining five plates are boxes ``{name}_{top,bottom,left,right,back,front}``.
+    """
     hx, hy, hz = half
     plates = {
         "top": ((0, 0, hz - wall / 2), (hx, hy, wall / 2)),
@@ -256,132 +302,210 @@ def _shell(body, name, half, wall, rgba, open_side: str = "-x"):
         "+x": ((hx - wall / 2, 0, 0), (wall / 2, hy, hz)),
         "-x": ((-hx + wall / 2, 0, 0), (wall / 2, hy, hz)),
     }
+    if open_side not in plates:
+        raise ValueError(f"open_side must be one of {sorted(plates)}, got {open_side!r}")
     del plates[open_side]
     for key, (p, s) in plates.items():
         label = {"+x": "back", "-x": "front"}.get(key, key)
         _geom(body, f"{name}_{label}", BOX, s, pos=p, rgba=rgba)
 
 
-def _handle_bar(body, name, pos, axis: str, length_m, rgba, standoff_m=0.03, bar_r=0.006):
-    """A bar handle held off a front face (facing local −x) by two standoffs."""
-    x, y, z = pos
-    if axis == "y":
-        _geom(body, f"{name}_bar", BOX, (bar_r, length_m / 2, bar_r), pos=(x - standoff_m, y, z), rgba=rgba, mass=0.02)
-        for s in (-1, 1):
-            _geom(body, f"{name}_post{s}", BOX, (standoff_m / 2, 0.005, 0.005),
-                  pos=(x - standoff_m / 2, y + s * (length_m / 2 - 0.006), z), rgba=rgba, mass=0.01)
-    else:
-        _geom(body, f"{name}_bar", BOX, (bar_r, bar_r, length_m / 2), pos=(x - standoff_m, y, z), rgba=rgba, mass=0.02)
-        for s in (-1, 1):
-            _geom(body, f"{name}_post{s}", BOX, (standoff_m / 2, 0.005, 0.005),
-                  pos=(x - standoff_m / 2, y, z + s * (length_m / 2 - 0.006)), rgba=rgba, mass=0.01)
+def _handle_bar(body, name, mount, axis: str, length_m, rgba, standoff_m=0.035, bar_r=0.007):
+    """A round bar handle ``{name}_bar`` held off a face that faces local −x, on two posts.
+
+    Args:
+        mount: (3,) point of the face (local frame) the handle's middle stands on.
+        axis: ``"y"`` (a horizontal bar along the face) or ``"z"`` (a vertical bar).
+        length_m: bar length; standoff_m: face to bar axis; bar_r: bar radius.
+    Returns:
+        (3,) the bar's centre in the body frame. The bar is a cylinder (geom z = its axis):
+        a gripper pinching it can let it turn between the pads.
+    """
+    x, y, z = mount
+    centre = (x - standoff_m, y, z)
+    quat = [0.7071068, -0.7071068, 0.0, 0.0] if axis == "y" else [1.0, 0.0, 0.0, 0.0]
+    if axis not in ("y", "z"):
+        raise ValueError(f"handle axis must be 'y' or 'z', got {axis!r}")
+    g = _geom(body, f"{name}_bar", CYL, (bar_r, length_m / 2, 0), pos=centre, rgba=rgba, mass=0.03)
+    g.quat = quat
+    post_half = ((standoff_m - bar_r) / 2 + 0.001, 0.005, 0.005)
+    for s in (-1, 1):
+        off = s * (length_m / 2 - 0.007)
+        p = (x - post_half[0], y + off, z) if axis == "y" else (x - post_half[0], y, z + off)
+        _geom(body, f"{name}_post{'ab'[s > 0]}", BOX, post_half, pos=p, rgba=rgba, mass=0.005)
+    return centre
 
 
-def add_drawer_cabinet(spec, name, pos, yaw, half_m, rgba, handle_rgba, *, travel_m=0.2, drawer_z_frac=0.0):
-    """A fixed cabinet whose front (local −x; the task turns it toward the robot) holds one drawer.
+def add_drawer_cabinet(spec, name, pos, yaw, half_m, rgba, handle_rgba, *, drawer_h_m=0.09, travel_m=0.12,
+                       handle_len_m=0.1, standoff_m=0.05, handle_drop_m=0.035, lip_m=0.015, front_t_m=0.016,
+                       dynamics: JointDynamics = SLIDE_DYNAMICS):
+    """A fixed cabinet (carcass centred at ``pos``) with a top drawer in its front (local −x).
 
     The drawer ``{name}_part`` slides out along local −x on ``{name}_joint`` (0 … travel_m).
-    Its handle is a horizontal bar along local y.
+    Its front overlays the carcass edges and rises ``lip_m`` above the top (the camera,
+    which faces the robot, sees that edge and the handle over the carcass); below the drawer
+    a fixed panel closes the front. The handle is a horizontal bar along local y,
+    ``handle_drop_m`` below the drawer front's top edge, ``standoff_m`` off its face.
     """
     hx, hy, hz = half_m
     wall = 0.012
+    if not 0.05 <= drawer_h_m <= 2 * hz - wall:
+        raise ValueError(f"drawer_h_m must lie in [0.05, {2 * hz - wall:.3f}] for this carcass, got {drawer_h_m}")
+    if not 0 < travel_m < 2 * hx:
+        raise ValueError(f"travel_m must lie in (0, {2 * hx:.3f}), got {travel_m}")
     body = _body(spec, name, pos, yaw, free=False)
     _shell(body, name, half_m, wall, rgba, open_side="-x")
-    dh = hz - wall - 0.004  # drawer half height
+    z_div = hz - drawer_h_m  # top of the divider under the drawer
+    lower_h = z_div + hz
+    if lower_h > 0.01:
+        _geom(body, f"{name}_lower_front", BOX, (front_t_m / 2, hy, lower_h / 2 - 0.001),
+              pos=(-hx - front_t_m / 2, 0, -hz + lower_h / 2), rgba=rgba)
+        _geom(body, f"{name}_divider", BOX, (hx - wall, hy - wall, wall / 2), pos=(0, 0, z_div - wall / 2), rgba=rgba)
     drawer = body.add_body(name=f"{name}_part", pos=[0, 0, 0])
-    j = drawer.add_joint(name=f"{name}_joint", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[-1, 0, 0], range=[0, travel_m])
-    j.damping = np.array([4.0, 0.0, 0.0]) if np.ndim(j.damping) else 4.0
-    j.frictionloss = 0.5
-    dx, dy = hx - wall, hy - wall - 0.003
-    t = 0.008
-    _geom(drawer, f"{name}_front", BOX, (t, hy - 0.002, dh + 0.002), pos=(-hx + t, 0, 0), rgba=rgba, mass=0.2)
-    _geom(drawer, f"{name}_dbottom", BOX, (dx - t, dy, t / 2), pos=(0, 0, -dh + t / 2), rgba=rgba, mass=0.1)
-    _geom(drawer, f"{name}_dback", BOX, (t / 2, dy, dh * 0.7), pos=(dx - t, 0, -dh * 0.3), rgba=rgba, mass=0.05)
+    _articulate(drawer, name, mujoco.mjtJoint.mjJNT_SLIDE, (-1, 0, 0), (0, travel_m), dynamics)
+    f_lo, f_hi = z_div + 0.002, hz + lip_m
+    _geom(drawer, f"{name}_dfront", BOX, (front_t_m / 2, hy - 0.002, (f_hi - f_lo) / 2),
+          pos=(-hx - front_t_m / 2, 0, (f_hi + f_lo) / 2), rgba=rgba, mass=0.15)
+    t = 0.006
+    inner_lo = z_div + 0.004
+    inner_h = hz - wall - 0.006 - inner_lo
+    dx, dy = hx - wall / 2 - 0.004, hy - wall - 0.004  # drawer box half depth and width
+    cx = -hx + dx  # box spans from the front (x = -hx) backward
+    _geom(drawer, f"{name}_dbottom", BOX, (dx, dy, t / 2), pos=(cx, 0, inner_lo + t / 2), rgba=rgba, mass=0.08)
+    _geom(drawer, f"{name}_dback", BOX, (t / 2, dy, inner_h / 2), pos=(cx + dx - t / 2, 0, inner_lo + inner_h / 2),
+          rgba=rgba, mass=0.04)
     for s in (-1, 1):
-        _geom(drawer, f"{name}_dside{s}", BOX, (dx - t, t / 2, dh * 0.7), pos=(0, s * (dy - t / 2), -dh * 0.3), rgba=rgba, mass=0.05)
-    _handle_bar(drawer, f"{name}_handle", (-hx, 0, 0), "y", min(0.1, 1.2 * hy), handle_rgba)
+        _geom(drawer, f"{name}_dside{'ab'[s > 0]}", BOX, (dx, t / 2, inner_h / 2),
+              pos=(cx, s * (dy - t / 2), inner_lo + inner_h / 2), rgba=rgba, mass=0.04)
+    _handle_bar(drawer, f"{name}_handle", (-hx - front_t_m, 0, f_hi - handle_drop_m), "y", handle_len_m, handle_rgba,
+                standoff_m=standoff_m)
     return body
 
 
-def add_sliding_door_cabinet(spec, name, pos, yaw, half_m, rgba, door_rgba, handle_rgba, *, travel_frac=0.45):
-    """A fixed cabinet with a front door panel sliding along local +y on ``{name}_joint``.
+def add_sliding_door_cabinet(spec, name, pos, yaw, half_m, rgba, door_rgba, handle_rgba, *, slide_sign: int = 1,
+                             lip_m=0.02, handle_len_m=0.1, standoff_m=0.035, handle_z_frac=0.6,
+                             dynamics: JointDynamics = SLIDE_DYNAMICS):
+    """A fixed cabinet with two front panels: one fixed, one ``{name}_part`` sliding over it.
 
-    The panel covers the opening at rest and slides ``travel_frac`` of the cabinet width.
-    The handle is a vertical bar near the panel's −y edge.
+    The fixed panel covers the half of the opening toward ``slide_sign``·y, the sliding panel
+    (in a front track) the other half; ``{name}_joint`` slides it along ``slide_sign``·y by
+    hy − 1 cm, uncovering its half. The panels rise ``lip_m`` above the carcass so the
+    camera sees their upper edge from behind. The handle is a vertical bar near the
+    sliding panel's outer edge, at ``handle_z_frac`` of the carcass height.
     """
+    if slide_sign not in (-1, 1):
+        raise ValueError(f"slide_sign must be +1 or -1, got {slide_sign}")
     hx, hy, hz = half_m
     wall = 0.012
+    t = 0.012
+    s = float(slide_sign)
     body = _body(spec, name, pos, yaw, free=False)
     _shell(body, name, half_m, wall, rgba, open_side="-x")
-    travel = 2 * hy * travel_frac
-    door = body.add_body(name=f"{name}_part", pos=[-hx - 0.008, 0, 0])
-    j = door.add_joint(name=f"{name}_joint", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, 1, 0], range=[0, travel])
-    j.damping = np.array([4.0, 0.0, 0.0]) if np.ndim(j.damping) else 4.0
-    j.frictionloss = 0.5
-    _geom(door, f"{name}_panel", BOX, (0.006, hy * 0.55, hz - 0.004), pos=(0, -hy * 0.45, 0), rgba=door_rgba, mass=0.3)
-    _handle_bar(door, f"{name}_handle", (-0.006, -hy * 0.85, 0), "z", min(0.1, 1.2 * hz), handle_rgba, standoff_m=0.028)
-    # Rails keep the panel in its plane.
-    for s in (-1, 1):
-        _geom(body, f"{name}_rail{s}", BOX, (0.012, hy, 0.004), pos=(-hx - 0.008, 0, s * (hz + 0.004)), rgba=rgba)
+    z_lo, z_hi = -hz + 0.013, hz + lip_m
+    hz_p, zc = (z_hi - z_lo) / 2, (z_hi + z_lo) / 2
+    _geom(body, f"{name}_fixed_panel", BOX, (t / 2, hy / 2, hz_p), pos=(-hx - t / 2, s * hy / 2, zc), rgba=door_rgba)
+    _geom(body, f"{name}_rail", BOX, (t + 0.002, hy, 0.006), pos=(-hx - t - 0.002, 0, -hz + 0.006), rgba=rgba)
+    travel = hy - 0.01
+    w = hy + 0.01  # sliding panel width
+    door = body.add_body(name=f"{name}_part", pos=[-hx - 1.5 * t - 0.002, 0, 0])
+    _articulate(door, name, mujoco.mjtJoint.mjJNT_SLIDE, (0, s, 0), (0, travel), dynamics)
+    _geom(door, f"{name}_panel", BOX, (t / 2, w / 2, hz_p), pos=(0, -s * (hy - w / 2), zc), rgba=door_rgba, mass=0.25)
+    _handle_bar(door, f"{name}_handle", (-t / 2, -s * (hy - 0.035), -hz + 2 * hz * handle_z_frac), "z", handle_len_m,
+                handle_rgba, standoff_m=standoff_m)
     return body
 
 
-def add_sliding_lid_box(spec, name, pos, yaw, half_m, rgba, lid_rgba, handle_rgba, *, travel_frac=0.6):
-    """A fixed box whose flat lid slides along local +y on ``{name}_joint``; a knob on top."""
+def add_sliding_lid_box(spec, name, pos, yaw, half_m, rgba, lid_rgba, handle_rgba, *, slide_sign: int = 1,
+                        travel_frac=0.6, knob_half_m=(0.012, 0.012, 0.013), dynamics: JointDynamics = SLIDE_DYNAMICS):
+    """A fixed open-top box whose flat lid ``{name}_part`` slides along ``slide_sign``·y.
+
+    ``{name}_joint`` runs 0 … travel_frac·2hy on side rails that extend past the box; a
+    square knob on top near the lid's trailing end is grasped from above.
+    """
+    if slide_sign not in (-1, 1):
+        raise ValueError(f"slide_sign must be +1 or -1, got {slide_sign}")
+    if not 0.2 <= travel_frac <= 0.9:
+        raise ValueError(f"travel_frac must lie in [0.2, 0.9], got {travel_frac}")
     hx, hy, hz = half_m
     wall = 0.01
+    lid_t = 0.012
+    s = float(slide_sign)
     body = _body(spec, name, pos, yaw, free=False)
     _shell(body, name, half_m, wall, rgba, open_side="top")
     travel = 2 * hy * travel_frac
-    lid = body.add_body(name=f"{name}_part", pos=[0, 0, hz + 0.006])
-    j = lid.add_joint(name=f"{name}_joint", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, 1, 0], range=[0, travel])
-    j.damping = np.array([4.0, 0.0, 0.0]) if np.ndim(j.damping) else 4.0
-    j.frictionloss = 0.5
-    _geom(lid, f"{name}_lid", BOX, (hx, hy, 0.006), rgba=lid_rgba, mass=0.15)
-    _geom(lid, f"{name}_knob", BOX, (0.012, 0.012, 0.02), pos=(0, -hy * 0.5, 0.026), rgba=handle_rgba, mass=0.02)
-    for s in (-1, 1):
-        _geom(body, f"{name}_rail{s}", BOX, (0.006, hy * 1.6, 0.012), pos=(s * (hx + 0.006), hy * 0.6, hz + 0.006),
-              rgba=rgba)
+    rail_half = hy + travel / 2
+    for k in (-1, 1):
+        _geom(body, f"{name}_rail{'ab'[k > 0]}", BOX, (0.005, rail_half, 0.009),
+              pos=(k * (hx + 0.005), s * travel / 2, hz + 0.003), rgba=rgba)
+    lid = body.add_body(name=f"{name}_part", pos=[0, 0, hz + lid_t / 2])
+    _articulate(lid, name, mujoco.mjtJoint.mjJNT_SLIDE, (0, s, 0), (0, travel), dynamics)
+    _geom(lid, f"{name}_lid", BOX, (hx, hy, lid_t / 2), rgba=lid_rgba, mass=0.12)
+    kx, ky, kz = knob_half_m
+    _geom(lid, f"{name}_knob", BOX, (kx, ky, kz), pos=(0, -s * hy * 0.55, lid_t / 2 + kz), rgba=handle_rgba, mass=0.02)
     return body
 
 
 def add_hinged_door_cabinet(spec, name, pos, yaw, half_m, rgba, door_rgba, handle_rgba, *, hinge_side: int = 1,
-                            range_rad=1.7):
-    """A fixed cabinet with a front door on a vertical hinge at local y = hinge_side·hy.
+                            range_rad=1.65, lip_m=0.015, panel_frac=0.0, panel_rgba=None, window_rgba=None,
+                            handle_len_m=0.1, standoff_m=0.035, handle_inset_m=0.03, handle_z_frac=0.6,
+                            dynamics: JointDynamics = HINGE_DYNAMICS):
+    """A fixed cabinet whose front door ``{name}_part`` swings out on a vertical hinge.
 
-    ``{name}_joint`` opens the door outward (toward local −x) from 0 to ``range_rad``; the
-    vertical bar handle sits near the free edge.
+    The hinge runs along the door's outer edge at local y = hinge_side·hy; ``{name}_joint``
+    opens the door toward local −x from 0 to ``range_rad``. With ``panel_frac`` > 0 a fixed
+    panel (a microwave's controls) takes that fraction of the front on the free side. A
+    ``window_rgba`` adds a dark window to the door (visual only). The vertical bar handle
+    sits ``handle_inset_m`` from the free edge at ``handle_z_frac`` of the height; the door
+    rises ``lip_m`` above the carcass so the camera sees its upper edge.
     """
+    if hinge_side not in (-1, 1):
+        raise ValueError(f"hinge_side must be +1 or -1, got {hinge_side}")
+    if not 0 <= panel_frac <= 0.45:
+        raise ValueError(f"panel_frac must lie in [0, 0.45], got {panel_frac}")
     hx, hy, hz = half_m
     wall = 0.012
+    t = 0.014
+    s = float(hinge_side)
     body = _body(spec, name, pos, yaw, free=False)
     _shell(body, name, half_m, wall, rgba, open_side="-x")
-    s = float(np.sign(hinge_side))
-    door = body.add_body(name=f"{name}_part", pos=[-hx - 0.007, s * hy, 0])
-    j = door.add_joint(name=f"{name}_joint", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 0, -s], range=[0, range_rad])
-    j.damping = np.array([0.5, 0.0, 0.0]) if np.ndim(j.damping) else 0.5
-    j.frictionloss = 0.1
-    _geom(door, f"{name}_panel", BOX, (0.006, hy, hz), pos=(0, -s * hy, 0), rgba=door_rgba, mass=0.3)
-    _handle_bar(door, f"{name}_handle", (-0.006, -s * hy * 1.7, 0), "z", min(0.1, 1.2 * hz), handle_rgba,
-                standoff_m=0.03)
+    w = 2 * hy * (1 - panel_frac)  # door width
+    z_lo, z_hi = -hz + 0.005, hz + lip_m
+    if panel_frac > 0:
+        pw = 2 * hy - w
+        _geom(body, f"{name}_panel", BOX, (t / 2, pw / 2, (z_hi - z_lo) / 2),
+              pos=(-hx - t / 2, -s * (hy - pw / 2), (z_hi + z_lo) / 2), rgba=panel_rgba or rgba)
+    door = body.add_body(name=f"{name}_part", pos=[-hx - t, s * hy, 0])
+    _articulate(door, name, mujoco.mjtJoint.mjJNT_HINGE, (0, 0, -s), (0, range_rad), dynamics)
+    _geom(door, f"{name}_door", BOX, (t / 2, w / 2 - 0.001, (z_hi - z_lo) / 2), pos=(t / 2, -s * w / 2, (z_hi + z_lo) / 2),
+          rgba=door_rgba, mass=0.3)
+    if window_rgba is not None:
+        g = _geom(door, f"{name}_window", BOX, (0.001, w * 0.3, (z_hi - z_lo) * 0.3),
+                  pos=(-0.001, -s * w * 0.45, (z_hi + z_lo) / 2), rgba=window_rgba)
+        g.contype = 0
+        g.conaffinity = 0
+    _handle_bar(door, f"{name}_handle", (0, -s * (w - handle_inset_m), -hz + 2 * hz * handle_z_frac), "z", handle_len_m,
+                handle_rgba, standoff_m=standoff_m)
     return body
 
 
-def add_hinged_lid_chest(spec, name, pos, yaw, half_m, rgba, lid_rgba, handle_rgba, *, range_rad=1.9):
-    """A fixed chest whose lid hinges on its back top edge (local +x); a bar handle on the front edge."""
+def add_hinged_lid_chest(spec, name, pos, yaw, half_m, rgba, lid_rgba, handle_rgba, *, range_rad=1.9,
+                         handle_len_m=0.1, standoff_m=0.035, dynamics: JointDynamics = HINGE_DYNAMICS):
+    """A fixed open-top chest whose lid ``{name}_part`` hinges on the back top edge (local +x).
+
+    ``{name}_joint`` (axis local +y) lifts the front edge from 0 to ``range_rad``; past
+    vertical the lid's weight keeps it open. The handle is a horizontal bar along y standing
+    off the lid's front edge.
+    """
     hx, hy, hz = half_m
     wall = 0.01
+    lid_t = 0.012
+    over = 0.008  # lid overhang at the front and sides
     body = _body(spec, name, pos, yaw, free=False)
     _shell(body, name, half_m, wall, rgba, open_side="top")
-    lid = body.add_body(name=f"{name}_part", pos=[hx, 0, hz + 0.006])
-    j = lid.add_joint(name=f"{name}_joint", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 1, 0], range=[0, range_rad])
-    j.damping = np.array([0.3, 0.0, 0.0]) if np.ndim(j.damping) else 0.3
-    j.frictionloss = 0.05
-    _geom(lid, f"{name}_lid", BOX, (hx, hy, 0.006), pos=(-hx, 0, 0), rgba=lid_rgba, mass=0.2)
-    # Handle: a horizontal bar along y, standing off the front edge by posts.
-    _geom(lid, f"{name}_handle_bar", BOX, (0.006, min(0.05, hy * 0.6), 0.006), pos=(-2 * hx - 0.03, 0, 0.0),
-          rgba=handle_rgba, mass=0.02)
-    for sgn in (-1, 1):
-        _geom(lid, f"{name}_handle_post{sgn}", BOX, (0.015, 0.005, 0.004),
-              pos=(-2 * hx - 0.015, sgn * min(0.045, hy * 0.55), 0.0), rgba=handle_rgba, mass=0.01)
+    lid = body.add_body(name=f"{name}_part", pos=[hx, 0, hz])
+    _articulate(lid, name, mujoco.mjtJoint.mjJNT_HINGE, (0, 1, 0), (0, range_rad), dynamics)
+    _geom(lid, f"{name}_lid", BOX, (hx + over / 2, hy + over, lid_t / 2), pos=(-hx - over / 2, 0, lid_t / 2),
+          rgba=lid_rgba, mass=0.2)
+    _handle_bar(lid, f"{name}_handle", (-2 * hx - over, 0, lid_t / 2), "y", handle_len_m, handle_rgba,
+                standoff_m=standoff_m)
     return body

@@ -323,9 +323,32 @@ class Episode:
 
         return self.follow(linear_path(self.commanded_tcp(), T_target, duration_s, CONTROL_DT_S))
 
-    def grip(self, close: bool, duration_s: float = 0.5) -> None:
-        """Close (position target 0, force-limited) or open the gripper, then wait."""
-        self.grip_cmd = 0.0 if close else self.robot.finger_open_m
+    def move_to_joint(self, T_target: np.ndarray, duration_s: float | None = None) -> bool:
+        """Free-space move: IK for the goal (multi-start), then a minimum-jerk joint path.
+
+        The duration stretches so that no joint exceeds half its velocity limit. Returns
+        whether IK converged (if not, the arm goes to the best pose IK found).
+        """
+        from scenes.motion import min_jerk
+
+        q_goal, ok = self.ik.solve_multi(self.q_cmd, T_target)
+        dq = q_goal - self.q_cmd
+        # Peak speed of a minimum-jerk profile is 1.875 × the mean speed.
+        v_max = 0.5 * np.asarray(self.robot.max_vel_rad_s)
+        t_min = float(np.max(1.875 * np.abs(dq) / v_max))
+        t = max(t_min, duration_s or 0.0, 0.3)
+        s = min_jerk(int(round(t / CONTROL_DT_S)) + 1)
+        self.follow_joints(self.q_cmd + s[:, None] * dq)
+        return ok
+
+    def grip(self, close: bool, duration_s: float = 0.5, squeeze_to_m: float = 0.0) -> None:
+        """Close or open the gripper, then wait.
+
+        Closing drives each finger toward ``squeeze_to_m`` (0 = fully shut); the grip force is
+        about 1000 N/m × (contact opening − squeeze_to_m), so a target just inside a thin-walled
+        object's surface holds it without crushing through its walls.
+        """
+        self.grip_cmd = float(squeeze_to_m) if close else self.robot.finger_open_m
         self.wait(duration_s)
 
     def wait(self, duration_s: float) -> None:

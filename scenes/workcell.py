@@ -152,6 +152,10 @@ def robot_spec(robot: str) -> mujoco.MjSpec:
         elif joint.name in cfg.finger_joints:
             joint.armature = 0.01
     for geom in spec.geoms:
+        # contype 2 / conaffinity 1: the robot touches everything else (contype 1 by default)
+        # but never itself; its collision meshes overlap at folded wrist poses.
+        geom.contype = 2
+        geom.conaffinity = 1
         geom.friction = [1.0, 0.005, 0.0001]
         if geom.parent.name in ("panda_leftfinger", "panda_rightfinger"):
             geom.condim = 4

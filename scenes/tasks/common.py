@@ -81,7 +81,8 @@ def build(spec, name: str, role: str, choice: Choice, size: np.ndarray, colour: 
         half = (size[0],) * 3
     elif s in ("cup", "mug", "bowl"):
         O.add_round_container(spec, name, (xy[0], xy[1], 0.0), yaw, size[0], size[1], rgba, mass=choice.mass_kg,
-                              free=free, handle=(s == "mug"), n_walls=14 if s != "bowl" else 18)
+                              free=free, handle=(s == "mug"), n_walls=14 if s != "bowl" else 18,
+                              wall_m=0.006 if s != "bowl" else 0.005)
         half = (size[0], size[0], size[1] / 2)
     elif s == "plate":
         O.add_cylinder(spec, name, (xy[0], xy[1], size[1]), yaw, size[0], size[1], rgba, mass=choice.mass_kg, free=free)
@@ -167,7 +168,7 @@ def resting(ep: Episode, body: str, max_speed_m_s: float = 0.05) -> bool:
 def held(ep: Episode, body: str, radius_m: float = 0.06) -> bool:
     """Whether the gripper is closed near ``body`` (still holding it)."""
     near = np.linalg.norm(ep.tcp_pose()[:3, 3] - ep.body_pose(body)[:3, 3]) < radius_m
-    return bool(near and ep.grip_cmd < 0.01)
+    return bool(near and ep.grip_cmd < ep.robot.finger_open_m - 1e-3)
 
 
 def pick_template(rng: np.random.Generator, templates: tuple[str, ...]) -> str:

@@ -104,7 +104,7 @@ class PickPlaceTask(Task):
         T = ep.body_pose(dest.body)
         shape = dest.extra["shape"]
         if shape in ("bowl", "bin", "cup"):
-            return T[2, 3] + 0.006
+            return T[2, 3] + 0.008
         if shape == "plate":
             return T[2, 3] + dest.size_m[2]
         return T[2, 3] + dest.size_m[2]  # a block: its top face

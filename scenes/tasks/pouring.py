@@ -1,0 +1,234 @@
+"""Skill ``pouring``: pour the beads from one container into another.
+
+The source container (cup, mug, glass) holds a few beads — small free spheres. The oracle
+grasps it from the side, carries it beside the destination (bowl, pot, tray) and tips it
+about its lip, which stays above the destination while the beads roll out.
+
+Success: at least 50 % of the beads end inside the destination (within its inner footprint,
+above its bottom and below its rim + 1 cm).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from scenes import objects as O
+from scenes.motion import arc_path, facing, linear_path, pose
+from scenes.task import Episode, Layout, Placer, Task
+from scenes.tasks.common import (
+    INSTANCE_COLOURS,
+    Choice,
+    RoleChoices,
+    build,
+    draw_colour,
+    draw_size,
+    pick_template,
+)
+
+TEMPLATES = (
+    "pour the beads from the {src} into the {dest}",
+    "pour the {src} into the {dest}",
+    "empty the {src} into the {dest}",
+    "pour the beads in the {src} into the {dest}",
+)
+BEAD_RGBA = (0.95, 0.75, 0.1, 1.0)
+
+
+@dataclass(frozen=True)
+class PouringConfig:
+    """A pouring task.
+
+    Attributes:
+        name: task id.
+        src: the container poured from (shape ``cup`` or ``mug``: size = (radius, height, 0)).
+        dest: the container poured into (``bowl``: (radius, height, 0); ``bin``: (half x, height, half y)).
+        n_beads: beads in the source.
+        bead_radius_m: bead radius.
+        tilt_rad: how far the oracle tips the source.
+    """
+
+    name: str
+    src: RoleChoices
+    dest: RoleChoices
+    n_beads: int = 8
+    bead_radius_m: float = 0.0075
+    tilt_rad: float = np.deg2rad(135)
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.n_beads <= 16:
+            raise ValueError(f"n_beads must lie in 1…16, got {self.n_beads}")
+
+
+class PouringTask(Task):
+    skill = "pouring"
+    horizon_s = 16.0
+
+    def __init__(self, cfg: PouringConfig) -> None:
+        self.cfg = cfg
+        self.name = cfg.name
+
+    def populate(self, spec, rng, variant, placer: Placer) -> Layout:
+        sc, dc = self.cfg.src.pick(variant), self.cfg.dest.pick(variant)
+        s_size, d_size = draw_size(sc, rng), draw_size(dc, rng)
+        d_colour = draw_colour(dc, rng)
+        s_colour = draw_colour(sc, rng, exclude={d_colour, "yellow"})
+        d_rad = float(np.hypot(d_size[0], d_size[2])) if dc.shape == "bin" else float(d_size[0])
+        d_xy = placer.sample(d_rad + 0.02, x_range=(0.45, 0.62), y_range=(-0.2, 0.2))
+        s_xy = None
+        for _ in range(100):
+            cand = placer.sample(s_size[0] + 0.05, x_range=(0.4, 0.66), y_range=(-0.3, 0.3))
+            if cand is None:
+                break
+            if 0.16 <= np.linalg.norm(cand - d_xy) <= 0.32 and 0.42 <= np.linalg.norm(cand) <= 0.66 and _corridor_clear(
+                cand, d_xy, d_rad + s_size[0] + 0.05
+            ):
+                s_xy = cand
+                break
+            placer.discs.pop()
+        if d_xy is None or s_xy is None:
+            raise RuntimeError(f"{self.name}: could not place the containers")
+        # A mug's handle points away from the robot, out of the gripper's way.
+        s_yaw = float(np.pi / 2 + rng.uniform(-0.4, 0.4)) if sc.shape == "mug" else float(rng.uniform(-np.pi, np.pi))
+        dest = build(spec, "dest", "target", dc, d_size, d_colour, d_xy, float(rng.uniform(-0.5, 0.5)))
+        src = build(spec, "src", "source", sc, s_size, s_colour, s_xy, s_yaw)
+        inner_r = s_size[0] - 0.004
+        spacing = min(2.3 * self.cfg.bead_radius_m, np.sqrt(2) * (inner_r - self.cfg.bead_radius_m) - 0.001)
+        beads = O.add_beads(spec, "bead", (s_xy[0], s_xy[1], 0.008), self.cfg.n_beads, self.cfg.bead_radius_m,
+                            BEAD_RGBA, spacing)
+        return Layout(objects=[src, dest], target="src", params={"beads": beads, "tracked_bodies": beads})
+
+    def instruction(self, layout: Layout, rng) -> str:
+        src, dest = layout.objects[0], layout.objects[1]
+        return pick_template(rng, TEMPLATES).format(src=src.phrase, dest=dest.phrase)
+
+    # ------------------------------------------------------------ verdict
+    @staticmethod
+    def inside(ep: Episode, dest, xyz: np.ndarray) -> bool:
+        T = ep.body_pose(dest.body)
+        p = T[:3, :3].T @ (xyz - T[:3, 3])
+        height = 2 * dest.size_m[2]
+        if not 0.0 <= p[2] <= height + 0.01:
+            return False
+        if dest.extra["shape"] == "bin":
+            return abs(p[0]) <= dest.size_m[0] - 0.004 and abs(p[1]) <= dest.size_m[1] - 0.004
+        return float(np.hypot(p[0], p[1])) <= dest.size_m[0] - 0.004
+
+    def progress(self, ep: Episode) -> dict:
+        dest = ep.objects["dest"]
+        beads = ep.layout.params["beads"]
+        n_in = sum(self.inside(ep, dest, ep.body_pose(b)[:3, 3]) for b in beads)
+        return {"beads_in_dest": int(n_in), "beads": len(beads), "fraction": n_in / len(beads)}
+
+    def success(self, ep: Episode) -> bool:
+        return self.progress(ep)["fraction"] >= 0.5
+
+    # ------------------------------------------------------------ oracle
+    def oracle(self, ep: Episode) -> None:
+        src, dest = ep.objects["src"], ep.objects["dest"]
+        radius, height = src.size_m[0], 2 * src.size_m[2]
+        T_src = ep.body_pose(src.body)
+        c = T_src[:3, 3]
+        # Side grasp: approach horizontally from the robot's side, fingers closing horizontally.
+        d = np.array([c[0], c[1], 0.0])
+        d /= np.linalg.norm(d)
+        close = np.cross([0.0, 0.0, 1.0], d)
+        # Pitched 35° down: a level hand this low would drag the wrist over the table.
+        pitch = np.deg2rad(35.0)
+        R = facing(np.cos(pitch) * d - np.sin(pitch) * np.array([0.0, 0.0, 1.0]), close)
+        grasp_z = height - 0.02
+        T_grasp = pose(R, [c[0], c[1], c[2] + grasp_z])
+        # Turn the hand horizontal high above the cup (fingers straddling its axis), then come
+        # straight down around it: there is no room to approach from behind near the base.
+        pre = T_grasp.copy()
+        pre[:3, 3] -= 0.03 * d
+        pre[2, 3] += 0.12
+        ep.move_to_joint(pre)
+        pre2 = T_grasp.copy()
+        pre2[:3, 3] -= 0.03 * d
+        ep.move_to(pre2, 0.8)
+        ep.move_to(T_grasp, 0.8)
+        ep.grip(close=True, duration_s=0.6, squeeze_to_m=max(0.0, radius - 0.012))
+        lifted = T_grasp.copy()
+        lifted[2, 3] += 0.14
+        ep.move_to(lifted, 0.9)
+
+        # Tilt axis: the approach direction d (the cup tips sideways, toward ±close).
+        dest_c = ep.body_pose(dest.body)[:3, 3]
+        dest_top = dest_c[2] + 2 * dest.size_m[2]
+        dest_r = min(dest.size_m[0], dest.size_m[1])
+        # Tip toward whichever side the arm can follow through the whole arc (the wrist's
+        # last joint has limited travel), judged by a dry run of the IK.
+        best = None
+        for e in (close, -close):
+            lip = dest_c - 0.35 * dest_r * e
+            lip[2] = dest_top + height + 0.015
+            tcp = lip - radius * e + np.array([0.0, 0.0, grasp_z - height])
+            T0 = pose(R, tcp)
+            axis = np.cross([0.0, 0.0, 1.0], e)  # rotating +angle about ẑ×e tips the cup toward e
+            carry_s = 1.2 + np.linalg.norm(tcp - lifted[:3, 3]) / 0.3
+            q_carry, err_carry = ep.ik.track(ep.q_cmd, linear_path(ep.commanded_tcp(), T0, carry_s, 0.01))
+            _, err = ep.ik.track(q_carry[-1], arc_path(T0, lip, axis, self.cfg.tilt_rad, 1.6, 0.01))
+            score = max(float(err.max()), float(err_carry.max()))
+            if best is None or score < best[0]:
+                best = (score, lip, T0, axis, carry_s)
+        _, lip, T_pour0, axis, carry_s = best
+        ep.move_to(T_pour0, carry_s)
+        ep.follow(arc_path(T_pour0, lip, axis, self.cfg.tilt_rad, 1.6, 0.01))
+        ep.wait(1.2)
+        T_tilted = ep.commanded_tcp()
+        ep.follow(arc_path(T_tilted, lip, axis, -self.cfg.tilt_rad, 1.2, 0.01))
+        ep.wait(0.6)
+
+
+def _corridor_clear(src_xy: np.ndarray, obstacle_xy: np.ndarray, clearance_m: float, length_m: float = 0.22) -> bool:
+    """Whether the side-grasp approach (the hand behind the source, toward the base) misses an obstacle."""
+    d = src_xy / np.linalg.norm(src_xy)
+    for s in np.linspace(0.0, length_m, 12):
+        if np.linalg.norm(src_xy - s * d - obstacle_xy) < clearance_m:
+            return False
+    return True
+
+
+def _c(category, shape, lo, hi, colours=None, synonyms=(), mass=0.1) -> Choice:
+    kw = {"colours": colours} if colours else {}
+    return Choice(category, shape, lo, hi, synonyms=synonyms, mass_kg=mass, **kw)
+
+
+CUP = RoleChoices(
+    train=_c("cup", "cup", (0.026, 0.075, 0), (0.029, 0.085, 0), mass=0.08),
+    instance=_c("cup", "cup", (0.024, 0.065, 0), (0.025, 0.07, 0), INSTANCE_COLOURS, mass=0.08),
+    category=_c("bottle", "cup", (0.024, 0.1, 0), (0.025, 0.11, 0), mass=0.09),
+)
+MUG = RoleChoices(
+    train=_c("mug", "mug", (0.027, 0.07, 0), (0.029, 0.08, 0), mass=0.1),
+    instance=_c("mug", "mug", (0.025, 0.085, 0), (0.026, 0.09, 0), INSTANCE_COLOURS, mass=0.1),
+    category=_c("jug", "mug", (0.029, 0.09, 0), (0.03, 0.095, 0), mass=0.12),
+)
+GLASS = RoleChoices(
+    train=_c("glass", "cup", (0.024, 0.085, 0), (0.026, 0.095, 0), ("white", "grey", "cyan", "green"), mass=0.08),
+    instance=_c("glass", "cup", (0.027, 0.07, 0), (0.028, 0.075, 0), ("purple", "pink", "teal"), mass=0.08),
+    category=_c("vase", "cup", (0.026, 0.11, 0), (0.027, 0.12, 0), ("blue", "orange", "navy"), mass=0.1),
+)
+BOWL = RoleChoices(
+    train=_c("bowl", "bowl", (0.07, 0.045, 0), (0.085, 0.055, 0), mass=0.4),
+    instance=_c("bowl", "bowl", (0.09, 0.035, 0), (0.095, 0.04, 0), INSTANCE_COLOURS, mass=0.4),
+    category=_c("basin", "bin", (0.085, 0.045, 0.085), (0.09, 0.05, 0.09), mass=0.5),
+)
+POT = RoleChoices(
+    train=_c("pot", "bowl", (0.075, 0.07, 0), (0.085, 0.08, 0), ("black", "grey", "red", "blue"), mass=0.6),
+    instance=_c("pot", "bowl", (0.065, 0.06, 0), (0.07, 0.065, 0), ("silver", "orange", "teal"), mass=0.6),
+    category=_c("bucket", "bowl", (0.08, 0.085, 0), (0.085, 0.09, 0), ("green", "yellow", "navy"), mass=0.6),
+)
+TRAY = RoleChoices(
+    train=_c("tray", "bin", (0.085, 0.03, 0.07), (0.1, 0.035, 0.08), mass=0.5),
+    instance=_c("tray", "bin", (0.075, 0.04, 0.075), (0.08, 0.045, 0.08), INSTANCE_COLOURS, mass=0.5),
+    category=_c("dish", "bowl", (0.085, 0.03, 0), (0.095, 0.035, 0), mass=0.5),
+)
+
+TASKS = [
+    PouringTask(PouringConfig("pour_cup_bowl", CUP, BOWL)),
+    PouringTask(PouringConfig("pour_mug_pot", MUG, POT)),
+    PouringTask(PouringConfig("pour_glass_tray", GLASS, TRAY)),
+]
