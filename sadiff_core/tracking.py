@@ -28,17 +28,35 @@ class TrackingError(ValueError):
 # ---------------------------------------------------------------------------- ground truth
 @dataclass(frozen=True)
 class GTTrackConfig:
-    """Attributes:
-    visibility_tol_m: a point counts as visible when its camera depth is at most the rendered
-        depth at its pixel plus this tolerance (a few mm to 1 cm absorbs depth quantisation
-        and sub-pixel sampling; an occluder in front of the point is farther off than that).
+    """Visibility test of the ground-truth tracker.
+
+    A point is visible when it projects into the image, in front of the camera, and the
+    surface rendered at its pixel does not hide it:
+
+    * the pixel shows the tracked object itself (needs its masks) and the point's camera
+      depth is at most the rendered depth + ``visibility_tol_m`` (sub-pixel sampling of a
+      slanted surface; the object's own far side is hidden by more than that), or
+    * the rendered surface there is not in front of the point by more than
+      ``occluder_eps_m`` (the point sits on a silhouette edge and the pixel centre sees the
+      background behind it).
+
+    So a finger pad or a frame a few millimetres in front of the object does hide it. Without
+    masks the test is the plain depth test with ``visibility_tol_m``.
+
+    Attributes:
+        visibility_tol_m: tolerance where the pixel shows the object itself (a few mm to 1 cm).
+        occluder_eps_m: how far in front another surface may be and still not count as
+            hiding the point (depth rounding only).
     """
 
     visibility_tol_m: float = 0.01
+    occluder_eps_m: float = 0.002
 
     def __post_init__(self) -> None:
         if not (0.0 < self.visibility_tol_m <= 0.1):
             raise ValueError(f"visibility_tol_m must lie in (0, 0.1] m, got {self.visibility_tol_m}")
+        if not (0.0 <= self.occluder_eps_m <= self.visibility_tol_m):
+            raise ValueError(f"occluder_eps_m must lie in [0, visibility_tol_m], got {self.occluder_eps_m}")
 
 
 @dataclass
@@ -80,6 +98,7 @@ def track_ground_truth(
     T_base_cam: np.ndarray,
     T_base_body: np.ndarray,
     depths_m: np.ndarray | None = None,
+    target_masks: np.ndarray | None = None,
     cfg: GTTrackConfig | None = None,
 ) -> GTTracks:
     """Track points attached to a rigid body through its recorded poses.
@@ -95,7 +114,9 @@ def track_ground_truth(
         T_base_body: (T, 4, 4) poses of the tracked body in the base frame, frame 0 first.
         depths_m: (T, H, W) rendered depth of each frame, for the visibility test; None skips
             the occlusion test (visibility = inside the image, in front of the camera).
-        cfg: visibility tolerance.
+        target_masks: (T, H, W) bool pixels of the tracked body in each frame (see
+            :class:`GTTrackConfig` for how they sharpen the test); None: plain depth test.
+        cfg: visibility tolerances.
     Returns:
         :class:`GTTracks`.
     Raises:
@@ -116,6 +137,8 @@ def track_ground_truth(
     n_frames = len(T_base_body)
     if depths_m is not None and np.shape(depths_m) != (n_frames, *depth0_m.shape):
         raise TrackingError(f"depths_m must be {(n_frames, *depth0_m.shape)}, got {np.shape(depths_m)}")
+    if target_masks is not None and (depths_m is None or np.shape(target_masks) != np.shape(depths_m)):
+        raise TrackingError(f"target_masks must come with depths_m and be {(n_frames, *depth0_m.shape)}, got {np.shape(target_masks)}")
 
     z0, inside0 = _sample_nearest(depth0_m, p0)
     bad = ~inside0 | ~np.isfinite(z0) | (z0 <= 0)
@@ -137,7 +160,14 @@ def track_ground_truth(
     if depths_m is not None:
         for t in range(n_frames):
             d, _ = _sample_nearest(np.asarray(depths_m[t]), uv[t])
-            visible[t] &= np.isfinite(d) & (z_cam[t] <= d + cfg.visibility_tol_m)
+            ok = np.isfinite(d)
+            if target_masks is None:
+                ok &= z_cam[t] <= d + cfg.visibility_tol_m
+            else:
+                on_target, _ = _sample_nearest(np.asarray(target_masks[t], dtype=np.float64), uv[t])
+                on_target = on_target > 0.5
+                ok &= (on_target & (z_cam[t] <= d + cfg.visibility_tol_m)) | (z_cam[t] <= d + cfg.occluder_eps_m)
+            visible[t] &= ok
     uv[0] = p0  # exact at frame 0 (the round trip differs by float rounding only)
     return GTTracks(flow_px=uv.astype(np.float32), visible=visible, xyz_body_m=xyz_body, xyz_base_m=xyz_base)
 

@@ -47,6 +47,23 @@ def test_gt_visibility_from_depth_test_and_image_bounds():
     assert track_ground_truth(pts, depth, K, np.eye(4), poses, depths).visible[1, 0]
 
 
+def test_gt_visibility_with_target_masks_tells_contact_occluders_from_the_object():
+    depth = np.full((64, 64), 1.0, np.float32)
+    pts = np.array([[10.5, 10.5], [30.5, 30.5], [50.5, 50.5]], np.float32)
+    poses = np.stack([np.eye(4), np.eye(4)])
+    depths = np.stack([depth, depth.copy()])
+    masks = np.ones((2, 64, 64), bool)
+    depths[1, 5:15, 5:15] = 0.995  # 5 mm in front of point 0: a finger pad, not the object
+    masks[1, 5:15, 5:15] = False
+    depths[1, 25:35, 25:35] = 0.995  # the object's own surface, 5 mm off by sub-pixel sampling
+    depths[1, 45:55, 45:55] = 1.2  # the pixel centre sees the background behind an edge point
+    masks[1, 45:55, 45:55] = False
+    vis = track_ground_truth(pts, depth, K, np.eye(4), poses, depths, masks).visible
+    assert vis[1].tolist() == [False, True, True]
+    # The plain depth test cannot tell the finger pad from the object.
+    assert track_ground_truth(pts, depth, K, np.eye(4), poses, depths).visible[1].tolist() == [True, True, True]
+
+
 def test_gt_rejects_points_without_depth_and_bad_shapes():
     depth = np.zeros((16, 16), np.float32)
     with pytest.raises(TrackingError, match="no depth"):

@@ -83,6 +83,7 @@ class Demo:
         T_base_tcp: (T, 4, 4) float64 measured TCP pose.
         q_rad: (T, n_arm) float64 measured arm joints; gripper_m: (T,) float64 finger opening.
         gen_time_s: wall time spent making it, seconds.
+        success: the oracle's verdict (always True unless recorded with ``require_success=False``).
     """
 
     task: str
@@ -114,6 +115,7 @@ class Demo:
     q_rad: np.ndarray
     gripper_m: np.ndarray
     gen_time_s: float = 0.0
+    success: bool = True
 
     @property
     def n_frames(self) -> int:
@@ -155,10 +157,17 @@ class DemoRecorder:
         self.t_start = time.perf_counter()
         self.ep: Episode = make_episode(task, seed, variant)
         self.renderer: CameraRenderer = self.ep.renderer(self.cfg.render)
+        # Segments the target's moving part only: for an articulated target whose object also
+        # covers a carcass, only the part follows the recorded pose.
+        part = self.ep.objects[self.ep.layout.target].part
+        K, T_base_cam = self.ep.camera(self.cfg.width_px, self.cfg.height_px)
+        self.part_renderer = CameraRenderer(self.ep.model, K, T_base_cam, _subtree_geom_map(self.ep.model, part),
+                                            [part], self.cfg.render)
         self._recorded = False
 
     def close(self) -> None:
         self.renderer.close()
+        self.part_renderer.close()
 
     def __enter__(self) -> "DemoRecorder":
         return self
@@ -187,23 +196,24 @@ class DemoRecorder:
             out.append(self.renderer.depth(self.ep.data))
         return np.stack(out)
 
-    def _target_mask(self, seg_mask: np.ndarray) -> np.ndarray:
-        """(H, W) bool pixels of the target's moving part in the current state."""
-        ep = self.ep
-        obj = ep.objects[ep.layout.target]
-        if obj.part == obj.body:
-            return seg_mask
-        # Articulated target (a drawer in its cabinet, a door on its frame): only the part moves
-        # with the recorded pose, so the keypoints come from the part's geoms alone.
-        K, T_base_cam = ep.camera(self.cfg.width_px, self.cfg.height_px)
-        with CameraRenderer(ep.model, K, T_base_cam, _subtree_geom_map(ep.model, obj.part), ["part"], self.cfg.render) as r:
-            return r.segmentation(ep.data) == 0
+    def target_masks(self, ticks: np.ndarray | None = None) -> np.ndarray:
+        """(F, H, W) bool pixels of the target's moving part at recorded ticks (None: the current state, F = 1)."""
+        if ticks is None:
+            return (self.part_renderer.segmentation(self.ep.data) == 0)[None]
+        out = []
+        for k in np.asarray(ticks, dtype=np.int64):
+            self._set_tick(int(k))
+            out.append(self.part_renderer.segmentation(self.ep.data) == 0)
+        return np.stack(out)
 
-    def record(self) -> Demo:
+    def record(self, require_success: bool = True) -> Demo:
         """Run the oracle and build the demo.
 
+        Args:
+            require_success: raise when the oracle fails (datasets); False keeps the episode
+                anyway (tracker evaluations, where only the motion matters).
         Raises:
-            OracleFailure: the oracle did not succeed.
+            OracleFailure: the oracle did not succeed (and ``require_success``).
             DemoError: the target is not visible in the first frame.
         """
         if self._recorded:
@@ -214,7 +224,7 @@ class DemoRecorder:
         tobj = ep.objects[target]
         # The first frame is rendered before the oracle runs: the reset state is tick 0.
         obs0 = self.renderer.observe(ep.data)
-        mask = self._target_mask(obs0.mask(target))
+        mask = self.target_masks(None)[0]
         box = box_from_mask(mask)
         if box is None:
             raise DemoError(f"{ep.task.name} seed {ep.seed}: the target {target!r} is not visible in the first frame")
@@ -225,12 +235,14 @@ class DemoRecorder:
         boxes = boxes_from_segmentation(obs0)
         roles = {o.name: o.role for o in ep.layout.objects}
 
-        if not ep.run_oracle():
+        success = bool(ep.run_oracle())
+        if require_success and not success:
             raise OracleFailure(f"{ep.task.name} seed {ep.seed} ({ep.variant}): the oracle did not succeed")
         rec = ep.recording.arrays()
         n_ticks = len(rec["t_s"])
         ticks = frame_ticks(n_ticks, cfg.n_frames)
         depths = self.render_depth(ticks)
+        masks = self.target_masks(ticks)
         body = tobj.part
         pos = rec[f"pos/{body}"][ticks]
         quat = rec[f"quat/{body}"][ticks]
@@ -238,7 +250,7 @@ class DemoRecorder:
         for t in range(len(ticks)):
             T_base_obj[t, :3, :3] = quat_to_mat(quat[t])
             T_base_obj[t, :3, 3] = pos[t]
-        gt = track_ground_truth(keypoints, obs0.depth_m, obs0.K, obs0.T_base_cam, T_base_obj, depths, cfg.gt)
+        gt = track_ground_truth(keypoints, obs0.depth_m, obs0.K, obs0.T_base_cam, T_base_obj, depths, masks, cfg.gt)
         return Demo(
             task=ep.task.name,
             skill=ep.task.skill,
@@ -269,6 +281,7 @@ class DemoRecorder:
             q_rad=rec["q_rad"][ticks].astype(np.float64),
             gripper_m=rec["gripper_m"][ticks].astype(np.float64),
             gen_time_s=time.perf_counter() - self.t_start,
+            success=success,
         )
 
 

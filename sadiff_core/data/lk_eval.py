@@ -33,12 +33,15 @@ class LKEvalConfig:
     variant: episode variant.
     demo: image size, T and keypoint grid (as the dataset).
     lk: the LK tracker's settings.
+    require_success: skip seeds whose oracle fails; by default they are kept, since the
+        tracker's accuracy does not depend on the task being solved.
     """
 
     substeps: int = 4
     variant: str = "train"
     demo: DemoConfig = field(default_factory=DemoConfig)
     lk: LKConfig = field(default_factory=LKConfig)
+    require_success: bool = False
 
     def __post_init__(self) -> None:
         if not 1 <= self.substeps <= 32:
@@ -57,7 +60,7 @@ def dense_ticks(ticks: np.ndarray, substeps: int) -> np.ndarray:
 def lk_errors(job: tuple[str, int, LKEvalConfig]) -> dict:
     """Worker: errors of LK against ground truth on one (task, seed).
 
-    Returns a dict with ``task``, ``seed``, ``error`` ("" when it ran), ``err_px`` (M,) float32
+    Returns a dict with ``task``, ``seed``, ``error`` ("" when it ran), ``oracle_success``, ``err_px`` (M,) float32
     LK errors at the GT-visible (frame, point) pairs of frames 1…T−1, ``disp_px`` (M,) their GT
     displacement from frame 0, ``final_err_px`` errors at the last frame, ``lk_ok`` (M,) bool
     LK's own status there, and ``wall_time_s``.
@@ -66,11 +69,13 @@ def lk_errors(job: tuple[str, int, LKEvalConfig]) -> dict:
     t0 = time.perf_counter()
     try:
         with DemoRecorder(task, seed, cfg.variant, cfg.demo) as rec:
-            demo = rec.record()
+            demo = rec.record(require_success=cfg.require_success)
             dense = dense_ticks(demo.ticks, cfg.substeps)
             frames = rec.render_rgb(dense)
     except DemoError as e:
         return {"task": task, "seed": seed, "error": str(e)}
+    except Exception as e:  # an episode that cannot be built or run is reported, not fatal
+        return {"task": task, "seed": seed, "error": f"{task} seed {seed}: {type(e).__name__}: {e}"}
     tracks, status = track_lk(frames, demo.keypoints_px, cfg.lk)
     lk = tracks[:: cfg.substeps]
     ok = status[:: cfg.substeps]
@@ -82,6 +87,7 @@ def lk_errors(job: tuple[str, int, LKEvalConfig]) -> dict:
         "task": task,
         "seed": seed,
         "error": "",
+        "oracle_success": demo.success,
         "err_px": err[vis].astype(np.float32),
         "disp_px": disp[vis].astype(np.float32),
         "final_err_px": err[-1][vis[-1]].astype(np.float32),
@@ -119,6 +125,7 @@ def summarize(results: list[dict], cfg: LKEvalConfig, tasks: list[str], seeds: l
             "skill": get_task(t).skill,
             "seeds": sorted(r["seed"] for r in rows),
             "failed_seeds": {str(r["seed"]): r["error"] for r in results if r["task"] == t and r["error"]},
+            "oracle_failed_seeds": sorted(r["seed"] for r in rows if not r["oracle_success"]),
             **_stats(rows),
         }
     task_means = [v["mean_px"] for v in per_task.values() if v["mean_px"] is not None]
@@ -161,7 +168,9 @@ def to_markdown(summary: dict) -> str:
     lines.append(f"mean pixel error over the suite: {f(o.get('mean_px'))} px (mean of task means {f(o.get('mean_of_task_means_px'))} px)")
     for t, v in summary["per_task"].items():
         if v["failed_seeds"]:
-            lines.append(f"{t}: seeds without a demo: {', '.join(v['failed_seeds'])}")
+            lines.append(f"{t}: seeds without a demo: {'; '.join(v['failed_seeds'].values())}")
+        if v["oracle_failed_seeds"]:
+            lines.append(f"{t}: oracle failed on seeds {', '.join(map(str, v['oracle_failed_seeds']))} (tracked anyway)")
     return "\n".join(lines)
 
 
