@@ -278,7 +278,13 @@ HINGE_DYNAMICS = JointDynamics(damping=0.4, frictionloss=0.08, armature=0.002)
 """Defaults: a part moves freely under the gripper but stays where it is released."""
 
 
-def _articulate(part, name: str, jtype, axis, range_, dyn: JointDynamics):
+def _articulate(spec, part, name: str, jtype, axis, range_, dyn: JointDynamics):
+    """Joint ``{name}_joint`` of the moving part; the part never collides with its own carcass.
+
+    (MuJoCo's parent filter does not cover a static carcass, which is welded to the world:
+    the part's motion is the joint's alone, so carcass–part contacts are excluded.)
+    """
+    spec.add_exclude(bodyname1=name, bodyname2=part.name)
     j = part.add_joint(name=f"{name}_joint", type=jtype, axis=list(axis), range=list(range_))
     j.limited = mujoco.mjtLimited.mjLIMITED_TRUE
     j.damping = np.array([dyn.damping, 0.0, 0.0]) if np.ndim(j.damping) else dyn.damping
@@ -362,7 +368,7 @@ def add_drawer_cabinet(spec, name, pos, yaw, half_m, rgba, handle_rgba, *, drawe
               pos=(-hx - front_t_m / 2, 0, -hz + lower_h / 2), rgba=rgba)
         _geom(body, f"{name}_divider", BOX, (hx - wall, hy - wall, wall / 2), pos=(0, 0, z_div - wall / 2), rgba=rgba)
     drawer = body.add_body(name=f"{name}_part", pos=[0, 0, 0])
-    _articulate(drawer, name, mujoco.mjtJoint.mjJNT_SLIDE, (-1, 0, 0), (0, travel_m), dynamics)
+    _articulate(spec, drawer, name, mujoco.mjtJoint.mjJNT_SLIDE, (-1, 0, 0), (0, travel_m), dynamics)
     f_lo, f_hi = z_div + 0.002, hz + lip_m
     _geom(drawer, f"{name}_dfront", BOX, (front_t_m / 2, hy - 0.002, (f_hi - f_lo) / 2),
           pos=(-hx - front_t_m / 2, 0, (f_hi + f_lo) / 2), rgba=rgba, mass=0.15)
@@ -408,7 +414,7 @@ def add_sliding_door_cabinet(spec, name, pos, yaw, half_m, rgba, door_rgba, hand
     travel = hy - 0.01
     w = hy + 0.01  # sliding panel width
     door = body.add_body(name=f"{name}_part", pos=[-hx - 1.5 * t - 0.002, 0, 0])
-    _articulate(door, name, mujoco.mjtJoint.mjJNT_SLIDE, (0, s, 0), (0, travel), dynamics)
+    _articulate(spec, door, name, mujoco.mjtJoint.mjJNT_SLIDE, (0, s, 0), (0, travel), dynamics)
     _geom(door, f"{name}_panel", BOX, (t / 2, w / 2, hz_p), pos=(0, -s * (hy - w / 2), zc), rgba=door_rgba, mass=0.25)
     _handle_bar(door, f"{name}_handle", (-t / 2, -s * (hy - 0.035), -hz + 2 * hz * handle_z_frac), "z", handle_len_m,
                 handle_rgba, standoff_m=standoff_m)
@@ -438,7 +444,7 @@ def add_sliding_lid_box(spec, name, pos, yaw, half_m, rgba, lid_rgba, handle_rgb
         _geom(body, f"{name}_rail{'ab'[k > 0]}", BOX, (0.005, rail_half, 0.009),
               pos=(k * (hx + 0.005), s * travel / 2, hz + 0.003), rgba=rgba)
     lid = body.add_body(name=f"{name}_part", pos=[0, 0, hz + lid_t / 2])
-    _articulate(lid, name, mujoco.mjtJoint.mjJNT_SLIDE, (0, s, 0), (0, travel), dynamics)
+    _articulate(spec, lid, name, mujoco.mjtJoint.mjJNT_SLIDE, (0, s, 0), (0, travel), dynamics)
     _geom(lid, f"{name}_lid", BOX, (hx, hy, lid_t / 2), rgba=lid_rgba, mass=0.12)
     kx, ky, kz = knob_half_m
     _geom(lid, f"{name}_knob", BOX, (kx, ky, kz), pos=(0, -s * hy * 0.55, lid_t / 2 + kz), rgba=handle_rgba, mass=0.02)
@@ -475,7 +481,7 @@ def add_hinged_door_cabinet(spec, name, pos, yaw, half_m, rgba, door_rgba, handl
         _geom(body, f"{name}_panel", BOX, (t / 2, pw / 2, (z_hi - z_lo) / 2),
               pos=(-hx - t / 2, -s * (hy - pw / 2), (z_hi + z_lo) / 2), rgba=panel_rgba or rgba)
     door = body.add_body(name=f"{name}_part", pos=[-hx - t, s * hy, 0])
-    _articulate(door, name, mujoco.mjtJoint.mjJNT_HINGE, (0, 0, -s), (0, range_rad), dynamics)
+    _articulate(spec, door, name, mujoco.mjtJoint.mjJNT_HINGE, (0, 0, -s), (0, range_rad), dynamics)
     _geom(door, f"{name}_door", BOX, (t / 2, w / 2 - 0.001, (z_hi - z_lo) / 2), pos=(t / 2, -s * w / 2, (z_hi + z_lo) / 2),
           rgba=door_rgba, mass=0.3)
     if window_rgba is not None:
@@ -503,7 +509,7 @@ def add_hinged_lid_chest(spec, name, pos, yaw, half_m, rgba, lid_rgba, handle_rg
     body = _body(spec, name, pos, yaw, free=False)
     _shell(body, name, half_m, wall, rgba, open_side="top")
     lid = body.add_body(name=f"{name}_part", pos=[hx, 0, hz])
-    _articulate(lid, name, mujoco.mjtJoint.mjJNT_HINGE, (0, 1, 0), (0, range_rad), dynamics)
+    _articulate(spec, lid, name, mujoco.mjtJoint.mjJNT_HINGE, (0, 1, 0), (0, range_rad), dynamics)
     _geom(lid, f"{name}_lid", BOX, (hx + over / 2, hy + over, lid_t / 2), pos=(-hx - over / 2, 0, lid_t / 2),
           rgba=lid_rgba, mass=0.2)
     _handle_bar(lid, f"{name}_handle", (-2 * hx - over, 0, lid_t / 2), "y", handle_len_m, handle_rgba,

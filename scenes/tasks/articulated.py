@@ -1,0 +1,348 @@
+"""Pieces the opening skills share: fixture choices, a pose facing the robot, handle grasps.
+
+An articulated fixture (cabinet, microwave, chest, …) is a static carcass plus one moving
+part (drawer, door, lid) on a joint. The episode names them as two objects: the fixture
+(role ``"fixture"``, rooted at the carcass body) and the part (role ``"source"``, rooted at
+the part's body ``fixture_part`` with joint ``fixture_joint``); the part is the layout's
+target, so segmentation, boxes and flow follow it.
+
+Success of every opening task: the part's joint stands at ≥ 60 % of its range at the end
+(fixtures are static bodies, so they cannot be knocked over).
+
+Handle grasps follow the Panda hand's frame (``scenes.motion``): TCP z is the approach
+direction, TCP y the direction the fingers close along. The Panda cannot point its hand
+horizontally at table-top heights (its wrist joint 6 would leave its range), so handles on
+vertical faces are approached from the front and above, tilted down by ``tilt_rad``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from scenes.motion import facing, linear_path, pose
+from scenes.objects import SceneObject
+from scenes.task import CONTROL_DT_S, Episode, Layout, Placer, Task
+from scenes.tasks.common import RoleChoices, pick_template
+
+__all__ = [
+    "FIXTURE",
+    "PART",
+    "SUCCESS_FRACTION",
+    "FixtureChoice",
+    "OpeningConfig",
+    "OpeningTask",
+    "place_facing_robot",
+    "draw_options",
+    "joint_fraction",
+    "bar_pose",
+    "grasp_rotation",
+    "grasp_handle",
+    "release_and_retreat",
+    "hinge_arc_path",
+]
+
+FIXTURE, PART = "fixture", "part"
+"""Object keys (and the fixture's body name; the part's body is ``fixture_part``)."""
+SUCCESS_FRACTION = 0.6
+"""Fraction of the joint range the part must be opened to."""
+YAW_MAX_RAD = np.deg2rad(25.0)
+"""Largest yaw of a fixture's front normal away from the robot's x axis."""
+TABLE_X_MAX_M = 0.74
+TABLE_Y_MAX_M = 0.6
+
+
+@dataclass(frozen=True)
+class FixtureChoice:
+    """One way to make an articulated fixture (a ``RoleChoices`` entry).
+
+    Attributes:
+        category: noun of the fixture (``"cabinet"``).
+        part: noun of its moving part (``"drawer"``, ``"door"``, ``"lid"``).
+        half_lo, half_hi: (3,) bounds of the carcass half extents (depth x, width y,
+            height z, in the fixture frame whose −x face is the front), metres.
+        colours: colour words of the carcass.
+        part_colours: colour words of the part; empty: the part has the carcass colour.
+        handle_colours: colour words of the handle.
+        synonyms, part_synonyms: other nouns for the fixture and the part.
+        options: builder keywords: a number is passed as is, a (lo, hi) pair is drawn
+            uniformly per episode.
+    """
+
+    category: str
+    part: str
+    half_lo: tuple[float, float, float]
+    half_hi: tuple[float, float, float]
+    colours: tuple[str, ...]
+    part_colours: tuple[str, ...] = ()
+    handle_colours: tuple[str, ...] = ("silver", "black")
+    synonyms: tuple[str, ...] = ()
+    part_synonyms: tuple[str, ...] = ()
+    options: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if any(lo > hi for lo, hi in zip(self.half_lo, self.half_hi)):
+            raise ValueError(f"{self.category}: half_lo must not exceed half_hi, got {self.half_lo} > {self.half_hi}")
+        if not self.colours:
+            raise ValueError(f"{self.category}: needs at least one colour")
+
+
+@dataclass(frozen=True)
+class OpeningConfig:
+    """An opening task: which fixture, how the instruction reads, how far the oracle opens.
+
+    Attributes:
+        name: task id.
+        kind: the fixture builder (per skill module).
+        fixture: fixture choices per variant.
+        templates: instruction templates with ``{fixture}`` (the fixture's phrase, e.g.
+            ``"white cabinet"``) and ``{part}`` (the part's noun).
+        open_frac: fraction of the joint range the oracle opens the part to.
+    """
+
+    name: str
+    kind: str
+    fixture: RoleChoices
+    templates: tuple[str, ...]
+    open_frac: float = 0.9
+
+    def __post_init__(self) -> None:
+        if not SUCCESS_FRACTION < self.open_frac <= 1.0:
+            raise ValueError(f"open_frac must lie in ({SUCCESS_FRACTION}, 1], got {self.open_frac}")
+        if not self.templates:
+            raise ValueError(f"{self.name}: needs at least one instruction template")
+
+
+def draw_options(choice: FixtureChoice, rng: np.random.Generator) -> dict:
+    """The builder keywords of one episode (pairs drawn uniformly, in sorted key order)."""
+    out = {}
+    for key in sorted(choice.options):
+        v = choice.options[key]
+        out[key] = float(rng.uniform(*v)) if isinstance(v, tuple) else v
+    return out
+
+
+def _rot2(yaw: float) -> np.ndarray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s], [s, c]])
+
+
+def place_facing_robot(
+    rng: np.random.Generator,
+    placer: Placer,
+    half: np.ndarray,
+    front_x: tuple[float, float],
+    front_y: tuple[float, float],
+    *,
+    yaw_jitter_rad: float = 0.2,
+    keep_out: tuple[tuple[float, float, float], ...] = (),
+    tries: int = 200,
+) -> tuple[np.ndarray, float]:
+    """Draw a fixture pose whose front (the local −x face) faces the robot base.
+
+    The front's centre is drawn in ``front_x`` × ``front_y``; the yaw points the front
+    normal at the base, jittered by ±``yaw_jitter_rad`` and clipped to ±25°. The carcass
+    must stand on the table. Its footprint and the ``keep_out`` discs (x, y, radius in the
+    fixture frame: where the part swings and the gripper comes in) are occupied in
+    ``placer`` so that distractors keep clear.
+
+    Returns:
+        centre_xy: (2,) carcass centre, metres; yaw: radians.
+    """
+    hx, hy = float(half[0]), float(half[1])
+    for _ in range(tries):
+        front = rng.uniform([front_x[0], front_y[0]], [front_x[1], front_y[1]])
+        yaw = float(np.arctan2(front[1], front[0]) + rng.uniform(-yaw_jitter_rad, yaw_jitter_rad))
+        yaw = float(np.clip(yaw, -YAW_MAX_RAD, YAW_MAX_RAD))
+        R = _rot2(yaw)
+        centre = front + R @ np.array([hx, 0.0])
+        corners = centre + (R @ np.array([[hx, hx, -hx, -hx], [hy, -hy, hy, -hy]])).T
+        if corners[:, 0].max() > TABLE_X_MAX_M or np.abs(corners[:, 1]).max() > TABLE_Y_MAX_M:
+            continue
+        discs = [(centre, float(np.hypot(hx, hy)))]
+        discs += [(centre + R @ np.array([kx, ky]), kr) for kx, ky, kr in keep_out]
+        if all(placer.free(p, r) for p, r in discs):
+            for p, r in discs:
+                placer.occupy(p, r)
+            return centre, yaw
+    raise RuntimeError(f"could not place a fixture of half extents {half} with its front in x {front_x}, y {front_y}")
+
+
+def joint_fraction(ep: Episode, joint: str) -> float:
+    """How far ``joint`` is opened: 0 at its closed limit, 1 at its open limit."""
+    lo, hi = ep.joint_range(joint)
+    return float((ep.joint_pos(joint) - lo) / (hi - lo))
+
+
+def joint_line(ep: Episode, joint: str) -> tuple[np.ndarray, np.ndarray]:
+    """(point (3,), unit direction (3,)) of ``joint``'s axis in the base frame."""
+    j = ep.model.joint(joint).id
+    return ep.data.xanchor[j].copy(), ep.data.xaxis[j] / np.linalg.norm(ep.data.xaxis[j])
+
+
+def bar_pose(ep: Episode, geom: str) -> tuple[np.ndarray, np.ndarray]:
+    """(centre (3,), unit axis (3,)) of a handle geom in the base frame (its local z)."""
+    g = ep.model.geom(geom).id
+    return ep.data.geom_xpos[g].copy(), ep.data.geom_xmat[g].reshape(3, 3)[:, 2].copy()
+
+
+def tilted_approach(inward: np.ndarray, tilt_rad: float) -> np.ndarray:
+    """(3,) unit approach direction: ``inward`` made horizontal, then pitched down by ``tilt_rad``."""
+    h = np.array([inward[0], inward[1], 0.0])
+    h /= np.linalg.norm(h)
+    return np.cos(tilt_rad) * h + np.array([0.0, 0.0, -np.sin(tilt_rad)])
+
+
+def _rotation_angle(Ra: np.ndarray, Rb: np.ndarray) -> float:
+    return float(np.arccos(np.clip((np.trace(Ra.T @ Rb) - 1.0) / 2.0, -1.0, 1.0)))
+
+
+def grasp_rotation(ep: Episode, approach: np.ndarray, close_dir: np.ndarray) -> np.ndarray:
+    """(3, 3) TCP orientation with z along ``approach`` and y along ±``close_dir``.
+
+    The two-finger hand is symmetric under a half turn about its approach axis; of the two
+    equivalent orientations the one nearer the commanded TCP orientation keeps the wrist
+    away from its limits.
+    """
+    now = ep.commanded_tcp()[:3, :3]
+    cands = [facing(approach, close_dir), facing(approach, -np.asarray(close_dir))]
+    return min(cands, key=lambda R: _rotation_angle(now, R))
+
+
+def grasp_handle(ep: Episode, T_grasp: np.ndarray, *, pre_m: float = 0.1, opening_m: float | None = None,
+                 approach_s: float = 0.9) -> None:
+    """Oracle: move to a pre-grasp ``pre_m`` back along the approach, go in, close.
+
+    ``opening_m`` (per finger) narrows the open gripper first, so the far finger fits between
+    a handle and its face.
+    """
+    if opening_m is not None:
+        ep.grip_cmd = float(opening_m)
+    T_pre = T_grasp.copy()
+    T_pre[:3, 3] -= pre_m * T_grasp[:3, 2]
+    T_now = ep.commanded_tcp()
+    travel = float(np.linalg.norm(T_pre[:3, 3] - T_now[:3, 3]))
+    turn = _rotation_angle(T_now[:3, :3], T_pre[:3, :3])
+    ep.move_to(T_pre, max(1.0, 0.5 + travel / 0.3 + turn / 1.2))
+    ep.move_to(T_grasp, approach_s)
+    ep.grip(close=True, duration_s=0.6)
+
+
+def release_and_retreat(ep: Episode, back_m: float = 0.1, duration_s: float = 0.8,
+                        opening_m: float | None = None) -> None:
+    """Oracle: open the gripper (to ``opening_m`` per finger, default fully) and back off along the approach.
+
+    A narrow opening keeps the far finger from pushing the part back as it lets go.
+    """
+    if opening_m is None:
+        ep.grip(close=False, duration_s=0.4)
+    else:
+        ep.grip_cmd = float(opening_m)
+        ep.wait(0.4)
+    T = ep.commanded_tcp()
+    T[:3, 3] -= back_m * T[:3, 2]
+    ep.move_to(T, duration_s)
+
+
+def slide_path(ep: Episode, direction: np.ndarray, distance_m: float, speed_m_s: float = 0.08) -> np.ndarray:
+    """(K, 4, 4) TCP targets carrying the commanded TCP ``distance_m`` along ``direction``."""
+    T0 = ep.commanded_tcp()
+    T1 = T0.copy()
+    T1[:3, 3] += distance_m * np.asarray(direction, float) / np.linalg.norm(direction)
+    return linear_path(T0, T1, 0.6 + abs(distance_m) / speed_m_s, CONTROL_DT_S)
+
+
+def hinge_arc_path(T0: np.ndarray, axis_point: np.ndarray, axis_dir: np.ndarray, angle_rad: float,
+                   hand_angle_rad: float, duration_s: float, dt_s: float = CONTROL_DT_S) -> np.ndarray:
+    """(K, 4, 4) TCP targets: T0's position carried about the axis by 0 → ``angle_rad``.
+
+    The orientation turns about the same axis by 0 → ``hand_angle_rad`` only: where the arm
+    cannot turn the hand as far as the part swings, a round handle turns between the pads.
+    (``scenes.motion.arc_path`` is the rigid case, ``hand_angle_rad == angle_rad``.)
+    """
+    from scenes.motion import min_jerk
+
+    n = max(1, int(round(duration_s / dt_s)))
+    s = min_jerk(n + 1) if n > 1 else np.ones(1)
+    u = np.asarray(axis_dir, float) / np.linalg.norm(axis_dir)
+    out = np.empty((len(s), 4, 4))
+    for k, sk in enumerate(s):
+        R_pos = Rotation.from_rotvec(u * angle_rad * sk).as_matrix()
+        R_hand = Rotation.from_rotvec(u * hand_angle_rad * sk).as_matrix()
+        out[k] = pose(R_hand @ T0[:3, :3], axis_point + R_pos @ (T0[:3, 3] - axis_point))
+    return out
+
+
+class OpeningTask(Task):
+    """Base of the slide and hinge opening tasks: instruction, success and progress.
+
+    Subclasses implement :meth:`build` (the fixture for one episode) and :meth:`open_part`
+    (the oracle's opening motion, given the grasp already made).
+    """
+
+    horizon_s = 16.0
+
+    def __init__(self, cfg: OpeningConfig) -> None:
+        self.cfg = cfg
+        self.name = cfg.name
+
+    # ------------------------------------------------------------ scene
+    def build(self, spec, rng, choice: FixtureChoice, placer: Placer, colours: dict) -> tuple[np.ndarray, dict]:
+        """Add the fixture ``FIXTURE`` to ``spec``; returns (half extents (3,), extra info)."""
+        raise NotImplementedError
+
+    def populate(self, spec, rng, variant, placer: Placer) -> Layout:
+        choice: FixtureChoice = self.cfg.fixture.pick(variant)
+        colour = choice.colours[int(rng.integers(len(choice.colours)))]
+        part_pool = [c for c in choice.part_colours if c != colour] if choice.part_colours else [colour]
+        part_colour = part_pool[int(rng.integers(len(part_pool)))]
+        handle_pool = [c for c in choice.handle_colours if c not in (colour, part_colour)] or list(choice.handle_colours)
+        handle_colour = handle_pool[int(rng.integers(len(handle_pool)))]
+        colours = {"fixture": colour, "part": part_colour, "handle": handle_colour}
+        half, extra = self.build(spec, rng, choice, placer, colours)
+        fixture = SceneObject(name=FIXTURE, category=choice.category, colour=colour, body=FIXTURE, role="fixture",
+                              synonyms=choice.synonyms, size_m=tuple(float(v) for v in half),
+                              extra={"kind": self.cfg.kind})
+        part = SceneObject(name=PART, category=choice.part, colour=part_colour, body=f"{FIXTURE}_part", role="source",
+                           joint=f"{FIXTURE}_joint", synonyms=choice.part_synonyms,
+                           size_m=tuple(float(v) for v in extra.pop("part_half_m")),
+                           extra={"kind": self.cfg.kind, **extra})
+        return Layout(objects=[part, fixture], target=PART, params={"open_frac": self.cfg.open_frac})
+
+    def instruction(self, layout: Layout, rng) -> str:
+        objs = {o.name: o for o in layout.objects}
+        return pick_template(rng, self.cfg.templates).format(fixture=objs[FIXTURE].phrase, part=objs[PART].category)
+
+    # ------------------------------------------------------------ verdict
+    def progress(self, ep: Episode) -> dict:
+        part = ep.objects[PART]
+        near = np.linalg.norm(ep.tcp_pose()[:3, 3] - bar_pose(ep, part.extra["handle_geom"])[0]) < 0.05
+        return {
+            "open_fraction": joint_fraction(ep, part.joint),
+            "joint_pos": ep.joint_pos(part.joint),
+            "held": bool(near and ep.grip_cmd < ep.robot.finger_open_m - 1e-3),
+        }
+
+    def success(self, ep: Episode) -> bool:
+        return joint_fraction(ep, ep.objects[PART].joint) >= SUCCESS_FRACTION
+
+    # ------------------------------------------------------------ oracle
+    def grasp_pose(self, ep: Episode) -> tuple[np.ndarray, float | None]:
+        """(T_base_tcp (4, 4) of the grasp, per-finger pre-grasp opening or None)."""
+        raise NotImplementedError
+
+    def open_part(self, ep: Episode, target_q: float) -> None:
+        """Move the grasped part to joint position ``target_q``."""
+        raise NotImplementedError
+
+    def oracle(self, ep: Episode) -> None:
+        part = ep.objects[PART]
+        T_grasp, opening = self.grasp_pose(ep)
+        grasp_handle(ep, T_grasp, opening_m=opening)
+        lo, hi = ep.joint_range(part.joint)
+        self.open_part(ep, lo + self.cfg.open_frac * (hi - lo))
+        release_and_retreat(ep, opening_m=opening)
+        ep.grip(close=False, duration_s=0.3)
+        ep.wait(0.5)
