@@ -98,7 +98,8 @@ class CameraRenderer:
         finally:
             r.disable_segmentation_rendering()
         geom = ids[..., 0]
-        is_geom = (ids[..., 1] == mujoco.mjtObj.mjOBJ_GEOM) & (geom >= 0)
+        # int(): comparing an array with the pybind enum itself goes element by element in Python (~10 ms).
+        is_geom = (ids[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)) & (geom >= 0)
         out = np.full(geom.shape, -1, dtype=np.int16)
         out[is_geom] = self.geom_object[geom[is_geom]]
         return out
