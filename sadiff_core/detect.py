@@ -15,7 +15,9 @@ Grounding rules (all on lower-cased word tokens, so matches respect word boundar
    drawer") keeps the owner's parts or the candidates that share the owner's modifier;
    objects already named by a more specific phrase drop out ("stack the block on the blue
    block"). Anything still ambiguous is an error naming the candidates.
-3. A modifier (colour) word right before a grounded noun that forms no descriptor ("purple
+3. An articulated fixture named on its own ("open the microwave") brings its moving part
+   (the door, which is what the skill moves) right after it, unless the part is named too.
+4. A modifier (colour) word right before a grounded noun that forms no descriptor ("purple
    cup" when the scene has a black cup) is an error naming what the scene has; so is a noun
    phrase opened by an article that grounds nothing ("the banana"), unless all its words are
    scene words ("the left side of the table"), see :attr:`DetectorConfig.non_object_words`.
@@ -104,12 +106,15 @@ class DetectorConfig:
         min_visible_px: fewest segmentation pixels for a grounded object to count as visible.
         plural_selects_all: a plural bare noun ("the blocks") selects every object it fits
             instead of being ambiguous.
+        include_parts: a named articulated fixture also yields its moving part (linked by
+            ``body``/``part`` attributes, see :class:`DescribedObject`).
     """
 
     modifier_words: tuple[str, ...] = COLOUR_WORDS
     non_object_words: tuple[str, ...] = NON_OBJECT_WORDS
     min_visible_px: int = 3
     plural_selects_all: bool = True
+    include_parts: bool = True
 
     def __post_init__(self) -> None:
         for label, words in (("modifier_words", self.modifier_words), ("non_object_words", self.non_object_words)):
@@ -124,8 +129,9 @@ class DescribedObject(Protocol):
     """What the detector needs of a scene object (:class:`scenes.objects.SceneObject` fits).
 
     ``name`` is the object's key in ``Observation.object_names``; ``descriptors`` are the
-    phrases that refer to it. Optional ``body`` / ``part`` (articulated fixtures: the fixture's
-    ``part`` is the body of its part object) let "the drawer of the cabinet" pick the right drawer.
+    phrases that refer to it. Optional ``body`` / ``part`` attributes link an articulated
+    fixture to its part object (the fixture's ``part`` is the part object's ``body``, or the
+    part's body is ``{fixture body}_part``), so "the drawer of the cabinet" picks the right drawer.
     """
 
     @property
@@ -155,11 +161,13 @@ class Grounding:
         name: the object's key.
         phrase: the instruction words that picked it ("red block", "blocks").
         token_start: index of the phrase's first word among the instruction's tokens (mention order).
+        implicit: the object was not named but came with its fixture (see ``include_parts``).
     """
 
     name: str
     phrase: str
     token_start: int
+    implicit: bool = False
 
 
 @dataclass
@@ -199,8 +207,16 @@ def _listing(objects: Sequence[DescribedObject]) -> str:
 
 
 def _is_part_of(part: DescribedObject, owner: DescribedObject) -> bool:
+    """Whether ``part`` is the moving part of fixture ``owner``.
+
+    Either the fixture's ``part`` names the part object's ``body``, or the part's body follows
+    the builders' naming convention ``{fixture body}_part`` (:mod:`scenes.objects`).
+    """
+    part_body, owner_body = getattr(part, "body", None), getattr(owner, "body", None)
+    if not part_body or not owner_body or part is owner:
+        return False
     owner_part = getattr(owner, "part", None)
-    return bool(owner_part) and owner_part != getattr(owner, "body", None) and getattr(part, "body", None) == owner_part
+    return (bool(owner_part) and owner_part != owner_body and part_body == owner_part) or part_body == f"{owner_body}_part"
 
 
 def ground(instruction: str, objects: Sequence[DescribedObject], config: DetectorConfig | None = None) -> list[Grounding]:
@@ -320,11 +336,20 @@ def ground(instruction: str, objects: Sequence[DescribedObject], config: Detecto
 
     out: list[Grounding] = []
     seen: set[int] = set()
+    named = {c for sp in accepted for c in sp.chosen}
     for span in accepted:
+        words = " ".join(toks[span.start : span.end])
         for c in span.chosen:
-            if c not in seen:
-                seen.add(c)
-                out.append(Grounding(objects[c].name, " ".join(toks[span.start : span.end]), span.start))
+            if c in seen:
+                continue
+            seen.add(c)
+            out.append(Grounding(objects[c].name, words, span.start))
+            if not cfg.include_parts:
+                continue
+            for p, part in enumerate(objects):
+                if p not in named and p not in seen and _is_part_of(part, objects[c]):
+                    seen.add(p)
+                    out.append(Grounding(part.name, words, span.start, implicit=True))
     if not out:
         raise fail(f'The instruction "{instruction.strip()}" names no object of the scene.')
     return out
@@ -380,6 +405,8 @@ class GroundingDetector:
                 )
             mask = observation.mask(g.name)
             xyxy = box_from_mask(mask) if int(mask.sum()) >= self.config.min_visible_px else None
+            if xyxy is None and g.implicit:
+                continue  # a fixture's part that was not named may be hidden (a drawer pushed in)
             if xyxy is None:
                 raise DetectionError(
                     f"The {_scene_phrase(by_name[g.name])} (\"{g.phrase}\") is not visible in the camera image: "

@@ -18,6 +18,7 @@ from sadiff_core.detect import (
     detection_points_base,
     ground,
 )
+from sadiff_core.observation import Observation
 from sadiff_core.render import RenderConfig
 from scenes.registry import make_episode, task_names
 from scenes.task import VARIANTS
@@ -95,6 +96,29 @@ def test_word_boundaries():
 )
 def test_parts_of_fixtures(instruction, expected):
     assert names(instruction, CABINETS) == expected
+
+
+def test_named_fixture_brings_its_part():
+    assert names("open the black cabinet", CABINETS) == ["cab2", "drawer2"]
+    g = ground("open the black cabinet", CABINETS)
+    assert [x.implicit for x in g] == [False, True] and g[1].phrase == "black cabinet"
+    assert [x.name for x in ground("open the black cabinet", CABINETS, DetectorConfig(include_parts=False))] == ["cab2"]
+    # The builders' convention links a part by its body name alone: "{fixture body}_part".
+    microwave = [Obj("part", ("silver door", "door"), body="fixture_part", part="fixture_part"),
+                 Obj("fixture", ("silver microwave", "microwave"), body="fixture", part="fixture")]
+    assert names("open the silver microwave", microwave) == ["fixture", "part"]
+    assert names("open the door of the microwave", microwave) == ["part", "fixture"]
+
+
+def test_hidden_implicit_part_is_skipped_named_one_is_not():
+    seg = np.full((8, 8), -1, dtype=np.int16)
+    seg[2:5, 2:6] = 0  # only the cabinet is visible
+    obs = Observation(np.zeros((8, 8, 3), np.uint8), np.ones((8, 8), np.float32), np.eye(3), np.eye(4), seg,
+                      ["cab1", "drawer1"])
+    boxes = detect(obs, "open the white cabinet", CABINETS[:2])
+    assert [(b.name, b.xyxy_px) for b in boxes] == [("cab1", (2.0, 2.0, 6.0, 5.0))]
+    with pytest.raises(DetectionError, match="not visible"):
+        detect(obs, "open the drawer of the white cabinet", CABINETS[:2])
 
 
 def test_owner_by_shared_modifier_without_body_links():
