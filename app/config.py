@@ -1,0 +1,57 @@
+"""Settings of the studio (the viser app): where it listens, what it shows first, image sizes."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from sadiff_core.detect import DetectorConfig
+
+__all__ = ["StudioConfig"]
+
+
+@dataclass(frozen=True)
+class StudioConfig:
+    """Everything the studio needs to start.
+
+    Attributes:
+        host: address to bind; loopback by default (viser's own default, 0.0.0.0, would
+            expose the studio to the network).
+        port: TCP port (viser moves to the next free one if it is taken).
+        task, seed, variant: the episode a new tab opens on; ``task`` empty = the first
+            registered task.
+        model_px: side of the square observation the pipeline sees (the model's 128 × 128);
+            detection and its 3D boxes run on it.
+        display_px: side of the camera image shown in the panel; it is rendered at this size
+            (crisper than upscaling) and the model-resolution boxes are scaled onto it.
+        max_seed: largest seed the seed box accepts.
+        detector: settings of the grounding detector.
+        shadows: whether the 3D view's lights cast shadows (off: several times cheaper to draw
+            where the browser renders WebGL in software).
+        box_trim_frac: fraction of a detection's depth points trimmed at each end per axis
+            before its 3D box is taken (edge pixels mix object and background depth).
+    """
+
+    host: str = "127.0.0.1"
+    port: int = 8080
+    task: str = ""
+    seed: int = 0
+    variant: str = "train"
+    model_px: int = 128
+    display_px: int = 256
+    max_seed: int = 100_000
+    detector: DetectorConfig = field(default_factory=DetectorConfig)
+    shadows: bool = True
+    box_trim_frac: float = 0.02
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.port <= 65535:
+            raise ValueError(f"port must lie in 1…65535, got {self.port}")
+        if not self.host:
+            raise ValueError("host must be an address such as 127.0.0.1")
+        if not 0 <= self.seed <= self.max_seed:
+            raise ValueError(f"seed must lie in 0…{self.max_seed}, got {self.seed}")
+        for label, px in (("model_px", self.model_px), ("display_px", self.display_px)):
+            if not 32 <= px <= 960:
+                raise ValueError(f"{label} must lie in 32…960 pixels, got {px}")
+        if not 0.0 <= self.box_trim_frac < 0.5:
+            raise ValueError(f"box_trim_frac must lie in [0, 0.5), got {self.box_trim_frac}")

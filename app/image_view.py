@@ -1,0 +1,60 @@
+"""Overlays on the camera image: labelled detection boxes, drawn with OpenCV."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import cv2
+import numpy as np
+
+from sadiff_core.boxes import Box
+
+__all__ = ["PALETTE", "colour_of", "draw_boxes"]
+
+PALETTE: tuple[tuple[int, int, int], ...] = (
+    (255, 64, 64),
+    (40, 200, 255),
+    (255, 200, 0),
+    (80, 220, 80),
+    (220, 80, 255),
+    (255, 140, 40),
+)
+"""RGB colours of the 1st, 2nd, … detection, shared by the image and the 3D view."""
+
+
+def colour_of(index: int) -> tuple[int, int, int]:
+    return PALETTE[index % len(PALETTE)]
+
+
+def draw_boxes(rgb: np.ndarray, boxes: Sequence[Box], labels: Sequence[str], box_px: int) -> np.ndarray:
+    """The image with each box drawn as a labelled rectangle.
+
+    Args:
+        rgb: (H, W, 3) uint8 image (left untouched).
+        boxes: boxes in pixels of a ``box_px`` × ``box_px`` image (the model resolution).
+        labels: one text per box.
+        box_px: side of the image the boxes were detected on; they are scaled to ``rgb``.
+    Returns:
+        (H, W, 3) uint8 copy with the overlay.
+    """
+    if len(labels) != len(boxes):
+        raise ValueError(f"need one label per box, got {len(labels)} labels for {len(boxes)} boxes")
+    out = np.ascontiguousarray(rgb).copy()
+    h, w = out.shape[:2]
+    sx, sy = w / box_px, h / box_px
+    thick = max(1, round(min(h, w) / 200))
+    font_scale = max(0.35, min(h, w) / 640)
+    for i, (box, label) in enumerate(zip(boxes, labels)):
+        colour = colour_of(i)
+        x0, y0, x1, y1 = box.xyxy_px
+        p0 = (int(round(x0 * sx)), int(round(y0 * sy)))
+        p1 = (int(round(x1 * sx)) - 1, int(round(y1 * sy)) - 1)
+        cv2.rectangle(out, p0, p1, colour, thick, cv2.LINE_AA)
+        (tw, th), base = cv2.getTextSize(label, cv2.FONT_HERSHEY_SIMPLEX, font_scale, 1)
+        # Label above the box, or inside its top edge when the box touches the image top.
+        ty = p0[1] - 3 if p0[1] - th - base - 3 >= 0 else p0[1] + th + 3
+        tx = min(max(0, p0[0]), max(0, w - tw - 2))
+        cv2.rectangle(out, (tx, ty - th - 2), (tx + tw + 2, ty + base - 1), colour, -1)
+        text_colour = (0, 0, 0) if sum(colour) > 450 else (255, 255, 255)
+        cv2.putText(out, label, (tx + 1, ty - 1), cv2.FONT_HERSHEY_SIMPLEX, font_scale, text_colour, 1, cv2.LINE_AA)
+    return out

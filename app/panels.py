@@ -1,0 +1,175 @@
+"""The GUI of one tab: episode picker, instruction box, detection results, camera image.
+
+Built on a tab's own ``client.gui`` / ``client.scene`` (GUI on ``server.gui`` would be shared
+by every tab). Every callback is a plain ``def`` (viser runs it on its thread pool) that calls
+the tab's :class:`~app.session.Session` and then redraws; failures become an error panel and
+a notification, never a dead page.
+"""
+
+from __future__ import annotations
+
+import threading
+import traceback
+from collections.abc import Callable
+
+import numpy as np
+import viser
+
+from app.config import StudioConfig
+from app.image_view import draw_boxes
+from app.scene_view import DetectionGlyph, SceneView
+from app.session import Detection, Session
+from sadiff_core.detect import DetectionError
+from scenes.registry import task_names
+from scenes.task import VARIANTS
+
+__all__ = ["Panels", "Notify"]
+
+Notify = Callable[[str, str, str], None]
+"""notify(title, body, colour): show a transient message in the tab."""
+
+
+class Panels:
+    """One tab's GUI bound to its session.
+
+    Args:
+        gui, scene: the tab's GUI and scene APIs (``client.gui``, ``client.scene``).
+        session: the tab's state.
+        config: studio settings.
+        notify: shows a notification in the tab (``client.add_notification``); None: panels only.
+    """
+
+    def __init__(self, gui: viser.GuiApi, scene: viser.SceneApi, session: Session, config: StudioConfig,
+                 notify: Notify | None = None) -> None:
+        self.gui = gui
+        self.session = session
+        self.config = config
+        self.notify = notify
+        self.view = SceneView(scene)
+        self._load_lock = threading.Lock()
+        self._load_request = 0
+        tasks = task_names()
+        task = config.task or tasks[0]
+        if task not in tasks:
+            raise ValueError(f"unknown task {task!r} in the studio config; known tasks: {', '.join(tasks)}")
+        if config.variant not in VARIANTS:
+            raise ValueError(f"unknown variant {config.variant!r}; accepted: {', '.join(VARIANTS)}")
+
+        with gui.add_folder("Episode"):
+            self.task = gui.add_dropdown("Task", tasks, initial_value=task, hint="Task of the skill suite")
+            self.seed = gui.add_number("Seed", config.seed, min=0, max=config.max_seed, step=1,
+                                       hint="Episode seed: object poses, distractors, light")
+            self.variant = gui.add_dropdown("Variant", VARIANTS, initial_value=config.variant,
+                                            hint="Evaluation setting (train = training distribution)")
+            self.episode_md = gui.add_markdown("")
+        with gui.add_folder("Instruction"):
+            with gui.add_form(None) as self.form:
+                self.instruction = gui.add_text("Instruction", "", hint="What the robot should do; Enter detects")
+            self.detect_button = gui.add_button("Detect", icon=viser.Icon.SEARCH,
+                                                hint="Box the objects the instruction names")
+            self.error_md = gui.add_markdown("", visible=False)
+            self.result_md = gui.add_markdown("")
+        with gui.add_folder("Camera"):
+            blank = np.full((config.display_px, config.display_px, 3), 235, dtype=np.uint8)
+            self.image = gui.add_image(blank, label="front RGB-D camera · detected boxes", format="png")
+
+        self.task.on_update(lambda _: self.load_selected())
+        self.variant.on_update(lambda _: self.load_selected())
+        self.seed.on_update(lambda _: self.load_selected())
+        self.detect_button.on_click(lambda _: self.detect(self.instruction.value))
+        self.form.on_submit(lambda _: self.detect(self.instruction.value))
+
+    # ------------------------------------------------------------ actions
+    def load_selected(self) -> bool:
+        """Rebuild the episode from the pickers; then detect its own instruction. Returns success.
+
+        Requests that arrive while one is being built collapse: only the newest is built
+        (typing a seed digit by digit builds the final seed, not every prefix).
+        """
+        with self._load_lock:
+            self._load_request += 1
+            ticket = self._load_request
+        with self.session.lock:
+            if ticket != self._load_request:
+                return False
+            try:
+                ep = self.session.load(self.task.value, self.seed.value, self.variant.value)
+            except Exception as e:  # any failure of a task module must leave the page working
+                self._show_error("Could not build the episode", e)
+                return False
+            self.view.show_episode(ep.model, ep.data, *ep.camera(self.config.display_px, self.config.display_px),
+                                   self.session.display_rgb)
+            self.image.image = self.session.display_rgb
+            self.episode_md.content = _episode_markdown(self.session)
+            self.instruction.value = ep.instruction
+            return self.detect(ep.instruction)
+
+    def detect(self, instruction: str) -> bool:
+        """Detect the objects of ``instruction`` and draw them; errors go to the error panel. Returns success."""
+        self.detect_button.disabled = True
+        try:
+            with self.session.lock:
+                try:
+                    dets = self.session.detect(instruction)
+                except DetectionError as e:
+                    self._show_error("Detection failed", e, expected=True)
+                    self.result_md.content = ""
+                    self._draw([])
+                    return False
+                except Exception as e:
+                    self._show_error("Detection failed", e)
+                    return False
+                self.error_md.visible = False
+                self.error_md.content = ""
+                self.result_md.content = _detections_markdown(dets, self.session.config.model_px)
+                self._draw(dets)
+                return True
+        finally:
+            self.detect_button.disabled = False
+
+    # ------------------------------------------------------------ drawing
+    def _draw(self, dets: list[Detection]) -> None:
+        rgb = self.session.display_rgb
+        if rgb is None:
+            return
+        over = draw_boxes(rgb, [d.box for d in dets], [d.label for d in dets], self.config.model_px)
+        self.image.image = over
+        self.view.set_camera_image(over)
+        self.view.show_detections(
+            [DetectionGlyph(d.label, d.lo_m, d.hi_m, d.points_base) for d in dets if d.lo_m is not None]
+        )
+
+    def _show_error(self, title: str, error: Exception, expected: bool = False) -> None:
+        text = str(error) if expected else f"{type(error).__name__}: {error}"
+        if not expected:
+            traceback.print_exception(error)
+        self.error_md.content = f"**{title}.** {_md_escape(text)}"
+        self.error_md.visible = True
+        if self.notify is not None:
+            self.notify(title, text, "red")
+
+
+def _md_escape(text: str) -> str:
+    return "".join("\\" + c if c in "\\`*_[]<>#|" else c for c in text)
+
+
+def _episode_markdown(session: Session) -> str:
+    ep = session.episode
+    if ep is None:
+        return ""
+    objs = ", ".join(f"{o.phrase} *({o.role})*" for o in ep.layout.objects)
+    return f"**{ep.task.name}** · skill `{ep.task.skill}` · robot `{ep.robot.name}`  \nObjects: {objs}"
+
+
+def _detections_markdown(dets: list[Detection], model_px: int) -> str:
+    lines = [
+        f"**{len(dets)} detected** (boxes in {model_px}×{model_px} px; centres in the base frame, m)",
+        "",
+        "| # | object | phrase | box x0,y0,x1,y1 | centre x,y,z |",
+        "|---|---|---|---|---|",
+    ]
+    for i, d in enumerate(dets, 1):
+        box = ",".join(f"{v:.0f}" for v in d.box.xyxy_px)
+        c = "—" if d.centre_m is None else ",".join(f"{v:.3f}" for v in d.centre_m)
+        lines.append(f"| {i} | {d.label} | {_md_escape(d.box.phrase)} | {box} | {c} |")
+    return "\n".join(lines)

@@ -1,0 +1,158 @@
+"""One tab's state: its episode, what the camera sees, the last instruction and its detections.
+
+A :class:`Session` holds no viser objects, so its behaviour is tested without a browser;
+the tab's panels (:mod:`app.panels`) call it and draw what it holds. Viser runs callbacks on
+a thread pool, so every method takes the session's lock; MuJoCo rendering goes through the
+studio's single GL thread.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass
+
+import numpy as np
+
+from app.config import StudioConfig
+from app.gl_thread import GLThread
+from sadiff_core.boxes import Box
+from sadiff_core.detect import DetectionError, Detector, GroundingDetector, detection_points_base
+from sadiff_core.observation import Observation
+from sadiff_core.render import RenderConfig
+from scenes.registry import get_task, task_names
+from scenes.task import VARIANTS, Episode, TaskError
+
+__all__ = ["Detection", "Session"]
+
+
+@dataclass(frozen=True)
+class Detection:
+    """One detected object with its 3D extent, as a robot would measure it.
+
+    Attributes:
+        box: the detector's box, pixels of the model-resolution observation.
+        label: how the scene names the object ("red block").
+        points_base: (N, 3) observed depth points inside the box and on the object's mask,
+            base frame, metres.
+        lo_m, hi_m: (3,) corners of the axis-aligned box around ``points_base`` (trimmed),
+            base frame, metres; None when no depth point was observed.
+    """
+
+    box: Box
+    label: str
+    points_base: np.ndarray
+    lo_m: np.ndarray | None
+    hi_m: np.ndarray | None
+
+    @property
+    def centre_m(self) -> np.ndarray | None:
+        return None if self.lo_m is None else (self.lo_m + self.hi_m) / 2.0
+
+
+class Session:
+    """Per-tab state of the studio.
+
+    Args:
+        config: studio settings (image sizes, detector).
+        gl: the thread every MuJoCo renderer runs on.
+        detector: the detector to use (default: the grounding detector with ``config.detector``).
+    """
+
+    def __init__(self, config: StudioConfig, gl: GLThread, detector: Detector | None = None) -> None:
+        self.config = config
+        self.gl = gl
+        self.detector: Detector = detector or GroundingDetector(config.detector)
+        self.lock = threading.RLock()
+        self.episode: Episode | None = None
+        self.observation: Observation | None = None
+        self.display_rgb: np.ndarray | None = None
+        """(display_px, display_px, 3) uint8 camera image at display resolution."""
+        self.display_K: np.ndarray | None = None
+        self.instruction: str = ""
+        self.detections: list[Detection] = []
+        self.error: str = ""
+        """Text of the last failed action ('' after a success)."""
+
+    # ------------------------------------------------------------ episode
+    def load(self, task: str, seed: int, variant: str) -> Episode:
+        """Build episode (task, seed, variant), render its camera and reset detections.
+
+        Raises:
+            TaskError: an unknown task or variant, or a bad seed (the message lists what is accepted).
+        """
+        if task not in task_names():
+            raise TaskError(f"unknown task {task!r}; known tasks: {', '.join(task_names())}")
+        if variant not in VARIANTS:
+            raise TaskError(f"unknown variant {variant!r}; accepted: {', '.join(VARIANTS)}")
+        if isinstance(seed, float) and seed.is_integer():
+            seed = int(seed)
+        if not isinstance(seed, (int, np.integer)) or not 0 <= seed <= self.config.max_seed:
+            raise TaskError(f"seed must be an integer in 0…{self.config.max_seed}, got {seed!r}")
+        with self.lock:
+            ep = Episode(get_task(task), int(seed), variant)
+            obs, rgb = self.gl.run(self._render, ep)
+            self.episode = ep
+            self.observation = obs
+            self.display_rgb = rgb
+            self.display_K = ep.camera(self.config.display_px, self.config.display_px)[0]
+            self.instruction = ep.instruction
+            self.detections = []
+            self.error = ""
+            return ep
+
+    def _render(self, ep: Episode) -> tuple[Observation, np.ndarray]:
+        """On the GL thread: the model-resolution observation and the display image."""
+        px, dpx = self.config.model_px, self.config.display_px
+        with ep.renderer(RenderConfig(width_px=px, height_px=px)) as r:
+            obs = r.observe(ep.data)
+        with ep.renderer(RenderConfig(width_px=dpx, height_px=dpx)) as r:
+            rgb = r.rgb(ep.data)
+        return obs, rgb
+
+    # ------------------------------------------------------------ detection
+    def detect(self, instruction: str) -> list[Detection]:
+        """Detect the objects ``instruction`` refers to in the current observation.
+
+        On failure the detections are cleared, :attr:`error` holds the message and the
+        :class:`DetectionError` propagates.
+        """
+        with self.lock:
+            if self.episode is None or self.observation is None:
+                raise DetectionError("No episode is loaded yet: pick a task and seed first.")
+            self.instruction = instruction
+            try:
+                boxes = self.detector.detect(self.observation, instruction, self.episode.layout.objects)
+            except DetectionError as e:
+                self.detections = []
+                self.error = str(e)
+                raise
+            self.detections = [self._lift(b) for b in boxes]
+            self.error = ""
+            return list(self.detections)
+
+    def _lift(self, box: Box) -> Detection:
+        assert self.episode is not None and self.observation is not None
+        obj = self.episode.objects.get(box.name)
+        label = obj.phrase if obj is not None else box.name
+        pts = detection_points_base(self.observation, box)
+        if len(pts) == 0:
+            return Detection(box, label, pts, None, None)
+        q = self.config.box_trim_frac
+        lo, hi = np.quantile(pts, [q, 1.0 - q], axis=0) if len(pts) >= 10 else (pts.min(0), pts.max(0))
+        return Detection(box, label, pts, np.asarray(lo), np.asarray(hi))
+
+    def describe(self) -> dict:
+        """Plain-data summary of the state (for tests, logs and exports)."""
+        with self.lock:
+            ep = self.episode
+            return {
+                "episode": None if ep is None else {"task": ep.task.name, "seed": ep.seed, "variant": ep.variant,
+                                                    "skill": ep.task.skill, "robot": ep.robot.name},
+                "instruction": self.instruction,
+                "detections": [
+                    {**d.box.to_dict(), "label": d.label, "n_points": int(len(d.points_base)),
+                     "centre_m": None if d.centre_m is None else [round(float(v), 4) for v in d.centre_m]}
+                    for d in self.detections
+                ],
+                "error": self.error,
+            }  # fmt: skip

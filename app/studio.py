@@ -1,0 +1,96 @@
+"""The studio: a viser server whose every tab gets its own session and panels."""
+
+from __future__ import annotations
+
+import threading
+import time
+import viser
+
+from app.config import StudioConfig
+from app.gl_thread import GLThread
+from app.panels import Panels
+from app.session import Session
+
+__all__ = ["StudioApp"]
+
+CAMERA_POSITION_M = (1.65, -1.05, 1.05)
+CAMERA_LOOK_AT_M = (0.42, 0.0, 0.08)
+
+
+class StudioApp:
+    """SADiff Studio on ``config.host:config.port``.
+
+    Each browser tab that connects gets a :class:`Session` (its episode and detections) and
+    :class:`Panels` on its own ``client.gui`` / ``client.scene``; nothing per tab lives on the
+    shared ``server.gui``. Call :meth:`stop` to shut down (or use it as a context manager).
+    """
+
+    def __init__(self, config: StudioConfig | None = None) -> None:
+        self.config = config or StudioConfig()
+        from scenes.registry import task_names
+        from scenes.task import VARIANTS
+
+        if self.config.task and self.config.task not in task_names():
+            raise ValueError(f"unknown task {self.config.task!r}; known tasks: {', '.join(task_names())}")
+        if self.config.variant not in VARIANTS:
+            raise ValueError(f"unknown variant {self.config.variant!r}; accepted: {', '.join(VARIANTS)}")
+        self.gl = GLThread()
+        self._lock = threading.Lock()
+        self.tabs: dict[int, Panels] = {}
+        self.server = viser.ViserServer(host=self.config.host, port=self.config.port, label="SADiff Studio",
+                                        verbose=False)
+        self.server.gui.configure_theme(control_width="large", show_share_button=False, show_logo=False,
+                                        brand_color=(38, 110, 200))
+        self.server.scene.set_up_direction("+z")
+        self.server.initial_camera.position = CAMERA_POSITION_M
+        self.server.initial_camera.look_at = CAMERA_LOOK_AT_M
+        self.server.on_client_connect(self._on_connect)
+        self.server.on_client_disconnect(self._on_disconnect)
+
+    @property
+    def port(self) -> int:
+        return self.server.get_port()
+
+    @property
+    def url(self) -> str:
+        return f"http://{self.config.host}:{self.port}"
+
+    def new_tab(self, gui: viser.GuiApi, scene: viser.SceneApi, notify=None) -> Panels:
+        """Build a tab's session and panels on the given GUI/scene APIs and load its first episode."""
+        panels = Panels(gui, scene, Session(self.config, self.gl), self.config, notify)
+        panels.load_selected()
+        return panels
+
+    def _on_connect(self, client: viser.ClientHandle) -> None:
+        def notify(title: str, body: str, colour: str) -> None:
+            client.add_notification(title, body, color=colour, auto_close_seconds=8.0)
+
+        client.scene.configure_default_lights(cast_shadow=self.config.shadows)
+        panels = self.new_tab(client.gui, client.scene, notify)
+        with self._lock:
+            self.tabs[client.client_id] = panels
+
+    def _on_disconnect(self, client: viser.ClientHandle) -> None:
+        with self._lock:
+            self.tabs.pop(client.client_id, None)
+
+    def serve_forever(self) -> None:
+        """Block until interrupted (Ctrl-C), then stop."""
+        print(f"SADiff Studio at {self.url}", flush=True)
+        try:
+            while True:
+                time.sleep(3600.0)
+        except KeyboardInterrupt:
+            pass
+        finally:
+            self.stop()
+
+    def stop(self) -> None:
+        self.server.stop()
+        self.gl.close()
+
+    def __enter__(self) -> "StudioApp":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()

@@ -1,0 +1,28 @@
+"""Start SADiff Studio: ``python server.py [--host 127.0.0.1] [--port 8080]``, then open the printed URL."""
+
+from __future__ import annotations
+
+import argparse
+
+import sadiff_core  # noqa: F401  (sets MUJOCO_GL=egl before MuJoCo loads)
+from app.config import StudioConfig
+from app.studio import StudioApp
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description="SADiff Studio: plan robot manipulation from language, in the browser.")
+    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1, this machine only)")
+    p.add_argument("--port", type=int, default=8080, help="TCP port (default 8080)")
+    p.add_argument("--task", default="", help="task a new tab opens on (default: the first registered)")
+    p.add_argument("--seed", type=int, default=0, help="seed a new tab opens on (default 0)")
+    p.add_argument("--variant", default="train", help="variant a new tab opens on (default train)")
+    p.add_argument("--no-shadows", action="store_true",
+                   help="draw the 3D view without shadows (much faster where WebGL runs in software)")
+    args = p.parse_args(argv)
+    config = StudioConfig(host=args.host, port=args.port, task=args.task, seed=args.seed, variant=args.variant,
+                          shadows=not args.no_shadows)
+    StudioApp(config).serve_forever()
+
+
+if __name__ == "__main__":
+    main()

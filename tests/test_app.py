@@ -1,0 +1,152 @@
+"""The studio in process, without a browser: sessions, panels on a real viser server, mesh conversion."""
+
+from __future__ import annotations
+
+import socket
+
+import mujoco
+import numpy as np
+import pytest
+
+from app.config import StudioConfig
+from app.gl_thread import GLThread
+from app.image_view import colour_of, draw_boxes
+from app.scene_view import body_meshes, geom_trimesh
+from app.session import Session
+from app.studio import StudioApp
+from sadiff_core.boxes import Box
+from sadiff_core.detect import DetectionError
+from scenes.registry import make_episode
+from scenes.task import TaskError
+
+SMALL = dict(model_px=64, display_px=96)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def gl():
+    thread = GLThread()
+    yield thread
+    thread.close()
+
+
+def test_config_validation():
+    assert StudioConfig().host == "127.0.0.1"  # loopback unless asked otherwise
+    with pytest.raises(ValueError, match="port"):
+        StudioConfig(port=70000)
+    with pytest.raises(ValueError, match="display_px"):
+        StudioConfig(display_px=4)
+    with pytest.raises(ValueError, match="seed"):
+        StudioConfig(seed=-1)
+
+
+def test_session_load_and_detect(gl):
+    s = Session(StudioConfig(**SMALL), gl)
+    ep = s.load("pick_block_plate", 2, "train")
+    assert s.observation.rgb.shape == (64, 64, 3) and s.display_rgb.shape == (96, 96, 3)
+    assert s.instruction == ep.instruction
+
+    dets = s.detect(ep.instruction)
+    assert [d.box.name for d in dets] == ["obj", "dest"]
+    assert s.error == ""
+    for d in dets:
+        body = ep.body_pose(ep.objects[d.box.name].body)[:3, 3]
+        # The 3D box comes from observed depth points and must sit on the object.
+        assert d.lo_m is not None and np.all(d.lo_m <= d.hi_m)
+        assert np.linalg.norm(d.centre_m[:2] - body[:2]) < 0.05, (d.box.name, d.centre_m, body)
+        assert len(d.points_base) > 3
+
+    with pytest.raises(DetectionError) as e:
+        s.detect("put the purple banana on the plate")
+    assert "purple banana" in s.error and f"the {ep.objects['obj'].phrase}" in s.error
+    assert s.detections == [] and str(e.value) == s.error
+    assert s.describe()["error"] == s.error
+
+    s.detect(f"move the {ep.objects['dest'].phrase}")  # keeps working after the error
+    assert [d["name"] for d in s.describe()["detections"]] == ["dest"] and s.error == ""
+
+
+def test_session_rejects_bad_episode_choices(gl):
+    s = Session(StudioConfig(**SMALL), gl)
+    with pytest.raises(DetectionError, match="No episode"):
+        s.detect("pick up the block")
+    with pytest.raises(TaskError, match="known tasks"):
+        s.load("juggling", 0, "train")
+    with pytest.raises(TaskError, match="accepted"):
+        s.load("pick_block_plate", 0, "sideways")
+    with pytest.raises(TaskError, match="seed"):
+        s.load("pick_block_plate", -3, "train")
+    assert s.episode is None
+
+
+def test_panels_on_a_real_viser_server():
+    """The panels' callbacks driven through viser's own handles (assigning a value fires them)."""
+    notes: list[tuple[str, str, str]] = []
+    with StudioApp(StudioConfig(port=_free_port(), task="pick_block_plate", seed=1, **SMALL)) as app:
+        p = app.new_tab(app.server.gui, app.server.scene, lambda *a: notes.append(a))
+        ep = p.session.episode
+        assert p.instruction.value == ep.instruction
+        assert "**2 detected**" in p.result_md.content
+        assert p.view.mesh_count > 10 and not p.error_md.visible
+        shown = p.image.image
+        assert shown.shape == (96, 96, 3) and not np.array_equal(shown, p.session.display_rgb)  # boxes drawn
+
+        p.instruction.value = "put the purple banana in the box"
+        p.detect_button.value = True  # a click
+        assert p.error_md.visible and "purple banana" in p.error_md.content
+        assert notes and notes[-1][0] == "Detection failed" and notes[-1][2] == "red"
+        assert p.result_md.content == ""
+        assert np.array_equal(p.image.image, p.session.display_rgb)  # no stale boxes
+
+        p.instruction.value = f"pick up the {ep.objects['obj'].phrase}"
+        p.form.submit()  # Enter in the box
+        assert not p.error_md.visible and "**1 detected**" in p.result_md.content
+
+        p.seed.value = 4  # the picker rebuilds the episode and prefills its instruction
+        assert p.session.episode.seed == 4
+        assert p.instruction.value == make_episode("pick_block_plate", 4).instruction
+        p.variant.value = "embodiment"
+        assert p.session.episode.robot.name == "ur10" and "robot `ur10`" in p.episode_md.content
+        p.task.value = "stack_blocks"
+        assert p.session.describe()["episode"]["task"] == "stack_blocks"
+        assert not p.error_md.visible and "**2 detected**" in p.result_md.content
+
+
+def test_body_meshes_cover_every_visible_geom():
+    ep = make_episode("pick_can_basket", 0)
+    m = ep.model
+    meshes = body_meshes(m)
+    bodies = {bm.body_id for bm in meshes}
+    visible = {int(m.geom_bodyid[g]) for g in range(m.ngeom) if m.geom_rgba[g][3] > 0 and m.geom_group[g] < 3}
+    assert bodies == visible
+    robot_link = m.body("panda_link3").id
+    assert any(bm.body_id == robot_link and len(bm.faces) > 50 for bm in meshes)  # a collision STL
+    # A box geom's mesh spans twice its half sizes around the geom's position in its body.
+    table = m.geom("table").id
+    tm = geom_trimesh(m, table)
+    np.testing.assert_allclose(tm.vertices.max(0) - tm.vertices.min(0), 2 * m.geom_size[table], atol=1e-9)
+    np.testing.assert_allclose(tm.vertices.mean(0), m.geom_pos[table], atol=1e-9)
+    # A cylinder: radius and half height as MuJoCo sizes them.
+    can = m.geom("obj_g").id
+    assert m.geom_type[can] == mujoco.mjtGeom.mjGEOM_CYLINDER
+    ext = np.ptp(np.asarray(geom_trimesh(m, can).vertices), axis=0)
+    np.testing.assert_allclose(ext[[0, 2]], [2 * m.geom_size[can][0], 2 * m.geom_size[can][1]], rtol=1e-6)
+    for bm in meshes:
+        assert bm.vertices.dtype == np.float32 and bm.faces.max() < len(bm.vertices)
+
+
+def test_draw_boxes_marks_scaled_rectangles():
+    rgb = np.zeros((100, 100, 3), np.uint8)
+    out = draw_boxes(rgb, [Box("a", (10, 20, 30, 40))], ["a"], box_px=50)
+    assert rgb.sum() == 0  # input untouched
+    colour = np.array(colour_of(0))
+    # The box (10..30, 20..40 at 50 px) lands at 20..60, 40..80 at 100 px: its left edge is coloured.
+    assert np.abs(out[60, 20].astype(int) - colour).sum() < 60
+    assert out[60, 40].sum() == 0  # inside stays untouched
+    with pytest.raises(ValueError, match="one label per box"):
+        draw_boxes(rgb, [Box("a", (0, 0, 1, 1))], [], 50)

@@ -1,0 +1,150 @@
+"""The studio's first screen in a real browser: Debian's Chromium driven by Playwright.
+
+Starts ``server.py`` as its own process on a free port, opens the page, detects with a good
+instruction, a bad one (the error shows, the page keeps working) and a good one again by
+Enter, switches the seed, and takes a screenshot. Set ``SADIFF_UPDATE_SCREENSHOT=1`` to
+write it to ``static/screenshot.png`` (the README's picture) besides the test's tmp dir.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+from scenes.registry import make_episode
+
+pytestmark = pytest.mark.browser
+
+REPO = Path(__file__).resolve().parent.parent
+CHROMIUM = "/usr/bin/chromium"
+TASK, SEED = "pick_block_plate", 0
+START_TIMEOUT_S = 60.0
+UI_TIMEOUT_MS = 30_000
+
+if not Path(CHROMIUM).exists():
+    pytest.skip(f"{CHROMIUM} is missing (apt-get install -y chromium)", allow_module_level=True)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def studio_url():
+    port = _free_port()
+    log = open(REPO / ".pytest_cache" / f"studio-{port}.log", "w") if (REPO / ".pytest_cache").is_dir() else subprocess.DEVNULL
+    proc = subprocess.Popen(
+        [sys.executable, "server.py", "--port", str(port), "--task", TASK, "--seed", str(SEED),
+         "--no-shadows"],
+        cwd=REPO, stdout=log, stderr=subprocess.STDOUT,
+    )  # fmt: skip
+    url = f"http://127.0.0.1:{port}"
+    try:
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while True:
+            if proc.poll() is not None:
+                raise RuntimeError(f"server.py exited with {proc.returncode} before serving")
+            try:
+                with urllib.request.urlopen(url, timeout=2) as r:
+                    if r.status == 200:
+                        break
+            except OSError:
+                pass
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"server.py did not serve {url} within {START_TIMEOUT_S} s")
+            time.sleep(0.2)
+        yield url
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=10)
+        if log is not subprocess.DEVNULL:
+            log.close()
+
+
+def _input(page, label: str):
+    # viser's labels are not linked to their inputs: find the input beside the label.
+    return page.locator(f".mantine-Flex-root:has(label:text-is('{label}')) input").first
+
+
+def _close_notifications(page) -> None:
+    for _ in range(10):
+        buttons = page.locator(".mantine-Notification-root button")
+        if buttons.count() == 0:
+            return
+        try:
+            buttons.first.click(timeout=1000)
+        except Exception:
+            return
+        page.wait_for_timeout(150)
+
+
+def test_first_screen(page, studio_url, tmp_path):
+    from playwright.sync_api import expect
+
+    ep = make_episode(TASK, SEED)
+    obj, dest = ep.objects["obj"], ep.objects["dest"]
+    # Software WebGL (SwiftShader) redraws the scene after every change, and Playwright waits
+    # for frames before it acts: the studio runs without shadows here (several times cheaper).
+    page.set_viewport_size({"width": 1500, "height": 900})
+    page.set_default_timeout(UI_TIMEOUT_MS)
+    expect.set_options(timeout=UI_TIMEOUT_MS)
+    page.goto(studio_url)
+
+    # The tab builds its episode and detects the episode's own instruction.
+    instruction = _input(page, "Instruction")
+    expect(instruction).to_have_value(ep.instruction)
+    expect(page.get_by_text("2 detected")).to_be_visible()
+    detect = page.get_by_role("button", name="Detect")
+
+    # A good instruction naming one object.
+    instruction.fill(f"push the {dest.phrase} to the left")
+    page.wait_for_timeout(200)  # let viser's 50 ms input throttle send the text before the click
+    detect.click()
+    expect(page.get_by_text("1 detected")).to_be_visible()
+    expect(page.get_by_role("cell", name=dest.phrase, exact=True).first).to_be_visible()
+
+    # A bad one: the error shows in the panel, the page keeps working.
+    instruction.fill("put the purple banana in the box")
+    page.wait_for_timeout(200)
+    detect.click()
+    error = page.get_by_text('The instruction names "purple banana", which is not in the scene', exact=False)
+    expect(error.first).to_be_visible()
+    expect(page.get_by_text(f"the {obj.phrase}, the {dest.phrase}", exact=False).first).to_be_visible()
+
+    # A good one again, by Enter in the box.
+    instruction.fill(f"pick up the {obj.phrase} and put it on the {dest.phrase}")
+    page.wait_for_timeout(200)
+    instruction.press("Enter")
+    expect(page.get_by_text("2 detected")).to_be_visible()
+    expect(page.get_by_text("Detection failed.", exact=False)).to_have_count(0)  # the error panel is gone
+
+    # The picture for the README, taken on the first screen with its boxes.
+    _close_notifications(page)
+    page.wait_for_timeout(2500)  # SwiftShader needs a moment to draw the meshes
+    shot = tmp_path / "screenshot.png"
+    page.screenshot(path=str(shot))
+    assert shot.stat().st_size > 20_000
+    if os.environ.get("SADIFF_UPDATE_SCREENSHOT") == "1":
+        (REPO / "static").mkdir(exist_ok=True)
+        (REPO / "static" / "screenshot.png").write_bytes(shot.read_bytes())
+
+    # Changing the seed rebuilds the episode and prefills its instruction.
+    other = make_episode(TASK, 3)
+    seed = _input(page, "Seed")
+    seed.fill("3")
+    seed.press("Tab")
+    expect(instruction).to_have_value(other.instruction)
+    expect(page.get_by_role("cell", name=other.objects["obj"].phrase, exact=True).first).to_be_visible()
