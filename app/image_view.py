@@ -44,16 +44,29 @@ def draw_boxes(rgb: np.ndarray, boxes: Sequence[Box], labels: Sequence[str], box
     sx, sy = w / box_px, h / box_px
     thick = max(1, round(min(h, w) / 200))
     font_scale = max(0.35, min(h, w) / 640)
-    for i, (box, label) in enumerate(zip(boxes, labels)):
-        colour = colour_of(i)
+    corners = []
+    for i, box in enumerate(boxes):
         x0, y0, x1, y1 = box.xyxy_px
         p0 = (int(round(x0 * sx)), int(round(y0 * sy)))
         p1 = (int(round(x1 * sx)) - 1, int(round(y1 * sy)) - 1)
-        cv2.rectangle(out, p0, p1, colour, thick, cv2.LINE_AA)
+        corners.append((p0, p1))
+        cv2.rectangle(out, p0, p1, colour_of(i), thick, cv2.LINE_AA)
+    placed: list[tuple[int, int, int, int]] = []  # label rectangles drawn so far
+    for i, ((p0, _), label) in enumerate(zip(corners, labels)):
+        colour = colour_of(i)
         (tw, th), base = cv2.getTextSize(label, cv2.FONT_HERSHEY_SIMPLEX, font_scale, 1)
-        # Label above the box, or inside its top edge when the box touches the image top.
-        ty = p0[1] - 3 if p0[1] - th - base - 3 >= 0 else p0[1] + th + 3
+        lh = th + base + 3
+        # Label above the box, or inside its top edge when the box touches the image top;
+        # moved down past labels already drawn there, so none hides another.
+        ty = p0[1] - 3 if p0[1] - lh >= 0 else p0[1] + th + 3
         tx = min(max(0, p0[0]), max(0, w - tw - 2))
+        for _ in range(len(placed) + 1):
+            rect = (tx, ty - th - 2, tx + tw + 2, ty + base - 1)
+            hit = next((r for r in placed if rect[0] < r[2] and r[0] < rect[2] and rect[1] < r[3] and r[1] < rect[3]), None)
+            if hit is None:
+                break
+            ty = hit[3] + th + 3
+        placed.append((tx, ty - th - 2, tx + tw + 2, ty + base - 1))
         cv2.rectangle(out, (tx, ty - th - 2), (tx + tw + 2, ty + base - 1), colour, -1)
         text_colour = (0, 0, 0) if sum(colour) > 450 else (255, 255, 255)
         cv2.putText(out, label, (tx + 1, ty - 1), cv2.FONT_HERSHEY_SIMPLEX, font_scale, text_colour, 1, cv2.LINE_AA)

@@ -10,6 +10,7 @@ from app.config import StudioConfig
 from app.gl_thread import GLThread
 from app.panels import Panels
 from app.session import Session
+from sadiff_core.detect import Detector
 
 __all__ = ["StudioApp"]
 
@@ -23,10 +24,16 @@ class StudioApp:
     Each browser tab that connects gets a :class:`Session` (its episode and detections) and
     :class:`Panels` on its own ``client.gui`` / ``client.scene``; nothing per tab lives on the
     shared ``server.gui``. Call :meth:`stop` to shut down (or use it as a context manager).
+
+    Args:
+        config: studio settings.
+        detector: the detector every tab uses (default: the grounding detector); plug a
+            vision-language model in here.
     """
 
-    def __init__(self, config: StudioConfig | None = None) -> None:
+    def __init__(self, config: StudioConfig | None = None, detector: Detector | None = None) -> None:
         self.config = config or StudioConfig()
+        self.detector = detector
         from scenes.registry import task_names
         from scenes.task import VARIANTS
 
@@ -57,7 +64,7 @@ class StudioApp:
 
     def new_tab(self, gui: viser.GuiApi, scene: viser.SceneApi, notify=None) -> Panels:
         """Build a tab's session and panels on the given GUI/scene APIs and load its first episode."""
-        panels = Panels(gui, scene, Session(self.config, self.gl), self.config, notify)
+        panels = Panels(gui, scene, Session(self.config, self.gl, self.detector), self.config, notify)
         panels.load_selected()
         return panels
 

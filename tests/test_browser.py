@@ -2,7 +2,7 @@
 
 Starts ``server.py`` as its own process on a free port, opens the page, detects with a good
 instruction, a bad one (the error shows, the page keeps working) and a good one again by
-Enter, switches the seed, and takes a screenshot. Set ``SADIFF_UPDATE_SCREENSHOT=1`` to
+Enter, switches the seed, opens a second tab (its own session), and takes a screenshot. Set ``SADIFF_UPDATE_SCREENSHOT=1`` to
 write it to ``static/screenshot.png`` (the README's picture) besides the test's tmp dir.
 """
 
@@ -133,7 +133,7 @@ def test_first_screen(page, studio_url, tmp_path):
 
     # The picture for the README, taken on the first screen with its boxes.
     _close_notifications(page)
-    page.wait_for_timeout(2500)  # SwiftShader needs a moment to draw the meshes
+    page.wait_for_timeout(1500)  # SwiftShader needs a moment to draw the meshes
     shot = tmp_path / "screenshot.png"
     page.screenshot(path=str(shot))
     assert shot.stat().st_size > 20_000
@@ -148,3 +148,12 @@ def test_first_screen(page, studio_url, tmp_path):
     seed.press("Tab")
     expect(instruction).to_have_value(other.instruction)
     expect(page.get_by_role("cell", name=other.objects["obj"].phrase, exact=True).first).to_be_visible()
+
+    # A second tab has its own session: it opens on the default episode, the first keeps seed 3.
+    page2 = page.context.new_page()
+    page2.set_viewport_size({"width": 900, "height": 600})
+    page2.goto(studio_url)
+    expect(_input(page2, "Instruction")).to_have_value(ep.instruction)
+    expect(page2.get_by_text("2 detected")).to_be_visible()
+    expect(instruction).to_have_value(other.instruction)
+    page2.close()
