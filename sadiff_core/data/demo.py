@@ -148,7 +148,8 @@ def _subtree_geom_map(model: mujoco.MjModel, body: str) -> np.ndarray:
 class DemoRecorder:
     """Builds one episode and turns its oracle run into a :class:`Demo`.
 
-    Use as a context manager (it holds an offscreen renderer). After :meth:`record`,
+    Use as a context manager (it holds two offscreen renderers: the camera, and one that
+    segments the target's moving part). After :meth:`record`,
     :meth:`render_rgb` re-renders any recorded tick (for videos, e.g. the LK evaluation).
     """
 
