@@ -17,12 +17,15 @@ vertical faces are approached from the front and above, tilted down by ``tilt_ra
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from sadiff_core.ik import ArmIK
 from scenes.motion import facing, linear_path, pose
+from scenes.robots import home_q, robot_config, robot_urdf
 from scenes.objects import SceneObject
 from scenes.task import CONTROL_DT_S, Episode, Layout, Placer, Task
 from scenes.tasks.common import RoleChoices, pick_template
@@ -38,8 +41,15 @@ __all__ = [
     "draw_options",
     "joint_fraction",
     "bar_pose",
-    "grasp_rotation",
+    "grasp_rotations_from",
+    "approach_paths",
+    "wrist_flipped",
+    "flipped_ik",
+    "GraspPlan",
+    "plan_grasp",
+    "joint_move",
     "grasp_handle",
+    "slide_path",
     "release_and_retreat",
     "hinge_arc_path",
 ]
@@ -199,38 +209,144 @@ def _rotation_angle(Ra: np.ndarray, Rb: np.ndarray) -> float:
     return float(np.arccos(np.clip((np.trace(Ra.T @ Rb) - 1.0) / 2.0, -1.0, 1.0)))
 
 
-def grasp_rotation(ep: Episode, approach: np.ndarray, close_dir: np.ndarray) -> np.ndarray:
-    """(3, 3) TCP orientation with z along ``approach`` and y along ±``close_dir``.
+def grasp_rotations_from(R_now: np.ndarray, approach: np.ndarray, close_dir: np.ndarray) -> list[np.ndarray]:
+    """Both (3, 3) TCP orientations with z along ``approach`` and y along ±``close_dir``.
 
-    The two-finger hand is symmetric under a half turn about its approach axis; of the two
-    equivalent orientations the one nearer the commanded TCP orientation keeps the wrist
-    away from its limits.
+    The two-finger hand is symmetric under a half turn about its approach axis, so both grasp
+    the handle alike; they differ in where the wrist starts. Nearest to ``R_now`` first.
     """
-    now = ep.commanded_tcp()[:3, :3]
     cands = [facing(approach, close_dir), facing(approach, -np.asarray(close_dir))]
-    return min(cands, key=lambda R: _rotation_angle(now, R))
+    return sorted(cands, key=lambda R: _rotation_angle(R_now, R))
 
 
-def grasp_handle(ep: Episode, T_grasp: np.ndarray, *, pre_m: float = 0.1, opening_m: float | None = None,
-                 approach_s: float = 0.9) -> None:
-    """Oracle: move to a pre-grasp ``pre_m`` back along the approach, go in, close.
+def approach_paths(T_now: np.ndarray, T_grasp: np.ndarray, pre_m: float = 0.1,
+                   approach_s: float = 0.9) -> list[np.ndarray]:
+    """TCP paths (each (K, 4, 4)) to a pre-grasp ``pre_m`` back along the approach, in, and a
+    0.3 s dwell at the grasp (the IK, velocity-limited, catches up before the fingers close)."""
+    T_pre = T_grasp.copy()
+    T_pre[:3, 3] -= pre_m * T_grasp[:3, 2]
+    travel = float(np.linalg.norm(T_pre[:3, 3] - T_now[:3, 3]))
+    turn = _rotation_angle(T_now[:3, :3], T_pre[:3, :3])
+    return [
+        linear_path(T_now, T_pre, max(1.0, 0.5 + travel / 0.3 + turn / 1.2), CONTROL_DT_S),
+        linear_path(T_pre, T_grasp, approach_s, CONTROL_DT_S),
+        np.repeat(T_grasp[None], int(round(0.3 / CONTROL_DT_S)), axis=0),
+    ]
+
+
+def wrist_flipped(q: np.ndarray, lo: float, hi: float) -> np.ndarray | None:
+    """(n_arm,) ``q`` with the last arm joint turned by a half turn, or None if out of [lo, hi].
+
+    On both robots the last joint turns the hand about the TCP z axis, so the TCP keeps its
+    position and the fingers swap sides: the other branch of the same grasp, with the wrist
+    at the other end of its range.
+    """
+    for turn in (-np.pi, np.pi):
+        q2 = np.asarray(q, float).copy()
+        q2[-1] += turn
+        if lo + 0.05 <= q2[-1] <= hi - 0.05:
+            return q2
+    return None
+
+
+@functools.cache
+def flipped_ik(robot: str) -> ArmIK | None:
+    """The robot's IK with its rest posture's wrist flipped (None if the wrist cannot turn so far).
+
+    The IK's posture task pulls toward the rest pose; on the flipped branch it must pull
+    toward the flipped rest, or the arm untwists the wrist with its other joints.
+    """
+    cfg = robot_config(robot)
+    probe = ArmIK(robot_urdf(robot), cfg.arm_joints, cfg.tcp_frame, home_q(robot), np.asarray(cfg.max_vel_rad_s))
+    q_rest = wrist_flipped(home_q(robot), probe.q_lower[-1], probe.q_upper[-1])
+    if q_rest is None:
+        return None
+    return ArmIK(robot_urdf(robot), cfg.arm_joints, cfg.tcp_frame, q_rest, np.asarray(cfg.max_vel_rad_s))
+
+
+@dataclass
+class GraspPlan:
+    """A grasp and the IK branch that carries it through the whole opening.
+
+    Attributes:
+        T_grasp: (4, 4) TCP pose of the grasp.
+        ik: the IK to track every Cartesian path with (the episode's, or :func:`flipped_ik`).
+        q_pre: (n_arm,) joint positions at the pre-grasp on the flipped branch (the arm
+            moves there in joint space), else None.
+        err_m: the dry run's largest TCP tracking error, metres.
+    """
+
+    T_grasp: np.ndarray
+    ik: ArmIK
+    q_pre: np.ndarray | None
+    err_m: float
+
+    def follow(self, ep: Episode, T_path: np.ndarray) -> float:
+        """Track (K, 4, 4) TCP targets with this plan's IK; returns the max error, m."""
+        q_path, err = self.ik.track(ep.q_cmd, T_path)
+        ep.follow_joints(q_path)
+        return float(err.max()) if len(err) else 0.0
+
+
+def plan_grasp(ep: Episode, position: np.ndarray, approach: np.ndarray, close_dir: np.ndarray, opening_path,
+               tol_m: float = 0.003) -> GraspPlan:
+    """Choose the wrist branch whose whole motion the IK tracks within ``tol_m`` (else the best).
+
+    A dry run of the IK (no physics) over the approach and the opening stroke
+    ``opening_path(T_grasp) -> (K, 4, 4)``, from the commanded joints and from the same
+    joints with the wrist flipped: a hand that turns with a door by ~90° must start its
+    wrist at the right end of the range.
+    """
+    branches = [(ep.ik, ep.q_cmd.copy(), False)]
+    ik2 = flipped_ik(ep.robot.name)
+    q2 = wrist_flipped(ep.q_cmd, ep.ik.q_lower[-1], ep.ik.q_upper[-1])
+    if ik2 is not None and q2 is not None:
+        branches.append((ik2, q2, True))
+    best: GraspPlan | None = None
+    for ik, q0, is_flipped in branches:
+        T0 = ik.fk(q0)
+        R = grasp_rotations_from(T0[:3, :3], approach, close_dir)[0]
+        T = pose(R, position)
+        segs = approach_paths(T0, T)
+        q, err = ik.track(q0, np.concatenate(segs + [opening_path(T)]))
+        plan = GraspPlan(T, ik, q[len(segs[0]) - 1].copy() if is_flipped else None, float(err.max()))
+        if plan.err_m < tol_m:
+            return plan
+        if best is None or plan.err_m < best.err_m:
+            best = plan
+    return best
+
+
+def joint_move(ep: Episode, q_goal: np.ndarray, velocity_frac: float = 0.8) -> None:
+    """Oracle: a minimum-jerk joint-space move to ``q_goal`` within ``velocity_frac`` of the limits."""
+    from scenes.motion import min_jerk
+
+    dq = np.asarray(q_goal, float) - ep.q_cmd
+    v = velocity_frac * np.asarray(ep.robot.max_vel_rad_s)
+    t = max(1.0, float(np.max(1.875 * np.abs(dq) / v)))  # min-jerk peak speed = 1.875 × mean
+    s = min_jerk(int(round(t / CONTROL_DT_S)) + 1)
+    ep.follow_joints(ep.q_cmd + s[:, None] * dq)
+
+
+def grasp_handle(ep: Episode, plan: GraspPlan, *, opening_m: float | None = None) -> None:
+    """Oracle: move to the pre-grasp, go in along the approach, close.
 
     ``opening_m`` (per finger) narrows the open gripper first, so the far finger fits between
     a handle and its face.
     """
     if opening_m is not None:
         ep.grip_cmd = float(opening_m)
-    T_pre = T_grasp.copy()
-    T_pre[:3, 3] -= pre_m * T_grasp[:3, 2]
-    T_now = ep.commanded_tcp()
-    travel = float(np.linalg.norm(T_pre[:3, 3] - T_now[:3, 3]))
-    turn = _rotation_angle(T_now[:3, :3], T_pre[:3, :3])
-    ep.move_to(T_pre, max(1.0, 0.5 + travel / 0.3 + turn / 1.2))
-    ep.move_to(T_grasp, approach_s)
+    if plan.q_pre is not None:
+        joint_move(ep, plan.q_pre)
+        segs = approach_paths(ep.commanded_tcp(), plan.T_grasp)[1:]
+    else:
+        segs = approach_paths(ep.commanded_tcp(), plan.T_grasp)
+    for path in segs:
+        plan.follow(ep, path)
     ep.grip(close=True, duration_s=0.6)
 
 
-def release_and_retreat(ep: Episode, back_m: float = 0.1, duration_s: float = 0.8,
+def release_and_retreat(ep: Episode, plan: GraspPlan, back_m: float = 0.1, duration_s: float = 0.8,
                         opening_m: float | None = None) -> None:
     """Oracle: open the gripper (to ``opening_m`` per finger, default fully) and back off along the approach.
 
@@ -242,13 +358,13 @@ def release_and_retreat(ep: Episode, back_m: float = 0.1, duration_s: float = 0.
         ep.grip_cmd = float(opening_m)
         ep.wait(0.4)
     T = ep.commanded_tcp()
-    T[:3, 3] -= back_m * T[:3, 2]
-    ep.move_to(T, duration_s)
+    T1 = T.copy()
+    T1[:3, 3] -= back_m * T[:3, 2]
+    plan.follow(ep, linear_path(T, T1, duration_s, CONTROL_DT_S))
 
 
-def slide_path(ep: Episode, direction: np.ndarray, distance_m: float, speed_m_s: float = 0.08) -> np.ndarray:
-    """(K, 4, 4) TCP targets carrying the commanded TCP ``distance_m`` along ``direction``."""
-    T0 = ep.commanded_tcp()
+def slide_path(T0: np.ndarray, direction: np.ndarray, distance_m: float, speed_m_s: float = 0.08) -> np.ndarray:
+    """(K, 4, 4) TCP targets carrying T0 ``distance_m`` along ``direction``."""
     T1 = T0.copy()
     T1[:3, 3] += distance_m * np.asarray(direction, float) / np.linalg.norm(direction)
     return linear_path(T0, T1, 0.6 + abs(distance_m) / speed_m_s, CONTROL_DT_S)
@@ -296,7 +412,7 @@ class OpeningTask(Task):
     def populate(self, spec, rng, variant, placer: Placer) -> Layout:
         choice: FixtureChoice = self.cfg.fixture.pick(variant)
         colour = choice.colours[int(rng.integers(len(choice.colours)))]
-        part_pool = [c for c in choice.part_colours if c != colour] if choice.part_colours else [colour]
+        part_pool = [c for c in choice.part_colours if c != colour] or list(choice.part_colours or [colour])
         part_colour = part_pool[int(rng.integers(len(part_pool)))]
         handle_pool = [c for c in choice.handle_colours if c not in (colour, part_colour)] or list(choice.handle_colours)
         handle_colour = handle_pool[int(rng.integers(len(handle_pool)))]
@@ -329,20 +445,24 @@ class OpeningTask(Task):
         return joint_fraction(ep, ep.objects[PART].joint) >= SUCCESS_FRACTION
 
     # ------------------------------------------------------------ oracle
-    def grasp_pose(self, ep: Episode) -> tuple[np.ndarray, float | None]:
-        """(T_base_tcp (4, 4) of the grasp, per-finger pre-grasp opening or None)."""
+    def grasp_spec(self, ep: Episode) -> tuple[np.ndarray, np.ndarray, np.ndarray, float | None]:
+        """(TCP position (3,), approach (3,), finger closing direction (3,), per-finger
+        pre-grasp opening or None) of the handle grasp."""
         raise NotImplementedError
 
-    def open_part(self, ep: Episode, target_q: float) -> None:
-        """Move the grasped part to joint position ``target_q``."""
+    def opening_path(self, ep: Episode, T0: np.ndarray, target_q: float) -> np.ndarray:
+        """(K, 4, 4) TCP targets that move the part, grasped at T0, to joint position ``target_q``."""
         raise NotImplementedError
 
     def oracle(self, ep: Episode) -> None:
         part = ep.objects[PART]
-        T_grasp, opening = self.grasp_pose(ep)
-        grasp_handle(ep, T_grasp, opening_m=opening)
         lo, hi = ep.joint_range(part.joint)
-        self.open_part(ep, lo + self.cfg.open_frac * (hi - lo))
-        release_and_retreat(ep, opening_m=opening)
+        target_q = lo + self.cfg.open_frac * (hi - lo)
+        p, approach, close_dir, opening = self.grasp_spec(ep)
+        plan = plan_grasp(ep, p, approach, close_dir, lambda T: self.opening_path(ep, T, target_q))
+        grasp_handle(ep, plan, opening_m=opening)
+        plan.follow(ep, self.opening_path(ep, ep.commanded_tcp(), target_q))
+        ep.wait(0.2)
+        release_and_retreat(ep, plan, opening_m=opening)
         ep.grip(close=False, duration_s=0.3)
         ep.wait(0.5)
