@@ -23,7 +23,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from scenes import objects as O
-from scenes.motion import pose
 from scenes.task import Episode, Placer
 from scenes.tasks.articulated import (
     FIXTURE,
@@ -33,7 +32,6 @@ from scenes.tasks.articulated import (
     OpeningTask,
     bar_pose,
     draw_options,
-    grasp_rotation,
     joint_line,
     place_facing_robot,
     slide_path,
@@ -125,27 +123,24 @@ class SlideOpeningTask(OpeningTask):
         return half, {"handle_geom": handle, "part_half_m": part_half}
 
     # ------------------------------------------------------------ oracle
-    def grasp_pose(self, ep: Episode):
+    def grasp_spec(self, ep: Episode):
         part = ep.objects[PART]
         centre, bar_axis = bar_pose(ep, part.extra["handle_geom"])
         _, slide_axis = joint_line(ep, part.joint)
         inward = ep.body_pose(FIXTURE)[:3, 0]  # the fixture's local +x: into its front
         if self.cfg.kind == "drawer":
             approach = tilted_approach(inward, self.cfg.tilt_rad)
-            R = grasp_rotation(ep, approach, np.cross(bar_axis, approach))
-            return pose(R, centre), 0.02  # narrowed: the far finger fits behind the bar
+            # Fingers close across the bar; narrowed so the far one fits behind it.
+            return centre, approach, np.cross(bar_axis, approach), 0.02
         if self.cfg.kind == "sliding_door":
             approach = tilted_approach(inward, self.cfg.tilt_rad)
-            R = grasp_rotation(ep, approach, slide_axis)
-            return pose(R, centre + np.array([0.0, 0.0, 0.02])), None  # the bar's upper half
-        R = grasp_rotation(ep, np.array([0.0, 0.0, -1.0]), slide_axis)
-        return pose(R, centre), 0.03
+            return centre + np.array([0.0, 0.0, 0.02]), approach, slide_axis, None  # the bar's upper half
+        return centre, np.array([0.0, 0.0, -1.0]), slide_axis, 0.03
 
-    def open_part(self, ep: Episode, target_q: float) -> None:
+    def opening_path(self, ep: Episode, T0: np.ndarray, target_q: float) -> np.ndarray:
         joint = ep.objects[PART].joint
         _, axis = joint_line(ep, joint)
-        ep.follow(slide_path(ep, axis, target_q - ep.joint_pos(joint), self.cfg.pull_speed_m_s))
-        ep.wait(0.2)
+        return slide_path(T0, axis, target_q - ep.joint_pos(joint), self.cfg.pull_speed_m_s)
 
 
 def _f(category, part, lo, hi, colours, part_colours=(), synonyms=(), part_synonyms=(), **options) -> FixtureChoice:
