@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from sadiff_core.ik import ArmIK
+from sadiff_core.ik import ArmIK, IKConfig
 from scenes.motion import facing, linear_path, pose
 from scenes.robots import home_q, robot_config, robot_urdf
 from scenes.objects import SceneObject
@@ -44,7 +44,7 @@ __all__ = [
     "grasp_rotations_from",
     "approach_paths",
     "wrist_flipped",
-    "flipped_ik",
+    "branch_ik",
     "GraspPlan",
     "plan_grasp",
     "joint_move",
@@ -249,19 +249,28 @@ def wrist_flipped(q: np.ndarray, lo: float, hi: float) -> np.ndarray | None:
     return None
 
 
+ORACLE_IK = IKConfig(velocity_scale=0.8)
+"""IK settings of the opening oracles: a hand turning with a door near the base needs fast
+shoulder motion; at the default half of the joint velocity limits the IK falls behind."""
+
+
 @functools.cache
-def flipped_ik(robot: str) -> ArmIK | None:
-    """The robot's IK with its rest posture's wrist flipped (None if the wrist cannot turn so far).
+def branch_ik(robot: str, flipped: bool) -> ArmIK | None:
+    """The robot's oracle IK resting at its ready pose, or at the ready pose with the wrist
+    flipped (None if the wrist cannot turn so far).
 
     The IK's posture task pulls toward the rest pose; on the flipped branch it must pull
     toward the flipped rest, or the arm untwists the wrist with its other joints.
     """
     cfg = robot_config(robot)
-    probe = ArmIK(robot_urdf(robot), cfg.arm_joints, cfg.tcp_frame, home_q(robot), np.asarray(cfg.max_vel_rad_s))
-    q_rest = wrist_flipped(home_q(robot), probe.q_lower[-1], probe.q_upper[-1])
+    q_rest = home_q(robot)
+    ik = ArmIK(robot_urdf(robot), cfg.arm_joints, cfg.tcp_frame, q_rest, np.asarray(cfg.max_vel_rad_s), ORACLE_IK)
+    if not flipped:
+        return ik
+    q_rest = wrist_flipped(q_rest, ik.q_lower[-1], ik.q_upper[-1])
     if q_rest is None:
         return None
-    return ArmIK(robot_urdf(robot), cfg.arm_joints, cfg.tcp_frame, q_rest, np.asarray(cfg.max_vel_rad_s))
+    return ArmIK(robot_urdf(robot), cfg.arm_joints, cfg.tcp_frame, q_rest, np.asarray(cfg.max_vel_rad_s), ORACLE_IK)
 
 
 @dataclass
@@ -270,7 +279,7 @@ class GraspPlan:
 
     Attributes:
         T_grasp: (4, 4) TCP pose of the grasp.
-        ik: the IK to track every Cartesian path with (the episode's, or :func:`flipped_ik`).
+        ik: the IK to track every Cartesian path with (:func:`branch_ik`).
         q_pre: (n_arm,) joint positions at the pre-grasp on the flipped branch (the arm
             moves there in joint space), else None.
         err_m: the dry run's largest TCP tracking error, metres.
@@ -297,8 +306,8 @@ def plan_grasp(ep: Episode, position: np.ndarray, approach: np.ndarray, close_di
     joints with the wrist flipped: a hand that turns with a door by ~90° must start its
     wrist at the right end of the range.
     """
-    branches = [(ep.ik, ep.q_cmd.copy(), False)]
-    ik2 = flipped_ik(ep.robot.name)
+    branches = [(branch_ik(ep.robot.name, False), ep.q_cmd.copy(), False)]
+    ik2 = branch_ik(ep.robot.name, True)
     q2 = wrist_flipped(ep.q_cmd, ep.ik.q_lower[-1], ep.ik.q_upper[-1])
     if ik2 is not None and q2 is not None:
         branches.append((ik2, q2, True))
