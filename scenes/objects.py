@@ -389,7 +389,7 @@ def add_drawer_cabinet(spec, name, pos, yaw, half_m, rgba, handle_rgba, *, drawe
 
 
 def add_sliding_door_cabinet(spec, name, pos, yaw, half_m, rgba, door_rgba, handle_rgba, *, slide_sign: int = 1,
-                             lip_m=0.02, handle_len_m=0.1, standoff_m=0.035, handle_z_frac=0.6,
+                             lip_m=0.03, handle_len_m=0.1, standoff_m=0.035, handle_z_frac=0.6,
                              dynamics: JointDynamics = SLIDE_DYNAMICS):
     """A fixed cabinet with two front panels: one fixed, one ``{name}_part`` sliding over it.
 
@@ -452,7 +452,7 @@ def add_sliding_lid_box(spec, name, pos, yaw, half_m, rgba, lid_rgba, handle_rgb
 
 
 def add_hinged_door_cabinet(spec, name, pos, yaw, half_m, rgba, door_rgba, handle_rgba, *, hinge_side: int = 1,
-                            range_rad=1.65, lip_m=0.015, panel_frac=0.0, panel_rgba=None, window_rgba=None,
+                            range_rad=1.65, lip_m=0.02, panel_frac=0.0, panel_rgba=None, window_rgba=None,
                             handle_len_m=0.1, standoff_m=0.035, handle_inset_m=0.03, handle_z_frac=0.6,
                             dynamics: JointDynamics = HINGE_DYNAMICS):
     """A fixed cabinet whose front door ``{name}_part`` swings out on a vertical hinge.

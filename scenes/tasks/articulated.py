@@ -24,9 +24,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from sadiff_core.ik import ArmIK, IKConfig
-from scenes.motion import facing, linear_path, pose
-from scenes.robots import home_q, robot_config, robot_urdf
+from scenes.motion import facing, linear_path, min_jerk, pose
 from scenes.objects import SceneObject
+from scenes.robots import home_q, robot_config, robot_urdf
 from scenes.task import CONTROL_DT_S, Episode, Layout, Placer, Task
 from scenes.tasks.common import RoleChoices, pick_template
 
@@ -40,7 +40,9 @@ __all__ = [
     "place_facing_robot",
     "draw_options",
     "joint_fraction",
+    "joint_line",
     "bar_pose",
+    "tilted_approach",
     "grasp_rotations_from",
     "approach_paths",
     "wrist_flipped",
@@ -62,6 +64,7 @@ YAW_MAX_RAD = np.deg2rad(25.0)
 """Largest yaw of a fixture's front normal away from the robot's x axis."""
 TABLE_X_MAX_M = 0.74
 TABLE_Y_MAX_M = 0.6
+"""Where a carcass may reach: the workcell's table ends at x = 0.75 m and |y| = 0.7 m."""
 
 
 @dataclass(frozen=True)
@@ -328,8 +331,6 @@ def plan_grasp(ep: Episode, position: np.ndarray, approach: np.ndarray, close_di
 
 def joint_move(ep: Episode, q_goal: np.ndarray, velocity_frac: float = 0.8) -> None:
     """Oracle: a minimum-jerk joint-space move to ``q_goal`` within ``velocity_frac`` of the limits."""
-    from scenes.motion import min_jerk
-
     dq = np.asarray(q_goal, float) - ep.q_cmd
     v = velocity_frac * np.asarray(ep.robot.max_vel_rad_s)
     t = max(1.0, float(np.max(1.875 * np.abs(dq) / v)))  # min-jerk peak speed = 1.875 × mean
@@ -387,8 +388,6 @@ def hinge_arc_path(T0: np.ndarray, axis_point: np.ndarray, axis_dir: np.ndarray,
     cannot turn the hand as far as the part swings, a round handle turns between the pads.
     (``scenes.motion.arc_path`` is the rigid case, ``hand_angle_rad == angle_rad``.)
     """
-    from scenes.motion import min_jerk
-
     n = max(1, int(round(duration_s / dt_s)))
     s = min_jerk(n + 1) if n > 1 else np.ones(1)
     u = np.asarray(axis_dir, float) / np.linalg.norm(axis_dir)
@@ -401,10 +400,12 @@ def hinge_arc_path(T0: np.ndarray, axis_point: np.ndarray, axis_dir: np.ndarray,
 
 
 class OpeningTask(Task):
-    """Base of the slide and hinge opening tasks: instruction, success and progress.
+    """Base of the slide and hinge opening tasks: objects, instruction, success, the oracle.
 
-    Subclasses implement :meth:`build` (the fixture for one episode) and :meth:`open_part`
-    (the oracle's opening motion, given the grasp already made).
+    Subclasses implement :meth:`build` (the fixture of one episode), :meth:`grasp_spec` (how
+    the handle is grasped) and :meth:`opening_path` (the stroke that opens the part). The
+    oracle plans the grasp's wrist branch by an IK dry run (:func:`plan_grasp`), grasps,
+    strokes to ``open_frac`` of the range, lets go and backs off.
     """
 
     horizon_s = 16.0

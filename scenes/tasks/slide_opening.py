@@ -67,10 +67,10 @@ class SlideOpeningConfig(OpeningConfig):
 
     Attributes:
         tilt_rad: downward pitch of the approach to a handle on a vertical face.
-        pull_speed_m_s: peak-free mean speed of the opening stroke.
+        pull_speed_m_s: mean speed of the opening stroke, m/s.
     """
 
-    tilt_rad: float = 1.0
+    tilt_rad: float = 1.3
     pull_speed_m_s: float = 0.08
 
     def __post_init__(self) -> None:
@@ -168,7 +168,7 @@ SLIDING_DOOR = RoleChoices(
                 handle_len_m=0.08),
     category=_f("sideboard", "door", (0.08, 0.18, 0.085), (0.09, 0.2, 0.095), ("brown", "white", "beige"),
                 part_colours=("grey", "black", "beige"), synonyms=("buffet",), part_synonyms=("panel",),
-                handle_len_m=0.08, lip_m=0.015),
+                handle_len_m=0.08, lip_m=0.025),
 )
 SLIDING_LID = RoleChoices(
     train=_f("box", "lid", (0.07, 0.08, 0.04), (0.09, 0.11, 0.06), ("brown", "white", "red", "blue", "green"),
