@@ -101,6 +101,11 @@ class ArmIK:
         pin.framesForwardKinematics(self.model, self.data, np.asarray(q, float))
         return self.data.oMf[self.tcp_id].homogeneous.copy()
 
+    def joint_positions(self, q: np.ndarray) -> np.ndarray:
+        """(n, 3) base-frame origins of every moving joint (for clearance checks), metres."""
+        pin.forwardKinematics(self.model, self.data, np.asarray(q, float))
+        return np.array([self.data.oMi[i].translation for i in range(1, self.model.njoints)])
+
     def step(self, q: np.ndarray, T_base_target: np.ndarray, dt_s: float | None = None) -> np.ndarray:
         """One differential-IK step of dt from q (n,) toward the target; returns the next q (n,)."""
         dt = self.cfg.dt_s if dt_s is None else dt_s

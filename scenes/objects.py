@@ -175,6 +175,7 @@ def add_round_container(
     mass=0.12,
     free=True,
     handle: bool = False,
+    stiff: bool = False,
 ):
     """A cup, bowl, pot or glass: a disc bottom and ``n_walls`` box staves.
 
@@ -199,6 +200,12 @@ def add_round_container(
             mass=m_wall,
         )
         g.quat = yaw_quat(a)
+    if stiff:
+        # Side grasps squeeze the staves: stiffer contacts keep the fingers from sinking in.
+        # A grippy surface (μ = 1.5) holds the tipping cup with a gentle squeeze.
+        for g in body.geoms:
+            g.solref = [0.005, 1.0]
+            g.friction = [1.5, 0.005, 0.0001]
     if handle:
         _geom(body, f"{name}_handle", BOX, (0.005, 0.012, height_m * 0.3), pos=(0, -(radius_m + 0.012), height_m * 0.55),
               rgba=rgba, mass=0.01)
@@ -234,8 +241,10 @@ def add_beads(spec, prefix, centre_bottom, n, radius_m, rgba, spacing_m, mass=0.
         body = spec.worldbody.add_body(name=name, pos=list(p))
         body.add_freejoint(name=f"{name}_free")
         g = body.add_geom(name=f"{name}_g", type=SPHERE, size=[radius_m, 0, 0], rgba=list(rgba), mass=mass)
-        g.friction = [0.5, 0.005, 0.0001]
-        g.condim = 3
+        # Rolling friction stops a bead within a few centimetres instead of letting it roll
+        # out of a shallow container.
+        g.friction = [0.25, 0.005, 0.0003]
+        g.condim = 6
         # Stiff contacts (time constant 2 × timestep): with MuJoCo's default 20 ms a bead
         # landing at 1.5 m/s sinks through a thin container bottom.
         g.solref = [0.004, 1.0]

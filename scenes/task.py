@@ -323,15 +323,22 @@ class Episode:
 
         return self.follow(linear_path(self.commanded_tcp(), T_target, duration_s, CONTROL_DT_S))
 
-    def move_to_joint(self, T_target: np.ndarray, duration_s: float | None = None) -> bool:
+    def move_to_joint(self, T_target: np.ndarray, duration_s: float | None = None,
+                      q_seed: np.ndarray | None = None) -> bool:
         """Free-space move: IK for the goal (multi-start), then a minimum-jerk joint path.
 
-        The duration stretches so that no joint exceeds half its velocity limit. Returns
-        whether IK converged (if not, the arm goes to the best pose IK found).
+        ``q_seed`` (n_arm,) picks the IK branch: the goal is first solved from it (e.g. the
+        grasp configuration, so that the Cartesian approach that follows stays on the same
+        branch). The duration stretches so that no joint exceeds half its velocity limit.
+        Returns whether IK converged (if not, the arm goes to the best pose IK found).
         """
         from scenes.motion import min_jerk
 
-        q_goal, ok = self.ik.solve_multi(self.q_cmd, T_target)
+        ok = False
+        if q_seed is not None:
+            q_goal, ok = self.ik.solve(q_seed, T_target)
+        if not ok:
+            q_goal, ok = self.ik.solve_multi(self.q_cmd, T_target)
         dq = q_goal - self.q_cmd
         # Peak speed of a minimum-jerk profile is 1.875 × the mean speed.
         v_max = 0.5 * np.asarray(self.robot.max_vel_rad_s)

@@ -82,7 +82,7 @@ def build(spec, name: str, role: str, choice: Choice, size: np.ndarray, colour: 
     elif s in ("cup", "mug", "bowl"):
         O.add_round_container(spec, name, (xy[0], xy[1], 0.0), yaw, size[0], size[1], rgba, mass=choice.mass_kg,
                               free=free, handle=(s == "mug"), n_walls=14 if s != "bowl" else 18,
-                              wall_m=0.006 if s != "bowl" else 0.005)
+                              wall_m=0.007 if s != "bowl" else 0.005, stiff=s != "bowl")
         half = (size[0], size[0], size[1] / 2)
     elif s == "plate":
         O.add_cylinder(spec, name, (xy[0], xy[1], size[1]), yaw, size[0], size[1], rgba, mass=choice.mass_kg, free=free)

@@ -34,6 +34,13 @@ TEMPLATES = (
     "pour the beads in the {src} into the {dest}",
 )
 BEAD_RGBA = (0.95, 0.75, 0.1, 1.0)
+PITCH_RAD = np.deg2rad(15.0)
+# Corners of the Panda hand's bounding box in the TCP frame, metres (x across the palm,
+# y along the finger travel, z toward the fingertips; the TCP sits between the pads).
+HAND_CORNERS_TCP = np.array(
+    [[sx * 0.03, sy * 0.105, z] for sx in (-1, 1) for sy in (-1, 1) for z in (-0.11, -0.06)]
+    + [[sx * 0.011, sy * 0.05, z] for sx in (-1, 1) for sy in (-1, 1) for z in (-0.05, 0.012)]
+)
 
 
 @dataclass(frozen=True)
@@ -52,9 +59,9 @@ class PouringConfig:
     name: str
     src: RoleChoices
     dest: RoleChoices
-    n_beads: int = 8
+    n_beads: int = 6
     bead_radius_m: float = 0.0075
-    tilt_rad: float = np.deg2rad(135)
+    tilt_rad: float = np.deg2rad(150)
 
     def __post_init__(self) -> None:
         if not 1 <= self.n_beads <= 16:
@@ -93,7 +100,7 @@ class PouringTask(Task):
         s_yaw = float(np.pi / 2 + rng.uniform(-0.4, 0.4)) if sc.shape == "mug" else float(rng.uniform(-np.pi, np.pi))
         dest = build(spec, "dest", "target", dc, d_size, d_colour, d_xy, float(rng.uniform(-0.5, 0.5)))
         src = build(spec, "src", "source", sc, s_size, s_colour, s_xy, s_yaw)
-        inner_r = s_size[0] - 0.004
+        inner_r = s_size[0] - 0.007
         spacing = min(2.3 * self.cfg.bead_radius_m, np.sqrt(2) * (inner_r - self.cfg.bead_radius_m) - 0.001)
         beads = O.add_beads(spec, "bead", (s_xy[0], s_xy[1], 0.008), self.cfg.n_beads, self.cfg.bead_radius_m,
                             BEAD_RGBA, spacing)
@@ -125,28 +132,60 @@ class PouringTask(Task):
         return self.progress(ep)["fraction"] >= 0.5
 
     # ------------------------------------------------------------ oracle
+    @staticmethod
+    def _side_grasp_plan(ep: Episode, p_grasp: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Near-level side grasp at ``p_grasp`` and its approach.
+
+        Candidates: approach directions within ±30° of the radial direction from the base,
+        each with the hand rolled either way. A candidate is feasible when IK reaches the
+        grasp, the pre-grasp above it (on the same branch) and the straight approach between
+        them; among those the one whose wrist stays highest above the table wins (a level
+        hand this low can drag the forearm over the table).
+
+        Returns:
+            R: (3, 3) TCP orientation; d: (3,) horizontal approach direction;
+            q_pre: (n,) joint positions at the pre-grasp.
+        """
+        radial = np.arctan2(p_grasp[1], p_grasp[0])
+        best = None
+        for dyaw in (0.0, -0.25, 0.25, -0.5, 0.5):
+            d = np.array([np.cos(radial + dyaw), np.sin(radial + dyaw), 0.0])
+            for roll in (1.0, -1.0):
+                close = roll * np.cross([0.0, 0.0, 1.0], d)
+                # Pitched 15° down: lifts the wrist off the table.
+                R = facing(d * np.cos(PITCH_RAD) - np.array([0.0, 0.0, np.sin(PITCH_RAD)]), close)
+                T_grasp = pose(R, p_grasp)
+                q_grasp, ok = ep.ik.solve_multi(ep.q_cmd, T_grasp, n_random=4)
+                if not ok:
+                    continue
+                pre, pre2 = _pre_grasps(T_grasp, d)
+                q_pre, ok = ep.ik.solve(q_grasp, pre)
+                if not ok:
+                    continue
+                q_path, err = ep.ik.track(q_pre, np.concatenate([
+                    linear_path(pre, pre2, 0.8, 0.01), linear_path(pre2, T_grasp, 0.8, 0.01)]))
+                if err.max() > 0.004:
+                    continue
+                clearance = float(min(ep.ik.joint_positions(q)[3:, 2].min() for q in q_path[::10]))
+                if best is None or clearance > best[0] + 0.01:
+                    best = (clearance, R, d, q_pre)
+        if best is None:
+            raise RuntimeError("no reachable side grasp")
+        return best[1], best[2], best[3]
+
     def oracle(self, ep: Episode) -> None:
         src, dest = ep.objects["src"], ep.objects["dest"]
         radius, height = src.size_m[0], 2 * src.size_m[2]
         T_src = ep.body_pose(src.body)
         c = T_src[:3, 3]
-        # Side grasp: approach horizontally from the robot's side, fingers closing horizontally.
-        d = np.array([c[0], c[1], 0.0])
-        d /= np.linalg.norm(d)
-        close = np.cross([0.0, 0.0, 1.0], d)
-        # Pitched 35° down: a level hand this low would drag the wrist over the table.
-        pitch = np.deg2rad(35.0)
-        R = facing(np.cos(pitch) * d - np.sin(pitch) * np.array([0.0, 0.0, 1.0]), close)
-        grasp_z = height - 0.02
+        grasp_z = 0.6 * height  # the fingers stay clear of the beads' way out over the rim
+        R, d, q_pre = self._side_grasp_plan(ep, c + np.array([0.0, 0.0, grasp_z]))
+        close = R[:, 1]
         T_grasp = pose(R, [c[0], c[1], c[2] + grasp_z])
-        # Turn the hand horizontal high above the cup (fingers straddling its axis), then come
+        # Turn the hand level high above the cup (fingers straddling its axis), then come
         # straight down around it: there is no room to approach from behind near the base.
-        pre = T_grasp.copy()
-        pre[:3, 3] -= 0.03 * d
-        pre[2, 3] += 0.12
-        ep.move_to_joint(pre)
-        pre2 = T_grasp.copy()
-        pre2[:3, 3] -= 0.03 * d
+        pre, pre2 = _pre_grasps(T_grasp, d)
+        ep.move_to_joint(pre, q_seed=q_pre)
         ep.move_to(pre2, 0.8)
         ep.move_to(T_grasp, 0.8)
         ep.grip(close=True, duration_s=0.6, squeeze_to_m=max(0.0, radius - 0.012))
@@ -154,32 +193,48 @@ class PouringTask(Task):
         lifted[2, 3] += 0.14
         ep.move_to(lifted, 0.9)
 
-        # Tilt axis: the approach direction d (the cup tips sideways, toward ±close).
+        # Pour by turning the wrist's last joint alone: the TCP stays put above the
+        # destination and the cup tips about the TCP's z axis (≈ the approach direction).
+        # Which way to turn is decided by that joint's remaining travel.
         dest_c = ep.body_pose(dest.body)[:3, 3]
         dest_top = dest_c[2] + 2 * dest.size_m[2]
-        dest_r = min(dest.size_m[0], dest.size_m[1])
-        # Tip toward whichever side the arm can follow through the whole arc (the wrist's
-        # last joint has limited travel), judged by a dry run of the IK.
+        axis = R[:, 2]
+        mouth_m = height - grasp_z  # TCP → rim along the cup axis
+        # The hand (±10.5 cm across) sweeps a circle about the TCP: keep it 2 cm over the rim;
+        # the upright cup's bottom must clear the rim too.
+        tcp_z = dest_top + max(0.125, grasp_z + 0.02)
+        # Minimum-jerk peaks at 1.875 × the mean speed; the IK may use half the joint's limit.
+        tilt_s = 1.1 * 1.875 * self.cfg.tilt_rad / (0.5 * ep.robot.max_vel_rad_s[-1])
         best = None
-        for e in (close, -close):
-            lip = dest_c - 0.35 * dest_r * e
-            lip[2] = dest_top + height + 0.015
-            tcp = lip - radius * e + np.array([0.0, 0.0, grasp_z - height])
+        for sign in (1.0, -1.0):
+            tip_dir = np.cross(sign * axis, [0.0, 0.0, 1.0])  # horizontal way the mouth swings
+            tip_dir[2] = 0.0
+            tip_dir /= np.linalg.norm(tip_dir)
+            s_end = np.sin(self.cfg.tilt_rad) * mouth_m
+            tcp = np.array([dest_c[0], dest_c[1], tcp_z]) - s_end * tip_dir
             T0 = pose(R, tcp)
-            axis = np.cross([0.0, 0.0, 1.0], e)  # rotating +angle about ẑ×e tips the cup toward e
             carry_s = 1.2 + np.linalg.norm(tcp - lifted[:3, 3]) / 0.3
             q_carry, err_carry = ep.ik.track(ep.q_cmd, linear_path(ep.commanded_tcp(), T0, carry_s, 0.01))
-            _, err = ep.ik.track(q_carry[-1], arc_path(T0, lip, axis, self.cfg.tilt_rad, 1.6, 0.01))
+            tilt = arc_path(T0, tcp, sign * axis, self.cfg.tilt_rad, tilt_s, 0.01)
+            _, err = ep.ik.track(q_carry[-1], tilt)
             score = max(float(err.max()), float(err_carry.max()))
             if best is None or score < best[0]:
-                best = (score, lip, T0, axis, carry_s)
-        _, lip, T_pour0, axis, carry_s = best
+                best = (score, T0, sign, carry_s, tilt)
+        _, T_pour0, sign, carry_s, tilt = best
         ep.move_to(T_pour0, carry_s)
-        ep.follow(arc_path(T_pour0, lip, axis, self.cfg.tilt_rad, 1.6, 0.01))
+        ep.follow(tilt)
         ep.wait(1.2)
-        T_tilted = ep.commanded_tcp()
-        ep.follow(arc_path(T_tilted, lip, axis, -self.cfg.tilt_rad, 1.2, 0.01))
-        ep.wait(0.6)
+        ep.follow(arc_path(ep.commanded_tcp(), T_pour0[:3, 3], sign * axis, -self.cfg.tilt_rad, tilt_s, 0.01))
+        ep.wait(0.5)
+
+
+def _pre_grasps(T_grasp: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(above, beside): 12 cm above and 3 cm short of the grasp, then 3 cm short of it."""
+    beside = T_grasp.copy()
+    beside[:3, 3] -= 0.03 * d
+    above = beside.copy()
+    above[2, 3] += 0.12
+    return above, beside
 
 
 def _corridor_clear(src_xy: np.ndarray, obstacle_xy: np.ndarray, clearance_m: float, length_m: float = 0.22) -> bool:
@@ -197,19 +252,19 @@ def _c(category, shape, lo, hi, colours=None, synonyms=(), mass=0.1) -> Choice:
 
 
 CUP = RoleChoices(
-    train=_c("cup", "cup", (0.026, 0.075, 0), (0.029, 0.085, 0), mass=0.08),
-    instance=_c("cup", "cup", (0.024, 0.065, 0), (0.025, 0.07, 0), INSTANCE_COLOURS, mass=0.08),
-    category=_c("bottle", "cup", (0.024, 0.1, 0), (0.025, 0.11, 0), mass=0.09),
+    train=_c("cup", "cup", (0.026, 0.095, 0), (0.029, 0.105, 0), mass=0.08),
+    instance=_c("cup", "cup", (0.023, 0.108, 0), (0.024, 0.112, 0), INSTANCE_COLOURS, mass=0.08),
+    category=_c("bottle", "cup", (0.024, 0.12, 0), (0.025, 0.13, 0), mass=0.09),
 )
 MUG = RoleChoices(
-    train=_c("mug", "mug", (0.027, 0.07, 0), (0.029, 0.08, 0), mass=0.1),
-    instance=_c("mug", "mug", (0.025, 0.085, 0), (0.026, 0.09, 0), INSTANCE_COLOURS, mass=0.1),
-    category=_c("jug", "mug", (0.029, 0.09, 0), (0.03, 0.095, 0), mass=0.12),
+    train=_c("mug", "mug", (0.027, 0.09, 0), (0.029, 0.1, 0), mass=0.1),
+    instance=_c("mug", "mug", (0.025, 0.105, 0), (0.026, 0.11, 0), INSTANCE_COLOURS, mass=0.1),
+    category=_c("jug", "mug", (0.029, 0.115, 0), (0.03, 0.12, 0), mass=0.12),
 )
 GLASS = RoleChoices(
-    train=_c("glass", "cup", (0.024, 0.085, 0), (0.026, 0.095, 0), ("white", "grey", "cyan", "green"), mass=0.08),
-    instance=_c("glass", "cup", (0.027, 0.07, 0), (0.028, 0.075, 0), ("purple", "pink", "teal"), mass=0.08),
-    category=_c("vase", "cup", (0.026, 0.11, 0), (0.027, 0.12, 0), ("blue", "orange", "navy"), mass=0.1),
+    train=_c("glass", "cup", (0.024, 0.1, 0), (0.026, 0.11, 0), ("white", "grey", "cyan", "green"), mass=0.08),
+    instance=_c("glass", "cup", (0.027, 0.092, 0), (0.028, 0.096, 0), ("purple", "pink", "teal"), mass=0.08),
+    category=_c("vase", "cup", (0.026, 0.125, 0), (0.027, 0.13, 0), ("blue", "orange", "navy"), mass=0.1),
 )
 BOWL = RoleChoices(
     train=_c("bowl", "bowl", (0.07, 0.045, 0), (0.085, 0.055, 0), mass=0.4),
