@@ -236,7 +236,8 @@ class PushingTask(Task):
         obj = build(spec, "obj", "source", oc, o_size, o_colour, o_xy, o_yaw)
         # Wood on wood: the table's friction (0.6) governs the sliding; the fingers keep their own.
         spec.geom("obj_g").friction = [0.6, 0.005, 0.0001]
-        params = {"goal_xy_m": [float(v) for v in g_xy], "start_xy_m": [float(v) for v in o_xy]}
+        params = {"goal_xy_m": [float(v) for v in g_xy], "obj_xy_m": [float(v) for v in o_xy],
+                  "push_start_xy_m": [float(v) for v in start], "corridor_radius_m": max(CORRIDOR_RADIUS_M, r_obj + 0.01)}
         return Layout(objects=[obj, goal], target="obj", params=params)
 
     def instruction(self, layout: Layout, rng) -> str:
