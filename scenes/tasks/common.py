@@ -13,9 +13,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from scenes import objects as O
-from scenes.motion import pose, top_down, wrap_grasp_yaw
+from scenes.motion import linear_path, pose, top_down, wrap_grasp_yaw
 from scenes.objects import SceneObject
-from scenes.task import Episode
+from scenes.task import CONTROL_DT_S, Episode
 
 TRAIN_COLOURS = ("red", "green", "blue", "yellow", "white", "black")
 INSTANCE_COLOURS = ("purple", "orange", "pink", "cyan", "teal", "navy")
@@ -153,6 +153,25 @@ def place(ep: Episode, xy, z_release: float, carry_z: float | None = None) -> No
     up = down.copy()
     up[2, 3] += 0.12
     ep.move_to(up, 0.7)
+
+
+def checked_move(ep: Episode, T_target: np.ndarray, duration_s: float, tol_m: float = 0.003) -> float:
+    """A straight-line TCP move, slowed down until an IK dry run tracks it within ``tol_m``.
+
+    The IK's joint velocity cap makes a fast move that also turns the wrist lag behind, and a
+    lagging differential IK can settle in a local minimum centimetres off the target. The dry
+    run (IK only, no physics) tries 1×, 1.6×, 2.5× and 4× the duration; if none tracks, the
+    arm makes a joint-space move (multi-start IK) instead. Returns the executed path's
+    largest dry-run error, metres (0 for the joint-space fallback).
+    """
+    T0 = ep.commanded_tcp()
+    for scale in (1.0, 1.6, 2.5, 4.0):
+        q_path, err = ep.ik.track(ep.q_cmd, linear_path(T0, T_target, duration_s * scale, CONTROL_DT_S))
+        if float(err.max()) < tol_m:
+            ep.follow_joints(q_path)
+            return float(err.max())
+    ep.move_to_joint(T_target, duration_s)
+    return 0.0
 
 
 def resting(ep: Episode, body: str, max_speed_m_s: float = 0.05) -> bool:

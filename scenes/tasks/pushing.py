@@ -37,6 +37,7 @@ from scenes.tasks.common import (
     Choice,
     RoleChoices,
     build,
+    checked_move,
     draw_colour,
     draw_size,
     pick_template,
@@ -78,6 +79,8 @@ TIP_CLEARANCE_M = 0.003
 """Height of the fingertips above the table while pushing, metres."""
 HAND_ABOVE_TCP_M = 0.037
 """Height of the palm's underside above the TCP: objects must be lower than the pushing palm."""
+NEAR_GOAL_M = 0.018
+"""The oracle pushes no more once the object's centre is this close to the goal's (0.6 × the tolerance)."""
 CORRIDOR_RADIUS_M = 0.08
 """Half width of the corridor kept free of distractors (the hand is wider than the object)."""
 
@@ -295,8 +298,8 @@ class PushingTask(Task):
         T_now = ep.commanded_tcp()
         T_above = pose(top_down(yaw), [start[0], start[1], z_above])
         travel = float(np.linalg.norm(T_now[:3, 3] - T_above[:3, 3]))
-        ep.move_to(T_above, 0.6 + travel / 0.3)
-        ep.move_to(pose(top_down(yaw), [start[0], start[1], self.push_height_m()]), 0.7)
+        checked_move(ep, T_above, 0.6 + travel / 0.3)
+        checked_move(ep, pose(top_down(yaw), [start[0], start[1], self.push_height_m()]), 0.7)
         return heading, yaw - heading
 
     def push(self, ep: Episode, obj: SceneObject, goal_xy: np.ndarray, heading: float, flip: float,
@@ -320,6 +323,10 @@ class PushingTask(Task):
             to_goal = float(np.arctan2(e[1], e[0]))
             turn = float(np.angle(np.exp(1j * (to_goal - heading))))
             if abs(turn) > 0.8:
+                # Within a couple of centimetres the bearing to the goal swings with any
+                # sideways offset: stop there rather than turn the face around.
+                if dist < NEAR_GOAL_M:
+                    return _PushState(True, "near the goal", heading, {"turn_rad": turn})
                 return _PushState(False, "goal behind the face", heading, {"turn_rad": turn})
             heading += float(np.clip(turn, -0.6 * CONTROL_DT_S, 0.6 * CONTROL_DT_S))
             n = np.array([np.cos(heading), np.sin(heading)])
@@ -342,24 +349,22 @@ class PushingTask(Task):
         T = ep.commanded_tcp()
         T1 = T.copy()
         T1[:2, 3] -= back_m * np.array([np.cos(heading), np.sin(heading)])
-        ep.move_to(T1, 0.4)
+        checked_move(ep, T1, 0.4)
         T2 = T1.copy()
         T2[2, 3] += up_m
-        ep.move_to(T2, 0.6)
+        checked_move(ep, T2, 0.6)
 
     def oracle(self, ep: Episode) -> None:
         obj = ep.objects["obj"]
         goal_xy = ep.body_pose("goal")[:2, 3].copy()
         ep.grip_cmd = 0.0  # the gripper closes on the way: the fingertips form the pushing face
         for _ in range(3):
-            if self.goal_distance(ep) < 0.01:
+            if self.goal_distance(ep) < NEAR_GOAL_M:
                 break
             heading, flip = self.approach(ep, obj, goal_xy)
             state = self.push(ep, obj, goal_xy, heading, flip)
             ep.wait(0.2)
             self.retreat(ep, state.heading_rad)
-            if state.reached and self.goal_distance(ep) < SUCCESS_RADIUS_M * 0.6:
-                break
         # Up and out of the camera's line of sight to the object (the camera looks from the front).
         T = ep.commanded_tcp()
         T[2, 3] = 0.25

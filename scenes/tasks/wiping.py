@@ -31,6 +31,7 @@ from scenes.tasks.common import (
     Choice,
     RoleChoices,
     build,
+    checked_move,
     draw_colour,
     draw_size,
     pick_template,
@@ -285,12 +286,12 @@ class WipingTask(Task):
         above = T_grasp.copy()
         above[2, 3] += 0.12
         travel = float(np.linalg.norm(ep.commanded_tcp()[:3, 3] - above[:3, 3]))
-        ep.move_to(above, 0.6 + travel / 0.35)
-        ep.move_to(T_grasp, 0.8)
+        checked_move(ep, above, 0.6 + travel / 0.35)
+        checked_move(ep, T_grasp, 0.8)
         ep.grip(close=True, duration_s=0.6, squeeze_to_m=max(tool.size_m[1] - 0.012, 0.0))
         lifted = T_grasp.copy()
         lifted[2, 3] += CARRY_HEIGHT_M
-        ep.move_to(lifted, 1.0)
+        checked_move(ep, lifted, 1.0)
         # Where the tool sits in the hand (grasps are never exact): its centre in the TCP frame.
         T_tcp, T_tool = ep.tcp_pose(), ep.body_pose(tool.body)
         p_tool_tcp = T_tcp[:3, :3].T @ (T_tool[:3, 3] - T_tcp[:3, 3])
@@ -307,12 +308,12 @@ class WipingTask(Task):
         lanes = self.strokes(ep, tool)
         start = tcp_at(lanes[0][0], tcp_above_bottom + CARRY_HEIGHT_M)
         travel = float(np.linalg.norm(ep.commanded_tcp()[:3, 3] - start[:3, 3]))
-        ep.move_to(start, 0.8 + travel / 0.3)
+        checked_move(ep, start, 0.8 + travel / 0.3)
         for k, (a, b) in enumerate(lanes):
             if k:
                 ep.move_to(tcp_at(a, z_hover), 0.5)
-            ep.move_to(tcp_at(a, z_wipe), 0.5 if k else 0.9)
-            ep.move_to(tcp_at(b, z_wipe), 0.4 + float(np.linalg.norm(b - a)) / self.cfg.stroke_speed_m_s)
+            checked_move(ep, tcp_at(a, z_wipe), 0.5 if k else 0.9)
+            checked_move(ep, tcp_at(b, z_wipe), 0.4 + float(np.linalg.norm(b - a)) / self.cfg.stroke_speed_m_s)
             ep.move_to(tcp_at(b, z_hover), 0.4)
         T = ep.commanded_tcp()
         T[2, 3] += 0.15
