@@ -60,7 +60,7 @@ class PouringConfig:
     src: RoleChoices
     dest: RoleChoices
     n_beads: int = 6
-    bead_radius_m: float = 0.0075
+    bead_radius_m: float = 0.0065
     tilt_rad: float = np.deg2rad(150)
 
     def __post_init__(self) -> None:
@@ -102,6 +102,9 @@ class PouringTask(Task):
         src = build(spec, "src", "source", sc, s_size, s_colour, s_xy, s_yaw)
         inner_r = s_size[0] - 0.007
         spacing = min(2.3 * self.cfg.bead_radius_m, np.sqrt(2) * (inner_r - self.cfg.bead_radius_m) - 0.001)
+        if spacing < 2.05 * self.cfg.bead_radius_m:
+            raise ValueError(f"{self.name}: beads of radius {self.cfg.bead_radius_m} m do not fit a "
+                             f"{sc.category} of inner radius {inner_r:.3f} m")
         beads = O.add_beads(spec, "bead", (s_xy[0], s_xy[1], 0.008), self.cfg.n_beads, self.cfg.bead_radius_m,
                             BEAD_RGBA, spacing)
         return Layout(objects=[src, dest], target="src", params={"beads": beads, "tracked_bodies": beads})
@@ -198,6 +201,7 @@ class PouringTask(Task):
         # Which way to turn is decided by that joint's remaining travel.
         dest_c = ep.body_pose(dest.body)[:3, 3]
         dest_top = dest_c[2] + 2 * dest.size_m[2]
+        dest_r = min(dest.size_m[0], dest.size_m[1])
         axis = R[:, 2]
         mouth_m = height - grasp_z  # TCP → rim along the cup axis
         # The hand (±10.5 cm across) sweeps a circle about the TCP: keep it 2 cm over the rim;
@@ -211,7 +215,9 @@ class PouringTask(Task):
             tip_dir[2] = 0.0
             tip_dir /= np.linalg.norm(tip_dir)
             s_end = np.sin(self.cfg.tilt_rad) * mouth_m
-            tcp = np.array([dest_c[0], dest_c[1], tcp_z]) - s_end * tip_dir
+            # Beads leave the tipped mouth moving along tip_dir: aim the mouth short of the centre.
+            aim = np.array([dest_c[0], dest_c[1], tcp_z]) - 0.4 * dest_r * tip_dir
+            tcp = aim - s_end * tip_dir
             T0 = pose(R, tcp)
             carry_s = 1.2 + np.linalg.norm(tcp - lifted[:3, 3]) / 0.3
             q_carry, err_carry = ep.ik.track(ep.q_cmd, linear_path(ep.commanded_tcp(), T0, carry_s, 0.01))
@@ -253,8 +259,8 @@ def _c(category, shape, lo, hi, colours=None, synonyms=(), mass=0.1) -> Choice:
 
 CUP = RoleChoices(
     train=_c("cup", "cup", (0.026, 0.095, 0), (0.029, 0.105, 0), mass=0.08),
-    instance=_c("cup", "cup", (0.023, 0.108, 0), (0.024, 0.112, 0), INSTANCE_COLOURS, mass=0.08),
-    category=_c("bottle", "cup", (0.024, 0.12, 0), (0.025, 0.13, 0), mass=0.09),
+    instance=_c("cup", "cup", (0.025, 0.108, 0), (0.026, 0.112, 0), INSTANCE_COLOURS, mass=0.08),
+    category=_c("bottle", "cup", (0.025, 0.12, 0), (0.026, 0.13, 0), mass=0.09),
 )
 MUG = RoleChoices(
     train=_c("mug", "mug", (0.027, 0.09, 0), (0.029, 0.1, 0), mass=0.1),
@@ -262,9 +268,9 @@ MUG = RoleChoices(
     category=_c("jug", "mug", (0.029, 0.115, 0), (0.03, 0.12, 0), mass=0.12),
 )
 GLASS = RoleChoices(
-    train=_c("glass", "cup", (0.024, 0.1, 0), (0.026, 0.11, 0), ("white", "grey", "cyan", "green"), mass=0.08),
-    instance=_c("glass", "cup", (0.027, 0.092, 0), (0.028, 0.096, 0), ("purple", "pink", "teal"), mass=0.08),
-    category=_c("vase", "cup", (0.026, 0.125, 0), (0.027, 0.13, 0), ("blue", "orange", "navy"), mass=0.1),
+    train=_c("glass", "cup", (0.027, 0.1, 0), (0.028, 0.11, 0), ("white", "grey", "cyan", "green"), mass=0.08),
+    instance=_c("glass", "cup", (0.029, 0.092, 0), (0.03, 0.096, 0), ("purple", "pink", "teal"), mass=0.08),
+    category=_c("vase", "cup", (0.027, 0.125, 0), (0.028, 0.13, 0), ("blue", "orange", "navy"), mass=0.1),
 )
 BOWL = RoleChoices(
     train=_c("bowl", "bowl", (0.07, 0.045, 0), (0.085, 0.055, 0), mass=0.4),
