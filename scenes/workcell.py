@@ -135,7 +135,8 @@ def robot_spec(robot: str) -> mujoco.MjSpec:
 
     Settings (DESIGN.md, probe 20/20 lifts): armature 0.1, damping 1 on the arm; gravity
     compensation on every robot body; arm position actuators with kv = kp/10; one finger
-    position actuator (kp 1000, kv 30, ±70 N) and the URDF's mimic as a joint equality;
+    position actuator (kp 1000, kv 30, ±70 N), the URDF's mimic becoming (in MuJoCo's
+    importer) a joint equality;
     friction 1, condim 4 on the fingers.
     """
     cfg = robot_config(robot)
@@ -173,8 +174,6 @@ def robot_spec(robot: str) -> mujoco.MjSpec:
     act.ctrllimited = 1
     act.forcerange = [-70.0, 70.0]
     act.forcelimited = 1
-    eq = spec.add_equality(type=mujoco.mjtEq.mjEQ_JOINT, name1=cfg.finger_joints[1], name2=cfg.finger_joints[0])
-    eq.data[:5] = [0.0, 1.0, 0.0, 0.0, 0.0]
     spec.add_exclude(bodyname1="panda_hand", bodyname2="panda_leftfinger")
     spec.add_exclude(bodyname1="panda_hand", bodyname2="panda_rightfinger")
     return spec

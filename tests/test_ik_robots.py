@@ -1,0 +1,96 @@
+"""Robots load in MuJoCo and pinocchio alike; IK reaches targets inside the limits."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from scenes.registry import make_episode
+from scenes.robots import ROBOTS, home_q, robot_config
+from scenes.task import _arm_ik
+from scenes.workcell import WorkcellConfig, build_workcell, camera_intrinsics, camera_pose
+
+ROBOT_NAMES = sorted(ROBOTS)
+
+
+@pytest.mark.parametrize("robot", ROBOT_NAMES)
+def test_pinocchio_fk_matches_mujoco(robot: str) -> None:
+    model = build_workcell(WorkcellConfig(robot=robot)).compile()
+    data = mujoco.MjData(model)
+    cfg = robot_config(robot)
+    ik = _arm_ik(robot)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        q = rng.uniform(ik.q_lower, ik.q_upper)
+        for name, v in zip(cfg.arm_joints, q):
+            data.qpos[model.joint(name).qposadr[0]] = v
+        mujoco.mj_kinematics(model, data)
+        b = model.body(cfg.tcp_frame).id
+        T = ik.fk(q)
+        np.testing.assert_allclose(T[:3, 3], data.xpos[b], atol=1e-9)
+        np.testing.assert_allclose(T[:3, :3], data.xmat[b].reshape(3, 3), atol=1e-9)
+
+
+@pytest.mark.parametrize("robot", ROBOT_NAMES)
+def test_ik_reaches_a_top_down_target_within_limits(robot: str) -> None:
+    ik = _arm_ik(robot)
+    target = np.eye(4)
+    target[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    target[:3, 3] = [0.55, 0.12, 0.12]
+    q, ok = ik.solve_multi(home_q(robot), target)
+    assert ok
+    dp, dr = ik.pose_error(ik.fk(q), target)
+    assert dp < 1e-3 and dr < 1e-2
+    assert np.all(q >= ik.q_lower - 1e-9) and np.all(q <= ik.q_upper + 1e-9)
+
+
+def test_ik_tracking_respects_velocity_limits() -> None:
+    ik = _arm_ik("panda")
+    q0 = home_q("panda")
+    T0 = ik.fk(q0)
+    far = T0.copy()
+    far[:3, 3] += [0.1, 0.25, -0.2]
+    path = np.repeat(far[None], 50, axis=0)  # a step target: IK must ramp, not jump
+    q, _ = ik.track(q0, path)
+    dq = np.diff(np.vstack([q0, q]), axis=0) / ik.cfg.dt_s
+    assert np.all(np.abs(dq) <= ik.model.velocityLimit + 1e-6)
+
+
+def test_unreachable_target_is_reported() -> None:
+    ik = _arm_ik("panda")
+    target = np.eye(4)
+    target[:3, 3] = [2.0, 0.0, 0.5]  # two metres away
+    _, ok = ik.solve_multi(home_q("panda"), target, n_random=2)
+    assert not ok
+
+
+def test_camera_projection_matches_the_render() -> None:
+    ep = make_episode("pick_can_basket", seed=1)
+    with ep.renderer() as r:
+        obs = r.observe(ep.data)
+    K, T = camera_intrinsics(ep.workcell.camera, 128, 128), camera_pose(ep.workcell.camera)
+    np.testing.assert_allclose(obs.K, K)
+    from sadiff_core.render import project_points
+
+    for name in ("obj", "dest"):
+        ys, xs = np.nonzero(obs.mask(name))
+        uv, z = project_points(K, T, ep.body_pose(ep.objects[name].body)[:3, 3])
+        # The projected centre falls within a few pixels of the mask's centroid (which leans
+        # toward the visible top faces).
+        assert abs(uv[0] - (xs.mean() + 0.5)) < 2.5 and abs(uv[1] - (ys.mean() + 0.5)) < 3.5, name
+        assert 0.5 < z < 2.5
+
+
+def test_gripper_grasps_physically() -> None:
+    """No weld: the block rises with the closed fingers only through contact friction."""
+    ep = make_episode("pick_block_plate", seed=2)
+    obj = ep.objects["obj"]
+    from scenes.tasks.common import pick
+
+    z0 = ep.body_pose(obj.body)[2, 3]
+    pick(ep, obj, lift_m=0.12)
+    assert ep.body_pose(obj.body)[2, 3] - z0 > 0.1
+    assert ep.model.neq == 1  # the finger mimic coupling is the only equality
+    ep.grip(close=False, duration_s=0.8)
+    assert ep.body_pose(obj.body)[2, 3] - z0 < 0.02  # released, it falls back
