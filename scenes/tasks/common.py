@@ -119,7 +119,11 @@ def top_grasp_pose(ep: Episode, obj: SceneObject) -> np.ndarray:
     z = T[2, 3]
     if shape == "box":
         z = T[2, 3] + max(0.0, obj.size_m[2] - 0.025)  # grasp tall boxes near their top
-    return pose(top_down(yaw), [T[0, 3], T[1, 3], max(z, 0.016)])
+    # The pads span ±9 mm about the TCP and must clear the table; the fingers' slanted part
+    # starts ~1.4 cm above it and must clear the object's top, or it squeezes flat things out.
+    top = T[2, 3] + obj.size_m[2]
+    z = max(0.011, min(z, top - 0.014))
+    return pose(top_down(yaw), [T[0, 3], T[1, 3], z])
 
 
 def pick(ep: Episode, obj: SceneObject, lift_m: float = 0.15) -> np.ndarray:
