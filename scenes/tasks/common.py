@@ -46,6 +46,13 @@ class Choice:
     mass_kg: float = 0.1
 
 
+def choice(category: str, shape: str, size_lo, size_hi, colours: tuple[str, ...] | None = None,
+           synonyms: tuple[str, ...] = (), mass: float = 0.1) -> Choice:
+    """A :class:`Choice` in one line (training colours unless ``colours`` is given)."""
+    return Choice(category, shape, tuple(size_lo), tuple(size_hi), colours=colours or TRAIN_COLOURS,
+                  synonyms=synonyms, mass_kg=mass)
+
+
 @dataclass(frozen=True)
 class RoleChoices:
     train: Choice

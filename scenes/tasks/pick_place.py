@@ -14,7 +14,7 @@ import numpy as np
 from scenes.task import Episode, Layout, Placer, Task
 from scenes.tasks.common import (
     INSTANCE_COLOURS,
-    Choice,
+    choice,
     RoleChoices,
     build,
     draw_colour,
@@ -142,50 +142,46 @@ class PickPlaceTask(Task):
         ep.wait(0.5)
 
 
-def _c(category, shape, lo, hi, colours=None, synonyms=(), mass=0.1) -> Choice:
-    kw = {"colours": colours} if colours else {}
-    return Choice(category, shape, lo, hi, synonyms=synonyms, mass_kg=mass, **kw)
-
 
 PLATE = RoleChoices(
-    train=_c("plate", "plate", (0.075, 0.006, 0), (0.09, 0.008, 0), mass=0.4),
-    instance=_c("plate", "plate", (0.095, 0.005, 0), (0.105, 0.007, 0), INSTANCE_COLOURS, mass=0.4),
-    category=_c("plate", "plate", (0.075, 0.006, 0), (0.09, 0.008, 0), mass=0.4),
+    train=choice("plate", "plate", (0.075, 0.006, 0), (0.09, 0.008, 0), mass=0.4),
+    instance=choice("plate", "plate", (0.095, 0.005, 0), (0.105, 0.007, 0), INSTANCE_COLOURS, mass=0.4),
+    category=choice("plate", "plate", (0.075, 0.006, 0), (0.09, 0.008, 0), mass=0.4),
 )
 BASKET = RoleChoices(
-    train=_c("basket", "bin", (0.075, 0.05, 0.075), (0.09, 0.06, 0.09), mass=0.5),
-    instance=_c("basket", "bin", (0.07, 0.07, 0.095), (0.08, 0.08, 0.1), INSTANCE_COLOURS, mass=0.5),
-    category=_c("basket", "bin", (0.075, 0.05, 0.075), (0.09, 0.06, 0.09), mass=0.5),
+    train=choice("basket", "bin", (0.075, 0.05, 0.075), (0.09, 0.06, 0.09), mass=0.5),
+    instance=choice("basket", "bin", (0.07, 0.07, 0.095), (0.08, 0.08, 0.1), INSTANCE_COLOURS, mass=0.5),
+    category=choice("basket", "bin", (0.075, 0.05, 0.075), (0.09, 0.06, 0.09), mass=0.5),
 )
 BOX = RoleChoices(
-    train=_c("box", "bin", (0.08, 0.035, 0.065), (0.1, 0.045, 0.08), synonyms=("crate",), mass=0.5),
-    instance=_c("box", "bin", (0.1, 0.03, 0.06), (0.11, 0.04, 0.065), INSTANCE_COLOURS, synonyms=("crate",), mass=0.5),
-    category=_c("box", "bin", (0.08, 0.035, 0.065), (0.1, 0.045, 0.08), synonyms=("crate",), mass=0.5),
+    train=choice("box", "bin", (0.08, 0.035, 0.065), (0.1, 0.045, 0.08), synonyms=("crate",), mass=0.5),
+    instance=choice("box", "bin", (0.1, 0.03, 0.06), (0.11, 0.04, 0.065), INSTANCE_COLOURS, synonyms=("crate",), mass=0.5),
+    category=choice("box", "bin", (0.08, 0.035, 0.065), (0.1, 0.045, 0.08), synonyms=("crate",), mass=0.5),
 )
 BLOCK = RoleChoices(
-    train=_c("block", "box", (0.018, 0.025, 0.018), (0.024, 0.035, 0.025), synonyms=("cube",)),
-    instance=_c("block", "box", (0.015, 0.035, 0.015), (0.018, 0.045, 0.03), INSTANCE_COLOURS, synonyms=("cube",)),
-    category=_c("soap bar", "box", (0.022, 0.04, 0.012), (0.026, 0.045, 0.015), synonyms=("soap",)),
+    train=choice("block", "box", (0.018, 0.025, 0.018), (0.024, 0.035, 0.025), synonyms=("cube",)),
+    instance=choice("block", "box", (0.015, 0.035, 0.015), (0.018, 0.045, 0.03), INSTANCE_COLOURS, synonyms=("cube",)),
+    category=choice("soap bar", "box", (0.022, 0.04, 0.012), (0.026, 0.045, 0.015), synonyms=("soap",)),
 )
 CAN = RoleChoices(
-    train=_c("can", "cylinder", (0.025, 0.045, 0), (0.03, 0.055, 0), synonyms=("tin",), mass=0.15),
-    instance=_c("can", "cylinder", (0.02, 0.03, 0), (0.024, 0.035, 0), INSTANCE_COLOURS, synonyms=("tin",), mass=0.12),
-    category=_c("jar", "cylinder", (0.031, 0.035, 0), (0.033, 0.04, 0), mass=0.15),
+    train=choice("can", "cylinder", (0.025, 0.045, 0), (0.03, 0.055, 0), synonyms=("tin",), mass=0.15),
+    instance=choice("can", "cylinder", (0.02, 0.03, 0), (0.024, 0.035, 0), INSTANCE_COLOURS, synonyms=("tin",), mass=0.12),
+    category=choice("jar", "cylinder", (0.031, 0.035, 0), (0.033, 0.04, 0), mass=0.15),
 )
 APPLE = RoleChoices(
-    train=_c("apple", "sphere", (0.027, 0, 0), (0.032, 0, 0), ("red", "green", "yellow"), mass=0.12),
-    instance=_c("apple", "sphere", (0.022, 0, 0), (0.026, 0, 0), ("pink", "orange", "brown"), mass=0.1),
-    category=_c("peach", "sphere", (0.028, 0, 0), (0.032, 0, 0), ("orange", "pink", "yellow"), mass=0.12),
+    train=choice("apple", "sphere", (0.027, 0, 0), (0.032, 0, 0), ("red", "green", "yellow"), mass=0.12),
+    instance=choice("apple", "sphere", (0.022, 0, 0), (0.026, 0, 0), ("pink", "orange", "brown"), mass=0.1),
+    category=choice("peach", "sphere", (0.028, 0, 0), (0.032, 0, 0), ("orange", "pink", "yellow"), mass=0.12),
 )
 RED_BLOCK = RoleChoices(
-    train=_c("block", "box", (0.02, 0.02, 0.02), (0.024, 0.024, 0.022), synonyms=("cube",)),
-    instance=_c("block", "box", (0.017, 0.02, 0.017), (0.019, 0.03, 0.02), INSTANCE_COLOURS, synonyms=("cube",)),
-    category=_c("dice", "box", (0.018, 0.018, 0.018), (0.019, 0.019, 0.019), ("white", "red")),
+    train=choice("block", "box", (0.02, 0.02, 0.02), (0.024, 0.024, 0.022), synonyms=("cube",)),
+    instance=choice("block", "box", (0.017, 0.02, 0.017), (0.019, 0.03, 0.02), INSTANCE_COLOURS, synonyms=("cube",)),
+    category=choice("dice", "box", (0.018, 0.018, 0.018), (0.019, 0.019, 0.019), ("white", "red")),
 )
 BASE_BLOCK = RoleChoices(
-    train=_c("block", "box", (0.03, 0.03, 0.025), (0.035, 0.035, 0.03), synonyms=("cube",), mass=0.3),
-    instance=_c("block", "box", (0.035, 0.04, 0.02), (0.04, 0.045, 0.025), INSTANCE_COLOURS, synonyms=("cube",), mass=0.3),
-    category=_c("book", "box", (0.05, 0.07, 0.015), (0.055, 0.08, 0.02), mass=0.3),
+    train=choice("block", "box", (0.03, 0.03, 0.025), (0.035, 0.035, 0.03), synonyms=("cube",), mass=0.3),
+    instance=choice("block", "box", (0.035, 0.04, 0.02), (0.04, 0.045, 0.025), INSTANCE_COLOURS, synonyms=("cube",), mass=0.3),
+    category=choice("book", "box", (0.05, 0.07, 0.015), (0.055, 0.08, 0.02), mass=0.3),
 )
 
 TASKS = [

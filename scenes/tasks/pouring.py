@@ -19,7 +19,7 @@ from scenes.motion import arc_path, facing, linear_path, pose
 from scenes.task import Episode, Layout, Placer, Task
 from scenes.tasks.common import (
     INSTANCE_COLOURS,
-    Choice,
+    choice,
     RoleChoices,
     build,
     draw_colour,
@@ -252,40 +252,36 @@ def _corridor_clear(src_xy: np.ndarray, obstacle_xy: np.ndarray, clearance_m: fl
     return True
 
 
-def _c(category, shape, lo, hi, colours=None, synonyms=(), mass=0.1) -> Choice:
-    kw = {"colours": colours} if colours else {}
-    return Choice(category, shape, lo, hi, synonyms=synonyms, mass_kg=mass, **kw)
-
 
 CUP = RoleChoices(
-    train=_c("cup", "cup", (0.026, 0.095, 0), (0.029, 0.105, 0), mass=0.08),
-    instance=_c("cup", "cup", (0.025, 0.108, 0), (0.026, 0.112, 0), INSTANCE_COLOURS, mass=0.08),
-    category=_c("bottle", "cup", (0.025, 0.12, 0), (0.026, 0.13, 0), mass=0.09),
+    train=choice("cup", "cup", (0.026, 0.095, 0), (0.029, 0.105, 0), mass=0.08),
+    instance=choice("cup", "cup", (0.025, 0.108, 0), (0.026, 0.112, 0), INSTANCE_COLOURS, mass=0.08),
+    category=choice("bottle", "cup", (0.025, 0.12, 0), (0.026, 0.13, 0), mass=0.09),
 )
 MUG = RoleChoices(
-    train=_c("mug", "mug", (0.027, 0.09, 0), (0.029, 0.1, 0), mass=0.1),
-    instance=_c("mug", "mug", (0.025, 0.105, 0), (0.026, 0.11, 0), INSTANCE_COLOURS, mass=0.1),
-    category=_c("jug", "mug", (0.029, 0.115, 0), (0.03, 0.12, 0), mass=0.12),
+    train=choice("mug", "mug", (0.027, 0.09, 0), (0.029, 0.1, 0), mass=0.1),
+    instance=choice("mug", "mug", (0.025, 0.105, 0), (0.026, 0.11, 0), INSTANCE_COLOURS, mass=0.1),
+    category=choice("jug", "mug", (0.029, 0.115, 0), (0.03, 0.12, 0), mass=0.12),
 )
 GLASS = RoleChoices(
-    train=_c("glass", "cup", (0.027, 0.1, 0), (0.028, 0.11, 0), ("white", "grey", "cyan", "green"), mass=0.08),
-    instance=_c("glass", "cup", (0.029, 0.092, 0), (0.03, 0.096, 0), ("purple", "pink", "teal"), mass=0.08),
-    category=_c("vase", "cup", (0.027, 0.125, 0), (0.028, 0.13, 0), ("blue", "orange", "navy"), mass=0.1),
+    train=choice("glass", "cup", (0.027, 0.1, 0), (0.028, 0.11, 0), ("white", "grey", "cyan", "green"), mass=0.08),
+    instance=choice("glass", "cup", (0.029, 0.092, 0), (0.03, 0.096, 0), ("purple", "pink", "teal"), mass=0.08),
+    category=choice("vase", "cup", (0.027, 0.125, 0), (0.028, 0.13, 0), ("blue", "orange", "navy"), mass=0.1),
 )
 BOWL = RoleChoices(
-    train=_c("bowl", "bowl", (0.07, 0.045, 0), (0.085, 0.055, 0), mass=0.4),
-    instance=_c("bowl", "bowl", (0.09, 0.035, 0), (0.095, 0.04, 0), INSTANCE_COLOURS, mass=0.4),
-    category=_c("basin", "bin", (0.085, 0.045, 0.085), (0.09, 0.05, 0.09), mass=0.5),
+    train=choice("bowl", "bowl", (0.07, 0.045, 0), (0.085, 0.055, 0), mass=0.4),
+    instance=choice("bowl", "bowl", (0.09, 0.035, 0), (0.095, 0.04, 0), INSTANCE_COLOURS, mass=0.4),
+    category=choice("basin", "bin", (0.085, 0.045, 0.085), (0.09, 0.05, 0.09), mass=0.5),
 )
 POT = RoleChoices(
-    train=_c("pot", "bowl", (0.075, 0.07, 0), (0.085, 0.08, 0), ("black", "grey", "red", "blue"), mass=0.6),
-    instance=_c("pot", "bowl", (0.065, 0.06, 0), (0.07, 0.065, 0), ("silver", "orange", "teal"), mass=0.6),
-    category=_c("bucket", "bowl", (0.08, 0.085, 0), (0.085, 0.09, 0), ("green", "yellow", "navy"), mass=0.6),
+    train=choice("pot", "bowl", (0.075, 0.07, 0), (0.085, 0.08, 0), ("black", "grey", "red", "blue"), mass=0.6),
+    instance=choice("pot", "bowl", (0.065, 0.06, 0), (0.07, 0.065, 0), ("silver", "orange", "teal"), mass=0.6),
+    category=choice("bucket", "bowl", (0.08, 0.085, 0), (0.085, 0.09, 0), ("green", "yellow", "navy"), mass=0.6),
 )
 TRAY = RoleChoices(
-    train=_c("tray", "bin", (0.085, 0.03, 0.07), (0.1, 0.035, 0.08), mass=0.5),
-    instance=_c("tray", "bin", (0.075, 0.04, 0.075), (0.08, 0.045, 0.08), INSTANCE_COLOURS, mass=0.5),
-    category=_c("dish", "bowl", (0.085, 0.03, 0), (0.095, 0.035, 0), mass=0.5),
+    train=choice("tray", "bin", (0.085, 0.03, 0.07), (0.1, 0.035, 0.08), mass=0.5),
+    instance=choice("tray", "bin", (0.075, 0.04, 0.075), (0.08, 0.045, 0.08), INSTANCE_COLOURS, mass=0.5),
+    category=choice("dish", "bowl", (0.085, 0.03, 0), (0.095, 0.035, 0), mass=0.5),
 )
 
 TASKS = [
