@@ -14,11 +14,16 @@ tick).
 
 Oracle (privileged state: the object's and the goal's poses): close the gripper, come down
 3 cm behind the object on the far side from the goal, and push with the closed fingertips
-(a 3 cm wide flat face, 3 mm above the table) in a closed loop: every tick the face turns
-toward the goal as seen from the object (a pushed disc moves along the face normal; a box
-turns flush with the face first) and slides sideways to stay centred behind the object,
-slowing down near the goal. If the object slips off the face it backs off, lifts, comes
-down behind the object again and pushes again (at most three pushes).
+(a 3 cm wide flat face, 3 mm above the table) in a closed loop. The fingertips are
+symmetric under a half turn, so two hand yaws push alike; an IK dry run of the transit, the
+descent and the straight push picks the one that tracks and leaves the wrist room to turn.
+Every tick the face slides sideways to stay centred behind the object and turns toward the
+object's bearing to the goal, corrected by the measured slip (a box touched at a corner
+travels a few degrees off the face normal); it slows down near the goal, where the object
+stops with the face. If the object slips off the face or the goal falls far to its side,
+the hand backs off, lifts and comes down behind the object again (at most three pushes;
+none once the object is within 2 cm, none whose dry run says the contact point is out of
+reach). The hand ends high above the object, out of the camera's line of sight to it.
 """
 
 from __future__ import annotations
@@ -28,7 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from scenes import objects as O
-from scenes.motion import pose, top_down, wrap_grasp_yaw
+from scenes.motion import linear_path, pose, top_down, wrap_grasp_yaw
 from scenes.objects import SceneObject
 from scenes.task import CONTROL_DT_S, Episode, Layout, Placer, Task, quat_to_mat
 from scenes.tasks.common import (
@@ -64,7 +69,7 @@ MAX_TILT_RAD = np.deg2rad(30.0)
 WORKSPACE_X_M = (0.33, 0.72)
 WORKSPACE_Y_M = (-0.32, 0.32)
 """Where the object and the goal lie (the Panda's ready TCP is at about (0.46, 0, 0.40))."""
-REACH_M = (0.26, 0.76)
+REACH_M = (0.3, 0.76)
 """Distance from the base within which the downward-pointing hand reaches the table (both robots)."""
 PUSH_DISTANCE_M = (0.12, 0.25)
 """Distance from the object to the goal."""
@@ -79,8 +84,21 @@ TIP_CLEARANCE_M = 0.003
 """Height of the fingertips above the table while pushing, metres."""
 HAND_ABOVE_TCP_M = 0.037
 """Height of the palm's underside above the TCP: objects must be lower than the pushing palm."""
-NEAR_GOAL_M = 0.018
-"""The oracle pushes no more once the object's centre is this close to the goal's (0.6 × the tolerance)."""
+TURN_RATE_RAD_S = 1.0
+"""How fast the oracle's face turns toward the goal's bearing, rad/s."""
+MAX_SLIP_RAD = 0.35
+SLIP_FILTER = 0.05
+"""Largest slip angle the oracle compensates, rad; its filter's weight per tick (τ ≈ 0.2 s)."""
+SLOWDOWN_PER_S = 1.0
+"""Near the goal the face advances at this gain × the distance left (at most the push speed), 1/s."""
+LATERAL_GAIN_PER_S = 3.0
+"""How fast the oracle's face slides sideways toward the point centred behind the object, 1/s."""
+NEAR_GOAL_M = 0.015
+"""Within this distance of the goal a push that would have to turn its face far stops instead."""
+GOOD_ENOUGH_M = 0.02
+"""The oracle pushes no more once the object's centre is this close to the goal's (2/3 of the tolerance)."""
+MAX_PLAN_ERROR_M = 0.005
+"""A re-push whose IK dry run misses by more than this is not tried (the contact point is out of reach)."""
 CORRIDOR_RADIUS_M = 0.08
 """Half width of the corridor kept free of distractors (the hand is wider than the object)."""
 
@@ -129,12 +147,12 @@ class PushingConfig:
 
     Attributes:
         name: task id.
-        obj: the pushed object per variant (shape ``"box"``: half extents with x ≤ y allowed
-            either way; ``"cylinder"``: (radius, half height, 0)); lower than the pushing palm.
-        goal: the goal marker per variant (shape ``"cylinder"``: (radius, half thickness, 0)).
+        obj: the pushed object per variant (shape ``"box"``: half extents; ``"cylinder"``:
+            (radius, half height, 0)); it must be lower than the pushing palm.
+        goal: the goal marker per variant (shape ``"cylinder"``: (radius, half thickness, 0));
+            the instruction calls it by its category or one of its synonyms.
         templates: instruction templates with ``{obj}`` and ``{goal}`` phrases.
         push_speed_m_s: the oracle's pushing speed far from the goal.
-        goal_synonyms: nouns the instruction may call the goal by (besides its category).
     """
 
     name: str
@@ -221,7 +239,8 @@ class PushingTask(Task):
             start = o_xy - u * (r_obj + FACE_HALF_M + 0.03)
             # The object must stay clear of the table edge of the workspace, the goal inside it,
             # and the whole stroke within the hand's reach.
-            if not (_inside(o_xy, 0.0) and _inside(g_xy) and _reachable(start) and _reachable(g_xy)):
+            stroke = [start + t * (g_xy - start) for t in np.linspace(0.0, 1.0, 6)]
+            if not (_inside(o_xy, 0.0) and _inside(g_xy) and all(_reachable(p) for p in stroke)):
                 continue
             if not _inside(o_xy, min(r_obj, 0.05) * 0.5):
                 continue
@@ -278,70 +297,120 @@ class PushingTask(Task):
         """TCP height while pushing: the fingertips :data:`TIP_CLEARANCE_M` above the table."""
         return TIP_BELOW_TCP_M + TIP_CLEARANCE_M
 
-    def approach(self, ep: Episode, obj: SceneObject, goal_xy: np.ndarray,
-                 gap_m: float = 0.03) -> tuple[float, float]:
+    def approach(self, ep: Episode, obj: SceneObject, goal_xy: np.ndarray, gap_m: float = 0.03,
+                 max_error_m: float | None = None) -> tuple[float, float] | None:
         """Come down ``gap_m`` behind ``obj`` (seen from the goal), the face toward the goal.
 
+        The fingertips are symmetric under a half turn, so two hand yaws push alike; an IK dry
+        run (no physics) of the transit, the descent and the straight push to the goal picks
+        the one whose wrist stays inside its range all the way.
+
         Returns (heading, flip): the push direction's angle, and the half turn (0 or ±π) the
-        hand's yaw differs from it by (the fingertips are symmetric; the flip keeps the wrist
-        near the middle of its range).
+        hand's yaw differs from it by; or None, without moving, if ``max_error_m`` is given and
+        neither yaw's dry run tracks within it.
         """
         T_obj = ep.body_pose(obj.body)
         o = T_obj[:2, 3]
-        u = (goal_xy - o) / max(float(np.linalg.norm(goal_xy - o)), 1e-9)
+        dist = max(float(np.linalg.norm(goal_xy - o)), 1e-9)
+        u = (goal_xy - o) / dist
         c = support_distance(obj, _yaw_of(ep, obj.body), -u) + FACE_HALF_M
         start = o - u * (c + gap_m)
         heading = float(np.arctan2(u[1], u[0]))
-        yaw = wrap_grasp_yaw(heading)
         top = T_obj[2, 3] + obj.size_m[2]
         z_above = max(top + TIP_BELOW_TCP_M + 0.04, 0.08)
+        z_push = self.push_height_m()
         T_now = ep.commanded_tcp()
-        T_above = pose(top_down(yaw), [start[0], start[1], z_above])
-        travel = float(np.linalg.norm(T_now[:3, 3] - T_above[:3, 3]))
+        travel = float(np.linalg.norm(T_now[:2, 3] - start)) + abs(T_now[2, 3] - z_above)
+        yaw0 = wrap_grasp_yaw(heading)
+        plans = []
+        for yaw in (yaw0, yaw0 - np.pi if yaw0 > 0 else yaw0 + np.pi):
+            R = top_down(yaw)
+            T_above, T_down = pose(R, [*start, z_above]), pose(R, [*start, z_push])
+            T_end = pose(R, [*(start + u * (dist + gap_m)), z_push])
+            # The transit at checked_move's slowest trial: it may lag on a first try, the
+            # descent and the push must not.
+            paths = [linear_path(T_now, T_above, 2.5 * (0.6 + travel / 0.3), CONTROL_DT_S),
+                     linear_path(T_above, T_down, 0.7, CONTROL_DT_S),
+                     linear_path(T_down, T_end, 0.5 + (dist + gap_m) / self.cfg.push_speed_m_s, CONTROL_DT_S)]
+            q, err = ep.ik.track(ep.q_cmd, np.concatenate(paths))
+            k0 = len(paths[0])
+            e = float(err[k0:].max())
+            # The face turns toward the goal while pushing: keep the wrist (the last joint,
+            # which turns the hand about the TCP z axis) far from its limits.
+            wrist = q[k0:, -1]
+            margin = float(min((wrist - ep.ik.q_lower[-1]).min(), (ep.ik.q_upper[-1] - wrist).min()))
+            plans.append((e, margin, yaw, T_above, T_down))
+        tracked = [p for p in plans if p[0] < 0.002]
+        best = max(tracked, key=lambda p: p[1]) if tracked else min(plans, key=lambda p: p[0])
+        e, _, yaw, T_above, T_down = best
+        if max_error_m is not None and e > max_error_m:
+            return None
         checked_move(ep, T_above, 0.6 + travel / 0.3)
-        checked_move(ep, pose(top_down(yaw), [start[0], start[1], self.push_height_m()]), 0.7)
+        checked_move(ep, T_down, 0.7)
         return heading, yaw - heading
 
     def push(self, ep: Episode, obj: SceneObject, goal_xy: np.ndarray, heading: float, flip: float,
              max_s: float = 8.0, tol_m: float = 0.006) -> _PushState:
         """Closed-loop push from the current pose until the object's centre is within ``tol_m`` of the goal.
 
-        Each tick: the face normal n turns toward the goal (as seen from the object) at up to
-        0.6 rad/s; the face advances along n at the push speed (slowing within 5 cm of the
-        goal) and slides across n toward the point centred behind the object. Gives up when
-        the object has slipped off the face or the goal has fallen behind the face's turn.
+        Each tick the face (normal n, angle ``heading``) advances along n at the push speed,
+        slowing near the goal, and slides across n toward the point centred behind the object.
+        It steers toward the object's bearing to the goal plus the slip angle: a box touched at
+        a corner travels a few degrees off the face normal, so the face aims that much to the
+        other side. The slip is the angle from the object's direction of travel over the last
+        0.1 s to the face normal, low-pass filtered and clipped to :data:`MAX_SLIP_RAD`; the
+        face turns at up to :data:`TURN_RATE_RAD_S`. Gives up when the object has slipped off
+        the face or the goal has fallen far to the side of the face.
         """
         z = self.push_height_m()
         p = ep.commanded_tcp()[:2, 3].copy()
         v_max = self.cfg.push_speed_m_s
+        history = [ep.body_pose(obj.body)[:2, 3].copy()]
+        lag = int(round(0.1 / CONTROL_DT_S))
+        slip = 0.0  # filtered angle from the object's direction of travel to the face normal
         for _ in range(int(round(max_s / CONTROL_DT_S))):
-            o = ep.body_pose(obj.body)[:2, 3]
+            o = ep.body_pose(obj.body)[:2, 3].copy()
+            history.append(o)
             e = goal_xy - o
             dist = float(np.linalg.norm(e))
             if dist < tol_m:
                 return _PushState(True, "reached", heading)
             to_goal = float(np.arctan2(e[1], e[0]))
-            turn = float(np.angle(np.exp(1j * (to_goal - heading))))
-            if abs(turn) > 0.8:
+            off = float(np.angle(np.exp(1j * (to_goal - heading))))
+            if abs(off) > 0.8:
                 # Within a couple of centimetres the bearing to the goal swings with any
                 # sideways offset: stop there rather than turn the face around.
                 if dist < NEAR_GOAL_M:
-                    return _PushState(True, "near the goal", heading, {"turn_rad": turn})
-                return _PushState(False, "goal behind the face", heading, {"turn_rad": turn})
-            heading += float(np.clip(turn, -0.6 * CONTROL_DT_S, 0.6 * CONTROL_DT_S))
+                    return _PushState(True, "near the goal", heading, {"turn_rad": off})
+                return _PushState(False, "goal behind the face", heading, {"turn_rad": off})
+            moved = o - history[max(0, len(history) - 1 - lag)]
+            if float(np.linalg.norm(moved)) > 0.002:
+                slip_now = float(np.angle(np.exp(1j * (heading - np.arctan2(moved[1], moved[0])))))
+                slip += SLIP_FILTER * (float(np.clip(slip_now, -MAX_SLIP_RAD, MAX_SLIP_RAD)) - slip)
+            # Close to the goal the bearing is noise: hold the face.
+            turn = float(np.angle(np.exp(1j * (to_goal + slip - heading)))) if dist > NEAR_GOAL_M else 0.0
+            heading += float(np.clip(turn, -TURN_RATE_RAD_S * CONTROL_DT_S, TURN_RATE_RAD_S * CONTROL_DT_S))
             n = np.array([np.cos(heading), np.sin(heading)])
             c = support_distance(obj, _yaw_of(ep, obj.body), -n) + FACE_HALF_M
             d = (o - n * c) - p
             along = float(d @ n)
             lateral = d - along * n
-            if float(np.linalg.norm(lateral)) > FACE_HALF_WIDTH_M + 0.012 and along < 0.01:
-                return _PushState(False, "object slipped off the face", heading, {"lateral_m": float(np.linalg.norm(lateral))})
+            # The face keeps the object while it touches the object's near side: a disc's
+            # nearest point lies on the face, a box's near edge stretches across it.
+            perp = np.array([-n[1], n[0]])
+            keep = FACE_HALF_WIDTH_M + 0.012
+            if obj.extra.get("shape") == "box":
+                keep = max(keep, support_distance(obj, _yaw_of(ep, obj.body), perp) - 0.02)
+            if float(np.linalg.norm(lateral)) > keep and along < 0.01:
+                return _PushState(False, "object slipped off the face", heading,
+                                  {"lateral_m": float(np.linalg.norm(lateral))})
             # Slow down near the goal: the object stops with the face (quasi-static sliding).
-            v = float(np.clip(1.5 * (e @ n), 0.01, v_max))
+            v = float(np.clip(SLOWDOWN_PER_S * (e @ n), 0.01, v_max))
             step = n * v * CONTROL_DT_S
-            step += np.clip(2.0 * CONTROL_DT_S, 0.0, 1.0) * lateral
+            step += LATERAL_GAIN_PER_S * CONTROL_DT_S * lateral
             p = p + step
-            ep.follow(pose(top_down(heading + flip), [p[0], p[1], z])[None])
+            if ep.follow(pose(top_down(heading + flip), [p[0], p[1], z])[None]) > 0.01:
+                return _PushState(False, "the arm cannot follow the face", heading)
         return _PushState(False, "timed out", heading)
 
     def retreat(self, ep: Episode, heading: float, back_m: float = 0.02, up_m: float = 0.07) -> None:
@@ -358,10 +427,13 @@ class PushingTask(Task):
         obj = ep.objects["obj"]
         goal_xy = ep.body_pose("goal")[:2, 3].copy()
         ep.grip_cmd = 0.0  # the gripper closes on the way: the fingertips form the pushing face
-        for _ in range(3):
-            if self.goal_distance(ep) < NEAR_GOAL_M:
+        for k in range(3):
+            if self.goal_distance(ep) < GOOD_ENOUGH_M:
                 break
-            heading, flip = self.approach(ep, obj, goal_xy)
+            plan = self.approach(ep, obj, goal_xy, max_error_m=None if k == 0 else MAX_PLAN_ERROR_M)
+            if plan is None:
+                break
+            heading, flip = plan
             state = self.push(ep, obj, goal_xy, heading, flip)
             ep.wait(0.2)
             self.retreat(ep, state.heading_rad)
