@@ -86,6 +86,8 @@ HAND_ABOVE_TCP_M = 0.037
 """Height of the palm's underside above the TCP: objects must be lower than the pushing palm."""
 TURN_RATE_RAD_S = 1.0
 """How fast the oracle's face turns toward the goal's bearing, rad/s."""
+WRIST_MARGIN_RAD = 1.0
+"""A push plan whose wrist stays this far from its limits is taken without trying the other yaw."""
 MAX_SLIP_RAD = 0.35
 SLIP_FILTER = 0.05
 """Largest slip angle the oracle compensates, rad; its filter's weight per tick (τ ≈ 0.2 s)."""
@@ -326,20 +328,23 @@ class PushingTask(Task):
         for yaw in (yaw0, yaw0 - np.pi if yaw0 > 0 else yaw0 + np.pi):
             R = top_down(yaw)
             T_above, T_down = pose(R, [*start, z_above]), pose(R, [*start, z_push])
-            T_end = pose(R, [*(start + u * (dist + gap_m)), z_push])
-            # The transit at checked_move's slowest trial: it may lag on a first try, the
-            # descent and the push must not.
-            paths = [linear_path(T_now, T_above, 2.5 * (0.6 + travel / 0.3), CONTROL_DT_S),
-                     linear_path(T_above, T_down, 0.7, CONTROL_DT_S),
-                     linear_path(T_down, T_end, 0.5 + (dist + gap_m) / self.cfg.push_speed_m_s, CONTROL_DT_S)]
-            q, err = ep.ik.track(ep.q_cmd, np.concatenate(paths))
-            k0 = len(paths[0])
-            e = float(err[k0:].max())
+            # The dry run: converged IK (cheaper than tracking every tick) at the pre-push pose,
+            # the contact pose and along the straight push, each solved from the one before,
+            # so the solutions stay on one branch as the tracking IK would.
+            q, ok = ep.ik.solve(ep.q_cmd, T_above)
+            e, wrist = 0.0, []
+            for s_m in [None, *np.linspace(0.0, dist + gap_m, 5)[1:]]:
+                T = T_down if s_m is None else pose(R, [*(start + u * s_m), z_push])
+                q, _ = ep.ik.solve(q, T)
+                e = max(e, ep.ik.pose_error(ep.ik.fk(q), T)[0])
+                wrist.append(q[-1])
             # The face turns toward the goal while pushing: keep the wrist (the last joint,
             # which turns the hand about the TCP z axis) far from its limits.
-            wrist = q[k0:, -1]
+            wrist = np.asarray(wrist)
             margin = float(min((wrist - ep.ik.q_lower[-1]).min(), (ep.ik.q_upper[-1] - wrist).min()))
             plans.append((e, margin, yaw, T_above, T_down))
+            if e < 0.002 and margin > WRIST_MARGIN_RAD:
+                break
         tracked = [p for p in plans if p[0] < 0.002]
         best = max(tracked, key=lambda p: p[1]) if tracked else min(plans, key=lambda p: p[0])
         e, _, yaw, T_above, T_down = best
