@@ -17,6 +17,8 @@ vertical faces are approached from the front and above, tilted down by ``tilt_ra
 
 from __future__ import annotations
 
+import abc
+
 import functools
 from dataclasses import dataclass, field
 
@@ -415,6 +417,7 @@ class OpeningTask(Task):
         self.name = cfg.name
 
     # ------------------------------------------------------------ scene
+    @abc.abstractmethod
     def build(self, spec, rng, choice: FixtureChoice, placer: Placer, colours: dict) -> tuple[np.ndarray, dict]:
         """Add the fixture ``FIXTURE`` to ``spec``; returns (half extents (3,), extra info)."""
         raise NotImplementedError
@@ -455,11 +458,13 @@ class OpeningTask(Task):
         return joint_fraction(ep, ep.objects[PART].joint) >= SUCCESS_FRACTION
 
     # ------------------------------------------------------------ oracle
+    @abc.abstractmethod
     def grasp_spec(self, ep: Episode) -> tuple[np.ndarray, np.ndarray, np.ndarray, float | None]:
         """(TCP position (3,), approach (3,), finger closing direction (3,), per-finger
         pre-grasp opening or None) of the handle grasp."""
         raise NotImplementedError
 
+    @abc.abstractmethod
     def opening_path(self, ep: Episode, T0: np.ndarray, target_q: float) -> np.ndarray:
         """(K, 4, 4) TCP targets that move the part, grasped at T0, to joint position ``target_q``."""
         raise NotImplementedError
