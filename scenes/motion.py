@@ -30,17 +30,22 @@ def linear_path(T0: np.ndarray, T1: np.ndarray, duration_s: float, dt_s: float) 
 
 
 def arc_path(T0: np.ndarray, axis_point: np.ndarray, axis_dir: np.ndarray, angle_rad: float, duration_s: float,
-             dt_s: float) -> np.ndarray:
-    """(K, 4, 4) poses of T0 carried rigidly about the line (axis_point, axis_dir) by 0 → angle."""
+             dt_s: float, hand_angle_rad: float | None = None) -> np.ndarray:
+    """(K, 4, 4) poses of T0 carried about the line (axis_point, axis_dir) by 0 → angle.
+
+    The orientation turns about the same axis by 0 → ``hand_angle_rad`` (default: the full
+    angle, a rigid carry); less lets a round handle turn between the pads where the arm cannot
+    turn the hand as far as the part swings.
+    """
+    hand = angle_rad if hand_angle_rad is None else hand_angle_rad
     n = max(1, int(round(duration_s / dt_s)))
     s = min_jerk(n + 1) if n > 1 else np.ones(1)
     u = np.asarray(axis_dir, float) / np.linalg.norm(axis_dir)
     out = np.empty((len(s), 4, 4))
     for k, sk in enumerate(s):
-        R = Rotation.from_rotvec(u * angle_rad * sk).as_matrix()
-        out[k] = np.eye(4)
-        out[k, :3, :3] = R @ T0[:3, :3]
-        out[k, :3, 3] = axis_point + R @ (T0[:3, 3] - axis_point)
+        R_pos = Rotation.from_rotvec(u * angle_rad * sk).as_matrix()
+        R_hand = Rotation.from_rotvec(u * hand * sk).as_matrix()
+        out[k] = pose(R_hand @ T0[:3, :3], axis_point + R_pos @ (T0[:3, 3] - axis_point))
     return out
 
 

@@ -27,12 +27,22 @@ from sadiff_core.data.store import DemoStore, StoreShape, dir_size_bytes
 from scenes.registry import get_task, task_names
 from scenes.task import CONTROL_DT_S, SKILLS, VARIANTS
 
-__all__ = ["GenerateConfig", "GenerateReport", "generate", "slot_seeds", "default_tasks", "default_workers", "format_report", "spawn_pool"]
+__all__ = ["GenerateConfig", "GenerateReport", "generate", "slot_seeds", "default_tasks", "default_workers", "check_seeds_and_tasks", "format_report", "spawn_pool"]
 
 
 def default_tasks() -> list[str]:
     """Every registered task of the five trained skills (stacking and wiping excluded)."""
     return task_names(include_unseen=False)
+
+
+def check_seeds_and_tasks(seeds, tasks) -> list[str]:
+    """Validate a seed list and task ids (None = every registered task); returns the task ids."""
+    if not seeds or any(s < 0 for s in seeds):
+        raise ValueError(f"seeds must be a non-empty list of non-negative integers, got {seeds}")
+    tasks = list(tasks) if tasks is not None else task_names()
+    for t in tasks:
+        get_task(t)
+    return tasks
 
 
 def default_workers() -> int:

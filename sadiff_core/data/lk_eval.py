@@ -18,9 +18,9 @@ import numpy as np
 from tqdm import tqdm
 
 from sadiff_core.data.demo import DemoConfig, DemoError, DemoRecorder
-from sadiff_core.data.generate import default_workers, spawn_pool
+from sadiff_core.data.generate import check_seeds_and_tasks, default_workers, spawn_pool
 from sadiff_core.tracking import LKConfig, track_lk
-from scenes.registry import get_task, task_names
+from scenes.registry import get_task
 from scenes.task import VARIANTS
 
 __all__ = ["LKEvalConfig", "dense_ticks", "lk_errors", "run_lk_eval", "summarize", "to_markdown"]
@@ -187,11 +187,7 @@ def run_lk_eval(
         tasks: task ids; None = every registered task.
     """
     cfg = cfg or LKEvalConfig()
-    if not seeds or any(s < 0 for s in seeds):
-        raise ValueError(f"seeds must be a non-empty list of non-negative integers, got {seeds}")
-    tasks = list(tasks) if tasks is not None else task_names()
-    for t in tasks:
-        get_task(t)
+    tasks = check_seeds_and_tasks(seeds, tasks)
     workers = workers or default_workers()
     t0 = time.perf_counter()
     jobs = [(t, s, cfg) for t in tasks for s in seeds]

@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 
 from tqdm import tqdm
 
-from sadiff_core.data.generate import default_workers, spawn_pool
-from scenes.registry import get_task, make_episode, task_names
+from sadiff_core.data.generate import check_seeds_and_tasks, default_workers, spawn_pool
+from scenes.registry import get_task, make_episode
 from scenes.task import SKILLS, UNSEEN_SKILLS, VARIANTS
 
 __all__ = ["OracleResult", "OracleTable", "run_oracle_table", "oracle_episode"]
@@ -146,11 +146,7 @@ def run_oracle_table(
     """
     if variant not in VARIANTS:
         raise ValueError(f"unknown variant {variant!r}; accepted: {', '.join(VARIANTS)}")
-    if not seeds or any(s < 0 for s in seeds):
-        raise ValueError(f"seeds must be a non-empty list of non-negative integers, got {seeds}")
-    tasks = list(tasks) if tasks is not None else task_names()
-    for t in tasks:
-        get_task(t)
+    tasks = check_seeds_and_tasks(seeds, tasks)
     workers = workers or default_workers()
     t0 = time.perf_counter()
     table = OracleTable(variant=variant, seeds=list(seeds), tasks=tasks)

@@ -23,10 +23,9 @@ import functools
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from sadiff_core.ik import ArmIK, IKConfig
-from scenes.motion import facing, linear_path, min_jerk, pose
+from scenes.motion import arc_path, facing, linear_path, min_jerk, pose
 from scenes.objects import SceneObject
 from scenes.robots import home_q, robot_config, robot_urdf
 from scenes.task import CONTROL_DT_S, Episode, Layout, Placer, Task
@@ -384,21 +383,8 @@ def slide_path(T0: np.ndarray, direction: np.ndarray, distance_m: float, speed_m
 
 def hinge_arc_path(T0: np.ndarray, axis_point: np.ndarray, axis_dir: np.ndarray, angle_rad: float,
                    hand_angle_rad: float, duration_s: float, dt_s: float = CONTROL_DT_S) -> np.ndarray:
-    """(K, 4, 4) TCP targets: T0's position carried about the axis by 0 → ``angle_rad``.
-
-    The orientation turns about the same axis by 0 → ``hand_angle_rad`` only: where the arm
-    cannot turn the hand as far as the part swings, a round handle turns between the pads.
-    (``scenes.motion.arc_path`` is the rigid case, ``hand_angle_rad == angle_rad``.)
-    """
-    n = max(1, int(round(duration_s / dt_s)))
-    s = min_jerk(n + 1) if n > 1 else np.ones(1)
-    u = np.asarray(axis_dir, float) / np.linalg.norm(axis_dir)
-    out = np.empty((len(s), 4, 4))
-    for k, sk in enumerate(s):
-        R_pos = Rotation.from_rotvec(u * angle_rad * sk).as_matrix()
-        R_hand = Rotation.from_rotvec(u * hand_angle_rad * sk).as_matrix()
-        out[k] = pose(R_hand @ T0[:3, :3], axis_point + R_pos @ (T0[:3, 3] - axis_point))
-    return out
+    """(K, 4, 4) TCP targets following a hinge: :func:`scenes.motion.arc_path` with the hand turning less."""
+    return arc_path(T0, axis_point, axis_dir, angle_rad, duration_s, dt_s, hand_angle_rad=hand_angle_rad)
 
 
 class OpeningTask(Task):

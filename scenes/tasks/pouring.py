@@ -183,7 +183,6 @@ class PouringTask(Task):
         c = T_src[:3, 3]
         grasp_z = 0.6 * height  # the fingers stay clear of the beads' way out over the rim
         R, d, q_pre = self._side_grasp_plan(ep, c + np.array([0.0, 0.0, grasp_z]))
-        close = R[:, 1]
         T_grasp = pose(R, [c[0], c[1], c[2] + grasp_z])
         # Turn the hand level high above the cup (fingers straddling its axis), then come
         # straight down around it: there is no room to approach from behind near the base.
