@@ -268,7 +268,7 @@ GLASS = RoleChoices(
     category=choice("vase", "cup", (0.027, 0.125, 0), (0.028, 0.13, 0), ("blue", "orange", "navy"), mass=0.1),
 )
 BOWL = RoleChoices(
-    train=choice("bowl", "bowl", (0.07, 0.045, 0), (0.085, 0.055, 0), mass=0.4),
+    train=choice("bowl", "bowl", (0.078, 0.055, 0), (0.09, 0.065, 0), mass=0.4),
     instance=choice("bowl", "bowl", (0.09, 0.035, 0), (0.095, 0.04, 0), INSTANCE_COLOURS, mass=0.4),
     category=choice("basin", "bin", (0.085, 0.045, 0.085), (0.09, 0.05, 0.09), mass=0.5),
 )
