@@ -1,0 +1,143 @@
+"""The skill-aware encoder: learnable skill tokens that query image, text and box tokens.
+
+    v_I = image encoder(I),  v_L = W·MiniLM(L),  v_B = 2D sinusoidal PE(B)
+    ŷ = MLP([mean v_I, pooled MiniLM(L)])                (the skill classifier)
+    v_Si = FC(S_i),  S ∈ R^{Ns×D} learnable, i = the selected skill
+    v'_x = FFN(MHCA(v_Si, MHSA(v_x)))   for x ∈ {I, L, B}  (the paper's Eq. for v'_x)
+    condition = [v_Si, v'_I, v'_L, v'_B]                    (B, 4, D)
+
+Which token training selects: the ground-truth skill's (teacher forcing). Early in training
+the classifier is near chance, and feeding the denoiser the token of a wrong skill would
+teach it that tokens carry no skill information; the skill contrastive loss is defined with
+the correct token as the positive anyway. At inference the classifier's argmax selects the
+token, unless the caller forces a skill.
+
+Ablation ``no-skill-tokens``: no tokens, no classifier (so no CE and no contrastive loss);
+the condition is the self-attended modality tokens themselves, [MHSA(v_I), MHSA(v_L),
+MHSA(v_B)] with their masks — each modality processed on its own, as Im2Flow2Act does.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from sadiff_core.model.box_encoding import BoxEncoder
+from sadiff_core.model.config import EncoderConfig
+from sadiff_core.model.image_encoder import ConvImageEncoder
+from sadiff_core.model.layers import Attention, FeedForward
+from sadiff_core.model.text import TextEmbedding
+
+__all__ = ["SkillAwareEncoder", "EncodedInputs"]
+
+
+@dataclass
+class EncodedInputs:
+    """Per-modality tokens after self-attention, and the classifier's output.
+
+    Attributes:
+        h: {"I", "L", "B"} → (B, L_x, D) self-attended tokens.
+        masks: {"I", "L", "B"} → (B, L_x) bool, True on real tokens.
+        skill_logits: (B, Ns) classifier logits (None without skill tokens).
+    """
+
+    h: dict[str, torch.Tensor]
+    masks: dict[str, torch.Tensor]
+    skill_logits: torch.Tensor | None
+
+
+class _SelfBlock(nn.Module):
+    """x + MHSA(LN x), masked."""
+
+    def __init__(self, dim: int, heads: int) -> None:
+        super().__init__()
+        self.norm = nn.LayerNorm(dim)
+        self.attn = Attention(dim, heads)
+
+    def forward(self, x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        return x + self.attn(self.norm(x), key_mask=mask)
+
+
+class _SkillQuery(nn.Module):
+    """v'_x = FFN(MHCA(v_S, h_x)), with pre-norms and residuals."""
+
+    def __init__(self, dim: int, heads: int) -> None:
+        super().__init__()
+        self.norm_q, self.norm_kv = nn.LayerNorm(dim), nn.LayerNorm(dim)
+        self.attn = Attention(dim, heads)
+        self.ffn = FeedForward(dim)
+
+    def forward(self, v_s: torch.Tensor, h: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        a = v_s + self.attn(self.norm_q(v_s), self.norm_kv(h), key_mask=mask)
+        return a + self.ffn(a)
+
+
+class SkillAwareEncoder(nn.Module):
+    """Image, instruction and boxes → condition tokens for the denoiser.
+
+    Args:
+        cfg: :class:`EncoderConfig`. n_skills: N_s. use_skill_tokens: False for the ablation.
+        image_encoder: an image encoder module (default :class:`ConvImageEncoder`).
+    """
+
+    MODALITIES = ("I", "L", "B")
+
+    def __init__(self, cfg: EncoderConfig, n_skills: int, use_skill_tokens: bool = True, image_encoder: nn.Module | None = None) -> None:
+        super().__init__()
+        D = cfg.dim
+        self.cfg, self.n_skills, self.use_skill_tokens = cfg, n_skills, use_skill_tokens
+        self.image = image_encoder or ConvImageEncoder(D, cfg.image_channels, cfg.image_size)
+        self.text_proj = nn.Linear(cfg.text_dim, D)
+        self.text_pos = nn.Parameter(torch.randn(1, cfg.max_text_tokens, D) * 0.02)
+        self.boxes = BoxEncoder(D, cfg.box_freqs, cfg.image_size)
+        self.self_attn = nn.ModuleDict({m: _SelfBlock(D, cfg.heads) for m in self.MODALITIES})
+        if use_skill_tokens:
+            self.skill_tokens = nn.Parameter(torch.randn(n_skills, D) * 0.02)  # S ∈ R^{Ns×D}
+            self.skill_fc = nn.Linear(D, D)
+            self.classifier = nn.Sequential(
+                nn.Linear(D + cfg.text_dim, cfg.classifier_hidden), nn.GELU(),
+                nn.Linear(cfg.classifier_hidden, cfg.classifier_hidden), nn.GELU(),
+                nn.Linear(cfg.classifier_hidden, n_skills),
+            )
+            self.query = nn.ModuleDict({m: _SkillQuery(D, cfg.heads) for m in self.MODALITIES})
+        self.out_norm = nn.LayerNorm(D)
+
+    def encode(self, rgb: torch.Tensor, text: TextEmbedding, boxes_xyxy_px: torch.Tensor, box_mask: torch.Tensor) -> EncodedInputs:
+        """rgb (B, 3, H, W) in [0, 1]; text of B instructions; boxes (B, K, 4) px, slot 0 the target; box_mask (B, K)."""
+        v_i = self.image(rgb)
+        L = min(text.tokens.shape[1], self.cfg.max_text_tokens)
+        v_l = self.text_proj(text.tokens[:, :L]) + self.text_pos[:, :L]
+        v_b = self.boxes(boxes_xyxy_px, box_mask)
+        masks = {
+            "I": torch.ones(v_i.shape[:2], dtype=torch.bool, device=v_i.device),
+            "L": text.mask[:, :L],
+            "B": box_mask,
+        }
+        h = {m: self.self_attn[m](v, masks[m]) for m, v in zip(self.MODALITIES, (v_i, v_l, v_b))}
+        logits = None
+        if self.use_skill_tokens:
+            img_feat = v_i.mean(1)
+            if self.training and self.cfg.classifier_image_dropout > 0:
+                keep = (torch.rand(img_feat.shape[0], 1, device=img_feat.device) >= self.cfg.classifier_image_dropout).float()
+                img_feat = img_feat * keep
+            logits = self.classifier(torch.cat([img_feat, text.pooled], dim=-1))
+        return EncodedInputs(h, masks, logits)
+
+    def condition(self, enc: EncodedInputs, skill: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """The condition tokens for skill tokens ``skill`` (B,) long (None = the classifier's argmax).
+
+        Returns:
+            cond: (B, Lc, D); cond_mask: (B, Lc) bool. Lc = 4 with skill tokens.
+        """
+        if not self.use_skill_tokens:
+            cond = torch.cat([enc.h[m] for m in self.MODALITIES], dim=1)
+            mask = torch.cat([enc.masks[m] for m in self.MODALITIES], dim=1)
+            return self.out_norm(cond), mask
+        if skill is None:
+            skill = enc.skill_logits.argmax(-1)
+        v_s = self.skill_fc(self.skill_tokens[skill])[:, None]  # (B, 1, D)
+        parts = [v_s] + [self.query[m](v_s, enc.h[m], enc.masks[m]) for m in self.MODALITIES]
+        cond = self.out_norm(torch.cat(parts, dim=1))
+        return cond, torch.ones(cond.shape[:2], dtype=torch.bool, device=cond.device)
