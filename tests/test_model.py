@@ -16,6 +16,7 @@ from sadiff_core.keypoints import KeypointConfig
 from sadiff_core.model import (
     CheckpointError,
     ConfigError,
+    EncoderConfig,
     FlowGenerator,
     GenerationError,
     LossWeights,
@@ -241,6 +242,10 @@ def test_configs_validate_and_round_trip():
         ModelConfig.from_dict({"colour": 1})
     with pytest.raises(ConfigError, match="not a directory"):
         TrainConfig(data="/nonexistent", out="/tmp/x")
+    with pytest.raises(ConfigError, match="clip_weights"):
+        EncoderConfig(image_encoder="open_clip")
+    with pytest.raises(FileNotFoundError, match="local open_clip checkpoint"):
+        SADiffModel(ModelConfig(encoder=EncoderConfig(image_encoder="open_clip", clip_arch="ViT-B-32", clip_weights="/nope.pt")))
 
 
 def test_train_cli_help_and_errors(tmp_path, store, capsys):
@@ -257,3 +262,37 @@ def test_train_cli_help_and_errors(tmp_path, store, capsys):
         bench_main(["model", "--help"])
     assert e.value.code == 0
     assert bench_main(["model", "--checkpoint", str(tmp_path / "none")]) == 2
+
+
+def test_an_interrupted_run_resumes_to_the_same_weights(store, tmp_path, monkeypatch):
+    from safetensors.torch import load_file
+
+    from sadiff_core.model import train as train_mod
+
+    kw = dict(data=str(store), preset="tiny", ae_steps=40, decoder_steps=10, steps=30, batch_size=4, warmup=5,
+              log_every=5, checkpoint_every=10, threads=1)
+    train(TrainConfig(out=str(tmp_path / "straight"), **kw), progress=False)
+
+    calls = {"n": 0}
+    original = train_mod._Run._diffusion_step
+
+    def interrupting(self, idx):
+        calls["n"] += 1
+        if calls["n"] == 25:  # after the resume state of step 20
+            raise KeyboardInterrupt
+        return original(self, idx)
+
+    monkeypatch.setattr(train_mod._Run, "_diffusion_step", interrupting)
+    with pytest.raises(KeyboardInterrupt):
+        train(TrainConfig(out=str(tmp_path / "resumed"), **kw), progress=False)
+    assert (tmp_path / "resumed" / "resume" / "state.json").is_file()
+    assert not (tmp_path / "resumed" / "model.safetensors").exists()
+    monkeypatch.setattr(train_mod._Run, "_diffusion_step", original)
+    train(TrainConfig(out=str(tmp_path / "resumed"), **kw), progress=False)
+    a = load_file(str(tmp_path / "straight" / "model.safetensors"))
+    b = load_file(str(tmp_path / "resumed" / "model.safetensors"))
+    assert a.keys() == b.keys()
+    assert all(torch.allclose(a[k], b[k], atol=1e-6) for k in a)
+    steps = [json.loads(line)["step"] for line in (tmp_path / "resumed" / "log.jsonl").read_text().splitlines()
+             if json.loads(line)["stage"] == "diffusion"]
+    assert steps[-1] == 30

@@ -33,10 +33,11 @@ __all__ = ["BenchConfig", "run_model_bench", "flow_errors", "ADAPTATION_PAIRS", 
 #: The paper's instruction-guided adaptation tasks: (scene's skill, instructed skill).
 ADAPTATION_PAIRS = (("pick_place", "pushing"), ("pushing", "pick_place"), ("pouring", "pick_place"), ("pouring", "pushing"))
 
-# Instructions of the instructed skill, filled with the scene's target and other object phrases.
+# Instructions of the instructed skill (one of its own training templates), filled with the
+# scene's target and other object phrases.
 _ADAPT_TEMPLATES = {
     "pushing": "push the {obj} to the {dest}",
-    "pick_place": "pick up the {obj} and place it in the {dest}",
+    "pick_place": "move the {obj} over to the {dest}",
 }
 
 

@@ -62,6 +62,9 @@ class EncoderConfig:
         classifier_image_dropout: probability of hiding the image features from the skill
             classifier during training, so it learns to follow the instruction where scene and
             instruction disagree (instruction-guided adaptation).
+        image_encoder: ``conv`` (trained from scratch, the default) or ``open_clip`` (CLIP's
+            frozen image tower from a local file: ``clip_arch`` such as ``ViT-B-32`` and
+            ``clip_weights`` the checkpoint path; needs the open_clip_torch package).
     """
 
     dim: int = 128
@@ -74,8 +77,14 @@ class EncoderConfig:
     box_freqs: int = 16
     classifier_hidden: int = 128
     classifier_image_dropout: float = 0.3
+    image_encoder: str = "conv"
+    clip_arch: str = ""
+    clip_weights: str = ""
 
     def __post_init__(self) -> None:
+        _check(self.image_encoder in ("conv", "open_clip"), f"image_encoder {self.image_encoder!r}; accepted: conv, open_clip")
+        _check(self.image_encoder != "open_clip" or (self.clip_arch and self.clip_weights),
+               "image_encoder open_clip needs clip_arch (e.g. ViT-B-32) and clip_weights (a local checkpoint file)")
         _check(self.dim > 0 and self.dim % self.heads == 0, f"dim ({self.dim}) must be a positive multiple of heads ({self.heads})")
         _check(len(self.image_size) == 2 and all(s >= 16 for s in self.image_size), f"image_size must be (H, W) ≥ 16, got {self.image_size}")
         _check(len(self.image_channels) >= 1 and all(c > 0 for c in self.image_channels), "image_channels must be positive widths")
@@ -101,7 +110,7 @@ class FlowAEConfig:
 
     frames: int = 32
     points: int = 256
-    hidden: int = 512
+    hidden: int = 256
     blocks: int = 2
     latent_channels: int = 8
     latent_slots: int = 8

@@ -26,7 +26,7 @@ from torch import nn
 
 from sadiff_core.model.box_encoding import BoxEncoder
 from sadiff_core.model.config import EncoderConfig
-from sadiff_core.model.image_encoder import ConvImageEncoder
+from sadiff_core.model.image_encoder import ConvImageEncoder, OpenClipImageEncoder
 from sadiff_core.model.layers import Attention, FeedForward
 from sadiff_core.model.text import TextEmbedding
 
@@ -88,7 +88,12 @@ class SkillAwareEncoder(nn.Module):
         super().__init__()
         D = cfg.dim
         self.cfg, self.n_skills, self.use_skill_tokens = cfg, n_skills, use_skill_tokens
-        self.image = image_encoder or ConvImageEncoder(D, cfg.image_channels, cfg.image_size)
+        if image_encoder is None:
+            if cfg.image_encoder == "open_clip":
+                image_encoder = OpenClipImageEncoder(D, cfg.clip_arch, cfg.clip_weights)
+            else:
+                image_encoder = ConvImageEncoder(D, cfg.image_channels, cfg.image_size)
+        self.image = image_encoder
         self.text_proj = nn.Linear(cfg.text_dim, D)
         self.text_pos = nn.Parameter(torch.randn(1, cfg.max_text_tokens, D) * 0.02)
         self.boxes = BoxEncoder(D, cfg.box_freqs, cfg.image_size)

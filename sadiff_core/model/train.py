@@ -95,9 +95,9 @@ class TrainConfig:
     ablation: str = "none"
     preset: str = "default"
     ae_from: str | None = None
-    ae_steps: int = 3000
-    decoder_steps: int = 500
-    steps: int = 5000
+    ae_steps: int = 1500
+    decoder_steps: int = 300
+    steps: int = 3000
     batch_size: int = 32
     lr: float = 4e-4
     ae_lr: float = 1e-3
@@ -321,7 +321,7 @@ class _Run:
             return None
         meta = json.loads((self.resume_dir / "state.json").read_text())
         saved = meta["model"]
-        fresh = self.model.cfg.to_dict()
+        fresh = json.loads(json.dumps(self.model.cfg.to_dict()))
         if {k: v for k, v in saved.items() if k != "latent_scale"} != {k: v for k, v in fresh.items() if k != "latent_scale"}:
             raise ConfigError(f"{self.out} holds a run of another model config; pick another --out or delete {self.resume_dir}")
         tensors = load_file(str(self.resume_dir / "state.safetensors"))
