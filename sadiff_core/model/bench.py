@@ -69,7 +69,7 @@ def flow_errors(pred_px: np.ndarray, gt_px: np.ndarray) -> tuple[np.ndarray, np.
     return d.mean(axis=(1, 2)), d[:, -1].mean(axis=1)
 
 
-def _summary(values: np.ndarray, tasks: list[str], skills: list[str]) -> dict:
+def _summary(values: np.ndarray, skills: list[str]) -> dict:
     by_skill = defaultdict(list)
     for v, s in zip(values, skills):
         by_skill[s].append(float(v))
@@ -120,7 +120,7 @@ def run_model_bench(cfg: BenchConfig, progress: bool = True) -> dict:
 
     zero = np.repeat(data.flow_px[:, :1], data.flow_px.shape[1], axis=1)
     ade0, fde0 = flow_errors(zero, data.flow_px)
-    result["zero_motion"] = {"ade_px": _summary(ade0, data.tasks, skill_names), "fde_px": _summary(fde0, data.tasks, skill_names)}
+    result["zero_motion"] = {"ade_px": _summary(ade0, skill_names), "fde_px": _summary(fde0, skill_names)}
 
     for name, gen in gens.items():
         preds, correct = [], []
@@ -133,10 +133,10 @@ def run_model_bench(cfg: BenchConfig, progress: bool = True) -> dict:
             if out["skill_probs"] is not None:
                 correct += [gen.skills[int(np.argmax(p))] == skill_names[i] for p, i in zip(out["skill_probs"], idx)]
         ade, fde = flow_errors(np.concatenate(preds), data.flow_px)
-        entry = {"ablation": gen.model.cfg.ablation, "ade_px": _summary(ade, data.tasks, skill_names),
-                 "fde_px": _summary(fde, data.tasks, skill_names)}
+        entry = {"ablation": gen.model.cfg.ablation, "ade_px": _summary(ade, skill_names),
+                 "fde_px": _summary(fde, skill_names)}
         if correct:
-            entry["skill_accuracy"] = _summary(np.array(correct, float), data.tasks, skill_names)
+            entry["skill_accuracy"] = _summary(np.array(correct, float), skill_names)
             entry["adaptation"] = _adaptation(gen, data, skill_names, cfg)
         result["models"][name] = entry
     result["latency_ms"] = _latency(first, data, cfg)
@@ -171,11 +171,10 @@ def format_bench(r: dict) -> str:
         lines.append(f"| {name} | {acc} | {ada} | {e['ade_px']['mean']:.2f} | {e['fde_px']['mean']:.2f} |")
     z = r["zero_motion"]
     lines.append(f"| zero motion | — | — | {z['ade_px']['mean']:.2f} | {z['fde_px']['mean']:.2f} |")
-    lines += ["", "| DDIM steps | " + " | ".join(f"batch {b}" for b in sorted({int(k.split('batch')[1].split('_')[0]) for k in r['latency_ms'] if 'batch' in k})) + " |"]
     lat = r["latency_ms"]
     batches = sorted({int(k.split("batch")[1].split("_")[0]) for k in lat if "batch" in k})
     steps = sorted({int(k.split("steps")[1].split("_")[0]) for k in lat if "steps" in k})
-    lines.append("|---|" + "---|" * len(batches))
+    lines += ["", "| DDIM steps | " + " | ".join(f"batch {b}" for b in batches) + " |", "|---|" + "---|" * len(batches)]
     for s in steps:
         lines.append(f"| {s} | " + " | ".join(f"{lat[f'steps{s}_batch{b}_ms']:.0f} ms" for b in batches) + " |")
     return "\n".join(lines)
