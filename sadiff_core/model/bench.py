@@ -25,21 +25,14 @@ import numpy as np
 import torch
 
 from sadiff_core.model.checkpoint import load_checkpoint
+from sadiff_core.model.counterfactual import adaptation_instruction
 from sadiff_core.model.dataset import FlowData
 from sadiff_core.model.pipeline import FlowGenerator
 
-__all__ = ["BenchConfig", "run_model_bench", "flow_errors", "ADAPTATION_PAIRS", "adaptation_instruction", "format_bench"]
+__all__ = ["BenchConfig", "run_model_bench", "flow_errors", "ADAPTATION_PAIRS", "format_bench"]
 
 #: The paper's instruction-guided adaptation tasks: (scene's skill, instructed skill).
 ADAPTATION_PAIRS = (("pick_place", "pushing"), ("pushing", "pick_place"), ("pouring", "pick_place"), ("pouring", "pushing"))
-
-# Instructions of the instructed skill (one of its own training templates), filled with the
-# scene's target and other object phrases.
-_ADAPT_TEMPLATES = {
-    "pushing": "push the {obj} to the {dest}",
-    "pick_place": "move the {obj} over to the {dest}",
-}
-
 
 @dataclass(frozen=True)
 class BenchConfig:
@@ -74,17 +67,6 @@ def _summary(values: np.ndarray, skills: list[str]) -> dict:
     for v, s in zip(values, skills):
         by_skill[s].append(float(v))
     return {"mean": float(np.mean(values)), "per_skill": {s: float(np.mean(v)) for s, v in sorted(by_skill.items())}}
-
-
-def adaptation_instruction(task: str, seed: int, variant: str, new_skill: str) -> str:
-    """An instruction of ``new_skill`` for the scene of (task, seed), naming its own objects."""
-    from scenes.registry import make_episode
-
-    ep = make_episode(task, seed, variant)
-    objs = [o for o in ep.layout.objects if o.role != "distractor"]
-    target = next((o for o in objs if o.name == ep.layout.target), objs[0])
-    other = next((o for o in objs if o is not target), target)
-    return _ADAPT_TEMPLATES[new_skill].format(obj=target.phrase, dest=other.phrase)
 
 
 def _latency(gen: FlowGenerator, data: FlowData, cfg: BenchConfig) -> dict:

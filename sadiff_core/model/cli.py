@@ -35,7 +35,8 @@ def _train_parser() -> argparse.ArgumentParser:
     p.add_argument("--preset", choices=PRESETS, help="model size (default: default)")
     p.add_argument("--ae-from", help="reuse the flow autoencoder of this checkpoint (skips stages 1-2)")
     for name, kind in (("ae_steps", int), ("decoder_steps", int), ("steps", int), ("batch_size", int), ("lr", float),
-                       ("seed", int), ("threads", int), ("checkpoint_every", int), ("max_demos", int), ("tau", float)):
+                       ("seed", int), ("threads", int), ("checkpoint_every", int), ("max_demos", int), ("tau", float),
+                       ("instruction_swap", float)):
         p.add_argument("--" + name.replace("_", "-"), type=kind, dest=name)
     p.add_argument("--device", choices=("cpu", "cuda"))
     p.add_argument("--print-config", action="store_true", help="print the resolved config as JSON and exit")

@@ -2,7 +2,7 @@
 
 Training objective (the paper's Eq. for L_total):
 
-    L = MSE(ε̂, ε) + ω1 · CE(ŷ, y) + ω2 · L_contrastive
+    L = MSE(ε̂, ε) + ω1 · CE(ŷ, y) + ω2 · L_contrastive  (+ ω1 · α · CE on instruction-swapped pairs)
 
 with the ε-prediction DDPM objective over the autoencoder's (scaled) latents. The noise
 schedule is diffusers' DDPMScheduler; :mod:`sadiff_core.model.pipeline` samples with its
@@ -42,6 +42,10 @@ class FlowBatch:
         rgb: (B, 3, H, W) float in [0, 1]. text: B encoded instructions.
         boxes_xyxy_px: (B, K, 4), slot 0 the target's box; box_mask: (B, K) bool.
         flow_01: (B, T, N, 2) ground-truth flow in [-1, 1] image units. skill: (B,) long.
+        swap_text, swap_skill, swap_valid: optional counterfactual instructions for the
+            classifier (:class:`~sadiff_core.model.counterfactual.SwapBank`): the encoded
+            instructions of the B' valid rows, their instructed skills (B',) long, and which
+            rows (B,) bool they belong to.
     """
 
     rgb: torch.Tensor
@@ -50,17 +54,22 @@ class FlowBatch:
     box_mask: torch.Tensor
     flow_01: torch.Tensor
     skill: torch.Tensor
+    swap_text: TextEmbedding | None = None
+    swap_skill: torch.Tensor | None = None
+    swap_valid: torch.Tensor | None = None
 
 
 @dataclass(frozen=True)
 class LossWeights:
-    """ω1 (CE), ω2 (contrastive), τ, and how many samples of a batch the contrastive term uses
-    (each costs N_s extra passes through the UNet's down path)."""
+    """ω1 (CE), ω2 (contrastive), τ, how many samples of a batch the contrastive term uses
+    (each costs N_s extra passes through the UNet's down path), and the weight of the
+    instruction-swap CE relative to the CE (0 = off; see :mod:`skill_encoder`)."""
 
     omega_ce: float = 0.01
     omega_contrastive: float = 0.02
     tau: float = 0.1
     contrastive_samples: int = 4
+    instruction_swap: float = 1.0
 
 
 def _take(enc: EncodedInputs, idx: torch.Tensor) -> EncodedInputs:
@@ -147,6 +156,13 @@ class SADiffModel(nn.Module):
             total = total + weights.omega_ce * ce
             logs["ce"] = ce.item()
             logs["skill_acc"] = (enc.skill_logits.argmax(-1) == batch.skill).float().mean().item()
+            if weights.instruction_swap > 0 and batch.swap_text is not None and batch.swap_valid.any():
+                # This scene, another skill's instruction: the label is the instruction's skill.
+                logits = self.encoder.classify(enc.image_pooled[batch.swap_valid], batch.swap_text.pooled)
+                ce_swap = skill_ce_loss(logits, batch.swap_skill)
+                total = total + weights.omega_ce * weights.instruction_swap * ce_swap
+                logs["ce_swap"] = ce_swap.item()
+                logs["swap_acc"] = (logits.argmax(-1) == batch.swap_skill).float().mean().item()
         if self.cfg.uses_contrastive and weights.omega_contrastive > 0:
             con = self.contrastive(enc, zt, t, batch.skill, weights)
             total = total + weights.omega_contrastive * con

@@ -12,6 +12,15 @@ teach it that tokens carry no skill information; the skill contrastive loss is d
 the correct token as the positive anyway. At inference the classifier's argmax selects the
 token, unless the caller forces a skill.
 
+Instruction-guided adaptation (the paper's Sec. on a scene of one skill commanded with another)
+needs the classifier to put the instruction before the scene. In the training data the two
+always agree, and a classifier fitted on them leans on whichever is easier — the image — and
+ignores a contradicting instruction (measured: 0 % on the four adaptation pairs). So the
+classifier also sees counterfactual pairs, the image of one demo with the instruction of a
+demo of another skill, labelled with the instruction's skill (:meth:`SADiffModel.loss`,
+``instruction_swap``); these pairs train only the classifier, never the denoiser, whose
+ground-truth flow would not match the instruction.
+
 Ablation ``no-skill-tokens``: no tokens, no classifier (so no CE and no contrastive loss);
 the condition is the self-attended modality tokens themselves, [MHSA(v_I), MHSA(v_L),
 MHSA(v_B)] with their masks — each modality processed on its own, as Im2Flow2Act does.
@@ -41,11 +50,13 @@ class EncodedInputs:
         h: {"I", "L", "B"} → (B, L_x, D) self-attended tokens.
         masks: {"I", "L", "B"} → (B, L_x) bool, True on real tokens.
         skill_logits: (B, Ns) classifier logits (None without skill tokens).
+        image_pooled: (B, D) the mean image token the classifier reads (before its dropout).
     """
 
     h: dict[str, torch.Tensor]
     masks: dict[str, torch.Tensor]
     skill_logits: torch.Tensor | None
+    image_pooled: torch.Tensor | None = None
 
 
 class _SelfBlock(nn.Module):
@@ -122,13 +133,18 @@ class SkillAwareEncoder(nn.Module):
         }
         h = {m: self.self_attn[m](v, masks[m]) for m, v in zip(self.MODALITIES, (v_i, v_l, v_b))}
         logits = None
+        img_pooled = v_i.mean(1)
         if self.use_skill_tokens:
-            img_feat = v_i.mean(1)
+            img_feat = img_pooled
             if self.training and self.cfg.classifier_image_dropout > 0:
                 keep = (torch.rand(img_feat.shape[0], 1, device=img_feat.device) >= self.cfg.classifier_image_dropout).float()
                 img_feat = img_feat * keep
-            logits = self.classifier(torch.cat([img_feat, text.pooled], dim=-1))
-        return EncodedInputs(h, masks, logits)
+            logits = self.classify(img_feat, text.pooled)
+        return EncodedInputs(h, masks, logits, img_pooled)
+
+    def classify(self, image_pooled: torch.Tensor, text_pooled: torch.Tensor) -> torch.Tensor:
+        """The skill classifier: mean image token (B, D) and pooled MiniLM embedding (B, 384) → logits (B, Ns)."""
+        return self.classifier(torch.cat([image_pooled, text_pooled], dim=-1))
 
     def condition(self, enc: EncodedInputs, skill: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """The condition tokens for skill tokens ``skill`` (B,) long (None = the classifier's argmax).

@@ -38,6 +38,7 @@ from tqdm import tqdm
 
 from sadiff_core.model.checkpoint import load_checkpoint, save_checkpoint
 from sadiff_core.model.config import ABLATIONS, SKILL_PROMPTS, ConfigError, EncoderConfig, FlowAEConfig, ModelConfig, UNetConfig
+from sadiff_core.model.counterfactual import SwapBank
 from sadiff_core.model.dataset import FlowData
 from sadiff_core.model.flow_ae import normalise_flow
 from sadiff_core.model.sadiff import FlowBatch, LossWeights, SADiffModel
@@ -82,6 +83,9 @@ class TrainConfig:
         ema_decay: EMA of stage-3 weights (the exported model).
         omega_ce, omega_contrastive, tau, contrastive_samples: the loss weights ω1, ω2, the
             contrastive temperature τ and how many samples per batch the contrastive term uses.
+        instruction_swap: weight (relative to the CE) of the classifier's CE on
+            instruction-swapped pairs, which teaches it to follow the instruction over the
+            scene (0 = off; see :mod:`sadiff_core.model.skill_encoder`).
         seed: seeds torch and the batch order.
         log_every, checkpoint_every: steps between log lines and between resume states.
         threads: torch CPU threads (0 = torch's default). device: ``cpu`` or ``cuda``.
@@ -110,6 +114,7 @@ class TrainConfig:
     omega_contrastive: float = 0.02
     tau: float = 0.1
     contrastive_samples: int = 4
+    instruction_swap: float = 1.0
     seed: int = 0
     log_every: int = 25
     checkpoint_every: int = 500
@@ -135,8 +140,8 @@ class TrainConfig:
                 raise ConfigError(f"{name} must be > 0, got {getattr(self, name)}")
         if not 0.0 <= self.ema_decay < 1.0:
             raise ConfigError(f"ema_decay must lie in [0, 1), got {self.ema_decay}")
-        if self.omega_ce < 0 or self.omega_contrastive < 0 or self.latent_noise < 0 or self.grad_clip <= 0 or self.weight_decay < 0:
-            raise ConfigError("omega_ce, omega_contrastive, latent_noise and weight_decay must be ≥ 0, grad_clip > 0")
+        if min(self.omega_ce, self.omega_contrastive, self.instruction_swap, self.latent_noise, self.weight_decay) < 0 or self.grad_clip <= 0:
+            raise ConfigError("omega_ce, omega_contrastive, instruction_swap, latent_noise and weight_decay must be ≥ 0, grad_clip > 0")
         if self.device not in ("cpu", "cuda"):
             raise ConfigError(f"device must be cpu or cuda, got {self.device!r}")
         if self.max_demos is not None and self.max_demos < 1:
@@ -407,6 +412,14 @@ class _Run:
 
     def _diffusion_step(self, idx):
         batch: FlowBatch = self.data.batch(idx, self.text, self.dev)
+        if self.swaps is not None:
+            # Drawn from torch's generator, whose state the resume files keep.
+            rng = np.random.default_rng(int(torch.randint(0, 2**31 - 1, (1,))))
+            texts, skill, valid = self.swaps.sample(idx, rng)
+            if valid.any():
+                batch.swap_text = self.text.encode([t for t, ok in zip(texts, valid) if ok]).to(self.dev)
+                batch.swap_skill = torch.from_numpy(skill[valid]).to(self.dev)
+                batch.swap_valid = torch.from_numpy(valid).to(self.dev)
         return self.model.loss(batch, self._weights, z0=self.z0[idx].to(self.dev))
 
     def run(self) -> Path:
@@ -440,7 +453,10 @@ class _Run:
         # Stage 3: the autoencoder is frozen from here on.
         m.flow_ae.eval().requires_grad_(False)
         self.z0 = self._encode_all() * m.cfg.latent_scale
-        self._weights = LossWeights(cfg.omega_ce, cfg.omega_contrastive, cfg.tau, cfg.contrastive_samples)
+        self._weights = LossWeights(cfg.omega_ce, cfg.omega_contrastive, cfg.tau, cfg.contrastive_samples, cfg.instruction_swap)
+        self.swaps = None
+        if cfg.instruction_swap > 0 and m.cfg.uses_skill_tokens:
+            self.swaps = SwapBank.build(self.data.tasks, self.data.seeds, self.data.skill, m.cfg.skills)
         if self.ema is None:
             self.ema = copy.deepcopy(m)
         self.ema.cfg = m.cfg
