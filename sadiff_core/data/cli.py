@@ -3,9 +3,11 @@
     sadiff-data generate --out DIR --demos-per-task K [--tasks ...] [--workers N] [--size 128]
     sadiff-data oracle --seeds 0-49 [--tasks ...] [--variant train] [--json FILE] [--workers N]
     sadiff-data lk-error [--seeds 0-2] [--tasks ...] [--json FILE] [--workers N]
+    sadiff-data templates --data DIR --out FILE [--max-residual-px 1.0]
 
 Thin wrappers over :mod:`sadiff_core.data.generate`, :mod:`~sadiff_core.data.oracle_table`
-and :mod:`~sadiff_core.data.lk_eval`.
+and :mod:`~sadiff_core.data.lk_eval`, and the skill-template builder
+:func:`sadiff_core.lifting.templates.build_templates`.
 """
 
 from __future__ import annotations
@@ -14,6 +16,8 @@ import argparse
 import json
 import sys
 from pathlib import Path
+
+import numpy as np
 
 __all__ = ["main", "parse_seeds", "build_parser"]
 
@@ -104,6 +108,17 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--json", type=Path, default=None, help="write the results as JSON here")
     e.add_argument("--workers", type=_positive, default=None, help="worker processes (default: 2 or the cores there are)")
     e.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    t = sub.add_parser("templates", help="build the skill templates ψ (trajectory priors) from a dataset",
+                       description="Lift every demo's ground-truth flow with its first depth frame and average the "
+                       "normalised centroid paths per skill (sadiff_core/lifting/templates.py). Written as JSON, "
+                       "beside the checkpoint by convention (checkpoints/sadiff_flow/templates.json).")
+    t.add_argument("--data", required=True, help="training store (from `sadiff-data generate`)")
+    t.add_argument("--out", type=Path, required=True, help="the JSON file to write")
+    t.add_argument("--max-residual-px", type=float, default=1.0,
+                   help="leave out demos whose lifting leaves more RMS reprojection error than this (default 1.0)")
+    t.add_argument("--no-progress", action="store_true", help="no progress bar")
+    t.set_defaults(tasks=None)
     return p
 
 
@@ -178,6 +193,21 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\nwall time {summary['wall_time_s']:.1f} s")
         if args.json:
             _write_json(args.json, summary)
+        return 0
+    if args.command == "templates":
+        from sadiff_core.data.store import StoreError
+        from sadiff_core.lifting.templates import TemplateError, build_templates
+
+        try:
+            t = build_templates(args.data, max_residual_px=args.max_residual_px, progress=not args.no_progress)
+        except (TemplateError, StoreError) as err:
+            parser.error(str(err))
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        t.save(args.out)
+        for s in t.skills:
+            print(f"{s:15s} {t.n_demos[s]:4d} demos  scale {t.scale[s]:9s}  final ψ {np.round(t.psi[s][-1], 3).tolist()}")
+        print(f"left out (lifting failed): {t.source['excluded_demos']}")
+        print(f"wrote {args.out}")
         return 0
     parser.error(f"unknown command {args.command!r}")  # argparse already rejects it
     return 2

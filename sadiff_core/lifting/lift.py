@@ -1,0 +1,141 @@
+"""The skill-retrieval transformation: generated 2D flows → the target's 3D motion (the paper's Alg. 1).
+
+    𝒫_1 = back-project(P_1, depth_1, K)                           first-frame points, camera frame
+    rough = fit(F, λ = 0)                                         AVDC-style lifting, no prior
+    φ = align(ψ_skill, target, reference object, rough)          the skill prior, base frame
+    T_{1→t} = fit(F, λ, φ), started from ``rough``                every frame and sample at once
+
+With several flow samples, each is scored by how well it lifts — the mean per-frame RMS
+reprojection error (a flow no rigid motion explains scores badly: the rigidity test) plus the
+mean distance from the prior converted to pixels at the object's depth (λ > 0 only) — and the
+best is executed. The paper executes its single sample.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sadiff_core.lifting.solver import LiftConfig, LiftError, LiftResult, fit_rigid_motion
+from sadiff_core.lifting.templates import SkillFrame, SkillTemplates, centroid_path_cam
+from sadiff_core.observation import Observation
+
+__all__ = ["LiftSettings", "LiftedFlows", "lift_flows"]
+
+
+@dataclass(frozen=True)
+class LiftSettings:
+    """How flows are lifted.
+
+    Attributes:
+        lam: prior weight λ (dimensionless, see :mod:`sadiff_core.lifting.solver`).
+        use_prior: False = lift from the flow alone (the paper's w/o-STP ablation, AVDC's lifting).
+        solver: :class:`LiftConfig`.
+    """
+
+    lam: float = 1.0
+    use_prior: bool = True
+    solver: LiftConfig = LiftConfig()
+
+    def __post_init__(self) -> None:
+        if not np.isfinite(self.lam) or self.lam < 0:
+            raise LiftError(f"lam must be a finite number ≥ 0, got {self.lam}")
+
+
+@dataclass
+class LiftedFlows:
+    """The lifted motion of every flow sample.
+
+    Attributes:
+        T_base_rel: (S, T, 4, 4) T_{1→t} in the base frame (maps first-frame base points to frame t).
+        T_cam_rel: (S, T, 4, 4) the same in the camera frame.
+        centroid_base_m: (S, T, 3) the target's centroid per frame, base frame.
+        prior_base_m: (S, T, 3) the aligned prior φ per sample (NaN without prior).
+        rough_centroid_base_m: (S, T, 3) the centroid lifted without prior.
+        residual_px: (S, T) RMS reprojection error. prior_dist_m: (S, T) centroid's distance from φ.
+        converged: (S, T). score: (S,) lower is better. best: index of the best sample.
+        points_base_m: (N, 3) first-frame points in the base frame (NaN at depth holes).
+        frame: the skill frame the prior was aligned in (None without prior).
+    """
+
+    T_base_rel: np.ndarray
+    T_cam_rel: np.ndarray
+    centroid_base_m: np.ndarray
+    prior_base_m: np.ndarray
+    rough_centroid_base_m: np.ndarray
+    residual_px: np.ndarray
+    prior_dist_m: np.ndarray
+    converged: np.ndarray
+    score: np.ndarray
+    best: int
+    points_base_m: np.ndarray
+    frame: SkillFrame | None
+
+
+def _to_base(T_base_cam: np.ndarray, T_cam: np.ndarray) -> np.ndarray:
+    return T_base_cam @ T_cam @ np.linalg.inv(T_base_cam)
+
+
+def lift_flows(
+    observation: Observation,
+    flows_px: np.ndarray,
+    *,
+    skill: str | None,
+    templates: SkillTemplates | None,
+    reference_base_m: np.ndarray | None,
+    settings: LiftSettings | None = None,
+) -> LiftedFlows:
+    """Lift flow samples of the target into 3D rigid motions.
+
+    Args:
+        observation: the first RGB-D frame with calibration.
+        flows_px: (S, T, N, 2) or (T, N, 2) flows; frame 0 holds the keypoints on the target.
+        skill: the predicted skill (selects ψ); templates: the template bank.
+        reference_base_m: (3,) centroid of the task's other object (destination, goal, fixture)
+            from its depth points, or None.
+        settings: :class:`LiftSettings`; the prior is used when ``settings.use_prior`` and
+            ``lam > 0`` and a template exists for ``skill``.
+    """
+    st = settings or LiftSettings()
+    flows = np.asarray(flows_px, np.float64)
+    if flows.ndim == 3:
+        flows = flows[None]
+    if flows.ndim != 4 or flows.shape[-1] != 2:
+        raise LiftError(f"flows_px must be (S, T, N, 2) or (T, N, 2), got {np.shape(flows_px)}")
+    S, T, N, _ = flows.shape
+    X, valid = observation.points_cam(flows[0, 0])
+    if np.count_nonzero(valid) < st.solver.min_points:
+        raise LiftError(f"only {np.count_nonzero(valid)} of the {N} keypoints have depth; need ≥ {st.solver.min_points}")
+    X[~valid] = np.nan
+    X_s = np.broadcast_to(X, (S, N, 3)).copy()
+    for s in range(1, S):  # every sample starts where the keypoints are; use its own frame 0
+        Xs, vs = observation.points_cam(flows[s, 0])
+        Xs[~vs] = np.nan
+        X_s[s] = Xs
+    K, Tb = observation.K, observation.T_base_cam
+    w = np.isfinite(X_s[:, None, :, 0]).astype(np.float64).repeat(T, 1)  # (S, T, N)
+    rough: LiftResult = fit_rigid_motion(X_s, flows, K, weights=w, config=st.solver)
+    c_cam = np.stack([centroid_path_cam(X_s[s], w[s, 0], rough.T_cam[s]) for s in range(S)])
+    to_base = lambda p: p @ Tb[:3, :3].T + Tb[:3, 3]  # noqa: E731 — (…, 3) camera → base
+    rough_c = to_base(c_cam)
+
+    use_prior = st.use_prior and st.lam > 0 and templates is not None and skill in (templates.psi if templates else {})
+    frame, prior_base, result = None, np.full((S, T, 3), np.nan), rough
+    if use_prior:
+        frame = SkillFrame.from_objects(rough_c[0, 0], reference_base_m)
+        prior_base = np.stack([templates.prior_base(skill, frame, rough_c[s]) for s in range(S)])
+        Tc = np.linalg.inv(Tb)
+        prior_cam = prior_base @ Tc[:3, :3].T + Tc[:3, 3]
+        result = fit_rigid_motion(X_s, flows, K, weights=w, prior_cam_m=prior_cam, lam=st.lam, init_T_cam=rough.T_cam,
+                                  config=st.solver)
+    c_final = to_base(np.stack([centroid_path_cam(X_s[s], w[s, 0], result.T_cam[s]) for s in range(S)]))
+    z = np.nanmean(X_s[..., 2], axis=1)  # (S,) mean first-frame depth
+    px_per_m = 0.5 * (K[0, 0] + K[1, 1]) / z
+    score = np.nanmean(result.residual_px, axis=1)
+    if use_prior:
+        score = score + st.lam**0.5 * px_per_m * np.nanmean(result.prior_dist_m, axis=1)
+    score = np.where(np.isfinite(score), score, np.inf)
+    T_base = _to_base(Tb, result.T_cam)
+    return LiftedFlows(T_base, result.T_cam, c_final, prior_base, rough_c, result.residual_px, result.prior_dist_m,
+                       result.converged, score, int(np.argmin(score)), to_base(X), frame)
