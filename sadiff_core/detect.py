@@ -48,6 +48,7 @@ __all__ = [
     "ground",
     "detect",
     "detection_points_base",
+    "is_part_of",
 ]
 
 COLOUR_WORDS = (
@@ -206,7 +207,7 @@ def _listing(objects: Sequence[DescribedObject]) -> str:
     return ", ".join(f"the {_scene_phrase(o)}" for o in objects) or "nothing"
 
 
-def _is_part_of(part: DescribedObject, owner: DescribedObject) -> bool:
+def is_part_of(part: DescribedObject, owner: DescribedObject) -> bool:
     """Whether ``part`` is the moving part of fixture ``owner``.
 
     Either the fixture's ``part`` names the part object's ``body``, or the part's body follows
@@ -304,7 +305,7 @@ def ground(instruction: str, objects: Sequence[DescribedObject], config: Detecto
         owner = _owner_span(span, toks, by_start, by_end)
         if owner is not None and len(owner.candidates) == 1:
             o = objects[owner.candidates[0]]
-            parts = [c for c in cands if _is_part_of(objects[c], o)]
+            parts = [c for c in cands if is_part_of(objects[c], o)]
             owner_mods = set(toks[owner.start : owner.end - 1])
             shared = [c for c in cands if any(set(d[:-1]) & owner_mods for d in descs[c])]
             cands = parts or shared or cands
@@ -347,7 +348,7 @@ def ground(instruction: str, objects: Sequence[DescribedObject], config: Detecto
             if not cfg.include_parts:
                 continue
             for p, part in enumerate(objects):
-                if p not in named and p not in seen and _is_part_of(part, objects[c]):
+                if p not in named and p not in seen and is_part_of(part, objects[c]):
                     seen.add(p)
                     out.append(Grounding(part.name, words, span.start, implicit=True))
     if not out:

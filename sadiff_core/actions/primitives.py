@@ -1,0 +1,299 @@
+"""Skill primitives: how the hand holds or touches the object, and the motion that follows the lifted path.
+
+For every skill the end-effector path is the object's lifted path composed with a fixed
+offset — T_base_tcp(t) = T_base_rel(t) · T_base_tcp(grasp) — except pushing, where the
+closed fingertips touch the object's back face and follow its translation only. How the
+hand takes hold is decided from the target's observed depth points
+(:class:`~sadiff_core.actions.geometry.ObjectGeometry`):
+
+| skill | contact | from the points |
+|---|---|---|
+| pick_place | top-down grasp across the narrow side | centre, horizontal axes, top |
+| pouring | near-level side grasp at 60 % of the height | centre, height, radius |
+| pushing | closed fingertips behind the object, 3 mm over the table | centre, reach against the push |
+| slide_opening, hinge_opening | the handle: the points that stand out most from the part, toward the robot | handle centre and bar axis |
+
+The motion helpers are the oracles' own (approach paths, the IK wrist-branch choice, the
+side-grasp search), run on a :class:`~sadiff_core.actions.recorder.MotionRecorder`, so the
+plan is a joint trajectory before anything moves. Every IK tracking error above
+``ActionConfig.max_track_error_m`` is recorded as a problem; a plan with problems is reported
+and not executed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sadiff_core.actions.geometry import ObjectGeometry
+from sadiff_core.actions.recorder import MotionRecorder
+from sadiff_core.actions.retime import RetimeConfig, moving_span, retime
+from scenes.motion import pose, top_down, wrap_grasp_yaw
+from scenes.task import CONTROL_DT_S
+
+__all__ = ["ActionConfig", "MotionPlan", "plan_motion", "SKILL_PRIMITIVES"]
+
+
+@dataclass(frozen=True)
+class ActionConfig:
+    """Primitive settings.
+
+    Attributes:
+        retime: how followed object paths are timed. push_speed_m_s: pushing's speed.
+        max_track_error_m: IK tracking error above which a segment counts as unreachable.
+        handle_depth_m: points within this of the most protruding one form the handle.
+        handle_tilt_rad: a handle is approached pitched down by this.
+        transit_dwell_s: a free-space move holds its last pose this long, for the IK to catch up.
+    """
+
+    retime: RetimeConfig = RetimeConfig()
+    push_speed_m_s: float = 0.06
+    max_track_error_m: float = 0.01
+    handle_depth_m: float = 0.012
+    handle_tilt_rad: float = 0.3
+    transit_dwell_s: float = 0.3
+
+
+@dataclass
+class MotionPlan:
+    """A recorded motion.
+
+    Attributes:
+        q_rad: (K, n) commanded joints per tick. gripper_m: (K,) commanded finger opening.
+        T_base_tcp: (K, 4, 4) forward kinematics of ``q_rad``. dt_s: the tick.
+        marks: named tick indices ("grasp", "follow", "release"). problems: what is unreachable.
+    """
+
+    q_rad: np.ndarray
+    gripper_m: np.ndarray
+    T_base_tcp: np.ndarray
+    dt_s: float
+    marks: dict[str, int]
+    problems: list[str] = field(default_factory=list)
+
+    @property
+    def feasible(self) -> bool:
+        return not self.problems
+
+    def gripper_events(self, open_m: float) -> list[dict]:
+        """Ticks where the commanded opening changes: {tick, action, target_m}."""
+        out, prev = [], None
+        for k, g in enumerate(self.gripper_m):
+            if prev is None or abs(g - prev) > 1e-9:
+                out.append({"tick": k, "action": "open" if g >= open_m - 1e-6 else "close", "target_m": float(g)})
+            prev = g
+        return out
+
+
+def _follow(rec: MotionRecorder, path: np.ndarray, what: str, problems: list[str], cfg: ActionConfig,
+            transit: bool = False) -> None:
+    """Track ``path`` (K, 4, 4) with the IK and record it.
+
+    A transit (free-space move) may lag behind its minimum-jerk schedule (the IK is velocity
+    limited); it ends with a dwell of up to ``transit_dwell_s`` at its last pose and only its
+    end must be reached. A followed object path must be tracked within the tolerance all along.
+    """
+    if len(path) == 0:
+        return
+    if transit:
+        path = np.concatenate([path, np.repeat(path[-1:], int(round(cfg.transit_dwell_s / CONTROL_DT_S)), axis=0)])
+    q_path, err = rec.ik.track(rec.q_cmd, path)
+    rec.follow_joints(q_path)
+    e = float(err[-1] if transit else err.max())
+    if e > cfg.max_track_error_m:
+        where = "does not reach its end" if transit else "cannot follow the path"
+        problems.append(f"{what}: the IK {where} (off by {100 * e:.1f} cm > {100 * cfg.max_track_error_m:.1f} cm)")
+
+
+def _carried(T_rel: np.ndarray, T_grasp: np.ndarray, cfg: ActionConfig) -> np.ndarray:
+    """The TCP path that carries the grasped object along T_rel's moving span, per tick."""
+    a, b = moving_span(T_rel, cfg.retime)
+    if b <= a:
+        return np.zeros((0, 4, 4))
+    return retime(T_rel[a : b + 1] @ T_grasp, cfg.retime)
+
+
+# ---------------------------------------------------------------------- skills
+def _pick_place(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
+    round_ = geom.half_major_m < 1.15 * geom.half_minor_m
+    yaw = 0.0 if round_ else float(np.arctan2(-geom.minor_axis[0], geom.minor_axis[1]))  # fingers close along the minor axis
+    yaw = wrap_grasp_yaw(yaw)
+    top = geom.top_z_m
+    z = geom.centre_base_m[2]
+    if not round_:
+        z = max(z, top - 0.025)  # tall boxes near their top
+    z = max(0.011, min(z, top - 0.014))  # pads clear the table; the fingers' slant clears the top
+    T_grasp = pose(top_down(yaw), [geom.centre_base_m[0], geom.centre_base_m[1], z])
+    above = T_grasp.copy()
+    above[2, 3] += 0.12
+    travel = float(np.linalg.norm(rec.commanded_tcp()[:3, 3] - above[:3, 3]))
+    _follow(rec, _linear(rec, above, 0.6 + travel / 0.35), "approach above the object", problems, cfg, transit=True)
+    _follow(rec, _linear(rec, T_grasp, 0.8), "descent to the grasp", problems, cfg)
+    rec.mark("grasp")
+    rec.grip(close=True, duration_s=0.6)
+    rec.mark("follow")
+    _follow(rec, _carried(T_rel, T_grasp, cfg), "carrying along the lifted path", problems, cfg)
+    rec.mark("release")
+    rec.grip(close=False, duration_s=0.5)
+    up = rec.commanded_tcp()
+    up[2, 3] += 0.12
+    _follow(rec, _linear(rec, up, 0.7), "retreat", problems, cfg, transit=True)
+
+
+def _pouring(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
+    from scenes.tasks.pouring import PouringTask, _pre_grasps
+
+    radius = max(geom.half_major_m, geom.half_minor_m)
+    c = geom.centre_base_m
+    grasp_z = geom.bottom_z_m + 0.6 * geom.height_m  # fingers clear of the beads' way out over the rim
+    try:
+        R, d, q_pre = PouringTask._side_grasp_plan(rec, np.array([c[0], c[1], grasp_z]))
+    except RuntimeError:
+        problems.append("no reachable side grasp of the container")
+        return
+    T_grasp = pose(R, [c[0], c[1], grasp_z])
+    pre, pre2 = _pre_grasps(T_grasp, d)
+    if not rec.move_to_joint(pre, q_seed=q_pre):
+        problems.append("the pre-grasp above the container is unreachable")
+    _follow(rec, _linear(rec, pre2, 0.8), "descent beside the container", problems, cfg, transit=True)
+    _follow(rec, _linear(rec, T_grasp, 0.8), "approach to the side grasp", problems, cfg)
+    rec.mark("grasp")
+    rec.grip(close=True, duration_s=0.6, squeeze_to_m=max(0.0, radius - 0.012))
+    rec.mark("follow")
+    _follow(rec, _carried(T_rel, T_grasp, cfg), "pouring along the lifted path", problems, cfg)
+    rec.mark("release")
+    rec.wait(0.5)
+
+
+def _pushing(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
+    from scenes.tasks.pushing import FACE_HALF_M, TIP_BELOW_TCP_M, TIP_CLEARANCE_M
+
+    c0 = geom.centre_base_m
+    c_path = np.einsum("tij,j->ti", T_rel[:, :3, :3], c0) + T_rel[:, :3, 3]
+    a, b = moving_span(T_rel, cfg.retime)
+    disp = c_path[b, :2] - c_path[a, :2]
+    if b <= a or np.linalg.norm(disp) < 1e-3:
+        problems.append("the lifted path does not move the object: nothing to push")
+        return
+    u = np.r_[disp / np.linalg.norm(disp), 0.0]
+    gap = 0.03
+    back = geom.reach_m(-u) + FACE_HALF_M
+    start = c0[:2] - u[:2] * (back + gap)
+    z_push = TIP_BELOW_TCP_M + TIP_CLEARANCE_M
+    z_above = max(geom.top_z_m + TIP_BELOW_TCP_M + 0.04, 0.08)
+    heading = float(np.arctan2(u[1], u[0]))
+    rec.grip_cmd = 0.0  # the fingertips, closed, are the pushing face
+    # The push: the face (TCP yaw = heading, or the half turn) translates with the object.
+    follow_pts = np.c_[c_path[a : b + 1, :2] - c0[:2] + start, np.full(b - a + 1, z_push)]
+    best = None
+    yaw0 = wrap_grasp_yaw(heading)
+    for yaw in (yaw0, yaw0 - np.pi if yaw0 > 0 else yaw0 + np.pi):
+        Rf = top_down(yaw)
+        frames = np.tile(np.eye(4), (len(follow_pts), 1, 1))
+        frames[:, :3, :3], frames[:, :3, 3] = Rf, follow_pts
+        cfg_push = RetimeConfig(speed_m_s=cfg.push_speed_m_s, turn_rad_s=cfg.retime.turn_rad_s, dt_s=cfg.retime.dt_s,
+                                smooth_window=cfg.retime.smooth_window)
+        path = retime(frames, cfg_push)
+        above, down = pose(Rf, [*start, z_above]), pose(Rf, [*start, z_push])
+        q, ok = rec.ik.solve(rec.q_cmd, above)
+        _, err = rec.ik.track(q, np.concatenate([_linear_from(above, down, 0.8), path]))
+        if best is None or err.max() < best[0]:
+            best = (float(err.max()), above, down, path)
+    _, above, down, path = best
+    if not rec.move_to_joint(above):
+        problems.append("the pose above the push start is unreachable")
+    _follow(rec, _linear(rec, down, 0.8), "descent behind the object", problems, cfg)
+    rec.mark("grasp")
+    rec.mark("follow")
+    _follow(rec, path, "pushing along the lifted path", problems, cfg)
+    rec.mark("release")
+    rec.wait(0.2)
+    T = rec.commanded_tcp()
+    T1 = T.copy()
+    T1[:3, 3] -= 0.02 * u
+    _follow(rec, _linear(rec, T1, 0.4), "backing off", problems, cfg, transit=True)
+    T2 = T1.copy()
+    T2[2, 3] += 0.07
+    _follow(rec, _linear(rec, T2, 0.6), "lifting off", problems, cfg, transit=True)
+
+
+def _opening(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
+    from scenes.tasks.articulated import grasp_handle, plan_grasp, release_and_retreat, tilted_approach
+
+    centre = geom.centre_base_m
+    outward = centre - ref.centre_base_m if ref is not None else -centre  # away from the fixture (or toward the robot)
+    outward[2] = 0.0
+    outward /= max(np.linalg.norm(outward), 1e-9)
+    s = (geom.points_base_m - centre) @ outward
+    handle = geom.points_base_m[s >= s.max() - cfg.handle_depth_m]
+    if len(handle) < 3:
+        handle = geom.points_base_m[s >= np.percentile(s, 90)]
+    h_centre = handle.mean(0) - 0.005 * outward  # the bar's axis lies behind its visible face
+    evals, evecs = np.linalg.eigh(np.cov((handle - handle.mean(0)).T) + 1e-12 * np.eye(3))
+    bar = evecs[:, -1]
+    approach = tilted_approach(-outward, cfg.handle_tilt_rad)
+    close = np.cross(bar, approach)
+    if np.linalg.norm(close) < 1e-6:
+        close = np.cross([0.0, 0.0, 1.0], approach)
+    opening_m = 0.02
+
+    def opening_path(T_grasp: np.ndarray) -> np.ndarray:
+        return _carried(T_rel, T_grasp, cfg)
+
+    plan = plan_grasp(rec, h_centre, approach, close / np.linalg.norm(close), opening_path)
+    if plan.err_m > cfg.max_track_error_m:
+        problems.append(f"the handle grasp and opening stroke are not trackable (off by {100 * plan.err_m:.1f} cm)")
+    grasp_handle(rec, plan, opening_m=opening_m)
+    rec.mark("grasp")
+    rec.mark("follow")
+    err = plan.follow(rec, opening_path(rec.commanded_tcp()))
+    if err > cfg.max_track_error_m:
+        problems.append(f"opening along the lifted path: the IK cannot follow it (off by {100 * err:.1f} cm)")
+    rec.wait(0.2)
+    rec.mark("release")
+    release_and_retreat(rec, plan, opening_m=opening_m)
+    rec.grip(close=False, duration_s=0.3)
+    rec.wait(0.5)
+
+
+SKILL_PRIMITIVES = {
+    "pick_place": _pick_place,
+    "stacking": _pick_place,
+    "pouring": _pouring,
+    "pushing": _pushing,
+    "wiping": _pushing,
+    "slide_opening": _opening,
+    "hinge_opening": _opening,
+}
+
+
+def _linear_from(T0: np.ndarray, T1: np.ndarray, duration_s: float) -> np.ndarray:
+    from scenes.motion import linear_path
+
+    return linear_path(T0, T1, duration_s, CONTROL_DT_S)
+
+
+def _linear(rec: MotionRecorder, T1: np.ndarray, duration_s: float) -> np.ndarray:
+    return _linear_from(rec.commanded_tcp(), T1, duration_s)
+
+
+def plan_motion(rec: MotionRecorder, skill: str, target: ObjectGeometry, T_base_rel: np.ndarray,
+                reference: ObjectGeometry | None = None, cfg: ActionConfig | None = None) -> MotionPlan:
+    """Record the whole motion of ``skill`` for a target lifted along ``T_base_rel`` (T, 4, 4).
+
+    Args:
+        rec: a recorder at the robot's current commanded state.
+        target, reference: the target's and the task's other object's measured geometry.
+    """
+    if skill not in SKILL_PRIMITIVES:
+        raise ValueError(f"no motion primitive for skill {skill!r}; known: {', '.join(SKILL_PRIMITIVES)}")
+    cfg = cfg or ActionConfig()
+    problems: list[str] = []
+    start = rec.n_ticks
+    SKILL_PRIMITIVES[skill](rec, target, np.asarray(T_base_rel, np.float64), reference, cfg, problems)
+    q, g = rec.trajectory()
+    q, g = q[start:], g[start:]
+    T = np.stack([rec.ik.fk(qk) for qk in q]) if len(q) else np.zeros((0, 4, 4))
+    marks = {k: v - start for k, v in rec.marks.items() if v >= start}
+    return MotionPlan(q, g, T, CONTROL_DT_S, marks, problems)

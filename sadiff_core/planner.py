@@ -1,0 +1,173 @@
+"""The whole pipeline for one instruction: detection → skill and flow → lifting → motion → :class:`Plan`.
+
+    observation (RGB-D, K, T_base_cam) + instruction
+      → detector: named boxes; the target is the part of a named fixture, else the first object named
+      → keypoints: the grid on the target's mask
+      → flow model: skill probabilities and K flow samples (DDIM)
+      → lifting: rigid T_{1→t} per frame with the aligned skill prior; the best-lifting sample
+      → primitive + IK: the joint trajectory (sadiff_core.actions)
+      → Plan (sadiff_core.plan)
+
+Everything the pipeline reads is what a real robot has: the RGB-D frame and its calibration,
+the instruction, and the detector's boxes and masks. The simulator's object poses are never
+read here.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from sadiff_core.actions import ActionConfig, MotionRecorder, ObjectGeometry, plan_motion
+from sadiff_core.boxes import Box
+from sadiff_core.detect import DescribedObject, Detector, GroundingDetector, is_part_of, detection_points_base
+from sadiff_core.keypoints import KeypointConfig, grid_keypoints
+from sadiff_core.lifting.lift import LiftSettings, lift_flows
+from sadiff_core.lifting.templates import SkillTemplates
+from sadiff_core.observation import Observation
+from sadiff_core.plan import Plan
+
+__all__ = ["PlannerConfig", "Planner", "choose_target", "PlanningError"]
+
+
+class PlanningError(RuntimeError):
+    """An instruction the pipeline cannot plan (nothing grounded, the target unseen, …)."""
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Settings of one planning call.
+
+    Attributes:
+        n_samples: flow samples K (the best-lifting one is executed). steps: DDIM steps.
+        seed: sampling seed. guidance_scale: classifier-free guidance (1 = none).
+        lift: :class:`LiftSettings` (λ, prior on/off). actions: :class:`ActionConfig`.
+        keypoints: the keypoint grid. return_intermediates: keep every DDIM step's flow.
+    """
+
+    n_samples: int = 4
+    steps: int = 10
+    seed: int = 0
+    guidance_scale: float = 1.0
+    lift: LiftSettings = LiftSettings()
+    actions: ActionConfig = ActionConfig()
+    keypoints: KeypointConfig = KeypointConfig()
+    return_intermediates: bool = False
+
+
+def choose_target(boxes: Sequence[Box], objects: Sequence[DescribedObject]) -> tuple[Box, Box | None]:
+    """(target, reference): the moving part of a named fixture with the fixture, else the first
+    object named with the next one (either may be the only box)."""
+    by_name = {o.name: o for o in objects}
+    for b in boxes:
+        for other in boxes:
+            if b is not other and b.name in by_name and other.name in by_name and is_part_of(by_name[b.name], by_name[other.name]):
+                return b, other
+    if not boxes:
+        raise PlanningError("the detector found no object the instruction refers to")
+    return boxes[0], (boxes[1] if len(boxes) > 1 else None)
+
+
+@dataclass
+class Planner:
+    """Plans instructions with a flow model and skill templates.
+
+    Args:
+        generator: a :class:`~sadiff_core.model.pipeline.FlowGenerator`.
+        templates: the skill templates (None: no prior).
+        detector: defaults to the offline grounding detector.
+        checkpoint: {path, weights_sha256} recorded in plans.
+    """
+
+    generator: object
+    templates: SkillTemplates | None
+    detector: Detector = field(default_factory=GroundingDetector)
+    checkpoint: dict = field(default_factory=dict)
+
+    @classmethod
+    def from_checkpoint(cls, path: str | Path, templates: str | Path | None = None) -> "Planner":
+        """Load the model at ``path`` and the templates beside it (``templates.json``) or at ``templates``."""
+        from sadiff_core.model.checkpoint import read_checkpoint_config
+        from sadiff_core.model.pipeline import FlowGenerator
+
+        gen = FlowGenerator.from_checkpoint(path)
+        tpath = Path(templates) if templates else Path(path) / "templates.json"
+        tpl = SkillTemplates.load(tpath) if tpath.is_file() else None
+        sha = read_checkpoint_config(path).get("weights_sha256", "")
+        return cls(gen, tpl, checkpoint={"path": str(path), "weights_sha256": sha})
+
+    def plan(self, observation: Observation, instruction: str, objects: Sequence[DescribedObject], *, robot, ik,
+             q0: np.ndarray, grip0: float, scene: dict | None = None, config: PlannerConfig | None = None,
+             skill: str | None = None, flows_px: np.ndarray | None = None) -> Plan:
+        """Plan ``instruction`` in ``observation``.
+
+        Args:
+            objects: the scene's object descriptors (what the detector grounds against).
+            robot, ik, q0, grip0: the arm (:class:`~scenes.robots.RobotConfig`, its IK) and its
+                commanded state.
+            skill: force a skill (None: the classifier's).
+            flows_px: (S, T, N, 2) flows to use instead of the model's (e.g. ground truth, as an
+                upper-bound reference); their frame 0 must be the keypoints.
+        """
+        cfg = config or PlannerConfig()
+        timings: dict[str, float] = {}
+        t = time.perf_counter()
+        boxes = self.detector.detect(observation, instruction, objects)
+        target, reference = choose_target(boxes, objects)
+        timings["detection"] = time.perf_counter() - t
+
+        if flows_px is None:
+            mask = observation.mask(target.name) if observation.seg is not None else _box_mask(observation, target)
+            keypoints = grid_keypoints(mask, target.xyxy_px, cfg.keypoints)
+            model_boxes = [target] + [b for b in boxes if b is not target]
+            out = self.generator.generate(observation.rgb, instruction, model_boxes, n_samples=cfg.n_samples,
+                                          steps=cfg.steps, seed=cfg.seed, return_intermediates=cfg.return_intermediates,
+                                          guidance_scale=cfg.guidance_scale, skill=skill, keypoints_px=keypoints)
+            flows, probs, used_skill = out.flows_px, out.skill_probs, out.skill
+            timings.update({f"flow_{k}": v for k, v in out.timings_s.items()})
+            inter = None if out.intermediates_px is None else out.intermediates_px[:, 0]
+        else:
+            flows = np.asarray(flows_px, np.float32)
+            keypoints = flows[0, 0]
+            probs, used_skill, inter = {}, skill or "", None
+            if not used_skill:
+                raise PlanningError("with given flows the skill must be given too")
+        t = time.perf_counter()
+        ref_pts = detection_points_base(observation, reference) if reference is not None else np.zeros((0, 3))
+        ref_c = np.median(ref_pts, 0) if len(ref_pts) else None
+        lifted = lift_flows(observation, flows, skill=used_skill, templates=self.templates, reference_base_m=ref_c,
+                            settings=cfg.lift)
+        timings["lifting"] = time.perf_counter() - t
+
+        t = time.perf_counter()
+        target_geom = ObjectGeometry.from_points(detection_points_base(observation, target))
+        ref_geom = ObjectGeometry.from_points(ref_pts) if len(ref_pts) >= 8 else None
+        rec = MotionRecorder(robot, ik, q0, grip0)
+        b = lifted.best
+        motion = plan_motion(rec, used_skill, target_geom, lifted.T_base_rel[b], ref_geom, cfg.actions)
+        timings["ik"] = time.perf_counter() - t
+        q = motion.q_rad
+        qd = np.gradient(q, motion.dt_s, axis=0) if len(q) > 1 else np.zeros_like(q)
+        prior = lifted.prior_base_m[b] if np.all(np.isfinite(lifted.prior_base_m[b])) else None
+        return Plan(
+            instruction=instruction, scene=scene or {"task": "", "seed": -1, "variant": ""}, checkpoint=self.checkpoint,
+            boxes=[bx.to_dict() for bx in boxes], target=target.name, skill=used_skill, skill_probs=probs,
+            keypoints_px=np.asarray(keypoints, np.float64), flows_px=flows, best=b, lam=cfg.lift.lam,
+            use_prior=prior is not None, T_base_obj_rel=lifted.T_base_rel[b], centroid_base_m=lifted.centroid_base_m[b],
+            residual_px=lifted.residual_px[b], converged=lifted.converged[b], sample_scores=lifted.score,
+            robot=robot.name, joint_names=list(robot.arm_joints), T_base_tcp=motion.T_base_tcp, q_rad=q, qd_rad_s=qd,
+            dt_s=motion.dt_s, gripper=motion.gripper_events(robot.finger_open_m), feasible=motion.feasible,
+            problems=motion.problems, timings_s=timings, intermediates_px=inter, prior_base_m=prior,
+        )
+
+
+def _box_mask(obs: Observation, box: Box) -> np.ndarray:
+    h, w = obs.depth_m.shape
+    m = np.zeros((h, w), bool)
+    x0, y0, x1, y1 = (int(round(v)) for v in box.xyxy_px)
+    m[max(0, y0) : min(h, y1), max(0, x0) : min(w, x1)] = True
+    return m
