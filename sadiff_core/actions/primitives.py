@@ -43,7 +43,8 @@ class ActionConfig:
         retime: how followed object paths are timed. push_speed_m_s: pushing's speed.
         max_track_error_m: IK tracking error above which a segment counts as unreachable.
         handle_depth_m: points within this of the most protruding one form the handle.
-        handle_tilt_rad: a handle is approached pitched down by this.
+        handle_tilt_rad: a handle is approached from the robot's side pitched down by this
+            (1.35 rad: nearly from above, the fingers straddling the bar or the part's edge).
         transit_dwell_s: a free-space move holds its last pose this long, for the IK to catch up.
     """
 
@@ -51,7 +52,7 @@ class ActionConfig:
     push_speed_m_s: float = 0.06
     max_track_error_m: float = 0.01
     handle_depth_m: float = 0.012
-    handle_tilt_rad: float = 0.3
+    handle_tilt_rad: float = 1.35
     transit_dwell_s: float = 0.3
 
 
@@ -106,16 +107,44 @@ def _follow(rec: MotionRecorder, path: np.ndarray, what: str, problems: list[str
         problems.append(f"{what}: the IK {where} (off by {100 * e:.1f} cm > {100 * cfg.max_track_error_m:.1f} cm)")
 
 
-def _carried(T_rel: np.ndarray, T_grasp: np.ndarray, cfg: ActionConfig) -> np.ndarray:
-    """The TCP path that carries the grasped object along T_rel's moving span, per tick."""
+def _carried(T_rel: np.ndarray, T_grasp: np.ndarray, cfg: ActionConfig, slow: float = 1.0) -> np.ndarray:
+    """The TCP path that carries the grasped object along T_rel's moving span, per tick, at ``slow`` × the speeds."""
     a, b = moving_span(T_rel, cfg.retime)
     if b <= a:
         return np.zeros((0, 4, 4))
-    return retime(T_rel[a : b + 1] @ T_grasp, cfg.retime)
+    return retime(T_rel[a : b + 1] @ T_grasp, _slowed(cfg.retime, slow))
+
+
+def _slowed(r: RetimeConfig, f: float) -> RetimeConfig:
+    return RetimeConfig(r.speed_m_s * f, r.turn_rad_s * f, r.min_step_s / f, r.dt_s, r.still_m, r.still_rad, r.smooth_window)
+
+
+SLOWDOWNS = (1.0, 0.6, 0.35)
+"""Speed factors tried in turn for a followed path: a fast path the velocity-limited IK lags
+behind is tracked again slower before it counts as unreachable."""
+
+
+def _follow_path(rec: MotionRecorder, make_path, what: str, problems: list[str], cfg: ActionConfig) -> None:
+    """Follow ``make_path(slow)`` (K, 4, 4) at the first speed in :data:`SLOWDOWNS` the IK tracks within tolerance."""
+    best = None
+    for f in SLOWDOWNS:
+        path = make_path(f)
+        if len(path) == 0:
+            return
+        q_path, err = rec.ik.track(rec.q_cmd, path)
+        if best is None or err.max() < best[1].max():
+            best = (q_path, err)
+        if err.max() <= cfg.max_track_error_m:
+            break
+    q_path, err = best
+    rec.follow_joints(q_path)
+    if err.max() > cfg.max_track_error_m:
+        problems.append(f"{what}: the IK cannot follow the path even at {SLOWDOWNS[-1]:.2f}× speed "
+                        f"(off by {100 * err.max():.1f} cm > {100 * cfg.max_track_error_m:.1f} cm)")
 
 
 # ---------------------------------------------------------------------- skills
-def _pick_place(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
+def _pick_place(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems, camera_base_m) -> None:
     round_ = geom.half_major_m < 1.15 * geom.half_minor_m
     yaw = 0.0 if round_ else float(np.arctan2(-geom.minor_axis[0], geom.minor_axis[1]))  # fingers close along the minor axis
     yaw = wrap_grasp_yaw(yaw)
@@ -133,7 +162,7 @@ def _pick_place(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
     rec.mark("grasp")
     rec.grip(close=True, duration_s=0.6)
     rec.mark("follow")
-    _follow(rec, _carried(T_rel, T_grasp, cfg), "carrying along the lifted path", problems, cfg)
+    _follow_path(rec, lambda f: _carried(T_rel, T_grasp, cfg, f), "carrying along the lifted path", problems, cfg)
     rec.mark("release")
     rec.grip(close=False, duration_s=0.5)
     up = rec.commanded_tcp()
@@ -141,7 +170,7 @@ def _pick_place(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
     _follow(rec, _linear(rec, up, 0.7), "retreat", problems, cfg, transit=True)
 
 
-def _pouring(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
+def _pouring(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems, camera_base_m) -> None:
     from scenes.tasks.pouring import PouringTask, _pre_grasps
 
     radius = max(geom.half_major_m, geom.half_minor_m)
@@ -161,12 +190,12 @@ def _pouring(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
     rec.mark("grasp")
     rec.grip(close=True, duration_s=0.6, squeeze_to_m=max(0.0, radius - 0.012))
     rec.mark("follow")
-    _follow(rec, _carried(T_rel, T_grasp, cfg), "pouring along the lifted path", problems, cfg)
+    _follow_path(rec, lambda f: _carried(T_rel, T_grasp, cfg, f), "pouring along the lifted path", problems, cfg)
     rec.mark("release")
     rec.wait(0.5)
 
 
-def _pushing(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
+def _pushing(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems, camera_base_m) -> None:
     from scenes.tasks.pushing import FACE_HALF_M, TIP_BELOW_TCP_M, TIP_CLEARANCE_M
 
     c0 = geom.centre_base_m
@@ -184,8 +213,10 @@ def _pushing(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
     z_above = max(geom.top_z_m + TIP_BELOW_TCP_M + 0.04, 0.08)
     heading = float(np.arctan2(u[1], u[0]))
     rec.grip_cmd = 0.0  # the fingertips, closed, are the pushing face
-    # The push: the face (TCP yaw = heading, or the half turn) translates with the object.
-    follow_pts = np.c_[c_path[a : b + 1, :2] - c0[:2] + start, np.full(b - a + 1, z_push)]
+    # The push: the face (TCP yaw = heading, or the half turn) closes the gap to the object's
+    # back, then translates with it.
+    contact = c0[:2] - u[:2] * back
+    follow_pts = np.r_[[[*start, z_push]], np.c_[c_path[a : b + 1, :2] - c0[:2] + contact, np.full(b - a + 1, z_push)]]
     best = None
     yaw0 = wrap_grasp_yaw(heading)
     for yaw in (yaw0, yaw0 - np.pi if yaw0 > 0 else yaw0 + np.pi):
@@ -193,7 +224,7 @@ def _pushing(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
         frames = np.tile(np.eye(4), (len(follow_pts), 1, 1))
         frames[:, :3, :3], frames[:, :3, 3] = Rf, follow_pts
         cfg_push = RetimeConfig(speed_m_s=cfg.push_speed_m_s, turn_rad_s=cfg.retime.turn_rad_s, dt_s=cfg.retime.dt_s,
-                                smooth_window=cfg.retime.smooth_window)
+                                smooth_window=0)
         path = retime(frames, cfg_push)
         above, down = pose(Rf, [*start, z_above]), pose(Rf, [*start, z_push])
         q, ok = rec.ik.solve(rec.q_cmd, above)
@@ -218,13 +249,19 @@ def _pushing(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
     _follow(rec, _linear(rec, T2, 0.6), "lifting off", problems, cfg, transit=True)
 
 
-def _opening(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
+def _robot_side(geom: ObjectGeometry) -> np.ndarray:
+    """(3,) horizontal unit direction from the part toward the robot's base: the side a
+    fixture's front (its handle) faces in these workcells."""
+    n = -geom.centre_base_m.copy()
+    n[2] = 0.0
+    return n / max(np.linalg.norm(n), 1e-9)
+
+
+def _opening(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems, camera_base_m) -> None:
     from scenes.tasks.articulated import grasp_handle, plan_grasp, release_and_retreat, tilted_approach
 
     centre = geom.centre_base_m
-    outward = centre - ref.centre_base_m if ref is not None else -centre  # away from the fixture (or toward the robot)
-    outward[2] = 0.0
-    outward /= max(np.linalg.norm(outward), 1e-9)
+    outward = _robot_side(geom)
     s = (geom.points_base_m - centre) @ outward
     handle = geom.points_base_m[s >= s.max() - cfg.handle_depth_m]
     if len(handle) < 3:
@@ -242,9 +279,10 @@ def _opening(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
         return _carried(T_rel, T_grasp, cfg)
 
     plan = plan_grasp(rec, h_centre, approach, close / np.linalg.norm(close), opening_path)
-    if plan.err_m > cfg.max_track_error_m:
-        problems.append(f"the handle grasp and opening stroke are not trackable (off by {100 * plan.err_m:.1f} cm)")
     grasp_handle(rec, plan, opening_m=opening_m)
+    e = rec.ik.pose_error(rec.ik.fk(rec.q_cmd), plan.T_grasp)[0]
+    if e > cfg.max_track_error_m:
+        problems.append(f"the handle grasp is unreachable (off by {100 * e:.1f} cm)")
     rec.mark("grasp")
     rec.mark("follow")
     err = plan.follow(rec, opening_path(rec.commanded_tcp()))
@@ -279,19 +317,23 @@ def _linear(rec: MotionRecorder, T1: np.ndarray, duration_s: float) -> np.ndarra
 
 
 def plan_motion(rec: MotionRecorder, skill: str, target: ObjectGeometry, T_base_rel: np.ndarray,
-                reference: ObjectGeometry | None = None, cfg: ActionConfig | None = None) -> MotionPlan:
+                reference: ObjectGeometry | None = None, cfg: ActionConfig | None = None,
+                camera_base_m: np.ndarray | None = None) -> MotionPlan:
     """Record the whole motion of ``skill`` for a target lifted along ``T_base_rel`` (T, 4, 4).
 
     Args:
         rec: a recorder at the robot's current commanded state.
         target, reference: the target's and the task's other object's measured geometry.
+        camera_base_m: (3,) the camera's position (which face of a part it sees); default
+            1 m in front of the base, 1 m up.
     """
     if skill not in SKILL_PRIMITIVES:
         raise ValueError(f"no motion primitive for skill {skill!r}; known: {', '.join(SKILL_PRIMITIVES)}")
     cfg = cfg or ActionConfig()
     problems: list[str] = []
     start = rec.n_ticks
-    SKILL_PRIMITIVES[skill](rec, target, np.asarray(T_base_rel, np.float64), reference, cfg, problems)
+    cam = np.array([1.0, 0.0, 1.0]) if camera_base_m is None else np.asarray(camera_base_m, float)
+    SKILL_PRIMITIVES[skill](rec, target, np.asarray(T_base_rel, np.float64), reference, cfg, problems, cam)
     q, g = rec.trajectory()
     q, g = q[start:], g[start:]
     T = np.stack([rec.ik.fk(qk) for qk in q]) if len(q) else np.zeros((0, 4, 4))

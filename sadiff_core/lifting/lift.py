@@ -2,7 +2,7 @@
 
     𝒫_1 = back-project(P_1, depth_1, K)                           first-frame points, camera frame
     rough = fit(F, λ = 0)                                         AVDC-style lifting, no prior
-    φ = align(ψ_skill, target, reference object, rough)          the skill prior, base frame
+    φ = align(ψ_skill, target, reference object, rough)          the skill prior (nearest mode), base frame
     T_{1→t} = fit(F, λ, φ), started from ``rough``                every frame and sample at once
 
 With several flow samples, each is scored by how well it lifts — the mean per-frame RMS
@@ -31,11 +31,16 @@ class LiftSettings:
     Attributes:
         lam: prior weight λ (dimensionless, see :mod:`sadiff_core.lifting.solver`).
         use_prior: False = lift from the flow alone (the paper's w/o-STP ablation, AVDC's lifting).
+        prior_sigma_m: σ0. The prior counts at frame t with weight σ0² / (σ0² + σ_t²), σ_t the
+            template's spread there (0 = full weight everywhere, the paper's constant λ). A skill
+            whose demos disagree (a sliding door opens left or right by its own width, a drawer
+            as far as it goes) then bends the lifted path less than one whose demos agree.
         solver: :class:`LiftConfig`.
     """
 
     lam: float = 1.0
     use_prior: bool = True
+    prior_sigma_m: float = 0.02
     solver: LiftConfig = LiftConfig()
 
     def __post_init__(self) -> None:
@@ -124,11 +129,16 @@ def lift_flows(
     frame, prior_base, result = None, np.full((S, T, 3), np.nan), rough
     if use_prior:
         frame = SkillFrame.from_objects(rough_c[0, 0], reference_base_m)
-        prior_base = np.stack([templates.prior_base(skill, frame, rough_c[s]) for s in range(S)])
+        aligned = [templates.align(skill, frame, rough_c[s]) for s in range(S)]
+        prior_base = np.stack([a[0] for a in aligned])
+        sig = np.stack([a[1] for a in aligned])  # (S, T)
         Tc = np.linalg.inv(Tb)
         prior_cam = prior_base @ Tc[:3, :3].T + Tc[:3, 3]
-        result = fit_rigid_motion(X_s, flows, K, weights=w, prior_cam_m=prior_cam, lam=st.lam, init_T_cam=rough.T_cam,
-                                  config=st.solver)
+        pw = None
+        if st.prior_sigma_m > 0:
+            pw = st.prior_sigma_m**2 / (st.prior_sigma_m**2 + sig**2)
+        result = fit_rigid_motion(X_s, flows, K, weights=w, prior_cam_m=prior_cam, lam=st.lam, prior_weights=pw,
+                                  init_T_cam=rough.T_cam, config=st.solver)
     c_final = to_base(np.stack([centroid_path_cam(X_s[s], w[s, 0], result.T_cam[s]) for s in range(S)]))
     z = np.nanmean(X_s[..., 2], axis=1)  # (S,) mean first-frame depth
     px_per_m = 0.5 * (K[0, 0] + K[1, 1]) / z

@@ -114,7 +114,7 @@ class _Problem:
     """The flattened batch: B problems of N points."""
 
     def __init__(self, X: np.ndarray, uv: np.ndarray, w: np.ndarray, K: np.ndarray, prior: np.ndarray | None,
-                 lam: float, cfg: LiftConfig) -> None:
+                 lam: np.ndarray, cfg: LiftConfig) -> None:
         self.X, self.uv, self.w, self.cfg = X, uv, w, cfg
         self.fx, self.fy, self.cx, self.cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
         wsum = np.maximum(w.sum(1), 1e-12)
@@ -124,7 +124,7 @@ class _Problem:
         if prior is not None:
             n_eff = np.count_nonzero(w > 0, axis=1)
             s = 0.5 * (self.fx + self.fy) / np.maximum(self.c[:, 2], cfg.min_depth_m)
-            self.prior_scale = np.sqrt(lam * n_eff) * s  # (B,)
+            self.prior_scale = np.sqrt(lam * n_eff) * s  # (B,); lam (B,) per problem
 
     def from_T(self, T: np.ndarray, idx: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(R, u) of poses T (b, 4, 4) for problems ``idx`` (all when None): q = R p + t = R (p − c) + c + u."""
@@ -194,6 +194,7 @@ def fit_rigid_motion(
     weights: np.ndarray | None = None,
     prior_cam_m: np.ndarray | None = None,
     lam: float = 0.0,
+    prior_weights: np.ndarray | None = None,
     init_T_cam: np.ndarray | None = None,
     config: LiftConfig | None = None,
 ) -> LiftResult:
@@ -207,6 +208,7 @@ def fit_rigid_motion(
         weights: (..., T, N) per-point weights ≥ 0 (e.g. visibility); None = all 1.
         prior_cam_m: (..., T, 3) prior waypoints φ_t in the camera frame, or None (no prior).
         lam: the prior weight λ ≥ 0 (dimensionless, see the module docstring).
+        prior_weights: (..., T) factors ≥ 0 on λ per frame (e.g. the template's confidence); None = 1.
         init_T_cam: (..., T, 4, 4) starting poses; None = identity (the paper's).
         config: :class:`LiftConfig`.
 
@@ -240,11 +242,17 @@ def fit_rigid_motion(
         if prior.shape != (*lead, T, 3) or not np.all(np.isfinite(prior)):
             raise LiftError(f"prior_cam_m must be finite and {(*lead, T, 3)}, got {prior.shape}")
         prior = prior.reshape(-1, 3)
+    lam_b = np.full(int(np.prod(lead, dtype=int)) * T, float(lam))
+    if prior_weights is not None:
+        pw = np.asarray(prior_weights, np.float64)
+        if pw.shape != (*lead, T) or np.any(pw < 0) or not np.all(np.isfinite(pw)):
+            raise LiftError(f"prior_weights must be finite, ≥ 0 and {(*lead, T)}, got shape {pw.shape}")
+        lam_b = lam_b * pw.reshape(-1)
 
     S = int(np.prod(lead, dtype=int))
     B = S * T
     prob = _Problem(np.nan_to_num(X).reshape(B, N, 3), np.nan_to_num(flow).reshape(B, N, 2), w.reshape(B, N), K,
-                    prior, float(lam), cfg)
+                    prior, lam_b, cfg)
     R = np.tile(np.eye(3), (B, 1, 1))
     u = np.zeros((B, 3))
     if init_T_cam is not None:

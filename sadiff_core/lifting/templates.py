@@ -19,15 +19,18 @@ to heights that grow with D):
     ψ_t = ( (c_t − o)·x̂ / D,  (c_t − o)·ŷ / D,  (c_t − o)·ẑ )          (T, 3)
     φ_t = o + D (ψ_t,x x̂ + ψ_t,y ŷ) + ψ_t,z ẑ                             (base frame, m)
 
-Mirroring. Some skills move either way across x̂ (a sliding door opens to the left or to the
-right), which a plain mean would cancel out. Each demo's path is mirrored across x̂ so that it
-ends on the +ŷ side before averaging; at deployment the prior is mirrored to the side the
-flow itself goes (the sign of ŷ at the end of the path lifted without prior).
+Mirroring and modes. Some skills move either way across x̂ (a sliding door opens to the left
+or to the right), which a plain mean would cancel out: each demo's path is mirrored across x̂
+so that it ends on the +ŷ side before averaging. Some skills hold distinct motions (a drawer
+pulls out, a sliding door moves sideways): their demos are clustered into a few modes. At
+deployment the mode (and mirror) nearest the path lifted without prior is retrieved — the
+"retrieval" of skill-retrieval, made literal.
 
 Whether dividing by D makes a skill's demos more alike is measured, not assumed: a drawer
 pulls out ~10 cm however far its handle is from the cabinet's centre. :func:`build_templates`
-normalises each skill both ways and keeps the one whose demos spread least relative to the
-motion (``scale`` "reference" = divide by D, "metric" = metres); the choice is stored with ψ.
+builds each skill's template both ways (``scale`` "reference" = divide by D, "metric" =
+metres) and keeps the one that, aligned back into every demo's own scene, predicts the demos'
+paths with the smaller RMS error in metres; the choice and both errors are stored with ψ.
 
 Every object position here comes from depth points, as a robot would measure it: the target's
 from its back-projected keypoints, the other object's as the median of the depth points on its
@@ -45,7 +48,7 @@ import numpy as np
 
 from sadiff_core.lifting.solver import LiftConfig, fit_rigid_motion
 
-__all__ = ["SkillFrame", "SkillTemplates", "TemplateError", "build_templates", "centroid_path_cam", "relative_spread", "FORMAT", "SCALES"]
+__all__ = ["SkillFrame", "SkillTemplates", "TemplateMode", "TemplateError", "build_templates", "centroid_path_cam", "prediction_error_m", "FORMAT", "SCALES"]
 
 FORMAT = "sadiff-skill-templates"
 _MIN_DISTANCE_M = 0.02
@@ -107,45 +110,78 @@ class SkillFrame:
         return self.scale_m if scale == "reference" else 1.0
 
 
+@dataclass(frozen=True)
+class TemplateMode:
+    """One mode of a skill's demos: ψ (T, 3), its per-frame spread std (T, 3), and how many demos."""
+
+    psi: np.ndarray
+    std: np.ndarray
+    n_demos: int
+
+
 @dataclass
 class SkillTemplates:
     """ψ ∈ R^{Ns×T×3} with how it was made.
 
     Attributes:
-        psi: skill → (T, 3) mean normalised path. std: skill → (T, 3) its per-frame spread.
-        n_demos: skill → demos averaged. scale: skill → "reference" or "metric" (module docstring).
-        source: the store and settings used.
+        modes: skill → its modes (one, or a few where the demos move in distinct ways — a
+            drawer pulled out, a door slid sideways — see :func:`build_templates`).
+        scale: skill → "reference" or "metric" (module docstring). source: the store and settings used.
     """
 
-    psi: dict[str, np.ndarray]
-    std: dict[str, np.ndarray]
-    n_demos: dict[str, int]
+    modes: dict[str, list[TemplateMode]]
     scale: dict[str, str]
     source: dict = field(default_factory=dict)
 
     @property
     def skills(self) -> list[str]:
-        return list(self.psi)
+        return list(self.modes)
+
+    @property
+    def psi(self) -> dict[str, np.ndarray]:
+        """skill → the mean over all its demos (the paper's ψ_s)."""
+        return {s: sum(m.psi * m.n_demos for m in ms) / sum(m.n_demos for m in ms) for s, ms in self.modes.items()}
+
+    @property
+    def n_demos(self) -> dict[str, int]:
+        return {s: sum(m.n_demos for m in ms) for s, ms in self.modes.items()}
+
+    def align(self, skill: str, frame: SkillFrame, rough_path_base_m: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The prior of ``skill`` in the scene of ``frame``: (φ (T, 3) base frame, σ (T,) its spread in metres).
+
+        Retrieval: among the skill's modes, each also mirrored across x̂, the one whose aligned
+        path lies nearest (RMS) to ``rough_path_base_m`` (T, 3), the target's path lifted
+        without prior; without it, the most common mode unmirrored.
+        """
+        if skill not in self.modes:
+            raise TemplateError(f"no template for skill {skill!r}; templates exist for: {', '.join(self.modes)}")
+        sc = self.scale[skill]
+        cands = []
+        for m in self.modes[skill]:
+            for mirror in (False, True):
+                psi = m.psi.copy()
+                if mirror:
+                    psi[:, 1] *= -1.0
+                phi = frame.denormalise(psi, sc)
+                d = 0.0 if rough_path_base_m is None else float(np.sqrt(np.mean(np.sum((phi - rough_path_base_m) ** 2, -1))))
+                cands.append((d, -m.n_demos, mirror, phi, m))
+        d, _, _, phi, m = min(cands, key=lambda c: (c[0], c[1], c[2]))
+        sd = m.std.copy()
+        if sc == "reference":
+            sd[:, :2] *= frame.scale_m
+        return phi, np.sqrt(np.mean(sd**2, axis=1))
 
     def prior_base(self, skill: str, frame: SkillFrame, rough_path_base_m: np.ndarray | None = None) -> np.ndarray:
-        """φ (T, 3) in the base frame for ``skill`` in the scene of ``frame``.
-
-        ``rough_path_base_m`` (T, 3): the target's path lifted without prior; the prior is
-        mirrored to the side of x̂ it ends on (not mirrored without it).
-        """
-        if skill not in self.psi:
-            raise TemplateError(f"no template for skill {skill!r}; templates exist for: {', '.join(self.psi)}")
-        psi = self.psi[skill].copy()
-        if rough_path_base_m is not None and frame.normalise(rough_path_base_m, self.scale[skill])[-1, 1] < 0:
-            psi[:, 1] *= -1.0
-        return frame.denormalise(psi, self.scale[skill])
+        """φ (T, 3) of :meth:`align`."""
+        return self.align(skill, frame, rough_path_base_m)[0]
 
     def to_dict(self) -> dict:
-        return {"format": FORMAT, "version": 1,
+        return {"format": FORMAT, "version": 2,
                 "frame": "skill frame: (along target→reference / D, across / D, height m), see sadiff_core/lifting/templates.py",
-                "skills": {s: {"psi": self.psi[s].round(6).tolist(), "std": self.std[s].round(6).tolist(), "n_demos": self.n_demos[s],
-                               "scale": self.scale[s]}
-                           for s in self.psi},
+                "skills": {s: {"scale": self.scale[s],
+                               "modes": [{"psi": m.psi.round(6).tolist(), "std": m.std.round(6).tolist(), "n_demos": m.n_demos}
+                                         for m in ms]}
+                           for s, ms in self.modes.items()},
                 "source": self.source}
 
     def save(self, path: str | os.PathLike) -> Path:
@@ -170,21 +206,30 @@ class SkillTemplates:
     def from_dict(cls, d: dict, where: str = "templates") -> "SkillTemplates":
         if not isinstance(d, dict) or d.get("format") != FORMAT:
             raise TemplateError(f"{where}: not a {FORMAT} file (its 'format' is {d.get('format') if isinstance(d, dict) else d!r})")
-        psi, std, n, scale = {}, {}, {}, {}
+        if d.get("version") != 2:
+            raise TemplateError(f"{where}: template version {d.get('version')!r}; this build reads version 2 "
+                                "(rebuild with `sadiff-data templates`)")
+        modes, scale, lens = {}, {}, set()
         for s, e in d.get("skills", {}).items():
-            p = np.asarray(e.get("psi"), np.float64)
-            if p.ndim != 2 or p.shape[1] != 3 or not np.all(np.isfinite(p)):
-                raise TemplateError(f"{where}: skill {s!r} needs a finite (T, 3) 'psi', got shape {p.shape}")
-            psi[s], std[s], n[s] = p, np.asarray(e.get("std", np.zeros_like(p)), np.float64), int(e.get("n_demos", 0))
+            ms = []
+            for k, md in enumerate(e.get("modes", [])):
+                p = np.asarray(md.get("psi"), np.float64)
+                sd = np.asarray(md.get("std", np.zeros_like(p)), np.float64)
+                if p.ndim != 2 or p.shape[1] != 3 or not np.all(np.isfinite(p)) or sd.shape != p.shape:
+                    raise TemplateError(f"{where}: skill {s!r} mode {k} needs finite (T, 3) 'psi' and 'std', got {p.shape}, {sd.shape}")
+                ms.append(TemplateMode(p, sd, int(md.get("n_demos", 0))))
+                lens.add(p.shape[0])
+            if not ms:
+                raise TemplateError(f"{where}: skill {s!r} has no modes")
             scale[s] = e.get("scale", "reference")
             if scale[s] not in SCALES:
                 raise TemplateError(f"{where}: skill {s!r} has scale {scale[s]!r}; accepted: {', '.join(SCALES)}")
-        if not psi:
+            modes[s] = ms
+        if not modes:
             raise TemplateError(f"{where}: holds no skills")
-        lens = {v.shape[0] for v in psi.values()}
         if len(lens) != 1:
             raise TemplateError(f"{where}: templates of different lengths {sorted(lens)}")
-        return cls(psi, std, n, scale, d.get("source", {}))
+        return cls(modes, scale, d.get("source", {}))
 
 
 def centroid_path_cam(points_cam_m: np.ndarray, weights0: np.ndarray, T_cam: np.ndarray) -> np.ndarray:
@@ -207,12 +252,18 @@ def _reference_centroid(obs, boxes: dict, target: str) -> np.ndarray | None:
 
 
 def build_templates(store: str | os.PathLike, *, skills: list[str] | None = None, lift: LiftConfig | None = None,
-                    max_residual_px: float = 1.0, progress: bool = True) -> SkillTemplates:
+                    max_residual_px: float = 1.0, max_modes: int = 3, mode_gain: float = 0.2, min_mode_frac: float = 0.05,
+                    progress: bool = True) -> SkillTemplates:
     """Templates from the demos of a ``sadiff-data generate`` store (lifting each ground-truth flow).
 
     A demo whose lifting fails — a frame with enough points that did not converge, or an RMS
     reprojection error above ``max_residual_px`` (the flows are exact and so is the depth, so a
     correct lift fits to a small fraction of a pixel) — is left out and counted in ``source``.
+
+    Modes: a skill gets up to ``max_modes`` k-means modes of its normalised paths, each added
+    mode cutting the RMS error of predicting every demo by its nearest mode by at least
+    ``mode_gain``; modes of fewer than ``min_mode_frac`` of the demos are dropped. Deployment
+    retrieves the mode nearest the flow's own rough lift (:meth:`SkillTemplates.align`).
     """
     from tqdm import tqdm
 
@@ -228,6 +279,7 @@ def build_templates(store: str | os.PathLike, *, skills: list[str] | None = None
     names = {k: ds.array(k) for k in ("skill", "target", "box_names", "distractor_names")}
     want = set(skills) if skills else None
     paths: dict[str, dict[str, list[np.ndarray]]] = {}
+    truth: dict[str, list[tuple[SkillFrame, np.ndarray, bool]]] = {}
     excluded: dict[str, int] = {}
     for i in tqdm(range(len(ds)), desc="templates", disable=not progress):
         skill = str(names["skill"][i])
@@ -251,25 +303,63 @@ def build_templates(store: str | os.PathLike, *, skills: list[str] | None = None
                  if n and np.all(np.isfinite(b))}
         ref = _reference_centroid(obs, boxes, str(names["target"][i]))
         frame = SkillFrame.from_objects(c_base[0], ref)
+        mirrored = bool(frame.normalise(c_base)[-1, 1] < 0)
         for scale in SCALES:
             path = frame.normalise(c_base, scale)
-            if path[-1, 1] < 0:
+            if mirrored:
                 path[:, 1] *= -1.0  # mirrored to end on the +ŷ side
             paths.setdefault(skill, {}).setdefault(scale, []).append(path)
+        truth.setdefault(skill, []).append((frame, c_base, mirrored))
     if not paths:
         raise TemplateError(f"{store} has no demos of the skills {sorted(want or [])}")
-    psi, std, n, chosen = {}, {}, {}, {}
+    modes, chosen, errs = {}, {}, {}
     for s, by_scale in paths.items():
-        chosen[s] = min(SCALES, key=lambda k: relative_spread(np.array(by_scale[k])))
-        v = np.array(by_scale[chosen[s]])
-        psi[s], std[s], n[s] = v.mean(0), v.std(0), len(v)
-    return SkillTemplates(psi, std, n, chosen, {"store": str(store), "demos": int(sum(n.values())), "excluded_demos": excluded,
-                                                 "max_residual_px": max_residual_px})
+        errs[s] = {k: prediction_error_m([np.array(by_scale[k]).mean(0)], truth[s], k) for k in SCALES}
+        chosen[s] = min(SCALES, key=lambda k: errs[s][k])
+        modes[s], errs[s]["modes"] = _modes(np.array(by_scale[chosen[s]]), truth[s], chosen[s], max_modes, mode_gain, min_mode_frac)
+    return SkillTemplates(modes, chosen, {"store": str(store), "demos": int(sum(len(v) for v in truth.values())),
+                                          "excluded_demos": excluded, "max_residual_px": max_residual_px,
+                                          "prediction_rms_m": errs, "max_modes": max_modes, "mode_gain": mode_gain})
 
 
-def relative_spread(paths: np.ndarray) -> float:
-    """How far a skill's normalised paths (n, T, 3) stray from their mean, relative to the
-    mean's own extent: RMS over demos and frames of the deviation / RMS over frames of the mean."""
-    mean = paths.mean(0)
-    dev = np.sqrt(np.mean(np.sum((paths - mean) ** 2, -1)))
-    return float(dev / max(np.sqrt(np.mean(np.sum(mean**2, -1))), 1e-9))
+def _modes(paths: np.ndarray, demos, scale: str, max_modes: int, gain: float, min_frac: float) -> tuple[list[TemplateMode], dict]:
+    """k-means modes of a skill's normalised paths (n, T, 3): more modes only while each one
+    cuts the retrieval error (every demo predicted by its nearest mode) by ``gain``."""
+    from scipy.cluster.vq import kmeans2
+
+    def build(labels: np.ndarray) -> list[TemplateMode]:
+        out = []
+        for k in np.unique(labels):
+            v = paths[labels == k]
+            if len(v) >= max(2, min_frac * len(paths)):
+                out.append(TemplateMode(v.mean(0), v.std(0), len(v)))
+        return sorted(out, key=lambda m: -m.n_demos)
+
+    best = build(np.zeros(len(paths), int))
+    err = {1: prediction_error_m([m.psi for m in best], demos, scale)}
+    for k in range(2, max_modes + 1):
+        if len(paths) < 2 * k:
+            break
+        _, labels = kmeans2(paths.reshape(len(paths), -1), k, seed=0, minit="++")
+        cand = build(labels)
+        e = prediction_error_m([m.psi for m in cand], demos, scale)
+        err[k] = e
+        if len(cand) < 2 or e > (1.0 - gain) * min(err[j] for j in err if j < k):
+            break
+        best = cand
+    return best, {"retrieval_rms_m_by_k": err, "modes": len(best)}
+
+
+def prediction_error_m(psis: list[np.ndarray], demos: list[tuple[SkillFrame, np.ndarray, bool]], scale: str) -> float:
+    """RMS distance (m, over demos and frames) between each demo's path and the nearest of the
+    templates ``psis`` aligned into that demo's scene (mirrored as the demo was)."""
+    sq = []
+    for frame, path, mirrored in demos:
+        best = np.inf
+        for psi in psis:
+            p = psi.copy()
+            if mirrored:
+                p[:, 1] *= -1.0
+            best = min(best, float(np.mean(np.sum((frame.denormalise(p, scale) - path) ** 2, -1))))
+        sq.append(best)
+    return float(np.sqrt(np.mean(sq)))
