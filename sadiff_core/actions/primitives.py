@@ -42,18 +42,23 @@ class ActionConfig:
     Attributes:
         retime: how followed object paths are timed. push_speed_m_s: pushing's speed.
         max_track_error_m: IK tracking error above which a segment counts as unreachable.
+        max_stroke_error_m: the same for an opening stroke, where the part's joint guides the
+            held handle (a stroke a few centimetres off still opens the part).
         handle_depth_m: points within this of the most protruding one form the handle.
         handle_tilt_rad: a handle is approached from the robot's side pitched down by this
             (1.35 rad: nearly from above, the fingers straddling the bar or the part's edge).
         transit_dwell_s: a free-space move holds its last pose this long, for the IK to catch up.
+        max_hand_turn_rad: while opening, the hand turns at most this far with the part.
     """
 
     retime: RetimeConfig = RetimeConfig()
     push_speed_m_s: float = 0.06
     max_track_error_m: float = 0.01
+    max_stroke_error_m: float = 0.05
     handle_depth_m: float = 0.012
     handle_tilt_rad: float = 1.35
     transit_dwell_s: float = 0.3
+    max_hand_turn_rad: float = 0.9
 
 
 @dataclass
@@ -107,12 +112,28 @@ def _follow(rec: MotionRecorder, path: np.ndarray, what: str, problems: list[str
         problems.append(f"{what}: the IK {where} (off by {100 * e:.1f} cm > {100 * cfg.max_track_error_m:.1f} cm)")
 
 
-def _carried(T_rel: np.ndarray, T_grasp: np.ndarray, cfg: ActionConfig, slow: float = 1.0) -> np.ndarray:
-    """The TCP path that carries the grasped object along T_rel's moving span, per tick, at ``slow`` × the speeds."""
+def _carried(T_rel: np.ndarray, T_grasp: np.ndarray, cfg: ActionConfig, slow: float = 1.0,
+             max_hand_turn_rad: float | None = None) -> np.ndarray:
+    """The TCP path that carries the grasped object along T_rel's moving span, per tick, at ``slow`` × the speeds.
+
+    ``max_hand_turn_rad``: the hand follows the grasp point's position but turns at most this
+    far (proportionally along the path) — a handle then turns between the pads, as a person's
+    hand lets a door's handle turn rather than twisting the wrist through the whole swing.
+    """
     a, b = moving_span(T_rel, cfg.retime)
     if b <= a:
         return np.zeros((0, 4, 4))
-    return retime(T_rel[a : b + 1] @ T_grasp, _slowed(cfg.retime, slow))
+    frames = T_rel[a : b + 1] @ T_grasp
+    if max_hand_turn_rad is not None:
+        from scipy.spatial.transform import Rotation
+
+        rel = Rotation.from_matrix(frames[:, :3, :3]) * Rotation.from_matrix(frames[0, :3, :3]).inv()
+        total = float(rel.magnitude().max())
+        if total > max_hand_turn_rad:
+            rel = Rotation.from_rotvec(rel.as_rotvec() * (max_hand_turn_rad / total))
+            frames = frames.copy()
+            frames[:, :3, :3] = (rel * Rotation.from_matrix(frames[0, :3, :3])).as_matrix()
+    return retime(frames, _slowed(cfg.retime, slow))
 
 
 def _slowed(r: RetimeConfig, f: float) -> RetimeConfig:
@@ -124,23 +145,27 @@ SLOWDOWNS = (1.0, 0.6, 0.35)
 behind is tracked again slower before it counts as unreachable."""
 
 
-def _follow_path(rec: MotionRecorder, make_path, what: str, problems: list[str], cfg: ActionConfig) -> None:
-    """Follow ``make_path(slow)`` (K, 4, 4) at the first speed in :data:`SLOWDOWNS` the IK tracks within tolerance."""
+def _follow_path(rec: MotionRecorder, make_path, what: str, problems: list[str], cfg: ActionConfig, ik=None,
+                 tol_m: float | None = None) -> None:
+    """Follow ``make_path(slow)`` (K, 4, 4) at the first speed in :data:`SLOWDOWNS` the IK (``ik``,
+    default the recorder's) tracks within tolerance."""
+    ik = ik or rec.ik
+    tol = cfg.max_track_error_m if tol_m is None else tol_m
     best = None
     for f in SLOWDOWNS:
         path = make_path(f)
         if len(path) == 0:
             return
-        q_path, err = rec.ik.track(rec.q_cmd, path)
+        q_path, err = ik.track(rec.q_cmd, path)
         if best is None or err.max() < best[1].max():
             best = (q_path, err)
-        if err.max() <= cfg.max_track_error_m:
+        if err.max() <= tol:
             break
     q_path, err = best
     rec.follow_joints(q_path)
-    if err.max() > cfg.max_track_error_m:
+    if err.max() > tol:
         problems.append(f"{what}: the IK cannot follow the path even at {SLOWDOWNS[-1]:.2f}× speed "
-                        f"(off by {100 * err.max():.1f} cm > {100 * cfg.max_track_error_m:.1f} cm)")
+                        f"(off by {100 * err.max():.1f} cm > {100 * tol:.1f} cm)")
 
 
 # ---------------------------------------------------------------------- skills
@@ -275,8 +300,8 @@ def _opening(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems, camera_base_m
         close = np.cross([0.0, 0.0, 1.0], approach)
     opening_m = 0.02
 
-    def opening_path(T_grasp: np.ndarray) -> np.ndarray:
-        return _carried(T_rel, T_grasp, cfg)
+    def opening_path(T_grasp: np.ndarray, slow: float = 1.0) -> np.ndarray:
+        return _carried(T_rel, T_grasp, cfg, slow, max_hand_turn_rad=cfg.max_hand_turn_rad)
 
     plan = plan_grasp(rec, h_centre, approach, close / np.linalg.norm(close), opening_path)
     grasp_handle(rec, plan, opening_m=opening_m)
@@ -285,9 +310,9 @@ def _opening(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems, camera_base_m
         problems.append(f"the handle grasp is unreachable (off by {100 * e:.1f} cm)")
     rec.mark("grasp")
     rec.mark("follow")
-    err = plan.follow(rec, opening_path(rec.commanded_tcp()))
-    if err > cfg.max_track_error_m:
-        problems.append(f"opening along the lifted path: the IK cannot follow it (off by {100 * err:.1f} cm)")
+    T_held = rec.commanded_tcp()
+    _follow_path(rec, lambda f: opening_path(T_held, f), "opening along the lifted path", problems, cfg, ik=plan.ik,
+                 tol_m=cfg.max_stroke_error_m)
     rec.wait(0.2)
     rec.mark("release")
     release_and_retreat(rec, plan, opening_m=opening_m)

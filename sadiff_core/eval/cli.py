@@ -1,0 +1,110 @@
+"""``sadiff-eval`` (also ``python -m sadiff_core.eval``): the paper's tables as rollouts.
+
+    sadiff-eval --setting within|background|instance|category|embodiment|adaptation|unseen|ablation
+                [--rollouts 25] [--seeds 300000-300024] [--instructions FILE] [--json FILE] [--plot FILE]
+                [--flows model|ground-truth] [--lam 1.0] [--no-prior] [--workers 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+__all__ = ["main", "build_parser"]
+
+REPO = Path(__file__).resolve().parents[2]
+CKPT = REPO / "checkpoints"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from sadiff_core.eval.benchmark import SETTINGS
+
+    p = argparse.ArgumentParser(prog="sadiff-eval", description="Roll out the planning pipeline in the MuJoCo skill suite "
+                                "and report success rates like the paper's tables (sadiff_core/eval/benchmark.py).")
+    p.add_argument("--setting", required=True, choices=SETTINGS, help="which table")
+    p.add_argument("--rollouts", type=int, default=25, help="rollouts per skill (per pair, per model); default 25")
+    p.add_argument("--seeds", default=None, help="seeds, e.g. 300000-300024 or 5,9,12 (rollout j uses the j-th); "
+                   "default 300000 + j")
+    p.add_argument("--instructions", type=Path, default=None,
+                   help="JSON file {task id: instruction} replacing the episodes' own wordings")
+    p.add_argument("--checkpoint", default=str(CKPT / "sadiff_flow"), help="the flow model (default checkpoints/sadiff_flow)")
+    p.add_argument("--flows", choices=("model", "ground-truth"), default="model",
+                   help="flows from the model, or the oracle's ground truth (the upper-bound reference)")
+    p.add_argument("--lam", type=float, default=1.0, help="prior weight λ (default 1)")
+    p.add_argument("--no-prior", action="store_true", help="lift without the skill prior (AVDC-style reference)")
+    p.add_argument("--samples", type=int, default=4, help="flow samples per plan; the best-lifting one runs (default 4)")
+    p.add_argument("--steps", type=int, default=10, help="DDIM steps (default 10)")
+    p.add_argument("--skills", nargs="+", default=None, help="only these skills")
+    p.add_argument("--workers", type=int, default=2, help="rollout processes (default 2)")
+    p.add_argument("--json", type=Path, default=None, help="write the results (with every rollout) as JSON here")
+    p.add_argument("--plot", type=Path, default=None, help="write a bar chart (PNG) here")
+    p.add_argument("--markdown", type=Path, default=None, help="write the markdown table here")
+    p.add_argument("--no-progress", action="store_true")
+    return p
+
+
+def _instructions(path: Path | None, parser) -> dict:
+    from scenes.registry import task_names
+
+    if path is None:
+        return {}
+    try:
+        d = json.loads(path.read_text())
+    except FileNotFoundError:
+        parser.error(f"--instructions: no file {path}")
+    except json.JSONDecodeError as e:
+        parser.error(f"--instructions: {path} is not JSON ({e}); expected {{\"task id\": \"instruction\", ...}}")
+    if not isinstance(d, dict) or not all(isinstance(k, str) and isinstance(v, str) and v.strip() for k, v in d.items()):
+        parser.error("--instructions: expected a JSON object mapping task ids to non-empty instruction strings")
+    unknown = sorted(set(d) - set(task_names(include_unseen=True)))
+    if unknown:
+        parser.error(f"--instructions: unknown task ids {unknown}; known: {', '.join(task_names(include_unseen=True))}")
+    return d
+
+
+def main(argv: list[str] | None = None) -> int:
+    from sadiff_core.data.cli import parse_seeds
+    from sadiff_core.eval.benchmark import EvalConfig, EvalError, run_benchmark, to_markdown, write_outputs
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    seeds = None
+    if args.seeds:
+        try:
+            seeds = tuple(parse_seeds(args.seeds))
+        except argparse.ArgumentTypeError as e:
+            parser.error(str(e))
+    if not (Path(args.checkpoint) / "config.json").is_file():
+        parser.error(f"--checkpoint {args.checkpoint}: no checkpoint there (config.json missing)")
+    ablations = {}
+    if args.setting == "ablation":
+        for name, d in (("w/o skill tokens", "sadiff_flow_no_skill_tokens"), ("w/o contrastive", "sadiff_flow_no_contrastive")):
+            if (CKPT / d / "config.json").is_file():
+                ablations[name] = str(CKPT / d)
+            else:
+                print(f"sadiff-eval: {CKPT / d} not found; its row is skipped", file=sys.stderr)
+    try:
+        cfg = EvalConfig(setting=args.setting, checkpoint=args.checkpoint, rollouts=args.rollouts, seeds=seeds,
+                         ablation_checkpoints=ablations, instructions=_instructions(args.instructions, parser),
+                         flows=args.flows.replace("-", "_"), lam=args.lam, use_prior=not args.no_prior,
+                         n_samples=args.samples, steps=args.steps, workers=args.workers,
+                         skills=tuple(args.skills) if args.skills else None)
+    except EvalError as e:
+        parser.error(str(e))
+    result = run_benchmark(cfg, progress=not args.no_progress)
+    md = to_markdown(result)
+    print(md)
+    write_outputs(result, args.json, args.plot)
+    if args.markdown:
+        args.markdown.parent.mkdir(parents=True, exist_ok=True)
+        args.markdown.write_text(md + "\n")
+    for p in (args.json, args.plot, args.markdown):
+        if p:
+            print(f"wrote {p}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,116 @@
+"""One evaluation rollout: build the scene, plan from what the camera sees, execute, judge.
+
+The pipeline gets only what a real robot would — the rendered RGB-D frame with its
+calibration, the instruction, and the detector's output — through
+:meth:`sadiff_core.planner.Planner.plan`. The simulator's state is read only to judge success.
+"""
+
+from __future__ import annotations
+
+import time
+import traceback
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+__all__ = ["RolloutSpec", "run_rollout", "reached_reference"]
+
+
+@dataclass(frozen=True)
+class RolloutSpec:
+    """What to roll out.
+
+    Attributes:
+        task, seed, variant: the episode. instruction: None = the episode's own.
+        judge_skill: the skill whose intent decides success ("" = the task's own predicate); the
+            adaptation setting instructs another skill in the scene, judged by
+            :func:`reached_reference`.
+        checkpoint: the flow model. flows: "model" or "ground_truth" (the oracle's flow for this
+            seed through the same lifting and execution: an upper bound on the flow stage).
+        lam, use_prior: the prior. n_samples, steps: sampling. label: the row this rollout counts in.
+    """
+
+    task: str
+    seed: int
+    variant: str
+    checkpoint: str
+    instruction: str | None = None
+    judge_skill: str = ""
+    flows: str = "model"
+    lam: float = 1.0
+    use_prior: bool = True
+    n_samples: int = 4
+    steps: int = 10
+    label: str = ""
+
+
+_PLANNERS: dict[str, object] = {}
+
+
+def _planner(checkpoint: str):
+    from sadiff_core.planner import Planner
+
+    if checkpoint not in _PLANNERS:
+        _PLANNERS[checkpoint] = Planner.from_checkpoint(checkpoint)
+    return _PLANNERS[checkpoint]
+
+
+def reached_reference(ep, target_name: str, reference_name: str) -> bool:
+    """Adaptation's success: the target ends resting, let go, over the reference object's footprint."""
+    from scenes.tasks.common import held, resting
+    from scenes.tasks.pick_place import PickPlaceTask
+
+    tgt, ref = ep.objects[target_name], ep.objects[reference_name]
+    inside = PickPlaceTask.inside_footprint(ep, tgt, ref, inset_m=0.0)
+    return bool(inside and resting(ep, tgt.body) and not held(ep, tgt.body))
+
+
+def run_rollout(spec: RolloutSpec) -> dict:
+    """Run ``spec``; returns a JSON-ready record (never raises: errors are failures with a reason)."""
+    from sadiff_core.actions import execute
+    from sadiff_core.planner import PlannerConfig
+    from sadiff_core.lifting.lift import LiftSettings
+    from sadiff_core.render import RenderConfig
+    from scenes.registry import make_episode
+
+    rec = {**asdict(spec), "success": False, "feasible": False, "executed": False, "skill": "", "problems": [],
+           "error": "", "timings_s": {}, "exec_wall_s": 0.0, "exec_sim_s": 0.0}
+    t_all = time.perf_counter()
+    try:
+        ep = make_episode(spec.task, spec.seed, spec.variant)
+        instruction = spec.instruction or ep.instruction
+        rec["instruction_used"] = instruction
+        with ep.renderer(RenderConfig(width_px=128, height_px=128)) as r:
+            obs = r.observe(ep.data)
+        flows, skill = None, None
+        if spec.flows == "ground_truth":
+            from sadiff_core.data.demo import record_demo
+
+            demo = record_demo(spec.task, spec.seed, spec.variant)
+            flows, skill = demo.flow_px[None], ep.task.skill
+        elif spec.flows != "model":
+            raise ValueError(f"flows must be 'model' or 'ground_truth', got {spec.flows!r}")
+        planner = _planner(spec.checkpoint)
+        cfg = PlannerConfig(n_samples=spec.n_samples, steps=spec.steps, seed=spec.seed,
+                            lift=LiftSettings(lam=spec.lam, use_prior=spec.use_prior))
+        plan = planner.plan(obs, instruction, ep.layout.objects, robot=ep.robot, ik=ep.ik, q0=ep.q_cmd, grip0=ep.grip_cmd,
+                            scene={"task": spec.task, "seed": spec.seed, "variant": spec.variant}, config=cfg,
+                            flows_px=flows, skill=skill)
+        rec.update(skill=plan.skill, skill_probs=plan.skill_probs, feasible=plan.feasible, problems=plan.problems,
+                   timings_s=plan.timings_s, plan_id=plan.id, target=plan.target)
+        if plan.feasible:
+            res = execute(ep, plan.q_rad, plan.gripper_per_tick(ep.robot.finger_open_m))
+            rec.update(executed=True, exec_wall_s=res.wall_s, exec_sim_s=res.sim_time_s,
+                       progress={k: (float(v) if isinstance(v, (int, float, np.number, np.bool_)) else v) for k, v in res.progress.items()})
+            if spec.judge_skill:
+                others = [b["name"] for b in plan.boxes if b["name"] != plan.target]
+                ref = next((o.name for o in ep.layout.objects if o.role != "distractor" and o.name != plan.target), None)
+                ref = others[0] if others else ref
+                rec["success"] = bool(ref is not None and reached_reference(ep, plan.target, ref))
+            else:
+                rec["success"] = bool(res.success)
+    except Exception as e:  # a failed rollout is a data point, not a crash of the benchmark
+        rec["error"] = f"{type(e).__name__}: {e}"
+        rec["traceback"] = traceback.format_exc(limit=4)
+    rec["wall_s"] = time.perf_counter() - t_all
+    return rec
