@@ -329,9 +329,10 @@ def _modes(paths: np.ndarray, demos, scale: str, max_modes: int, gain: float, mi
 
     def build(labels: np.ndarray) -> list[TemplateMode]:
         out = []
+        single = len(np.unique(labels)) == 1
         for k in np.unique(labels):
             v = paths[labels == k]
-            if len(v) >= max(2, min_frac * len(paths)):
+            if single or len(v) >= max(2, min_frac * len(paths)):
                 out.append(TemplateMode(v.mean(0), v.std(0), len(v)))
         return sorted(out, key=lambda m: -m.n_demos)
 

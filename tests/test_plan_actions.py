@@ -1,0 +1,143 @@
+"""The plan record, IK reachability, the motion primitives, and one short rollout per skill on the tiny model."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from sadiff_core.plan import Plan, PlanError
+
+T, N, S, K, J = 6, 8, 2, 5, 7
+
+
+def _plan(**over) -> Plan:
+    rng = np.random.default_rng(0)
+    kw = dict(
+        instruction="put the red block on the plate", scene={"task": "pick_block_plate", "seed": 3, "variant": "train"},
+        checkpoint={"path": "checkpoints/sadiff_flow", "weights_sha256": "ab"},
+        boxes=[{"name": "obj", "xyxy_px": [1, 2, 3, 4], "phrase": "red block"}], target="obj", skill="pick_place",
+        skill_probs={"pick_place": 0.9, "pushing": 0.1}, keypoints_px=rng.random((N, 2)), flows_px=rng.random((S, T, N, 2)),
+        best=1, lam=1.0, use_prior=True, T_base_obj_rel=np.tile(np.eye(4), (T, 1, 1)), centroid_base_m=rng.random((T, 3)),
+        residual_px=rng.random(T), converged=np.ones(T, bool), sample_scores=rng.random(S), robot="panda",
+        joint_names=[f"j{i}" for i in range(J)], T_base_tcp=np.tile(np.eye(4), (K, 1, 1)), q_rad=rng.random((K, J)),
+        qd_rad_s=rng.random((K, J)), dt_s=0.01, gripper=[{"tick": 2, "action": "close", "target_m": 0.0}],
+        timings_s={"lifting": 0.1}, prior_base_m=rng.random((T, 3)),
+    )
+    kw.update(over)
+    return Plan(**kw)
+
+
+def test_plan_round_trips_through_json(tmp_path):
+    p = _plan()
+    back = Plan.from_json(p.to_json())
+    for name in ("flows_px", "T_base_obj_rel", "q_rad", "converged", "prior_base_m"):
+        assert np.allclose(getattr(back, name), getattr(p, name))
+    assert back.id == p.id and back.skill_probs == p.skill_probs and back.gripper == p.gripper
+    p.save(tmp_path / "plan.json")
+    assert Plan.load(tmp_path / "plan.json").instruction == p.instruction
+    assert not (tmp_path / "plan.json.tmp").exists()
+    assert np.allclose(p.gripper_per_tick(0.04), [0.04, 0.04, 0.0, 0.0, 0.0])
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"flows_px": np.zeros((S, T, N + 1, 2))}, "N = 9 where other fields have N = 8"),
+    ({"q_rad": np.zeros((K, J - 1))}, "'qd_rad_s' has J = 7 where other fields have J = 6"),
+    ({"best": 5}, "'best' must index one of the 2 flow samples"),
+    ({"instruction": "  "}, "'instruction' must be a non-empty string"),
+    ({"T_base_tcp": np.full((K, 4, 4), np.nan)}, "'T_base_tcp' holds NaN"),
+    ({"gripper": [{"tick": 99, "action": "close"}]}, "every gripper event"),
+    ({"converged": np.ones(T)}, "'converged' must be booleans"),
+])
+def test_a_malformed_plan_is_rejected_with_what_was_wrong(change, message):
+    with pytest.raises(PlanError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        _plan(**change)
+
+
+def test_plan_json_errors_name_the_problem():
+    d = json.loads(_plan().to_json())
+    with pytest.raises(PlanError, match="not a plan record"):
+        Plan.from_dict({**d, "format": "x"})
+    with pytest.raises(PlanError, match="version 7 is not supported"):
+        Plan.from_dict({**d, "version": 7})
+    with pytest.raises(PlanError, match="unknown plan fields \\['colour'\\]"):
+        Plan.from_dict({**d, "colour": 1})
+    with pytest.raises(PlanError, match="lacks fields \\['q_rad'\\]"):
+        Plan.from_dict({k: v for k, v in d.items() if k != "q_rad"})
+    with pytest.raises(PlanError, match="not valid JSON"):
+        Plan.from_json("{")
+
+
+# ------------------------------------------------------------------ IK and primitives
+def test_ik_reaches_reachable_poses_and_refuses_unreachable_ones():
+    from scenes.registry import make_episode
+
+    ep = make_episode("pick_block_plate", 0)
+    T = ep.ik.fk(ep.q_cmd)
+    target = T.copy()
+    target[:3, 3] += [0.05, -0.1, -0.1]
+    q, ok = ep.ik.solve_multi(ep.q_cmd, target)
+    assert ok and ep.ik.pose_error(ep.ik.fk(q), target)[0] < 1e-3
+    far = T.copy()
+    far[:3, 3] = [2.5, 0.0, 0.3]  # beyond the Panda's ~0.85 m reach
+    _, ok = ep.ik.solve_multi(ep.q_cmd, far, n_random=2)
+    assert not ok
+
+
+def test_an_unreachable_object_path_is_reported_not_hidden():
+    from sadiff_core.actions import MotionRecorder, ObjectGeometry, plan_motion
+    from scenes.registry import make_episode
+
+    ep = make_episode("pick_block_plate", 0)
+    rng = np.random.default_rng(0)
+    pts = np.array([0.5, 0.0, 0.02]) + rng.uniform(-0.02, 0.02, (200, 3))
+    geom = ObjectGeometry.from_points(pts)
+    rel = np.tile(np.eye(4), (8, 1, 1))
+    rel[4:, :3, 3] = [1.5, 0.0, 0.2]  # carried 1.5 m away: out of reach
+    motion = plan_motion(MotionRecorder.of(ep), "pick_place", geom, rel)
+    assert not motion.feasible and any("carrying" in p for p in motion.problems)
+    ok = rel.copy()
+    ok[4:, :3, 3] = [0.0, 0.15, 0.1]
+    motion = plan_motion(MotionRecorder.of(ep), "pick_place", geom, ok)
+    assert motion.feasible, motion.problems
+    assert motion.q_rad.shape[1] == 7 and np.all(np.isfinite(motion.q_rad))
+    # The recorded joints respect the limits the IK enforces.
+    assert np.all(motion.q_rad >= ep.ik.q_lower - 1e-9) and np.all(motion.q_rad <= ep.ik.q_upper + 1e-9)
+
+
+def test_geometry_needs_points():
+    from sadiff_core.actions import GeometryError, ObjectGeometry
+
+    with pytest.raises(GeometryError, match="only 2 observed points"):
+        ObjectGeometry.from_points(np.zeros((2, 3)))
+
+
+# ------------------------------------------------------------------ rollouts on the tiny model
+@pytest.fixture(scope="module")
+def tiny_checkpoint(tmp_path_factory):
+    """A tiny model trained for seconds on one demo per skill, with templates built from them."""
+    from sadiff_core.data.generate import GenerateConfig, generate
+    from sadiff_core.lifting.templates import build_templates
+    from sadiff_core.model.train import TrainConfig, train
+
+    root = tmp_path_factory.mktemp("e2e")
+    tasks = ("pick_block_plate", "push_puck", "open_drawer", "open_cabinet_door", "pour_cup_bowl")
+    generate(root / "demos", GenerateConfig(demos_per_task=1, tasks=tasks, workers=1), progress=False)
+    out = root / "tiny"
+    train(TrainConfig(data=str(root / "demos"), out=str(out), preset="tiny", ae_steps=30, decoder_steps=5, steps=30,
+                      batch_size=5, warmup=5, log_every=10, checkpoint_every=1000, threads=1), progress=False)
+    build_templates(root / "demos", progress=False).save(out / "templates.json")
+    return out
+
+
+@pytest.mark.parametrize("task", ["pick_block_plate", "push_puck", "open_drawer", "open_cabinet_door", "pour_cup_bowl"])
+def test_one_short_rollout_per_skill_runs_end_to_end(tiny_checkpoint, task):
+    from sadiff_core.eval.rollout import RolloutSpec, run_rollout
+
+    r = run_rollout(RolloutSpec(task=task, seed=300000, variant="train", checkpoint=str(tiny_checkpoint), n_samples=2, steps=2))
+    assert r["error"] == "", r.get("traceback")
+    assert r["skill"] in ("pouring", "pick_place", "pushing", "slide_opening", "hinge_opening")
+    assert set(r["timings_s"]) >= {"detection", "lifting", "ik"}
+    assert r["executed"] == r["feasible"]  # an infeasible plan is reported, not executed
+    assert isinstance(r["success"], bool)
