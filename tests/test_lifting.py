@@ -9,7 +9,7 @@ from scipy.spatial.transform import Rotation
 from sadiff_core.lifting.lift import LiftSettings, lift_flows
 from sadiff_core.lifting.reference import fit_scipy_lm, fit_solvepnp
 from sadiff_core.lifting.solver import LiftConfig, LiftError, fit_rigid_motion
-from sadiff_core.lifting.templates import SkillFrame, SkillTemplates, TemplateError, build_templates
+from sadiff_core.lifting.templates import SkillFrame, SkillTemplates, TemplateError, TemplateMode, build_templates
 from sadiff_core.observation import Observation
 
 K = np.array([[300.0, 0.0, 64.0], [0.0, 300.0, 64.0], [0.0, 0.0, 1.0]])  # a 6 cm object at 0.6 m spans ~30 px
@@ -137,7 +137,7 @@ def test_skill_frame_round_trips_and_templates_validate(tmp_path):
     assert np.allclose(psi[-1], [1.0, 0.0, 0.03])
     assert np.allclose(f.denormalise(psi), path)
     assert np.allclose(f.denormalise(f.normalise(path, "metric"), "metric"), path)
-    t = SkillTemplates({"pushing": psi}, {"pushing": np.zeros_like(psi)}, {"pushing": 1}, {"pushing": "reference"})
+    t = SkillTemplates({"pushing": [TemplateMode(psi, np.zeros_like(psi), 1)]}, {"pushing": "reference"})
     t.save(tmp_path / "t.json")
     back = SkillTemplates.load(tmp_path / "t.json")
     assert np.allclose(back.prior_base("pushing", f), path, atol=1e-6)

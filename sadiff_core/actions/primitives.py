@@ -41,9 +41,12 @@ class ActionConfig:
 
     Attributes:
         retime: how followed object paths are timed. push_speed_m_s: pushing's speed.
-        max_track_error_m: IK tracking error above which a segment counts as unreachable.
-        max_stroke_error_m: the same for an opening stroke, where the part's joint guides the
-            held handle (a stroke a few centimetres off still opens the part).
+        max_track_error_m: error at the end of a free-space move above which its goal counts as
+            unreachable.
+        max_follow_error_m: the same all along a followed object path (carrying, pouring,
+            pushing, opening). Looser: the flow itself is good to a few centimetres, a held
+            handle is guided by the part's joint, and a tilt that lags the wrist by a few
+            centimetres still pours; beyond it the arm is at its limits.
         handle_depth_m: points within this of the most protruding one form the handle.
         handle_tilt_rad: a handle is approached from the robot's side pitched down by this
             (1.35 rad: nearly from above, the fingers straddling the bar or the part's edge).
@@ -54,7 +57,7 @@ class ActionConfig:
     retime: RetimeConfig = RetimeConfig()
     push_speed_m_s: float = 0.06
     max_track_error_m: float = 0.01
-    max_stroke_error_m: float = 0.05
+    max_follow_error_m: float = 0.05
     handle_depth_m: float = 0.012
     handle_tilt_rad: float = 1.35
     transit_dwell_s: float = 0.3
@@ -150,7 +153,7 @@ def _follow_path(rec: MotionRecorder, make_path, what: str, problems: list[str],
     """Follow ``make_path(slow)`` (K, 4, 4) at the first speed in :data:`SLOWDOWNS` the IK (``ik``,
     default the recorder's) tracks within tolerance."""
     ik = ik or rec.ik
-    tol = cfg.max_track_error_m if tol_m is None else tol_m
+    tol = cfg.max_follow_error_m if tol_m is None else tol_m
     best = None
     for f in SLOWDOWNS:
         path = make_path(f)
@@ -215,9 +218,33 @@ def _pouring(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems, camera_base_m
     rec.mark("grasp")
     rec.grip(close=True, duration_s=0.6, squeeze_to_m=max(0.0, radius - 0.012))
     rec.mark("follow")
-    _follow_path(rec, lambda f: _carried(T_rel, T_grasp, cfg, f), "pouring along the lifted path", problems, cfg)
+    T_pour = _about_approach_axis(T_rel, T_grasp)
+    _follow_path(rec, lambda f: _carried(T_pour, T_grasp, cfg, f), "pouring along the lifted path", problems, cfg)
     rec.mark("release")
     rec.wait(0.5)
+
+
+def _about_approach_axis(T_rel: np.ndarray, T_grasp: np.ndarray) -> np.ndarray:
+    """T_rel (T, 4, 4) with each frame's rotation replaced by the same angle about the grasp's
+    approach axis (TCP z), turning the way the lifted rotation does, and the grasp point moving
+    along its lifted path.
+
+    The hand pours by turning its last joint, which turns the TCP about its z axis; a lifted
+    rotation about a slightly different axis (the flow of a small cup pins it down poorly)
+    would ask the whole arm to swing the cup around instead.
+    """
+    from scipy.spatial.transform import Rotation
+
+    z = T_grasp[:3, 2]
+    rv = Rotation.from_matrix(T_rel[:, :3, :3]).as_rotvec()
+    ang = np.linalg.norm(rv, axis=1)
+    k = int(np.argmax(ang))
+    sign = 1.0 if ang[k] < 1e-9 or rv[k] @ z >= 0 else -1.0
+    p_grasp = T_rel[:, :3, :3] @ T_grasp[:3, 3] + T_rel[:, :3, 3]  # where the lifted motion takes the grasp point
+    out = np.tile(np.eye(4), (len(T_rel), 1, 1))
+    out[:, :3, :3] = Rotation.from_rotvec(sign * ang[:, None] * z).as_matrix()
+    out[:, :3, 3] = p_grasp - out[:, :3, :3] @ T_grasp[:3, 3]
+    return out
 
 
 def _pushing(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems, camera_base_m) -> None:
@@ -262,7 +289,7 @@ def _pushing(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems, camera_base_m
     _follow(rec, _linear(rec, down, 0.8), "descent behind the object", problems, cfg)
     rec.mark("grasp")
     rec.mark("follow")
-    _follow(rec, path, "pushing along the lifted path", problems, cfg)
+    _follow_path(rec, lambda f: path, "pushing along the lifted path", problems, cfg)
     rec.mark("release")
     rec.wait(0.2)
     T = rec.commanded_tcp()
@@ -311,8 +338,7 @@ def _opening(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems, camera_base_m
     rec.mark("grasp")
     rec.mark("follow")
     T_held = rec.commanded_tcp()
-    _follow_path(rec, lambda f: opening_path(T_held, f), "opening along the lifted path", problems, cfg, ik=plan.ik,
-                 tol_m=cfg.max_stroke_error_m)
+    _follow_path(rec, lambda f: opening_path(T_held, f), "opening along the lifted path", problems, cfg, ik=plan.ik)
     rec.wait(0.2)
     rec.mark("release")
     release_and_retreat(rec, plan, opening_m=opening_m)

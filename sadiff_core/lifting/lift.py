@@ -35,12 +35,18 @@ class LiftSettings:
             template's spread there (0 = full weight everywhere, the paper's constant λ). A skill
             whose demos disagree (a sliding door opens left or right by its own width, a drawer
             as far as it goes) then bends the lifted path less than one whose demos agree.
+        rotation_prior: also pull the rotation's angle toward the template's (the axis stays
+            the flow's own, taken from the lifting without prior): a generated flow of a small
+            cup shows its tilt only faintly, and a pour that tilts half as far spills nothing.
+        prior_sigma_rad: σ0 of the rotation prior, weighted like ``prior_sigma_m``.
         solver: :class:`LiftConfig`.
     """
 
     lam: float = 1.0
     use_prior: bool = True
     prior_sigma_m: float = 0.02
+    rotation_prior: bool = True
+    prior_sigma_rad: float = 0.3
     solver: LiftConfig = LiftConfig()
 
     def __post_init__(self) -> None:
@@ -76,6 +82,27 @@ class LiftedFlows:
     best: int
     points_base_m: np.ndarray
     frame: SkillFrame | None
+
+
+def _rotation_prior(rough_T_cam: np.ndarray, aligned, sigma0_rad: float) -> tuple[np.ndarray, np.ndarray]:
+    """Prior orientations (S, T, 3, 3), camera frame, and their weights (S, T): about the axis of
+    each sample's rough rotation at its largest, by the template's angle."""
+    from scipy.spatial.transform import Rotation
+
+    S, T = rough_T_cam.shape[:2]
+    R_out = np.tile(np.eye(3), (S, T, 1, 1))
+    w_out = np.zeros((S, T))
+    for s in range(S):
+        rv = Rotation.from_matrix(rough_T_cam[s, :, :3, :3]).as_rotvec()
+        mag = np.linalg.norm(rv, axis=1)
+        k = int(np.argmax(mag))
+        if mag[k] < np.radians(5.0):
+            continue  # the flow shows no rotation to take an axis from
+        axis = rv[k] / mag[k]
+        a = aligned[s]
+        R_out[s] = Rotation.from_rotvec(a.angle_rad[:, None] * axis).as_matrix()
+        w_out[s] = sigma0_rad**2 / (sigma0_rad**2 + a.angle_sigma_rad**2)
+    return R_out, w_out
 
 
 def _to_base(T_base_cam: np.ndarray, T_cam: np.ndarray) -> np.ndarray:
@@ -130,15 +157,18 @@ def lift_flows(
     if use_prior:
         frame = SkillFrame.from_objects(rough_c[0, 0], reference_base_m)
         aligned = [templates.align(skill, frame, rough_c[s]) for s in range(S)]
-        prior_base = np.stack([a[0] for a in aligned])
-        sig = np.stack([a[1] for a in aligned])  # (S, T)
+        prior_base = np.stack([a.phi_base_m for a in aligned])
+        sig = np.stack([a.sigma_m for a in aligned])  # (S, T)
         Tc = np.linalg.inv(Tb)
         prior_cam = prior_base @ Tc[:3, :3].T + Tc[:3, 3]
         pw = None
         if st.prior_sigma_m > 0:
             pw = st.prior_sigma_m**2 / (st.prior_sigma_m**2 + sig**2)
+        R_prior, R_w = None, None
+        if st.rotation_prior and all(a.angle_rad is not None for a in aligned):
+            R_prior, R_w = _rotation_prior(rough.T_cam, aligned, st.prior_sigma_rad)
         result = fit_rigid_motion(X_s, flows, K, weights=w, prior_cam_m=prior_cam, lam=st.lam, prior_weights=pw,
-                                  init_T_cam=rough.T_cam, config=st.solver)
+                                  prior_R_cam=R_prior, prior_R_weights=R_w, init_T_cam=rough.T_cam, config=st.solver)
     c_final = to_base(np.stack([centroid_path_cam(X_s[s], w[s, 0], result.T_cam[s]) for s in range(S)]))
     z = np.nanmean(X_s[..., 2], axis=1)  # (S,) mean first-frame depth
     px_per_m = 0.5 * (K[0, 0] + K[1, 1]) / z

@@ -17,6 +17,11 @@ depth holes and invisible points). Two choices of our own, both said where they 
   prior enters as one 3-vector residual √(λN)·s·(Tc − φ_t) instead of N of them: the same
   minimiser, a third of the work.
 
+An optional rotation prior adds λ_R s_R² N ‖log(R_t R̄_tᵀ)‖² toward prior orientations R̄_t,
+s_R = f ρ / z̄₁ with ρ the points' RMS distance from their centroid: a radian off weighs like
+the pixels a point at the object's radius moves. Its Jacobian uses the exact inverse left
+Jacobian of SO(3).
+
 Why our own solver rather than a library's: ``scipy.optimize.least_squares`` and OpenCV's
 ``solvePnP`` solve one frame per call (a Python loop over T × samples, ~100 ms per plan),
 neither takes the prior term, and ``solvePnP`` has no robust loss. Here all frames and samples
@@ -105,6 +110,18 @@ class LiftResult:
 _BEHIND_PX = 1e3
 
 
+def _so3_left_jacobian_inv(phi: np.ndarray) -> np.ndarray:
+    """J_l⁻¹(φ) (B, 3, 3) = I − ½[φ]× + (1/θ² − (1 + cos θ)/(2θ sin θ)) [φ]×², θ = ‖φ‖ (→ 1/12 as θ → 0)."""
+    th = np.linalg.norm(phi, axis=1)
+    x, y, z = phi[:, 0], phi[:, 1], phi[:, 2]
+    o = np.zeros_like(x)
+    P = np.stack([np.stack([o, -z, y], -1), np.stack([z, o, -x], -1), np.stack([-y, x, o], -1)], -2)
+    small = th < 1e-4
+    ths = np.where(small, 1.0, np.minimum(th, np.pi - 1e-3))
+    coef = np.where(small, 1.0 / 12.0, 1.0 / ths**2 - (1.0 + np.cos(ths)) / (2.0 * ths * np.sin(ths)))
+    return np.eye(3) - 0.5 * P + coef[:, None, None] * (P @ P)
+
+
 def _penalty(huber_px: float | None) -> float:
     e = _BEHIND_PX
     return e * e if huber_px is None else 2.0 * huber_px * e - huber_px**2
@@ -114,7 +131,7 @@ class _Problem:
     """The flattened batch: B problems of N points."""
 
     def __init__(self, X: np.ndarray, uv: np.ndarray, w: np.ndarray, K: np.ndarray, prior: np.ndarray | None,
-                 lam: np.ndarray, cfg: LiftConfig) -> None:
+                 lam: np.ndarray, cfg: LiftConfig, prior_R: np.ndarray | None = None, lam_R: np.ndarray | None = None) -> None:
         self.X, self.uv, self.w, self.cfg = X, uv, w, cfg
         self.fx, self.fy, self.cx, self.cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
         wsum = np.maximum(w.sum(1), 1e-12)
@@ -125,6 +142,12 @@ class _Problem:
             n_eff = np.count_nonzero(w > 0, axis=1)
             s = 0.5 * (self.fx + self.fy) / np.maximum(self.c[:, 2], cfg.min_depth_m)
             self.prior_scale = np.sqrt(lam * n_eff) * s  # (B,); lam (B,) per problem
+        self.prior_R = prior_R
+        if prior_R is not None:
+            n_eff = np.count_nonzero(w > 0, axis=1)
+            rho = np.sqrt((w * np.sum(self.d**2, -1)).sum(1) / wsum)
+            s = 0.5 * (self.fx + self.fy) * rho / np.maximum(self.c[:, 2], cfg.min_depth_m)
+            self.rot_scale = np.sqrt(lam_R * n_eff) * s
 
     def from_T(self, T: np.ndarray, idx: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(R, u) of poses T (b, 4, 4) for problems ``idx`` (all when None): q = R p + t = R (p − c) + c + u."""
@@ -183,6 +206,14 @@ class _Problem:
             cost = cost + (rp * rp).sum(1)
             H[:, 3:, 3:] += (s * s)[:, None, None] * np.eye(3)
             g[:, 3:] += s[:, None] * rp
+        if self.prior_R is not None:
+            sr = self.rot_scale
+            phi = Rotation.from_matrix(R @ self.prior_R.transpose(0, 2, 1)).as_rotvec()  # (B, 3)
+            rr = sr[:, None] * phi
+            cost = cost + (rr * rr).sum(1)
+            Jr = sr[:, None, None] * _so3_left_jacobian_inv(phi)  # d log(Exp(ω) E) / dω at ω = 0
+            H[:, :3, :3] += Jr.transpose(0, 2, 1) @ Jr
+            g[:, :3] += (Jr.transpose(0, 2, 1) @ rr[..., None])[..., 0]
         return cost, H, g, (w * e2).sum(1), w.sum(1)
 
 
@@ -195,6 +226,8 @@ def fit_rigid_motion(
     prior_cam_m: np.ndarray | None = None,
     lam: float = 0.0,
     prior_weights: np.ndarray | None = None,
+    prior_R_cam: np.ndarray | None = None,
+    prior_R_weights: np.ndarray | None = None,
     init_T_cam: np.ndarray | None = None,
     config: LiftConfig | None = None,
 ) -> LiftResult:
@@ -209,6 +242,8 @@ def fit_rigid_motion(
         prior_cam_m: (..., T, 3) prior waypoints φ_t in the camera frame, or None (no prior).
         lam: the prior weight λ ≥ 0 (dimensionless, see the module docstring).
         prior_weights: (..., T) factors ≥ 0 on λ per frame (e.g. the template's confidence); None = 1.
+        prior_R_cam: (..., T, 3, 3) prior orientations R̄_t of T_{1→t} (camera frame), or None.
+        prior_R_weights: (..., T) factors ≥ 0 on λ for the rotation prior; None = 1.
         init_T_cam: (..., T, 4, 4) starting poses; None = identity (the paper's).
         config: :class:`LiftConfig`.
 
@@ -251,8 +286,20 @@ def fit_rigid_motion(
 
     S = int(np.prod(lead, dtype=int))
     B = S * T
+    prior_R, lam_R = None, None
+    if prior_R_cam is not None:
+        prior_R = np.asarray(prior_R_cam, np.float64)
+        if prior_R.shape != (*lead, T, 3, 3) or not np.all(np.isfinite(prior_R)):
+            raise LiftError(f"prior_R_cam must be finite and {(*lead, T, 3, 3)}, got {prior_R.shape}")
+        prior_R = prior_R.reshape(B, 3, 3)
+        lam_R = np.full(B, float(lam))
+        if prior_R_weights is not None:
+            rw = np.asarray(prior_R_weights, np.float64)
+            if rw.shape != (*lead, T) or np.any(rw < 0) or not np.all(np.isfinite(rw)):
+                raise LiftError(f"prior_R_weights must be finite, ≥ 0 and {(*lead, T)}, got shape {rw.shape}")
+            lam_R = lam_R * rw.reshape(-1)
     prob = _Problem(np.nan_to_num(X).reshape(B, N, 3), np.nan_to_num(flow).reshape(B, N, 2), w.reshape(B, N), K,
-                    prior, lam_b, cfg)
+                    prior, lam_b, cfg, prior_R, lam_R)
     R = np.tile(np.eye(3), (B, 1, 1))
     u = np.zeros((B, 3))
     if init_T_cam is not None:
@@ -369,3 +416,6 @@ class _Subset(_Problem):
         self.prior = None if p.prior is None else p.prior[idx]
         if p.prior is not None:
             self.prior_scale = p.prior_scale[idx]
+        self.prior_R = None if p.prior_R is None else p.prior_R[idx]
+        if p.prior_R is not None:
+            self.rot_scale = p.rot_scale[idx]

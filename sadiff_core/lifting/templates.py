@@ -45,10 +45,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from sadiff_core.lifting.solver import LiftConfig, fit_rigid_motion
 
-__all__ = ["SkillFrame", "SkillTemplates", "TemplateMode", "TemplateError", "build_templates", "centroid_path_cam", "prediction_error_m", "FORMAT", "SCALES"]
+__all__ = ["SkillFrame", "SkillTemplates", "TemplateMode", "AlignedPrior", "TemplateError", "build_templates", "centroid_path_cam", "prediction_error_m", "FORMAT", "SCALES"]
 
 FORMAT = "sadiff-skill-templates"
 _MIN_DISTANCE_M = 0.02
@@ -112,11 +113,29 @@ class SkillFrame:
 
 @dataclass(frozen=True)
 class TemplateMode:
-    """One mode of a skill's demos: ψ (T, 3), its per-frame spread std (T, 3), and how many demos."""
+    """One mode of a skill's demos: ψ (T, 3), its per-frame spread std (T, 3), how many demos, and
+    the mean (and spread) of the object's rotation angle from its first pose, angle_rad (T,)."""
 
     psi: np.ndarray
     std: np.ndarray
     n_demos: int
+    angle_rad: np.ndarray | None = None
+    angle_std_rad: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class AlignedPrior:
+    """A template aligned into one scene.
+
+    Attributes:
+        phi_base_m: (T, 3) φ, base frame. sigma_m: (T,) its spread in metres.
+        angle_rad, angle_sigma_rad: (T,) the mode's rotation angle and its spread (None if not stored).
+    """
+
+    phi_base_m: np.ndarray
+    sigma_m: np.ndarray
+    angle_rad: np.ndarray | None
+    angle_sigma_rad: np.ndarray | None
 
 
 @dataclass
@@ -146,8 +165,8 @@ class SkillTemplates:
     def n_demos(self) -> dict[str, int]:
         return {s: sum(m.n_demos for m in ms) for s, ms in self.modes.items()}
 
-    def align(self, skill: str, frame: SkillFrame, rough_path_base_m: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """The prior of ``skill`` in the scene of ``frame``: (φ (T, 3) base frame, σ (T,) its spread in metres).
+    def align(self, skill: str, frame: SkillFrame, rough_path_base_m: np.ndarray | None = None) -> AlignedPrior:
+        """The prior of ``skill`` in the scene of ``frame``.
 
         Retrieval: among the skill's modes, each also mirrored across x̂, the one whose aligned
         path lies nearest (RMS) to ``rough_path_base_m`` (T, 3), the target's path lifted
@@ -169,17 +188,19 @@ class SkillTemplates:
         sd = m.std.copy()
         if sc == "reference":
             sd[:, :2] *= frame.scale_m
-        return phi, np.sqrt(np.mean(sd**2, axis=1))
+        return AlignedPrior(phi, np.sqrt(np.mean(sd**2, axis=1)), m.angle_rad, m.angle_std_rad)
 
     def prior_base(self, skill: str, frame: SkillFrame, rough_path_base_m: np.ndarray | None = None) -> np.ndarray:
         """φ (T, 3) of :meth:`align`."""
-        return self.align(skill, frame, rough_path_base_m)[0]
+        return self.align(skill, frame, rough_path_base_m).phi_base_m
 
     def to_dict(self) -> dict:
         return {"format": FORMAT, "version": 2,
                 "frame": "skill frame: (along target→reference / D, across / D, height m), see sadiff_core/lifting/templates.py",
                 "skills": {s: {"scale": self.scale[s],
-                               "modes": [{"psi": m.psi.round(6).tolist(), "std": m.std.round(6).tolist(), "n_demos": m.n_demos}
+                               "modes": [{"psi": m.psi.round(6).tolist(), "std": m.std.round(6).tolist(), "n_demos": m.n_demos,
+                                          **({} if m.angle_rad is None else {"angle_rad": m.angle_rad.round(5).tolist(),
+                                                                            "angle_std_rad": m.angle_std_rad.round(5).tolist()})}
                                          for m in ms]}
                            for s, ms in self.modes.items()},
                 "source": self.source}
@@ -217,7 +238,12 @@ class SkillTemplates:
                 sd = np.asarray(md.get("std", np.zeros_like(p)), np.float64)
                 if p.ndim != 2 or p.shape[1] != 3 or not np.all(np.isfinite(p)) or sd.shape != p.shape:
                     raise TemplateError(f"{where}: skill {s!r} mode {k} needs finite (T, 3) 'psi' and 'std', got {p.shape}, {sd.shape}")
-                ms.append(TemplateMode(p, sd, int(md.get("n_demos", 0))))
+                ang = md.get("angle_rad")
+                ang = None if ang is None else np.asarray(ang, np.float64)
+                ang_sd = None if ang is None else np.asarray(md.get("angle_std_rad", np.zeros_like(ang)), np.float64)
+                if ang is not None and (ang.shape != (p.shape[0],) or ang_sd.shape != ang.shape):
+                    raise TemplateError(f"{where}: skill {s!r} mode {k}: 'angle_rad' must be ({p.shape[0]},), got {ang.shape}")
+                ms.append(TemplateMode(p, sd, int(md.get("n_demos", 0)), ang, ang_sd))
                 lens.add(p.shape[0])
             if not ms:
                 raise TemplateError(f"{where}: skill {s!r} has no modes")
@@ -280,6 +306,7 @@ def build_templates(store: str | os.PathLike, *, skills: list[str] | None = None
     want = set(skills) if skills else None
     paths: dict[str, dict[str, list[np.ndarray]]] = {}
     truth: dict[str, list[tuple[SkillFrame, np.ndarray, bool]]] = {}
+    angles: dict[str, list[np.ndarray]] = {}
     excluded: dict[str, int] = {}
     for i in tqdm(range(len(ds)), desc="templates", disable=not progress):
         skill = str(names["skill"][i])
@@ -310,19 +337,23 @@ def build_templates(store: str | os.PathLike, *, skills: list[str] | None = None
                 path[:, 1] *= -1.0  # mirrored to end on the +ŷ side
             paths.setdefault(skill, {}).setdefault(scale, []).append(path)
         truth.setdefault(skill, []).append((frame, c_base, mirrored))
+        R_rel = Tb[:3, :3] @ res.T_cam[:, :3, :3] @ Tb[:3, :3].T
+        angles.setdefault(skill, []).append(Rotation.from_matrix(R_rel).magnitude())
     if not paths:
         raise TemplateError(f"{store} has no demos of the skills {sorted(want or [])}")
     modes, chosen, errs = {}, {}, {}
     for s, by_scale in paths.items():
         errs[s] = {k: prediction_error_m([np.array(by_scale[k]).mean(0)], truth[s], k) for k in SCALES}
         chosen[s] = min(SCALES, key=lambda k: errs[s][k])
-        modes[s], errs[s]["modes"] = _modes(np.array(by_scale[chosen[s]]), truth[s], chosen[s], max_modes, mode_gain, min_mode_frac)
+        modes[s], errs[s]["modes"] = _modes(np.array(by_scale[chosen[s]]), truth[s], chosen[s], max_modes, mode_gain, min_mode_frac,
+                                            np.array(angles[s]))
     return SkillTemplates(modes, chosen, {"store": str(store), "demos": int(sum(len(v) for v in truth.values())),
                                           "excluded_demos": excluded, "max_residual_px": max_residual_px,
                                           "prediction_rms_m": errs, "max_modes": max_modes, "mode_gain": mode_gain})
 
 
-def _modes(paths: np.ndarray, demos, scale: str, max_modes: int, gain: float, min_frac: float) -> tuple[list[TemplateMode], dict]:
+def _modes(paths: np.ndarray, demos, scale: str, max_modes: int, gain: float, min_frac: float,
+           angles: np.ndarray) -> tuple[list[TemplateMode], dict]:
     """k-means modes of a skill's normalised paths (n, T, 3): more modes only while each one
     cuts the retrieval error (every demo predicted by its nearest mode) by ``gain``."""
     from scipy.cluster.vq import kmeans2
@@ -333,7 +364,8 @@ def _modes(paths: np.ndarray, demos, scale: str, max_modes: int, gain: float, mi
         for k in np.unique(labels):
             v = paths[labels == k]
             if single or len(v) >= max(2, min_frac * len(paths)):
-                out.append(TemplateMode(v.mean(0), v.std(0), len(v)))
+                a = angles[labels == k]
+                out.append(TemplateMode(v.mean(0), v.std(0), len(v), a.mean(0), a.std(0)))
         return sorted(out, key=lambda m: -m.n_demos)
 
     best = build(np.zeros(len(paths), int))
