@@ -94,6 +94,19 @@ def test_the_prior_pulls_the_centroid_toward_phi_as_lambda_grows():
     assert dists[0] > 0.04 and dists[-1] < 0.005
 
 
+def test_the_rotation_prior_pulls_the_angle_toward_its_target():
+    rng = np.random.default_rng(6)
+    X = _object(rng)
+    Tgt = _motion(T=8, rot=(0.0, 0.0, 0.6), trans=(0.02, 0.0, 0.0))
+    uv = _project(Tgt, X) + rng.normal(0, 0.5, (8, 256, 2))
+    R_bar = np.stack([Rotation.from_rotvec([0.0, 0.0, 1.2 * s]).as_matrix() for s in np.linspace(0, 1, 8)])  # twice the truth
+    angles = []
+    for lam in (0.0, 1.0, 100.0):
+        r = fit_rigid_motion(X, uv, K, prior_R_cam=R_bar, lam=lam)
+        angles.append(Rotation.from_matrix(r.T_cam[-1, :3, :3]).magnitude())
+    assert abs(angles[0] - 0.6) < 0.05 and angles[0] < angles[1] < angles[2] and abs(angles[2] - 1.2) < 0.1, angles
+
+
 def test_too_few_points_hold_the_nearest_solved_frame_and_bad_inputs_raise():
     rng = np.random.default_rng(4)
     X = _object(rng)

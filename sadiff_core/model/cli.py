@@ -121,9 +121,7 @@ def bench_main(argv: list[str] | None = None) -> int:
 def _bench_lifting(args) -> int:
     from sadiff_core.lifting.bench import LiftBenchConfig, format_lifting_bench, run_lifting_bench, write_json
 
-    if not Path(args.data).is_dir():
-        print(f"sadiff-bench: held-out data {args.data} not found; make it with "
-              "`sadiff-data generate --out data/sadiff-test --demos-per-task 8 --seed-offset 100000`", file=sys.stderr)
+    if not _have_data(args.data):
         return 2
     templates = args.templates if Path(args.templates).is_file() else None
     if templates is None:
@@ -132,11 +130,22 @@ def _bench_lifting(args) -> int:
     ckpt = None if args.checkpoint == "none" else args.checkpoint
     cfg = LiftBenchConfig(data=args.data, templates=templates, checkpoint=ckpt, demos=args.demos, model_demos=args.model_demos,
                           samples=args.samples, repeats=args.repeats, threads=args.threads)
-    result = run_lifting_bench(cfg, progress=not args.no_progress)
-    print(format_lifting_bench(result))
-    if args.json:
-        write_json(result, args.json)
-        print(f"wrote {args.json}")
+    return _report(run_lifting_bench(cfg, progress=not args.no_progress), format_lifting_bench, write_json, args.json)
+
+
+def _have_data(path: str) -> bool:
+    if Path(path).is_dir():
+        return True
+    print(f"sadiff-bench: held-out data {path} not found; make it with "
+          "`sadiff-data generate --out data/sadiff-test --demos-per-task 8 --seed-offset 100000`", file=sys.stderr)
+    return False
+
+
+def _report(result: dict, fmt, write_json, path: Path | None) -> int:
+    print(fmt(result))
+    if path:
+        write_json(result, path)
+        print(f"wrote {path}")
     return 0
 
 
@@ -157,14 +166,7 @@ def _bench_model(args) -> int:
     except CheckpointError as e:
         print(f"sadiff-bench: {e}", file=sys.stderr)
         return 2
-    if not Path(args.data).is_dir():
-        print(f"sadiff-bench: held-out data {args.data} not found; make it with "
-              "`sadiff-data generate --out data/sadiff-test --demos-per-task 10 --seed-offset 100000`", file=sys.stderr)
+    if not _have_data(args.data):
         return 2
     cfg = BenchConfig(data=args.data, checkpoints=tuple(named), steps=args.steps, latency_repeats=args.latency_repeats, threads=args.threads)
-    result = run_model_bench(cfg, progress=not args.no_progress)
-    print(format_bench(result))
-    if args.json:
-        write_json(result, args.json)
-        print(f"wrote {args.json}")
-    return 0
+    return _report(run_model_bench(cfg, progress=not args.no_progress), format_bench, write_json, args.json)
