@@ -141,3 +141,26 @@ def test_one_short_rollout_per_skill_runs_end_to_end(tiny_checkpoint, task):
     assert set(r["timings_s"]) >= {"detection", "lifting", "ik"}
     assert r["executed"] == r["feasible"]  # an infeasible plan is reported, not executed
     assert isinstance(r["success"], bool)
+
+
+def test_eval_cli_rejects_bad_requests_with_what_is_accepted(tmp_path, capsys):
+    from sadiff_core.eval.benchmark import EvalConfig, build_specs
+    from sadiff_core.eval.cli import main
+
+    with pytest.raises(SystemExit):
+        main(["--setting", "bogus"])
+    assert "invalid choice: 'bogus'" in capsys.readouterr().err
+    bad = tmp_path / "ins.json"
+    bad.write_text('{"no_such_task": "do it"}')
+    with pytest.raises(SystemExit):
+        main(["--setting", "within", "--instructions", str(bad)])
+    assert "unknown task ids ['no_such_task']" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["--setting", "within", "--rollouts", "5", "--seeds", "1-3"])
+    assert "3 seeds given for 5 rollouts" in capsys.readouterr().err
+    # The settings' episodes: skills cycle through their tasks; adaptation instructs the other skill.
+    specs = build_specs(EvalConfig(setting="adaptation", checkpoint="x", rollouts=2))
+    assert {s.label for s in specs} == {"pick_place→pushing", "pushing→pick_place", "pouring→pick_place", "pouring→pushing"}
+    assert all(s.judge_skill and s.instruction for s in specs)
+    within = build_specs(EvalConfig(setting="embodiment", checkpoint="x", rollouts=3, skills=("pushing",)))
+    assert [s.task for s in within] == ["push_puck", "push_book", "push_brick"] and {s.variant for s in within} == {"embodiment"}
