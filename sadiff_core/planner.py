@@ -148,8 +148,7 @@ class Planner:
         ref_geom = ObjectGeometry.from_points(ref_pts) if len(ref_pts) >= 8 else None
         rec = MotionRecorder(robot, ik, q0, grip0)
         b = lifted.best
-        motion = plan_motion(rec, used_skill, target_geom, lifted.T_base_rel[b], ref_geom, cfg.actions,
-                             camera_base_m=observation.T_base_cam[:3, 3])
+        motion = plan_motion(rec, used_skill, target_geom, lifted.T_base_rel[b], ref_geom, cfg.actions)
         timings["ik"] = time.perf_counter() - t
         q = motion.q_rad
         qd = np.gradient(q, motion.dt_s, axis=0) if len(q) > 1 else np.zeros_like(q)

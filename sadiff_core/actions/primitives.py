@@ -172,7 +172,7 @@ def _follow_path(rec: MotionRecorder, make_path, what: str, problems: list[str],
 
 
 # ---------------------------------------------------------------------- skills
-def _pick_place(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems, camera_base_m) -> None:
+def _pick_place(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
     round_ = geom.half_major_m < 1.15 * geom.half_minor_m
     yaw = 0.0 if round_ else float(np.arctan2(-geom.minor_axis[0], geom.minor_axis[1]))  # fingers close along the minor axis
     yaw = wrap_grasp_yaw(yaw)
@@ -198,7 +198,7 @@ def _pick_place(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems, camera_bas
     _follow(rec, _linear(rec, up, 0.7), "retreat", problems, cfg, transit=True)
 
 
-def _pouring(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems, camera_base_m) -> None:
+def _pouring(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
     from scenes.tasks.pouring import PouringTask, _pre_grasps
 
     radius = max(geom.half_major_m, geom.half_minor_m)
@@ -247,7 +247,7 @@ def _about_approach_axis(T_rel: np.ndarray, T_grasp: np.ndarray) -> np.ndarray:
     return out
 
 
-def _pushing(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems, camera_base_m) -> None:
+def _pushing(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
     from scenes.tasks.pushing import FACE_HALF_M, TIP_BELOW_TCP_M, TIP_CLEARANCE_M
 
     c0 = geom.centre_base_m
@@ -309,7 +309,7 @@ def _robot_side(geom: ObjectGeometry) -> np.ndarray:
     return n / max(np.linalg.norm(n), 1e-9)
 
 
-def _opening(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems, camera_base_m) -> None:
+def _opening(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
     from scenes.tasks.articulated import grasp_handle, plan_grasp, release_and_retreat, tilted_approach
 
     centre = geom.centre_base_m
@@ -368,23 +368,19 @@ def _linear(rec: MotionRecorder, T1: np.ndarray, duration_s: float) -> np.ndarra
 
 
 def plan_motion(rec: MotionRecorder, skill: str, target: ObjectGeometry, T_base_rel: np.ndarray,
-                reference: ObjectGeometry | None = None, cfg: ActionConfig | None = None,
-                camera_base_m: np.ndarray | None = None) -> MotionPlan:
+                reference: ObjectGeometry | None = None, cfg: ActionConfig | None = None) -> MotionPlan:
     """Record the whole motion of ``skill`` for a target lifted along ``T_base_rel`` (T, 4, 4).
 
     Args:
         rec: a recorder at the robot's current commanded state.
         target, reference: the target's and the task's other object's measured geometry.
-        camera_base_m: (3,) the camera's position (which face of a part it sees); default
-            1 m in front of the base, 1 m up.
     """
     if skill not in SKILL_PRIMITIVES:
         raise ValueError(f"no motion primitive for skill {skill!r}; known: {', '.join(SKILL_PRIMITIVES)}")
     cfg = cfg or ActionConfig()
     problems: list[str] = []
     start = rec.n_ticks
-    cam = np.array([1.0, 0.0, 1.0]) if camera_base_m is None else np.asarray(camera_base_m, float)
-    SKILL_PRIMITIVES[skill](rec, target, np.asarray(T_base_rel, np.float64), reference, cfg, problems, cam)
+    SKILL_PRIMITIVES[skill](rec, target, np.asarray(T_base_rel, np.float64), reference, cfg, problems)
     q, g = rec.trajectory()
     q, g = q[start:], g[start:]
     T = np.stack([rec.ik.fk(qk) for qk in q]) if len(q) else np.zeros((0, 4, 4))
