@@ -188,8 +188,8 @@ def summarise(cfg: EvalConfig, records: list[dict], wall_s: float) -> dict:
     for t in timing.values():
         t["stages_s"] = {k: float(np.mean(v)) for k, v in t["stages_s"].items()}
         t["planning_s"] = float(sum(t["stages_s"].values()))
-        t["exec_wall_s"] = float(np.mean(t["exec_wall_s"])) if t["exec_wall_s"] else None
-        t["exec_sim_s"] = float(np.mean(t["exec_sim_s"])) if t["exec_sim_s"] else None
+        t["exec_wall_s"] = float(np.median(t["exec_wall_s"])) if t["exec_wall_s"] else None  # medians: one slow
+        t["exec_sim_s"] = float(np.median(t["exec_sim_s"])) if t["exec_sim_s"] else None    # rollout skews a mean
     ckpts = {"full": _checkpoint_id(cfg.checkpoint), **{k: _checkpoint_id(v) for k, v in cfg.ablation_checkpoints.items()}}
     seeds = sorted({r["seed"] for r in records})
     return {"setting": cfg.setting, "rows": table, "average": average, "rollouts_per_row": cfg.rollouts,
@@ -224,7 +224,7 @@ def to_markdown(result: dict) -> str:
             pred = ", ".join(f"{s} {n}" for s, n in sorted(v["skill_predicted"].items(), key=lambda kv: -kv[1]))
             lines.append(f"| {k} | {100 * v['success']:.0f} | {v['rollouts']} | {v['infeasible']} | {v['errors']} | {pred} |")
         lines.append(f"| **average** | **{100 * result['average']['all']:.1f}** | | | | |")
-    lines += ["", "Planning time per stage (s, mean) and execution time per skill:", "",
+    lines += ["", "Planning time per stage (s, mean) and execution time per skill (median):", "",
               "| skill | detection | flow (encode+sample+decode) | lifting | IK | planning total | execution (wall) | execution (simulated) |",
               "|---|---|---|---|---|---|---|---|"]
     for sk, t in result["timing"].items():
