@@ -138,7 +138,7 @@ class Planner:
                 raise PlanningError("with given flows the skill must be given too")
         t = time.perf_counter()
         ref_pts = detection_points_base(observation, reference) if reference is not None else np.zeros((0, 3))
-        ref_c = np.median(ref_pts, 0) if len(ref_pts) else None
+        ref_c = np.median(ref_pts, 0) if len(ref_pts) else None  # the points also give ref_geom below
         lifted = lift_flows(observation, flows, skill=used_skill, templates=self.templates, reference_base_m=ref_c,
                             settings=cfg.lift)
         timings["lifting"] = time.perf_counter() - t

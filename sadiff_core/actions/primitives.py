@@ -149,13 +149,13 @@ behind is tracked again slower before it counts as unreachable."""
 
 
 def _follow_path(rec: MotionRecorder, make_path, what: str, problems: list[str], cfg: ActionConfig, ik=None,
-                 tol_m: float | None = None) -> None:
+                 tol_m: float | None = None, slowdowns: tuple[float, ...] = SLOWDOWNS) -> None:
     """Follow ``make_path(slow)`` (K, 4, 4) at the first speed in :data:`SLOWDOWNS` the IK (``ik``,
     default the recorder's) tracks within tolerance."""
     ik = ik or rec.ik
     tol = cfg.max_follow_error_m if tol_m is None else tol_m
     best = None
-    for f in SLOWDOWNS:
+    for f in slowdowns:
         path = make_path(f)
         if len(path) == 0:
             return
@@ -167,7 +167,7 @@ def _follow_path(rec: MotionRecorder, make_path, what: str, problems: list[str],
     q_path, err = best
     rec.follow_joints(q_path)
     if err.max() > tol:
-        problems.append(f"{what}: the IK cannot follow the path even at {SLOWDOWNS[-1]:.2f}× speed "
+        problems.append(f"{what}: the IK cannot follow the path even at {slowdowns[-1]:.2f}× speed "
                         f"(off by {100 * err.max():.1f} cm > {100 * tol:.1f} cm)")
 
 
@@ -289,7 +289,8 @@ def _pushing(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
     _follow(rec, _linear(rec, down, 0.8), "descent behind the object", problems, cfg)
     rec.mark("grasp")
     rec.mark("follow")
-    _follow_path(rec, lambda f: path, "pushing along the lifted path", problems, cfg)
+    # Tracked once: the push path is timed at the push speed already (retries would repeat it).
+    _follow_path(rec, lambda f: path, "pushing along the lifted path", problems, cfg, slowdowns=(1.0,))
     rec.mark("release")
     rec.wait(0.2)
     T = rec.commanded_tcp()

@@ -14,11 +14,8 @@
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
-
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -123,12 +120,11 @@ def _truth_centroid(p: dict, c0_base: np.ndarray) -> np.ndarray:
 
 def _reference_base(p: dict) -> np.ndarray | None:
     from sadiff_core.boxes import Box
-    from sadiff_core.detect import detection_points_base
+    from sadiff_core.lifting.templates import object_centroid_base
 
     for n, b in zip(p["names"][:4], p["boxes"]):
         if n and n != p["target"] and np.all(np.isfinite(b)):
-            pts = detection_points_base(p["obs"], Box(n, tuple(float(v) for v in b)))
-            return np.median(pts, 0) if len(pts) else None
+            return object_centroid_base(p["obs"], Box(n, tuple(float(v) for v in b)))
     return None
 
 
@@ -255,11 +251,3 @@ def format_lifting_bench(r: dict) -> str:
         for lam, e in g["path_err_cm"].items():
             lines.append(f"| {lam} | " + " | ".join(f"{e['first'][k]:.1f} / {e['best_of_k'][k]:.1f}" for k in skills + ["mean"]) + " |")
     return "\n".join(lines)
-
-
-def write_json(result: dict, path: str | Path) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(result, indent=1, default=float))
-    tmp.replace(path)

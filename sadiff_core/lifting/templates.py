@@ -49,7 +49,7 @@ from scipy.spatial.transform import Rotation
 
 from sadiff_core.lifting.solver import LiftConfig, fit_rigid_motion
 
-__all__ = ["SkillFrame", "SkillTemplates", "TemplateMode", "AlignedPrior", "TemplateError", "build_templates", "centroid_path_cam", "prediction_error_m", "FORMAT", "SCALES"]
+__all__ = ["SkillFrame", "SkillTemplates", "TemplateMode", "AlignedPrior", "TemplateError", "build_templates", "centroid_path_cam", "object_centroid_base", "prediction_error_m", "FORMAT", "SCALES"]
 
 FORMAT = "sadiff-skill-templates"
 _MIN_DISTANCE_M = 0.02
@@ -265,15 +265,20 @@ def centroid_path_cam(points_cam_m: np.ndarray, weights0: np.ndarray, T_cam: np.
     return np.einsum("...ij,j->...i", T_cam[..., :3, :3], c) + T_cam[..., :3, 3]
 
 
-def _reference_centroid(obs, boxes: dict, target: str) -> np.ndarray | None:
+def object_centroid_base(obs, box) -> np.ndarray | None:
+    """(3,) median of a detection's observed depth points, base frame (None when none is seen)."""
     from sadiff_core.detect import detection_points_base
 
+    pts = detection_points_base(obs, box)
+    return np.median(pts, axis=0) if len(pts) else None
+
+
+def _reference_centroid(obs, boxes: dict, target: str) -> np.ndarray | None:
     for name, box in boxes.items():
-        if name == target:
-            continue
-        pts = detection_points_base(obs, box)
-        if len(pts):
-            return np.median(pts, axis=0)
+        if name != target:
+            c = object_centroid_base(obs, box)
+            if c is not None:
+                return c
     return None
 
 

@@ -119,7 +119,8 @@ def bench_main(argv: list[str] | None = None) -> int:
 
 
 def _bench_lifting(args) -> int:
-    from sadiff_core.lifting.bench import LiftBenchConfig, format_lifting_bench, run_lifting_bench, write_json
+    from sadiff_core.lifting.bench import LiftBenchConfig, format_lifting_bench, run_lifting_bench
+    from sadiff_core.model.bench import write_json
 
     if not _have_data(args.data):
         return 2
