@@ -44,6 +44,9 @@ class PlannerConfig:
 
     Attributes:
         n_samples: flow samples K (the best-lifting one is executed). steps: DDIM steps.
+        fallback: when the best-lifting sample's motion is infeasible (the arm cannot follow
+            it), plan the next-best sample's, in score order, up to all K; the plan records the
+            sample it executes in ``best``. False: only the best is tried.
         seed: sampling seed. guidance_scale: classifier-free guidance (1 = none).
         lift: :class:`LiftSettings` (λ, prior on/off). actions: :class:`ActionConfig`.
         keypoints: the keypoint grid. return_intermediates: keep every DDIM step's flow.
@@ -51,6 +54,7 @@ class PlannerConfig:
 
     n_samples: int = 4
     steps: int = 10
+    fallback: bool = True
     seed: int = 0
     guidance_scale: float = 1.0
     lift: LiftSettings = LiftSettings()
@@ -146,9 +150,16 @@ class Planner:
         t = time.perf_counter()
         target_geom = ObjectGeometry.from_points(detection_points_base(observation, target))
         ref_geom = ObjectGeometry.from_points(ref_pts) if len(ref_pts) >= 8 else None
-        rec = MotionRecorder(robot, ik, q0, grip0)
-        b = lifted.best
-        motion = plan_motion(rec, used_skill, target_geom, lifted.T_base_rel[b], ref_geom, cfg.actions)
+        order = np.argsort(lifted.score, kind="stable") if cfg.fallback else [lifted.best]
+        first = None
+        for b in (int(i) for i in order if np.isfinite(lifted.score[i]) or i == lifted.best):
+            motion = plan_motion(MotionRecorder(robot, ik, q0, grip0), used_skill, target_geom, lifted.T_base_rel[b],
+                                 ref_geom, cfg.actions)
+            first = first or (b, motion)
+            if motion.feasible:
+                break
+        else:  # nothing feasible: report the best-lifting sample and why it cannot run
+            b, motion = first
         timings["ik"] = time.perf_counter() - t
         q = motion.q_rad
         qd = np.gradient(q, motion.dt_s, axis=0) if len(q) > 1 else np.zeros_like(q)

@@ -2,7 +2,7 @@
 
     𝒫_1 = back-project(P_1, depth_1, K)                           first-frame points, camera frame
     rough = fit(F, λ = 0)                                         AVDC-style lifting, no prior
-    φ = align(ψ_skill, target, reference object, rough)          the skill prior (nearest mode), base frame
+    φ = align(ψ_skill, target, reference object, rough)          the skill prior (the mode nearest in the image), base frame
     T_{1→t} = fit(F, λ, φ), started from ``rough``                every frame and sample at once
 
 With several flow samples, each is scored by how well it lifts — the mean per-frame RMS
@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sadiff_core.lifting.solver import LiftConfig, LiftError, LiftResult, fit_rigid_motion
-from sadiff_core.lifting.templates import SkillFrame, SkillTemplates, centroid_path_cam
+from sadiff_core.lifting.templates import MIN_AXIS_ANGLE_RAD, SkillFrame, SkillTemplates, centroid_path_cam
 from sadiff_core.observation import Observation
 
 __all__ = ["LiftSettings", "LiftedFlows", "lift_flows"]
@@ -84,25 +84,45 @@ class LiftedFlows:
     frame: SkillFrame | None
 
 
-def _rotation_prior(rough_T_cam: np.ndarray, aligned, sigma0_rad: float) -> tuple[np.ndarray, np.ndarray]:
-    """Prior orientations (S, T, 3, 3), camera frame, and their weights (S, T): about the axis of
-    each sample's rough rotation at its largest, by the template's angle."""
+def _rotation_prior(rough_T_cam: np.ndarray, aligned, sigma0_rad: float, T_base_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Prior orientations (S, T, 3, 3), camera frame, and their weights (S, T), turning by the
+    template's angle about the template mode's own axis where its demos share one (a door about
+    its vertical hinge), else about the axis of each sample's rough rotation at its largest.
+
+    The rough axis is the flow's weakest estimate — a few pixels of a generated flow tilt it by
+    tens of degrees — so an axis the demos agree on is the better prior.
+    """
     from scipy.spatial.transform import Rotation
 
     S, T = rough_T_cam.shape[:2]
     R_out = np.tile(np.eye(3), (S, T, 1, 1))
     w_out = np.zeros((S, T))
+    R_cam_base = np.linalg.inv(T_base_cam)[:3, :3]
     for s in range(S):
-        rv = Rotation.from_matrix(rough_T_cam[s, :, :3, :3]).as_rotvec()
-        mag = np.linalg.norm(rv, axis=1)
-        k = int(np.argmax(mag))
-        if mag[k] < np.radians(5.0):
-            continue  # the flow shows no rotation to take an axis from
-        axis = rv[k] / mag[k]
         a = aligned[s]
+        if a.axis_base is not None:
+            axis = R_cam_base @ a.axis_base
+        else:
+            rv = Rotation.from_matrix(rough_T_cam[s, :, :3, :3]).as_rotvec()
+            mag = np.linalg.norm(rv, axis=1)
+            k = int(np.argmax(mag))
+            if mag[k] < MIN_AXIS_ANGLE_RAD:
+                continue  # the flow shows no rotation to take an axis from
+            axis = rv[k] / mag[k]
         R_out[s] = Rotation.from_rotvec(a.angle_rad[:, None] * axis).as_matrix()
         w_out[s] = sigma0_rad**2 / (sigma0_rad**2 + a.angle_sigma_rad**2)
     return R_out, w_out
+
+
+def _image_distance_px(a_base_m: np.ndarray, b_base_m: np.ndarray, K: np.ndarray, T_base_cam: np.ndarray) -> float:
+    """RMS distance (px) between the projections of two (T, 3) base-frame paths."""
+    Tc = np.linalg.inv(T_base_cam)
+    uv = []
+    for p in (a_base_m, b_base_m):
+        c = p @ Tc[:3, :3].T + Tc[:3, 3]
+        z = np.maximum(c[:, 2:3], 1e-3)
+        uv.append((c[:, :2] / z) * np.diag(K)[:2] + K[:2, 2])
+    return float(np.sqrt(np.mean(np.sum((uv[0] - uv[1]) ** 2, -1))))
 
 
 def _to_base(T_base_cam: np.ndarray, T_cam: np.ndarray) -> np.ndarray:
@@ -156,7 +176,8 @@ def lift_flows(
     frame, prior_base, result = None, np.full((S, T, 3), np.nan), rough
     if use_prior:
         frame = SkillFrame.from_objects(rough_c[0, 0], reference_base_m)
-        aligned = [templates.align(skill, frame, rough_c[s]) for s in range(S)]
+        aligned = [templates.align(skill, frame, rough_c[s], distance=lambda a, b: _image_distance_px(a, b, K, Tb))
+                   for s in range(S)]
         prior_base = np.stack([a.phi_base_m for a in aligned])
         sig = np.stack([a.sigma_m for a in aligned])  # (S, T)
         Tc = np.linalg.inv(Tb)
@@ -166,7 +187,7 @@ def lift_flows(
             pw = st.prior_sigma_m**2 / (st.prior_sigma_m**2 + sig**2)
         R_prior, R_w = None, None
         if st.rotation_prior and all(a.angle_rad is not None for a in aligned):
-            R_prior, R_w = _rotation_prior(rough.T_cam, aligned, st.prior_sigma_rad)
+            R_prior, R_w = _rotation_prior(rough.T_cam, aligned, st.prior_sigma_rad, Tb)
         result = fit_rigid_motion(X_s, flows, K, weights=w, prior_cam_m=prior_cam, lam=st.lam, prior_weights=pw,
                                   prior_R_cam=R_prior, prior_R_weights=R_w, init_T_cam=rough.T_cam, config=st.solver)
     c_final = to_base(np.stack([centroid_path_cam(X_s[s], w[s, 0], result.T_cam[s]) for s in range(S)]))

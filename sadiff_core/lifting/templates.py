@@ -43,6 +43,7 @@ import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -54,6 +55,20 @@ __all__ = ["SkillFrame", "SkillTemplates", "TemplateMode", "AlignedPrior", "Temp
 FORMAT = "sadiff-skill-templates"
 _MIN_DISTANCE_M = 0.02
 SCALES = ("reference", "metric")
+
+
+MIN_AXIS_COHERENCE = 0.9
+"""A mode's rotation axis is used as a prior only where its demos agree this well (the length
+of the mean of their unit axes)."""
+
+MIN_AXIS_ANGLE_RAD = float(np.radians(5.0))
+"""A demo turning less than this has no rotation axis worth averaging."""
+
+
+def mirror_axis(axis: np.ndarray) -> np.ndarray:
+    """A rotation axis (skill-frame coordinates) under the mirror ŷ → −ŷ: an axial vector, it
+    flips the other two components (det(M)·M·a with M = diag(1, −1, 1))."""
+    return np.array([-axis[0], axis[1], -axis[2]])
 
 
 class TemplateError(ValueError):
@@ -114,13 +129,20 @@ class SkillFrame:
 @dataclass(frozen=True)
 class TemplateMode:
     """One mode of a skill's demos: ψ (T, 3), its per-frame spread std (T, 3), how many demos, and
-    the mean (and spread) of the object's rotation angle from its first pose, angle_rad (T,)."""
+    the mean (and spread) of the object's rotation angle from its first pose, angle_rad (T,).
+
+    axis: (3,) unit mean rotation axis in skill-frame coordinates (x̂, ŷ, ẑ; the demo's largest
+    rotation, turning by +angle), of the demos that rotate at all; axis_coherence: the length of
+    the mean of their unit axes (1 = all demos turn about the same axis, ~0 = no common axis).
+    """
 
     psi: np.ndarray
     std: np.ndarray
     n_demos: int
     angle_rad: np.ndarray | None = None
     angle_std_rad: np.ndarray | None = None
+    axis: np.ndarray | None = None
+    axis_coherence: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -130,12 +152,15 @@ class AlignedPrior:
     Attributes:
         phi_base_m: (T, 3) φ, base frame. sigma_m: (T,) its spread in metres.
         angle_rad, angle_sigma_rad: (T,) the mode's rotation angle and its spread (None if not stored).
+        axis_base: (3,) the mode's rotation axis in the base frame, or None where its demos share
+            no axis (coherence below :data:`MIN_AXIS_COHERENCE`) or none was stored.
     """
 
     phi_base_m: np.ndarray
     sigma_m: np.ndarray
     angle_rad: np.ndarray | None
     angle_sigma_rad: np.ndarray | None
+    axis_base: np.ndarray | None = None
 
 
 @dataclass
@@ -165,13 +190,20 @@ class SkillTemplates:
     def n_demos(self) -> dict[str, int]:
         return {s: sum(m.n_demos for m in ms) for s, ms in self.modes.items()}
 
-    def align(self, skill: str, frame: SkillFrame, rough_path_base_m: np.ndarray | None = None) -> AlignedPrior:
+    def align(self, skill: str, frame: SkillFrame, rough_path_base_m: np.ndarray | None = None,
+              distance: Callable[[np.ndarray, np.ndarray], float] | None = None) -> AlignedPrior:
         """The prior of ``skill`` in the scene of ``frame``.
 
         Retrieval: among the skill's modes, each also mirrored across x̂, the one whose aligned
-        path lies nearest (RMS) to ``rough_path_base_m`` (T, 3), the target's path lifted
-        without prior; without it, the most common mode unmirrored.
+        path lies nearest to ``rough_path_base_m`` (T, 3), the target's path lifted without
+        prior; without it, the most common mode unmirrored. ``distance(phi, rough)`` measures
+        "nearest" (default: RMS in metres). :func:`~sadiff_core.lifting.lift.lift_flows` passes
+        the RMS distance of their projections in pixels: a flow pins the path across the image
+        but only weakly along the camera's rays, so a door swinging toward the camera and a lid
+        lifting away can lift alike in 3D yet never project alike.
         """
+        if distance is None:
+            distance = lambda a, b: float(np.sqrt(np.mean(np.sum((a - b) ** 2, -1))))  # noqa: E731
         if skill not in self.modes:
             raise TemplateError(f"no template for skill {skill!r}; templates exist for: {', '.join(self.modes)}")
         sc = self.scale[skill]
@@ -182,13 +214,17 @@ class SkillTemplates:
                 if mirror:
                     psi[:, 1] *= -1.0
                 phi = frame.denormalise(psi, sc)
-                d = 0.0 if rough_path_base_m is None else float(np.sqrt(np.mean(np.sum((phi - rough_path_base_m) ** 2, -1))))
+                d = 0.0 if rough_path_base_m is None else distance(phi, rough_path_base_m)
                 cands.append((d, -m.n_demos, mirror, phi, m))
-        d, _, _, phi, m = min(cands, key=lambda c: (c[0], c[1], c[2]))
+        d, _, mirror, phi, m = min(cands, key=lambda c: (c[0], c[1], c[2]))
         sd = m.std.copy()
         if sc == "reference":
             sd[:, :2] *= frame.scale_m
-        return AlignedPrior(phi, np.sqrt(np.mean(sd**2, axis=1)), m.angle_rad, m.angle_std_rad)
+        axis = None
+        if m.axis is not None and m.axis_coherence >= MIN_AXIS_COHERENCE:
+            a = mirror_axis(m.axis) if mirror else m.axis
+            axis = a[0] * frame.x_axis + a[1] * frame.y_axis + a[2] * np.array([0.0, 0.0, 1.0])
+        return AlignedPrior(phi, np.sqrt(np.mean(sd**2, axis=1)), m.angle_rad, m.angle_std_rad, axis)
 
     def prior_base(self, skill: str, frame: SkillFrame, rough_path_base_m: np.ndarray | None = None) -> np.ndarray:
         """φ (T, 3) of :meth:`align`."""
@@ -200,7 +236,9 @@ class SkillTemplates:
                 "skills": {s: {"scale": self.scale[s],
                                "modes": [{"psi": m.psi.round(6).tolist(), "std": m.std.round(6).tolist(), "n_demos": m.n_demos,
                                           **({} if m.angle_rad is None else {"angle_rad": m.angle_rad.round(5).tolist(),
-                                                                            "angle_std_rad": m.angle_std_rad.round(5).tolist()})}
+                                                                            "angle_std_rad": m.angle_std_rad.round(5).tolist()}),
+                                          **({} if m.axis is None else {"axis": m.axis.round(5).tolist(),
+                                                                       "axis_coherence": round(m.axis_coherence, 4)})}
                                          for m in ms]}
                            for s, ms in self.modes.items()},
                 "source": self.source}
@@ -243,7 +281,12 @@ class SkillTemplates:
                 ang_sd = None if ang is None else np.asarray(md.get("angle_std_rad", np.zeros_like(ang)), np.float64)
                 if ang is not None and (ang.shape != (p.shape[0],) or ang_sd.shape != ang.shape):
                     raise TemplateError(f"{where}: skill {s!r} mode {k}: 'angle_rad' must be ({p.shape[0]},), got {ang.shape}")
-                ms.append(TemplateMode(p, sd, int(md.get("n_demos", 0)), ang, ang_sd))
+                axis = md.get("axis")
+                axis = None if axis is None else np.asarray(axis, np.float64)
+                if axis is not None and (axis.shape != (3,) or not np.isclose(np.linalg.norm(axis), 1.0, atol=1e-3)):
+                    raise TemplateError(f"{where}: skill {s!r} mode {k}: 'axis' must be a unit 3-vector, got {axis.tolist()}")
+                ms.append(TemplateMode(p, sd, int(md.get("n_demos", 0)), ang, ang_sd, axis,
+                                       float(md.get("axis_coherence", 0.0))))
                 lens.add(p.shape[0])
             if not ms:
                 raise TemplateError(f"{where}: skill {s!r} has no modes")
@@ -312,6 +355,7 @@ def build_templates(store: str | os.PathLike, *, skills: list[str] | None = None
     paths: dict[str, dict[str, list[np.ndarray]]] = {}
     truth: dict[str, list[tuple[SkillFrame, np.ndarray, bool]]] = {}
     angles: dict[str, list[np.ndarray]] = {}
+    axes: dict[str, list[np.ndarray]] = {}
     excluded: dict[str, int] = {}
     for i in tqdm(range(len(ds)), desc="templates", disable=not progress):
         skill = str(names["skill"][i])
@@ -343,7 +387,15 @@ def build_templates(store: str | os.PathLike, *, skills: list[str] | None = None
             paths.setdefault(skill, {}).setdefault(scale, []).append(path)
         truth.setdefault(skill, []).append((frame, c_base, mirrored))
         R_rel = Tb[:3, :3] @ res.T_cam[:, :3, :3] @ Tb[:3, :3].T
-        angles.setdefault(skill, []).append(Rotation.from_matrix(R_rel).magnitude())
+        rv = Rotation.from_matrix(R_rel).as_rotvec()
+        angles.setdefault(skill, []).append(np.linalg.norm(rv, axis=1))
+        k = int(np.argmax(np.linalg.norm(rv, axis=1)))
+        ax = np.full(3, np.nan)
+        if np.linalg.norm(rv[k]) > MIN_AXIS_ANGLE_RAD:
+            u = rv[k] / np.linalg.norm(rv[k])
+            ax = np.array([u @ frame.x_axis, u @ frame.y_axis, u[2]])
+            ax = mirror_axis(ax) if mirrored else ax
+        axes.setdefault(skill, []).append(ax)
     if not paths:
         raise TemplateError(f"{store} has no demos of the skills {sorted(want or [])}")
     modes, chosen, errs = {}, {}, {}
@@ -351,14 +403,14 @@ def build_templates(store: str | os.PathLike, *, skills: list[str] | None = None
         errs[s] = {k: prediction_error_m([np.array(by_scale[k]).mean(0)], truth[s], k) for k in SCALES}
         chosen[s] = min(SCALES, key=lambda k: errs[s][k])
         modes[s], errs[s]["modes"] = _modes(np.array(by_scale[chosen[s]]), truth[s], chosen[s], max_modes, mode_gain, min_mode_frac,
-                                            np.array(angles[s]))
+                                            np.array(angles[s]), np.array(axes[s]))
     return SkillTemplates(modes, chosen, {"store": str(store), "demos": int(sum(len(v) for v in truth.values())),
                                           "excluded_demos": excluded, "max_residual_px": max_residual_px,
                                           "prediction_rms_m": errs, "max_modes": max_modes, "mode_gain": mode_gain})
 
 
 def _modes(paths: np.ndarray, demos, scale: str, max_modes: int, gain: float, min_frac: float,
-           angles: np.ndarray) -> tuple[list[TemplateMode], dict]:
+           angles: np.ndarray, axes: np.ndarray) -> tuple[list[TemplateMode], dict]:
     """k-means modes of a skill's normalised paths (n, T, 3): more modes only while each one
     cuts the retrieval error (every demo predicted by its nearest mode) by ``gain``."""
     from scipy.cluster.vq import kmeans2
@@ -370,7 +422,13 @@ def _modes(paths: np.ndarray, demos, scale: str, max_modes: int, gain: float, mi
             v = paths[labels == k]
             if single or len(v) >= max(2, min_frac * len(paths)):
                 a = angles[labels == k]
-                out.append(TemplateMode(v.mean(0), v.std(0), len(v), a.mean(0), a.std(0)))
+                ax = axes[labels == k]
+                ax = ax[np.all(np.isfinite(ax), axis=1)]
+                mean_axis, coherence = None, 0.0
+                if len(ax) and np.linalg.norm(ax.mean(0)) > 1e-6:
+                    coherence = float(np.linalg.norm(ax.mean(0)))
+                    mean_axis = ax.mean(0) / coherence
+                out.append(TemplateMode(v.mean(0), v.std(0), len(v), a.mean(0), a.std(0), mean_axis, coherence))
         return sorted(out, key=lambda m: -m.n_demos)
 
     best = build(np.zeros(len(paths), int))
