@@ -9,7 +9,8 @@ from scipy.spatial.transform import Rotation
 from sadiff_core.lifting.lift import LiftSettings, lift_flows
 from sadiff_core.lifting.reference import fit_scipy_lm, fit_solvepnp
 from sadiff_core.lifting.solver import LiftConfig, LiftError, fit_rigid_motion
-from sadiff_core.lifting.templates import SkillFrame, SkillTemplates, TemplateError, TemplateMode, build_templates
+from sadiff_core.lifting.templates import (MIN_AXIS_COHERENCE, SkillFrame, SkillTemplates, TemplateError, TemplateMode,
+                                           build_templates, mirror_axis)
 from sadiff_core.observation import Observation
 
 K = np.array([[300.0, 0.0, 64.0], [0.0, 300.0, 64.0], [0.0, 0.0, 1.0]])  # a 6 cm object at 0.6 m spans ~30 px
@@ -161,6 +162,33 @@ def test_skill_frame_round_trips_and_templates_validate(tmp_path):
         SkillTemplates.load(tmp_path / "bad.json")
     with pytest.raises(TemplateError, match="no template file"):
         SkillTemplates.load(tmp_path / "missing.json")
+
+
+def test_a_modes_axis_is_mirrored_as_an_axial_vector_and_used_only_where_its_demos_agree(tmp_path):
+    # A door swinging toward −ŷ about +ẑ, mirrored to swing toward +ŷ: it must turn about −ẑ.
+    f = SkillFrame.from_objects(np.array([0.5, 0.0, 0.2]), None)  # x̂ = base x, ŷ = base y
+    T = 5
+    psi = np.zeros((T, 3))
+    psi[:, 1] = np.linspace(0, -0.1, T)
+    ang = np.linspace(0, 1.2, T)
+    door = TemplateMode(psi, np.zeros_like(psi), 10, ang, np.zeros(T), np.array([0.0, 0.0, 1.0]), 0.99)
+    t = SkillTemplates({"hinge_opening": [door]}, {"hinge_opening": "metric"})
+    t = SkillTemplates.load(t.save(tmp_path / "t.json"))
+    straight = t.align("hinge_opening", f, f.denormalise(psi, "metric"))
+    assert np.allclose(straight.axis_base, [0, 0, 1])
+    mirrored_path = f.denormalise(psi * [1, -1, 1], "metric")
+    m = t.align("hinge_opening", f, mirrored_path)
+    assert np.allclose(m.phi_base_m, mirrored_path) and np.allclose(m.axis_base, [0, 0, -1])
+    assert np.allclose(mirror_axis(mirror_axis(np.array([0.3, 0.4, 0.5]))), [0.3, 0.4, 0.5])
+    # A custom distance decides the retrieval: here one that prefers the mirrored candidate.
+    far = t.align("hinge_opening", f, f.denormalise(psi, "metric"), distance=lambda a, b: -float(np.abs(a - b).sum()))
+    assert np.allclose(far.phi_base_m, mirrored_path)
+    loose = TemplateMode(psi, np.zeros_like(psi), 10, ang, np.zeros(T), np.array([0.0, 0.0, 1.0]), MIN_AXIS_COHERENCE - 0.1)
+    assert SkillTemplates({"hinge_opening": [loose]}, {"hinge_opening": "metric"}).align("hinge_opening", f).axis_base is None
+    bad = t.to_dict()
+    bad["skills"]["hinge_opening"]["modes"][0]["axis"] = [0.0, 2.0, 0.0]
+    with pytest.raises(TemplateError, match="'axis' must be a unit 3-vector"):
+        SkillTemplates.from_dict(bad)
 
 
 @pytest.fixture(scope="module")

@@ -218,20 +218,25 @@ def _pouring(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
     rec.mark("grasp")
     rec.grip(close=True, duration_s=0.6, squeeze_to_m=max(0.0, radius - 0.012))
     rec.mark("follow")
-    T_pour = _about_approach_axis(T_rel, T_grasp)
+    toward = None if ref is None else ref.centre_base_m - c
+    T_pour = _about_approach_axis(T_rel, T_grasp, toward)
     _follow_path(rec, lambda f: _carried(T_pour, T_grasp, cfg, f), "pouring along the lifted path", problems, cfg)
     rec.mark("release")
     rec.wait(0.5)
 
 
-def _about_approach_axis(T_rel: np.ndarray, T_grasp: np.ndarray) -> np.ndarray:
+def _about_approach_axis(T_rel: np.ndarray, T_grasp: np.ndarray, toward_base: np.ndarray | None = None) -> np.ndarray:
     """T_rel (T, 4, 4) with each frame's rotation replaced by the same angle about the grasp's
-    approach axis (TCP z), turning the way the lifted rotation does, and the grasp point moving
-    along its lifted path.
+    approach axis (TCP z), and the grasp point moving along its lifted path.
 
     The hand pours by turning its last joint, which turns the TCP about its z axis; a lifted
     rotation about a slightly different axis (the flow of a small cup pins it down poorly)
     would ask the whole arm to swing the cup around instead.
+
+    The way it turns: the one that tips the container's mouth toward ``toward_base`` (3,), the
+    direction to the destination seen in the depth points, where the approach axis leaves a
+    choice; else the way the lifted rotation turns. A generated flow gets a small cup's tilt
+    angle right far more often than its axis (whose sign decides where the beads go).
     """
     from scipy.spatial.transform import Rotation
 
@@ -240,6 +245,11 @@ def _about_approach_axis(T_rel: np.ndarray, T_grasp: np.ndarray) -> np.ndarray:
     ang = np.linalg.norm(rv, axis=1)
     k = int(np.argmax(ang))
     sign = 1.0 if ang[k] < 1e-9 or rv[k] @ z >= 0 else -1.0
+    if toward_base is not None:
+        d = np.array([toward_base[0], toward_base[1], 0.0])
+        tip = np.cross(z, [0.0, 0.0, 1.0])  # where the mouth (up) heads when turning by + about z
+        if np.linalg.norm(d) > 1e-6 and abs(tip @ d) > 0.3 * np.linalg.norm(tip) * np.linalg.norm(d):
+            sign = 1.0 if tip @ d > 0 else -1.0
     p_grasp = T_rel[:, :3, :3] @ T_grasp[:3, 3] + T_rel[:, :3, 3]  # where the lifted motion takes the grasp point
     out = np.tile(np.eye(4), (len(T_rel), 1, 1))
     out[:, :3, :3] = Rotation.from_rotvec(sign * ang[:, None] * z).as_matrix()
