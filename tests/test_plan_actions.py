@@ -164,3 +164,41 @@ def test_eval_cli_rejects_bad_requests_with_what_is_accepted(tmp_path, capsys):
     assert all(s.judge_skill and s.instruction for s in specs)
     within = build_specs(EvalConfig(setting="embodiment", checkpoint="x", rollouts=3, skills=("pushing",)))
     assert [s.task for s in within] == ["push_puck", "push_book", "push_brick"] and {s.variant for s in within} == {"embodiment"}
+
+
+def test_the_planner_falls_back_to_the_next_sample_when_the_best_cannot_be_followed(tiny_checkpoint):
+    """Two flows of the block: the better-lifting one (exact) carries it 1 m sideways, out of
+    reach; the other (1 px of noise) lifts it 10 cm. With fallback the reachable one runs."""
+    from sadiff_core.keypoints import grid_keypoints
+    from sadiff_core.lifting.lift import LiftSettings
+    from sadiff_core.planner import Planner, PlannerConfig
+    from sadiff_core.render import RenderConfig
+    from scenes.registry import make_episode
+
+    ep = make_episode("pick_block_plate", 300000)
+    with ep.renderer(RenderConfig(width_px=128, height_px=128)) as r:
+        obs = r.observe(ep.data)
+    target = ep.layout.target
+    ys, xs = np.nonzero(obs.mask(target))
+    uv0 = grid_keypoints(obs.mask(target), (xs.min(), ys.min(), xs.max() + 1, ys.max() + 1))
+    X, valid = obs.points_cam(uv0)
+    uv0, X = uv0[valid], X[valid]
+    Tc = np.linalg.inv(obs.T_base_cam)
+
+    def flow(shift_base_m):
+        s = np.clip(np.linspace(-0.3, 1.3, 32), 0, 1)[:, None, None]
+        Xt = X[None] + s * (Tc[:3, :3] @ np.asarray(shift_base_m))  # the same translation, camera frame
+        return Xt[..., :2] / Xt[..., 2:] * np.diag(obs.K)[:2] + obs.K[:2, 2]
+
+    far = flow([0.0, -1.0, 0.15])
+    near = flow([0.0, 0.1, 0.1]) + np.random.default_rng(0).normal(0, 1.0, (32, len(X), 2)) * (np.arange(32) > 0)[:, None, None]
+    flows = np.stack([far, near])
+    flows[:, 0] = uv0
+    planner = Planner.from_checkpoint(tiny_checkpoint)
+    kw = dict(robot=ep.robot, ik=ep.ik, q0=ep.q_cmd, grip0=ep.grip_cmd, flows_px=flows, skill="pick_place")
+    lift = LiftSettings(use_prior=False)
+    only_best = planner.plan(obs, ep.instruction, ep.layout.objects, config=PlannerConfig(fallback=False, lift=lift), **kw)
+    assert only_best.best == 0 and not only_best.feasible and only_best.problems
+    assert only_best.sample_scores[0] < only_best.sample_scores[1]
+    plan = planner.plan(obs, ep.instruction, ep.layout.objects, config=PlannerConfig(lift=lift), **kw)
+    assert plan.best == 1 and plan.feasible, plan.problems
