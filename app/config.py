@@ -4,7 +4,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from pathlib import Path
+
 from sadiff_core.detect import DetectorConfig
+
+DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "sadiff_flow"
+"""The shipped flow model."""
 
 __all__ = ["StudioConfig"]
 
@@ -29,6 +34,10 @@ class StudioConfig:
             where the browser renders WebGL in software).
         box_trim_frac: fraction of a detection's depth points trimmed at each end per axis
             before its 3D box is taken (edge pixels mix object and background depth).
+        checkpoint: the flow model (its templates beside it).
+        min_skill_prob: below this classifier probability for its best skill an instruction is
+            refused as fitting no known skill (unless the operator picks the skill).
+        playback_every_ticks: a playback frame every this many 10 ms control ticks.
     """
 
     host: str = "127.0.0.1"
@@ -42,6 +51,9 @@ class StudioConfig:
     detector: DetectorConfig = field(default_factory=DetectorConfig)
     shadows: bool = True
     box_trim_frac: float = 0.02
+    checkpoint: str = str(DEFAULT_CHECKPOINT)
+    min_skill_prob: float = 0.5
+    playback_every_ticks: int = 4
 
     def __post_init__(self) -> None:
         if not 1 <= self.port <= 65535:
@@ -55,3 +67,7 @@ class StudioConfig:
                 raise ValueError(f"{label} must lie in 32…960 pixels, got {px}")
         if not 0.0 <= self.box_trim_frac < 0.5:
             raise ValueError(f"box_trim_frac must lie in [0, 0.5), got {self.box_trim_frac}")
+        if not 0.0 <= self.min_skill_prob < 1.0:
+            raise ValueError(f"min_skill_prob must lie in [0, 1), got {self.min_skill_prob}")
+        if not 1 <= self.playback_every_ticks <= 100:
+            raise ValueError(f"playback_every_ticks must lie in 1…100, got {self.playback_every_ticks}")

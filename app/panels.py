@@ -1,4 +1,5 @@
-"""The GUI of one tab: episode picker, instruction box, detection results, camera image.
+"""The GUI of one tab: episode picker, instruction box, detection results, camera image, and
+the planning panels (:mod:`app.plan_panels`).
 
 Built on a tab's own ``client.gui`` / ``client.scene`` (GUI on ``server.gui`` would be shared
 by every tab). Every callback is a plain ``def`` (viser runs it on its thread pool) that calls
@@ -17,11 +18,16 @@ import viser
 
 from app.config import StudioConfig
 from app.image_view import draw_boxes
+from app.plan_panels import PlanPanels
+from app.plan_view import PlanView
 from app.scene_view import DetectionGlyph, SceneView
-from app.session import Detection, Session
+from app.session import Detection, LowConfidenceError, Session
 from sadiff_core.detect import DetectionError
+from sadiff_core.planner import PlannerConfig, PlanningError
 from scenes.registry import task_names
-from scenes.task import VARIANTS
+from scenes.task import SKILLS, VARIANTS
+
+AUTO_SKILL = "auto (classifier)"
 
 __all__ = ["Panels", "Notify"]
 
@@ -37,15 +43,17 @@ class Panels:
         session: the tab's state.
         config: studio settings.
         notify: shows a notification in the tab (``client.add_notification``); None: panels only.
+        send_file: ``client.send_file_download`` (plan download), or None.
     """
 
     def __init__(self, gui: viser.GuiApi, scene: viser.SceneApi, session: Session, config: StudioConfig,
-                 notify: Notify | None = None) -> None:
+                 notify: Notify | None = None, send_file=None) -> None:
         self.gui = gui
         self.session = session
         self.config = config
         self.notify = notify
         self.view = SceneView(scene)
+        self.plan_view = PlanView(scene)
         self._load_lock = threading.Lock()
         self._load_request = 0
         tasks = task_names()
@@ -64,20 +72,34 @@ class Panels:
             self.episode_md = gui.add_markdown("")
         with gui.add_folder("Instruction"):
             with gui.add_form(None) as self.form:
-                self.instruction = gui.add_text("Instruction", "", hint="What the robot should do; Enter detects")
-            self.detect_button = gui.add_button("Detect", icon=viser.Icon.SEARCH,
+                self.instruction = gui.add_text("Instruction", "", hint="What the robot should do; Enter plans")
+            self.skill = gui.add_dropdown("Skill", [AUTO_SKILL, *SKILLS], initial_value=AUTO_SKILL,
+                                          hint="Let the classifier choose the skill, or choose it yourself")
+            with gui.add_folder("Sampling", expand_by_default=False):
+                self.samples = gui.add_slider("Samples", min=1, max=8, step=1, initial_value=4,
+                                              hint="Flows sampled; the best-lifting one is executed")
+                self.steps = gui.add_slider("DDIM steps", min=2, max=50, step=1, initial_value=10)
+                self.sample_seed = gui.add_number("Sampling seed", 0, min=0, max=2**31 - 1, step=1)
+            self.plan_button = gui.add_button("Plan", icon=viser.Icon.ROUTE,
+                                              hint="Detect, sample the flow, lift it and plan the motion")
+            self.detect_button = gui.add_button("Detect only", icon=viser.Icon.SEARCH,
                                                 hint="Box the objects the instruction names")
+            self.progress = gui.add_progress_bar(0.0, animated=True, visible=False)
+            self.status_md = gui.add_markdown("")
             self.error_md = gui.add_markdown("", visible=False)
             self.result_md = gui.add_markdown("")
         with gui.add_folder("Camera"):
             blank = np.full((config.display_px, config.display_px, 3), 235, dtype=np.uint8)
             self.image = gui.add_image(blank, label="front RGB-D camera · detected boxes", format="png")
 
+        self.planning = PlanPanels(gui, session, self.view, self.plan_view, notify, send_file)
+
         self.task.on_update(lambda _: self.load_selected())
         self.variant.on_update(lambda _: self.load_selected())
         self.seed.on_update(lambda _: self.load_selected())
         self.detect_button.on_click(lambda _: self.detect(self.instruction.value))
-        self.form.on_submit(lambda _: self.detect(self.instruction.value))
+        self.plan_button.on_click(lambda _: self.plan(self.instruction.value))
+        self.form.on_submit(lambda _: self.plan(self.instruction.value))
 
     # ------------------------------------------------------------ actions
     def load_selected(self) -> bool:
@@ -97,6 +119,7 @@ class Panels:
             except Exception as e:  # any failure of a task module must leave the page working
                 self._show_error("Could not build the episode", e)
                 return False
+            self.planning.clear()
             self.view.show_episode(ep.model, ep.data, *ep.camera(self.config.display_px, self.config.display_px),
                                    self.session.display_rgb)
             self.image.image = self.session.display_rgb
@@ -126,6 +149,52 @@ class Panels:
                 return True
         finally:
             self.detect_button.disabled = False
+
+    def plan(self, instruction: str) -> bool:
+        """Plan ``instruction`` with the sampling settings and draw everything. Returns success."""
+        cfg = PlannerConfig(n_samples=int(self.samples.value), steps=int(self.steps.value),
+                            seed=int(self.sample_seed.value), return_intermediates=True,
+                            lift=self.session.plan_config.lift)
+        skill = None if self.skill.value == AUTO_SKILL else self.skill.value
+        self.plan_button.disabled = self.detect_button.disabled = True
+        self.progress.visible = True
+        self.progress.value = 10.0
+        self.status_md.content = "Planning: detection, skill and flow sampling…"
+        self.planning.clear("*Planning…*")
+        try:
+            with self.session.lock:
+                try:
+                    plan = self.session.plan_instruction(instruction, cfg, skill=skill)
+                except (DetectionError, LowConfidenceError, PlanningError) as e:
+                    self._show_error("Could not plan", e, expected=True)
+                    self._after_plan_failure(e)
+                    return False
+                except Exception as e:
+                    self._show_error("Planning failed", e)
+                    self._after_plan_failure(e)
+                    return False
+                self.progress.value = 90.0
+                self.error_md.visible = False
+                self.error_md.content = ""
+                self.result_md.content = _detections_markdown(self.session.detections, self.session.config.model_px)
+                self._draw(self.session.detections)
+                self.view.update_poses(self.session.episode.data)
+                self.planning.show_plan(forced=skill is not None)
+                total = sum(v for k, v in plan.timings_s.items() if k != "flow_total_s")
+                self.status_md.content = f"Planned **{plan.skill}** for *{_md_escape(plan.target)}* in {total:.2f} s."
+                return True
+        finally:
+            self.progress.visible = False
+            self.plan_button.disabled = self.detect_button.disabled = False
+
+    def _after_plan_failure(self, e: Exception) -> None:
+        self.status_md.content = ""
+        if isinstance(e, LowConfidenceError):
+            self.planning.show_proposal_only()
+            self._draw(self.session.detections)
+        elif isinstance(e, DetectionError):
+            self.result_md.content = ""
+            self._draw([])
 
     # ------------------------------------------------------------ drawing
     def _draw(self, dets: list[Detection]) -> None:

@@ -197,6 +197,13 @@ class SceneView:
             frame.position = np.asarray(data.xpos[body], dtype=np.float64)
             frame.wxyz = np.asarray(data.xquat[body], dtype=np.float64)
 
+    def show_body_poses(self, poses: np.ndarray) -> None:
+        """Move every body frame to ``poses`` (nbody, 7): position (m) and quaternion (w, x, y, z)
+        per MuJoCo body id, as :func:`sadiff_core.actions.execute` records them."""
+        for body, frame in self._frames.items():
+            frame.position = np.asarray(poses[body, :3], dtype=np.float64)
+            frame.wxyz = np.asarray(poses[body, 3:], dtype=np.float64)
+
     def set_camera_image(self, image: np.ndarray) -> None:
         """Show ``image`` (H, W, 3) uint8 on the camera frustum (once per detection, not in a loop)."""
         if self._frustum is not None:

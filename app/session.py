@@ -1,4 +1,5 @@
-"""One tab's state: its episode, what the camera sees, the last instruction and its detections.
+"""One tab's state: its episode, what the camera sees, the last instruction, its detections,
+its plan (proposal, lifting, motion) and the plan's playback in MuJoCo.
 
 A :class:`Session` holds no viser objects, so its behaviour is tested without a browser;
 the tab's panels (:mod:`app.panels`) call it and draw what it holds. Viser runs callbacks on
@@ -15,14 +16,40 @@ import numpy as np
 
 from app.config import StudioConfig
 from app.gl_thread import GLThread
+from app.planner_service import PlannerService
 from sadiff_core.boxes import Box
 from sadiff_core.detect import DetectionError, Detector, GroundingDetector, detection_points_base
+from sadiff_core.lifting.lift import LiftedFlows, LiftSettings
 from sadiff_core.observation import Observation
+from sadiff_core.plan import Plan
+from sadiff_core.planner import PlannerConfig, PlanningError, Proposal
 from sadiff_core.render import RenderConfig
 from scenes.registry import get_task, task_names
 from scenes.task import VARIANTS, Episode, TaskError
 
-__all__ = ["Detection", "Session"]
+__all__ = ["Detection", "LowConfidenceError", "Playback", "Session"]
+
+
+class LowConfidenceError(PlanningError):
+    """The instruction fits no known skill well enough to plan without the operator choosing one."""
+
+
+@dataclass(frozen=True)
+class Playback:
+    """A plan executed in MuJoCo, for the viewer.
+
+    Attributes:
+        body_poses: (F, nbody, 7) every body's position (m) and quaternion (w, x, y, z), base frame.
+        frame_time_s: (F,) simulated time of each frame.
+        success: the task's predicate at the end. progress: the task's progress measures.
+        wall_s: seconds the simulation took.
+    """
+
+    body_poses: np.ndarray
+    frame_time_s: np.ndarray
+    success: bool
+    progress: dict
+    wall_s: float
 
 
 @dataclass(frozen=True)
@@ -58,10 +85,17 @@ class Session:
         detector: the detector to use (default: the grounding detector with ``config.detector``).
     """
 
-    def __init__(self, config: StudioConfig, gl: GLThread, detector: Detector | None = None) -> None:
+    def __init__(self, config: StudioConfig, gl: GLThread, detector: Detector | None = None,
+                 planner: PlannerService | None = None) -> None:
         self.config = config
         self.gl = gl
         self.detector: Detector = detector or GroundingDetector(config.detector)
+        self.planner = planner or PlannerService(config.checkpoint)
+        self.proposal: Proposal | None = None
+        self.lifted: LiftedFlows | None = None
+        self.plan_config: PlannerConfig = PlannerConfig(return_intermediates=True)
+        self.plan: Plan | None = None
+        self.playback: Playback | None = None
         self.lock = threading.RLock()
         self.episode: Episode | None = None
         self.observation: Observation | None = None
@@ -98,7 +132,14 @@ class Session:
             self.instruction = ep.instruction
             self.detections = []
             self.error = ""
+            self._clear_plan()
             return ep
+
+    def _clear_plan(self) -> None:
+        self.proposal = None
+        self.lifted = None
+        self.plan = None
+        self.playback = None
 
     def _render(self, ep: Episode) -> tuple[Observation, np.ndarray]:
         """On the GL thread: the model-resolution observation and the display image."""
@@ -129,6 +170,101 @@ class Session:
             self.detections = [self._lift(b) for b in boxes]
             self.error = ""
             return list(self.detections)
+
+    # ------------------------------------------------------------ planning
+    def plan_instruction(self, instruction: str, config: PlannerConfig | None = None,
+                         skill: str | None = None) -> Plan:
+        """Detect, sample flows, lift them and plan the motion for ``instruction``.
+
+        Args:
+            config: sampling, lifting and motion settings (default: the last used).
+            skill: force this skill (None: the classifier's, refused below the studio's
+                ``min_skill_prob``).
+        Raises:
+            DetectionError: nothing the instruction names is in view.
+            LowConfidenceError: no skill reaches ``min_skill_prob`` (the proposal is kept, so
+                its probabilities can be shown).
+            PlanningError: the flows cannot be lifted or planned.
+        On failure :attr:`error` holds the message and the previous plan is gone.
+        """
+        with self.lock:
+            if self.episode is None or self.observation is None:
+                raise PlanningError("No episode is loaded yet: pick a task and seed first.")
+            cfg = config or self.plan_config
+            self.instruction = instruction
+            self._clear_plan()
+            try:
+                prop = self.planner.propose(self.observation, instruction, self.episode.layout.objects, config=cfg,
+                                            skill=skill)
+                self.detections = [self._lift(b) for b in prop.boxes]
+                self.proposal = prop
+                best = max(prop.skill_probs.values(), default=1.0)
+                if skill is None and best < self.config.min_skill_prob:
+                    ranked = sorted(prop.skill_probs.items(), key=lambda kv: -kv[1])
+                    raise LowConfidenceError(
+                        f"the instruction fits no known skill well (best: {ranked[0][0]} at {ranked[0][1]:.0%}, "
+                        f"below {self.config.min_skill_prob:.0%}); rephrase it, or choose the skill yourself")
+                self.plan_config = cfg
+                self.lifted = self.planner.planner.lift(prop, cfg.lift)
+                self.plan = self._solve(None)
+            except Exception as e:
+                if not isinstance(e, LowConfidenceError):
+                    self.proposal = None
+                if isinstance(e, DetectionError):
+                    self.detections = []
+                self.error = str(e)
+                raise
+            self.error = ""
+            return self.plan
+
+    def relift(self, lift: LiftSettings) -> LiftedFlows:
+        """Re-solve the lifting of the current flows with ``lift`` (no re-sampling); the motion
+        is stale until :meth:`resolve_motion`. This is the live-tuning path: tens of ms."""
+        with self.lock:
+            if self.proposal is None:
+                raise PlanningError("Nothing to re-solve yet: plan an instruction first.")
+            self.lifted = self.planner.planner.lift(self.proposal, lift)
+            self.plan_config = PlannerConfig(**{**self.plan_config.__dict__, "lift": lift})
+            self.playback = None
+            return self.lifted
+
+    def resolve_motion(self, sample: int | None = None) -> Plan:
+        """The motion (primitive + IK) of the current lifting; ``sample`` picks the flow sample
+        to execute (None: the best-lifting one, falling back when it cannot be followed)."""
+        with self.lock:
+            if self.proposal is None or self.lifted is None:
+                raise PlanningError("Nothing to plan yet: plan an instruction first.")
+            self.plan = self._solve(sample)
+            self.playback = None
+            return self.plan
+
+    def _solve(self, sample: int | None) -> Plan:
+        ep = self.episode
+        return self.planner.planner.solve(
+            self.proposal, robot=ep.robot, ik=ep.ik, q0=ep.q_cmd, grip0=ep.grip_cmd,
+            scene={"task": ep.task.name, "seed": ep.seed, "variant": ep.variant}, config=self.plan_config,
+            lifted=self.lifted, sample=sample)
+
+    def execute(self) -> Playback:
+        """Run the plan in MuJoCo from the episode's state, recorded for playback.
+
+        The episode is rebuilt from its seed, so a plan can be run again after tuning.
+        Raises:
+            PlanningError: no plan, or an infeasible one (its problems are the message).
+        """
+        from sadiff_core.actions import execute
+
+        with self.lock:
+            plan, ep0 = self.plan, self.episode
+            if plan is None or ep0 is None:
+                raise PlanningError("Nothing to execute yet: plan an instruction first.")
+            if not plan.feasible:
+                raise PlanningError("the plan is not executable: " + "; ".join(plan.problems))
+            ep = Episode(ep0.task, ep0.seed, ep0.variant)
+            res = execute(ep, plan.q_rad, plan.gripper_per_tick(ep.robot.finger_open_m),
+                          record_every=self.config.playback_every_ticks)
+            self.playback = Playback(res.body_poses, res.frame_time_s, bool(res.success), res.progress, res.wall_s)
+            return self.playback
 
     def _lift(self, box: Box) -> Detection:
         assert self.episode is not None and self.observation is not None

@@ -9,6 +9,7 @@ import viser
 from app.config import StudioConfig
 from app.gl_thread import GLThread
 from app.panels import Panels
+from app.planner_service import PlannerService
 from app.session import Session
 from sadiff_core.detect import Detector
 
@@ -42,6 +43,7 @@ class StudioApp:
         if self.config.variant not in VARIANTS:
             raise ValueError(f"unknown variant {self.config.variant!r}; accepted: {', '.join(VARIANTS)}")
         self.gl = GLThread()
+        self.planner = PlannerService(self.config.checkpoint)
         self._lock = threading.Lock()
         self.tabs: dict[int, Panels] = {}
         self.server = viser.ViserServer(host=self.config.host, port=self.config.port, label="SADiff Studio",
@@ -62,9 +64,10 @@ class StudioApp:
     def url(self) -> str:
         return f"http://{self.config.host}:{self.port}"
 
-    def new_tab(self, gui: viser.GuiApi, scene: viser.SceneApi, notify=None) -> Panels:
+    def new_tab(self, gui: viser.GuiApi, scene: viser.SceneApi, notify=None, send_file=None) -> Panels:
         """Build a tab's session and panels on the given GUI/scene APIs and load its first episode."""
-        panels = Panels(gui, scene, Session(self.config, self.gl, self.detector), self.config, notify)
+        panels = Panels(gui, scene, Session(self.config, self.gl, self.detector, self.planner), self.config, notify,
+                        send_file)
         panels.load_selected()
         return panels
 
@@ -73,13 +76,15 @@ class StudioApp:
             client.add_notification(title, body, color=colour, auto_close_seconds=8.0)
 
         client.scene.configure_default_lights(cast_shadow=self.config.shadows)
-        panels = self.new_tab(client.gui, client.scene, notify)
+        panels = self.new_tab(client.gui, client.scene, notify, client.send_file_download)
         with self._lock:
             self.tabs[client.client_id] = panels
 
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
         with self._lock:
-            self.tabs.pop(client.client_id, None)
+            panels = self.tabs.pop(client.client_id, None)
+        if panels is not None:
+            panels.planning.close()
 
     def serve_forever(self) -> None:
         """Block until interrupted (Ctrl-C), then stop."""

@@ -26,12 +26,12 @@ from sadiff_core.actions import ActionConfig, MotionRecorder, ObjectGeometry, pl
 from sadiff_core.boxes import Box
 from sadiff_core.detect import DescribedObject, Detector, GroundingDetector, is_part_of, detection_points_base
 from sadiff_core.keypoints import KeypointConfig, grid_keypoints
-from sadiff_core.lifting.lift import LiftSettings, lift_flows
+from sadiff_core.lifting.lift import LiftedFlows, LiftSettings, lift_flows
 from sadiff_core.lifting.templates import SkillTemplates
 from sadiff_core.observation import Observation
 from sadiff_core.plan import Plan
 
-__all__ = ["PlannerConfig", "Planner", "choose_target", "PlanningError"]
+__all__ = ["PlannerConfig", "Planner", "Proposal", "choose_target", "PlanningError"]
 
 
 class PlanningError(RuntimeError):
@@ -107,7 +107,7 @@ class Planner:
     def plan(self, observation: Observation, instruction: str, objects: Sequence[DescribedObject], *, robot, ik,
              q0: np.ndarray, grip0: float, scene: dict | None = None, config: PlannerConfig | None = None,
              skill: str | None = None, flows_px: np.ndarray | None = None) -> Plan:
-        """Plan ``instruction`` in ``observation``.
+        """Plan ``instruction`` in ``observation``: :meth:`propose`, then :meth:`solve`.
 
         Args:
             objects: the scene's object descriptors (what the detector grounds against).
@@ -117,6 +117,15 @@ class Planner:
             flows_px: (S, T, N, 2) flows to use instead of the model's (e.g. ground truth, as an
                 upper-bound reference); their frame 0 must be the keypoints.
         """
+        cfg = config or PlannerConfig()
+        proposal = self.propose(observation, instruction, objects, config=cfg, skill=skill, flows_px=flows_px)
+        return self.solve(proposal, robot=robot, ik=ik, q0=q0, grip0=grip0, scene=scene, config=cfg)
+
+    def propose(self, observation: Observation, instruction: str, objects: Sequence[DescribedObject], *,
+                config: PlannerConfig | None = None, skill: str | None = None,
+                flows_px: np.ndarray | None = None) -> "Proposal":
+        """Detection, skill and flow samples: the stages :meth:`solve` re-uses when only the
+        lifting or the motion settings change (arguments as :meth:`plan`)."""
         cfg = config or PlannerConfig()
         timings: dict[str, float] = {}
         t = time.perf_counter()
@@ -133,47 +142,113 @@ class Planner:
                                           guidance_scale=cfg.guidance_scale, skill=skill, keypoints_px=keypoints)
             flows, probs, used_skill = out.flows_px, out.skill_probs, out.skill
             timings.update({f"flow_{k}": v for k, v in out.timings_s.items()})
-            inter = None if out.intermediates_px is None else out.intermediates_px[:, 0]
+            inter = out.intermediates_px
         else:
             flows = np.asarray(flows_px, np.float32)
             keypoints = flows[0, 0]
             probs, used_skill, inter = {}, skill or "", None
             if not used_skill:
                 raise PlanningError("with given flows the skill must be given too")
-        t = time.perf_counter()
         ref_pts = detection_points_base(observation, reference) if reference is not None else np.zeros((0, 3))
-        ref_c = np.median(ref_pts, 0) if len(ref_pts) else None  # the points also give ref_geom below
-        lifted = lift_flows(observation, flows, skill=used_skill, templates=self.templates, reference_base_m=ref_c,
-                            settings=cfg.lift)
+        return Proposal(observation, instruction, boxes, target, reference, np.asarray(keypoints, np.float64), flows,
+                        probs, used_skill, inter, detection_points_base(observation, target), ref_pts, timings)
+
+    def lift(self, proposal: "Proposal", settings: LiftSettings | None = None) -> LiftedFlows:
+        """Lift the proposal's flows (every sample) with ``settings``; the lifting without prior
+        is kept on the proposal, so later calls (a slider moving) solve only the prior's part."""
+        ref_c = np.median(proposal.reference_points_base_m, 0) if len(proposal.reference_points_base_m) else None
+        st = settings or LiftSettings()
+        rough = proposal.rough if proposal.rough_solver == st.solver else None
+        lifted = lift_flows(proposal.observation, proposal.flows_px, skill=proposal.skill, templates=self.templates,
+                            reference_base_m=ref_c, settings=st, rough=rough)
+        proposal.rough, proposal.rough_solver = lifted.rough, st.solver
+        return lifted
+
+    def solve(self, proposal: "Proposal", *, robot, ik, q0: np.ndarray, grip0: float, scene: dict | None = None,
+              config: PlannerConfig | None = None, lifted: LiftedFlows | None = None, sample: int | None = None) -> Plan:
+        """Lifting (unless ``lifted`` is given) and the motion, into a :class:`Plan`.
+
+        Args:
+            sample: execute this flow sample (None: the best-lifting one, with the fallback of
+                :class:`PlannerConfig`).
+        """
+        cfg = config or PlannerConfig()
+        timings = dict(proposal.timings_s)
+        t = time.perf_counter()
+        if lifted is None:
+            lifted = self.lift(proposal, cfg.lift)
         timings["lifting"] = time.perf_counter() - t
+        S = len(lifted.score)
+        if sample is not None and not 0 <= sample < S:
+            raise PlanningError(f"sample {sample} does not exist; the proposal has samples 0…{S - 1}")
 
         t = time.perf_counter()
-        target_geom = ObjectGeometry.from_points(detection_points_base(observation, target))
+        target_geom = ObjectGeometry.from_points(proposal.target_points_base_m)
+        ref_pts = proposal.reference_points_base_m
         ref_geom = ObjectGeometry.from_points(ref_pts) if len(ref_pts) >= 8 else None
-        order = np.argsort(lifted.score, kind="stable") if cfg.fallback else [lifted.best]
+        if sample is not None:
+            order = [sample]
+        else:
+            order = [int(i) for i in np.argsort(lifted.score, kind="stable")] if cfg.fallback else [lifted.best]
+            order = [i for i in order if np.isfinite(lifted.score[i]) or i == lifted.best]
         first = None
-        for b in (int(i) for i in order if np.isfinite(lifted.score[i]) or i == lifted.best):
-            motion = plan_motion(MotionRecorder(robot, ik, q0, grip0), used_skill, target_geom, lifted.T_base_rel[b],
+        for b in order:
+            motion = plan_motion(MotionRecorder(robot, ik, q0, grip0), proposal.skill, target_geom, lifted.T_base_rel[b],
                                  ref_geom, cfg.actions)
             first = first or (b, motion)
             if motion.feasible:
                 break
-        else:  # nothing feasible: report the best-lifting sample and why it cannot run
+        else:  # nothing feasible: report the first tried (best-lifting) sample and why it cannot run
             b, motion = first
         timings["ik"] = time.perf_counter() - t
         q = motion.q_rad
         qd = np.gradient(q, motion.dt_s, axis=0) if len(q) > 1 else np.zeros_like(q)
         prior = lifted.prior_base_m[b] if np.all(np.isfinite(lifted.prior_base_m[b])) else None
         return Plan(
-            instruction=instruction, scene=scene or {"task": "", "seed": -1, "variant": ""}, checkpoint=self.checkpoint,
-            boxes=[bx.to_dict() for bx in boxes], target=target.name, skill=used_skill, skill_probs=probs,
-            keypoints_px=np.asarray(keypoints, np.float64), flows_px=flows, best=b, lam=cfg.lift.lam,
-            use_prior=prior is not None, T_base_obj_rel=lifted.T_base_rel[b], centroid_base_m=lifted.centroid_base_m[b],
+            instruction=proposal.instruction, scene=scene or {"task": "", "seed": -1, "variant": ""},
+            checkpoint=self.checkpoint, boxes=[bx.to_dict() for bx in proposal.boxes], target=proposal.target.name,
+            skill=proposal.skill, skill_probs=proposal.skill_probs, keypoints_px=proposal.keypoints_px,
+            flows_px=proposal.flows_px, best=b, lam=cfg.lift.lam, use_prior=prior is not None,
+            T_base_obj_rel=lifted.T_base_rel[b], centroid_base_m=lifted.centroid_base_m[b],
             residual_px=lifted.residual_px[b], converged=lifted.converged[b], sample_scores=lifted.score,
             robot=robot.name, joint_names=list(robot.arm_joints), T_base_tcp=motion.T_base_tcp, q_rad=q, qd_rad_s=qd,
             dt_s=motion.dt_s, gripper=motion.gripper_events(robot.finger_open_m), feasible=motion.feasible,
-            problems=motion.problems, timings_s=timings, intermediates_px=inter, prior_base_m=prior,
+            problems=motion.problems, timings_s=timings, intermediates_px=None if proposal.intermediates_px is None else proposal.intermediates_px[:, b],
+            prior_base_m=prior,
         )
+
+
+@dataclass
+class Proposal:
+    """What :meth:`Planner.propose` found: everything before the lifting.
+
+    Attributes:
+        observation, instruction: the inputs. boxes: the detector's boxes; target, reference:
+            the object the flow moves and the task's other object (or None).
+        keypoints_px: (N, 2) keypoints on the target. flows_px: (S, T, N, 2) flow samples.
+        skill_probs: skill → probability ({} for given flows); skill: the skill the flows are of.
+        intermediates_px: (steps, S, T, N, 2) every sample decoded after each DDIM step, or None.
+        target_points_base_m, reference_points_base_m: (n, 3) observed depth points of each.
+        timings_s: stage → seconds so far.
+        rough, rough_solver: the flows' lifting without prior and the solver settings it used
+            (filled by :meth:`Planner.lift`).
+    """
+
+    observation: Observation
+    instruction: str
+    boxes: list[Box]
+    target: Box
+    reference: Box | None
+    keypoints_px: np.ndarray
+    flows_px: np.ndarray
+    skill_probs: dict[str, float]
+    skill: str
+    intermediates_px: np.ndarray | None
+    target_points_base_m: np.ndarray
+    reference_points_base_m: np.ndarray
+    timings_s: dict[str, float] = field(default_factory=dict)
+    rough: object = None
+    rough_solver: object = None
 
 
 def _box_mask(obs: Observation, box: Box) -> np.ndarray:

@@ -202,3 +202,39 @@ def test_the_planner_falls_back_to_the_next_sample_when_the_best_cannot_be_follo
     assert only_best.sample_scores[0] < only_best.sample_scores[1]
     plan = planner.plan(obs, ep.instruction, ep.layout.objects, config=PlannerConfig(lift=lift), **kw)
     assert plan.best == 1 and plan.feasible, plan.problems
+
+
+def test_a_proposal_is_re_solved_without_re_sampling(tiny_checkpoint):
+    """λ, the prior's skill and its scale change the lifted path from the same flow samples."""
+    from sadiff_core.lifting.lift import LiftSettings
+    from sadiff_core.lifting.solver import LiftError
+    from sadiff_core.planner import Planner, PlannerConfig, PlanningError
+    from sadiff_core.render import RenderConfig
+    from scenes.registry import make_episode
+
+    ep = make_episode("push_puck", 300001)
+    with ep.renderer(RenderConfig(width_px=128, height_px=128)) as r:
+        obs = r.observe(ep.data)
+    planner = Planner.from_checkpoint(tiny_checkpoint)
+    cfg = PlannerConfig(n_samples=2, steps=2)
+    prop = planner.propose(obs, ep.instruction, ep.layout.objects, config=cfg)
+    assert prop.flows_px.shape[:2] == (2, 32) and set(prop.skill_probs) and prop.target.name == ep.layout.target
+    paths = {}
+    for name, st in {"free": LiftSettings(use_prior=False), "lam1": LiftSettings(lam=1.0),
+                     "lam10": LiftSettings(lam=10.0), "half": LiftSettings(lam=10.0, prior_scale=0.5),
+                     "other": LiftSettings(lam=10.0, prior_skill="hinge_opening")}.items():
+        lifted = planner.lift(prop, st)
+        paths[name] = lifted.centroid_base_m[lifted.best]
+        if name != "free":
+            assert np.all(np.isfinite(lifted.prior_base_m))
+    moved = lambda a, b: float(np.abs(paths[a] - paths[b]).max())  # noqa: E731
+    assert moved("free", "lam10") > 1e-3 and moved("lam1", "lam10") > 1e-4
+    assert moved("lam10", "half") > 1e-3 and moved("lam10", "other") > 1e-3
+    with pytest.raises(LiftError, match="no template for skill 'juggling'"):
+        planner.lift(prop, LiftSettings(prior_skill="juggling"))
+    with pytest.raises(LiftError, match="prior_scale must lie in"):
+        LiftSettings(prior_scale=-1.0)
+    plan = planner.solve(prop, robot=ep.robot, ik=ep.ik, q0=ep.q_cmd, grip0=ep.grip_cmd, config=cfg, sample=1)
+    assert plan.best == 1 and np.array_equal(plan.flows_px, prop.flows_px)
+    with pytest.raises(PlanningError, match="sample 5 does not exist"):
+        planner.solve(prop, robot=ep.robot, ik=ep.ik, q0=ep.q_cmd, grip0=ep.grip_cmd, sample=5)

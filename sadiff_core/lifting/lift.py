@@ -39,6 +39,10 @@ class LiftSettings:
             the flow's own, taken from the lifting without prior): a generated flow of a small
             cup shows its tilt only faintly, and a pour that tilts half as far spills nothing.
         prior_sigma_rad: σ0 of the rotation prior, weighted like ``prior_sigma_m``.
+        prior_skill: the skill whose template is the prior (None: the predicted skill's) — any
+            skill's template can be tried on a flow.
+        prior_scale: the prior's displacement from the target's start, times this (1 = as
+            aligned; 0.5 = half as far).
         solver: :class:`LiftConfig`.
     """
 
@@ -47,11 +51,15 @@ class LiftSettings:
     prior_sigma_m: float = 0.02
     rotation_prior: bool = True
     prior_sigma_rad: float = 0.3
+    prior_skill: str | None = None
+    prior_scale: float = 1.0
     solver: LiftConfig = LiftConfig()
 
     def __post_init__(self) -> None:
         if not np.isfinite(self.lam) or self.lam < 0:
             raise LiftError(f"lam must be a finite number ≥ 0, got {self.lam}")
+        if not np.isfinite(self.prior_scale) or not 0.0 <= self.prior_scale <= 3.0:
+            raise LiftError(f"prior_scale must lie in [0, 3], got {self.prior_scale}")
 
 
 @dataclass
@@ -68,6 +76,8 @@ class LiftedFlows:
         converged: (S, T). score: (S,) lower is better. best: index of the best sample.
         points_base_m: (N, 3) first-frame points in the base frame (NaN at depth holes).
         frame: the skill frame the prior was aligned in (None without prior).
+        rough: the lifting without prior (λ = 0) it started from; pass it back to
+            :func:`lift_flows` to re-solve the same flows with other settings at half the cost.
     """
 
     T_base_rel: np.ndarray
@@ -82,6 +92,7 @@ class LiftedFlows:
     best: int
     points_base_m: np.ndarray
     frame: SkillFrame | None
+    rough: LiftResult | None = None
 
 
 def _rotation_prior(rough_T_cam: np.ndarray, aligned, sigma0_rad: float, T_base_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -137,17 +148,21 @@ def lift_flows(
     templates: SkillTemplates | None,
     reference_base_m: np.ndarray | None,
     settings: LiftSettings | None = None,
+    rough: LiftResult | None = None,
 ) -> LiftedFlows:
     """Lift flow samples of the target into 3D rigid motions.
 
     Args:
         observation: the first RGB-D frame with calibration.
         flows_px: (S, T, N, 2) or (T, N, 2) flows; frame 0 holds the keypoints on the target.
-        skill: the predicted skill (selects ψ); templates: the template bank.
+        skill: the predicted skill (selects ψ unless ``settings.prior_skill`` names another);
+            templates: the template bank.
         reference_base_m: (3,) centroid of the task's other object (destination, goal, fixture)
             from its depth points, or None.
         settings: :class:`LiftSettings`; the prior is used when ``settings.use_prior`` and
             ``lam > 0`` and a template exists for ``skill``.
+        rough: a previous call's ``LiftedFlows.rough`` for the same flows and solver settings
+            (skips the lifting without prior; it does not depend on λ or the prior).
     """
     st = settings or LiftSettings()
     flows = np.asarray(flows_px, np.float64)
@@ -167,18 +182,23 @@ def lift_flows(
         X_s[s] = Xs
     K, Tb = observation.K, observation.T_base_cam
     w = np.isfinite(X_s[:, None, :, 0]).astype(np.float64).repeat(T, 1)  # (S, T, N)
-    rough: LiftResult = fit_rigid_motion(X_s, flows, K, weights=w, config=st.solver)
+    if rough is None or rough.T_cam.shape[:2] != (S, T):
+        rough = fit_rigid_motion(X_s, flows, K, weights=w, config=st.solver)
     c_cam = np.stack([centroid_path_cam(X_s[s], w[s, 0], rough.T_cam[s]) for s in range(S)])
     to_base = lambda p: p @ Tb[:3, :3].T + Tb[:3, 3]  # noqa: E731 — (…, 3) camera → base
     rough_c = to_base(c_cam)
 
-    use_prior = st.use_prior and st.lam > 0 and templates is not None and skill in (templates.psi if templates else {})
+    skill = st.prior_skill or skill
+    if st.prior_skill and templates is not None and st.prior_skill not in templates.modes:
+        raise LiftError(f"no template for skill {st.prior_skill!r}; templates exist for: {', '.join(templates.modes)}")
+    use_prior = st.use_prior and st.lam > 0 and templates is not None and skill in (templates.modes if templates else {})
     frame, prior_base, result = None, np.full((S, T, 3), np.nan), rough
     if use_prior:
         frame = SkillFrame.from_objects(rough_c[0, 0], reference_base_m)
         aligned = [templates.align(skill, frame, rough_c[s], distance=lambda a, b: _image_distance_px(a, b, K, Tb))
                    for s in range(S)]
         prior_base = np.stack([a.phi_base_m for a in aligned])
+        prior_base = prior_base[:, :1] + st.prior_scale * (prior_base - prior_base[:, :1])
         sig = np.stack([a.sigma_m for a in aligned])  # (S, T)
         Tc = np.linalg.inv(Tb)
         prior_cam = prior_base @ Tc[:3, :3].T + Tc[:3, 3]
@@ -199,4 +219,4 @@ def lift_flows(
     score = np.where(np.isfinite(score), score, np.inf)
     T_base = _to_base(Tb, result.T_cam)
     return LiftedFlows(T_base, result.T_cam, c_final, prior_base, rough_c, result.residual_px, result.prior_dist_m,
-                       result.converged, score, int(np.argmin(score)), to_base(X), frame)
+                       result.converged, score, int(np.argmin(score)), to_base(X), frame, rough)

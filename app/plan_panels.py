@@ -1,0 +1,388 @@
+"""The planning panels of one tab: skill, flow animation, live tuning, MuJoCo playback, plan file.
+
+:class:`PlanPanels` draws what the tab's :class:`~app.session.Session` holds after planning
+and turns the tuning controls into session calls:
+
+- **Skill**: every skill's probability as a bar, the chosen one marked; a warning when the
+  instruction fits no skill.
+- **Flow**: the denoising steps (each step's decoded flow) and the final flow's 32 frames as
+  tracks on the camera image; every image is sent once per plan and played by toggling its
+  visibility. The 3D view shows the same frames as lifted keypoints.
+- **Tuning**: λ, prior on/off, the template (any skill's), its scale, and the flow sample —
+  each change re-solves the lifting from the same flows (no re-sampling), redraws it, then
+  re-plans the motion.
+- **Playback**: run the plan in MuJoCo (headless); the 3D robot replays the simulated body
+  poses with a timeline; the verdict is the task's physical predicate.
+- **Plan file**: download the plan record as JSON.
+"""
+
+from __future__ import annotations
+
+import time
+import traceback
+from collections.abc import Callable
+
+import numpy as np
+import viser
+
+from app.image_view import draw_tracks
+from app.plan_view import PATH_COLOURS, LiftGlyphs, PlanView
+from app.player import Player
+from app.scene_view import SceneView
+from app.session import Session
+from sadiff_core.lifting.lift import LiftSettings
+from sadiff_core.plan import Plan
+from scenes.task import SKILLS
+
+__all__ = ["PlanPanels", "skill_markdown"]
+
+AUTO = "predicted"
+BEST = "best"
+
+
+def skill_markdown(probs: dict[str, float], chosen: str, min_prob: float, forced: bool = False) -> str:
+    """The skill probabilities as a markdown bar chart, the chosen skill in bold, and a
+    warning line when even the best is below ``min_prob``."""
+    if not probs:
+        return f"skill **{chosen}** (given with the flows)" if chosen else ""
+    lines = ["| skill | probability | |", "|---|---|---|"]
+    for s, p in sorted(probs.items(), key=lambda kv: -kv[1]):
+        bar = "█" * int(round(20 * p)) or "▏"
+        name = f"**{s}**" if s == chosen else s
+        lines.append(f"| {name} | `{bar}` | {100 * p:.1f} % |")
+    best = max(probs.values())
+    if forced:
+        lines.append(f"\nSkill **{chosen}** chosen by the operator.")
+    elif best < min_prob:
+        lines.append(f"\n⚠️ **No known skill fits this instruction** (best {100 * best:.0f} % < {100 * min_prob:.0f} %). "
+                     "Rephrase it, or choose the skill.")
+    return "\n".join(lines)
+
+
+class PlanPanels:
+    """Skill, flow, tuning, playback and plan-file folders on a tab's GUI.
+
+    Args:
+        gui: the tab's GUI API. session: its state. scene_view: the episode's 3D view (the
+            robot's bodies move there during playback). plan_view: the plan's 3D glyphs.
+        notify: notification callback (title, body, colour) or None.
+        send_file: ``client.send_file_download`` or None (no download button then).
+    """
+
+    def __init__(self, gui: viser.GuiApi, session: Session, scene_view: SceneView, plan_view: PlanView,
+                 notify: Callable[[str, str, str], None] | None = None,
+                 send_file: Callable[[str, bytes], None] | None = None) -> None:
+        self.gui = gui
+        self.session = session
+        self.scene_view = scene_view
+        self.plan_view = plan_view
+        self.notify = notify
+        self.send_file = send_file
+        self._tuning_quiet = False
+        self._flow_images: list[viser.GuiImageHandle] = []
+        self._step_images: list[viser.GuiImageHandle] = []
+        self._shown_image: viser.GuiImageHandle | None = None
+        self.last_resolve_ms: dict[str, float] = {}
+        skills = list(SKILLS)  # the skills the templates are built for
+
+        with gui.add_folder("Skill"):
+            self.skill_md = gui.add_markdown("*Plan an instruction to see its skill.*")
+        with gui.add_folder("Flow") as self.flow_folder:
+            self.step_slider = gui.add_slider("Denoising step", min=1, max=2, step=1, initial_value=2, disabled=True,
+                                              hint="DDIM step whose decoded flow is shown (the last is the final flow)")
+            self.frame_slider = gui.add_slider("Frame", min=0, max=31, step=1, initial_value=0, disabled=True,
+                                               hint="Frame of the final flow (and of its 3D lifting)")
+            self.play_buttons = gui.add_button_group("Play", ["▶ flow", "▶ denoising", "❚❚"])
+            self.flow_md = gui.add_markdown("")
+        with gui.add_folder("Tuning"):
+            self.lam = gui.add_slider("λ (prior weight)", min=0.0, max=10.0, step=0.1, initial_value=1.0, disabled=True,
+                                      hint="Weight of the skill prior in the lifting (0 = the flow alone)")
+            self.use_prior = gui.add_checkbox("Skill prior", True, disabled=True, hint="Lift with the trajectory prior φ")
+            self.template = gui.add_dropdown("Template", [AUTO, *skills], initial_value=AUTO, disabled=True,
+                                             hint="Whose trajectory template is the prior (predicted = the plan's skill)")
+            self.scale = gui.add_slider("Prior scale", min=0.25, max=2.0, step=0.05, initial_value=1.0, disabled=True,
+                                        hint="The prior's displacement from the start, times this")
+            self.sample = gui.add_dropdown("Flow sample", [BEST], initial_value=BEST, disabled=True,
+                                           hint="Which sampled flow to execute (best = best-lifting, with fallback)")
+            self.tuning_md = gui.add_markdown("")
+        with gui.add_folder("Playback"):
+            self.execute_button = gui.add_button("Run in MuJoCo", icon=viser.Icon.PLAYER_PLAY, disabled=True,
+                                                 hint="Execute the plan in the physics simulator and replay it")
+            self.timeline = gui.add_slider("Time (s)", min=0.0, max=1.0, step=0.04, initial_value=0.0, disabled=True)
+            self.playback_play = gui.add_button("Play / pause", icon=viser.Icon.PLAYER_PAUSE, disabled=True)
+            self.verdict_md = gui.add_markdown("")
+        with gui.add_folder("Plan file", expand_by_default=False):
+            self.download = gui.add_button("Download plan (JSON)", icon=viser.Icon.DOWNLOAD, disabled=True,
+                                           visible=send_file is not None)
+            self.plan_md = gui.add_markdown("")
+
+        self.flow_player = Player(self._on_flow_frame, fps=12.0, loop=True)
+        self.step_player = Player(self._on_step, fps=4.0, loop=False)
+        self.playback_player = Player(self._on_playback_frame, fps=25.0, loop=False)
+
+        self.frame_slider.on_update(lambda _: self._from_slider(self.flow_player, self.frame_slider.value))
+        self.step_slider.on_update(lambda _: self._from_slider(self.step_player, self.step_slider.value - 1))
+        self.play_buttons.on_click(self._on_play_button)
+        for control in (self.lam, self.use_prior, self.template, self.scale):
+            control.on_update(lambda _: self.retune())
+        self.sample.on_update(lambda _: self.retune(lift=False))
+        self.execute_button.on_click(lambda _: self.execute())
+        self.timeline.on_update(lambda _: self._from_slider(self.playback_player, self._playback_index(self.timeline.value)))
+        self.playback_play.on_click(lambda _: self.playback_player.toggle())
+        self.download.on_click(lambda _: self._download())
+
+    # ------------------------------------------------------------ after planning
+    def clear(self, message: str = "") -> None:
+        """Forget the drawn plan (a new episode, or a failed plan)."""
+        for p in (self.flow_player, self.step_player, self.playback_player):
+            p.load(0)
+        for h in self._flow_images + self._step_images:
+            h.remove()
+        self._flow_images, self._step_images, self._shown_image = [], [], None
+        self.plan_view.clear()
+        self.skill_md.content = message or "*Plan an instruction to see its skill.*"
+        for c in (self.step_slider, self.frame_slider, self.lam, self.use_prior, self.template, self.scale, self.sample,
+                  self.execute_button, self.timeline, self.playback_play, self.download):
+            c.disabled = True
+        self.flow_md.content = self.tuning_md.content = self.verdict_md.content = self.plan_md.content = ""
+
+    def show_proposal_only(self, forced: bool = False) -> None:
+        """The skill chart of a refused proposal (no flows drawn)."""
+        prop = self.session.proposal
+        if prop is not None:
+            self.skill_md.content = skill_markdown(prop.skill_probs, "", self.session.config.min_skill_prob, forced)
+
+    def show_plan(self, forced: bool = False) -> None:
+        """Draw the session's new plan: skill chart, flow images, lifting, motion; enable tuning."""
+        s = self.session
+        plan, prop = s.plan, s.proposal
+        if plan is None or prop is None:
+            return
+        self.clear()
+        self.skill_md.content = skill_markdown(prop.skill_probs, plan.skill, s.config.min_skill_prob, forced)
+        self._send_flow_images(plan)
+        self._quietly_set_tuning(plan)
+        self._draw_lifting()
+        self._draw_motion()
+        for c in (self.lam, self.use_prior, self.template, self.scale, self.sample, self.download):
+            c.disabled = False
+
+    def _send_flow_images(self, plan: Plan) -> None:
+        """Every frame of the executed sample's flow, and every denoising step, as hidden images."""
+        s = self.session
+        rgb, px = s.display_rgb, s.config.model_px
+        flow = plan.flows_px[plan.best]
+        T = flow.shape[0]
+        steps = [] if plan.intermediates_px is None else list(plan.intermediates_px)
+        with self.flow_folder:
+            self._flow_images = [self.gui.add_image(draw_tracks(rgb, flow, t, px), label=f"flow · frame {t}",
+                                                    format="jpeg", visible=False, order=self.flow_md.order - 0.5)
+                                 for t in range(T)]
+            self._step_images = [self.gui.add_image(draw_tracks(rgb, f, T - 1, px),
+                                                    label=f"denoising · step {k + 1} of {len(steps)}",
+                                                    format="jpeg", visible=False, order=self.flow_md.order - 0.5)
+                                 for k, f in enumerate(steps[:-1])]
+        self.frame_slider.max = T - 1
+        self.frame_slider.disabled = False
+        self.step_slider.max = max(2, len(steps))
+        self.step_slider.value = max(2, len(steps))
+        self.step_slider.disabled = len(steps) < 2
+        self.flow_player.load(T)
+        self.step_player.load(len(steps), frame=len(steps) - 1)
+        self._show_image(self._flow_images[0])
+        S = plan.flows_px.shape[0]
+        self.flow_md.content = (f"{S} sample{'s' * (S > 1)}, executing #{plan.best} · {T} frames · "
+                                f"{len(steps)} DDIM steps drawn")
+
+    def _show_image(self, handle: viser.GuiImageHandle | None) -> None:
+        if handle is self._shown_image:
+            return
+        if self._shown_image is not None:
+            self._shown_image.visible = False
+        if handle is not None:
+            handle.visible = True
+        self._shown_image = handle
+
+    def _quietly_set_tuning(self, plan: Plan) -> None:
+        st = self.session.plan_config.lift
+        self._tuning_quiet = True
+        try:
+            self.lam.value = float(st.lam)
+            self.use_prior.value = bool(st.use_prior)
+            self.template.value = st.prior_skill or AUTO
+            self.scale.value = float(st.prior_scale)
+            S = plan.flows_px.shape[0]
+            self.sample.options = [BEST] + [str(k) for k in range(S)]
+            self.sample.value = BEST
+        finally:
+            self._tuning_quiet = False
+
+    def _draw_lifting(self) -> None:
+        s = self.session
+        lifted, plan = s.lifted, s.plan
+        b = plan.best if plan is not None else lifted.best
+        g = LiftGlyphs.from_lifting(lifted.points_base_m, lifted.T_base_rel[b], lifted.centroid_base_m[b],
+                                    lifted.prior_base_m[b])
+        self.plan_view.show_lifting(g, frame=self.frame_slider.value)
+        res = lifted.residual_px[b]
+        prior = "off" if not np.all(np.isfinite(lifted.prior_base_m[b])) else (
+            f"{100 * float(np.nanmean(lifted.prior_dist_m[b])):.1f} cm mean distance from φ")
+        self.tuning_md.content = (
+            f"Sample #{b}: reprojection RMS {float(np.nanmean(res)):.2f} px mean, {float(np.nanmax(res)):.2f} px worst; "
+            f"prior {prior}; {int(np.sum(lifted.converged[b]))}/{len(res)} frames converged.  \n"
+            f"Scores (lower is better): {', '.join(f'#{k} {v:.2f}' for k, v in enumerate(lifted.score))}  \n"
+            f"<span style='color:rgb{PATH_COLOURS['lifted']}'>━ lifted path</span> · "
+            f"<span style='color:rgb{PATH_COLOURS['prior']}'>━ prior φ</span> · "
+            f"<span style='color:rgb{PATH_COLOURS['tcp']}'>━ end-effector</span>")
+
+    def _draw_motion(self) -> None:
+        plan = self.session.plan
+        self.plan_view.show_tcp_path(plan.T_base_tcp if plan is not None else None)
+        self.playback_player.load(0)
+        self.timeline.disabled = self.playback_play.disabled = True
+        if plan is None:
+            return
+        t = plan.timings_s
+        stages = " · ".join(f"{k.replace('flow_', 'flow ')} {1000 * v:.0f} ms" for k, v in t.items())
+        if plan.feasible:
+            self.verdict_md.content = f"Plan ready: {len(plan.q_rad)} ticks ({len(plan.q_rad) * plan.dt_s:.1f} s) on {plan.robot}."
+        else:
+            self.verdict_md.content = "**Not executable:** " + "; ".join(plan.problems)
+        self.execute_button.disabled = not plan.feasible
+        self.plan_md.content = f"plan `{plan.id[:12]}` · {stages}"
+
+    # ------------------------------------------------------------ tuning
+    def current_lift(self) -> LiftSettings:
+        base = self.session.plan_config.lift
+        return LiftSettings(lam=float(self.lam.value), use_prior=bool(self.use_prior.value),
+                            prior_sigma_m=base.prior_sigma_m, rotation_prior=base.rotation_prior,
+                            prior_sigma_rad=base.prior_sigma_rad,
+                            prior_skill=None if self.template.value == AUTO else self.template.value,
+                            prior_scale=float(self.scale.value), solver=base.solver)
+
+    def retune(self, lift: bool = True) -> bool:
+        """Re-solve from the same flows with the tuning controls; redraw. Returns success."""
+        if self._tuning_quiet or self.session.proposal is None:
+            return False
+        try:
+            t0 = time.perf_counter()
+            if lift:
+                self.session.relift(self.current_lift())
+                self.last_resolve_ms["lifting"] = 1000 * (time.perf_counter() - t0)
+                self._draw_lifting()
+            t1 = time.perf_counter()
+            sample = None if self.sample.value == BEST else int(self.sample.value)
+            self.session.resolve_motion(sample)
+            self.last_resolve_ms["motion"] = 1000 * (time.perf_counter() - t1)
+            self._draw_lifting()
+            self._draw_motion()
+            if sample is not None:
+                self._send_sample_flow()
+            return True
+        except Exception as e:
+            self._error("Re-solving failed", e)
+            return False
+
+    def _send_sample_flow(self) -> None:
+        """After the operator picks a sample: its flow images replace the shown ones."""
+        for h in self._flow_images + self._step_images:
+            h.remove()
+        self._flow_images, self._step_images, self._shown_image = [], [], None
+        self._send_flow_images(self.session.plan)
+
+    # ------------------------------------------------------------ animation
+    def _from_slider(self, player: Player, k: int) -> None:
+        if player.frame != k or not player.playing:
+            player.seek(k)
+
+    def _on_play_button(self, event) -> None:
+        v = self.play_buttons.value
+        if v == "❚❚":
+            for p in (self.flow_player, self.step_player, self.playback_player):
+                p.pause()
+        elif v == "▶ flow":
+            self.step_player.pause()
+            self._on_step(self.step_player.n_frames - 1)
+            self.flow_player.play()
+        elif v == "▶ denoising":
+            self.flow_player.pause()
+            self.step_player.seek(0)
+            self.step_player.play()
+
+    def _on_flow_frame(self, t: int) -> None:
+        if not self._flow_images:
+            return
+        if self.step_slider.value < self.step_slider.max:
+            return  # a denoising step is shown; the flow's frames play once it reaches the end
+        self._show_image(self._flow_images[t])
+        self.plan_view.show_frame(t)
+        if self.frame_slider.value != t:
+            self.frame_slider.value = t
+
+    def _on_step(self, k: int) -> None:
+        """Show denoising step k (0-based); the last is the final flow at the current frame."""
+        n = self.step_player.n_frames
+        if n == 0:
+            return
+        if k >= n - 1 or k >= len(self._step_images):
+            self._show_image(self._flow_images[self.flow_player.frame] if self._flow_images else None)
+        else:
+            self._show_image(self._step_images[k])
+        if self.step_slider.value != k + 1:
+            self.step_slider.value = k + 1
+
+    # ------------------------------------------------------------ playback
+    def execute(self) -> bool:
+        """Run the plan in MuJoCo and start its replay. Returns success of the call (not of the task)."""
+        self.execute_button.disabled = True
+        try:
+            pb = self.session.execute()
+        except Exception as e:
+            self._error("Execution failed", e)
+            self.execute_button.disabled = False
+            return False
+        self.execute_button.disabled = False
+        F = len(pb.frame_time_s)
+        self.timeline.max = float(np.round(pb.frame_time_s[-1], 2))
+        self.timeline.step = float(np.round(np.median(np.diff(pb.frame_time_s)), 3)) if F > 1 else 0.04
+        self.timeline.disabled = self.playback_play.disabled = False
+        self.playback_player.fps = 1.0 / max(self.timeline.step, 1e-3)
+        self.playback_player.load(F)
+        verdict = "✅ **Success**" if pb.success else "❌ **Failure**"
+        prog = ", ".join(f"{k} {v:.2f}" if isinstance(v, float) else f"{k} {v}" for k, v in pb.progress.items())
+        self.verdict_md.content = (f"{verdict} by the task's physical predicate ({prog}). "
+                                   f"Simulated {pb.frame_time_s[-1]:.1f} s in {pb.wall_s:.2f} s.")
+        self.playback_player.play()
+        return True
+
+    def _playback_index(self, t_s: float) -> int:
+        pb = self.session.playback
+        if pb is None:
+            return 0
+        return int(np.clip(np.searchsorted(pb.frame_time_s, t_s), 0, len(pb.frame_time_s) - 1))
+
+    def _on_playback_frame(self, k: int) -> None:
+        pb = self.session.playback
+        if pb is None or k >= len(pb.body_poses):
+            return
+        self.scene_view.show_body_poses(pb.body_poses[k])
+        t = float(np.round(pb.frame_time_s[k], 2))
+        if abs(self.timeline.value - t) > 1e-6 and self.playback_player.playing:
+            self.timeline.value = min(t, self.timeline.max)
+
+    # ------------------------------------------------------------ plan file
+    def _download(self) -> None:
+        plan = self.session.plan
+        if plan is None or self.send_file is None:
+            return
+        self.send_file(f"sadiff-plan-{plan.id[:12]}.json", plan.to_json().encode())
+
+    def _error(self, title: str, e: Exception) -> None:
+        traceback.print_exception(e)
+        self.verdict_md.content = f"**{title}.** {e}"
+        if self.notify is not None:
+            self.notify(title, str(e), "red")
+
+    def close(self) -> None:
+        for p in (self.flow_player, self.step_player, self.playback_player):
+            p.close()

@@ -1,0 +1,65 @@
+"""The flow model and its templates, loaded once and shared by every tab of the studio.
+
+Loading the checkpoint takes seconds and its weights tens of megabytes, so the tabs share one
+:class:`~sadiff_core.planner.Planner`. Sampling flows runs torch on every core, so one tab
+samples at a time (the others wait for :meth:`PlannerService.propose`); the lifting and the IK
+are numpy and run in each tab's own callback thread.
+"""
+
+from __future__ import annotations
+
+import threading
+from pathlib import Path
+
+from sadiff_core.planner import Planner
+
+__all__ = ["PlannerService"]
+
+
+class PlannerService:
+    """Lazily loaded shared planner.
+
+    Args:
+        checkpoint: the flow model's directory (with ``templates.json`` beside its weights).
+        threads: torch threads for sampling (None: leave torch's default).
+    """
+
+    def __init__(self, checkpoint: str | Path, threads: int | None = None) -> None:
+        self.checkpoint = Path(checkpoint)
+        self.threads = threads
+        self._planner: Planner | None = None
+        self._load_lock = threading.Lock()
+        self.sample_lock = threading.Lock()
+        """Held while flows are sampled (one tab at a time on a small CPU)."""
+
+    @property
+    def planner(self) -> Planner:
+        """The planner, loaded on first use.
+
+        Raises:
+            FileNotFoundError: no checkpoint at :attr:`checkpoint` (the message says how to get one).
+        """
+        with self._load_lock:
+            if self._planner is None:
+                if not (self.checkpoint / "config.json").is_file():
+                    raise FileNotFoundError(
+                        f"no flow model at {self.checkpoint} (expected its config.json); the repository ships "
+                        "checkpoints/sadiff_flow, or train one with `sadiff-train`")
+                if self.threads:
+                    import torch
+
+                    torch.set_num_threads(self.threads)
+                self._planner = Planner.from_checkpoint(self.checkpoint)
+            return self._planner
+
+    @property
+    def skills(self) -> list[str]:
+        """Skills the templates cover (what the prior picker offers)."""
+        t = self.planner.templates
+        return list(t.modes) if t is not None else []
+
+    def propose(self, *args, **kwargs):
+        """:meth:`Planner.propose` under :attr:`sample_lock`."""
+        planner = self.planner
+        with self.sample_lock:
+            return planner.propose(*args, **kwargs)
