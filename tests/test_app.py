@@ -150,3 +150,71 @@ def test_draw_boxes_marks_scaled_rectangles():
     assert out[60, 40].sum() == 0  # inside stays untouched
     with pytest.raises(ValueError, match="one label per box"):
         draw_boxes(rgb, [Box("a", (0, 0, 1, 1))], [], 50)
+
+
+def test_planning_panels_plan_tune_play_and_download():
+    """Plan → skill chart, flow frames, lifting; λ re-solves from the same flows; MuJoCo
+    playback with a verdict; the plan downloads as a record that loads back; a vague
+    instruction is refused with a warning and the next good one still plans."""
+    from sadiff_core.plan import Plan
+
+    notes, files = [], []
+    cfg = StudioConfig(port=_free_port(), task="pick_block_plate", seed=3, display_px=96)
+    with StudioApp(cfg) as app:
+        p = app.new_tab(app.server.gui, app.server.scene, lambda *a: notes.append(a),
+                        send_file=lambda name, content: files.append((name, content)))
+        pp = p.planning
+        p.steps.value = 4
+        p.samples.value = 2
+        p.plan_button.value = True  # a click
+        s = p.session
+        assert s.plan is not None and not p.error_md.visible, p.error_md.content
+        assert "**pick_place**" in pp.skill_md.content and "%" in pp.skill_md.content
+        assert len(pp._flow_images) == 32 and len(pp._step_images) == 3  # 4 steps: 3 intermediate + the final flow
+        assert sum(h.visible for h in pp._flow_images + pp._step_images) == 1
+        assert p.plan_view.n_frames == 32 and not pp.lam.disabled
+        flows = s.proposal.flows_px.copy()
+
+        pp.frame_slider.value = 20  # scrubbing shows that frame's image and 3D points
+        assert pp._shown_image is pp._flow_images[20] and p.plan_view._frame == 20
+        pp.step_slider.value = 1  # the first denoising step
+        assert pp._shown_image is pp._step_images[0]
+
+        before = s.lifted.centroid_base_m[s.plan.best].copy()
+        pp.lam.value = 8.0  # fires the re-solve
+        assert s.plan_config.lift.lam == 8.0 and np.array_equal(s.proposal.flows_px, flows)  # not re-sampled
+        assert np.abs(s.lifted.centroid_base_m[s.plan.best] - before).max() > 1e-4
+        assert pp.last_resolve_ms["lifting"] > 0 and "reprojection RMS" in pp.tuning_md.content
+        pp.use_prior.value = False
+        assert not np.all(np.isfinite(s.lifted.prior_base_m)) and "prior off" in pp.tuning_md.content
+        pp.use_prior.value = True
+        pp.lam.value = 1.0
+
+        assert s.plan.feasible, s.plan.problems
+        pp.execute_button.value = True
+        assert s.playback is not None and len(s.playback.body_poses) > 20
+        assert ("Success" in pp.verdict_md.content) or ("Failure" in pp.verdict_md.content)
+        assert not pp.timeline.disabled and pp.timeline.max > 1.0
+        pp.playback_player.pause()
+        pp.timeline.value = pp.timeline.max / 2  # scrub the playback
+        hand = s.episode.model.body("panda_hand").id
+        assert np.allclose(p.view._frames[hand].position, s.playback.body_poses[pp.playback_player.frame, hand, :3])
+
+        pp.download.value = True
+        assert len(files) == 1 and files[0][0].endswith(".json")
+        back = Plan.from_json(files[0][1].decode())
+        assert back.id == s.plan.id and back.skill == "pick_place" and back.lam == 1.0
+
+        p.instruction.value = "do something with the black block"
+        p.form.submit()
+        assert p.error_md.visible and "fits no known skill" in p.error_md.content
+        assert "No known skill fits" in pp.skill_md.content and s.plan is None and pp.execute_button.disabled
+
+        p.instruction.value = "put the purple banana in the box"
+        p.form.submit()
+        assert p.error_md.visible and "purple banana" in p.error_md.content
+
+        p.instruction.value = s.episode.instruction
+        p.form.submit()
+        assert not p.error_md.visible and s.plan is not None and s.plan.skill == "pick_place"
+        pp.close()
