@@ -38,6 +38,8 @@ class StudioConfig:
         min_skill_prob: below this classifier probability for its best skill an instruction is
             refused as fitting no known skill (unless the operator picks the skill).
         playback_every_ticks: a playback frame every this many 10 ms control ticks.
+        camera_every_frames: a camera image of the playback every this many playback frames
+            (each is sent to the browser once).
     """
 
     host: str = "127.0.0.1"
@@ -54,6 +56,7 @@ class StudioConfig:
     checkpoint: str = str(DEFAULT_CHECKPOINT)
     min_skill_prob: float = 0.5
     playback_every_ticks: int = 4
+    camera_every_frames: int = 3
 
     def __post_init__(self) -> None:
         if not 1 <= self.port <= 65535:
@@ -71,3 +74,5 @@ class StudioConfig:
             raise ValueError(f"min_skill_prob must lie in [0, 1), got {self.min_skill_prob}")
         if not 1 <= self.playback_every_ticks <= 100:
             raise ValueError(f"playback_every_ticks must lie in 1…100, got {self.playback_every_ticks}")
+        if not 1 <= self.camera_every_frames <= 100:
+            raise ValueError(f"camera_every_frames must lie in 1…100, got {self.camera_every_frames}")

@@ -82,6 +82,8 @@ class PlanPanels:
         self._flow_images: list[viser.GuiImageHandle] = []
         self._step_images: list[viser.GuiImageHandle] = []
         self._shown_image: viser.GuiImageHandle | None = None
+        self._camera_images: list[viser.GuiImageHandle] = []
+        self._shown_camera: viser.GuiImageHandle | None = None
         self.last_resolve_ms: dict[str, float] = {}
         skills = list(SKILLS)  # the skills the templates are built for
 
@@ -105,7 +107,7 @@ class PlanPanels:
             self.sample = gui.add_dropdown("Flow sample", [BEST], initial_value=BEST, disabled=True,
                                            hint="Which sampled flow to execute (best = best-lifting, with fallback)")
             self.tuning_md = gui.add_markdown("")
-        with gui.add_folder("Playback"):
+        with gui.add_folder("Playback") as self.playback_folder:
             self.execute_button = gui.add_button("Run in MuJoCo", icon=viser.Icon.PLAYER_PLAY, disabled=True,
                                                  hint="Execute the plan in the physics simulator and replay it")
             self.timeline = gui.add_slider("Time (s)", min=0.0, max=1.0, step=0.04, initial_value=0.0, disabled=True)
@@ -139,6 +141,7 @@ class PlanPanels:
         for h in self._flow_images + self._step_images:
             h.remove()
         self._flow_images, self._step_images, self._shown_image = [], [], None
+        self._clear_camera()
         self.plan_view.clear()
         self.skill_md.content = message or "*Plan an instruction to see its skill.*"
         for c in (self.step_slider, self.frame_slider, self.lam, self.use_prior, self.template, self.scale, self.sample,
@@ -239,6 +242,7 @@ class PlanPanels:
         plan = self.session.plan
         self.plan_view.show_tcp_path(plan.T_base_tcp if plan is not None else None)
         self.playback_player.load(0)
+        self._clear_camera()
         self.timeline.disabled = self.playback_play.disabled = True
         if plan is None:
             return
@@ -348,12 +352,28 @@ class PlanPanels:
         self.timeline.disabled = self.playback_play.disabled = False
         self.playback_player.fps = 1.0 / max(self.timeline.step, 1e-3)
         self.playback_player.load(F)
+        self._send_camera_frames(pb.camera_rgb)
+        self._on_playback_frame(0)
         verdict = "✅ **Success**" if pb.success else "❌ **Failure**"
         prog = ", ".join(f"{k} {v:.2f}" if isinstance(v, float) else f"{k} {v}" for k, v in pb.progress.items())
         self.verdict_md.content = (f"{verdict} by the task's physical predicate ({prog}). "
                                    f"Simulated {pb.frame_time_s[-1]:.1f} s in {pb.wall_s:.2f} s.")
         self.playback_player.play()
         return True
+
+    def _clear_camera(self) -> None:
+        for h in self._camera_images:
+            h.remove()
+        self._camera_images, self._shown_camera = [], None
+
+    def _send_camera_frames(self, frames: np.ndarray | None) -> None:
+        """The playback's camera images, each sent once, hidden; playback toggles them."""
+        self._clear_camera()
+        if frames is None:
+            return
+        with self.playback_folder:
+            self._camera_images = [self.gui.add_image(f, label="camera · playback", format="jpeg", visible=False,
+                                                      order=self.verdict_md.order + 0.5) for f in frames]
 
     def _playback_index(self, t_s: float) -> int:
         pb = self.session.playback
@@ -366,6 +386,13 @@ class PlanPanels:
         if pb is None or k >= len(pb.body_poses):
             return
         self.scene_view.show_body_poses(pb.body_poses[k])
+        if self._camera_images:
+            h = self._camera_images[min(k // pb.camera_every, len(self._camera_images) - 1)]
+            if h is not self._shown_camera:
+                if self._shown_camera is not None:
+                    self._shown_camera.visible = False
+                h.visible = True
+                self._shown_camera = h
         t = float(np.round(pb.frame_time_s[k], 2))
         if abs(self.timeline.value - t) > 1e-6 and self.playback_player.playing:
             self.timeline.value = min(t, self.timeline.max)

@@ -43,6 +43,8 @@ class Playback:
         frame_time_s: (F,) simulated time of each frame.
         success: the task's predicate at the end. progress: the task's progress measures.
         wall_s: seconds the simulation took.
+        camera_rgb: (C, H, W, 3) uint8 the camera's view of every ``camera_every``-th frame
+            (display size). camera_every: playback frames per camera frame.
     """
 
     body_poses: np.ndarray
@@ -50,6 +52,8 @@ class Playback:
     success: bool
     progress: dict
     wall_s: float
+    camera_rgb: np.ndarray | None = None
+    camera_every: int = 1
 
 
 @dataclass(frozen=True)
@@ -263,8 +267,33 @@ class Session:
             ep = Episode(ep0.task, ep0.seed, ep0.variant)
             res = execute(ep, plan.q_rad, plan.gripper_per_tick(ep.robot.finger_open_m),
                           record_every=self.config.playback_every_ticks)
-            self.playback = Playback(res.body_poses, res.frame_time_s, bool(res.success), res.progress, res.wall_s)
+            every = self.config.camera_every_frames
+            frames = self.gl.run(self._render_frames, ep, res.qpos[::every])
+            self.playback = Playback(res.body_poses, res.frame_time_s, bool(res.success), res.progress, res.wall_s,
+                                     frames, every)
             return self.playback
+
+    def _render_frames(self, ep: Episode, qpos: np.ndarray) -> np.ndarray:
+        """On the GL thread: the display-size camera image at each of ``qpos`` (F, nq); the
+        episode's state is restored afterwards."""
+        import mujoco
+
+        m, d = ep.model, ep.data
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        saved = np.empty(mujoco.mj_stateSize(m, spec))
+        mujoco.mj_getState(m, d, saved, spec)
+        px = self.config.display_px
+        out = np.empty((len(qpos), px, px, 3), np.uint8)
+        try:
+            with ep.renderer(RenderConfig(width_px=px, height_px=px)) as r:
+                for k, q in enumerate(qpos):
+                    d.qpos[:] = q
+                    mujoco.mj_forward(m, d)
+                    out[k] = r.rgb(d)
+        finally:
+            mujoco.mj_setState(m, d, saved, spec)
+            mujoco.mj_forward(m, d)
+        return out
 
     def _lift(self, box: Box) -> Detection:
         assert self.episode is not None and self.observation is not None

@@ -195,6 +195,7 @@ def test_planning_panels_plan_tune_play_and_download():
         assert s.playback is not None and len(s.playback.body_poses) > 20
         assert ("Success" in pp.verdict_md.content) or ("Failure" in pp.verdict_md.content)
         assert not pp.timeline.disabled and pp.timeline.max > 1.0
+        assert len(pp._camera_images) == len(s.playback.camera_rgb) > 5 and pp._shown_camera is not None
         pp.playback_player.pause()
         pp.timeline.value = pp.timeline.max / 2  # scrub the playback
         hand = s.episode.model.body("panda_hand").id

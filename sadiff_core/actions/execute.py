@@ -22,6 +22,7 @@ class ExecutionResult:
         body_poses: (F, nbody, 7) every body's position (m) and quaternion (w, x, y, z), base
             frame, at every ``record_every``-th tick and at the end (None unless recorded) — what
             a viewer plays back. frame_time_s: (F,) simulated time of each recorded frame.
+        qpos: (F, nq) the joint positions at those frames (to render them), or None.
     """
 
     success: bool
@@ -31,6 +32,7 @@ class ExecutionResult:
     wall_s: float
     body_poses: np.ndarray | None = None
     frame_time_s: np.ndarray | None = None
+    qpos: np.ndarray | None = None
 
 
 def execute(ep: Episode, q_rad: np.ndarray, gripper_m: np.ndarray, settle_s: float = 0.5,
@@ -49,10 +51,12 @@ def execute(ep: Episode, q_rad: np.ndarray, gripper_m: np.ndarray, settle_s: flo
         raise ValueError(f"record_every must be ≥ 0 ticks, got {record_every}")
     frames: list[np.ndarray] = []
     times: list[float] = []
+    qpos: list[np.ndarray] = []
 
     def keep() -> None:
         frames.append(np.concatenate([ep.data.xpos, ep.data.xquat], axis=1).copy())
         times.append(ep.time_s)
+        qpos.append(ep.data.qpos.copy())
 
     t0 = time.perf_counter()
     if record_every:
@@ -72,4 +76,4 @@ def execute(ep: Episode, q_rad: np.ndarray, gripper_m: np.ndarray, settle_s: flo
     progress = ep.task.progress(ep) if hasattr(ep.task, "progress") else {}
     poses = np.stack(frames) if frames else None
     return ExecutionResult(ep.success(), progress, len(q), ep.time_s, time.perf_counter() - t0, poses,
-                           np.asarray(times) if frames else None)
+                           np.asarray(times) if frames else None, np.stack(qpos) if frames else None)
