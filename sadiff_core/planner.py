@@ -157,11 +157,13 @@ class Planner:
         """Lift the proposal's flows (every sample) with ``settings``; the lifting without prior
         is kept on the proposal, so later calls (a slider moving) solve only the prior's part."""
         ref_c = np.median(proposal.reference_points_base_m, 0) if len(proposal.reference_points_base_m) else None
+        t = time.perf_counter()
         st = settings or LiftSettings()
         rough = proposal.rough if proposal.rough_solver == st.solver else None
         lifted = lift_flows(proposal.observation, proposal.flows_px, skill=proposal.skill, templates=self.templates,
                             reference_base_m=ref_c, settings=st, rough=rough)
         proposal.rough, proposal.rough_solver = lifted.rough, st.solver
+        lifted.wall_s = time.perf_counter() - t
         return lifted
 
     def solve(self, proposal: "Proposal", *, robot, ik, q0: np.ndarray, grip0: float, scene: dict | None = None,
@@ -174,10 +176,9 @@ class Planner:
         """
         cfg = config or PlannerConfig()
         timings = dict(proposal.timings_s)
-        t = time.perf_counter()
         if lifted is None:
             lifted = self.lift(proposal, cfg.lift)
-        timings["lifting"] = time.perf_counter() - t
+        timings["lifting"] = lifted.wall_s
         S = len(lifted.score)
         if sample is not None and not 0 <= sample < S:
             raise PlanningError(f"sample {sample} does not exist; the proposal has samples 0…{S - 1}")

@@ -78,6 +78,7 @@ class LiftedFlows:
         frame: the skill frame the prior was aligned in (None without prior).
         rough: the lifting without prior (λ = 0) it started from; pass it back to
             :func:`lift_flows` to re-solve the same flows with other settings at half the cost.
+        wall_s: seconds the lifting took (set by :meth:`sadiff_core.planner.Planner.lift`).
     """
 
     T_base_rel: np.ndarray
@@ -93,6 +94,7 @@ class LiftedFlows:
     points_base_m: np.ndarray
     frame: SkillFrame | None
     rough: LiftResult | None = None
+    wall_s: float = 0.0
 
 
 def _rotation_prior(rough_T_cam: np.ndarray, aligned, sigma0_rad: float, T_base_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -83,7 +83,8 @@ def train_main(argv: list[str] | None = None) -> int:
 
 def _bench_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="sadiff-bench", description="Benchmarks of SADiff Studio.")
-    sub = p.add_subparsers(dest="what", required=True, metavar="{model,lifting}")
+    sub = p.add_subparsers(dest="what", required=True, metavar="{model,lifting,studio}")
+    sub.add_parser("studio", help="the studio's planning latencies and memory (app/bench.py; `sadiff-bench studio --help`)")
     m = sub.add_parser("model", help="skill accuracy, adaptation, flow ADE/FDE vs ablations and zero motion, DDIM latency",
                        description="Evaluate the flow model on held-out demos and time its sampler.")
     m.add_argument("--data", default=str(REPO / "data" / "sadiff-test"), help="held-out store (default data/sadiff-test)")

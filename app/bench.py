@@ -1,0 +1,131 @@
+"""``sadiff-bench``: the studio's latencies here; the model and lifting benchmarks in
+:mod:`sadiff_core.model.cli` (this entry point lives in ``app`` so that ``sadiff_core`` never
+imports the studio).
+
+    sadiff-bench studio [--plans 50] [--json FILE]
+
+drives the studio's own planning path in process — a real viser server and one tab's panels,
+no browser — and reports, over ``--plans`` instructions on varied scenes:
+
+- instruction → plan drawn (detection, flow sampling, lifting, motion, every image and glyph
+  sent): median and p95 ms, and its stages;
+- the λ re-solve (lifting from the same flows, redrawn) and the motion re-plan after it: median
+  and p95 ms;
+- the process's resident memory after the warm-up plan and after the last, to show it does not grow.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import socket
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["main", "run_studio_bench"]
+
+TASKS = ("pick_block_plate", "push_puck", "open_drawer", "open_cabinet_door", "pour_cup_bowl")
+
+
+def _rss_mib() -> float:
+    """Resident memory of this process now (Linux /proc), MiB."""
+    with open("/proc/self/statm") as f:
+        pages = int(f.read().split()[1])
+    return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _stats(xs: list[float]) -> dict:
+    a = np.asarray(xs, float)
+    return {"median_ms": float(np.median(a)), "p95_ms": float(np.percentile(a, 95)), "n": int(len(a))}
+
+
+def run_studio_bench(plans: int = 50, checkpoint: str | None = None, threads: int | None = None,
+                     progress: bool = True) -> dict:
+    """Plan ``plans`` instructions through one tab's panels; see the module docstring."""
+    import torch
+    from tqdm import tqdm
+
+    from app.config import StudioConfig
+    from app.studio import StudioApp
+
+    if threads:
+        torch.set_num_threads(threads)
+    kw = {} if checkpoint is None else {"checkpoint": checkpoint}
+    plan_ms, relift_ms, motion_ms, stage_s = [], [], [], []
+    with StudioApp(StudioConfig(port=_free_port(), task=TASKS[0], seed=0, **kw)) as app:
+        p = app.new_tab(app.server.gui, app.server.scene)
+        p.plan(p.session.episode.instruction)  # warm-up: loads the model, first-call costs
+        rss_warm = _rss_mib()
+        for i in tqdm(range(plans), desc="studio plans", disable=not progress):
+            task, seed = TASKS[i % len(TASKS)], 50_000 + i  # seeds neither training (0–) nor held-out (100000–) used
+            p.task.value = task  # the pickers rebuild the episode (not timed)
+            p.seed.value = seed
+            t = time.perf_counter()
+            ok = p.plan(p.session.episode.instruction)
+            plan_ms.append(1000 * (time.perf_counter() - t))
+            if not ok:
+                continue
+            stage_s.append(p.session.plan.timings_s)
+            p.planning.lam.value = 3.0 if p.planning.lam.value != 3.0 else 1.0  # fires the re-solve
+            relift_ms.append(p.planning.last_resolve_ms["lifting"])
+            motion_ms.append(p.planning.last_resolve_ms["motion"])
+            p.planning.lam.value = 1.0
+        rss_end = _rss_mib()
+        p.planning.close()
+    stages = {k: float(np.median([s[k] for s in stage_s if k in s]) * 1000) for k in sorted({k for s in stage_s for k in s})}
+    return {"plans": plans, "planned": len(stage_s), "threads": torch.get_num_threads(),
+            "instruction_to_plan_drawn": _stats(plan_ms), "stage_median_ms": stages,
+            "relift_redrawn": _stats(relift_ms), "motion_replan": _stats(motion_ms),
+            "rss_mib": {"after_warmup": rss_warm, "after_all": rss_end, "growth": rss_end - rss_warm}}
+
+
+def format_studio_bench(r: dict) -> str:
+    a, b, c = r["instruction_to_plan_drawn"], r["relift_redrawn"], r["motion_replan"]
+    lines = [f"### studio ({r['planned']} of {r['plans']} plans made, torch threads {r['threads']})", "",
+             "| path | median ms | p95 ms |", "|---|---|---|",
+             f"| instruction → plan drawn | {a['median_ms']:.0f} | {a['p95_ms']:.0f} |",
+             f"| λ change → lifting re-solved and drawn | {b['median_ms']:.0f} | {b['p95_ms']:.0f} |",
+             f"| … then the motion re-planned | {c['median_ms']:.0f} | {c['p95_ms']:.0f} |", "",
+             "Stages (median ms): " + ", ".join(f"{k} {v:.0f}" for k, v in r["stage_median_ms"].items()), "",
+             f"Resident memory: {r['rss_mib']['after_warmup']:.0f} MiB after the warm-up plan, "
+             f"{r['rss_mib']['after_all']:.0f} MiB after all ({r['rss_mib']['growth']:+.0f} MiB)."]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] != "studio":
+        from sadiff_core.model.cli import bench_main
+
+        return bench_main(argv)
+    ap = argparse.ArgumentParser(prog="sadiff-bench studio", description=__doc__.split("\n\n")[1])
+    ap.add_argument("--plans", type=int, default=50, help="instructions planned (default 50)")
+    ap.add_argument("--checkpoint", default=None, help="flow model (default checkpoints/sadiff_flow)")
+    ap.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    ap.add_argument("--json", type=Path, default=None, help="write the figures as JSON here")
+    ap.add_argument("--no-progress", action="store_true")
+    args = ap.parse_args(argv[1:])
+    if args.plans < 1:
+        ap.error(f"--plans must be ≥ 1, got {args.plans}")
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    r = run_studio_bench(args.plans, args.checkpoint, args.threads, progress=not args.no_progress)
+    print(format_studio_bench(r))
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(r, indent=1))
+        print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
