@@ -93,10 +93,12 @@ class Panels:
             self.image = gui.add_image(blank, label="front RGB-D camera · detected boxes", format="png")
 
         self.planning = PlanPanels(gui, session, self.view, self.plan_view, notify, send_file)
+        self.planning.on_plan_opened = self._after_plan_opened
 
-        self.task.on_update(lambda _: self.load_selected())
-        self.variant.on_update(lambda _: self.load_selected())
-        self.seed.on_update(lambda _: self.load_selected())
+        self._quiet = False
+        self.task.on_update(lambda _: self._quiet or self.load_selected())
+        self.variant.on_update(lambda _: self._quiet or self.load_selected())
+        self.seed.on_update(lambda _: self._quiet or self.load_selected())
         self.detect_button.on_click(lambda _: self.detect(self.instruction.value))
         self.plan_button.on_click(lambda _: self.plan(self.instruction.value))
         self.form.on_submit(lambda _: self.plan(self.instruction.value))
@@ -186,6 +188,25 @@ class Panels:
         finally:
             self.progress.visible = False
             self.plan_button.disabled = self.detect_button.disabled = False
+
+    def _after_plan_opened(self) -> None:
+        """A plan file rebuilt its episode: show that episode, its pickers and the plan's boxes."""
+        s = self.session
+        ep = s.episode
+        with self._load_lock:
+            self._load_request += 1  # the picker updates below must not rebuild the episode again
+        self._quiet = True
+        try:
+            self.task.value, self.seed.value, self.variant.value = ep.task.name, ep.seed, ep.variant
+        finally:
+            self._quiet = False
+        self.view.show_episode(ep.model, ep.data, *ep.camera(self.config.display_px, self.config.display_px),
+                               s.display_rgb)
+        self.episode_md.content = _episode_markdown(s)
+        self.instruction.value = s.instruction
+        self.error_md.visible = False
+        self.result_md.content = _detections_markdown(s.detections, s.config.model_px)
+        self._draw(s.detections)
 
     def _after_plan_failure(self, e: Exception) -> None:
         self.status_md.content = ""

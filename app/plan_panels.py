@@ -116,6 +116,8 @@ class PlanPanels:
         with gui.add_folder("Plan file", expand_by_default=False):
             self.download = gui.add_button("Download plan (JSON)", icon=viser.Icon.DOWNLOAD, disabled=True,
                                            visible=send_file is not None)
+            self.upload = gui.add_upload_button("Open a plan (JSON)", icon=viser.Icon.UPLOAD, mime_type="application/json",
+                                                hint="A plan downloaded from the studio or written by the benchmark")
             self.plan_md = gui.add_markdown("")
 
         self.flow_player = Player(self._on_flow_frame, fps=12.0, loop=True)
@@ -132,6 +134,9 @@ class PlanPanels:
         self.timeline.on_update(lambda _: self._from_slider(self.playback_player, self._playback_index(self.timeline.value)))
         self.playback_play.on_click(lambda _: self.playback_player.toggle())
         self.download.on_click(lambda _: self._download())
+        self.upload.on_upload(lambda _: self.open_plan_file(self.upload.value.name, self.upload.value.content))
+        self.on_plan_opened: Callable[[], None] | None = None
+        """Set by the tab: redraw the episode and detections after a plan file is opened."""
 
     # ------------------------------------------------------------ after planning
     def clear(self, message: str = "") -> None:
@@ -403,6 +408,21 @@ class PlanPanels:
         if plan is None or self.send_file is None:
             return
         self.send_file(f"sadiff-plan-{plan.id[:12]}.json", plan.to_json().encode())
+
+    def open_plan_file(self, name: str, content: bytes) -> bool:
+        """Open an uploaded plan record; a malformed one is refused with what was wrong."""
+        try:
+            plan = Plan.from_json(content.decode("utf-8"))
+            self.session.load_plan(plan)
+        except Exception as e:
+            self._error(f"Could not open {name}", e)
+            self.plan_md.content = f"**Could not open {name}:** {e}"
+            return False
+        if self.on_plan_opened is not None:
+            self.on_plan_opened()
+        self.show_plan()
+        self.plan_md.content = f"Opened `{name}` (plan `{plan.id[:12]}`, made {plan.created_utc})."
+        return True
 
     def _error(self, title: str, e: Exception) -> None:
         traceback.print_exception(e)

@@ -273,6 +273,44 @@ class Session:
                                      frames, every)
             return self.playback
 
+    def load_plan(self, plan: Plan) -> Plan:
+        """Open a saved plan: rebuild its episode from ``plan.scene`` and its proposal from the
+        plan's own boxes and flows (so it can be re-tuned), and keep the plan as saved (so it
+        executes exactly as recorded).
+
+        Raises:
+            TaskError: the plan's scene is not one of this suite's (it names what is accepted).
+            PlanningError: the plan's target is not among its boxes.
+        """
+        from sadiff_core.planner import choose_target
+
+        sc = plan.scene
+        with self.lock:
+            self.load(str(sc.get("task", "")), sc.get("seed", -1), str(sc.get("variant", "")))
+            ep = self.episode
+            if ep.robot.name != plan.robot:
+                raise PlanningError(f"the plan is for the {plan.robot} but this scene has the {ep.robot.name}")
+            boxes = [Box(b["name"], tuple(float(v) for v in b["xyxy_px"]), b.get("phrase", "")) for b in plan.boxes]
+            target = next((b for b in boxes if b.name == plan.target), None)
+            if target is None:
+                raise PlanningError(f"the plan's target {plan.target!r} is not among its boxes "
+                                    f"({', '.join(b.name for b in boxes) or 'none'})")
+            _, reference = choose_target([target] + [b for b in boxes if b is not target], ep.layout.objects)
+            obs = self.observation
+            ref_pts = detection_points_base(obs, reference) if reference is not None else np.zeros((0, 3))
+            self.instruction = plan.instruction
+            self.detections = [self._lift(b) for b in boxes]
+            self.proposal = Proposal(obs, plan.instruction, boxes, target, reference, plan.keypoints_px, plan.flows_px,
+                                     dict(plan.skill_probs), plan.skill, None, detection_points_base(obs, target),
+                                     ref_pts, {})
+            self.plan_config = PlannerConfig(n_samples=len(plan.flows_px), return_intermediates=True,
+                                             lift=LiftSettings(lam=plan.lam if plan.lam > 0 else 1.0,
+                                                               use_prior=plan.use_prior and plan.lam > 0))
+            self.lifted = self.planner.planner.lift(self.proposal, self.plan_config.lift)
+            self.plan = plan
+            self.error = ""
+            return plan
+
     def _render_frames(self, ep: Episode, qpos: np.ndarray) -> np.ndarray:
         """On the GL thread: the display-size camera image at each of ``qpos`` (F, nq); the
         episode's state is restored afterwards."""

@@ -206,6 +206,16 @@ def test_planning_panels_plan_tune_play_and_download():
         back = Plan.from_json(files[0][1].decode())
         assert back.id == s.plan.id and back.skill == "pick_place" and back.lam == 1.0
 
+        p.seed.value = 5  # elsewhere; opening the file brings its scene, boxes and flows back
+        assert pp.open_plan_file(*files[0])
+        assert s.episode.seed == 3 and p.seed.value == 3 and s.plan.id == back.id
+        assert np.array_equal(s.proposal.flows_px, back.flows_px) and not pp.lam.disabled and "Opened" in pp.plan_md.content
+        pp.lam.value = 4.0  # a re-solve of the opened plan's flows
+        assert s.plan.id != back.id and s.plan_config.lift.lam == 4.0
+        pp.lam.value = 1.0
+        assert not pp.open_plan_file("broken.json", b'{"instruction": 3}') and "Could not open broken.json" in pp.plan_md.content
+        assert s.plan is not None  # the open plan survives a bad file
+
         p.instruction.value = "do something with the black block"
         p.form.submit()
         assert p.error_md.visible and "fits no known skill" in p.error_md.content
