@@ -9,7 +9,7 @@ import numpy as np
 
 from sadiff_core.boxes import Box
 
-__all__ = ["PALETTE", "colour_of", "draw_boxes"]
+__all__ = ["PALETTE", "colour_of", "draw_boxes", "draw_samples", "draw_tracks", "track_colours"]
 
 PALETTE: tuple[tuple[int, int, int], ...] = (
     (255, 64, 64),
@@ -112,4 +112,32 @@ def draw_tracks(rgb: np.ndarray, flow_px: np.ndarray, frame: int, flow_image_px:
             cv2.polylines(out, [poly], False, c, thick, cv2.LINE_AA, shift)
         p = np.round(pts[frame, n] * (1 << shift)).astype(np.int32)
         cv2.circle(out, (int(p[0]), int(p[1])), (thick + 1) << shift, c, -1, cv2.LINE_AA, shift)
+    return out
+
+
+def draw_samples(rgb: np.ndarray, flows_px: np.ndarray, flow_image_px: int, chosen: int) -> np.ndarray:
+    """Every sample's tracks over the whole flow, one colour per sample (the palette's), the
+    chosen sample drawn last and thicker; labelled #k at each sample's mean end point.
+
+    Args:
+        flows_px: (S, T, N, 2) samples in pixels of a ``flow_image_px`` square image.
+    """
+    flows = np.asarray(flows_px, np.float64)
+    if flows.ndim != 4 or flows.shape[-1] != 2:
+        raise ValueError(f"flows_px must be (S, T, N, 2), got {flows.shape}")
+    out = np.ascontiguousarray(rgb).copy()
+    h, w = out.shape[:2]
+    scale = np.array([w / flow_image_px, h / flow_image_px])
+    shift = 4
+    order = [k for k in range(len(flows)) if k != chosen] + [chosen]
+    for k in order:
+        c = colour_of(k)
+        thick = max(1, round(min(h, w) / 300)) * (2 if k == chosen else 1)
+        pts = np.round(flows[k] * scale * (1 << shift)).astype(np.int32)  # (T, N, 2)
+        step = max(1, flows.shape[2] // 48)  # a readable subset of the tracks
+        cv2.polylines(out, [np.ascontiguousarray(pts[:, n]) for n in range(0, flows.shape[2], step)], False, c, thick,
+                      cv2.LINE_AA, shift)
+        end = flows[k, -1].mean(0) * scale
+        cv2.putText(out, f"#{k}", (int(end[0]) + 3, int(end[1]) - 3), cv2.FONT_HERSHEY_SIMPLEX, max(0.35, min(h, w) / 640),
+                    c, 1, cv2.LINE_AA)
     return out

@@ -25,7 +25,7 @@ from collections.abc import Callable
 import numpy as np
 import viser
 
-from app.image_view import draw_tracks
+from app.image_view import draw_samples, draw_tracks
 from app.plan_view import PATH_COLOURS, LiftGlyphs, PlanView
 from app.player import Player
 from app.scene_view import SceneView
@@ -106,6 +106,8 @@ class PlanPanels:
                                         hint="The prior's displacement from the start, times this")
             self.sample = gui.add_dropdown("Flow sample", [BEST], initial_value=BEST, disabled=True,
                                            hint="Which sampled flow to execute (best = best-lifting, with fallback)")
+            self.samples_image = gui.add_image(np.full((8, 8, 3), 235, np.uint8), label="all flow samples (#k)",
+                                               format="jpeg", visible=False)
             self.tuning_md = gui.add_markdown("")
         with gui.add_folder("Playback") as self.playback_folder:
             self.execute_button = gui.add_button("Run in MuJoCo", icon=viser.Icon.PLAYER_PLAY, disabled=True,
@@ -148,6 +150,7 @@ class PlanPanels:
         self._flow_images, self._step_images, self._shown_image = [], [], None
         self._clear_camera()
         self.plan_view.clear()
+        self.samples_image.visible = False
         self.skill_md.content = message or "*Plan an instruction to see its skill.*"
         for c in (self.step_slider, self.frame_slider, self.lam, self.use_prior, self.template, self.scale, self.sample,
                   self.execute_button, self.timeline, self.playback_play, self.download):
@@ -199,6 +202,8 @@ class PlanPanels:
         self.step_player.load(len(steps), frame=len(steps) - 1)
         self._show_image(self._flow_images[0])
         S = plan.flows_px.shape[0]
+        self.samples_image.image = draw_samples(rgb, plan.flows_px, px, plan.best)  # once per plan or pick
+        self.samples_image.visible = S > 1
         self.flow_md.content = (f"{S} sample{'s' * (S > 1)}, executing #{plan.best} · {T} frames · "
                                 f"{len(steps)} DDIM steps drawn")
 

@@ -172,7 +172,7 @@ def test_planning_panels_plan_tune_play_and_download():
         assert "**pick_place**" in pp.skill_md.content and "%" in pp.skill_md.content
         assert len(pp._flow_images) == 32 and len(pp._step_images) == 3  # 4 steps: 3 intermediate + the final flow
         assert sum(h.visible for h in pp._flow_images + pp._step_images) == 1
-        assert p.plan_view.n_frames == 32 and not pp.lam.disabled
+        assert p.plan_view.n_frames == 32 and not pp.lam.disabled and pp.samples_image.visible
         flows = s.proposal.flows_px.copy()
 
         pp.frame_slider.value = 20  # scrubbing shows that frame's image and 3D points
@@ -229,3 +229,21 @@ def test_planning_panels_plan_tune_play_and_download():
         p.form.submit()
         assert not p.error_md.visible and s.plan is not None and s.plan.skill == "pick_place"
         pp.close()
+
+
+def test_flow_drawings_mark_the_tracks():
+    from app.image_view import draw_samples, draw_tracks
+
+    rgb = np.zeros((64, 64, 3), np.uint8)
+    flow = np.zeros((4, 2, 2))
+    flow[:, 0] = [[4, 4], [8, 4], [12, 4], [16, 4]]  # a track moving right (in a 32 px image: ×2 here)
+    flow[:, 1] = [20, 20]
+    out = draw_tracks(rgb, flow, 3, 32)
+    assert rgb.sum() == 0 and out[8, 20].sum() > 0 and out[8, 40].sum() == 0  # drawn up to frame 3 only
+    assert draw_tracks(rgb, flow, 0, 32)[8, 24].sum() == 0  # frame 0: no track yet
+    with pytest.raises(ValueError, match="frame must lie in 0…3"):
+        draw_tracks(rgb, flow, 4, 32)
+    two = draw_samples(rgb, np.stack([flow, flow + [0, 10]]), 32, chosen=1)
+    assert two[8, 20].sum() > 0 and two[28, 20].sum() > 0
+    with pytest.raises(ValueError, match=r"\(S, T, N, 2\)"):
+        draw_samples(rgb, flow, 32, 0)
