@@ -166,7 +166,8 @@ class Panels:
         try:
             with self.session.lock:
                 try:
-                    plan = self.session.plan_instruction(instruction, cfg, skill=skill)
+                    plan = self.session.plan_instruction(instruction, cfg, skill=skill,
+                                                         on_lifted=lambda: self._draw_lifted(skill is not None))
                 except (DetectionError, LowConfidenceError, PlanningError) as e:
                     self._show_error("Could not plan", e, expected=True)
                     self._after_plan_failure(e)
@@ -175,12 +176,7 @@ class Panels:
                     self._show_error("Planning failed", e)
                     self._after_plan_failure(e)
                     return False
-                self.progress.value = 90.0
-                self.error_md.visible = False
                 self.error_md.content = ""
-                self.result_md.content = _detections_markdown(self.session.detections, self.session.config.model_px)
-                self._draw(self.session.detections)
-                self.view.update_poses(self.session.episode.data)
                 self.planning.show_plan(forced=skill is not None)
                 total = sum(v for k, v in plan.timings_s.items() if k != "flow_total_s")
                 self.status_md.content = f"Planned **{plan.skill}** for *{_md_escape(plan.target)}* in {total:.2f} s."
@@ -188,6 +184,16 @@ class Panels:
         finally:
             self.progress.visible = False
             self.plan_button.disabled = self.detect_button.disabled = False
+
+    def _draw_lifted(self, forced: bool) -> None:
+        """The plan's first half (detections, skill, flows, lifting) while its motion is planned."""
+        self.progress.value = 60.0
+        self.status_md.content = "Planning the motion (grasp and IK)…"
+        self.error_md.visible = False
+        self.result_md.content = _detections_markdown(self.session.detections, self.session.config.model_px)
+        self._draw(self.session.detections)
+        self.view.update_poses(self.session.episode.data)
+        self.planning.show_lifting(forced)
 
     def _after_plan_opened(self) -> None:
         """A plan file rebuilt its episode: show that episode, its pickers and the plan's boxes."""

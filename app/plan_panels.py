@@ -82,6 +82,7 @@ class PlanPanels:
         self._flow_images: list[viser.GuiImageHandle] = []
         self._step_images: list[viser.GuiImageHandle] = []
         self._shown_image: viser.GuiImageHandle | None = None
+        self._shown_sample: int | None = None
         self._camera_images: list[viser.GuiImageHandle] = []
         self._shown_camera: viser.GuiImageHandle | None = None
         self.last_resolve_ms: dict[str, float] = {}
@@ -148,6 +149,7 @@ class PlanPanels:
         for h in self._flow_images + self._step_images:
             h.remove()
         self._flow_images, self._step_images, self._shown_image = [], [], None
+        self._shown_sample = None
         self._clear_camera()
         self.plan_view.clear()
         self.samples_image.visible = False
@@ -163,28 +165,44 @@ class PlanPanels:
         if prop is not None:
             self.skill_md.content = skill_markdown(prop.skill_probs, "", self.session.config.min_skill_prob, forced)
 
+    def show_lifting(self, forced: bool = False) -> None:
+        """Draw the new plan's first half, before its motion exists: skill chart, flow images of
+        the best-lifting sample, the lifting."""
+        s = self.session
+        prop, lifted = s.proposal, s.lifted
+        if prop is None or lifted is None:
+            return
+        self.clear()
+        self.skill_md.content = skill_markdown(prop.skill_probs, prop.skill, s.config.min_skill_prob, forced)
+        self._send_flow_images(lifted.best)
+        self._quietly_set_tuning(len(prop.flows_px))
+        self._draw_lifting()
+
     def show_plan(self, forced: bool = False) -> None:
-        """Draw the session's new plan: skill chart, flow images, lifting, motion; enable tuning."""
+        """Draw the session's plan: skill chart, flow images, lifting, motion; enable tuning.
+        After :meth:`show_lifting` of the same plan only the motion (and, where the motion fell
+        back to another sample, that sample's flow) is drawn."""
         s = self.session
         plan, prop = s.plan, s.proposal
         if plan is None or prop is None:
             return
-        self.clear()
-        self.skill_md.content = skill_markdown(prop.skill_probs, plan.skill, s.config.min_skill_prob, forced)
-        self._send_flow_images(plan)
-        self._quietly_set_tuning(plan)
+        if self._shown_sample is None:
+            self.show_lifting(forced)
+        if plan.best != self._shown_sample:
+            self._resend_flow(plan.best)
         self._draw_lifting()
         self._draw_motion()
         for c in (self.lam, self.use_prior, self.template, self.scale, self.sample, self.download):
             c.disabled = False
 
-    def _send_flow_images(self, plan: Plan) -> None:
-        """Every frame of the executed sample's flow, and every denoising step, as hidden images."""
+    def _send_flow_images(self, sample: int) -> None:
+        """Every frame of flow sample ``sample``, and every denoising step, as hidden images."""
         s = self.session
+        prop = s.proposal
         rgb, px = s.display_rgb, s.config.model_px
-        flow = plan.flows_px[plan.best]
+        flow = prop.flows_px[sample]
         T = flow.shape[0]
-        steps = [] if plan.intermediates_px is None else list(plan.intermediates_px)
+        steps = [] if prop.intermediates_px is None else list(prop.intermediates_px[:, sample])
         with self.flow_folder:
             self._flow_images = [self.gui.add_image(draw_tracks(rgb, flow, t, px), label=f"flow · frame {t}",
                                                     format="jpeg", visible=False, order=self.flow_md.order - 0.5)
@@ -201,11 +219,12 @@ class PlanPanels:
         self.flow_player.load(T)
         self.step_player.load(len(steps), frame=len(steps) - 1)
         self._show_image(self._flow_images[0])
-        S = plan.flows_px.shape[0]
-        self.samples_image.image = draw_samples(rgb, plan.flows_px, px, plan.best)  # once per plan or pick
+        S = prop.flows_px.shape[0]
+        self.samples_image.image = draw_samples(rgb, prop.flows_px, px, sample)  # once per plan or pick
         self.samples_image.visible = S > 1
-        self.flow_md.content = (f"{S} sample{'s' * (S > 1)}, executing #{plan.best} · {T} frames · "
+        self.flow_md.content = (f"{S} sample{'s' * (S > 1)}, showing #{sample} · {T} frames · "
                                 f"{len(steps)} DDIM steps drawn")
+        self._shown_sample = sample
 
     def _show_image(self, handle: viser.GuiImageHandle | None) -> None:
         if handle is self._shown_image:
@@ -216,7 +235,7 @@ class PlanPanels:
             handle.visible = True
         self._shown_image = handle
 
-    def _quietly_set_tuning(self, plan: Plan) -> None:
+    def _quietly_set_tuning(self, n_samples: int) -> None:
         st = self.session.plan_config.lift
         self._tuning_quiet = True
         try:
@@ -224,8 +243,7 @@ class PlanPanels:
             self.use_prior.value = bool(st.use_prior)
             self.template.value = st.prior_skill or AUTO
             self.scale.value = float(st.prior_scale)
-            S = plan.flows_px.shape[0]
-            self.sample.options = [BEST] + [str(k) for k in range(S)]
+            self.sample.options = [BEST] + [str(k) for k in range(n_samples)]
             self.sample.value = BEST
         finally:
             self._tuning_quiet = False
@@ -233,7 +251,7 @@ class PlanPanels:
     def _draw_lifting(self) -> None:
         s = self.session
         lifted, plan = s.lifted, s.plan
-        b = plan.best if plan is not None else lifted.best
+        b = self._shown_sample if self._shown_sample is not None else lifted.best
         g = LiftGlyphs.from_lifting(lifted.points_base_m, lifted.T_base_rel[b], lifted.centroid_base_m[b],
                                     lifted.prior_base_m[b])
         self.plan_view.show_lifting(g, frame=self.frame_slider.value)
@@ -290,19 +308,19 @@ class PlanPanels:
             self.last_resolve_ms["motion"] = 1000 * (time.perf_counter() - t1)
             self._draw_lifting()
             self._draw_motion()
-            if sample is not None:
-                self._send_sample_flow()
+            if self.session.plan.best != self._shown_sample:
+                self._resend_flow(self.session.plan.best)
             return True
         except Exception as e:
             self._error("Re-solving failed", e)
             return False
 
-    def _send_sample_flow(self) -> None:
-        """After the operator picks a sample: its flow images replace the shown ones."""
+    def _resend_flow(self, sample: int) -> None:
+        """Another sample is executed (picked, or the fallback's): its flow images replace the shown ones."""
         for h in self._flow_images + self._step_images:
             h.remove()
         self._flow_images, self._step_images, self._shown_image = [], [], None
-        self._send_flow_images(self.session.plan)
+        self._send_flow_images(sample)
 
     # ------------------------------------------------------------ animation
     def _from_slider(self, player: Player, k: int) -> None:
@@ -425,6 +443,7 @@ class PlanPanels:
             return False
         if self.on_plan_opened is not None:
             self.on_plan_opened()
+        self.clear()
         self.show_plan()
         self.plan_md.content = f"Opened `{name}` (plan `{plan.id[:12]}`, made {plan.created_utc})."
         return True

@@ -177,13 +177,15 @@ class Session:
 
     # ------------------------------------------------------------ planning
     def plan_instruction(self, instruction: str, config: PlannerConfig | None = None,
-                         skill: str | None = None) -> Plan:
+                         skill: str | None = None, on_lifted=None) -> Plan:
         """Detect, sample flows, lift them and plan the motion for ``instruction``.
 
         Args:
             config: sampling, lifting and motion settings (default: the last used).
             skill: force this skill (None: the classifier's, refused below the studio's
                 ``min_skill_prob``).
+            on_lifted: called (no arguments, lock held) once the flows are lifted, before the
+                motion is planned — a viewer draws them meanwhile.
         Raises:
             DetectionError: nothing the instruction names is in view.
             LowConfidenceError: no skill reaches ``min_skill_prob`` (the proposal is kept, so
@@ -210,6 +212,8 @@ class Session:
                         f"below {self.config.min_skill_prob:.0%}); rephrase it, or choose the skill yourself")
                 self.plan_config = cfg
                 self.lifted = self.planner.planner.lift(prop, cfg.lift)
+                if on_lifted is not None:
+                    on_lifted()
                 self.plan = self._solve(None)
             except Exception as e:
                 if not isinstance(e, LowConfidenceError):

@@ -104,7 +104,7 @@ def test_panels_on_a_real_viser_server():
         assert np.array_equal(p.image.image, p.session.display_rgb)  # no stale boxes
 
         p.instruction.value = f"pick up the {ep.objects['obj'].phrase}"
-        p.form.submit()  # Enter in the box
+        p.detect_button.value = True
         assert not p.error_md.visible and "**1 detected**" in p.result_md.content
 
         p.seed.value = 4  # the picker rebuilds the episode and prefills its instruction
