@@ -31,7 +31,7 @@ from sadiff_core.lifting.templates import SkillTemplates
 from sadiff_core.observation import Observation
 from sadiff_core.plan import Plan
 
-__all__ = ["PlannerConfig", "Planner", "Proposal", "choose_target", "PlanningError"]
+__all__ = ["PlannerConfig", "Planner", "Proposal", "choose_target", "skill_misfit", "PlanningError"]
 
 
 class PlanningError(RuntimeError):
@@ -47,6 +47,7 @@ class PlannerConfig:
         fallback: when the best-lifting sample's motion is infeasible (the arm cannot follow
             it), plan the next-best sample's, in score order, up to all K; the plan records the
             sample it executes in ``best``. False: only the best is tried.
+        check_skill: refuse a skill that cannot move the target (:func:`skill_misfit`).
         seed: sampling seed. guidance_scale: classifier-free guidance (1 = none).
         lift: :class:`LiftSettings` (λ, prior on/off). actions: :class:`ActionConfig`.
         keypoints: the keypoint grid. return_intermediates: keep every DDIM step's flow.
@@ -55,12 +56,34 @@ class PlannerConfig:
     n_samples: int = 4
     steps: int = 10
     fallback: bool = True
+    check_skill: bool = True
     seed: int = 0
     guidance_scale: float = 1.0
     lift: LiftSettings = LiftSettings()
     actions: ActionConfig = ActionConfig()
     keypoints: KeypointConfig = KeypointConfig()
     return_intermediates: bool = False
+
+
+OPENING_SKILLS = ("slide_opening", "hinge_opening")
+
+
+def skill_misfit(skill: str, target: DescribedObject, objects: Sequence[DescribedObject]) -> str:
+    """Why ``skill`` cannot move ``target`` ("" when it can): the opening skills move an
+    articulated part (an object with a joint), the others a free object. A plan that opens a
+    block or carries a cabinet's door would be a confident wrong plan."""
+    by_name = {o.name: o for o in objects}
+    obj = by_name.get(target.name)
+    if obj is None or not skill:
+        return ""
+    jointed = bool(getattr(obj, "joint", "")) or any(
+        getattr(o, "joint", "") and is_part_of(o, obj) for o in objects)  # a part, or a fixture with one
+    what = getattr(obj, "phrase", None) or target.name
+    if skill in OPENING_SKILLS and not jointed:
+        return f"{skill} opens a drawer, door or lid, but the {what} has no moving part"
+    if skill not in OPENING_SKILLS and jointed:
+        return f"{skill} moves a free object, but the {what} is part of a fixture (open it instead)"
+    return ""
 
 
 def choose_target(boxes: Sequence[Box], objects: Sequence[DescribedObject]) -> tuple[Box, Box | None]:
@@ -149,6 +172,10 @@ class Planner:
             probs, used_skill, inter = {}, skill or "", None
             if not used_skill:
                 raise PlanningError("with given flows the skill must be given too")
+        if cfg.check_skill:
+            misfit = skill_misfit(used_skill, target, objects)
+            if misfit:
+                raise PlanningError(f"the instruction reads as {used_skill}, which does not fit its object: {misfit}")
         ref_pts = detection_points_base(observation, reference) if reference is not None else np.zeros((0, 3))
         return Proposal(observation, instruction, boxes, target, reference, np.asarray(keypoints, np.float64), flows,
                         probs, used_skill, inter, detection_points_base(observation, target), ref_pts, timings)

@@ -225,6 +225,10 @@ def test_planning_panels_plan_tune_play_and_download():
         p.form.submit()
         assert p.error_md.visible and "purple banana" in p.error_md.content
 
+        p.instruction.value = "open the black block"  # reads as an opening skill: no moving part to open
+        p.form.submit()
+        assert p.error_md.visible and "has no moving part" in p.error_md.content and s.plan is None
+
         p.instruction.value = s.episode.instruction
         p.form.submit()
         assert not p.error_md.visible and s.plan is not None and s.plan.skill == "pick_place"

@@ -157,3 +157,58 @@ def test_first_screen(page, studio_url, tmp_path):
     expect(page2.get_by_text("2 detected")).to_be_visible()
     expect(instruction).to_have_value(other.instruction)
     page2.close()
+
+
+PLAN_TIMEOUT_MS = 120_000  # the first plan loads the model; SwiftShader draws every frame
+
+
+def test_plan_tune_and_play_in_the_browser(page, studio_url, tmp_path):
+    """Plan the episode's instruction; the skill, flow, lifting and motion appear; λ moves the
+    lifting; MuJoCo plays the plan with a verdict; a vague instruction is refused and the next
+    good one plans. Screenshots of the planned studio for the README."""
+    from playwright.sync_api import expect
+
+    ep = make_episode(TASK, SEED)
+    page.set_viewport_size({"width": 1500, "height": 1000})
+    page.set_default_timeout(UI_TIMEOUT_MS)
+    expect.set_options(timeout=PLAN_TIMEOUT_MS)
+    page.goto(studio_url)
+    instruction = _input(page, "Instruction")
+    expect(instruction).to_have_value(ep.instruction)
+    expect(page.get_by_text("2 detected")).to_be_visible()
+
+    page.get_by_role("button", name="Plan", exact=True).click()
+    expect(page.get_by_text(f"Planned {ep.task.skill}", exact=False)).to_be_visible()
+    expect(page.get_by_role("cell", name=ep.task.skill, exact=True).first).to_be_visible()  # the skill chart
+    expect(page.get_by_text("reprojection RMS", exact=False)).to_be_visible()  # the lifting's figures
+    expect(page.get_by_text("Plan ready", exact=False)).to_be_visible()  # the motion
+    before = page.get_by_text("reprojection RMS", exact=False).inner_text()
+
+    # λ: the slider's thumb takes the arrow keys (one step, 0.1, each).
+    thumb = page.locator(".mantine-Flex-root:has(label:text-is('λ (prior weight)')) .mantine-Slider-thumb").first
+    thumb.focus()
+    for _ in range(30):
+        thumb.press("ArrowRight")
+    expect(page.get_by_text("reprojection RMS", exact=False)).not_to_have_text(before)
+    expect(page.get_by_text("Plan ready", exact=False)).to_be_visible()
+
+    page.get_by_role("button", name="Run in MuJoCo").click()
+    expect(page.get_by_text("by the task's physical predicate", exact=False)).to_be_visible()
+    _close_notifications(page)
+    page.wait_for_timeout(2500)  # the playback runs; SwiftShader draws it
+    shot = tmp_path / "studio-plan.png"
+    page.screenshot(path=str(shot))
+    assert shot.stat().st_size > 20_000
+    if os.environ.get("SADIFF_UPDATE_SCREENSHOT") == "1":
+        (REPO / "static" / "studio-plan.png").write_bytes(shot.read_bytes())
+
+    # A vague instruction: refused with the skill chart's warning; then a good one plans again.
+    instruction.fill(f"do something with the {ep.objects['obj'].phrase}")
+    page.wait_for_timeout(200)
+    instruction.press("Enter")
+    expect(page.get_by_text("fits no known skill", exact=False).first).to_be_visible()
+    instruction.fill(ep.instruction)
+    page.wait_for_timeout(200)
+    instruction.press("Enter")
+    expect(page.get_by_text(f"Planned {ep.task.skill}", exact=False)).to_be_visible()
+    expect(page.get_by_text("fits no known skill", exact=False)).to_have_count(0)

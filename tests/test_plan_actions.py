@@ -238,3 +238,19 @@ def test_a_proposal_is_re_solved_without_re_sampling(tiny_checkpoint):
     assert plan.best == 1 and np.array_equal(plan.flows_px, prop.flows_px)
     with pytest.raises(PlanningError, match="sample 5 does not exist"):
         planner.solve(prop, robot=ep.robot, ik=ep.ik, q0=ep.q_cmd, grip0=ep.grip_cmd, sample=5)
+
+
+def test_a_skill_that_cannot_move_its_object_is_named():
+    from sadiff_core.boxes import Box
+    from sadiff_core.planner import skill_misfit
+    from scenes.registry import make_episode
+
+    drawer = make_episode("open_drawer", 0)
+    part = next(o for o in drawer.layout.objects if o.joint)
+    assert skill_misfit("slide_opening", Box(part.name, (0, 0, 1, 1)), drawer.layout.objects) == ""
+    assert "part of a fixture" in skill_misfit("pick_place", Box(part.name, (0, 0, 1, 1)), drawer.layout.objects)
+    fixture = next(o for o in drawer.layout.objects if o.role == "fixture")  # "open the cabinet" names only it
+    assert skill_misfit("slide_opening", Box(fixture.name, (0, 0, 1, 1)), drawer.layout.objects) == ""
+    block = make_episode("pick_block_plate", 0)
+    assert "no moving part" in skill_misfit("hinge_opening", Box("obj", (0, 0, 1, 1)), block.layout.objects)
+    assert skill_misfit("pushing", Box("obj", (0, 0, 1, 1)), block.layout.objects) == ""
