@@ -55,14 +55,33 @@ def _planner(checkpoint: str):
     return _PLANNERS[checkpoint]
 
 
-def reached_reference(ep, target_name: str, reference_name: str) -> bool:
-    """Adaptation's success: the target ends resting, let go, over the reference object's footprint."""
+PUSH_CONTACT_M = 0.02
+"""An adapted push succeeds with the target's edge within this of the reference's footprint."""
+PUSH_MAX_LIFT_M = 0.01
+"""… and the target never lifted more than this (the pushing tasks' own limit)."""
+
+
+def reached_reference(ep, target_name: str, reference_name: str, skill: str = "pick_place",
+                      max_lift_m: float = 0.0) -> bool:
+    """Adaptation's success, by the intent of the instructed ``skill``:
+
+    - pick_place: the target ends resting, let go, over the reference object's footprint;
+    - pushing: the target ends resting, let go, against the reference — its centre within its
+      own radius + :data:`PUSH_CONTACT_M` of the footprint (a pushed block stops at a plate's
+      rim, a pushed cup at the bowl's wall) — and ``max_lift_m``, the largest rise of its centre
+      during the run, stayed within :data:`PUSH_MAX_LIFT_M`.
+    """
     from scenes.tasks.common import held, resting
     from scenes.tasks.pick_place import PickPlaceTask
 
     tgt, ref = ep.objects[target_name], ep.objects[reference_name]
-    inside = PickPlaceTask.inside_footprint(ep, tgt, ref, inset_m=0.0)
-    return bool(inside and resting(ep, tgt.body) and not held(ep, tgt.body))
+    settled = resting(ep, tgt.body) and not held(ep, tgt.body)
+    if skill == "pushing":
+        reach = max(tgt.size_m[0], tgt.size_m[1]) + PUSH_CONTACT_M
+        return bool(settled and max_lift_m <= PUSH_MAX_LIFT_M and PickPlaceTask.inside_footprint(ep, tgt, ref, inset_m=-reach))
+    if skill != "pick_place":
+        raise ValueError(f"adaptation is judged for pick_place or pushing, got {skill!r}")
+    return bool(settled and PickPlaceTask.inside_footprint(ep, tgt, ref, inset_m=0.0))
 
 
 def run_rollout(spec: RolloutSpec) -> dict:
@@ -99,14 +118,18 @@ def run_rollout(spec: RolloutSpec) -> dict:
         rec.update(skill=plan.skill, skill_probs=plan.skill_probs, feasible=plan.feasible, problems=plan.problems,
                    timings_s=plan.timings_s, plan_id=plan.id, target=plan.target)
         if plan.feasible:
-            res = execute(ep, plan.q_rad, plan.gripper_per_tick(ep.robot.finger_open_m))
+            res = execute(ep, plan.q_rad, plan.gripper_per_tick(ep.robot.finger_open_m),
+                          record_every=5 if spec.judge_skill else 0)
             rec.update(executed=True, exec_wall_s=res.wall_s, exec_sim_s=res.sim_time_s,
                        progress={k: (float(v) if isinstance(v, (int, float, np.number, np.bool_)) else v) for k, v in res.progress.items()})
             if spec.judge_skill:
                 others = [b["name"] for b in plan.boxes if b["name"] != plan.target]
                 ref = next((o.name for o in ep.layout.objects if o.role != "distractor" and o.name != plan.target), None)
                 ref = others[0] if others else ref
-                rec["success"] = bool(ref is not None and reached_reference(ep, plan.target, ref))
+                body = ep.model.body(ep.objects[plan.target].body).id
+                lift = float(np.max(res.body_poses[:, body, 2]) - res.body_poses[0, body, 2])
+                rec["progress"]["max_lift_m"] = lift
+                rec["success"] = bool(ref is not None and reached_reference(ep, plan.target, ref, spec.judge_skill, lift))
             else:
                 rec["success"] = bool(res.success)
     except Exception as e:  # a failed rollout is a data point, not a crash of the benchmark
