@@ -1,4 +1,5 @@
-"""Overlays on the camera image: labelled detection boxes, drawn with OpenCV."""
+"""Overlays on the camera image: labelled detection boxes and flow samples, drawn with OpenCV
+(single-flow tracks come from :mod:`sadiff_core.drawing`, shared with the benchmark's figures)."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import cv2
 import numpy as np
 
 from sadiff_core.boxes import Box
+from sadiff_core.drawing import draw_tracks, track_colours
 
 __all__ = ["PALETTE", "colour_of", "draw_boxes", "draw_samples", "draw_tracks", "track_colours"]
 
@@ -70,48 +72,6 @@ def draw_boxes(rgb: np.ndarray, boxes: Sequence[Box], labels: Sequence[str], box
         cv2.rectangle(out, (tx, ty - th - 2), (tx + tw + 2, ty + base - 1), colour, -1)
         text_colour = (0, 0, 0) if sum(colour) > 450 else (255, 255, 255)
         cv2.putText(out, label, (tx + 1, ty - 1), cv2.FONT_HERSHEY_SIMPLEX, font_scale, text_colour, 1, cv2.LINE_AA)
-    return out
-
-
-def track_colours(n: int) -> np.ndarray:
-    """(n, 3) uint8 RGB, one hue per track around the colour wheel (neighbouring keypoints differ)."""
-    hsv = np.zeros((1, n, 3), np.uint8)
-    hsv[0, :, 0] = (np.arange(n) * 37) % 180  # OpenCV hue is 0…179
-    hsv[0, :, 1] = 220
-    hsv[0, :, 2] = 255
-    return cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)[0]
-
-
-def draw_tracks(rgb: np.ndarray, flow_px: np.ndarray, frame: int, flow_image_px: int, tail: int | None = None) -> np.ndarray:
-    """The image with every keypoint's track up to ``frame`` and its point at ``frame``.
-
-    Args:
-        rgb: (H, W, 3) uint8 image (left untouched).
-        flow_px: (T, N, 2) tracks in pixels of a ``flow_image_px`` square image (the model's).
-        frame: the frame drawn, 0…T-1. tail: frames of track behind it (None: from frame 0).
-    Returns:
-        (H, W, 3) uint8 copy with the overlay.
-    """
-    flow = np.asarray(flow_px, np.float64)
-    if flow.ndim != 3 or flow.shape[-1] != 2:
-        raise ValueError(f"flow_px must be (T, N, 2), got {flow.shape}")
-    if not 0 <= frame < len(flow):
-        raise ValueError(f"frame must lie in 0…{len(flow) - 1}, got {frame}")
-    out = np.ascontiguousarray(rgb).copy()
-    h, w = out.shape[:2]
-    scale = np.array([w / flow_image_px, h / flow_image_px])
-    pts = flow * scale
-    colours = track_colours(flow.shape[1])
-    lo = 0 if tail is None else max(0, frame - tail)
-    thick = max(1, round(min(h, w) / 300))
-    shift = 4  # sub-pixel drawing: coordinates × 16
-    for n in range(flow.shape[1]):
-        c = tuple(int(v) for v in colours[n])
-        if frame > lo:
-            poly = np.round(pts[lo : frame + 1, n] * (1 << shift)).astype(np.int32)
-            cv2.polylines(out, [poly], False, c, thick, cv2.LINE_AA, shift)
-        p = np.round(pts[frame, n] * (1 << shift)).astype(np.int32)
-        cv2.circle(out, (int(p[0]), int(p[1])), (thick + 1) << shift, c, -1, cv2.LINE_AA, shift)
     return out
 
 

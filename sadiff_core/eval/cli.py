@@ -41,6 +41,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", type=Path, default=None, help="write the results (with every rollout) as JSON here")
     p.add_argument("--plot", type=Path, default=None, help="write a bar chart (PNG) here")
     p.add_argument("--markdown", type=Path, default=None, help="write the markdown table here")
+    p.add_argument("--flow-figure", type=Path, default=None,
+                   help="also draw the generated flows of each row's first rollouts on their camera images (PNG)")
+    p.add_argument("--flow-figure-rollouts", type=int, default=4, help="rollouts per row in the flow figure (default 4)")
     p.add_argument("--no-progress", action="store_true")
     return p
 
@@ -100,7 +103,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.markdown:
         args.markdown.parent.mkdir(parents=True, exist_ok=True)
         args.markdown.write_text(md + "\n")
-    for p in (args.json, args.plot, args.markdown):
+    if args.flow_figure:
+        from sadiff_core.eval.benchmark import build_specs
+        from sadiff_core.eval.figures import flow_figure
+
+        flow_figure(build_specs(cfg), args.flow_figure, per_row=args.flow_figure_rollouts)
+    for p in (args.json, args.plot, args.markdown, args.flow_figure):
         if p:
             print(f"wrote {p}")
     return 0

@@ -1,0 +1,68 @@
+"""Flow tracks drawn on an image with OpenCV: the studio's flow frames and the benchmark's
+qualitative figures draw the same way."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+__all__ = ["draw_tracks", "track_colours", "flow_grid"]
+
+
+def track_colours(n: int) -> np.ndarray:
+    """(n, 3) uint8 RGB, one hue per track around the colour wheel (neighbouring keypoints differ)."""
+    hsv = np.zeros((1, n, 3), np.uint8)
+    hsv[0, :, 0] = (np.arange(n) * 37) % 180  # OpenCV hue is 0…179
+    hsv[0, :, 1] = 220
+    hsv[0, :, 2] = 255
+    return cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)[0]
+
+
+def draw_tracks(rgb: np.ndarray, flow_px: np.ndarray, frame: int, flow_image_px: int, tail: int | None = None) -> np.ndarray:
+    """The image with every keypoint's track up to ``frame`` and its point at ``frame``.
+
+    Args:
+        rgb: (H, W, 3) uint8 image (left untouched).
+        flow_px: (T, N, 2) tracks in pixels of a ``flow_image_px`` square image (the model's).
+        frame: the frame drawn, 0…T-1. tail: frames of track behind it (None: from frame 0).
+    Returns:
+        (H, W, 3) uint8 copy with the overlay.
+    """
+    flow = np.asarray(flow_px, np.float64)
+    if flow.ndim != 3 or flow.shape[-1] != 2:
+        raise ValueError(f"flow_px must be (T, N, 2), got {flow.shape}")
+    if not 0 <= frame < len(flow):
+        raise ValueError(f"frame must lie in 0…{len(flow) - 1}, got {frame}")
+    out = np.ascontiguousarray(rgb).copy()
+    h, w = out.shape[:2]
+    scale = np.array([w / flow_image_px, h / flow_image_px])
+    pts = flow * scale
+    colours = track_colours(flow.shape[1])
+    lo = 0 if tail is None else max(0, frame - tail)
+    thick = max(1, round(min(h, w) / 300))
+    shift = 4  # sub-pixel drawing: coordinates × 16
+    for n in range(flow.shape[1]):
+        c = tuple(int(v) for v in colours[n])
+        if frame > lo:
+            poly = np.round(pts[lo : frame + 1, n] * (1 << shift)).astype(np.int32)
+            cv2.polylines(out, [poly], False, c, thick, cv2.LINE_AA, shift)
+        p = np.round(pts[frame, n] * (1 << shift)).astype(np.int32)
+        cv2.circle(out, (int(p[0]), int(p[1])), (thick + 1) << shift, c, -1, cv2.LINE_AA, shift)
+    return out
+
+
+
+def flow_grid(tiles: list[np.ndarray], titles: list[str], columns: int = 4) -> np.ndarray:
+    """(H', W', 3) uint8: equal-sized RGB tiles in a grid, each with its title above it."""
+    if not tiles:
+        raise ValueError("flow_grid needs at least one tile")
+    h, w = tiles[0].shape[:2]
+    band = 18
+    rows = (len(tiles) + columns - 1) // columns
+    out = np.full((rows * (h + band), min(columns, len(tiles)) * w, 3), 255, np.uint8)
+    for i, (tile, title) in enumerate(zip(tiles, titles)):
+        r, c = divmod(i, columns)
+        y, x = r * (h + band), c * w
+        out[y + band : y + band + h, x : x + w] = tile
+        cv2.putText(out, title[: max(8, w // 6)], (x + 3, y + 13), cv2.FONT_HERSHEY_SIMPLEX, 0.36, (0, 0, 0), 1, cv2.LINE_AA)
+    return out
