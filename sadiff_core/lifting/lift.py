@@ -200,7 +200,8 @@ def lift_flows(
         aligned = [templates.align(skill, frame, rough_c[s], distance=lambda a, b: _image_distance_px(a, b, K, Tb))
                    for s in range(S)]
         prior_base = np.stack([a.phi_base_m for a in aligned])
-        prior_base = prior_base[:, :1] + st.prior_scale * (prior_base - prior_base[:, :1])
+        if st.prior_scale != 1.0:
+            prior_base = prior_base[:, :1] + st.prior_scale * (prior_base - prior_base[:, :1])
         sig = np.stack([a.sigma_m for a in aligned])  # (S, T)
         Tc = np.linalg.inv(Tb)
         prior_cam = prior_base @ Tc[:3, :3].T + Tc[:3, 3]
