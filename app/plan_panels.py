@@ -54,8 +54,8 @@ def skill_markdown(probs: dict[str, float], chosen: str, min_prob: float, forced
     if forced:
         lines.append(f"\nSkill **{chosen}** chosen by the operator.")
     elif best < min_prob:
-        lines.append(f"\n⚠️ **No known skill fits this instruction** (best {100 * best:.0f} % < {100 * min_prob:.0f} %). "
-                     "Rephrase it, or choose the skill.")
+        lines.append(f"\n<span style='color:rgb(210,110,0)'><b>No known skill fits this instruction</b></span> "
+                     f"(best {100 * best:.0f} % < {100 * min_prob:.0f} %). Rephrase it, or choose the skill.")
     return "\n".join(lines)
 
 
@@ -382,7 +382,8 @@ class PlanPanels:
         self.playback_player.load(F)
         self._send_camera_frames(pb.camera_rgb)
         self._on_playback_frame(0)
-        verdict = "✅ **Success**" if pb.success else "❌ **Failure**"
+        verdict = ("<span style='color:rgb(30,150,60)'><b>Success</b></span>" if pb.success
+                   else "<span style='color:rgb(210,40,40)'><b>Failure</b></span>")
         prog = ", ".join(f"{k} {v:.2f}" if isinstance(v, float) else f"{k} {v}" for k, v in pb.progress.items())
         self.verdict_md.content = (f"{verdict} by the task's physical predicate ({prog}). "
                                    f"Simulated {pb.frame_time_s[-1]:.1f} s in {pb.wall_s:.2f} s.")

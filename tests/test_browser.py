@@ -1,8 +1,9 @@
 """The studio's first screen in a real browser: Debian's Chromium driven by Playwright.
 
-Starts ``server.py`` as its own process on a free port, opens the page, detects with a good
-instruction, a bad one (the error shows, the page keeps working) and a good one again by
-Enter, switches the seed, opens a second tab (its own session), and takes a screenshot. Set ``SADIFF_UPDATE_SCREENSHOT=1`` to
+Starts ``server.py`` as its own process on a free port. The first screen: detect with a good
+instruction, a bad one (the error shows, the page keeps working) and a good one again, switch
+the seed, open a second tab (its own session), take a screenshot. Planning: plan by the
+button, tune λ, run in MuJoCo, refuse a vague instruction, plan again by Enter. Set ``SADIFF_UPDATE_SCREENSHOT=1`` to
 write it to ``static/screenshot.png`` (the README's picture) besides the test's tmp dir.
 """
 
@@ -107,7 +108,7 @@ def test_first_screen(page, studio_url, tmp_path):
     instruction = _input(page, "Instruction")
     expect(instruction).to_have_value(ep.instruction)
     expect(page.get_by_text("2 detected")).to_be_visible()
-    detect = page.get_by_role("button", name="Detect")
+    detect = page.get_by_role("button", name="Detect only")
 
     # A good instruction naming one object.
     instruction.fill(f"push the {dest.phrase} to the left")
@@ -124,10 +125,10 @@ def test_first_screen(page, studio_url, tmp_path):
     expect(error.first).to_be_visible()
     expect(page.get_by_text(f"the {obj.phrase}, the {dest.phrase}", exact=False).first).to_be_visible()
 
-    # A good one again, by Enter in the box.
+    # A good one again (Enter would plan it: the next test).
     instruction.fill(f"pick up the {obj.phrase} and put it on the {dest.phrase}")
     page.wait_for_timeout(200)
-    instruction.press("Enter")
+    detect.click()
     expect(page.get_by_text("2 detected")).to_be_visible()
     expect(page.get_by_text("Detection failed.", exact=False)).to_have_count(0)  # the error panel is gone
 
@@ -164,8 +165,9 @@ PLAN_TIMEOUT_MS = 120_000  # the first plan loads the model; SwiftShader draws e
 
 def test_plan_tune_and_play_in_the_browser(page, studio_url, tmp_path):
     """Plan the episode's instruction; the skill, flow, lifting and motion appear; λ moves the
-    lifting; MuJoCo plays the plan with a verdict; a vague instruction is refused and the next
-    good one plans. Screenshots of the planned studio for the README."""
+    lifting; MuJoCo plays the plan with a verdict; an instruction whose skill cannot move its
+    object is refused and the next good one plans. A screenshot of the planned studio for the
+    README."""
     from playwright.sync_api import expect
 
     ep = make_episode(TASK, SEED)
@@ -202,13 +204,13 @@ def test_plan_tune_and_play_in_the_browser(page, studio_url, tmp_path):
     if os.environ.get("SADIFF_UPDATE_SCREENSHOT") == "1":
         (REPO / "static" / "studio-plan.png").write_bytes(shot.read_bytes())
 
-    # A vague instruction: refused with the skill chart's warning; then a good one plans again.
-    instruction.fill(f"do something with the {ep.objects['obj'].phrase}")
+    # A bad instruction (a block has nothing to open): refused with why; then a good one plans again.
+    instruction.fill(f"open the {ep.objects['obj'].phrase}")
     page.wait_for_timeout(200)
     instruction.press("Enter")
-    expect(page.get_by_text("fits no known skill", exact=False).first).to_be_visible()
+    expect(page.get_by_text("has no moving part", exact=False).first).to_be_visible()
     instruction.fill(ep.instruction)
     page.wait_for_timeout(200)
     instruction.press("Enter")
     expect(page.get_by_text(f"Planned {ep.task.skill}", exact=False)).to_be_visible()
-    expect(page.get_by_text("fits no known skill", exact=False)).to_have_count(0)
+    expect(page.get_by_text("has no moving part", exact=False)).to_have_count(0)
