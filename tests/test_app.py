@@ -104,7 +104,7 @@ def test_panels_on_a_real_viser_server():
         assert np.array_equal(p.image.image, p.session.display_rgb)  # no stale boxes
 
         p.instruction.value = f"pick up the {ep.objects['obj'].phrase}"
-        p.form.submit()  # Enter in the box
+        p.detect_button.value = True
         assert not p.error_md.visible and "**1 detected**" in p.result_md.content
 
         p.seed.value = 4  # the picker rebuilds the episode and prefills its instruction
@@ -150,3 +150,104 @@ def test_draw_boxes_marks_scaled_rectangles():
     assert out[60, 40].sum() == 0  # inside stays untouched
     with pytest.raises(ValueError, match="one label per box"):
         draw_boxes(rgb, [Box("a", (0, 0, 1, 1))], [], 50)
+
+
+def test_planning_panels_plan_tune_play_and_download():
+    """Plan → skill chart, flow frames, lifting; λ re-solves from the same flows; MuJoCo
+    playback with a verdict; the plan downloads as a record that loads back; a vague
+    instruction is refused with a warning and the next good one still plans."""
+    from sadiff_core.plan import Plan
+
+    notes, files = [], []
+    cfg = StudioConfig(port=_free_port(), task="pick_block_plate", seed=3, display_px=96)
+    with StudioApp(cfg) as app:
+        p = app.new_tab(app.server.gui, app.server.scene, lambda *a: notes.append(a),
+                        send_file=lambda name, content: files.append((name, content)))
+        pp = p.planning
+        p.steps.value = 4
+        p.samples.value = 2
+        p.plan_button.value = True  # a click
+        s = p.session
+        assert s.plan is not None and not p.error_md.visible, p.error_md.content
+        assert "**pick_place**" in pp.skill_md.content and "%" in pp.skill_md.content
+        assert len(pp._flow_images) == 32 and len(pp._step_images) == 3  # 4 steps: 3 intermediate + the final flow
+        assert sum(h.visible for h in pp._flow_images + pp._step_images) == 1
+        assert p.plan_view.n_frames == 32 and not pp.lam.disabled and pp.samples_image.visible
+        flows = s.proposal.flows_px.copy()
+
+        pp.frame_slider.value = 20  # scrubbing shows that frame's image and 3D points
+        assert pp._shown_image is pp._flow_images[20] and p.plan_view._frame == 20
+        pp.step_slider.value = 1  # the first denoising step
+        assert pp._shown_image is pp._step_images[0]
+
+        before = s.lifted.centroid_base_m[s.plan.best].copy()
+        pp.lam.value = 8.0  # fires the re-solve
+        assert s.plan_config.lift.lam == 8.0 and np.array_equal(s.proposal.flows_px, flows)  # not re-sampled
+        assert np.abs(s.lifted.centroid_base_m[s.plan.best] - before).max() > 1e-4
+        assert pp.last_resolve_ms["lifting"] > 0 and "reprojection RMS" in pp.tuning_md.content
+        pp.use_prior.value = False
+        assert not np.all(np.isfinite(s.lifted.prior_base_m)) and "prior off" in pp.tuning_md.content
+        pp.use_prior.value = True
+        pp.lam.value = 1.0
+
+        assert s.plan.feasible, s.plan.problems
+        pp.execute_button.value = True
+        assert s.playback is not None and len(s.playback.body_poses) > 20
+        assert ("Success" in pp.verdict_md.content) or ("Failure" in pp.verdict_md.content)
+        assert not pp.timeline.disabled and pp.timeline.max > 1.0
+        assert len(pp._camera_images) == len(s.playback.camera_rgb) > 5 and pp._shown_camera is not None
+        pp.playback_player.pause()
+        pp.timeline.value = pp.timeline.max / 2  # scrub the playback
+        hand = s.episode.model.body("panda_hand").id
+        assert np.allclose(p.view._frames[hand].position, s.playback.body_poses[pp.playback_player.frame, hand, :3])
+
+        pp.download.value = True
+        assert len(files) == 1 and files[0][0].endswith(".json")
+        back = Plan.from_json(files[0][1].decode())
+        assert back.id == s.plan.id and back.skill == "pick_place" and back.lam == 1.0
+
+        p.seed.value = 5  # elsewhere; opening the file brings its scene, boxes and flows back
+        assert pp.open_plan_file(*files[0])
+        assert s.episode.seed == 3 and p.seed.value == 3 and s.plan.id == back.id
+        assert np.array_equal(s.proposal.flows_px, back.flows_px) and not pp.lam.disabled and "Opened" in pp.plan_md.content
+        pp.lam.value = 4.0  # a re-solve of the opened plan's flows
+        assert s.plan.id != back.id and s.plan_config.lift.lam == 4.0
+        pp.lam.value = 1.0
+        assert not pp.open_plan_file("broken.json", b'{"instruction": 3}') and "Could not open broken.json" in pp.plan_md.content
+        assert s.plan is not None  # the open plan survives a bad file
+
+        p.instruction.value = "do something with the black block"
+        p.form.submit()
+        assert p.error_md.visible and "fits no known skill" in p.error_md.content
+        assert "No known skill fits" in pp.skill_md.content and s.plan is None and pp.execute_button.disabled
+
+        p.instruction.value = "put the purple banana in the box"
+        p.form.submit()
+        assert p.error_md.visible and "purple banana" in p.error_md.content
+
+        p.instruction.value = "open the black block"  # reads as an opening skill: no moving part to open
+        p.form.submit()
+        assert p.error_md.visible and "has no moving part" in p.error_md.content and s.plan is None
+
+        p.instruction.value = s.episode.instruction
+        p.form.submit()
+        assert not p.error_md.visible and s.plan is not None and s.plan.skill == "pick_place"
+        pp.close()
+
+
+def test_flow_drawings_mark_the_tracks():
+    from app.image_view import draw_samples, draw_tracks
+
+    rgb = np.zeros((64, 64, 3), np.uint8)
+    flow = np.zeros((4, 2, 2))
+    flow[:, 0] = [[4, 4], [8, 4], [12, 4], [16, 4]]  # a track moving right (in a 32 px image: ×2 here)
+    flow[:, 1] = [20, 20]
+    out = draw_tracks(rgb, flow, 3, 32)
+    assert rgb.sum() == 0 and out[8, 20].sum() > 0 and out[8, 40].sum() == 0  # drawn up to frame 3 only
+    assert draw_tracks(rgb, flow, 0, 32)[8, 24].sum() == 0  # frame 0: no track yet
+    with pytest.raises(ValueError, match="frame must lie in 0…3"):
+        draw_tracks(rgb, flow, 4, 32)
+    two = draw_samples(rgb, np.stack([flow, flow + [0, 10]]), 32, chosen=1)
+    assert two[8, 20].sum() > 0 and two[28, 20].sum() > 0
+    with pytest.raises(ValueError, match=r"\(S, T, N, 2\)"):
+        draw_samples(rgb, flow, 32, 0)
