@@ -160,10 +160,15 @@ class Planner:
             mask = observation.mask(target.name) if observation.seg is not None else _box_mask(observation, target)
             keypoints = grid_keypoints(mask, target.xyxy_px, cfg.keypoints)
             model_boxes = [target] + [b for b in boxes if b is not target]
+            classifies = getattr(self.generator, "classifies", True)
+            if not classifies and not skill:
+                raise PlanningError("this flow model has no skill classifier (the no-skill-tokens ablation): "
+                                    "give the skill for the prior and the motion")
             out = self.generator.generate(observation.rgb, instruction, model_boxes, n_samples=cfg.n_samples,
                                           steps=cfg.steps, seed=cfg.seed, return_intermediates=cfg.return_intermediates,
-                                          guidance_scale=cfg.guidance_scale, skill=skill, keypoints_px=keypoints)
-            flows, probs, used_skill = out.flows_px, out.skill_probs, out.skill
+                                          guidance_scale=cfg.guidance_scale, skill=skill if classifies else None,
+                                          keypoints_px=keypoints)
+            flows, probs, used_skill = out.flows_px, out.skill_probs, out.skill if classifies else skill
             timings.update({f"flow_{k}": v for k, v in out.timings_s.items()})
             inter = out.intermediates_px
         else:

@@ -114,9 +114,20 @@ def build_specs(cfg: EvalConfig) -> list[RolloutSpec]:
     elif cfg.setting == "ablation":
         models = {"full": cfg.checkpoint, **cfg.ablation_checkpoints}
         for name, ckpt in models.items():
-            per_skill(skills, lambda j: GENERALIZATION[j % 3], lambda s, n=name: f"{n}|{s}", checkpoint=ckpt)
+            if _classifies(ckpt):
+                per_skill(skills, lambda j: GENERALIZATION[j % 3], lambda s, n=name: f"{n}|{s}", checkpoint=ckpt)
+            else:  # no classifier: the task's own skill for its prior and motion (the only skill info it lacks)
+                for s in skills:
+                    per_skill([s], lambda j: GENERALIZATION[j % 3], lambda s_, n=name: f"{n}|{s_}", checkpoint=ckpt, skill=s)
         per_skill(skills, lambda j: GENERALIZATION[j % 3], lambda s: f"w/o trajectory prior|{s}", use_prior=False)
     return specs
+
+
+def _classifies(checkpoint: str) -> bool:
+    """Whether the checkpoint's model has skill tokens (a classifier)."""
+    from sadiff_core.model.checkpoint import read_checkpoint_config
+
+    return read_checkpoint_config(checkpoint).get("model", {}).get("ablation", "none") != "no-skill-tokens"
 
 
 def _init_worker() -> None:

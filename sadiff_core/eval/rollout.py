@@ -28,6 +28,8 @@ class RolloutSpec:
         checkpoint: the flow model. flows: "model" or "ground_truth" (the oracle's flow for this
             seed through the same lifting and execution: an upper bound on the flow stage).
         lam, use_prior: the prior. n_samples, steps: sampling. label: the row this rollout counts in.
+        skill: force this skill ("" = the classifier's); a model without skill tokens has no
+            classifier, and its ablation rollouts are given the task's own skill.
     """
 
     task: str
@@ -42,6 +44,7 @@ class RolloutSpec:
     n_samples: int = 4
     steps: int = 10
     label: str = ""
+    skill: str = ""
 
 
 _PLANNERS: dict[str, object] = {}
@@ -114,7 +117,7 @@ def run_rollout(spec: RolloutSpec) -> dict:
                             lift=LiftSettings(lam=spec.lam, use_prior=spec.use_prior))
         plan = planner.plan(obs, instruction, ep.layout.objects, robot=ep.robot, ik=ep.ik, q0=ep.q_cmd, grip0=ep.grip_cmd,
                             scene={"task": spec.task, "seed": spec.seed, "variant": spec.variant}, config=cfg,
-                            flows_px=flows, skill=skill)
+                            flows_px=flows, skill=skill or spec.skill or None)
         rec.update(skill=plan.skill, skill_probs=plan.skill_probs, feasible=plan.feasible, problems=plan.problems,
                    timings_s=plan.timings_s, plan_id=plan.id, target=plan.target)
         if plan.feasible:

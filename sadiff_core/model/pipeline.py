@@ -89,6 +89,11 @@ class FlowGenerator:
     def skills(self) -> tuple[str, ...]:
         return self.model.cfg.skills
 
+    @property
+    def classifies(self) -> bool:
+        """Whether the model has skill tokens (a classifier); the no-skill-tokens ablation has none."""
+        return bool(self.model.cfg.uses_skill_tokens)
+
     # ----------------------------------------------------------------- checks
     def _check_image(self, image) -> torch.Tensor:
         H, W = self.model.cfg.image_size
