@@ -165,8 +165,8 @@ PLAN_TIMEOUT_MS = 120_000  # the first plan loads the model; SwiftShader draws e
 
 def test_plan_tune_and_play_in_the_browser(page, studio_url, tmp_path):
     """Plan the episode's instruction; the skill, flow, lifting and motion appear; λ moves the
-    lifting; MuJoCo plays the plan with a verdict; an instruction whose skill cannot move its
-    object is refused and the next good one plans. A screenshot of the planned studio for the
+    lifting; MuJoCo plays the plan with a verdict; a bad instruction is refused and the next
+    good one plans. A screenshot of the planned studio for the
     README."""
     from playwright.sync_api import expect
 
@@ -204,13 +204,14 @@ def test_plan_tune_and_play_in_the_browser(page, studio_url, tmp_path):
     if os.environ.get("SADIFF_UPDATE_SCREENSHOT") == "1":
         (REPO / "static" / "studio-plan.png").write_bytes(shot.read_bytes())
 
-    # A bad instruction (a block has nothing to open): refused with why; then a good one plans again.
-    instruction.fill(f"open the {ep.objects['obj'].phrase}")
+    # A bad instruction: refused with why, the drawn plan gone; then a good one plans again.
+    instruction.fill("put the purple banana in the box")
     page.wait_for_timeout(200)
     instruction.press("Enter")
-    expect(page.get_by_text("has no moving part", exact=False).first).to_be_visible()
+    expect(page.get_by_text('names "purple banana", which is not in the scene', exact=False).first).to_be_visible()
+    expect(page.get_by_text("Plan ready", exact=False)).to_have_count(0)
     instruction.fill(ep.instruction)
     page.wait_for_timeout(200)
     instruction.press("Enter")
     expect(page.get_by_text(f"Planned {ep.task.skill}", exact=False)).to_be_visible()
-    expect(page.get_by_text("has no moving part", exact=False)).to_have_count(0)
+    expect(page.get_by_text("Could not plan.", exact=False)).to_have_count(0)
