@@ -31,11 +31,23 @@ from sadiff_core.lifting.templates import SkillTemplates
 from sadiff_core.observation import Observation
 from sadiff_core.plan import Plan
 
-__all__ = ["PlannerConfig", "Planner", "Proposal", "choose_target", "skill_misfit", "PlanningError"]
+__all__ = ["PlannerConfig", "Planner", "Proposal", "choose_target", "skill_misfit", "PlanningError", "SkillMisfitError"]
 
 
 class PlanningError(RuntimeError):
     """An instruction the pipeline cannot plan (nothing grounded, the target unseen, …)."""
+
+
+class SkillMisfitError(PlanningError):
+    """The skill the instruction reads as cannot move its object (:func:`skill_misfit`).
+
+    Attributes: skill: the skill read. skill_probs: the classifier's probabilities.
+    """
+
+    def __init__(self, message: str, skill: str, skill_probs: dict[str, float]) -> None:
+        super().__init__(message)
+        self.skill = skill
+        self.skill_probs = skill_probs
 
 
 @dataclass(frozen=True)
@@ -180,7 +192,8 @@ class Planner:
         if cfg.check_skill:
             misfit = skill_misfit(used_skill, target, objects)
             if misfit:
-                raise PlanningError(f"the instruction reads as {used_skill}, which does not fit its object: {misfit}")
+                raise SkillMisfitError(f"the instruction reads as {used_skill}, which does not fit its object: {misfit}",
+                                       used_skill, probs)
         ref_pts = detection_points_base(observation, reference) if reference is not None else np.zeros((0, 3))
         return Proposal(observation, instruction, boxes, target, reference, np.asarray(keypoints, np.float64), flows,
                         probs, used_skill, inter, detection_points_base(observation, target), ref_pts, timings)

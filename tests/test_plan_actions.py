@@ -138,7 +138,10 @@ def test_one_short_rollout_per_skill_runs_end_to_end(tiny_checkpoint, task):
     r = run_rollout(RolloutSpec(task=task, seed=300000, variant="train", checkpoint=str(tiny_checkpoint), n_samples=2, steps=2))
     assert r["error"] == "", r.get("traceback")
     assert r["skill"] in ("pouring", "pick_place", "pushing", "slide_opening", "hinge_opening")
-    assert set(r["timings_s"]) >= {"detection", "lifting", "ik"}
+    # The tiny model may read the scene as a skill that cannot move its object: refused, not executed.
+    refused = any("does not fit its object" in p for p in r["problems"])
+    assert refused or set(r["timings_s"]) >= {"detection", "lifting", "ik"}
+    assert not (refused and r["executed"])
     assert r["executed"] == r["feasible"]  # an infeasible plan is reported, not executed
     assert isinstance(r["success"], bool)
 

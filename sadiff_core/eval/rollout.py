@@ -90,7 +90,7 @@ def reached_reference(ep, target_name: str, reference_name: str, skill: str = "p
 def run_rollout(spec: RolloutSpec) -> dict:
     """Run ``spec``; returns a JSON-ready record (never raises: errors are failures with a reason)."""
     from sadiff_core.actions import execute
-    from sadiff_core.planner import PlannerConfig
+    from sadiff_core.planner import PlannerConfig, PlanningError
     from sadiff_core.lifting.lift import LiftSettings
     from sadiff_core.render import RenderConfig
     from scenes.registry import make_episode
@@ -135,6 +135,8 @@ def run_rollout(spec: RolloutSpec) -> dict:
                 rec["success"] = bool(ref is not None and reached_reference(ep, plan.target, ref, spec.judge_skill, lift))
             else:
                 rec["success"] = bool(res.success)
+    except PlanningError as e:  # the planner refused (e.g. a skill that cannot move the object): not executed
+        rec.update(problems=[str(e)], skill=getattr(e, "skill", ""), skill_probs=getattr(e, "skill_probs", {}))
     except Exception as e:  # a failed rollout is a data point, not a crash of the benchmark
         rec["error"] = f"{type(e).__name__}: {e}"
         rec["traceback"] = traceback.format_exc(limit=4)
