@@ -80,6 +80,20 @@ def _input(page, label: str):
     return page.locator(f".mantine-Flex-root:has(label:text-is('{label}')) input").first
 
 
+def _open(page, url: str, ep, height_px: int, expect_timeout_ms: int):
+    """Open the studio, wait for the tab's episode and its detections; returns the instruction box."""
+    from playwright.sync_api import expect
+
+    page.set_viewport_size({"width": 1500, "height": height_px})
+    page.set_default_timeout(UI_TIMEOUT_MS)
+    expect.set_options(timeout=expect_timeout_ms)
+    page.goto(url)
+    instruction = _input(page, "Instruction")
+    expect(instruction).to_have_value(ep.instruction)
+    expect(page.get_by_text("2 detected")).to_be_visible()
+    return instruction
+
+
 def _close_notifications(page) -> None:
     for _ in range(10):
         buttons = page.locator(".mantine-Notification-root button")
@@ -99,15 +113,8 @@ def test_first_screen(page, studio_url, tmp_path):
     obj, dest = ep.objects["obj"], ep.objects["dest"]
     # Software WebGL (SwiftShader) redraws the scene after every change, and Playwright waits
     # for frames before it acts: the studio runs without shadows here (several times cheaper).
-    page.set_viewport_size({"width": 1500, "height": 900})
-    page.set_default_timeout(UI_TIMEOUT_MS)
-    expect.set_options(timeout=UI_TIMEOUT_MS)
-    page.goto(studio_url)
-
     # The tab builds its episode and detects the episode's own instruction.
-    instruction = _input(page, "Instruction")
-    expect(instruction).to_have_value(ep.instruction)
-    expect(page.get_by_text("2 detected")).to_be_visible()
+    instruction = _open(page, studio_url, ep, height_px=900, expect_timeout_ms=UI_TIMEOUT_MS)
     detect = page.get_by_role("button", name="Detect only")
 
     # A good instruction naming one object.
@@ -171,13 +178,7 @@ def test_plan_tune_and_play_in_the_browser(page, studio_url, tmp_path):
     from playwright.sync_api import expect
 
     ep = make_episode(TASK, SEED)
-    page.set_viewport_size({"width": 1500, "height": 1000})
-    page.set_default_timeout(UI_TIMEOUT_MS)
-    expect.set_options(timeout=PLAN_TIMEOUT_MS)
-    page.goto(studio_url)
-    instruction = _input(page, "Instruction")
-    expect(instruction).to_have_value(ep.instruction)
-    expect(page.get_by_text("2 detected")).to_be_visible()
+    instruction = _open(page, studio_url, ep, height_px=1000, expect_timeout_ms=PLAN_TIMEOUT_MS)
 
     page.get_by_role("button", name="Plan", exact=True).click()
     expect(page.get_by_text(f"Planned {ep.task.skill}", exact=False)).to_be_visible()
