@@ -188,9 +188,7 @@ class PlanPanels:
             return
         if self._shown_sample is None:
             self.show_lifting(forced)
-        if plan.best != self._shown_sample:
-            self._resend_flow(plan.best)
-        self._draw_lifting()
+        self._show_executed_sample()
         self._draw_motion()
         for c in (self.lam, self.use_prior, self.template, self.scale, self.sample, self.download):
             c.disabled = False
@@ -306,14 +304,20 @@ class PlanPanels:
             sample = None if self.sample.value == BEST else int(self.sample.value)
             self.session.resolve_motion(sample)
             self.last_resolve_ms["motion"] = 1000 * (time.perf_counter() - t1)
-            self._draw_lifting()
+            self._show_executed_sample()
             self._draw_motion()
-            if self.session.plan.best != self._shown_sample:
-                self._resend_flow(self.session.plan.best)
             return True
         except Exception as e:
             self._error("Re-solving failed", e)
             return False
+
+    def _show_executed_sample(self) -> None:
+        """Where the motion executes another sample than the one drawn (picked, or the
+        fallback's), draw that sample's flow images and lifting instead."""
+        best = self.session.plan.best
+        if best != self._shown_sample:
+            self._resend_flow(best)
+            self._draw_lifting()
 
     def _resend_flow(self, sample: int) -> None:
         """Another sample is executed (picked, or the fallback's): its flow images replace the shown ones."""

@@ -9,6 +9,7 @@ studio's single GL thread.
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 from dataclasses import dataclass
 
@@ -232,7 +233,7 @@ class Session:
             if self.proposal is None:
                 raise PlanningError("Nothing to re-solve yet: plan an instruction first.")
             self.lifted = self.planner.planner.lift(self.proposal, lift)
-            self.plan_config = PlannerConfig(**{**self.plan_config.__dict__, "lift": lift})
+            self.plan_config = dataclasses.replace(self.plan_config, lift=lift)
             self.playback = None
             return self.lifted
 
