@@ -70,6 +70,21 @@ class Panels:
             self.variant = gui.add_dropdown("Variant", VARIANTS, initial_value=config.variant,
                                             hint="Evaluation setting (train = training distribution)")
             self.episode_md = gui.add_markdown("")
+            with gui.add_folder("Your own observation", expand_by_default=False):
+                gui.add_markdown("An RGB-D frame of your own: a colour image, its registered depth and a "
+                                 "camera JSON (intrinsics, camera pose, the objects' phrases and boxes). "
+                                 "The format is in `docs/studio.md`; save an episode to see a sample.")
+                self.obs_zip = gui.add_upload_button("Open observation (.zip)", icon=viser.Icon.UPLOAD,
+                                                     mime_type="application/zip",
+                                                     hint="A zip of rgb.png, depth.png (or depth.npy) and camera.json")
+                self.obs_rgb = gui.add_upload_button("Colour image", icon=viser.Icon.PHOTO, mime_type="image/*")
+                self.obs_depth = gui.add_upload_button("Depth (16-bit PNG or .npy)", icon=viser.Icon.STACK_2,
+                                                       mime_type="*/*")
+                self.obs_camera = gui.add_upload_button("Camera and objects (JSON)", icon=viser.Icon.CAMERA,
+                                                        mime_type="application/json")
+                self.obs_md = gui.add_markdown("")
+                self.obs_save = gui.add_button("Save this episode as an observation", icon=viser.Icon.DOWNLOAD,
+                                               visible=send_file is not None)
         with gui.add_folder("Instruction"):
             with gui.add_form(None) as self.form:
                 self.instruction = gui.add_text("Instruction", "", hint="What the robot should do; Enter plans")
@@ -94,6 +109,13 @@ class Panels:
 
         self.planning = PlanPanels(gui, session, self.view, self.plan_view, notify, send_file)
         self.planning.on_plan_opened = self._after_plan_opened
+
+        self.send_file = send_file
+        self._obs_parts: dict[str, bytes] = {}
+        self.obs_zip.on_upload(lambda _: self.open_observation_zip(self.obs_zip.value.content))
+        for key, button in (("rgb", self.obs_rgb), ("depth", self.obs_depth), ("camera", self.obs_camera)):
+            button.on_upload(lambda _, key=key, button=button: self._observation_part(key, button.value.content))
+        self.obs_save.on_click(lambda _: self._save_observation())
 
         self._quiet = False
         self.task.on_update(lambda _: self._quiet or self.load_selected())
@@ -128,6 +150,70 @@ class Panels:
             self.episode_md.content = _episode_markdown(self.session)
             self.instruction.value = ep.instruction
             return self.detect(ep.instruction)
+
+    def _observation_part(self, key: str, content: bytes) -> None:
+        self._obs_parts[key] = content
+        missing = [k for k in ("rgb", "depth", "camera") if k not in self._obs_parts]
+        if missing:
+            self.obs_md.content = f"Received {', '.join(sorted(self._obs_parts))}; still needed: {', '.join(missing)}."
+            return
+        parts, self._obs_parts = self._obs_parts, {}
+        self.open_observation(parts["rgb"], parts["depth"], parts["camera"])
+
+    def open_observation_zip(self, content: bytes) -> bool:
+        """Open an observation zip (see :func:`sadiff_core.observation_files.unzip_observation`)."""
+        from sadiff_core.observation_files import unzip_observation
+
+        try:
+            rgb, depth, camera = unzip_observation(content)
+        except Exception as e:
+            self._show_error("Could not open the observation", e, expected=True)
+            return False
+        return self.open_observation(rgb, depth, camera)
+
+    def open_observation(self, rgb: bytes, depth: bytes, camera: bytes) -> bool:
+        """Replace the scene with an observation of one's own; a bad file is refused with the
+        reason and the current scene stays. Returns success."""
+        from sadiff_core.observation import ObservationError
+
+        with self._load_lock:
+            self._load_request += 1  # a picker change queued before this must not replace it
+        with self.session.lock:
+            try:
+                loaded = self.session.load_observation(rgb, depth, camera)
+            except ObservationError as e:
+                self._show_error("Could not open the observation", e, expected=True)
+                return False
+            except Exception as e:
+                self._show_error("Could not open the observation", e)
+                return False
+            self.planning.clear()
+            obs = loaded.observation
+            h, w = obs.depth_m.shape
+            rows, cols = np.mgrid[0:h, 0:w]
+            xyz_cam, valid = obs.points_cam(np.stack([cols.ravel() + 0.5, rows.ravel() + 0.5], 1))
+            T = obs.T_base_cam
+            xyz = xyz_cam[valid] @ T[:3, :3].T + T[:3, 3]
+            self.view.show_observation(xyz, obs.rgb.reshape(-1, 3)[valid], loaded.display_K, T, loaded.display_rgb)
+            self.image.image = loaded.display_rgb
+            names = ", ".join(o.phrase for o in loaded.objects)
+            self.episode_md.content = (f"**Your observation** ({loaded.source['size'][0]}×{loaded.source['size'][1]} px) "
+                                       f"· robot `{loaded.robot}`  \nObjects: {_md_escape(names)}")
+            self.obs_md.content = "Opened. Type an instruction naming its objects and press Plan."
+            self.instruction.value = ""
+            self.error_md.visible = False
+            self.result_md.content = ""
+            self.status_md.content = ""
+            return True
+
+    def _save_observation(self) -> None:
+        try:
+            data = self.session.export_observation()
+        except Exception as e:
+            self._show_error("Could not save the observation", e, expected=isinstance(e, PlanningError))
+            return
+        ep = self.session.episode
+        self.send_file(f"sadiff-observation-{ep.task.name}-{ep.seed}.zip", data)
 
     def detect(self, instruction: str) -> bool:
         """Detect the objects of ``instruction`` and draw them; errors go to the error panel. Returns success."""
@@ -192,7 +278,8 @@ class Panels:
         self.error_md.visible = False
         self.result_md.content = _detections_markdown(self.session.detections, self.session.config.model_px)
         self._draw(self.session.detections)
-        self.view.update_poses(self.session.episode.data)
+        if self.session.episode is not None:
+            self.view.update_poses(self.session.episode.data)
         self.planning.show_lifting(forced)
 
     def _after_plan_opened(self) -> None:

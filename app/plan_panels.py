@@ -274,11 +274,15 @@ class PlanPanels:
             return
         t = plan.timings_s
         stages = " · ".join(f"{k.replace('flow_', 'flow ')} {1000 * v:.0f} ms" for k, v in t.items())
+        simulated = self.session.episode is not None
         if plan.feasible:
             self.verdict_md.content = f"Plan ready: {len(plan.q_rad)} ticks ({len(plan.q_rad) * plan.dt_s:.1f} s) on {plan.robot}."
+            if not simulated:
+                self.verdict_md.content += (" Planned on your own observation: there is no simulated scene to run "
+                                            "it in; download the plan for your robot.")
         else:
             self.verdict_md.content = "**Not executable:** " + "; ".join(plan.problems)
-        self.execute_button.disabled = not plan.feasible
+        self.execute_button.disabled = not (plan.feasible and simulated)
         self.plan_md.content = f"plan `{plan.id[:12]}` · {stages}"
 
     # ------------------------------------------------------------ tuning

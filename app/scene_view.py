@@ -177,6 +177,23 @@ class SceneView:
             )
         self.mesh_count = len(meshes)
         self.update_poses(data)
+        self._add_frustum(K, T_base_cam, image)
+
+    def show_observation(self, xyz_base_m: np.ndarray, rgb: np.ndarray, K: np.ndarray, T_base_cam: np.ndarray,
+                         image: np.ndarray) -> None:
+        """Replace the shown scene with an observation of one's own: its depth as a coloured
+        point cloud (sent once) and the camera with its image.
+
+        Args:
+            xyz_base_m: (N, 3) back-projected depth points, base frame; rgb: (N, 3) uint8 their colours.
+        """
+        self.clear()
+        self._root_handle = self.scene.add_frame(self.root, show_axes=False)
+        self.scene.add_point_cloud(f"{self.root}/depth", np.asarray(xyz_base_m, np.float32), colors=rgb,
+                                   point_size=0.005, point_shape="square")
+        self._add_frustum(K, T_base_cam, image)
+
+    def _add_frustum(self, K: np.ndarray, T_base_cam: np.ndarray, image: np.ndarray) -> None:
         h, w = image.shape[:2]
         fov_rad = 2.0 * np.arctan2(h / 2.0, K[1, 1])
         self._frustum = self.scene.add_camera_frustum(

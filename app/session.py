@@ -22,6 +22,7 @@ from sadiff_core.boxes import Box
 from sadiff_core.detect import DetectionError, Detector, GroundingDetector, detection_points_base
 from sadiff_core.lifting.lift import LiftedFlows, LiftSettings
 from sadiff_core.observation import Observation
+from sadiff_core.observation_files import LoadedObservation, load_observation
 from sadiff_core.plan import Plan
 from sadiff_core.planner import PlannerConfig, PlanningError, Proposal
 from sadiff_core.render import RenderConfig
@@ -103,6 +104,8 @@ class Session:
         self.playback: Playback | None = None
         self.lock = threading.RLock()
         self.episode: Episode | None = None
+        self.loaded: LoadedObservation | None = None
+        """An observation of the operator's own (then there is no episode and nothing to run)."""
         self.observation: Observation | None = None
         self.display_rgb: np.ndarray | None = None
         """(display_px, display_px, 3) uint8 camera image at display resolution."""
@@ -131,6 +134,7 @@ class Session:
             ep = Episode(get_task(task), int(seed), variant)
             obs, rgb = self.gl.run(self._render, ep)
             self.episode = ep
+            self.loaded = None
             self.observation = obs
             self.display_rgb = rgb
             self.display_K = ep.camera(self.config.display_px, self.config.display_px)[0]
@@ -139,6 +143,77 @@ class Session:
             self.error = ""
             self._clear_plan()
             return ep
+
+    def load_observation(self, rgb: bytes, depth: bytes, camera: bytes) -> LoadedObservation:
+        """Open an RGB-D observation of one's own (the three files' bytes, see
+        :mod:`sadiff_core.observation_files`); it replaces the episode. Plans made on it can
+        be tuned and exported but not run: there is no simulated scene behind it.
+
+        Raises:
+            ObservationError: what is wrong with which file (the current scene is kept).
+        """
+        with self.lock:
+            loaded = load_observation(rgb, depth, camera, model_px=self.config.model_px,
+                                      display_px=self.config.display_px)
+            self.episode = None
+            self.loaded = loaded
+            self.observation = loaded.observation
+            self.display_rgb = loaded.display_rgb
+            self.display_K = loaded.display_K
+            self.instruction = ""
+            self.detections = []
+            self.error = ""
+            self._clear_plan()
+            return loaded
+
+    def export_observation(self) -> bytes:
+        """The episode's camera view as an observation zip (rgb.png, depth.png, camera.json at
+        display resolution, every visible object boxed from the segmentation render): a
+        sample of the format to edit, or to open again as one's own."""
+        import mujoco
+
+        from sadiff_core.boxes import boxes_from_segmentation
+        from sadiff_core.detect import is_part_of
+        from sadiff_core.observation_files import encode_observation, observation_zip
+
+        with self.lock:
+            ep = self.episode
+            if ep is None:
+                raise PlanningError("Only a simulated episode can be saved as an observation; this one came from files.")
+            px = self.config.display_px
+
+            def render():
+                with ep.renderer(RenderConfig(width_px=px, height_px=px)) as r:
+                    return r.observe(ep.data)
+
+            obs = self.gl.run(render)
+            boxes = boxes_from_segmentation(obs)
+            objs = ep.layout.objects
+            entries = []
+            for o in objs:
+                if o.name not in boxes:
+                    continue
+                e = {"name": o.name, "phrases": list(o.descriptors), "box_xyxy_px": list(boxes[o.name].xyxy_px)}
+                owner = next((f for f in objs if is_part_of(o, f)), None)
+                if owner is not None and owner.name in boxes and o.joint:
+                    kind = ep.model.joint(o.joint).type
+                    e["part_of"] = owner.name
+                    e["joint"] = "hinge" if kind == mujoco.mjtJoint.mjJNT_HINGE else "slide"
+                entries.append(e)
+            files = encode_observation(obs.rgb, obs.depth_m, obs.K, obs.T_base_cam, entries, robot=ep.robot.name)
+            return observation_zip(files)
+
+    @property
+    def objects(self) -> list:
+        """What instructions are grounded against: the episode's objects or the loaded observation's."""
+        if self.episode is not None:
+            return self.episode.layout.objects
+        return list(self.loaded.objects) if self.loaded is not None else []
+
+    def _require_scene(self, what: str) -> None:
+        if self.observation is None or (self.episode is None and self.loaded is None):
+            raise (DetectionError if what == "detect" else PlanningError)(
+                "No scene is loaded yet: pick a task and seed, or open an observation of your own.")
 
     def _clear_plan(self) -> None:
         self.proposal = None
@@ -163,11 +238,10 @@ class Session:
         :class:`DetectionError` propagates.
         """
         with self.lock:
-            if self.episode is None or self.observation is None:
-                raise DetectionError("No episode is loaded yet: pick a task and seed first.")
+            self._require_scene("detect")
             self.instruction = instruction
             try:
-                boxes = self.detector.detect(self.observation, instruction, self.episode.layout.objects)
+                boxes = self.detector.detect(self.observation, instruction, self.objects)
             except DetectionError as e:
                 self.detections = []
                 self.error = str(e)
@@ -195,13 +269,12 @@ class Session:
         On failure :attr:`error` holds the message and the previous plan is gone.
         """
         with self.lock:
-            if self.episode is None or self.observation is None:
-                raise PlanningError("No episode is loaded yet: pick a task and seed first.")
+            self._require_scene("plan")
             cfg = config or self.plan_config
             self.instruction = instruction
             self._clear_plan()
             try:
-                prop = self.planner.propose(self.observation, instruction, self.episode.layout.objects, config=cfg,
+                prop = self.planner.propose(self.observation, instruction, self.objects, config=cfg,
                                             skill=skill)
                 self.detections = [self._lift(b) for b in prop.boxes]
                 self.proposal = prop
@@ -249,10 +322,18 @@ class Session:
 
     def _solve(self, sample: int | None) -> Plan:
         ep = self.episode
-        return self.planner.planner.solve(
-            self.proposal, robot=ep.robot, ik=ep.ik, q0=ep.q_cmd, grip0=ep.grip_cmd,
-            scene={"task": ep.task.name, "seed": ep.seed, "variant": ep.variant}, config=self.plan_config,
-            lifted=self.lifted, sample=sample)
+        if ep is not None:
+            robot, ik, q0, grip0 = ep.robot, ep.ik, ep.q_cmd, ep.grip_cmd
+            scene = {"task": ep.task.name, "seed": ep.seed, "variant": ep.variant}
+        else:  # an observation of one's own: its robot at its home configuration, gripper open
+            from scenes.robots import home_q, robot_config
+            from scenes.task import arm_ik
+
+            robot = robot_config(self.loaded.robot)
+            ik, q0, grip0 = arm_ik(robot.name), home_q(robot.name), robot.finger_open_m
+            scene = {"task": "", "seed": -1, "variant": "", "observation": self.loaded.source}
+        return self.planner.planner.solve(self.proposal, robot=robot, ik=ik, q0=q0, grip0=grip0, scene=scene,
+                                          config=self.plan_config, lifted=self.lifted, sample=sample)
 
     def execute(self) -> Playback:
         """Run the plan in MuJoCo from the episode's state, recorded for playback.
@@ -265,6 +346,9 @@ class Session:
 
         with self.lock:
             plan, ep0 = self.plan, self.episode
+            if plan is not None and ep0 is None:
+                raise PlanningError("this plan was made on an observation of your own: there is no simulated "
+                                    "scene to run it in; download it to run it on your robot")
             if plan is None or ep0 is None:
                 raise PlanningError("Nothing to execute yet: plan an instruction first.")
             if not plan.feasible:
@@ -290,6 +374,9 @@ class Session:
         from sadiff_core.planner import choose_target
 
         sc = plan.scene
+        if not sc.get("task"):
+            raise PlanningError("this plan was made on an observation of one's own, not on an episode of the suite; "
+                                "open that observation and plan its instruction again")
         with self.lock:
             self.load(str(sc.get("task", "")), sc.get("seed", -1), str(sc.get("variant", "")))
             ep = self.episode
@@ -339,8 +426,8 @@ class Session:
         return out
 
     def _lift(self, box: Box) -> Detection:
-        assert self.episode is not None and self.observation is not None
-        obj = self.episode.objects.get(box.name)
+        assert self.observation is not None
+        obj = next((o for o in self.objects if o.name == box.name), None)
         label = obj.phrase if obj is not None else box.name
         pts = detection_points_base(self.observation, box)
         if len(pts) == 0:
@@ -356,6 +443,8 @@ class Session:
             return {
                 "episode": None if ep is None else {"task": ep.task.name, "seed": ep.seed, "variant": ep.variant,
                                                     "skill": ep.task.skill, "robot": ep.robot.name},
+                "observation": None if self.loaded is None else {**self.loaded.source, "robot": self.loaded.robot,
+                                                                 "objects": [o.name for o in self.loaded.objects]},
                 "instruction": self.instruction,
                 "detections": [
                     {**d.box.to_dict(), "label": d.label, "n_points": int(len(d.points_base)),

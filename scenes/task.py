@@ -21,7 +21,7 @@ from scenes.objects import SceneObject
 from scenes.robots import RobotConfig, home_q, robot_config, robot_urdf
 from scenes.workcell import WorkcellConfig, build_workcell
 
-__all__ = ["VARIANTS", "SKILLS", "UNSEEN_SKILLS", "Task", "Layout", "Episode", "Placer", "Recording", "TaskError"]
+__all__ = ["VARIANTS", "SKILLS", "UNSEEN_SKILLS", "Task", "Layout", "Episode", "Placer", "Recording", "TaskError", "arm_ik"]
 
 SKILLS = ("pouring", "pick_place", "pushing", "slide_opening", "hinge_opening")
 UNSEEN_SKILLS = ("stacking", "wiping")
@@ -154,7 +154,8 @@ class Task(abc.ABC):
 
 
 @functools.cache
-def _arm_ik(robot: str) -> ArmIK:
+def arm_ik(robot: str) -> ArmIK:
+    """The IK of ``robot``'s arm (one per robot, shared)."""
     cfg = robot_config(robot)
     return ArmIK(robot_urdf(robot), cfg.arm_joints, cfg.tcp_frame, home_q(robot), np.asarray(cfg.max_vel_rad_s))
 
@@ -198,7 +199,7 @@ class Episode:
         self.objects: dict[str, SceneObject] = {o.name: o for o in self.layout.objects}
         self.instruction = task.instruction(self.layout, self.rng)
         self.robot: RobotConfig = robot_config(self.workcell.robot)
-        self.ik = _arm_ik(self.robot.name)
+        self.ik = arm_ik(self.robot.name)
         self._arm_qadr = np.array([self.model.joint(n).qposadr[0] for n in self.robot.arm_joints])
         self._arm_dadr = np.array([self.model.joint(n).dofadr[0] for n in self.robot.arm_joints])
         self._arm_act = np.array([self.model.actuator(f"act_{n}").id for n in self.robot.arm_joints])

@@ -73,7 +73,7 @@ def test_session_load_and_detect(gl):
 
 def test_session_rejects_bad_episode_choices(gl):
     s = Session(StudioConfig(**SMALL), gl)
-    with pytest.raises(DetectionError, match="No episode"):
+    with pytest.raises(DetectionError, match="No scene is loaded"):
         s.detect("pick up the block")
     with pytest.raises(TaskError, match="known tasks"):
         s.load("juggling", 0, "train")

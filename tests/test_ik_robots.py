@@ -8,7 +8,7 @@ import pytest
 
 from scenes.registry import make_episode
 from scenes.robots import ROBOTS, home_q, robot_config
-from scenes.task import _arm_ik
+from scenes.task import arm_ik
 from scenes.workcell import WorkcellConfig, build_workcell, camera_intrinsics, camera_pose
 
 ROBOT_NAMES = sorted(ROBOTS)
@@ -19,7 +19,7 @@ def test_pinocchio_fk_matches_mujoco(robot: str) -> None:
     model = build_workcell(WorkcellConfig(robot=robot)).compile()
     data = mujoco.MjData(model)
     cfg = robot_config(robot)
-    ik = _arm_ik(robot)
+    ik = arm_ik(robot)
     rng = np.random.default_rng(0)
     for _ in range(5):
         q = rng.uniform(ik.q_lower, ik.q_upper)
@@ -34,7 +34,7 @@ def test_pinocchio_fk_matches_mujoco(robot: str) -> None:
 
 @pytest.mark.parametrize("robot", ROBOT_NAMES)
 def test_ik_reaches_a_top_down_target_within_limits(robot: str) -> None:
-    ik = _arm_ik(robot)
+    ik = arm_ik(robot)
     target = np.eye(4)
     target[:3, :3] = np.diag([1.0, -1.0, -1.0])
     target[:3, 3] = [0.55, 0.12, 0.12]
@@ -46,7 +46,7 @@ def test_ik_reaches_a_top_down_target_within_limits(robot: str) -> None:
 
 
 def test_ik_tracking_respects_velocity_limits() -> None:
-    ik = _arm_ik("panda")
+    ik = arm_ik("panda")
     q0 = home_q("panda")
     T0 = ik.fk(q0)
     far = T0.copy()
@@ -58,7 +58,7 @@ def test_ik_tracking_respects_velocity_limits() -> None:
 
 
 def test_unreachable_target_is_reported() -> None:
-    ik = _arm_ik("panda")
+    ik = arm_ik("panda")
     target = np.eye(4)
     target[:3, 3] = [2.0, 0.0, 0.5]  # two metres away
     _, ok = ik.solve_multi(home_q("panda"), target, n_random=2)
