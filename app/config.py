@@ -40,6 +40,9 @@ class StudioConfig:
         playback_every_ticks: a playback frame every this many 10 ms control ticks.
         camera_every_frames: a camera image of the playback every this many playback frames
             (each is sent to the browser once).
+        decomposer_url: base URL of an OpenAI-compatible endpoint that decomposes compound
+            instructions (``http://127.0.0.1:8000/v1``); "" (default): the offline rule-based
+            decomposer. decomposer_model: the model name sent to it.
     """
 
     host: str = "127.0.0.1"
@@ -57,6 +60,8 @@ class StudioConfig:
     min_skill_prob: float = 0.5
     playback_every_ticks: int = 4
     camera_every_frames: int = 3
+    decomposer_url: str = ""
+    decomposer_model: str = "default"
 
     def __post_init__(self) -> None:
         if not 1 <= self.port <= 65535:
@@ -74,5 +79,7 @@ class StudioConfig:
             raise ValueError(f"min_skill_prob must lie in [0, 1), got {self.min_skill_prob}")
         if not 1 <= self.playback_every_ticks <= 100:
             raise ValueError(f"playback_every_ticks must lie in 1…100, got {self.playback_every_ticks}")
+        if self.decomposer_url and not self.decomposer_url.startswith(("http://", "https://")):
+            raise ValueError(f"decomposer_url must be an http(s) URL, got {self.decomposer_url!r}")
         if not 1 <= self.camera_every_frames <= 100:
             raise ValueError(f"camera_every_frames must lie in 1…100, got {self.camera_every_frames}")

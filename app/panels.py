@@ -102,6 +102,9 @@ class Panels:
             self.progress = gui.add_progress_bar(0.0, animated=True, visible=False)
             self.status_md = gui.add_markdown("")
             self.error_md = gui.add_markdown("", visible=False)
+            self.steps_md = gui.add_markdown("", visible=False)
+            self.step_pick = gui.add_dropdown("Show step", ["1"], initial_value="1", visible=False,
+                                              hint="Which step of the sequence the flow, lifting and motion show")
             self.result_md = gui.add_markdown("")
         with gui.add_folder("Camera"):
             blank = np.full((config.display_px, config.display_px, 3), 235, dtype=np.uint8)
@@ -109,6 +112,8 @@ class Panels:
 
         self.planning = PlanPanels(gui, session, self.view, self.plan_view, notify, send_file)
         self.planning.on_plan_opened = self._after_plan_opened
+        self.planning.on_playback_frame = self._on_playback_frame
+        self._playing_step: int | None = None
 
         self.send_file = send_file
         self._obs_parts: dict[str, bytes] = {}
@@ -124,6 +129,7 @@ class Panels:
         self.detect_button.on_click(lambda _: self.detect(self.instruction.value))
         self.plan_button.on_click(lambda _: self.plan(self.instruction.value))
         self.form.on_submit(lambda _: self.plan(self.instruction.value))
+        self.step_pick.on_update(lambda _: self._quiet or self.show_step(int(self.step_pick.value) - 1))
 
     # ------------------------------------------------------------ actions
     def load_selected(self) -> bool:
@@ -144,6 +150,7 @@ class Panels:
                 self._show_error("Could not build the episode", e)
                 return False
             self.planning.clear()
+            self._show_steps(None)
             self.view.show_episode(ep.model, ep.data, *ep.camera(self.config.display_px, self.config.display_px),
                                    self.session.display_rgb)
             self.image.image = self.session.display_rgb
@@ -188,6 +195,7 @@ class Panels:
                 self._show_error("Could not open the observation", e)
                 return False
             self.planning.clear()
+            self._show_steps(None)
             obs = loaded.observation
             h, w = obs.depth_m.shape
             rows, cols = np.mgrid[0:h, 0:w]
@@ -238,12 +246,40 @@ class Panels:
         finally:
             self.detect_button.disabled = False
 
+    def _planner_config(self) -> PlannerConfig:
+        return PlannerConfig(n_samples=int(self.samples.value), steps=int(self.steps.value),
+                             seed=int(self.sample_seed.value), return_intermediates=True,
+                             lift=self.session.plan_config.lift)
+
+    def _subtasks(self, instruction: str) -> list | None:
+        """The decomposition of ``instruction`` when it is a sequence: two or more subtasks, or one
+        the detector alone cannot ground ("open the lower drawer" among two drawers). None: plan
+        it as one instruction (which reports its own errors)."""
+        from sadiff_core.detect import ground
+
+        try:
+            subtasks = self.session.decompose(instruction)
+        except Exception:
+            return None
+        if len(subtasks) >= 2:
+            return subtasks
+        try:
+            ground(instruction, self.session.objects, self.config.detector)
+        except DetectionError:
+            return subtasks
+        return None
+
     def plan(self, instruction: str) -> bool:
-        """Plan ``instruction`` with the sampling settings and draw everything. Returns success."""
-        cfg = PlannerConfig(n_samples=int(self.samples.value), steps=int(self.steps.value),
-                            seed=int(self.sample_seed.value), return_intermediates=True,
-                            lift=self.session.plan_config.lift)
+        """Plan ``instruction`` with the sampling settings and draw everything; a compound
+        instruction is decomposed and its steps planned and run in turn. Returns success."""
         skill = None if self.skill.value == AUTO_SKILL else self.skill.value
+        self._show_steps(None)
+        if skill is None:
+            with self.session.lock:
+                subtasks = self._subtasks(instruction)
+            if subtasks is not None:
+                return self.plan_steps(instruction, subtasks)
+        cfg = self._planner_config()
         self.plan_button.disabled = self.detect_button.disabled = True
         self.progress.visible = True
         self.progress.value = 10.0
@@ -270,6 +306,100 @@ class Panels:
         finally:
             self.progress.visible = False
             self.plan_button.disabled = self.detect_button.disabled = False
+
+    def plan_steps(self, instruction: str, subtasks: list) -> bool:
+        """Plan and run ``subtasks`` in sequence (:meth:`Session.plan_sequence`), drawing each
+        step as it is done, then play the whole run. Returns whether every step was planned."""
+        n = len(subtasks)
+        self.plan_button.disabled = self.detect_button.disabled = True
+        self.progress.visible = True
+        self.progress.value = 5.0
+        self.status_md.content = f"Decomposed into {n} steps; planning step 1 on the scene as it is…"
+        self.error_md.visible = False
+        self.planning.clear("*Planning step 1…*")
+        self._show_steps(subtasks)
+
+        def on_stage(k: int) -> None:
+            s = self.session
+            self.progress.value = 5.0 + 90.0 * (k + 1) / n
+            self._show_steps(subtasks)
+            if s.stages[k].plan is not None:
+                s.show_stage(k)
+                self.planning.clear(keep_playback=True)
+                self.planning.show_plan()
+                self._draw(s.detections)
+            if k + 1 < n:
+                self.status_md.content = f"Step {k + 1} of {n} done; planning step {k + 2} on the state it left…"
+
+        try:
+            with self.session.lock:
+                try:
+                    stages = self.session.plan_sequence(instruction, subtasks, self._planner_config(),
+                                                        on_stage=on_stage)
+                except Exception as e:
+                    self._show_error("Planning the steps failed", e)
+                    self._after_plan_failure(e)
+                    return False
+                s = self.session
+                self._show_steps(subtasks)
+                failed = next((k for k, st in enumerate(stages) if st.error), None)
+                if failed is not None:
+                    self._show_error(f"Step {failed + 1} could not be done", Exception(stages[failed].error),
+                                     expected=True)
+                if s.plan is not None:
+                    self.planning.clear(keep_playback=True)
+                    self.planning.show_plan()
+                    self._draw(s.detections)
+                    self.planning.show_playback()
+                ran = sum(st.executed for st in stages)
+                self.status_md.content = f"Planned and ran {ran} of {n} steps, each on the state the one before left."
+                return failed is None
+        finally:
+            self.progress.visible = False
+            self.plan_button.disabled = self.detect_button.disabled = False
+
+    def show_step(self, k: int) -> bool:
+        """Show step ``k`` of the sequence: its detections, flow, lifting and motion (the
+        playback of the whole run stays)."""
+        with self.session.lock:
+            try:
+                self.session.show_stage(k)
+            except PlanningError as e:
+                self._show_error("Cannot show that step", e, expected=True)
+                return False
+            self.planning.clear(keep_playback=True)
+            self.planning.show_plan()
+            self._draw(self.session.detections)
+            self._show_steps([st.subtask for st in self.session.stages])
+            return True
+
+    def _show_steps(self, subtasks: list | None) -> None:
+        """The steps table (None: hide it and the step picker)."""
+        if not subtasks:
+            self.steps_md.visible = self.step_pick.visible = False
+            self.steps_md.content = ""
+            return
+        s = self.session
+        stages = s.stages if len(s.stages) == len(subtasks) else []
+        labels = {o.name: o.phrase for o in s.objects}
+        self.steps_md.content = steps_markdown(subtasks, stages, s.shown_stage, self._playing_step, labels)
+        self.steps_md.visible = True
+        planned = [str(k + 1) for k, st in enumerate(stages) if st.plan is not None]
+        self._quiet = True
+        try:
+            if planned:
+                self.step_pick.options = planned
+                self.step_pick.value = str((s.shown_stage or 0) + 1) if s.shown_stage is not None else planned[-1]
+            self.step_pick.visible = len(planned) > 1
+        finally:
+            self._quiet = False
+
+    def _on_playback_frame(self, k: int) -> None:
+        stages = self.session.stages
+        step = next((i for i, st in enumerate(stages) if st.frames[0] <= k < st.frames[1]), None)
+        if stages and step != self._playing_step:
+            self._playing_step = step
+            self._show_steps([st.subtask for st in stages])
 
     def _draw_lifted(self, forced: bool) -> None:
         """The plan's first half (detections, skill, flows, lifting) while its motion is planned."""
@@ -312,7 +442,7 @@ class Panels:
 
     # ------------------------------------------------------------ drawing
     def _draw(self, dets: list[Detection]) -> None:
-        rgb = self.session.display_rgb
+        rgb = self.session.view_rgb
         if rgb is None:
             return
         over = draw_boxes(rgb, [d.box for d in dets], [d.label for d in dets], self.config.model_px)
@@ -342,6 +472,39 @@ def _episode_markdown(session: Session) -> str:
         return ""
     objs = ", ".join(f"{o.phrase} *({o.role})*" for o in ep.layout.objects)
     return f"**{ep.task.name}** · skill `{ep.task.skill}` · robot `{ep.robot.name}`  \nObjects: {objs}"
+
+
+def steps_markdown(subtasks: list, stages: list, shown: int | None, playing: int | None,
+                   labels: dict[str, str] | None = None) -> str:
+    """The decomposed steps as a table: skill, objects, the sentence planned, and how it went.
+
+    Args:
+        stages: the stages planned so far (the rest show as pending). shown, playing: the step
+            whose plan is drawn and the one the playback is in. labels: object name → phrase.
+    """
+    labels = labels or {}
+    lines = ["**Steps** (planned in order, each on the state the one before left)", "",
+             "| # | skill | objects | planned as | status |", "|---|---|---|---|---|"]
+    for k, st in enumerate(subtasks):
+        objs = labels.get(st.target, st.target) + (f" → {labels.get(st.reference, st.reference)}" if st.reference else "")
+        if k < len(stages):
+            g = stages[k]
+            if g.error:
+                status = f"✗ {_md_escape(g.error[:120])}"
+            elif g.executed:
+                status = "ran" + {True: " · goal met", False: " · goal not met", None: ""}[g.goal_met]
+            elif g.plan is not None:
+                status = "planned"
+            else:
+                status = "—"
+        else:
+            status = "…"
+        mark = " ▶" if k == playing else ""
+        num = f"**{k + 1}**" if k == shown else str(k + 1)
+        why = "" if st.why == "as written" else f" *({_md_escape(st.why)})*"
+        lines.append(f"| {num}{mark} | {st.skill or 'classifier'} | {_md_escape(objs)} | "
+                     f"{_md_escape(st.instruction)}{why} | {status} |")
+    return "\n".join(lines)
 
 
 def _detections_markdown(dets: list[Detection], model_px: int) -> str:

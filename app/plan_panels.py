@@ -140,24 +140,32 @@ class PlanPanels:
         self.upload.on_upload(lambda _: self.open_plan_file(self.upload.value.name, self.upload.value.content))
         self.on_plan_opened: Callable[[], None] | None = None
         """Set by the tab: redraw the episode and detections after a plan file is opened."""
+        self.on_playback_frame: Callable[[int], None] | None = None
+        """Set by the tab: called with each playback frame shown (a sequence marks its step)."""
 
     # ------------------------------------------------------------ after planning
-    def clear(self, message: str = "") -> None:
-        """Forget the drawn plan (a new episode, or a failed plan)."""
-        for p in (self.flow_player, self.step_player, self.playback_player):
+    def clear(self, message: str = "", keep_playback: bool = False) -> None:
+        """Forget the drawn plan (a new episode, or a failed plan); ``keep_playback``: only the
+        plan's drawings (another step of the same sequence is shown)."""
+        for p in (self.flow_player, self.step_player):
             p.load(0)
         for h in self._flow_images + self._step_images:
             h.remove()
         self._flow_images, self._step_images, self._shown_image = [], [], None
         self._shown_sample = None
-        self._clear_camera()
         self.plan_view.clear()
         self.samples_image.visible = False
         self.skill_md.content = message or "*Plan an instruction to see its skill.*"
         for c in (self.step_slider, self.frame_slider, self.lam, self.use_prior, self.template, self.scale, self.sample,
-                  self.execute_button, self.timeline, self.playback_play, self.download):
+                  self.download):
             c.disabled = True
-        self.flow_md.content = self.tuning_md.content = self.verdict_md.content = self.plan_md.content = ""
+        self.flow_md.content = self.tuning_md.content = self.plan_md.content = ""
+        if not keep_playback:
+            self.playback_player.load(0)
+            self._clear_camera()
+            for c in (self.execute_button, self.timeline, self.playback_play):
+                c.disabled = True
+            self.verdict_md.content = ""
 
     def show_proposal_only(self, forced: bool = False) -> None:
         """The skill chart of a refused proposal (no flows drawn)."""
@@ -190,14 +198,19 @@ class PlanPanels:
             self.show_lifting(forced)
         self._show_executed_sample()
         self._draw_motion()
-        for c in (self.lam, self.use_prior, self.template, self.scale, self.sample, self.download):
-            c.disabled = False
+        sequence = bool(s.stages)
+        for c in (self.lam, self.use_prior, self.template, self.scale, self.sample):
+            c.disabled = sequence  # a later step was planned on this one's outcome: re-plan to change it
+        self.download.disabled = False
+        if sequence:
+            self.tuning_md.content = ("*A step of a sequence: each step was planned on the state the one before "
+                                      "left, so tuning one would stale the rest; plan again to change it.*")
 
     def _send_flow_images(self, sample: int) -> None:
         """Every frame of flow sample ``sample``, and every denoising step, as hidden images."""
         s = self.session
         prop = s.proposal
-        rgb, px = s.display_rgb, s.config.model_px
+        rgb, px = s.view_rgb, s.config.model_px
         flow = prop.flows_px[sample]
         T = flow.shape[0]
         steps = [] if prop.intermediates_px is None else list(prop.intermediates_px[:, sample])
@@ -267,15 +280,18 @@ class PlanPanels:
     def _draw_motion(self) -> None:
         plan = self.session.plan
         self.plan_view.show_tcp_path(plan.T_base_tcp if plan is not None else None)
-        self.playback_player.load(0)
-        self._clear_camera()
-        self.timeline.disabled = self.playback_play.disabled = True
+        if self.session.playback is None:  # a motion re-planned: its old playback is gone
+            self.playback_player.load(0)
+            self._clear_camera()
+            self.timeline.disabled = self.playback_play.disabled = True
         if plan is None:
             return
         t = plan.timings_s
         stages = " · ".join(f"{k.replace('flow_', 'flow ')} {1000 * v:.0f} ms" for k, v in t.items())
         simulated = self.session.episode is not None
-        if plan.feasible:
+        if self.session.playback is not None:
+            pass  # a sequence's steps: the verdict of their run stays
+        elif plan.feasible:
             self.verdict_md.content = f"Plan ready: {len(plan.q_rad)} ticks ({len(plan.q_rad) * plan.dt_s:.1f} s) on {plan.robot}."
             if not simulated:
                 self.verdict_md.content += (" Planned on your own observation: there is no simulated scene to run "
@@ -376,12 +392,20 @@ class PlanPanels:
         """Run the plan in MuJoCo and start its replay. Returns success of the call (not of the task)."""
         self.execute_button.disabled = True
         try:
-            pb = self.session.execute()
+            self.session.execute()
         except Exception as e:
             self._error("Execution failed", e)
             self.execute_button.disabled = False
             return False
         self.execute_button.disabled = False
+        self.show_playback()
+        return True
+
+    def show_playback(self) -> None:
+        """Load the session's playback into the timeline, send its camera frames, start it."""
+        pb = self.session.playback
+        if pb is None:
+            return
         F = len(pb.frame_time_s)
         self.timeline.max = float(np.round(pb.frame_time_s[-1], 2))
         self.timeline.step = float(np.round(np.median(np.diff(pb.frame_time_s)), 3)) if F > 1 else 0.04
@@ -396,7 +420,6 @@ class PlanPanels:
         self.verdict_md.content = (f"{verdict} by the task's physical predicate ({prog}). "
                                    f"Simulated {pb.frame_time_s[-1]:.1f} s in {pb.wall_s:.2f} s.")
         self.playback_player.play()
-        return True
 
     def _clear_camera(self) -> None:
         for h in self._camera_images:
@@ -430,6 +453,8 @@ class PlanPanels:
                     self._shown_camera.visible = False
                 h.visible = True
                 self._shown_camera = h
+        if self.on_playback_frame is not None:
+            self.on_playback_frame(k)
         t = float(np.round(pb.frame_time_s[k], 2))
         if abs(self.timeline.value - t) > 1e-6 and self.playback_player.playing:
             self.timeline.value = min(t, self.timeline.max)

@@ -29,7 +29,7 @@ from sadiff_core.render import RenderConfig
 from scenes.registry import get_task, task_names
 from scenes.task import VARIANTS, Episode, TaskError
 
-__all__ = ["Detection", "LowConfidenceError", "Playback", "Session"]
+__all__ = ["Detection", "LowConfidenceError", "Playback", "Session", "Stage"]
 
 
 class LowConfidenceError(PlanningError):
@@ -56,6 +56,33 @@ class Playback:
     wall_s: float
     camera_rgb: np.ndarray | None = None
     camera_every: int = 1
+
+
+@dataclass
+class Stage:
+    """One subtask of a decomposed instruction, as planned (and run) in sequence.
+
+    Attributes:
+        subtask: what the decomposer made of it.
+        proposal, lifted, plan: its planning, on the observation the previous stage left
+            (None where it was not reached or failed before).
+        error: why it could not be planned or run ("" when it was).
+        executed: whether its motion ran in MuJoCo.
+        goal_met: the scene's own verdict on this stage's goal after it ran (None where the
+            scene has no per-stage verdict, or it did not run).
+        frames: (start, stop) of its frames in the sequence's playback.
+        display_rgb: the camera's view at display size when the stage was planned.
+    """
+
+    subtask: object
+    proposal: Proposal | None = None
+    lifted: LiftedFlows | None = None
+    plan: Plan | None = None
+    error: str = ""
+    executed: bool = False
+    goal_met: bool | None = None
+    frames: tuple[int, int] = (0, 0)
+    display_rgb: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -97,6 +124,11 @@ class Session:
         self.gl = gl
         self.detector: Detector = detector or GroundingDetector(config.detector)
         self.planner = planner or PlannerService(config.checkpoint)
+        self.decomposer = _decomposer(config)
+        self.stages: list[Stage] = []
+        """The subtasks of the last compound instruction (empty for a single-skill one)."""
+        self.shown_stage: int | None = None
+        """The stage whose plan is shown (None: a single-skill plan)."""
         self.proposal: Proposal | None = None
         self.lifted: LiftedFlows | None = None
         self.plan_config: PlannerConfig = PlannerConfig(return_intermediates=True)
@@ -215,7 +247,16 @@ class Session:
             raise (DetectionError if what == "detect" else PlanningError)(
                 "No scene is loaded yet: pick a task and seed, or open an observation of your own.")
 
+    @property
+    def view_rgb(self) -> np.ndarray | None:
+        """The camera image the shown plan was made on (a stage's, or the scene's)."""
+        if self.shown_stage is not None and self.stages[self.shown_stage].display_rgb is not None:
+            return self.stages[self.shown_stage].display_rgb
+        return self.display_rgb
+
     def _clear_plan(self) -> None:
+        self.stages = []
+        self.shown_stage = None
         self.proposal = None
         self.lifted = None
         self.plan = None
@@ -320,30 +361,32 @@ class Session:
             self.playback = None
             return self.plan
 
-    def _solve(self, sample: int | None) -> Plan:
-        ep = self.episode
+    def _arm(self, ep: Episode | None) -> tuple:
+        """(robot, ik, q0, grip0, scene record) the motion starts from: the episode's commanded
+        state, or for an observation of one's own its robot at home with the gripper open."""
         if ep is not None:
-            robot, ik, q0, grip0 = ep.robot, ep.ik, ep.q_cmd, ep.grip_cmd
-            scene = {"task": ep.task.name, "seed": ep.seed, "variant": ep.variant}
-        else:  # an observation of one's own: its robot at its home configuration, gripper open
-            from scenes.robots import home_q, robot_config
-            from scenes.task import arm_ik
+            return (ep.robot, ep.ik, ep.q_cmd.copy(), ep.grip_cmd,
+                    {"task": ep.task.name, "seed": ep.seed, "variant": ep.variant})
+        from scenes.robots import home_q, robot_config
+        from scenes.task import arm_ik
 
-            robot = robot_config(self.loaded.robot)
-            ik, q0, grip0 = arm_ik(robot.name), home_q(robot.name), robot.finger_open_m
-            scene = {"task": "", "seed": -1, "variant": "", "observation": self.loaded.source}
+        robot = robot_config(self.loaded.robot)
+        return (robot, arm_ik(robot.name), home_q(robot.name), robot.finger_open_m,
+                {"task": "", "seed": -1, "variant": "", "observation": self.loaded.source})
+
+    def _solve(self, sample: int | None) -> Plan:
+        robot, ik, q0, grip0, scene = self._arm(self.episode)
         return self.planner.planner.solve(self.proposal, robot=robot, ik=ik, q0=q0, grip0=grip0, scene=scene,
                                           config=self.plan_config, lifted=self.lifted, sample=sample)
 
     def execute(self) -> Playback:
         """Run the plan in MuJoCo from the episode's state, recorded for playback.
 
-        The episode is rebuilt from its seed, so a plan can be run again after tuning.
+        The episode is rebuilt from its seed, so a plan can be run again after tuning. After a
+        compound instruction every executed stage's plan is replayed in order from the seed.
         Raises:
             PlanningError: no plan, or an infeasible one (its problems are the message).
         """
-        from sadiff_core.actions import execute
-
         with self.lock:
             plan, ep0 = self.plan, self.episode
             if plan is not None and ep0 is None:
@@ -353,14 +396,143 @@ class Session:
                 raise PlanningError("Nothing to execute yet: plan an instruction first.")
             if not plan.feasible:
                 raise PlanningError("the plan is not executable: " + "; ".join(plan.problems))
-            ep = Episode(ep0.task, ep0.seed, ep0.variant)
-            res = execute(ep, plan.q_rad, plan.gripper_per_tick(ep.robot.finger_open_m),
-                          record_every=self.config.playback_every_ticks)
-            every = self.config.camera_every_frames
-            frames = self.gl.run(self._render_frames, ep, res.qpos[::every])
-            self.playback = Playback(res.body_poses, res.frame_time_s, bool(res.success), res.progress, res.wall_s,
-                                     frames, every)
+            plans = [st.plan for st in self.stages if st.executed] if self.stages else [plan]
+            self.playback = self._run(Episode(ep0.task, ep0.seed, ep0.variant), plans)
             return self.playback
+
+    def _run(self, ep: Episode, plans: list[Plan]) -> Playback:
+        """Execute ``plans`` one after the other in ``ep``, recorded into one playback."""
+        return self._playback(ep, [self._execute_one(ep, plan) for plan in plans])
+
+    def _execute_one(self, ep: Episode, plan: Plan):
+        from sadiff_core.actions import execute
+
+        return execute(ep, plan.q_rad, plan.gripper_per_tick(ep.robot.finger_open_m),
+                       record_every=self.config.playback_every_ticks)
+
+    def _playback(self, ep: Episode, results: list) -> Playback:
+        """One playback of consecutive executions in ``ep``; the verdict is the last one's."""
+        every = self.config.camera_every_frames
+        frames = self.gl.run(self._render_frames, ep, np.concatenate([r.qpos for r in results])[::every])
+        last = results[-1]
+        return Playback(np.concatenate([r.body_poses for r in results]),
+                        np.concatenate([r.frame_time_s for r in results]), bool(last.success), last.progress,
+                        sum(r.wall_s for r in results), frames, every)
+
+    # ------------------------------------------------------------ compound instructions
+    def joint_kinds(self) -> dict[str, str]:
+        """name → "slide" / "hinge" of every moving part of the scene."""
+        import mujoco
+
+        if self.loaded is not None:
+            return {o.name: o.joint for o in self.loaded.objects if o.joint}
+        ep = self.episode
+        if ep is None:
+            return {}
+        hinge = mujoco.mjtJoint.mjJNT_HINGE
+        return {o.name: "hinge" if ep.model.joint(o.joint).type == hinge else "slide"
+                for o in ep.layout.objects if o.joint}
+
+    def decompose(self, instruction: str) -> list:
+        """The subtasks of ``instruction`` in this scene (one for a single-skill instruction).
+
+        Raises:
+            DecompositionError, DetectionError: what cannot be read, and why.
+        """
+        from sadiff_core.decompose import SceneFacts
+
+        with self.lock:
+            self._require_scene("plan")
+            facts = SceneFacts.from_observation(self.observation, self.joint_kinds(), self.config.box_trim_frac)
+            return self.decomposer.decompose(instruction, self.objects, facts)
+
+    def plan_sequence(self, instruction: str, subtasks: list, config: PlannerConfig | None = None,
+                      on_stage=None) -> list[Stage]:
+        """Plan and run ``subtasks`` in order, each on the state the previous one left.
+
+        The episode is rebuilt from its seed; each stage is observed, planned (its objects
+        boxed by name, its skill the decomposer's or the classifier's), and executed in
+        MuJoCo, recorded into one playback. A stage that cannot be planned, or whose motion the
+        arm cannot follow, ends the sequence there (its error says why). On an observation of
+        one's own only the first stage is planned: the rest needs the state after it.
+
+        Args:
+            on_stage: called with the stage index (lock held) after each stage, for a viewer.
+        Returns: the stages (also :attr:`stages`); the last planned one is :attr:`plan`.
+        """
+        with self.lock:
+            self._require_scene("plan")
+            cfg = config or self.plan_config
+            self.instruction = instruction
+            self._clear_plan()
+            self.plan_config = cfg
+            stages = [Stage(st) for st in subtasks]
+            self.stages = stages
+            ep0 = self.episode
+            ep = Episode(ep0.task, ep0.seed, ep0.variant) if ep0 is not None else None
+            results = []
+            for k, stage in enumerate(stages):
+                if ep is None and k > 0:
+                    stage.error = "not planned: it needs the state the previous step leaves, and there is no simulated scene"
+                    continue
+                obs, stage.display_rgb = self.gl.run(self._render, ep) if ep is not None else (self.observation,
+                                                                                                self.display_rgb)
+                try:
+                    self._plan_stage(stage, obs, cfg, ep)
+                except Exception as e:
+                    stage.error = str(e)
+                if stage.plan is not None and stage.plan.feasible and ep is not None:
+                    start = sum(len(r.body_poses) for r in results)
+                    results.append(self._execute_one(ep, stage.plan))
+                    stage.executed = True
+                    stage.frames = (start, start + len(results[-1].body_poses))
+                    goals = ep.task.stage_success(ep) if hasattr(ep.task, "stage_success") else None
+                    stage.goal_met = bool(goals[k]) if goals is not None and k < len(goals) else None
+                elif stage.plan is not None and not stage.plan.feasible:
+                    stage.error = "the arm cannot follow it: " + "; ".join(stage.plan.problems)
+                if on_stage is not None:
+                    on_stage(k)
+                if stage.error:
+                    break
+            done = [k for k, st in enumerate(stages) if st.plan is not None]
+            if done:
+                self.show_stage(done[-1])
+            if results:
+                self.playback = self._playback(ep, results)
+            return stages
+
+    def _plan_stage(self, stage: Stage, obs: Observation, cfg: PlannerConfig, ep: Episode | None) -> None:
+        from sadiff_core.boxes import box_from_mask
+
+        st = stage.subtask
+        boxes = []
+        for name in (st.target, st.reference):
+            if not name:
+                continue
+            xyxy = box_from_mask(obs.mask(name)) if name in obs.object_names else None
+            if xyxy is None:
+                raise PlanningError(f"the {name} is not visible in the camera image at this step")
+            boxes.append(Box(name, xyxy, name))
+        planner = self.planner.planner
+        prop = self.planner.propose(obs, st.instruction, self.objects, config=cfg, skill=st.skill, boxes=boxes)
+        stage.proposal = prop
+        stage.lifted = planner.lift(prop, cfg.lift)
+        robot, ik, q0, grip0, scene = self._arm(ep)
+        stage.plan = planner.solve(prop, robot=robot, ik=ik, q0=q0, grip0=grip0, scene=scene, config=cfg,
+                                   lifted=stage.lifted)
+
+    def show_stage(self, k: int) -> Stage:
+        """Make stage ``k``'s proposal, lifting and plan the shown ones (the panels draw them)."""
+        with self.lock:
+            if not 0 <= k < len(self.stages):
+                raise PlanningError(f"there is no step {k + 1}; this sequence has {len(self.stages)}")
+            st = self.stages[k]
+            if st.plan is None:
+                raise PlanningError(f"step {k + 1} was not planned: {st.error}")
+            self.proposal, self.lifted, self.plan = st.proposal, st.lifted, st.plan
+            self.shown_stage = k
+            self.detections = [self._lift(b, st.proposal.observation) for b in st.proposal.boxes]
+            return st
 
     def load_plan(self, plan: Plan) -> Plan:
         """Open a saved plan: rebuild its episode from ``plan.scene`` and its proposal from the
@@ -425,11 +597,12 @@ class Session:
             mujoco.mj_forward(m, d)
         return out
 
-    def _lift(self, box: Box) -> Detection:
-        assert self.observation is not None
+    def _lift(self, box: Box, observation: Observation | None = None) -> Detection:
+        obs = observation if observation is not None else self.observation
+        assert obs is not None
         obj = next((o for o in self.objects if o.name == box.name), None)
         label = obj.phrase if obj is not None else box.name
-        pts = detection_points_base(self.observation, box)
+        pts = detection_points_base(obs, box)
         if len(pts) == 0:
             return Detection(box, label, pts, None, None)
         q = self.config.box_trim_frac
@@ -453,3 +626,14 @@ class Session:
                 ],
                 "error": self.error,
             }  # fmt: skip
+
+
+def _decomposer(config: StudioConfig):
+    """The rule-based decomposer, or the OpenAI-compatible one where the config names an endpoint."""
+    from sadiff_core.decompose import RuleDecomposer
+
+    if not config.decomposer_url:
+        return RuleDecomposer(config.detector)
+    from sadiff_core.decompose_llm import LLMDecomposer, LLMDecomposerConfig
+
+    return LLMDecomposer(LLMDecomposerConfig(config.decomposer_url, config.decomposer_model))

@@ -158,13 +158,18 @@ class Planner:
 
     def propose(self, observation: Observation, instruction: str, objects: Sequence[DescribedObject], *,
                 config: PlannerConfig | None = None, skill: str | None = None,
-                flows_px: np.ndarray | None = None) -> "Proposal":
+                flows_px: np.ndarray | None = None, boxes: Sequence[Box] | None = None) -> "Proposal":
         """Detection, skill and flow samples: the stages :meth:`solve` re-uses when only the
-        lifting or the motion settings change (arguments as :meth:`plan`)."""
+        lifting or the motion settings change (arguments as :meth:`plan`).
+
+        Args:
+            boxes: the objects' boxes, already grounded (a decomposer's subtask names its
+                objects); None: the detector grounds ``instruction``.
+        """
         cfg = config or PlannerConfig()
         timings: dict[str, float] = {}
         t = time.perf_counter()
-        boxes = self.detector.detect(observation, instruction, objects)
+        boxes = list(boxes) if boxes is not None else self.detector.detect(observation, instruction, objects)
         target, reference = choose_target(boxes, objects)
         timings["detection"] = time.perf_counter() - t
 

@@ -1,0 +1,382 @@
+"""Long-horizon instructions → ordered single-skill subtasks, grounded in the scene.
+
+The paper plans one skill per instruction; a compound instruction ("put the apple in the
+lower drawer") is first decomposed into subtasks, each a skill with its objects, planned in
+turn on the state the previous one left. The default :class:`RuleDecomposer` is offline and
+grounded in what the robot observes; :class:`~sadiff_core.decompose_llm.LLMDecomposer` asks an
+OpenAI-compatible endpoint instead (off by default).
+
+Grammar of compound instructions (lower-case words; ``|`` = or, ``[ ]`` = optional)::
+
+    instruction := clause (separator clause)*
+    separator   := "then" | "and then" | ", then" | "after that" | "afterwards" | "next" | ";" | "."
+                 | "," | "and"        -- these two only where a verb (below) follows
+    clause      := ["first" | "finally" | "next"] verb noun-phrase [preposition noun-phrase]
+    verb        := open | pull | slide | swing | lift            -- opening
+                 | put | place | store | drop | set | lay | stack | insert | move | transfer | bring
+                 | pick | take | grab | carry                    -- pick and place
+                 | pour | push | shove | nudge                   -- pouring, pushing
+    noun-phrase := [the] [selector] [colour] noun | it | them
+    selector    := upper | top | higher | lower | bottom | left | right | front | near | back | far | rear
+
+Rules:
+
+1. **Selectors are read from the 3D boxes** of the candidates (base frame): "lower drawer" is
+   the drawer whose observed points lie lowest; "left" is +y (the robot's left), "front"/"near"
+   the smallest x (nearest the robot).
+2. **Pronouns** "it"/"them" name the previous clause's object: "open the drawer and put the
+   apple in it". "pick up the X and put it in the Y" is one pick-and-place.
+3. **What must open first**: a pick-and-place whose destination is a drawer, or a fixture with
+   a door or lid, gets an opening subtask before it unless an earlier subtask opens it
+   (articulated receptacles are taken to start closed).
+4. **Skill**: opening verbs on a part with a slide joint → ``slide_opening``, a hinge →
+   ``hinge_opening``; placing verbs → ``pick_place``; "pour" → ``pouring``; "push" → ``pushing``.
+   A verb outside the grammar leaves the skill to the flow model's classifier (``skill=None``).
+
+Each subtask carries a single-skill sentence in the suite's phrasing for the flow model and
+the names of its objects, which the planner boxes directly (two drawers that share their
+descriptors would be ambiguous to the grounding detector).
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from sadiff_core.detect import DescribedObject, DetectorConfig, ground, is_part_of
+
+__all__ = ["Subtask", "DecompositionError", "Decomposer", "RuleDecomposer", "SceneFacts", "SELECTORS",
+           "split_clauses", "subtask_sentence", "OPENING_VERBS", "PLACING_VERBS"]
+
+OPENING_VERBS = ("open", "pull", "slide", "swing", "lift", "unlatch")
+PLACING_VERBS = ("put", "place", "store", "drop", "set", "lay", "stack", "insert", "move", "transfer", "bring",
+                 "pick", "take", "grab", "carry", "stow", "return")
+POURING_VERBS = ("pour", "empty", "tip")
+PUSHING_VERBS = ("push", "shove", "nudge")
+VERBS = OPENING_VERBS + PLACING_VERBS + POURING_VERBS + PUSHING_VERBS
+ORDER_WORDS = ("first", "finally", "next", "then", "lastly", "also", "now")
+PRONOUNS = ("it", "them")
+DEST_PREPOSITIONS = ("in", "into", "inside", "on", "onto", "to", "toward", "towards", "over", "at")
+
+SELECTORS: dict[str, tuple[int, float]] = {
+    "upper": (2, +1), "top": (2, +1), "higher": (2, +1), "topmost": (2, +1),
+    "lower": (2, -1), "bottom": (2, -1), "lowest": (2, -1), "bottommost": (2, -1),
+    "left": (1, +1), "leftmost": (1, +1), "right": (1, -1), "rightmost": (1, -1),
+    "front": (0, -1), "near": (0, -1), "nearer": (0, -1), "nearest": (0, -1), "closer": (0, -1),
+    "back": (0, +1), "far": (0, +1), "farther": (0, +1), "rear": (0, +1), "farthest": (0, +1),
+}  # fmt: skip
+"""Selector word → (base-frame axis, sign): the candidate with the largest sign·centre wins."""
+
+_SPLIT_ALWAYS = re.compile(r"\s*(?:;|\.(?:\s|$)|,?\s*\band then\b|,?\s*\bthen\b|,?\s*\bafter that\b,?|"
+                           r",?\s*\bafterwards\b,?)\s*")
+_TOKEN = re.compile(r"[a-z0-9]+(?:-[a-z0-9]+)*|'s\b|[^\sa-z0-9]")
+
+
+class DecompositionError(ValueError):
+    """A compound instruction the decomposer cannot turn into subtasks; the message says why."""
+
+
+@dataclass(frozen=True)
+class Subtask:
+    """One skill of a decomposed instruction.
+
+    Attributes:
+        skill: the suite's skill, or None to leave it to the flow model's classifier.
+        target: name of the object the skill moves (a drawer, a door, an item).
+        reference: name of its other object ("" for none): the fixture of a part, the destination.
+        instruction: a single-skill sentence in the suite's phrasing, for the flow model.
+        clause: the words of the compound instruction it came from ("" for an inserted step).
+        why: how it arose ("as written", "the lower drawer must be open first").
+    """
+
+    skill: str | None
+    target: str
+    reference: str
+    instruction: str
+    clause: str = ""
+    why: str = "as written"
+
+    def to_dict(self) -> dict:
+        return {"skill": self.skill, "target": self.target, "reference": self.reference,
+                "instruction": self.instruction, "clause": self.clause, "why": self.why}
+
+
+@dataclass(frozen=True)
+class SceneFacts:
+    """What a decomposer knows of the scene beyond the objects' names.
+
+    Attributes:
+        extents_m: name → (lo (3,), hi (3,)) corners of each visible object's observed 3D box,
+            base frame, metres (from the RGB-D frame).
+        joint_kinds: name → "slide" | "hinge" for every moving part.
+    """
+
+    extents_m: Mapping[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    joint_kinds: Mapping[str, str] = field(default_factory=dict)
+
+    @classmethod
+    def from_observation(cls, observation, joint_kinds: Mapping[str, str] | None = None, trim_frac: float = 0.02
+                         ) -> "SceneFacts":
+        """The observed 3D box of every object of a segmented observation (depth points on its
+        mask, ``trim_frac`` trimmed at each end per axis)."""
+        from sadiff_core.boxes import boxes_from_segmentation
+        from sadiff_core.detect import detection_points_base
+
+        extents = {}
+        for name, box in boxes_from_segmentation(observation).items():
+            pts = detection_points_base(observation, box)
+            if len(pts) >= 10:
+                lo, hi = np.quantile(pts, [trim_frac, 1.0 - trim_frac], axis=0)
+                extents[name] = (lo, hi)
+            elif len(pts):
+                extents[name] = (pts.min(0), pts.max(0))
+        return cls(extents, dict(joint_kinds or {}))
+
+    def centre(self, name: str) -> np.ndarray | None:
+        e = self.extents_m.get(name)
+        return None if e is None else (np.asarray(e[0]) + np.asarray(e[1])) / 2.0
+
+
+class Decomposer(Protocol):
+    """Anything that turns an instruction into subtasks (:class:`RuleDecomposer`, an LLM)."""
+
+    def decompose(self, instruction: str, objects: Sequence[DescribedObject], facts: SceneFacts) -> list[Subtask]: ...
+
+
+def _tokens(text: str) -> list[str]:
+    return _TOKEN.findall(text.lower().replace("\u2019", "'"))
+
+
+def split_clauses(instruction: str) -> list[str]:
+    """The clauses of ``instruction`` by the grammar's separators ("and" and "," only before a verb)."""
+    parts = [p for p in _SPLIT_ALWAYS.split(instruction.strip().lower()) if p and p.strip(" ,")]
+    out: list[str] = []
+    for part in parts:
+        toks = part.replace(",", " , ").split()
+        start = 0
+        for i, tok in enumerate(toks):
+            if tok in ("and", ",") and i + 1 < len(toks):
+                nxt = toks[i + 1] if toks[i + 1] not in ORDER_WORDS else (toks[i + 2] if i + 2 < len(toks) else "")
+                if nxt in VERBS and i > start:
+                    out.append(" ".join(toks[start:i]))
+                    start = i + 1
+        out.append(" ".join(toks[start:]))
+    return [" ".join(t for t in c.replace(" , ", ", ").split() if t != ",").strip(" ,") for c in out if c.strip(" ,")]
+
+
+class _Alias:
+    """An object seen through extra descriptors ("lower drawer"); everything else forwarded."""
+
+    def __init__(self, obj: DescribedObject, extra: tuple[str, ...]) -> None:
+        self._obj = obj
+        self.descriptors = tuple(extra) + tuple(obj.descriptors)
+
+    def __getattr__(self, item):
+        return getattr(self._obj, item)
+
+
+@dataclass(frozen=True)
+class RuleDecomposer:
+    """The offline decomposer of the grammar above (see the module docstring).
+
+    Attributes:
+        detector: the grounding rules clauses are read with.
+        max_subtasks: longest decomposition accepted.
+    """
+
+    detector: DetectorConfig = field(default_factory=DetectorConfig)
+    max_subtasks: int = 8
+
+    def decompose(self, instruction: str, objects: Sequence[DescribedObject], facts: SceneFacts | None = None
+                  ) -> list[Subtask]:
+        """Subtasks of ``instruction`` in execution order.
+
+        Raises:
+            DecompositionError: a clause without a verb the grammar knows and without objects,
+                an ambiguous selector, or too many subtasks.
+            DetectionError: a clause names something the scene lacks (its message lists the scene).
+        """
+        facts = facts or SceneFacts()
+        if not isinstance(instruction, str) or not instruction.strip():
+            raise DecompositionError("the instruction is empty: say what the robot should do")
+        objects = list(objects)
+        by_name = {o.name: o for o in objects}
+        clauses = split_clauses(instruction)
+        subtasks: list[Subtask] = []
+        opened: set[str] = set()
+        previous: str = ""
+        said: dict[str, str] = {}  # name → the selector phrase that picked it ("lower drawer")
+        pending_pick: tuple[str, str] | None = None  # (clause, object) of "pick up the X" awaiting "… it …"
+        for clause in clauses:
+            toks = _tokens(clause)
+            if pending_pick is not None and any(t in PRONOUNS for t in toks):
+                clause = f"{pending_pick[0]} and {clause}"
+                toks = _tokens(clause)
+                subtasks.pop()  # the pick-up is merged into this pick-and-place
+            pending_pick = None
+            verb = next((t for t in toks if t in VERBS), "")
+            text = self._resolve_pronouns(clause, toks, previous, by_name, said)
+            selected = self._selectors(text, objects, facts)
+            said.update(selected)
+            aliases = [_Alias(o, (selected[o.name],)) if o.name in selected else o for o in objects]
+            groundings = ground(text, aliases, self.detector)
+            named = [g for g in groundings if not g.implicit]
+            step = self._clause_subtask(clause, text, verb, groundings, named, by_name, facts, said)
+            if step.skill == "pick_place" and not step.reference and verb in ("pick", "take", "grab"):
+                pending_pick = (clause, step.target)
+            for pre in self._prerequisites(step, objects, by_name, facts, opened, said):
+                subtasks.append(pre)
+                opened.add(pre.target)
+            if step.skill in ("slide_opening", "hinge_opening"):
+                opened.add(step.target)
+            subtasks.append(step)
+            previous = step.target
+            if len(subtasks) > self.max_subtasks:
+                raise DecompositionError(f"the instruction makes more than {self.max_subtasks} subtasks; split it up")
+        return subtasks
+
+    # ------------------------------------------------------------ pieces
+    @staticmethod
+    def _resolve_pronouns(clause: str, toks: list[str], previous: str, by_name: dict, said: dict) -> str:
+        if not any(t in PRONOUNS for t in toks):
+            return clause
+        if not previous:
+            raise DecompositionError(f'"{clause}": "it" has nothing to refer to; name the object')
+        phrase = _phrase(by_name, said, previous)
+        return " ".join(f"the {phrase}" if t in PRONOUNS else t for t in clause.split())
+
+    @staticmethod
+    def _selectors(text: str, objects: list, facts: SceneFacts) -> dict[str, str]:
+        """name → "<selector> <noun>" for each object a selector of ``text`` picks among
+        candidates sharing the noun, by their observed 3D boxes."""
+        toks = _tokens(text)
+        extra: dict[str, str] = {}
+        for i, sel in enumerate(toks):
+            if sel not in SELECTORS or i + 1 >= len(toks):
+                continue
+            for j in (i + 1, i + 2):  # "lower drawer", "lower white drawer"
+                if j >= len(toks):
+                    break
+                words = toks[i + 1 : j + 1]
+                cands = [o for o in objects if any(_tokens(d) == words for d in o.descriptors)]
+                if len(cands) < 2:
+                    continue
+                seen = [o for o in cands if facts.centre(o.name) is not None]
+                if not seen:
+                    raise DecompositionError(f'"{sel} {" ".join(words)}": none of the {len(cands)} candidates is '
+                                             "observed in 3D, so which one is meant cannot be read from the scene")
+                axis, sign = SELECTORS[sel]
+                score = [sign * facts.centre(o.name)[axis] for o in seen]
+                order = np.argsort(score)[::-1]
+                if len(seen) > 1 and score[order[0]] - score[order[1]] < 0.01:
+                    raise DecompositionError(f'"{sel} {" ".join(words)}": {seen[order[0]].name} and '
+                                             f"{seen[order[1]].name} are level within 1 cm; name it otherwise")
+                extra[seen[order[0]].name] = f"{sel} {' '.join(words)}"
+                break
+        return extra
+
+    def _clause_subtask(self, clause, text, verb, groundings, named, by_name, facts, said) -> Subtask:
+        def phrase(name: str) -> str:
+            return _phrase(by_name, said, name)
+
+        def part_of(name: str) -> str:
+            fix = next((o.name for o in by_name.values() if is_part_of(by_name[name], o)), "")
+            return fix
+
+        def joint_skill(part: str) -> str | None:
+            kind = facts.joint_kinds.get(part, "")
+            return {"slide": "slide_opening", "hinge": "hinge_opening"}.get(kind)
+
+        moving = [g.name for g in groundings if g.name in facts.joint_kinds]
+        toks = _tokens(text)
+        if verb in OPENING_VERBS and (moving or "open" in toks or "out" in toks):
+            if not moving:
+                raise DecompositionError(f'"{clause}": nothing it names opens (no drawer, door or lid)')
+            part = moving[0]
+            fixture = part_of(part)
+            sentence = f"open the {phrase(part)} of the {phrase(fixture)}" if fixture else f"open the {phrase(part)}"
+            return Subtask(joint_skill(part), part, fixture, sentence, clause)
+        if not named:
+            raise DecompositionError(f'"{clause}" names no object')
+        target = named[0].name
+        dest = ""
+        for g in named[1:]:
+            k = g.token_start
+            before = toks[max(0, k - 3) : k]
+            if any(w in DEST_PREPOSITIONS for w in before):
+                dest = g.name
+                break
+        if not dest and len(named) > 1:
+            dest = named[1].name
+        prep = next((w for w in toks if w in ("in", "into", "inside", "on", "onto")), "in")
+        prep = {"into": "in", "inside": "in", "onto": "on"}.get(prep, prep)
+        if verb in POURING_VERBS:
+            return Subtask("pouring", target, dest, f"pour the beads from the {phrase(target)} into the "
+                           f"{phrase(dest)}" if dest else f"pour out the {phrase(target)}", clause)
+        if verb in PUSHING_VERBS:
+            return Subtask("pushing", target, dest, f"push the {phrase(target)} to the {phrase(dest)}" if dest
+                           else f"push the {phrase(target)}", clause)
+        if verb in PLACING_VERBS:
+            sentence = f"put the {phrase(target)} {prep} the {phrase(dest)}" if dest else f"pick up the {phrase(target)}"
+            return Subtask("pick_place", target, dest, sentence, clause)
+        # A verb outside the grammar: the classifier reads the clause as written.
+        return Subtask(None, target, dest, text, clause)
+
+    @staticmethod
+    def _prerequisites(step: Subtask, objects: list, by_name: dict, facts: SceneFacts, opened: set[str],
+                       said: dict) -> list[Subtask]:
+        """An opening step before placing into a closed drawer or a fixture with a door or lid."""
+        if step.skill != "pick_place" or not step.reference:
+            return []
+        ref = by_name[step.reference]
+        if step.reference in facts.joint_kinds:  # the destination is itself a drawer
+            part, fixture = step.reference, next((o.name for o in objects if is_part_of(ref, o)), "")
+        else:
+            parts = [o.name for o in objects if is_part_of(o, ref) and o.name in facts.joint_kinds]
+            if not parts:
+                return []
+            if len(parts) > 1:
+                raise DecompositionError(f"the {ref.descriptors[0]} has {len(parts)} moving parts; say which to "
+                                         "put it in (e.g. the upper drawer)")
+            part, fixture = parts[0], step.reference
+        if part in opened:
+            return []
+        kind = {"slide": "slide_opening", "hinge": "hinge_opening"}.get(facts.joint_kinds.get(part, ""))
+        words = _phrase(by_name, said, part)
+        sentence = f"open the {words} of the {_phrase(by_name, said, fixture)}" if fixture else f"open the {words}"
+        return [Subtask(kind, part, fixture, sentence, "", f"the {words} must be open before anything goes in")]
+
+
+def subtask_sentence(skill: str | None, target: str, reference: str, objects: Sequence[DescribedObject],
+                     said: Mapping[str, str] | None = None) -> str:
+    """The suite's single-skill phrasing of a subtask ("open the drawer of the white cabinet",
+    "put the red apple in the lower drawer"), naming objects as :func:`_phrase` does."""
+    by_name = {o.name: o for o in objects}
+    said = dict(said or {})
+    t = _phrase(by_name, said, target)
+    r = _phrase(by_name, said, reference) if reference else ""
+    if skill in ("slide_opening", "hinge_opening"):
+        return f"open the {t} of the {r}" if r else f"open the {t}"
+    if skill == "pouring":
+        return f"pour the beads from the {t} into the {r}" if r else f"pour out the {t}"
+    if skill == "pushing":
+        return f"push the {t} to the {r}" if r else f"push the {t}"
+    if skill == "pick_place" or skill is None:
+        if not r:
+            return f"pick up the {t}"
+        flat = any(w in ("plate", "tray", "table", "block", "cube", "book", "board") for w in _tokens(r))
+        return f"put the {t} {'on' if flat else 'in'} the {r}"
+    raise DecompositionError(f"unknown skill {skill!r}")
+
+
+def _phrase(by_name: dict, said: dict, name: str) -> str:
+    """How a subtask sentence names ``name``: its most specific descriptor when no other object
+    shares it ("red block"), else the selector phrase that picked it ("lower drawer")."""
+    o = by_name[name]
+    own = o.descriptors[0] if o.descriptors else name
+    shared = any(own in x.descriptors for x in by_name.values() if x is not o)
+    return said.get(name, own) if shared else own
