@@ -180,7 +180,7 @@ class PlanPanels:
         prop, lifted = s.proposal, s.lifted
         if prop is None or lifted is None:
             return
-        self.clear()
+        self.clear(keep_playback=s.playback is not None)  # another step of a run: its playback stays
         self.skill_md.content = skill_markdown(prop.skill_probs, prop.skill, s.config.min_skill_prob, forced)
         self._send_flow_images(lifted.best)
         self._quietly_set_tuning(len(prop.flows_px))
