@@ -18,9 +18,18 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--variant", default="train", help="variant a new tab opens on (default train)")
     p.add_argument("--no-shadows", action="store_true",
                    help="draw the 3D view without shadows (much faster where WebGL runs in software)")
+    p.add_argument("--decomposer-url", default="",
+                   help="OpenAI-compatible endpoint (e.g. http://127.0.0.1:8000/v1) that decomposes compound "
+                        "instructions; default: the offline rule-based decomposer. A bearer token, if needed, "
+                        "goes in $SADIFF_DECOMPOSER_API_KEY")
+    p.add_argument("--decomposer-model", default="default", help="model name sent to --decomposer-url")
     args = p.parse_args(argv)
-    config = StudioConfig(host=args.host, port=args.port, task=args.task, seed=args.seed, variant=args.variant,
-                          shadows=not args.no_shadows)
+    try:
+        config = StudioConfig(host=args.host, port=args.port, task=args.task, seed=args.seed, variant=args.variant,
+                              shadows=not args.no_shadows, decomposer_url=args.decomposer_url,
+                              decomposer_model=args.decomposer_model)
+    except ValueError as e:
+        p.error(str(e))
     StudioApp(config).serve_forever()
 
 
