@@ -130,9 +130,10 @@ class DescribedObject(Protocol):
     """What the detector needs of a scene object (:class:`scenes.objects.SceneObject` fits).
 
     ``name`` is the object's key in ``Observation.object_names``; ``descriptors`` are the
-    phrases that refer to it. Optional ``body`` / ``part`` attributes link an articulated
-    fixture to its part object (the fixture's ``part`` is the part object's ``body``, or the
-    part's body is ``{fixture body}_part``), so "the drawer of the cabinet" picks the right drawer.
+    phrases that refer to it. Optional ``body`` / ``part`` / ``part_of`` attributes link an
+    articulated fixture to its part objects (the fixture's ``part`` is the part object's
+    ``body``, the part's body is ``{fixture body}_part``, or the part's ``part_of`` is the
+    fixture's ``body``), so "the drawer of the cabinet" picks the right drawer.
     """
 
     @property
@@ -211,11 +212,15 @@ def is_part_of(part: DescribedObject, owner: DescribedObject) -> bool:
     """Whether ``part`` is the moving part of fixture ``owner``.
 
     Either the fixture's ``part`` names the part object's ``body``, or the part's body follows
-    the builders' naming convention ``{fixture body}_part`` (:mod:`scenes.objects`).
+    the builders' naming convention ``{fixture body}_part`` (:mod:`scenes.objects`), or the
+    part's ``part_of`` names the fixture's ``body`` (a fixture with several parts: a cabinet
+    with two drawers).
     """
     part_body, owner_body = getattr(part, "body", None), getattr(owner, "body", None)
     if not part_body or not owner_body or part is owner:
         return False
+    if getattr(part, "part_of", "") == owner_body:
+        return True
     owner_part = getattr(owner, "part", None)
     return (bool(owner_part) and owner_part != owner_body and part_body == owner_part) or part_body == f"{owner_body}_part"
 

@@ -1,7 +1,8 @@
 """Object builders: primitives, containers and articulated fixtures added to an MjSpec.
 
 Every builder adds one root body named ``name`` (plus, for articulated fixtures, a moving
-part ``{name}_part`` with its joint ``{name}_joint``) and returns nothing; the task keeps a
+part ``{name}_part`` with its joint ``{name}_joint``; a fixture of several parts, the stepped
+drawer cabinet, names them per section) and returns it; the task keeps a
 :class:`SceneObject` record with the descriptors the detector grounds instructions against.
 
 MuJoCo collides meshes by their convex hulls, so hollow things (cups, bowls, drawers) are
@@ -28,6 +29,7 @@ __all__ = [
     "add_beads",
     "add_marker",
     "add_drawer_cabinet",
+    "add_stepped_drawer_cabinet",
     "add_sliding_door_cabinet",
     "add_sliding_lid_box",
     "add_hinged_door_cabinet",
@@ -69,6 +71,9 @@ class SceneObject:
         role: ``"source"``, ``"target"``, ``"goal"``, ``"fixture"`` or ``"distractor"``.
         part: the moving part's body for articulated objects (drawer, door), else ``body``.
         joint: the articulation's joint name, if any.
+        part_of: for a moving part, the root body of the fixture that owns it (a fixture with
+            several parts, such as a cabinet with two drawers); empty otherwise, where the
+            ``{fixture body}_part`` naming links a fixture's one part.
         synonyms: other nouns that name the category (``"mug"`` for a cup is *not* one).
         size_m: (3,) rough half extents, metres (for placement and grasping).
     """
@@ -80,6 +85,7 @@ class SceneObject:
     role: str
     part: str = ""
     joint: str = ""
+    part_of: str = ""
     synonyms: tuple[str, ...] = ()
     size_m: tuple[float, float, float] = (0.03, 0.03, 0.03)
     extra: dict = field(default_factory=dict)
@@ -108,6 +114,7 @@ class SceneObject:
             "body": self.body,
             "part": self.part,
             "joint": self.joint,
+            "part_of": self.part_of,
             "descriptors": list(self.descriptors),
         }
 
@@ -353,8 +360,11 @@ def _handle_bar(body, name, mount, axis: str, length_m, rgba, standoff_m=0.035, 
 
 def add_drawer_cabinet(spec, name, pos, yaw, half_m, rgba, handle_rgba, *, drawer_h_m=0.09, travel_m=0.12,
                        handle_len_m=0.1, standoff_m=0.05, handle_drop_m=0.035, lip_m=0.015, front_t_m=0.016,
-                       dynamics: JointDynamics = SLIDE_DYNAMICS):
+                       dynamics: JointDynamics = SLIDE_DYNAMICS, parent=None):
     """A fixed cabinet (carcass centred at ``pos``) with a top drawer in its front (local −x).
+
+    ``parent`` (a body; default the world) makes the cabinet a section of a larger fixture
+    (``pos`` and ``yaw`` then in the parent's frame).
 
     The drawer ``{name}_part`` slides out along local −x on ``{name}_joint`` (0 … travel_m).
     Its front overlays the carcass edges and rises ``lip_m`` above the top (the camera,
@@ -368,7 +378,7 @@ def add_drawer_cabinet(spec, name, pos, yaw, half_m, rgba, handle_rgba, *, drawe
         raise ValueError(f"drawer_h_m must lie in [0.05, {2 * hz - wall:.3f}] for this carcass, got {drawer_h_m}")
     if not 0 < travel_m < 2 * hx:
         raise ValueError(f"travel_m must lie in (0, {2 * hx:.3f}), got {travel_m}")
-    body = _body(spec, name, pos, yaw, free=False)
+    body = _body(spec, name, pos, yaw, free=False, parent=parent)
     _shell(body, name, half_m, wall, rgba, open_side="-x")
     z_div = hz - drawer_h_m  # top of the divider under the drawer
     lower_h = z_div + hz
@@ -394,6 +404,33 @@ def add_drawer_cabinet(spec, name, pos, yaw, half_m, rgba, handle_rgba, *, drawe
               pos=(cx, s * (dy - t / 2), inner_lo + inner_h / 2), rgba=rgba, mass=0.04)
     _handle_bar(drawer, f"{name}_handle", (-hx - front_t_m, 0, f_hi - handle_drop_m), "y", handle_len_m, handle_rgba,
                 standoff_m=standoff_m)
+    return body
+
+
+def add_stepped_drawer_cabinet(spec, name, pos, yaw, depth_half_m, sections, rgba, handle_rgba, **drawer_kw):
+    """A fixed cabinet of sections side by side, each of its own height with a drawer at its top.
+
+    Stacked drawers face the robot, so a camera behind the cabinet (looking back at the
+    robot) sees only the top one; side by side, every drawer's front rises over its own
+    section's top where that camera sees it, and heights tell the drawers apart.
+
+    Args:
+        pos: (3,) centre of the footprint on the floor (the table top), in the world frame.
+        depth_half_m: half depth (local x) of every section; fronts face local −x.
+        sections: (suffix, half width, half height) per section, laid out from local +y to
+            −y. Section ``{name}_{suffix}`` is an :func:`add_drawer_cabinet` child of the
+            root body ``name`` (no geoms of its own): drawer ``{name}_{suffix}_part`` on
+            slide joint ``{name}_{suffix}_joint``, handle ``{name}_{suffix}_handle_bar``.
+        drawer_kw: :func:`add_drawer_cabinet` keywords shared by every section.
+    """
+    if len(sections) < 1 or len({s[0] for s in sections}) != len(sections):
+        raise ValueError(f"sections need distinct suffixes, got {[s[0] for s in sections]}")
+    body = _body(spec, name, pos, yaw, free=False)
+    y = sum(hy for _, hy, _ in sections)
+    for suffix, hy, hz in sections:
+        add_drawer_cabinet(spec, f"{name}_{suffix}", (0.0, y - hy, hz), 0.0, (depth_half_m, hy, hz), rgba, handle_rgba,
+                           parent=body, **drawer_kw)
+        y -= 2 * hy
     return body
 
 

@@ -17,6 +17,7 @@ from sadiff_core.detect import (
     detect,
     detection_points_base,
     ground,
+    is_part_of,
 )
 from sadiff_core.observation import Observation
 from sadiff_core.render import RenderConfig
@@ -32,6 +33,7 @@ class Obj:
     descriptors: tuple[str, ...]
     body: str = ""
     part: str = ""
+    part_of: str = ""
 
 
 KITCHEN = [
@@ -108,6 +110,20 @@ def test_named_fixture_brings_its_part():
                  Obj("fixture", ("silver microwave", "microwave"), body="fixture", part="fixture")]
     assert names("open the silver microwave", microwave) == ["fixture", "part"]
     assert names("open the door of the microwave", microwave) == ["part", "fixture"]
+
+
+def test_part_of_links_several_parts_to_one_fixture():
+    cabinet = [Obj("cab", ("white cabinet", "cabinet"), body="cab"),
+               Obj("d_a", ("white drawer", "drawer"), body="cab_a_part", part_of="cab"),
+               Obj("d_b", ("white drawer", "drawer"), body="cab_b_part", part_of="cab"),
+               Obj("apple", ("red apple", "apple"), body="apple")]
+    assert is_part_of(cabinet[1], cabinet[0]) and is_part_of(cabinet[2], cabinet[0])
+    assert not is_part_of(cabinet[0], cabinet[1]) and not is_part_of(cabinet[3], cabinet[0])
+    assert not is_part_of(cabinet[1], cabinet[2])
+    assert names("open the white cabinet", cabinet) == ["cab", "d_a", "d_b"]
+    assert names("open the drawers of the cabinet", cabinet) == ["d_a", "d_b", "cab"]
+    with pytest.raises(DetectionError, match="could mean any of"):
+        ground("put the apple in the lower drawer", cabinet)  # the decomposer resolves "lower"
 
 
 def test_hidden_implicit_part_is_skipped_named_one_is_not():

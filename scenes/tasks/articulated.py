@@ -55,6 +55,7 @@ __all__ = [
     "slide_path",
     "release_and_retreat",
     "hinge_arc_path",
+    "open_part",
 ]
 
 FIXTURE, PART = "fixture", "part"
@@ -456,14 +457,29 @@ class OpeningTask(Task):
         raise NotImplementedError
 
     def oracle(self, ep: Episode) -> None:
-        part = ep.objects[PART]
-        lo, hi = ep.joint_range(part.joint)
-        target_q = lo + self.cfg.open_frac * (hi - lo)
-        p, approach, close_dir, opening = self.grasp_spec(ep)
-        plan = plan_grasp(ep, p, approach, close_dir, lambda T: self.opening_path(ep, T, target_q))
-        grasp_handle(ep, plan, opening_m=opening)
-        plan.follow(ep, self.opening_path(ep, ep.commanded_tcp(), target_q))
-        ep.wait(0.2)
-        release_and_retreat(ep, plan, opening_m=opening)
-        ep.grip(close=False, duration_s=0.3)
-        ep.wait(0.5)
+        open_part(ep, ep.objects[PART].joint, self.cfg.open_frac, self.grasp_spec(ep),
+                  lambda T, q: self.opening_path(ep, T, q))
+
+
+def open_part(ep: Episode, joint: str, open_frac: float, grasp: tuple, opening_path) -> None:
+    """Oracle: open the part on ``joint`` to ``open_frac`` of its range by its handle.
+
+    Args:
+        grasp: (TCP position (3,), approach (3,), finger closing direction (3,), per-finger
+            pre-grasp opening or None), as :meth:`OpeningTask.grasp_spec` returns.
+        opening_path: ``(T0 (4, 4), target_q) -> (K, 4, 4)`` TCP targets that move the part,
+            grasped at T0, to joint position ``target_q``.
+
+    Plans the wrist branch by an IK dry run (:func:`plan_grasp`), grasps, strokes, lets go
+    and backs off; the gripper ends open.
+    """
+    lo, hi = ep.joint_range(joint)
+    target_q = lo + open_frac * (hi - lo)
+    p, approach, close_dir, opening = grasp
+    plan = plan_grasp(ep, p, approach, close_dir, lambda T: opening_path(T, target_q))
+    grasp_handle(ep, plan, opening_m=opening)
+    plan.follow(ep, opening_path(ep.commanded_tcp(), target_q))
+    ep.wait(0.2)
+    release_and_retreat(ep, plan, opening_m=opening)
+    ep.grip(close=False, duration_s=0.3)
+    ep.wait(0.5)
