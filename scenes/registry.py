@@ -1,32 +1,44 @@
 """Registry of every task of the skill suite: task id → task instance.
 
 Tasks live in the modules of ``scenes/tasks/``, one module per skill, each exporting a list
-``TASKS``; the registry collects them in skill order.
+``TASKS``; the registry collects them in skill order. :func:`task_names` and
+:func:`tasks_for_skill` list these alone: training-data generation and the benchmark iterate
+them.
+
+Compound (long-horizon) tasks, whose instruction takes several skills in turn (their
+``skill`` is ``"compound"``, their ground-truth decomposition in
+``layout.params["subtasks"]``), come from modules exporting ``COMPOUND_TASKS`` instead
+(:mod:`scenes.tasks.compound`). They stay out of the suite: :func:`compound_task_names`
+lists them, and :func:`get_task` (hence :func:`make_episode`) resolves them too.
 """
 
 from __future__ import annotations
 
 import functools
 
-from scenes.task import SKILLS, UNSEEN_SKILLS, Episode, Task, TaskError
+from scenes.task import COMPOUND_SKILL, SKILLS, UNSEEN_SKILLS, Episode, Task, TaskError
 
-__all__ = ["TASKS", "get_task", "tasks_for_skill", "make_episode", "task_names"]
+__all__ = ["TASKS", "get_task", "tasks_for_skill", "make_episode", "task_names", "compound_task_names"]
 
 
 @functools.cache
-def _registry() -> dict[str, Task]:
+def _modules() -> tuple:
     import importlib
     import pkgutil
 
     import scenes.tasks
 
-    # Every module of scenes.tasks that defines TASKS contributes its tasks.
-    modules = [
+    return tuple(
         importlib.import_module(f"scenes.tasks.{m.name}")
         for m in sorted(pkgutil.iter_modules(scenes.tasks.__path__), key=lambda m: m.name)
-    ]
+    )
+
+
+@functools.cache
+def _registry() -> dict[str, Task]:
+    # Every module of scenes.tasks that defines TASKS contributes its tasks.
     out: dict[str, Task] = {}
-    for module in (m for m in modules if hasattr(m, "TASKS")):
+    for module in (m for m in _modules() if hasattr(m, "TASKS")):
         for task in module.TASKS:
             if task.name in out:
                 raise RuntimeError(f"task {task.name!r} registered twice")
@@ -37,15 +49,37 @@ def _registry() -> dict[str, Task]:
     return dict(sorted(out.items(), key=lambda kv: order.index(kv[1].skill)))
 
 
+@functools.cache
+def _compound_registry() -> dict[str, Task]:
+    # Every module of scenes.tasks that defines COMPOUND_TASKS contributes its compound tasks.
+    out: dict[str, Task] = {}
+    for module in (m for m in _modules() if hasattr(m, "COMPOUND_TASKS")):
+        for task in module.COMPOUND_TASKS:
+            if task.name in out or task.name in _registry():
+                raise RuntimeError(f"task {task.name!r} registered twice")
+            if task.skill != COMPOUND_SKILL:
+                raise RuntimeError(f"compound task {task.name!r} has skill {task.skill!r}, not {COMPOUND_SKILL!r}")
+            out[task.name] = task
+    return out
+
+
 def task_names(include_unseen: bool = True) -> list[str]:
+    """The skill suite's task ids in skill order (never the compound tasks)."""
     return [n for n, t in _registry().items() if include_unseen or t.skill in SKILLS]
 
 
+def compound_task_names() -> list[str]:
+    """The compound (long-horizon) task ids, outside the skill suite."""
+    return list(_compound_registry())
+
+
 def get_task(name: str) -> Task:
-    try:
-        return _registry()[name]
-    except KeyError:
-        raise TaskError(f"unknown task {name!r}; known tasks: {', '.join(_registry())}") from None
+    """The task ``name``: a task of the suite or a compound task."""
+    task = _registry().get(name) or _compound_registry().get(name)
+    if task is None:
+        known = [*_registry(), *_compound_registry()]
+        raise TaskError(f"unknown task {name!r}; known tasks: {', '.join(known)}")
+    return task
 
 
 def tasks_for_skill(skill: str) -> list[Task]:

@@ -21,10 +21,13 @@ from scenes.objects import SceneObject
 from scenes.robots import RobotConfig, home_q, robot_config, robot_urdf
 from scenes.workcell import WorkcellConfig, build_workcell
 
-__all__ = ["VARIANTS", "SKILLS", "UNSEEN_SKILLS", "Task", "Layout", "Episode", "Placer", "Recording", "TaskError"]
+__all__ = ["VARIANTS", "SKILLS", "UNSEEN_SKILLS", "COMPOUND_SKILL", "Task", "Layout", "Episode", "Placer", "Recording",
+           "TaskError"]
 
 SKILLS = ("pouring", "pick_place", "pushing", "slide_opening", "hinge_opening")
 UNSEEN_SKILLS = ("stacking", "wiping")
+COMPOUND_SKILL = "compound"
+"""The ``skill`` of a compound task: several of the skills above in turn (``scenes.tasks.compound``)."""
 VARIANTS = ("train", "background", "instance", "category", "embodiment")
 CONTROL_DT_S = 0.01  # control period: 5 physics steps of 2 ms
 
