@@ -12,6 +12,13 @@ no browser — and reports, over ``--plans`` instructions on varied scenes:
 - the λ re-solve (lifting from the same flows, redrawn) and the motion re-plan after it: median
   and p95 ms;
 - the process's resident memory after the warm-up plan and after the last, to show it does not grow.
+
+    sadiff-bench compound [--seeds 0-9] [--json FILE]
+
+runs each long-horizon scene's own instruction through the studio's decomposer and
+step-by-step planning and execution (:meth:`app.session.Session.plan_sequence`) and reports,
+per scene: how often the decomposition matches the scene's ground-truth subtasks, how often
+each step's own goal holds after it ran, and how often the whole task succeeded.
 """
 
 from __future__ import annotations
@@ -89,6 +96,63 @@ def run_studio_bench(plans: int = 50, checkpoint: str | None = None, threads: in
             "rss_mib": {"after_warmup": rss_warm, "after_all": rss_end, "growth": rss_end - rss_warm}}
 
 
+def run_compound_bench(seeds: list[int], checkpoint: str | None = None, progress: bool = True) -> dict:
+    """Decompose, plan and run every compound scene on ``seeds``; see the module docstring."""
+    from tqdm import tqdm
+
+    from app.config import StudioConfig
+    from app.gl_thread import GLThread
+    from app.session import Session
+    from sadiff_core.planner import PlannerConfig
+    from scenes.registry import compound_task_names
+
+    cfg = StudioConfig(**({} if checkpoint is None else {"checkpoint": checkpoint}))
+    gl = GLThread()
+    rows, out = [], {}
+    try:
+        s = Session(cfg, gl)
+        jobs = [(t, seed) for t in compound_task_names() for seed in seeds]
+        for task, seed in tqdm(jobs, desc="compound", disable=not progress):
+            ep = s.load(task, seed, "train")
+            truth = ep.layout.params["subtasks"]
+            t = time.perf_counter()
+            try:
+                subtasks = s.decompose(ep.instruction)
+            except Exception as e:
+                rows.append({"task": task, "seed": seed, "error": str(e)})
+                continue
+            got = [(st.skill, st.target) for st in subtasks]
+            right = got == [(g["skill"], g["target"]) for g in truth] and all(
+                st.reference == g["reference"] for st, g in zip(subtasks, truth) if g["skill"] == "pick_place")
+            stages = s.plan_sequence(ep.instruction, subtasks, PlannerConfig(return_intermediates=False))
+            rows.append({"task": task, "seed": seed, "instruction": ep.instruction, "decomposed": right,
+                         "steps": [st.subtask.to_dict() for st in stages],
+                         "goal_met": [st.goal_met for st in stages], "errors": [st.error for st in stages],
+                         "success": bool(s.playback is not None and s.playback.success),
+                         "wall_s": time.perf_counter() - t})
+    finally:
+        gl.close()
+    for task in dict.fromkeys(r["task"] for r in rows):
+        rs = [r for r in rows if r["task"] == task]
+        n_steps = max(len(r.get("goal_met", [])) for r in rs)
+        out[task] = {"n": len(rs), "decomposed": sum(bool(r.get("decomposed")) for r in rs),
+                     "step_goal_met": [sum(bool(r.get("goal_met", [None] * n_steps)[k]) for r in rs
+                                           if k < len(r.get("goal_met", []))) for k in range(n_steps)],
+                     "success": sum(r.get("success", False) for r in rs),
+                     "median_wall_s": float(np.median([r["wall_s"] for r in rs if "wall_s" in r] or [0.0]))}
+    return {"seeds": seeds, "tasks": out, "rollouts": rows}
+
+
+def format_compound_bench(r: dict) -> str:
+    lines = ["| scene | decomposed as the scene's subtasks | step goals met | whole task | median s |",
+             "|---|---|---|---|---|"]
+    for task, t in r["tasks"].items():
+        n = t["n"]
+        steps = " · ".join(f"{k + 1}: {m}/{n}" for k, m in enumerate(t["step_goal_met"]))
+        lines.append(f"| {task} | {t['decomposed']}/{n} | {steps} | {t['success']}/{n} | {t['median_wall_s']:.1f} |")
+    return "\n".join(lines)
+
+
 def format_studio_bench(r: dict) -> str:
     a, b, c = r["instruction_to_plan_drawn"], r["relift_redrawn"], r["motion_replan"]
     lines = [f"### studio ({r['planned']} of {r['plans']} plans made, torch threads {r['threads']})", "",
@@ -104,6 +168,8 @@ def format_studio_bench(r: dict) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] == "compound":
+        return compound_main(argv[1:])
     if not argv or argv[0] != "studio":
         from sadiff_core.model.cli import bench_main
 
@@ -125,6 +191,39 @@ def main(argv: list[str] | None = None) -> int:
         args.json.write_text(json.dumps(r, indent=1))
         print(f"wrote {args.json}")
     return 0
+
+
+def compound_main(argv: list[str]) -> int:
+    ap = argparse.ArgumentParser(prog="sadiff-bench compound",
+                                 description="Long-horizon scenes: decomposition, each step's goal, the whole task.")
+    ap.add_argument("--seeds", default="0-9", help="seeds, e.g. 0-9 or 1,4,7 (default 0-9)")
+    ap.add_argument("--checkpoint", default=None, help="flow model (default checkpoints/sadiff_flow)")
+    ap.add_argument("--json", type=Path, default=None, help="write the figures and every rollout as JSON here")
+    ap.add_argument("--no-progress", action="store_true")
+    args = ap.parse_args(argv)
+    try:
+        seeds = _seeds(args.seeds)
+    except ValueError:
+        ap.error(f"--seeds must look like 0-9 or 1,4,7 (non-negative integers), got {args.seeds!r}")
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    r = run_compound_bench(seeds, args.checkpoint, progress=not args.no_progress)
+    print(format_compound_bench(r))
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(r, indent=1))
+        print(f"wrote {args.json}")
+    return 0
+
+
+def _seeds(text: str) -> list[int]:
+    out: list[int] = []
+    for part in text.split(","):
+        a, _, b = part.partition("-")
+        lo, hi = int(a), int(b or a)
+        if lo < 0 or hi < lo:
+            raise ValueError(text)
+        out += range(lo, hi + 1)
+    return out
 
 
 if __name__ == "__main__":

@@ -24,7 +24,7 @@ from app.scene_view import DetectionGlyph, SceneView
 from app.session import Detection, LowConfidenceError, Session
 from sadiff_core.detect import DetectionError
 from sadiff_core.planner import PlannerConfig, PlanningError
-from scenes.registry import task_names
+from scenes.registry import compound_task_names, task_names
 from scenes.task import SKILLS, VARIANTS
 
 AUTO_SKILL = "auto (classifier)"
@@ -56,7 +56,7 @@ class Panels:
         self.plan_view = PlanView(scene)
         self._load_lock = threading.Lock()
         self._load_request = 0
-        tasks = task_names()
+        tasks = task_names() + compound_task_names()  # the suite's, then the long-horizon scenes
         task = config.task or tasks[0]
         if task not in tasks:
             raise ValueError(f"unknown task {task!r} in the studio config; known tasks: {', '.join(tasks)}")
@@ -230,7 +230,16 @@ class Panels:
             with self.session.lock:
                 try:
                     dets = self.session.detect(instruction)
+                    self._show_steps(None)
                 except DetectionError as e:
+                    subtasks = self._subtasks(instruction)  # a compound instruction names its objects by step
+                    if subtasks is not None:
+                        dets = self.session.detect_named([n for st in subtasks for n in (st.target, st.reference) if n])
+                        self.error_md.visible = False
+                        self.result_md.content = _detections_markdown(dets, self.session.config.model_px)
+                        self._show_steps(subtasks)
+                        self._draw(dets)
+                        return True
                     self._show_error("Detection failed", e, expected=True)
                     self.result_md.content = ""
                     self._draw([])

@@ -26,7 +26,7 @@ from sadiff_core.observation_files import LoadedObservation, load_observation
 from sadiff_core.plan import Plan
 from sadiff_core.planner import PlannerConfig, PlanningError, Proposal
 from sadiff_core.render import RenderConfig
-from scenes.registry import get_task, task_names
+from scenes.registry import compound_task_names, get_task, task_names
 from scenes.task import VARIANTS, Episode, TaskError
 
 __all__ = ["Detection", "LowConfidenceError", "Playback", "Session", "Stage"]
@@ -154,8 +154,9 @@ class Session:
         Raises:
             TaskError: an unknown task or variant, or a bad seed (the message lists what is accepted).
         """
-        if task not in task_names():
-            raise TaskError(f"unknown task {task!r}; known tasks: {', '.join(task_names())}")
+        known = task_names() + compound_task_names()
+        if task not in known:
+            raise TaskError(f"unknown task {task!r}; known tasks: {', '.join(known)}")
         if variant not in VARIANTS:
             raise TaskError(f"unknown variant {variant!r}; accepted: {', '.join(VARIANTS)}")
         if isinstance(seed, float) and seed.is_integer():
@@ -288,6 +289,18 @@ class Session:
                 self.error = str(e)
                 raise
             self.detections = [self._lift(b) for b in boxes]
+            self.error = ""
+            return list(self.detections)
+
+    def detect_named(self, names: list[str]) -> list[Detection]:
+        """Detections of the named objects (a decomposition's), boxed from the segmentation."""
+        from sadiff_core.boxes import boxes_from_segmentation
+
+        with self.lock:
+            self._require_scene("detect")
+            boxes = boxes_from_segmentation(self.observation, [n for n in dict.fromkeys(names)
+                                                               if n in self.observation.object_names])
+            self.detections = [self._lift(b) for b in boxes.values()]
             self.error = ""
             return list(self.detections)
 

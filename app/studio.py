@@ -35,11 +35,12 @@ class StudioApp:
     def __init__(self, config: StudioConfig | None = None, detector: Detector | None = None) -> None:
         self.config = config or StudioConfig()
         self.detector = detector
-        from scenes.registry import task_names
+        from scenes.registry import compound_task_names, task_names
         from scenes.task import VARIANTS
 
-        if self.config.task and self.config.task not in task_names():
-            raise ValueError(f"unknown task {self.config.task!r}; known tasks: {', '.join(task_names())}")
+        known = task_names() + compound_task_names()
+        if self.config.task and self.config.task not in known:
+            raise ValueError(f"unknown task {self.config.task!r}; known tasks: {', '.join(known)}")
         if self.config.variant not in VARIANTS:
             raise ValueError(f"unknown variant {self.config.variant!r}; accepted: {', '.join(VARIANTS)}")
         self.gl = GLThread()
