@@ -234,3 +234,26 @@ def test_the_studio_plans_and_runs_a_compound_instruction_step_by_step():
         p.form.submit()
         assert s.stages == [] and not p.steps_md.visible and s.plan is not None and not p.planning.lam.disabled
         p.planning.close()
+
+
+def test_a_long_horizon_scene_decomposes_as_its_ground_truth():
+    """The studio's decomposition of each compound scene's own instruction matches the scene's
+    subtasks; "upper"/"lower" are told apart from the observed 3D boxes alone."""
+    from app.config import StudioConfig
+    from app.gl_thread import GLThread
+    from app.session import Session
+
+    gl = GLThread()
+    try:
+        s = Session(StudioConfig(model_px=128, display_px=96), gl)
+        for task, seed in [("put_away_drawer", 0), ("put_away_drawer", 1), ("put_away_drawer", 5), ("door_then_place", 0)]:
+            ep = s.load(task, seed, "train")
+            steps = s.decompose(ep.instruction)
+            truth = ep.layout.params["subtasks"]
+            assert [(st.skill, st.target) for st in steps] == [(g["skill"], g["target"]) for g in truth], ep.instruction
+            assert steps[-1].reference == truth[-1]["reference"]
+            if task == "put_away_drawer":
+                word = next(w for w in ("upper", "top", "lower", "bottom") if w in ep.instruction.split())
+                assert f"open the {word} drawer of the" in steps[0].instruction
+    finally:
+        gl.close()
