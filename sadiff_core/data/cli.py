@@ -122,12 +122,13 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _check_tasks(parser: argparse.ArgumentParser, tasks: list[str] | None) -> None:
-    from scenes.registry import task_names
+def _check_tasks(parser: argparse.ArgumentParser, tasks: list[str] | None, compound: bool = False) -> None:
+    """``compound``: the long-horizon scenes are accepted too (the oracle table, not training data)."""
+    from scenes.registry import compound_task_names, task_names
 
     if tasks is None:
         return
-    known = task_names()
+    known = task_names() + (compound_task_names() if compound else [])
     unknown = [t for t in tasks if t not in known]
     if unknown:
         parser.error(f"unknown task(s) {', '.join(unknown)}; known tasks: {', '.join(known)}")
@@ -144,7 +145,7 @@ def _write_json(path: Path, obj: dict) -> None:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    _check_tasks(parser, args.tasks)
+    _check_tasks(parser, args.tasks, compound=args.command == "oracle")
 
     if args.command == "generate":
         from sadiff_core.data.demo import DemoConfig

@@ -15,7 +15,7 @@ from tqdm import tqdm
 
 from sadiff_core.data.generate import check_seeds_and_tasks, default_workers, spawn_pool
 from scenes.registry import get_task, make_episode
-from scenes.task import SKILLS, UNSEEN_SKILLS, VARIANTS
+from scenes.task import COMPOUND_SKILL, SKILLS, UNSEEN_SKILLS, VARIANTS
 
 __all__ = ["OracleResult", "OracleTable", "run_oracle_table", "oracle_episode"]
 
@@ -66,7 +66,7 @@ class OracleTable:
 
     def skills(self) -> list[str]:
         present = {get_task(t).skill for t in self.tasks}
-        return [s for s in SKILLS + UNSEEN_SKILLS if s in present]
+        return [s for s in (*SKILLS, *UNSEEN_SKILLS, COMPOUND_SKILL) if s in present]
 
     def to_json(self) -> dict:
         """``per_task[task]`` and ``per_skill[skill]`` with ``successes``, ``n`` and ``success_rate``
