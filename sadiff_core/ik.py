@@ -184,22 +184,40 @@ class ArmIK:
             return q, False
         return best[1], True
 
-    def track(self, q0: np.ndarray, T_base_targets: np.ndarray, substeps: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    def track(self, q0: np.ndarray, T_base_targets: np.ndarray, substeps: int = 2, stride: int = 1
+              ) -> tuple[np.ndarray, np.ndarray]:
         """Follow a TCP path sampled at the control rate.
 
         Args:
             q0: (n,) start joint positions.
             T_base_targets: (K, 4, 4) TCP targets, one per control tick.
-            substeps: IK steps per tick (each limited by the joint velocity limits).
+            substeps: IK steps per solved target (each limited by the joint velocity limits
+                over its share of the time).
+            stride: solve every ``stride``-th target (and the last), over ``stride`` ticks of
+                time, and interpolate the joints linearly between; the error is still measured
+                at every tick. 1: every tick.
         Returns:
             q: (K, n) joint positions; err_m: (K,) position error at each tick, metres.
         """
+        if stride < 1 or substeps < 1:
+            raise ValueError(f"stride and substeps must be ≥ 1, got {stride}, {substeps}")
+        T_all = np.asarray(T_base_targets, float)
+        K = len(T_all)
         q = np.asarray(q0, float)
-        out = np.empty((len(T_base_targets), self.nq))
-        err = np.empty(len(T_base_targets))
-        for k, T in enumerate(T_base_targets):
+        out = np.empty((K, self.nq))
+        err = np.empty(K)
+        knots = list(range(stride - 1, K, stride))
+        if K and (not knots or knots[-1] != K - 1):
+            knots.append(K - 1)
+        prev = -1
+        for k in knots:
+            span = k - prev
+            q_from = q
             for _ in range(substeps):
-                q = self.step(q, T, dt_s=self.cfg.dt_s / substeps)
-            out[k] = q
-            err[k] = self.pose_error(self.fk(q), T)[0]
+                q = self.step(q, T_all[k], dt_s=self.cfg.dt_s * span / substeps)
+            w = (np.arange(1, span + 1) / span)[:, None]
+            out[prev + 1 : k + 1] = q_from + w * (q - q_from)
+            prev = k
+        for k in range(K):
+            err[k] = self.pose_error(self.fk(out[k]), T_all[k])[0]
         return out, err

@@ -94,3 +94,23 @@ def test_gripper_grasps_physically() -> None:
     assert ep.model.neq == 1  # the finger mimic coupling is the only equality
     ep.grip(close=False, duration_s=0.8)
     assert ep.body_pose(obj.body)[2, 3] - z0 < 0.02  # released, it falls back
+
+
+def test_track_with_a_stride_interpolates_within_a_millimetre_of_every_tick():
+    """Solving every 3rd tick and interpolating the joints tracks a curved 10 ms path almost as
+    well as solving every tick (the planner's default, ActionConfig.ik_stride)."""
+    ik = arm_ik("panda")
+    q0 = home_q("panda")
+    T0 = ik.fk(q0)
+    s = np.linspace(0.0, 1.0, 400)
+    path = np.repeat(T0[None], len(s), 0)
+    path[:, 0, 3] += 0.2 * s
+    path[:, 2, 3] -= 0.2 * np.sin(np.pi * s)
+    q1, e1 = ik.track(q0, path)
+    q3, e3 = ik.track(q0, path, stride=3)
+    assert q3.shape == q1.shape and e3.shape == e1.shape
+    assert e1.max() < 1e-4 and e3.max() < 2e-3
+    assert np.abs(q3 - q1).max() < 0.01
+    assert np.allclose(q3[-1], q1[-1], atol=2e-3)  # the last target is always solved
+    with pytest.raises(ValueError, match="stride"):
+        ik.track(q0, path, stride=0)
