@@ -9,9 +9,9 @@ import cv2
 import numpy as np
 
 from sadiff_core.boxes import Box
-from sadiff_core.drawing import draw_tracks, track_colours
+from sadiff_core.drawing import draw_track_frames, draw_tracks, track_colours
 
-__all__ = ["PALETTE", "colour_of", "draw_boxes", "draw_samples", "draw_tracks", "track_colours"]
+__all__ = ["PALETTE", "colour_of", "draw_boxes", "draw_samples", "draw_track_frames", "draw_tracks", "track_colours"]
 
 PALETTE: tuple[tuple[int, int, int], ...] = (
     (255, 64, 64),

@@ -25,7 +25,7 @@ from collections.abc import Callable
 import numpy as np
 import viser
 
-from app.image_view import draw_samples, draw_tracks
+from app.image_view import draw_samples, draw_track_frames, draw_tracks
 from app.plan_view import PATH_COLOURS, LiftGlyphs, PlanView
 from app.player import Player
 from app.scene_view import SceneView
@@ -215,9 +215,9 @@ class PlanPanels:
         T = flow.shape[0]
         steps = [] if prop.intermediates_px is None else list(prop.intermediates_px[:, sample])
         with self.flow_folder:
-            self._flow_images = [self.gui.add_image(draw_tracks(rgb, flow, t, px), label=f"flow · frame {t}",
-                                                    format="jpeg", visible=False, order=self.flow_md.order - 0.5)
-                                 for t in range(T)]
+            self._flow_images = [self.gui.add_image(img, label=f"flow · frame {t}", format="jpeg", visible=False,
+                                                    order=self.flow_md.order - 0.5)
+                                 for t, img in enumerate(draw_track_frames(rgb, flow, px))]
             self._step_images = [self.gui.add_image(draw_tracks(rgb, f, T - 1, px),
                                                     label=f"denoising · step {k + 1} of {len(steps)}",
                                                     format="jpeg", visible=False, order=self.flow_md.order - 0.5)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-__all__ = ["draw_tracks", "track_colours", "flow_grid"]
+__all__ = ["draw_tracks", "draw_track_frames", "track_colours", "flow_grid"]
 
 
 def track_colours(n: int) -> np.ndarray:
@@ -16,6 +16,34 @@ def track_colours(n: int) -> np.ndarray:
     hsv[0, :, 1] = 220
     hsv[0, :, 2] = 255
     return cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)[0]
+
+
+def _layout(rgb: np.ndarray, flow_px: np.ndarray, flow_image_px: int):
+    """(image copy, (T, N, 2) int32 fixed-point points, colour groups, line thickness)."""
+    flow = np.asarray(flow_px, np.float64)
+    if flow.ndim != 3 or flow.shape[-1] != 2:
+        raise ValueError(f"flow_px must be (T, N, 2), got {flow.shape}")
+    out = np.ascontiguousarray(rgb).copy()
+    h, w = out.shape[:2]
+    pts = np.round(flow * np.array([w / flow_image_px, h / flow_image_px]) * (1 << _SHIFT)).astype(np.int32)
+    colours = track_colours(flow.shape[1])
+    # One OpenCV call per colour, not per track: hues repeat every 180 / gcd(37, 180) tracks.
+    keys = [tuple(int(v) for v in c) for c in colours]
+    groups: dict[tuple, list[int]] = {}
+    for n, k in enumerate(keys):
+        groups.setdefault(k, []).append(n)
+    thick = max(1, round(min(h, w) / 300))
+    return out, pts, [(c, np.asarray(ix)) for c, ix in groups.items()], thick
+
+
+_SHIFT = 4  # sub-pixel drawing: coordinates × 16
+
+
+def _dots(img: np.ndarray, pts_t: np.ndarray, groups, thick: int) -> None:
+    r = (thick + 1) << _SHIFT
+    for c, ix in groups:
+        for x, y in pts_t[ix].tolist():
+            cv2.circle(img, (x, y), r, c, -1, cv2.LINE_AA, _SHIFT)
 
 
 def draw_tracks(rgb: np.ndarray, flow_px: np.ndarray, frame: int, flow_image_px: int, tail: int | None = None) -> np.ndarray:
@@ -28,28 +56,32 @@ def draw_tracks(rgb: np.ndarray, flow_px: np.ndarray, frame: int, flow_image_px:
     Returns:
         (H, W, 3) uint8 copy with the overlay.
     """
-    flow = np.asarray(flow_px, np.float64)
-    if flow.ndim != 3 or flow.shape[-1] != 2:
-        raise ValueError(f"flow_px must be (T, N, 2), got {flow.shape}")
-    if not 0 <= frame < len(flow):
-        raise ValueError(f"frame must lie in 0…{len(flow) - 1}, got {frame}")
-    out = np.ascontiguousarray(rgb).copy()
-    h, w = out.shape[:2]
-    scale = np.array([w / flow_image_px, h / flow_image_px])
-    pts = flow * scale
-    colours = track_colours(flow.shape[1])
+    out, pts, groups, thick = _layout(rgb, flow_px, flow_image_px)
+    if not 0 <= frame < len(pts):
+        raise ValueError(f"frame must lie in 0…{len(pts) - 1}, got {frame}")
     lo = 0 if tail is None else max(0, frame - tail)
-    thick = max(1, round(min(h, w) / 300))
-    shift = 4  # sub-pixel drawing: coordinates × 16
-    for n in range(flow.shape[1]):
-        c = tuple(int(v) for v in colours[n])
-        if frame > lo:
-            poly = np.round(pts[lo : frame + 1, n] * (1 << shift)).astype(np.int32)
-            cv2.polylines(out, [poly], False, c, thick, cv2.LINE_AA, shift)
-        p = np.round(pts[frame, n] * (1 << shift)).astype(np.int32)
-        cv2.circle(out, (int(p[0]), int(p[1])), (thick + 1) << shift, c, -1, cv2.LINE_AA, shift)
+    if frame > lo:
+        for c, ix in groups:
+            cv2.polylines(out, list(pts[lo : frame + 1, ix].transpose(1, 0, 2)), False, c, thick, cv2.LINE_AA, _SHIFT)
+    _dots(out, pts[frame], groups, thick)
     return out
 
+
+def draw_track_frames(rgb: np.ndarray, flow_px: np.ndarray, flow_image_px: int) -> list[np.ndarray]:
+    """``[draw_tracks(rgb, flow_px, t, flow_image_px) for t in range(T)]``, drawn incrementally
+    (each frame adds its segments to the last frame's lines): T images for the cost of about one
+    set of lines plus T sets of points."""
+    lines, pts, groups, thick = _layout(rgb, flow_px, flow_image_px)
+    frames = []
+    for t in range(len(pts)):
+        if t:
+            for c, ix in groups:
+                cv2.polylines(lines, list(pts[t - 1 : t + 1, ix].transpose(1, 0, 2)), False, c, thick, cv2.LINE_AA,
+                              _SHIFT)
+        img = lines.copy()
+        _dots(img, pts[t], groups, thick)
+        frames.append(img)
+    return frames
 
 
 def flow_grid(tiles: list[np.ndarray], titles: list[str], columns: int = 4) -> np.ndarray:

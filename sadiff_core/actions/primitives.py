@@ -55,6 +55,8 @@ class ActionConfig:
         ik_stride: the IK solves every this many ticks and interpolates the joints between
             (:meth:`~sadiff_core.ik.ArmIK.track`); 3 is about 2.7× faster than every tick and
             tracks a 10 ms path within about 1 mm of it.
+        home_after_opening: after opening, the hand rises clear of the fixture and the arm
+            returns to its ready pose (so a following step starts clear of the opened part).
     """
 
     retime: RetimeConfig = RetimeConfig()
@@ -66,6 +68,7 @@ class ActionConfig:
     transit_dwell_s: float = 0.3
     max_hand_turn_rad: float = 0.9
     ik_stride: int = 3
+    home_after_opening: bool = True
 
     def __post_init__(self) -> None:
         if not 1 <= self.ik_stride <= 10:
@@ -329,7 +332,7 @@ def _robot_side(geom: ObjectGeometry) -> np.ndarray:
 
 
 def _opening(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
-    from scenes.tasks.articulated import grasp_handle, plan_grasp, release_and_retreat, tilted_approach
+    from scenes.tasks.articulated import grasp_handle, joint_move, plan_grasp, release_and_retreat, tilted_approach
 
     centre = geom.centre_base_m
     outward = _robot_side(geom)
@@ -362,6 +365,17 @@ def _opening(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
     rec.mark("release")
     release_and_retreat(rec, plan, opening_m=opening_m)
     rec.grip(close=False, duration_s=0.3)
+    if cfg.home_after_opening:
+        # Leave the part: straight up clear of the fixture, then back to the ready pose in joint
+        # space. The hand ends the stroke beside the opened door or drawer with its wrist
+        # turned; the next step's move from there would sweep through the door and shut it.
+        top = max(geom.top_z_m, ref.top_z_m if ref is not None else geom.top_z_m)
+        up = rec.commanded_tcp()
+        up[2, 3] = max(up[2, 3], top + 0.08)
+        missed: list[str] = []  # the opening is done either way: a missed clearance is not a problem of the plan
+        _follow(rec, _linear(rec, up, 0.8), "clearing up from the opened part", missed, cfg, transit=True)
+        if not missed:
+            joint_move(rec, rec.ik.q_rest)
     rec.wait(0.5)
 
 
