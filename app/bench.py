@@ -73,7 +73,10 @@ def run_studio_bench(plans: int = 50, checkpoint: str | None = None, threads: in
         p = app.new_tab(app.server.gui, app.server.scene)
         p.plan(p.session.episode.instruction)  # warm-up: loads the model, first-call costs
         rss_warm = _rss_mib()
+        rss_trace = []  # (plans done, MiB) every 10 plans: a leak grows without bound, a cache levels off
         for i in tqdm(range(plans), desc="studio plans", disable=not progress):
+            if i and i % 10 == 0:
+                rss_trace.append((i, _rss_mib()))
             task, seed = TASKS[i % len(TASKS)], 50_000 + i  # seeds neither training (0–) nor held-out (100000–) used
             p.task.value = task  # the pickers rebuild the episode (not timed)
             p.seed.value = seed
@@ -93,7 +96,8 @@ def run_studio_bench(plans: int = 50, checkpoint: str | None = None, threads: in
     return {"plans": plans, "planned": len(stage_s), "threads": torch.get_num_threads(),
             "instruction_to_plan_drawn": _stats(plan_ms), "stage_median_ms": stages,
             "relift_redrawn": _stats(relift_ms), "motion_replan": _stats(motion_ms),
-            "rss_mib": {"after_warmup": rss_warm, "after_all": rss_end, "growth": rss_end - rss_warm}}
+            "rss_mib": {"after_warmup": rss_warm, "after_all": rss_end, "growth": rss_end - rss_warm,
+                        "trace": rss_trace + [(plans, rss_end)]}}
 
 
 def run_compound_bench(seeds: list[int], checkpoint: str | None = None, progress: bool = True) -> dict:
@@ -162,7 +166,8 @@ def format_studio_bench(r: dict) -> str:
              f"| … then the motion re-planned | {c['median_ms']:.0f} | {c['p95_ms']:.0f} |", "",
              "Stages (median ms): " + ", ".join(f"{k} {v:.0f}" for k, v in r["stage_median_ms"].items()), "",
              f"Resident memory: {r['rss_mib']['after_warmup']:.0f} MiB after the warm-up plan, "
-             f"{r['rss_mib']['after_all']:.0f} MiB after all ({r['rss_mib']['growth']:+.0f} MiB)."]
+             f"{r['rss_mib']['after_all']:.0f} MiB after all ({r['rss_mib']['growth']:+.0f} MiB); after n plans: "
+             + ", ".join(f"{n}: {m:.0f}" for n, m in r["rss_mib"].get("trace", [])) + " MiB."]
     return "\n".join(lines)
 
 
