@@ -190,12 +190,16 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--plans must be ≥ 1, got {args.plans}")
     os.environ.setdefault("MUJOCO_GL", "egl")
     r = run_studio_bench(args.plans, args.checkpoint, args.threads, progress=not args.no_progress)
-    print(format_studio_bench(r))
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(r, indent=1))
-        print(f"wrote {args.json}")
+    _report(format_studio_bench(r), r, args.json)
     return 0
+
+
+def _report(text: str, r: dict, path: Path | None) -> None:
+    print(text)
+    if path:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(r, indent=1))
+        print(f"wrote {path}")
 
 
 def compound_main(argv: list[str]) -> int:
@@ -212,11 +216,7 @@ def compound_main(argv: list[str]) -> int:
         ap.error(f"--seeds must look like 0-9 or 1,4,7 (non-negative integers), got {args.seeds!r}")
     os.environ.setdefault("MUJOCO_GL", "egl")
     r = run_compound_bench(seeds, args.checkpoint, progress=not args.no_progress)
-    print(format_compound_bench(r))
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(r, indent=1))
-        print(f"wrote {args.json}")
+    _report(format_compound_bench(r), r, args.json)
     return 0
 
 
