@@ -3,6 +3,8 @@ qualitative figures draw the same way."""
 
 from __future__ import annotations
 
+import functools
+
 import cv2
 import numpy as np
 
@@ -18,32 +20,45 @@ def track_colours(n: int) -> np.ndarray:
     return cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)[0]
 
 
+@functools.lru_cache(maxsize=8)
+def _colour_groups(n: int) -> tuple[tuple[tuple[int, int, int], np.ndarray], ...]:
+    """Tracks grouped by colour, so OpenCV draws each colour's lines in one call (hues repeat
+    every 180 / gcd(37, 180) tracks)."""
+    groups: dict[tuple[int, int, int], list[int]] = {}
+    for k, c in enumerate(track_colours(n).tolist()):
+        groups.setdefault(tuple(c), []).append(k)
+    return tuple((c, np.asarray(ix)) for c, ix in groups.items())
+
+
 def _layout(rgb: np.ndarray, flow_px: np.ndarray, flow_image_px: int):
-    """(image copy, (T, N, 2) int32 fixed-point points, colour groups, line thickness)."""
+    """(image copy, (T, N, 2) float pixel points, (T, N, 2) int32 fixed-point points, colour groups, line thickness)."""
     flow = np.asarray(flow_px, np.float64)
     if flow.ndim != 3 or flow.shape[-1] != 2:
         raise ValueError(f"flow_px must be (T, N, 2), got {flow.shape}")
     out = np.ascontiguousarray(rgb).copy()
     h, w = out.shape[:2]
-    pts = np.round(flow * np.array([w / flow_image_px, h / flow_image_px]) * (1 << _SHIFT)).astype(np.int32)
-    colours = track_colours(flow.shape[1])
-    # One OpenCV call per colour, not per track: hues repeat every 180 / gcd(37, 180) tracks.
-    keys = [tuple(int(v) for v in c) for c in colours]
-    groups: dict[tuple, list[int]] = {}
-    for n, k in enumerate(keys):
-        groups.setdefault(k, []).append(n)
+    px = flow * np.array([w / flow_image_px, h / flow_image_px])
+    fixed = np.round(px * (1 << _SHIFT)).astype(np.int32)
     thick = max(1, round(min(h, w) / 300))
-    return out, pts, [(c, np.asarray(ix)) for c, ix in groups.items()], thick
+    return out, px, fixed, _colour_groups(flow.shape[1]), thick
 
 
-_SHIFT = 4  # sub-pixel drawing: coordinates × 16
+_SHIFT = 4  # sub-pixel line drawing: coordinates × 16
 
 
-def _dots(img: np.ndarray, pts_t: np.ndarray, groups, thick: int) -> None:
-    r = (thick + 1) << _SHIFT
-    for c, ix in groups:
-        for x, y in pts_t[ix].tolist():
-            cv2.circle(img, (x, y), r, c, -1, cv2.LINE_AA, _SHIFT)
+def _dots(img: np.ndarray, pts_px: np.ndarray, thick: int) -> None:
+    """Each point as a filled disc of radius ``thick`` + 1 in its track's colour, stamped with
+    numpy in one assignment (hundreds of ``cv2.circle`` calls cost more than the lines)."""
+    r = thick + 1
+    dy, dx = np.mgrid[-r : r + 1, -r : r + 1]
+    disc = dx**2 + dy**2 <= r * r + r  # a round stamp at small radii
+    dx, dy = dx[disc], dy[disc]
+    h, w = img.shape[:2]
+    c = np.floor(pts_px).astype(np.int64)
+    xs, ys = c[:, :1] + dx[None], c[:, 1:] + dy[None]
+    ok = (xs >= 0) & (xs < w) & (ys >= 0) & (ys < h)
+    colours = np.broadcast_to(track_colours(len(pts_px))[:, None, :], (*xs.shape, 3))
+    img[ys[ok], xs[ok]] = colours[ok]
 
 
 def draw_tracks(rgb: np.ndarray, flow_px: np.ndarray, frame: int, flow_image_px: int, tail: int | None = None) -> np.ndarray:
@@ -56,14 +71,14 @@ def draw_tracks(rgb: np.ndarray, flow_px: np.ndarray, frame: int, flow_image_px:
     Returns:
         (H, W, 3) uint8 copy with the overlay.
     """
-    out, pts, groups, thick = _layout(rgb, flow_px, flow_image_px)
+    out, px, pts, groups, thick = _layout(rgb, flow_px, flow_image_px)
     if not 0 <= frame < len(pts):
         raise ValueError(f"frame must lie in 0…{len(pts) - 1}, got {frame}")
     lo = 0 if tail is None else max(0, frame - tail)
     if frame > lo:
         for c, ix in groups:
             cv2.polylines(out, list(pts[lo : frame + 1, ix].transpose(1, 0, 2)), False, c, thick, cv2.LINE_AA, _SHIFT)
-    _dots(out, pts[frame], groups, thick)
+    _dots(out, px[frame], thick)
     return out
 
 
@@ -71,7 +86,7 @@ def draw_track_frames(rgb: np.ndarray, flow_px: np.ndarray, flow_image_px: int) 
     """``[draw_tracks(rgb, flow_px, t, flow_image_px) for t in range(T)]``, drawn incrementally
     (each frame adds its segments to the last frame's lines): T images for the cost of about one
     set of lines plus T sets of points."""
-    lines, pts, groups, thick = _layout(rgb, flow_px, flow_image_px)
+    lines, px, pts, groups, thick = _layout(rgb, flow_px, flow_image_px)
     frames = []
     for t in range(len(pts)):
         if t:
@@ -79,7 +94,7 @@ def draw_track_frames(rgb: np.ndarray, flow_px: np.ndarray, flow_image_px: int) 
                 cv2.polylines(lines, list(pts[t - 1 : t + 1, ix].transpose(1, 0, 2)), False, c, thick, cv2.LINE_AA,
                               _SHIFT)
         img = lines.copy()
-        _dots(img, pts[t], groups, thick)
+        _dots(img, px[t], thick)
         frames.append(img)
     return frames
 

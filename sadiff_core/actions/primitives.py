@@ -55,6 +55,7 @@ class ActionConfig:
         ik_stride: the IK solves every this many ticks and interpolates the joints between
             (:meth:`~sadiff_core.ik.ArmIK.track`); 3 is about 2.7× faster than every tick and
             tracks a 10 ms path within about 1 mm of it.
+        ik_substeps: IK steps per solved tick (with a stride, one reaches the same error as two).
         home_after_opening: after opening, the hand rises clear of the fixture and the arm
             returns to its ready pose (so a following step starts clear of the opened part).
     """
@@ -68,11 +69,12 @@ class ActionConfig:
     transit_dwell_s: float = 0.3
     max_hand_turn_rad: float = 0.9
     ik_stride: int = 3
+    ik_substeps: int = 1
     home_after_opening: bool = True
 
     def __post_init__(self) -> None:
-        if not 1 <= self.ik_stride <= 10:
-            raise ValueError(f"ik_stride must lie in 1…10 ticks, got {self.ik_stride}")
+        if not 1 <= self.ik_stride <= 10 or not 1 <= self.ik_substeps <= 10:
+            raise ValueError(f"ik_stride and ik_substeps must lie in 1…10, got {self.ik_stride}, {self.ik_substeps}")
 
 
 @dataclass
@@ -118,7 +120,7 @@ def _follow(rec: MotionRecorder, path: np.ndarray, what: str, problems: list[str
         return
     if transit:
         path = np.concatenate([path, np.repeat(path[-1:], int(round(cfg.transit_dwell_s / CONTROL_DT_S)), axis=0)])
-    q_path, err = rec.ik.track(rec.q_cmd, path, stride=cfg.ik_stride)
+    q_path, err = rec.ik.track(rec.q_cmd, path, stride=cfg.ik_stride, substeps=cfg.ik_substeps)
     rec.follow_joints(q_path)
     e = float(err[-1] if transit else err.max())
     if e > cfg.max_track_error_m:
@@ -170,7 +172,7 @@ def _follow_path(rec: MotionRecorder, make_path, what: str, problems: list[str],
         path = make_path(f)
         if len(path) == 0:
             return
-        q_path, err = ik.track(rec.q_cmd, path, stride=cfg.ik_stride)
+        q_path, err = ik.track(rec.q_cmd, path, stride=cfg.ik_stride, substeps=cfg.ik_substeps)
         if best is None or err.max() < best[1].max():
             best = (q_path, err)
         if err.max() <= tol:
@@ -301,7 +303,8 @@ def _pushing(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
         path = retime(frames, cfg_push)
         above, down = pose(Rf, [*start, z_above]), pose(Rf, [*start, z_push])
         q, ok = rec.ik.solve(rec.q_cmd, above)
-        _, err = rec.ik.track(q, np.concatenate([_linear_from(above, down, 0.8), path]), stride=cfg.ik_stride)
+        _, err = rec.ik.track(q, np.concatenate([_linear_from(above, down, 0.8), path]), stride=cfg.ik_stride,
+                              substeps=cfg.ik_substeps)
         if best is None or err.max() < best[0]:
             best = (float(err.max()), above, down, path)
     _, above, down, path = best
@@ -352,7 +355,8 @@ def _opening(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
     def opening_path(T_grasp: np.ndarray, slow: float = 1.0) -> np.ndarray:
         return _carried(T_rel, T_grasp, cfg, slow, max_hand_turn_rad=cfg.max_hand_turn_rad)
 
-    plan = plan_grasp(rec, h_centre, approach, close / np.linalg.norm(close), opening_path, stride=cfg.ik_stride)
+    plan = plan_grasp(rec, h_centre, approach, close / np.linalg.norm(close), opening_path, stride=cfg.ik_stride,
+                      substeps=cfg.ik_substeps)
     grasp_handle(rec, plan, opening_m=opening_m)
     e = rec.ik.pose_error(rec.ik.fk(rec.q_cmd), plan.T_grasp)[0]
     if e > cfg.max_track_error_m:

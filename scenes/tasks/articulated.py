@@ -288,7 +288,8 @@ class GraspPlan:
         q_pre: (n_arm,) joint positions at the pre-grasp on the flipped branch (the arm
             moves there in joint space), else None.
         err_m: the dry run's largest TCP tracking error, metres.
-        stride: IK stride of every tracked path (:meth:`ArmIK.track`; 1 = every tick).
+        stride, substeps: the IK's for every tracked path (:meth:`ArmIK.track`; 1, 2 = every
+            tick, two steps each).
     """
 
     T_grasp: np.ndarray
@@ -296,18 +297,19 @@ class GraspPlan:
     q_pre: np.ndarray | None
     err_m: float
     stride: int = 1
+    substeps: int = 2
 
     def follow(self, ep: Episode, T_path: np.ndarray) -> float:
         """Track (K, 4, 4) TCP targets with this plan's IK; returns the max error, m."""
-        q_path, err = self.ik.track(ep.q_cmd, T_path, stride=self.stride)
+        q_path, err = self.ik.track(ep.q_cmd, T_path, stride=self.stride, substeps=self.substeps)
         ep.follow_joints(q_path)
         return float(err.max()) if len(err) else 0.0
 
 
 def plan_grasp(ep: Episode, position: np.ndarray, approach: np.ndarray, close_dir: np.ndarray, opening_path,
-               tol_m: float = 0.003, stride: int = 1) -> GraspPlan:
+               tol_m: float = 0.003, stride: int = 1, substeps: int = 2) -> GraspPlan:
     """Choose the wrist branch whose whole motion the IK tracks within ``tol_m`` (else the best);
-    ``stride``: the IK's (:meth:`ArmIK.track`), for the dry run and the plan's paths.
+    ``stride``, ``substeps``: the IK's (:meth:`ArmIK.track`), for the dry run and the plan's paths.
 
     A dry run of the IK (no physics) over the approach and the opening stroke
     ``opening_path(T_grasp) -> (K, 4, 4)``, from the commanded joints and from the same
@@ -325,8 +327,9 @@ def plan_grasp(ep: Episode, position: np.ndarray, approach: np.ndarray, close_di
         R = grasp_rotations_from(T0[:3, :3], approach, close_dir)[0]
         T = pose(R, position)
         segs = approach_paths(T0, T)
-        q, err = ik.track(q0, np.concatenate(segs + [opening_path(T)]), stride=stride)
-        plan = GraspPlan(T, ik, q[len(segs[0]) - 1].copy() if is_flipped else None, float(err.max()), stride)
+        q, err = ik.track(q0, np.concatenate(segs + [opening_path(T)]), stride=stride, substeps=substeps)
+        plan = GraspPlan(T, ik, q[len(segs[0]) - 1].copy() if is_flipped else None, float(err.max()), stride,
+                         substeps)
         if plan.err_m < tol_m:
             return plan
         if best is None or plan.err_m < best.err_m:
