@@ -230,7 +230,7 @@ class Panels:
             with self.session.lock:
                 try:
                     dets = self.session.detect(instruction)
-                    self._show_steps(None)
+                    self._show_steps(self._subtasks(instruction))  # a compound instruction: its steps, before planning
                 except DetectionError as e:
                     subtasks = self._subtasks(instruction)  # a compound instruction names its objects by step
                     if subtasks is not None:

@@ -3,8 +3,9 @@
 Starts ``server.py`` as its own process on a free port. The first screen: detect with a good
 instruction, a bad one (the error shows, the page keeps working) and a good one again, switch
 the seed, open a second tab (its own session), take a screenshot. Planning: plan by the
-button, tune λ, run in MuJoCo, refuse a vague instruction, plan again by Enter. Set ``SADIFF_UPDATE_SCREENSHOT=1`` to
-write it to ``static/screenshot.png`` (the README's picture) besides the test's tmp dir.
+button, tune λ, run in MuJoCo, refuse a vague instruction, plan again by Enter. A compound
+instruction: its steps shown, planned and run in turn. Set ``SADIFF_UPDATE_SCREENSHOT=1`` to
+write the screenshots to ``static/`` (the README's pictures) besides the test's tmp dir.
 """
 
 from __future__ import annotations
@@ -216,3 +217,34 @@ def test_plan_tune_and_play_in_the_browser(page, studio_url, tmp_path):
     instruction.press("Enter")
     expect(page.get_by_text(f"Planned {ep.task.skill}", exact=False)).to_be_visible()
     expect(page.get_by_text("Could not plan.", exact=False)).to_have_count(0)
+
+
+def test_a_compound_instruction_plays_its_steps_in_the_browser(page, studio_url, tmp_path):
+    """Pick a long-horizon scene: its instruction is decomposed into steps (a table, before
+    planning too); Plan plans and runs them in turn, each on the state the one before left,
+    and plays them with the physics' verdict. A screenshot of the steps for the README."""
+    from playwright.sync_api import expect
+
+    from scenes.registry import get_task
+    from scenes.task import Episode
+
+    ep = make_episode(TASK, SEED)
+    instruction = _open(page, studio_url, ep, height_px=1100, expect_timeout_ms=PLAN_TIMEOUT_MS)
+    compound = Episode(get_task("door_then_place"), SEED)
+    _input(page, "Task").click()
+    page.get_by_role("option", name="door_then_place", exact=True).click()
+    expect(instruction).to_have_value(compound.instruction)
+    expect(page.get_by_text("(planned in order, each on the state", exact=False)).to_be_visible()  # decomposed on load
+    expect(page.get_by_role("cell", name="hinge_opening", exact=True).first).to_be_visible()
+
+    page.get_by_role("button", name="Plan", exact=True).click()
+    expect(page.get_by_text("Planned and ran 2 of 2 steps", exact=False)).to_be_visible()
+    expect(page.get_by_text("by the task's physical predicate", exact=False)).to_be_visible()
+    expect(page.get_by_role("cell", name="ran", exact=False).first).to_be_visible()
+    _close_notifications(page)
+    page.wait_for_timeout(2500)
+    shot = tmp_path / "studio-steps.png"
+    page.screenshot(path=str(shot))
+    assert shot.stat().st_size > 20_000
+    if os.environ.get("SADIFF_UPDATE_SCREENSHOT") == "1":
+        (REPO / "static" / "studio-steps.png").write_bytes(shot.read_bytes())
