@@ -197,12 +197,9 @@ class Panels:
             self.planning.clear()
             self._show_steps(None)
             obs = loaded.observation
-            h, w = obs.depth_m.shape
-            rows, cols = np.mgrid[0:h, 0:w]
-            xyz_cam, valid = obs.points_cam(np.stack([cols.ravel() + 0.5, rows.ravel() + 0.5], 1))
-            T = obs.T_base_cam
-            xyz = xyz_cam[valid] @ T[:3, :3].T + T[:3, 3]
-            self.view.show_observation(xyz, obs.rgb.reshape(-1, 3)[valid], loaded.display_K, T, loaded.display_rgb)
+            xyz, valid = obs.pixel_points_base()
+            self.view.show_observation(xyz[valid], obs.rgb.reshape(-1, 3)[valid], loaded.display_K, obs.T_base_cam,
+                                       loaded.display_rgb)
             self.image.image = loaded.display_rgb
             names = ", ".join(o.phrase for o in loaded.objects)
             self.episode_md.content = (f"**Your observation** ({loaded.source['size'][0]}×{loaded.source['size'][1]} px) "
@@ -334,9 +331,7 @@ class Panels:
             self._show_steps(subtasks)
             if s.stages[k].plan is not None:
                 s.show_stage(k)
-                self.planning.clear(keep_playback=True)
-                self.planning.show_plan()
-                self._draw(s.detections)
+                self._redraw_step()
             if k + 1 < n:
                 self.status_md.content = f"Step {k + 1} of {n} done; planning step {k + 2} on the state it left…"
 
@@ -356,9 +351,7 @@ class Panels:
                     self._show_error(f"Step {failed + 1} could not be done", Exception(stages[failed].error),
                                      expected=True)
                 if s.plan is not None:
-                    self.planning.clear(keep_playback=True)
-                    self.planning.show_plan()
-                    self._draw(s.detections)
+                    self._redraw_step()
                     self.planning.show_playback()
                 ran = sum(st.executed for st in stages)
                 self.status_md.content = f"Planned and ran {ran} of {n} steps, each on the state the one before left."
@@ -376,11 +369,15 @@ class Panels:
             except PlanningError as e:
                 self._show_error("Cannot show that step", e, expected=True)
                 return False
-            self.planning.clear(keep_playback=True)
-            self.planning.show_plan()
-            self._draw(self.session.detections)
+            self._redraw_step()
             self._show_steps([st.subtask for st in self.session.stages])
             return True
+
+    def _redraw_step(self) -> None:
+        """Draw the shown step's plan and detections; the sequence's playback stays."""
+        self.planning.clear(keep_playback=True)
+        self.planning.show_plan()
+        self._draw(self.session.detections)
 
     def _show_steps(self, subtasks: list | None) -> None:
         """The steps table (None: hide it and the step picker)."""

@@ -289,15 +289,8 @@ class PlanPanels:
         t = plan.timings_s
         stages = " · ".join(f"{k.replace('flow_', 'flow ')} {1000 * v:.0f} ms" for k, v in t.items())
         simulated = self.session.episode is not None
-        if self.session.playback is not None:
-            pass  # a sequence's steps: the verdict of their run stays
-        elif plan.feasible:
-            self.verdict_md.content = f"Plan ready: {len(plan.q_rad)} ticks ({len(plan.q_rad) * plan.dt_s:.1f} s) on {plan.robot}."
-            if not simulated:
-                self.verdict_md.content += (" Planned on your own observation: there is no simulated scene to run "
-                                            "it in; download the plan for your robot.")
-        else:
-            self.verdict_md.content = "**Not executable:** " + "; ".join(plan.problems)
+        if self.session.playback is None:  # (a sequence's steps keep the verdict of their run)
+            self.verdict_md.content = _motion_verdict(plan, simulated)
         self.execute_button.disabled = not (plan.feasible and simulated)
         self.plan_md.content = f"plan `{plan.id[:12]}` · {stages}"
 
@@ -491,3 +484,13 @@ class PlanPanels:
     def close(self) -> None:
         for p in (self.flow_player, self.step_player, self.playback_player):
             p.close()
+
+
+def _motion_verdict(plan: Plan, simulated: bool) -> str:
+    """What the panel says of a planned motion before it runs."""
+    if not plan.feasible:
+        return "**Not executable:** " + "; ".join(plan.problems)
+    text = f"Plan ready: {len(plan.q_rad)} ticks ({len(plan.q_rad) * plan.dt_s:.1f} s) on {plan.robot}."
+    if not simulated:
+        text += " Planned on your own observation: there is no simulated scene to run it in; download the plan for your robot."
+    return text

@@ -203,8 +203,6 @@ class Session:
         """The episode's camera view as an observation zip (rgb.png, depth.png, camera.json at
         display resolution, every visible object boxed from the segmentation render): a
         sample of the format to edit, or to open again as one's own."""
-        import mujoco
-
         from sadiff_core.boxes import boxes_from_segmentation
         from sadiff_core.detect import is_part_of
         from sadiff_core.observation_files import encode_observation, observation_zip
@@ -222,16 +220,15 @@ class Session:
             obs = self.gl.run(render)
             boxes = boxes_from_segmentation(obs)
             objs = ep.layout.objects
+            kinds = self.joint_kinds()
             entries = []
             for o in objs:
                 if o.name not in boxes:
                     continue
                 e = {"name": o.name, "phrases": list(o.descriptors), "box_xyxy_px": list(boxes[o.name].xyxy_px)}
                 owner = next((f for f in objs if is_part_of(o, f)), None)
-                if owner is not None and owner.name in boxes and o.joint:
-                    kind = ep.model.joint(o.joint).type
-                    e["part_of"] = owner.name
-                    e["joint"] = "hinge" if kind == mujoco.mjtJoint.mjJNT_HINGE else "slide"
+                if owner is not None and owner.name in boxes and o.name in kinds:
+                    e["part_of"], e["joint"] = owner.name, kinds[o.name]
                 entries.append(e)
             files = encode_observation(obs.rgb, obs.depth_m, obs.K, obs.T_base_cam, entries, robot=ep.robot.name)
             return observation_zip(files)
@@ -515,17 +512,15 @@ class Session:
             return stages
 
     def _plan_stage(self, stage: Stage, obs: Observation, cfg: PlannerConfig, ep: Episode | None) -> None:
-        from sadiff_core.boxes import box_from_mask
+        from sadiff_core.boxes import boxes_from_segmentation
 
         st = stage.subtask
-        boxes = []
-        for name in (st.target, st.reference):
-            if not name:
-                continue
-            xyxy = box_from_mask(obs.mask(name)) if name in obs.object_names else None
-            if xyxy is None:
-                raise PlanningError(f"the {name} is not visible in the camera image at this step")
-            boxes.append(Box(name, xyxy, name))
+        names = [n for n in (st.target, st.reference) if n]
+        found = boxes_from_segmentation(obs, [n for n in names if n in obs.object_names])
+        missing = [n for n in names if n not in found]
+        if missing:
+            raise PlanningError(f"the {missing[0]} is not visible in the camera image at this step")
+        boxes = [Box(n, found[n].xyxy_px, n) for n in names]
         planner = self.planner.planner
         prop = self.planner.propose(obs, st.instruction, self.objects, config=cfg, skill=st.skill, boxes=boxes)
         stage.proposal = prop

@@ -62,6 +62,9 @@ ORDER_WORDS = ("first", "finally", "next", "then", "lastly", "also", "now")
 PRONOUNS = ("it", "them")
 DEST_PREPOSITIONS = ("in", "into", "inside", "on", "onto", "to", "toward", "towards", "over", "at")
 
+OPENING_SKILL_OF_JOINT = {"slide": "slide_opening", "hinge": "hinge_opening"}
+"""Joint kind of a moving part → the skill that opens it."""
+
 SELECTORS: dict[str, tuple[int, float]] = {
     "upper": (2, +1), "top": (2, +1), "higher": (2, +1), "topmost": (2, +1),
     "lower": (2, -1), "bottom": (2, -1), "lowest": (2, -1), "bottommost": (2, -1),
@@ -210,11 +213,11 @@ class RuleDecomposer:
         opened: set[str] = set()
         previous: str = ""
         said: dict[str, str] = {}  # name → the selector phrase that picked it ("lower drawer")
-        pending_pick: tuple[str, str] | None = None  # (clause, object) of "pick up the X" awaiting "… it …"
+        pending_pick: str | None = None  # the clause "pick up the X", awaiting "… it …"
         for clause in clauses:
             toks = _tokens(clause)
             if pending_pick is not None and any(t in PRONOUNS for t in toks):
-                clause = f"{pending_pick[0]} and {clause}"
+                clause = f"{pending_pick} and {clause}"
                 toks = _tokens(clause)
                 subtasks.pop()  # the pick-up is merged into this pick-and-place
             pending_pick = None
@@ -227,11 +230,11 @@ class RuleDecomposer:
             named = [g for g in groundings if not g.implicit]
             step = self._clause_subtask(clause, text, verb, groundings, named, by_name, facts, said)
             if step.skill == "pick_place" and not step.reference and verb in ("pick", "take", "grab"):
-                pending_pick = (clause, step.target)
+                pending_pick = clause
             for pre in self._prerequisites(step, objects, by_name, facts, opened, said):
                 subtasks.append(pre)
                 opened.add(pre.target)
-            if step.skill in ("slide_opening", "hinge_opening"):
+            if step.skill in OPENING_SKILL_OF_JOINT.values():
                 opened.add(step.target)
             subtasks.append(step)
             previous = step.target
@@ -280,26 +283,15 @@ class RuleDecomposer:
         return extra
 
     def _clause_subtask(self, clause, text, verb, groundings, named, by_name, facts, said) -> Subtask:
-        def phrase(name: str) -> str:
-            return _phrase(by_name, said, name)
-
-        def part_of(name: str) -> str:
-            fix = next((o.name for o in by_name.values() if is_part_of(by_name[name], o)), "")
-            return fix
-
-        def joint_skill(part: str) -> str | None:
-            kind = facts.joint_kinds.get(part, "")
-            return {"slide": "slide_opening", "hinge": "hinge_opening"}.get(kind)
-
         moving = [g.name for g in groundings if g.name in facts.joint_kinds]
         toks = _tokens(text)
         if verb in OPENING_VERBS and (moving or "open" in toks or "out" in toks):
             if not moving:
                 raise DecompositionError(f'"{clause}": nothing it names opens (no drawer, door or lid)')
             part = moving[0]
-            fixture = part_of(part)
-            sentence = f"open the {phrase(part)} of the {phrase(fixture)}" if fixture else f"open the {phrase(part)}"
-            return Subtask(joint_skill(part), part, fixture, sentence, clause)
+            fixture = _fixture_of(by_name[part], by_name.values())
+            return Subtask(OPENING_SKILL_OF_JOINT.get(facts.joint_kinds[part]), part, fixture,
+                           _open_sentence(by_name, said, part, fixture), clause)
         if not named:
             raise DecompositionError(f'"{clause}" names no object')
         target = named[0].name
@@ -314,15 +306,11 @@ class RuleDecomposer:
             dest = named[1].name
         prep = next((w for w in toks if w in ("in", "into", "inside", "on", "onto")), "in")
         prep = {"into": "in", "inside": "in", "onto": "on"}.get(prep, prep)
-        if verb in POURING_VERBS:
-            return Subtask("pouring", target, dest, f"pour the beads from the {phrase(target)} into the "
-                           f"{phrase(dest)}" if dest else f"pour out the {phrase(target)}", clause)
-        if verb in PUSHING_VERBS:
-            return Subtask("pushing", target, dest, f"push the {phrase(target)} to the {phrase(dest)}" if dest
-                           else f"push the {phrase(target)}", clause)
-        if verb in PLACING_VERBS:
-            sentence = f"put the {phrase(target)} {prep} the {phrase(dest)}" if dest else f"pick up the {phrase(target)}"
-            return Subtask("pick_place", target, dest, sentence, clause)
+        skill = ("pouring" if verb in POURING_VERBS else "pushing" if verb in PUSHING_VERBS
+                 else "pick_place" if verb in PLACING_VERBS else None)
+        if skill is not None:
+            return Subtask(skill, target, dest, subtask_sentence(skill, target, dest, by_name.values(), said, prep),
+                           clause)
         # A verb outside the grammar: the classifier reads the clause as written.
         return Subtask(None, target, dest, text, clause)
 
@@ -334,7 +322,7 @@ class RuleDecomposer:
             return []
         ref = by_name[step.reference]
         if step.reference in facts.joint_kinds:  # the destination is itself a drawer
-            part, fixture = step.reference, next((o.name for o in objects if is_part_of(ref, o)), "")
+            part, fixture = step.reference, _fixture_of(ref, objects)
         else:
             parts = [o.name for o in objects if is_part_of(o, ref) and o.name in facts.joint_kinds]
             if not parts:
@@ -345,22 +333,25 @@ class RuleDecomposer:
             part, fixture = parts[0], step.reference
         if part in opened:
             return []
-        kind = {"slide": "slide_opening", "hinge": "hinge_opening"}.get(facts.joint_kinds.get(part, ""))
-        words = _phrase(by_name, said, part)
-        sentence = f"open the {words} of the {_phrase(by_name, said, fixture)}" if fixture else f"open the {words}"
-        return [Subtask(kind, part, fixture, sentence, "", f"the {words} must be open before anything goes in")]
+        kind = OPENING_SKILL_OF_JOINT.get(facts.joint_kinds[part])
+        why = f"the {_phrase(by_name, said, part)} must be open before anything goes in"
+        return [Subtask(kind, part, fixture, _open_sentence(by_name, said, part, fixture), "", why)]
 
 
 def subtask_sentence(skill: str | None, target: str, reference: str, objects: Sequence[DescribedObject],
-                     said: Mapping[str, str] | None = None) -> str:
+                     said: Mapping[str, str] | None = None, prep: str | None = None) -> str:
     """The suite's single-skill phrasing of a subtask ("open the drawer of the white cabinet",
-    "put the red apple in the lower drawer"), naming objects as :func:`_phrase` does."""
+    "put the red apple in the lower drawer"), naming objects as :func:`_phrase` does.
+
+    Args:
+        prep: "in" / "on" for a placement (None: "on" for flat destinations, else "in").
+    """
     by_name = {o.name: o for o in objects}
     said = dict(said or {})
+    if skill in OPENING_SKILL_OF_JOINT.values():
+        return _open_sentence(by_name, said, target, reference)
     t = _phrase(by_name, said, target)
     r = _phrase(by_name, said, reference) if reference else ""
-    if skill in ("slide_opening", "hinge_opening"):
-        return f"open the {t} of the {r}" if r else f"open the {t}"
     if skill == "pouring":
         return f"pour the beads from the {t} into the {r}" if r else f"pour out the {t}"
     if skill == "pushing":
@@ -368,9 +359,21 @@ def subtask_sentence(skill: str | None, target: str, reference: str, objects: Se
     if skill == "pick_place" or skill is None:
         if not r:
             return f"pick up the {t}"
-        flat = any(w in ("plate", "tray", "table", "block", "cube", "book", "board") for w in _tokens(r))
-        return f"put the {t} {'on' if flat else 'in'} the {r}"
+        if prep is None:
+            flat = any(w in ("plate", "tray", "table", "block", "cube", "book", "board") for w in _tokens(r))
+            prep = "on" if flat else "in"
+        return f"put the {t} {prep} the {r}"
     raise DecompositionError(f"unknown skill {skill!r}")
+
+
+def _open_sentence(by_name: dict, said: Mapping[str, str], part: str, fixture: str) -> str:
+    p = _phrase(by_name, said, part)
+    return f"open the {p} of the {_phrase(by_name, said, fixture)}" if fixture else f"open the {p}"
+
+
+def _fixture_of(part: DescribedObject, objects) -> str:
+    """Name of the fixture ``part`` belongs to ("" for none)."""
+    return next((o.name for o in objects if is_part_of(part, o)), "")
 
 
 def _phrase(by_name: dict, said: dict, name: str) -> str:

@@ -66,22 +66,15 @@ class SupportPlane:
         return np.asarray(xyz_base) @ self.normal - self.offset_m
 
 
-def _points_base(obs: Observation) -> tuple[np.ndarray, np.ndarray]:
-    """(H·W, 3) base-frame points of every pixel and (H·W,) bool where depth is known."""
-    h, w = obs.depth_m.shape
-    rows, cols = np.mgrid[0:h, 0:w]
-    uv = np.stack([cols.ravel() + 0.5, rows.ravel() + 0.5], axis=1)
-    xyz_cam, valid = obs.points_cam(uv)
-    T = obs.T_base_cam
-    return xyz_cam @ T[:3, :3].T + T[:3, 3], valid
-
-
 def support_plane(obs: Observation, config: DepthMaskConfig | None = None) -> SupportPlane | None:
     """The dominant plane of the depth image (the table), or None when no plane holds
     ``min_inlier_frac`` of the valid points (or there are too few)."""
-    cfg = config or DepthMaskConfig()
-    xyz, valid = _points_base(obs)
-    pts = xyz[valid]
+    xyz, valid = obs.pixel_points_base()
+    return _fit_plane(xyz[valid], obs.T_base_cam[:3, 3], config or DepthMaskConfig())
+
+
+def _fit_plane(pts: np.ndarray, camera_base_m: np.ndarray, cfg: DepthMaskConfig) -> SupportPlane | None:
+    """RANSAC over (N, 3) base-frame points, then a least-squares refit; the normal faces the camera."""
     if len(pts) < 3:
         return None
     rng = np.random.default_rng(cfg.seed)
@@ -101,8 +94,7 @@ def support_plane(obs: Observation, config: DepthMaskConfig | None = None) -> Su
     # Least-squares refit on the inliers (their centroid and smallest principal axis).
     c = inl.mean(0)
     normal = np.linalg.svd(inl - c, full_matrices=False)[2][-1]
-    cam = obs.T_base_cam[:3, 3]
-    if (cam - c) @ normal < 0:
+    if (camera_base_m - c) @ normal < 0:
         normal = -normal
     frac = float(np.mean(np.abs(pts @ normal - c @ normal) < cfg.inlier_m))
     if frac < cfg.min_inlier_frac:
@@ -123,8 +115,8 @@ def masks_from_depth(obs: Observation, boxes: Sequence[Box], config: DepthMaskCo
     """
     cfg = config or DepthMaskConfig()
     h, w = obs.depth_m.shape
-    plane = plane if plane is not None else support_plane(obs, cfg)
-    xyz, valid = _points_base(obs)
+    xyz, valid = obs.pixel_points_base()
+    plane = plane if plane is not None else _fit_plane(xyz[valid], obs.T_base_cam[:3, 3], cfg)
     above = valid if plane is None else valid & (plane.height_m(xyz) >= cfg.min_height_m)
     above = above.reshape(h, w)
     owner = np.full((h, w), -1, np.int32)

@@ -77,3 +77,15 @@ class Observation:
         x = (uv[:, 0] - self.K[0, 2]) / self.K[0, 0] * z
         y = (uv[:, 1] - self.K[1, 2]) / self.K[1, 1] * z
         return np.stack([x, y, z], axis=1), valid
+
+    def pixel_points_base(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every pixel back-projected into the base frame.
+
+        Returns:
+            xyz_base: (H·W, 3) metres, row-major; valid: (H·W,) bool where depth was known.
+        """
+        h, w = self.depth_m.shape
+        rows, cols = np.mgrid[0:h, 0:w]
+        xyz_cam, valid = self.points_cam(np.stack([cols.ravel() + 0.5, rows.ravel() + 0.5], axis=1))
+        T = self.T_base_cam
+        return xyz_cam @ T[:3, :3].T + T[:3, 3], valid
