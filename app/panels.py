@@ -17,6 +17,7 @@ import numpy as np
 import viser
 
 from app.config import StudioConfig
+from app.heap import release_freed_heap
 from app.image_view import draw_boxes
 from app.plan_panels import PlanPanels
 from app.plan_view import PlanView
@@ -312,6 +313,7 @@ class Panels:
         finally:
             self.progress.visible = False
             self.plan_button.disabled = self.detect_button.disabled = False
+            release_freed_heap()
 
     def plan_steps(self, instruction: str, subtasks: list) -> bool:
         """Plan and run ``subtasks`` in sequence (:meth:`Session.plan_sequence`), drawing each
@@ -359,6 +361,7 @@ class Panels:
         finally:
             self.progress.visible = False
             self.plan_button.disabled = self.detect_button.disabled = False
+            release_freed_heap()
 
     def show_step(self, k: int) -> bool:
         """Show step ``k`` of the sequence: its detections, flow, lifting and motion (the

@@ -25,6 +25,7 @@ from collections.abc import Callable
 import numpy as np
 import viser
 
+from app.image_pool import ImagePool
 from app.image_view import draw_samples, draw_track_frames, draw_tracks
 from app.plan_view import PATH_COLOURS, LiftGlyphs, PlanView
 from app.player import Player
@@ -123,6 +124,9 @@ class PlanPanels:
                                                 hint="A plan downloaded from the studio or written by the benchmark")
             self.plan_md = gui.add_markdown("")
 
+        self._frame_pool = ImagePool(gui, self.flow_folder, self.flow_md.order - 0.5)
+        self._step_pool = ImagePool(gui, self.flow_folder, self.flow_md.order - 0.5)
+        self._camera_pool = ImagePool(gui, self.playback_folder, self.verdict_md.order + 0.5)
         self.flow_player = Player(self._on_flow_frame, fps=12.0, loop=True)
         self.step_player = Player(self._on_step, fps=4.0, loop=False)
         self.playback_player = Player(self._on_playback_frame, fps=25.0, loop=False)
@@ -149,8 +153,8 @@ class PlanPanels:
         plan's drawings (another step of the same sequence is shown)."""
         for p in (self.flow_player, self.step_player):
             p.load(0)
-        for h in self._flow_images + self._step_images:
-            h.remove()
+        self._frame_pool.hide()
+        self._step_pool.hide()
         self._flow_images, self._step_images, self._shown_image = [], [], None
         self._shown_sample = None
         self.plan_view.clear()
@@ -214,14 +218,11 @@ class PlanPanels:
         flow = prop.flows_px[sample]
         T = flow.shape[0]
         steps = [] if prop.intermediates_px is None else list(prop.intermediates_px[:, sample])
-        with self.flow_folder:
-            self._flow_images = [self.gui.add_image(img, label=f"flow · frame {t}", format="jpeg", visible=False,
-                                                    order=self.flow_md.order - 0.5)
-                                 for t, img in enumerate(draw_track_frames(rgb, flow, px))]
-            self._step_images = [self.gui.add_image(draw_tracks(rgb, f, T - 1, px),
-                                                    label=f"denoising · step {k + 1} of {len(steps)}",
-                                                    format="jpeg", visible=False, order=self.flow_md.order - 0.5)
-                                 for k, f in enumerate(steps[:-1])]
+        self._shown_image = None
+        self._flow_images = self._frame_pool.fill(draw_track_frames(rgb, flow, px),
+                                                  (f"flow · frame {t}" for t in range(T)))
+        self._step_images = self._step_pool.fill((draw_tracks(rgb, f, T - 1, px) for f in steps[:-1]),
+                                                 (f"denoising · step {k + 1} of {len(steps)}" for k in range(len(steps) - 1)))
         self.frame_slider.max = T - 1
         self.frame_slider.disabled = False
         self.step_slider.max = max(2, len(steps))
@@ -334,9 +335,6 @@ class PlanPanels:
 
     def _resend_flow(self, sample: int) -> None:
         """Another sample is executed (picked, or the fallback's): its flow images replace the shown ones."""
-        for h in self._flow_images + self._step_images:
-            h.remove()
-        self._flow_images, self._step_images, self._shown_image = [], [], None
         self._send_flow_images(sample)
 
     # ------------------------------------------------------------ animation
@@ -415,8 +413,7 @@ class PlanPanels:
         self.playback_player.play()
 
     def _clear_camera(self) -> None:
-        for h in self._camera_images:
-            h.remove()
+        self._camera_pool.hide()
         self._camera_images, self._shown_camera = [], None
 
     def _send_camera_frames(self, frames: np.ndarray | None) -> None:
@@ -424,9 +421,7 @@ class PlanPanels:
         self._clear_camera()
         if frames is None:
             return
-        with self.playback_folder:
-            self._camera_images = [self.gui.add_image(f, label="camera · playback", format="jpeg", visible=False,
-                                                      order=self.verdict_md.order + 0.5) for f in frames]
+        self._camera_images = self._camera_pool.fill(frames, ["camera · playback"] * len(frames))
 
     def _playback_index(self, t_s: float) -> int:
         pb = self.session.playback

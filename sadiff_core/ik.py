@@ -1,15 +1,26 @@
-"""Inverse kinematics on pinocchio through pin-pink (differential IK as a QP).
+"""Inverse kinematics on pinocchio: pin-pink's differential IK, one velocity QP per tick.
 
-pink solves one velocity QP per control tick with the frame task, a light posture task
-that keeps the arm near its ready pose (resolving the Panda's redundancy), and the joint
-position and velocity limits as constraints, so every produced trajectory respects the
-limits MuJoCo does not enforce.
+Each control tick solves pink's QP: the TCP frame task, a light posture task that keeps the
+arm near its ready pose (resolving the Panda's redundancy), and the joint position and
+velocity limits as constraints, so every produced trajectory respects the limits MuJoCo
+does not enforce.
+
+Two backends build that QP (``IKConfig.backend``):
+
+- ``"direct"`` (default) writes pink's objective and bounds out in closed form and hands them
+  to DAQP as simple bounds. Why our own: a plan runs tens of thousands of ticks, and pink
+  rebuilds a ``Configuration`` (a copy of pinocchio's data), task objects' weight matrices
+  and stacked inequality matrices in Python every tick, about 0.4 ms, of which the QP
+  solve is 0.08 ms. Both limits are boxes on Δq, so the QP needs no inequality matrix.
+- ``"pink"`` calls ``pink.solve_ik`` itself: the reference the direct step is tested
+  against (``tests/test_ik_robots.py``: the same Δq to 1e-9).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import daqp
 import numpy as np
 import pinocchio as pin
 import pink
@@ -34,7 +45,9 @@ class IKConfig:
         posture_cost: weight pulling toward the ready pose (redundancy resolution).
         damping: Levenberg–Marquardt damping of the QP.
         velocity_scale: fraction of the URDF joint velocity limits the IK may use.
-        solver: qpsolvers backend.
+        solver: qpsolvers backend of the ``"pink"`` backend (the direct one uses DAQP).
+        backend: ``"direct"`` (pink's QP in closed form, fast) or ``"pink"`` (pink.solve_ik);
+            see the module docstring.
     """
 
     dt_s: float = 0.01
@@ -44,8 +57,11 @@ class IKConfig:
     damping: float = 1e-6
     velocity_scale: float = 0.5
     solver: str = "daqp"
+    backend: str = "direct"
 
     def __post_init__(self) -> None:
+        if self.backend not in ("direct", "pink"):
+            raise ValueError(f"backend must be 'direct' or 'pink', got {self.backend!r}")
         if self.dt_s <= 0:
             raise ValueError(f"dt_s must be positive, got {self.dt_s}")
         if not 0 < self.velocity_scale <= 1:
@@ -91,6 +107,17 @@ class ArmIK:
         self._posture = PostureTask(cost=self.cfg.posture_cost)
         self._posture.set_target(self.q_rest)
         self._limits = [ConfigurationLimit(self.model), VelocityLimit(self.model)]
+        # The direct backend's constants: pink's limit gain, the velocity bound, the task weights².
+        cfg_limit, vel_limit = self._limits
+        self._gain_q = cfg_limit.config_limit_gain
+        self._v_max = np.full(self.model.nv, np.inf)
+        self._v_max[vel_limit.indices] = vel_limit.velocity_limit[vel_limit.indices]
+        self._W2_frame = np.array([self.cfg.position_cost] * 3 + [self.cfg.orientation_cost] * 3) ** 2
+        self._H_fixed = (self.cfg.damping + self.cfg.posture_cost**2) * np.eye(self.model.nv)
+        if self.cfg.backend == "direct" and not (
+                self.model.nq == self.model.nv and len(cfg_limit.indices) == self.model.nv):
+            raise ValueError("the direct IK backend needs position-limited revolute or prismatic joints "
+                             "(q ⊖ q' = q − q'); use IKConfig(backend='pink') for this arm")
 
     @property
     def nq(self) -> int:
@@ -109,19 +136,42 @@ class ArmIK:
     def step(self, q: np.ndarray, T_base_target: np.ndarray, dt_s: float | None = None) -> np.ndarray:
         """One differential-IK step of dt from q (n,) toward the target; returns the next q (n,)."""
         dt = self.cfg.dt_s if dt_s is None else dt_s
-        conf = pink.Configuration(self.model, self.data, np.asarray(q, float))
-        self._frame_task.set_target(pin.SE3(T_base_target[:3, :3], T_base_target[:3, 3]))
-        v = pink.solve_ik(
-            conf,
-            [self._frame_task, self._posture],
-            dt,
-            solver=self.cfg.solver,
-            damping=self.cfg.damping,
-            limits=self._limits,
-            safety_break=False,
-        )
-        q_next = pin.integrate(self.model, np.asarray(q, float), v * dt)
-        return np.clip(q_next, self.q_lower, self.q_upper)
+        q = np.asarray(q, float)
+        target = pin.SE3(T_base_target[:3, :3], T_base_target[:3, 3])
+        dq = self._delta_q_pink(q, target, dt) if self.cfg.backend == "pink" else self._delta_q(q, target, dt)
+        return np.clip(pin.integrate(self.model, q, dq), self.q_lower, self.q_upper)
+
+    def _delta_q(self, q: np.ndarray, target: pin.SE3, dt: float) -> np.ndarray:
+        """pink's QP for one tick, in closed form (joints where q ⊖ q' = q − q'); returns Δq (n,).
+
+        minimise ½‖W(J Δq + e)‖² + ½ c_p²‖Δq + (q − q_rest)‖² + ½ d‖Δq‖² subject to
+        max(g(q_min − q), −dt v_max) ≤ Δq ≤ min(g(q_max − q), dt v_max), where e = log6(T_tcp⁻¹ T_target)
+        is the TCP's body-frame error twist, J = −Jlog6(T_target⁻¹ T_tcp) J_local its Jacobian,
+        W = diag(position cost ×3, orientation cost ×3) and g pink's limit gain.
+        """
+        model, data = self.model, self.data
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        T_tcp = data.oMf[self.tcp_id]
+        e = pin.log6(T_tcp.actInv(target)).vector
+        J = -pin.Jlog6(target.actInv(T_tcp)) @ pin.getFrameJacobian(model, data, self.tcp_id, pin.ReferenceFrame.LOCAL)
+        WJ = self._W2_frame[:, None] * J
+        H = J.T @ WJ + self._H_fixed
+        c = WJ.T @ e + self.cfg.posture_cost**2 * (q - self.q_rest)
+        hi = np.minimum(self._gain_q * (self.q_upper - q), dt * self._v_max)
+        lo = np.maximum(self._gain_q * (self.q_lower - q), -dt * self._v_max)
+        x, _, exitflag, _ = daqp.solve(H, c, np.zeros((0, model.nv)), hi, lo, np.zeros(model.nv, dtype=np.intc))
+        if exitflag <= 0:
+            raise IKError(f"the IK QP found no solution (DAQP exit flag {exitflag})")
+        return x
+
+    def _delta_q_pink(self, q: np.ndarray, target: pin.SE3, dt: float) -> np.ndarray:
+        """pink.solve_ik for one tick (the reference backend); returns Δq (n,)."""
+        conf = pink.Configuration(self.model, self.data, q)
+        self._frame_task.set_target(target)
+        v = pink.solve_ik(conf, [self._frame_task, self._posture], dt, solver=self.cfg.solver,
+                          damping=self.cfg.damping, limits=self._limits, safety_break=False)
+        return v * dt
 
     @staticmethod
     def pose_error(T_a: np.ndarray, T_b: np.ndarray) -> tuple[float, float]:
@@ -219,5 +269,6 @@ class ArmIK:
             out[prev + 1 : k + 1] = q_from + w * (q - q_from)
             prev = k
         for k in range(K):
-            err[k] = self.pose_error(self.fk(out[k]), T_all[k])[0]
+            pin.framesForwardKinematics(self.model, self.data, out[k])
+            err[k] = np.linalg.norm(self.data.oMf[self.tcp_id].translation - T_all[k, :3, 3])
         return out, err

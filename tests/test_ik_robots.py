@@ -114,3 +114,27 @@ def test_track_with_a_stride_interpolates_within_a_millimetre_of_every_tick():
     assert np.allclose(q3[-1], q1[-1], atol=2e-3)  # the last target is always solved
     with pytest.raises(ValueError, match="stride"):
         ik.track(q0, path, stride=0)
+
+
+@pytest.mark.parametrize("robot", ROBOT_NAMES)
+def test_direct_qp_step_equals_pink_solve_ik(robot: str) -> None:
+    """The closed-form QP (the default backend) gives pink.solve_ik's step, limits active or not."""
+    from sadiff_core.ik import ArmIK, IKConfig
+    from scenes.robots import robot_urdf
+
+    cfg = robot_config(robot)
+    make = lambda backend: ArmIK(robot_urdf(robot), cfg.arm_joints, cfg.tcp_frame, home_q(robot),  # noqa: E731
+                                 np.asarray(cfg.max_vel_rad_s), IKConfig(backend=backend))
+    direct, ref = make("direct"), make("pink")
+    rng = np.random.default_rng(0)
+    moved = 0.0
+    for i in range(60):
+        q = np.clip(direct.q_rest + rng.normal(0, 0.4, direct.nq), direct.q_lower, direct.q_upper)
+        if i % 5 == 0:
+            q = direct.q_lower + 1e-3  # the position limits bind
+        target = direct.fk(np.clip(direct.q_rest + rng.normal(0, 0.5, direct.nq), direct.q_lower, direct.q_upper))
+        dt = [0.01, 0.03, 0.05][i % 3]  # the velocity limits bind at the larger steps
+        a, b = direct.step(q, target, dt), ref.step(q, target, dt)
+        np.testing.assert_allclose(a, b, atol=1e-8)
+        moved = max(moved, float(np.abs(a - q).max()))
+    assert moved > 1e-2  # the steps compared are real motions
