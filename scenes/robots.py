@@ -52,6 +52,10 @@ class RobotConfig:
         kp: (n_arm,) position-actuator stiffness, N·m/rad (kv = kp/10).
         max_vel_rad_s: (n_arm,) joint velocity limits the trajectories must respect
             (MuJoCo does not enforce the URDF's).
+        max_acc_rad_s2: (n_arm,) joint acceleration limits the trajectories must respect. The
+            Panda's are Franka's datasheet values; Universal Robots publish none for the UR10,
+            so its are our conservative choice (5 rad/s² for the base, shoulder and elbow, 10
+            for the wrists).
         armature: reflected rotor inertia added to each arm joint, kg·m².
     """
 
@@ -60,6 +64,7 @@ class RobotConfig:
     home_q_rad: tuple[float, ...]
     kp: tuple[float, ...]
     max_vel_rad_s: tuple[float, ...]
+    max_acc_rad_s2: tuple[float, ...]
     armature: float = 0.1
     tcp_frame: str = "panda_hand_tcp"
     finger_joints: tuple[str, str] = ("panda_finger_joint1", "panda_finger_joint2")
@@ -78,6 +83,7 @@ ROBOTS: dict[str, RobotConfig] = {
         home_q_rad=(0.0, -0.3, 0.0, -2.2, 0.0, 1.9, 0.785),
         kp=(4500, 4500, 3500, 3500, 2000, 2000, 2000),
         max_vel_rad_s=(2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61),
+        max_acc_rad_s2=(15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0),
     ),
     "ur10": RobotConfig(
         name="ur10",
@@ -92,6 +98,7 @@ ROBOTS: dict[str, RobotConfig] = {
         home_q_rad=(0.0, -1.9, 2.0, -1.67, -1.5708, 0.0),
         kp=(12000, 12000, 8000, 3000, 3000, 3000),
         max_vel_rad_s=(2.16, 2.16, 3.15, 3.2, 3.2, 3.2),
+        max_acc_rad_s2=(5.0, 5.0, 5.0, 10.0, 10.0, 10.0),
         armature=0.2,
     ),
 }

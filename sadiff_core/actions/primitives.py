@@ -29,6 +29,7 @@ import numpy as np
 from sadiff_core.actions.geometry import ObjectGeometry
 from sadiff_core.actions.recorder import MotionRecorder
 from sadiff_core.actions.retime import RetimeConfig, moving_span, retime
+from sadiff_core.actions.smoothing import SmoothingConfig, smooth_to_limits
 from scenes.motion import pose, top_down, wrap_grasp_yaw
 from scenes.task import CONTROL_DT_S
 
@@ -58,6 +59,8 @@ class ActionConfig:
         ik_substeps: IK steps per solved tick (with a stride, one reaches the same error as two).
         home_after_opening: after opening, the hand rises clear of the fixture and the arm
             returns to its ready pose (so a following step starts clear of the opened part).
+        smoothing: how the recorded joints are smoothed to the arm's acceleration limits
+            (:mod:`~sadiff_core.actions.smoothing`); None: not at all.
     """
 
     retime: RetimeConfig = RetimeConfig()
@@ -71,6 +74,7 @@ class ActionConfig:
     ik_stride: int = 3
     ik_substeps: int = 1
     home_after_opening: bool = True
+    smoothing: SmoothingConfig | None = SmoothingConfig()
 
     def __post_init__(self) -> None:
         if not 1 <= self.ik_stride <= 10 or not 1 <= self.ik_substeps <= 10:
@@ -417,9 +421,18 @@ def plan_motion(rec: MotionRecorder, skill: str, target: ObjectGeometry, T_base_
     cfg = cfg or ActionConfig()
     problems: list[str] = []
     start = rec.n_ticks
+    q_before, grip_before = rec.q_cmd.copy(), rec.grip_cmd
     SKILL_PRIMITIVES[skill](rec, target, np.asarray(T_base_rel, np.float64), reference, cfg, problems)
     q, g = rec.trajectory()
     q, g = q[start:], g[start:]
-    T = np.stack([rec.ik.fk(qk) for qk in q]) if len(q) else np.zeros((0, 4, 4))
     marks = {k: v - start for k, v in rec.marks.items() if v >= start}
+    if cfg.smoothing is not None and len(q):
+        sm = smooth_to_limits(q, q_before, CONTROL_DT_S, np.asarray(rec.robot.max_acc_rad_s2), cfg.smoothing)
+        if not sm.within_limits:
+            problems.append(f"the motion needs {sm.acc_ratio:.1f}× the arm's acceleration limits even smoothed "
+                            f"over {sm.sigma_ticks:.0f} ticks")
+        P = sm.pad_ticks
+        q, g = sm.q_rad, np.concatenate([np.full(P, grip_before), g, np.full(P, g[-1])])
+        marks = {k: v + P for k, v in marks.items()}
+    T = np.stack([rec.ik.fk(qk) for qk in q]) if len(q) else np.zeros((0, 4, 4))
     return MotionPlan(q, g, T, CONTROL_DT_S, marks, problems)
