@@ -117,9 +117,8 @@ class SafetyGate:
         self._self_pairs = self._non_adjacent_pairs()
 
     # ------------------------------------------------------------------ entry
-    def check_payload(self, payload: bytes, current_q: np.ndarray | None = None,
-                      now: datetime | None = None) -> tuple[Plan | None, list[Violation]]:
-        """Parse and check a plan message; returns (the plan, or None if unreadable; violations)."""
+    def parse(self, payload: bytes) -> tuple[Plan | None, list[Violation]]:
+        """The ``schema`` rule: a plan message → (the plan, []) or (None, [why not])."""
         if len(payload) > self.cfg.max_payload_bytes:
             return None, [Violation("schema", f"the message is {len(payload):,} bytes; at most "
                                               f"{self.cfg.max_payload_bytes:,} are accepted")]
@@ -131,7 +130,7 @@ class SafetyGate:
             plan = Plan.from_dict(d)
         except PlanError as e:
             return None, [Violation("schema", str(e))]
-        return plan, self.check(plan, current_q, now)
+        return plan, []
 
     def check(self, plan: Plan, current_q: np.ndarray | None = None, now: datetime | None = None) -> list[Violation]:
         """Every rule after ``schema``; the first failing rule of each kind is reported.
