@@ -23,11 +23,18 @@ def main(argv: list[str] | None = None) -> None:
                         "instructions; default: the offline rule-based decomposer. A bearer token, if needed, "
                         "goes in $SADIFF_DECOMPOSER_API_KEY")
     p.add_argument("--decomposer-model", default="default", help="model name sent to --decomposer-url")
+    p.add_argument("--zenoh", action="store_true",
+                   help="join Zenoh to forward plans to executors (sadiff-executor); off by default")
+    p.add_argument("--zenoh-port", type=int, default=7447,
+                   help="loopback port the studio listens on for executors (default 7447)")
+    p.add_argument("--zenoh-config", default="",
+                   help="a Zenoh JSON5 configuration instead of loopback (TLS, authentication: docs/zenoh.md)")
     args = p.parse_args(argv)
     try:
         config = StudioConfig(host=args.host, port=args.port, task=args.task, seed=args.seed, variant=args.variant,
                               shadows=not args.no_shadows, decomposer_url=args.decomposer_url,
-                              decomposer_model=args.decomposer_model)
+                              decomposer_model=args.decomposer_model, zenoh=args.zenoh or bool(args.zenoh_config),
+                              zenoh_port=args.zenoh_port, zenoh_config=args.zenoh_config)
     except ValueError as e:
         p.error(str(e))
     StudioApp(config).serve_forever()

@@ -43,6 +43,10 @@ class StudioConfig:
         decomposer_url: base URL of an OpenAI-compatible endpoint that decomposes compound
             instructions (``http://127.0.0.1:8000/v1``); "" (default): the offline rule-based
             decomposer. decomposer_model: the model name sent to it.
+        zenoh: join Zenoh to forward plans to executors (off: the studio works alone).
+        zenoh_port: the loopback port the studio listens on for executors and planners.
+        zenoh_config: a Zenoh JSON5 configuration file instead (TLS, authentication; see
+            ``docs/zenoh.md``).
     """
 
     host: str = "127.0.0.1"
@@ -62,6 +66,9 @@ class StudioConfig:
     camera_every_frames: int = 3
     decomposer_url: str = ""
     decomposer_model: str = "default"
+    zenoh: bool = False
+    zenoh_port: int = 7447
+    zenoh_config: str = ""
 
     def __post_init__(self) -> None:
         if not 1 <= self.port <= 65535:
@@ -81,5 +88,7 @@ class StudioConfig:
             raise ValueError(f"playback_every_ticks must lie in 1…100, got {self.playback_every_ticks}")
         if self.decomposer_url and not self.decomposer_url.startswith(("http://", "https://")):
             raise ValueError(f"decomposer_url must be an http(s) URL, got {self.decomposer_url!r}")
+        if not 1 <= self.zenoh_port <= 65535:
+            raise ValueError(f"zenoh_port must lie in 1…65535, got {self.zenoh_port}")
         if not 1 <= self.camera_every_frames <= 100:
             raise ValueError(f"camera_every_frames must lie in 1…100, got {self.camera_every_frames}")

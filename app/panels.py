@@ -21,6 +21,7 @@ from app.heap import release_freed_heap
 from app.image_view import draw_boxes
 from app.plan_panels import PlanPanels
 from app.plan_view import PlanView
+from app.robots_panel import RobotsPanel
 from app.scene_view import DetectionGlyph, SceneView
 from app.session import Detection, LowConfidenceError, Session
 from sadiff_core.detect import DetectionError
@@ -48,7 +49,7 @@ class Panels:
     """
 
     def __init__(self, gui: viser.GuiApi, scene: viser.SceneApi, session: Session, config: StudioConfig,
-                 notify: Notify | None = None, send_file=None) -> None:
+                 notify: Notify | None = None, send_file=None, executors=None) -> None:
         self.gui = gui
         self.session = session
         self.config = config
@@ -112,6 +113,7 @@ class Panels:
             self.image = gui.add_image(blank, label="front RGB-D camera · detected boxes", format="png")
 
         self.planning = PlanPanels(gui, session, self.view, self.plan_view, notify, send_file)
+        self.robots = RobotsPanel(gui, session, executors) if executors is not None else None
         self.planning.on_plan_opened = self._after_plan_opened
         self.planning.on_playback_frame = self._on_playback_frame
         self._playing_step: int | None = None
@@ -313,6 +315,8 @@ class Panels:
         finally:
             self.progress.visible = False
             self.plan_button.disabled = self.detect_button.disabled = False
+            if self.robots is not None:
+                self.robots.refresh()
             release_freed_heap()
 
     def plan_steps(self, instruction: str, subtasks: list) -> bool:
@@ -361,6 +365,8 @@ class Panels:
         finally:
             self.progress.visible = False
             self.plan_button.disabled = self.detect_button.disabled = False
+            if self.robots is not None:
+                self.robots.refresh()
             release_freed_heap()
 
     def show_step(self, k: int) -> bool:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import threading
 import time
+import weakref
+
 import viser
 
 from app.config import StudioConfig
@@ -47,6 +49,7 @@ class StudioApp:
         self.planner = PlannerService(self.config.checkpoint)
         self._lock = threading.Lock()
         self.tabs: dict[int, Panels] = {}
+        self._robot_panels: weakref.WeakSet = weakref.WeakSet()  # every tab's, refreshed on Zenoh changes
         self.server = viser.ViserServer(host=self.config.host, port=self.config.port, label="SADiff Studio",
                                         verbose=False)
         self.server.gui.configure_theme(control_width="large", show_share_button=False, show_logo=False,
@@ -54,8 +57,34 @@ class StudioApp:
         self.server.scene.set_up_direction("+z")
         self.server.initial_camera.position = CAMERA_POSITION_M
         self.server.initial_camera.look_at = CAMERA_LOOK_AT_M
+        self.zenoh = None
+        self.executors = None
+        if self.config.zenoh:
+            self._open_zenoh()
         self.server.on_client_connect(self._on_connect)
         self.server.on_client_disconnect(self._on_disconnect)
+
+    def _open_zenoh(self) -> None:
+        """Join Zenoh (loopback listener, or the configured file) and follow the executors."""
+        from pathlib import Path
+
+        from sadiff_core.remote.client import ExecutorClient
+        from sadiff_core.remote.zenoh_config import ZenohConfig
+
+        zc = (ZenohConfig(file=Path(self.config.zenoh_config)) if self.config.zenoh_config
+              else ZenohConfig.loopback(self.config.zenoh_port, listen=True))
+        try:
+            self.zenoh = zc.open()
+        except Exception as e:
+            self.server.stop()
+            raise RuntimeError(f"could not join Zenoh ({zc.file or zc.listen}): {e}") from None
+        self.executors = ExecutorClient(self.zenoh, on_change=self._on_remote_change)
+
+    def _on_remote_change(self) -> None:
+        with self._lock:
+            panels = list(self._robot_panels)
+        for r in panels:
+            r.refresh()
 
     @property
     def port(self) -> int:
@@ -68,8 +97,11 @@ class StudioApp:
     def new_tab(self, gui: viser.GuiApi, scene: viser.SceneApi, notify=None, send_file=None) -> Panels:
         """Build a tab's session and panels on the given GUI/scene APIs and load its first episode."""
         panels = Panels(gui, scene, Session(self.config, self.gl, self.detector, self.planner), self.config, notify,
-                        send_file)
+                        send_file, executors=self.executors)
         panels.load_selected()
+        if panels.robots is not None:
+            with self._lock:
+                self._robot_panels.add(panels.robots)
         return panels
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
@@ -100,6 +132,10 @@ class StudioApp:
 
     def stop(self) -> None:
         self.server.stop()
+        if self.executors is not None:
+            self.executors.close()
+        if self.zenoh is not None:
+            self.zenoh.close()
         self.gl.close()
 
     def __enter__(self) -> "StudioApp":

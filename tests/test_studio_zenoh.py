@@ -1,0 +1,41 @@
+"""The studio with --zenoh: it lists a real executor process, forwards its plan, and shows
+the executor's verdict; without an executor it says so and keeps working."""
+
+from __future__ import annotations
+
+from app.config import StudioConfig
+from app.studio import StudioApp
+from remote_helpers import free_port, start_executor, stop, wait_for
+
+
+def test_studio_forwards_a_plan_to_an_executor_and_shows_its_fate(tmp_path):
+    zport = free_port()
+    with StudioApp(StudioConfig(port=free_port(), task="pick_block_plate", seed=3, zenoh=True, zenoh_port=zport)) as app:
+        p = app.new_tab(app.server.gui, app.server.scene)
+        robots = p.robots
+        assert robots is not None and "No executor seen" in robots.executors_md.content
+        assert robots.forward_button.disabled
+        assert "no plan to forward" in robots.forward()
+
+        proc = start_executor("bench-arm", zport, tmp_path)
+        try:
+            wait_for(lambda: "bench-arm" in robots.executor.options, 60, "the executor in the dropdown")
+            assert "`bench-arm`" in robots.executors_md.content
+            assert p.plan(p.session.episode.instruction)
+            assert not robots.forward_button.disabled
+            robots.forward_button.value = True  # a click
+            pid = p.session.plan.id
+            st = app.executors.wait_final(pid, 90)
+            assert st is not None and st.state in ("succeeded", "failed"), st  # the gate accepted the studio's plan
+            wait_for(lambda: st.state in robots.forwarded_md.content, 10, "the verdict in the panel")
+            assert pid[:8] in robots.forwarded_md.content
+        finally:
+            out = stop(proc)
+        wait_for(lambda: "No executor seen" in robots.executors_md.content, 20, "the executor to disappear")
+        assert "Traceback" not in out, out
+
+
+def test_the_studio_without_zenoh_has_no_robots_panel():
+    with StudioApp(StudioConfig(port=free_port(), task="pick_block_plate", seed=3)) as app:
+        p = app.new_tab(app.server.gui, app.server.scene)
+        assert p.robots is None and app.zenoh is None
