@@ -80,3 +80,11 @@ def stop(proc: subprocess.Popen) -> str:
             proc.kill()
             proc.wait(timeout=5)
     return proc.stdout.read() if proc.stdout else ""
+
+
+def start_planner(name: str, port: int, *extra: str) -> subprocess.Popen:
+    """``sadiff-planner`` as a real process connecting to 127.0.0.1:port."""
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), "PYTHONUNBUFFERED": "1"}
+    return subprocess.Popen([sys.executable, "-m", "sadiff_core.remote.planner_worker", "--name", name,
+                             "--port", str(port), *extra],
+                            cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)

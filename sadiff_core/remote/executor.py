@@ -222,6 +222,8 @@ class Executor:
                 q.reply(q.key_expr, json.dumps(self.info()))
             except Exception:
                 pass  # the querier went away
+            finally:
+                q.drop()  # ends the query now (else the querier waits for its timeout)
 
     def _status_loop(self) -> None:
         while not self._stop.is_set():
@@ -238,6 +240,8 @@ class Executor:
                     q.reply_err(json.dumps({"plan_id": plan_id, "reason": "this executor has not seen that plan"}))
             except Exception:
                 pass
+            finally:
+                q.drop()
 
     # ------------------------------------------------------------------ output
     def _publish(self, status: PlanStatus, record: bool = True) -> None:
