@@ -175,6 +175,10 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] == "compound":
         return compound_main(argv[1:])
+    if argv and argv[0] == "zenoh":
+        from app.bench_zenoh import main as zenoh_main
+
+        return zenoh_main(argv[1:])
     if not argv or argv[0] != "studio":
         from sadiff_core.model.cli import bench_main
 

@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
+import zenoh
 
 from remote_helpers import REPO, free_port
 from sadiff_core.remote.zenoh_config import ZenohConfig
@@ -21,6 +22,7 @@ def test_default_sessions_are_loopback_without_scouting():
     assert json.loads(c.get_json("scouting/multicast/enabled")) is False
     assert json.loads(c.get_json("scouting/gossip/enabled")) is False
     assert json.loads(c.get_json("listen/endpoints")) == ["tcp/127.0.0.1:7447"]
+    assert json.loads(c.get_json("mode")) == "router"
     assert json.loads(ZenohConfig.loopback(7447).to_zenoh().get_json("connect/endpoints")) == ["tcp/127.0.0.1:7447"]
 
 
@@ -49,6 +51,7 @@ def _config(template: str, d: Path, port: int, listener: bool, user: str, passwo
     ep = f'"tls/localhost:{port}"'
     text = template.replace('"tls/studio.example.lan:7447"', ep)
     if not listener:
+        text = text.replace('mode: "router"', 'mode: "client"')
         text = re.sub(r"listen: \{ endpoints: \[[^\]]*\] \}", "listen: { endpoints: [] }", text)
         text = re.sub(r"connect: \{ endpoints: \[\] \}", f"connect: {{ endpoints: [{ep}] }}", text)
     text = text.replace("/etc/sadiff/", f"{d}/").replace('user: "studio"', f'user: "{user}"')
@@ -68,7 +71,11 @@ def test_the_documented_tls_config_admits_the_right_peer_only(tmp_path):
     try:
         heard = {}
         for user, password in (("executor", "another-secret"), ("executor", "wrong")):
-            peer = ZenohConfig(file=_config(template, tmp_path, port, False, user, password)).open()
+            try:
+                peer = ZenohConfig(file=_config(template, tmp_path, port, False, user, password)).open()
+            except zenoh.ZError as e:  # a client the router refuses cannot open at all
+                heard[password] = f"refused: {e}"
+                continue
             try:
                 for _ in range(25):
                     peer.put("sadiff/test", password)
@@ -79,6 +86,7 @@ def test_the_documented_tls_config_admits_the_right_peer_only(tmp_path):
                         break
             finally:
                 peer.close()
-        assert heard == {"another-secret": "another-secret"}
+        assert heard["another-secret"] == "another-secret"
+        assert heard.get("wrong", "refused").startswith("refused")
     finally:
         listener.close()

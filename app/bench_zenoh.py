@@ -1,0 +1,248 @@
+"""``sadiff-bench zenoh``: planning throughput over Zenoh workers, and the load of many clients.
+
+    sadiff-bench zenoh [--requests 16] [--clients 8] [--stream 60] [--json FILE]
+
+Everything runs as real processes on this machine, on a loopback Zenoh port:
+
+1. **Throughput** — 1 worker process (torch on 2 threads), then 2 (1 thread each): the same
+   ``--requests`` scene requests from 4 concurrent callers; plans per second, and the
+   latency p50 / p95.
+2. **Load** — 2 workers and one executor; ``--clients`` concurrent clients (each its own
+   Zenoh session, like separate studios) plan 3 instructions each through the workers and
+   forward each plan to the executor; then a stream of ``--stream`` plans (copies of those,
+   new ids) forwarded back to back. Reported: planning and acknowledgement latency p50 / p95,
+   and how many plans or statuses were lost (forwarded without a final status).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+import uuid
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from tempfile import TemporaryDirectory
+
+import numpy as np
+
+__all__ = ["run_zenoh_bench", "main"]
+
+SCENES = [("pick_block_plate", "train"), ("push_puck", "train"), ("open_drawer", "train"),
+          ("open_cabinet_door", "train"), ("pick_block_plate", "train"), ("push_puck", "train")]
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _pct(xs: list[float]) -> dict:
+    a = np.asarray(xs, float) * 1000
+    return {"p50_ms": float(np.percentile(a, 50)), "p95_ms": float(np.percentile(a, 95)), "n": int(len(a))} if len(a) \
+        else {"p50_ms": None, "p95_ms": None, "n": 0}
+
+
+def _spawn(module: str, *args: str) -> subprocess.Popen:
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), "PYTHONUNBUFFERED": "1"}
+    return subprocess.Popen([sys.executable, "-m", module, *args], cwd=REPO, env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+
+
+def _stop(procs: list[subprocess.Popen]) -> None:
+    for p in procs:
+        p.terminate()
+    for p in procs:
+        try:
+            p.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            p.kill()
+
+
+def _wait(pred, timeout_s: float, what: str) -> None:
+    end = time.monotonic() + timeout_s
+    while not pred():
+        if time.monotonic() > end:
+            raise RuntimeError(f"timed out waiting for {what}")
+        time.sleep(0.1)
+
+
+def _requests(n: int, seed0: int):
+    from sadiff_core.remote.planner_worker import PlanRequest
+    from scenes.registry import make_episode
+
+    out = []
+    for i in range(n):
+        task, variant = SCENES[i % len(SCENES)]
+        seed = seed0 + i
+        out.append(PlanRequest(make_episode(task, seed, variant).instruction,
+                               scene={"task": task, "seed": seed, "variant": variant}))
+    return out
+
+
+def _throughput(port: int, n_workers: int, requests: list, callers: int = 4) -> dict:
+    from sadiff_core.remote.planner_worker import PlannerClient
+    from sadiff_core.remote.zenoh_config import ZenohConfig
+
+    threads = str(max(1, 2 // n_workers))
+    procs = [_spawn("sadiff_core.remote.planner_worker", "--name", f"w{k}", "--port", str(port), "--threads", threads)
+             for k in range(n_workers)]
+    session = ZenohConfig.loopback(port, listen=True).open()
+    client = PlannerClient(session)
+    try:
+        _wait(lambda: len(client.workers()) == n_workers, 120, f"{n_workers} workers")
+        client.plan(requests[0], timeout_s=120)  # warm-up: each worker's first plan loads lazily
+        if n_workers > 1:
+            client.plan(requests[1], timeout_s=120)
+        lat, by = [], {}
+
+        def one(req):
+            t = time.perf_counter()
+            _, name = client.plan(req, timeout_s=300)
+            lat.append(time.perf_counter() - t)
+            by[name] = by.get(name, 0) + 1
+
+        t0 = time.perf_counter()
+        with ThreadPoolExecutor(callers) as pool:
+            list(pool.map(one, requests))
+        wall = time.perf_counter() - t0
+        return {"workers": n_workers, "torch_threads_each": int(threads), "requests": len(requests),
+                "wall_s": wall, "plans_per_s": len(requests) / wall, "latency": _pct(lat), "per_worker": by}
+    finally:
+        client.close()
+        session.close()
+        _stop(procs)
+
+
+def _load(port: int, clients: int, stream: int, state_dir: str) -> dict:
+    from sadiff_core.remote.client import ExecutorClient
+    from sadiff_core.remote.planner_worker import PlannerClient
+    from sadiff_core.remote.zenoh_config import ZenohConfig
+
+    procs = [_spawn("sadiff_core.remote.planner_worker", "--name", f"w{k}", "--port", str(port), "--threads", "1")
+             for k in range(2)]
+    procs.append(_spawn("sadiff_core.remote.executor", "--robot", "panda", "--name", "bench-arm", "--port", str(port),
+                        "--state-dir", state_dir))
+    hub = ZenohConfig.loopback(port, listen=True).open()
+    watcher = ExecutorClient(hub)
+    try:
+        planners = PlannerClient(hub)
+        _wait(lambda: len(planners.workers()) == 2 and "bench-arm" in watcher.executors(), 120, "workers and executor")
+        plan_lat, ack_lat, forwarded, errors, plans = [], [], [], [], []
+        lock = threading.Lock()
+
+        def studio(k: int) -> None:
+            s = ZenohConfig.loopback(port).open()
+            pc, ec = PlannerClient(s), ExecutorClient(s)
+            try:
+                _wait(lambda: len(pc.workers()) == 2 and "bench-arm" in ec.executors(), 60, "discovery")
+                for req in _requests(3, 70_000 + 10 * k):
+                    t = time.perf_counter()
+                    try:
+                        plan, _ = pc.plan(req, timeout_s=300)
+                    except Exception as e:
+                        with lock:
+                            errors.append(str(e))
+                        continue
+                    t1 = time.perf_counter()
+                    r = ec.forward(plan.to_json(), plan.id, "bench-arm", timeout_s=30)
+                    with lock:
+                        plan_lat.append(t1 - t)
+                        plans.append(plan)
+                        forwarded.append((plan.id, r.acknowledged))
+                        if r.acknowledged:
+                            ack_lat.append(r.waited_s)
+            finally:
+                pc.close()
+                ec.close()
+                s.close()
+
+        t0 = time.perf_counter()
+        with ThreadPoolExecutor(clients) as pool:
+            list(pool.map(studio, range(clients)))
+        load_wall = time.perf_counter() - t0
+        finals = {pid: watcher.wait_final(pid, 300) for pid, _ in forwarded}
+        states = {}
+        for st in finals.values():
+            states[st.state if st else "lost"] = states.get(st.state if st else "lost", 0) + 1
+
+        stream_ack, stream_ids = [], []
+        if plans:
+            t1 = time.perf_counter()
+            for i in range(stream):
+                p = dataclasses.replace(plans[i % len(plans)], id=uuid.uuid4().hex)
+                r = watcher.forward(p.to_json(), p.id, "bench-arm", timeout_s=30)
+                stream_ids.append((p.id, r.acknowledged))
+                if r.acknowledged:
+                    stream_ack.append(r.waited_s)
+            sent_s = time.perf_counter() - t1
+        else:
+            sent_s = 0.0
+        stream_finals = {pid: watcher.wait_final(pid, 600) for pid, _ in stream_ids}
+        stream_states = {}
+        for st in stream_finals.values():
+            stream_states[st.state if st else "lost"] = stream_states.get(st.state if st else "lost", 0) + 1
+        return {"clients": clients, "plans": len(forwarded), "planning_errors": errors, "wall_s": load_wall,
+                "planning_latency": _pct(plan_lat), "ack_latency": _pct(ack_lat),
+                "unacknowledged": sum(not a for _, a in forwarded), "final_states": states,
+                "lost": states.get("lost", 0),
+                "stream": {"plans": stream, "sent_s": sent_s, "ack_latency": _pct(stream_ack),
+                           "unacknowledged": sum(not a for _, a in stream_ids), "final_states": stream_states,
+                           "lost": stream_states.get("lost", 0)}}
+    finally:
+        watcher.close()
+        hub.close()
+        _stop(procs)
+
+
+def run_zenoh_bench(requests: int = 16, clients: int = 8, stream: int = 60) -> dict:
+    from app.bench import _free_port
+
+    reqs = _requests(requests, 60_000)
+    out = {"throughput": [_throughput(_free_port(), n, reqs) for n in (1, 2)]}
+    with TemporaryDirectory() as d:
+        out["load"] = _load(_free_port(), clients, stream, d)
+    return out
+
+
+def format_zenoh_bench(r: dict) -> str:
+    lines = ["### planning workers", "", "| worker processes | torch threads each | plans/s | latency p50 ms | p95 ms | per worker |",
+             "|---|---|---|---|---|---|"]
+    for t in r["throughput"]:
+        lines.append(f"| {t['workers']} | {t['torch_threads_each']} | {t['plans_per_s']:.2f} | "
+                     f"{t['latency']['p50_ms']:.0f} | {t['latency']['p95_ms']:.0f} | {t['per_worker']} |")
+    a, b = r["throughput"]
+    lines += ["", f"2 workers / 1 worker: {b['plans_per_s'] / a['plans_per_s']:.2f}× the throughput.", ""]
+    ld = r["load"]
+    s = ld["stream"]
+    lines += ["### load", "",
+              f"{ld['clients']} concurrent clients, {ld['plans']} plans through 2 workers, each forwarded to one executor "
+              f"({len(ld['planning_errors'])} planning errors):", "",
+              "| path | p50 ms | p95 ms |", "|---|---|---|",
+              f"| planning request → plan | {ld['planning_latency']['p50_ms']:.0f} | {ld['planning_latency']['p95_ms']:.0f} |",
+              f"| forward → acknowledged | {ld['ack_latency']['p50_ms']:.1f} | {ld['ack_latency']['p95_ms']:.1f} |",
+              f"| stream of {s['plans']}: forward → acknowledged | {s['ack_latency']['p50_ms']:.1f} | "
+              f"{s['ack_latency']['p95_ms']:.1f} |", "",
+              f"Final states, clients' plans: {ld['final_states']} (unacknowledged {ld['unacknowledged']}, lost {ld['lost']}); "
+              f"stream: {s['final_states']} (unacknowledged {s['unacknowledged']}, lost {s['lost']})."]
+    return "\n".join(lines)
+
+
+def main(argv: list[str]) -> int:
+    ap = argparse.ArgumentParser(prog="sadiff-bench zenoh", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--requests", type=int, default=16, help="planning requests per throughput run (default 16)")
+    ap.add_argument("--clients", type=int, default=8, help="concurrent clients in the load run (default 8)")
+    ap.add_argument("--stream", type=int, default=60, help="plans streamed to the executor (default 60)")
+    ap.add_argument("--json", type=Path, default=None, help="write the figures as JSON here")
+    args = ap.parse_args(argv)
+    if args.requests < 2 or args.clients < 1 or args.stream < 0:
+        ap.error("--requests must be ≥ 2, --clients ≥ 1 and --stream ≥ 0")
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    r = run_zenoh_bench(args.requests, args.clients, args.stream)
+    print(format_zenoh_bench(r))
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(r, indent=1, default=str))
+        print(f"wrote {args.json}")
+    return 0
