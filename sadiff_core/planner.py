@@ -34,6 +34,10 @@ from sadiff_core.plan import Plan
 __all__ = ["PlannerConfig", "Planner", "Proposal", "choose_target", "skill_misfit", "PlanningError", "SkillMisfitError"]
 
 
+MAX_INSTRUCTION_CHARS = 500
+"""Longest instruction planned (the text encoder reads far fewer tokens anyway)."""
+
+
 class PlanningError(RuntimeError):
     """An instruction the pipeline cannot plan (nothing grounded, the target unseen, …)."""
 
@@ -167,6 +171,9 @@ class Planner:
                 objects); None: the detector grounds ``instruction``.
         """
         cfg = config or PlannerConfig()
+        if len(instruction) > MAX_INSTRUCTION_CHARS:
+            raise PlanningError(f"The instruction has {len(instruction):,} characters; at most {MAX_INSTRUCTION_CHARS} "
+                                f"are accepted. Say what the robot should do in a sentence or two.")
         timings: dict[str, float] = {}
         t = time.perf_counter()
         boxes = list(boxes) if boxes is not None else self.detector.detect(observation, instruction, objects)

@@ -23,7 +23,8 @@ from dataclasses import dataclass
 
 import zenoh
 
-from sadiff_core.remote.keys import ROOT, check_name, executor_key, name_from_key
+from sadiff_core.remote.keys import ROOT, check_name, executor_key
+from sadiff_core.remote.liveliness import LiveNames
 from sadiff_core.remote.status import PlanStatus, StatusError
 
 __all__ = ["ExecutorClient", "ForwardResult"]
@@ -63,22 +64,17 @@ class ExecutorClient:
         self.session = session
         self.on_change = on_change
         self._lock = threading.Condition()
-        self._alive: set[str] = set()
         self._statuses: dict[str, PlanStatus] = {}
         self._history: dict[str, list[PlanStatus]] = {}
         self._closed = False
-        self._live_sub = session.liveliness().declare_subscriber(f"{ROOT}/executors/*/alive", history=True)
+        self._live = LiveNames(session, f"{ROOT}/executors/*/alive", on_change=self._changed)
         self._status_sub = session.declare_subscriber(f"{ROOT}/executors/*/status/*")
-        self._threads = [threading.Thread(target=f, daemon=True, name=f"client-{f.__name__}")
-                         for f in (self._live_loop, self._status_loop)]
-        for t in self._threads:
-            t.start()
+        threading.Thread(target=self._status_loop, daemon=True, name="client-statuses").start()
 
     # ------------------------------------------------------------------ views
     def executors(self) -> list[str]:
         """Names of the executors alive now, sorted."""
-        with self._lock:
-            return sorted(self._alive)
+        return self._live.names()
 
     def status(self, plan_id: str) -> PlanStatus | None:
         """The latest status seen for ``plan_id`` (None: none yet)."""
@@ -149,28 +145,13 @@ class ExecutorClient:
 
     def close(self) -> None:
         self._closed = True
-        for sub in (self._live_sub, self._status_sub):
-            try:
-                sub.undeclare()
-            except Exception:
-                pass
+        self._live.close()
+        try:
+            self._status_sub.undeclare()
+        except Exception:
+            pass  # the session is already closed
 
     # ------------------------------------------------------------------ threads
-    def _live_loop(self) -> None:
-        while not self._closed:
-            try:
-                s = self._live_sub.recv()
-            except Exception:
-                return
-            try:
-                name = name_from_key(s.key_expr)
-            except ValueError:
-                continue
-            with self._lock:
-                (self._alive.add if s.kind == zenoh.SampleKind.PUT else self._alive.discard)(name)
-                self._lock.notify_all()
-            self._changed()
-
     def _status_loop(self) -> None:
         while not self._closed:
             try:

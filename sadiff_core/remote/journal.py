@@ -9,7 +9,6 @@ killed mid-write) is skipped.
 
 from __future__ import annotations
 
-import json
 import os
 import threading
 from pathlib import Path

@@ -28,13 +28,14 @@ from pathlib import Path
 import zenoh
 
 from sadiff_core.plan import Plan, PlanError
-from sadiff_core.remote.keys import ROOT, check_name, name_from_key, planner_key
+from sadiff_core.planner import MAX_INSTRUCTION_CHARS
+from sadiff_core.remote.keys import ROOT, check_name, planner_key
+from sadiff_core.remote.liveliness import LiveNames
 from sadiff_core.remote.zenoh_config import DEFAULT_PORT, ZenohConfig
 
 __all__ = ["PlanRequest", "PlannerWorker", "PlannerClient", "RemotePlanningError", "main"]
 
 MAX_REQUEST_BYTES = 16 * 2**20
-MAX_INSTRUCTION_CHARS = 500
 
 
 class RemotePlanningError(RuntimeError):
@@ -206,20 +207,17 @@ class PlannerClient:
     def __init__(self, session: zenoh.Session) -> None:
         self.session = session
         self._lock = threading.Lock()
-        self._alive: set[str] = set()
         self._inflight: dict[str, int] = {}
         self._rr = itertools.count()
-        self._sub = session.liveliness().declare_subscriber(f"{ROOT}/planners/*/alive", history=True)
-        threading.Thread(target=self._live_loop, daemon=True, name="planner-client").start()
+        self._live = LiveNames(session, f"{ROOT}/planners/*/alive")
 
     def workers(self) -> list[str]:
-        with self._lock:
-            return sorted(self._alive)
+        return self._live.names()
 
     def plan(self, req: PlanRequest, timeout_s: float = 120.0) -> tuple[Plan, str]:
         """(the plan, the worker that made it); raises :class:`RemotePlanningError`."""
+        alive = self.workers()
         with self._lock:
-            alive = sorted(self._alive)
             if not alive:
                 raise RemotePlanningError("no planning worker is alive (start one: sadiff-planner)")
             turn = next(self._rr)
@@ -244,23 +242,7 @@ class PlannerClient:
                 self._inflight[name] -= 1
 
     def close(self) -> None:
-        try:
-            self._sub.undeclare()
-        except Exception:
-            pass
-
-    def _live_loop(self) -> None:
-        while True:
-            try:
-                s = self._sub.recv()
-            except Exception:
-                return
-            try:
-                name = name_from_key(s.key_expr)
-            except ValueError:
-                continue
-            with self._lock:
-                (self._alive.add if s.kind == zenoh.SampleKind.PUT else self._alive.discard)(name)
+        self._live.close()
 
 
 def main(argv: list[str] | None = None) -> int:
