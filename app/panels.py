@@ -10,6 +10,7 @@ a notification, never a dead page.
 from __future__ import annotations
 
 import threading
+import time
 import traceback
 from collections.abc import Callable
 
@@ -49,7 +50,7 @@ class Panels:
     """
 
     def __init__(self, gui: viser.GuiApi, scene: viser.SceneApi, session: Session, config: StudioConfig,
-                 notify: Notify | None = None, send_file=None, executors=None) -> None:
+                 notify: Notify | None = None, send_file=None, executors=None, planners=None) -> None:
         self.gui = gui
         self.session = session
         self.config = config
@@ -113,7 +114,7 @@ class Panels:
             self.image = gui.add_image(blank, label="front RGB-D camera · detected boxes", format="png")
 
         self.planning = PlanPanels(gui, session, self.view, self.plan_view, notify, send_file)
-        self.robots = RobotsPanel(gui, session, executors) if executors is not None else None
+        self.robots = RobotsPanel(gui, session, executors, planners) if executors is not None else None
         self.planning.on_plan_opened = self._after_plan_opened
         self.planning.on_playback_frame = self._on_playback_frame
         self._playing_step: int | None = None
@@ -288,6 +289,8 @@ class Panels:
                 subtasks = self._subtasks(instruction)
             if subtasks is not None:
                 return self.plan_steps(instruction, subtasks)
+        if self.robots is not None and self.robots.plan_remotely:
+            return self._plan_on_worker(instruction, skill)
         cfg = self._planner_config()
         self.plan_button.disabled = self.detect_button.disabled = True
         self.progress.visible = True
@@ -318,6 +321,44 @@ class Panels:
             if self.robots is not None:
                 self.robots.refresh()
             release_freed_heap()
+
+    def _plan_on_worker(self, instruction: str, skill: str | None) -> bool:
+        """Send the instruction and the episode's scene to a Zenoh planning worker and show the
+        plan it returns (re-tunable here from its flows, like an opened plan file)."""
+        from sadiff_core.remote.planner_worker import PlanRequest, RemotePlanningError
+
+        ep = self.session.episode
+        self.plan_button.disabled = self.detect_button.disabled = True
+        self.progress.visible = True
+        self.progress.value = 30.0
+        self.status_md.content = "Planning on a Zenoh planning worker…"
+        self.planning.clear("*Planning on a worker…*")
+        try:
+            if ep is None:
+                raise ValueError("planning workers plan the suite's scenes from the studio; plan an observation of "
+                                 "your own on this machine")
+            req = PlanRequest(instruction, scene={"task": ep.task.name, "seed": ep.seed, "variant": ep.variant},
+                              n_samples=int(self.samples.value), steps=int(self.steps.value),
+                              seed=int(self.sample_seed.value), skill=skill or "")
+            t = time.perf_counter()
+            plan, worker = self.robots.planners.plan(req)
+            with self.session.lock:
+                self.planning.show_plan_record(plan)
+            self.error_md.content = ""
+            self.error_md.visible = False
+            self.status_md.content = (f"Planned **{plan.skill}** for *{_md_escape(plan.target)}* on worker `{worker}` "
+                                      f"in {time.perf_counter() - t:.2f} s.")
+            return True
+        except (ValueError, RemotePlanningError, PlanningError) as e:
+            self._show_error("Could not plan", e, expected=True)
+            return False
+        except Exception as e:
+            self._show_error("Planning on a worker failed", e)
+            return False
+        finally:
+            self.progress.visible = False
+            self.plan_button.disabled = self.detect_button.disabled = False
+            self.robots.refresh()
 
     def plan_steps(self, instruction: str, subtasks: list) -> bool:
         """Plan and run ``subtasks`` in sequence (:meth:`Session.plan_sequence`), drawing each

@@ -458,17 +458,22 @@ class PlanPanels:
         """Open an uploaded plan record; a malformed one is refused with what was wrong."""
         try:
             plan = Plan.from_json(content.decode("utf-8"))
-            self.session.load_plan(plan)
+            self.show_plan_record(plan)
         except Exception as e:
             self._error(f"Could not open {name}", e)
             self.plan_md.content = f"**Could not open {name}:** {e}"
             return False
+        self.plan_md.content = f"Opened `{name}` (plan `{plan.id[:12]}`, made {plan.created_utc})."
+        return True
+
+    def show_plan_record(self, plan: Plan) -> None:
+        """Make a finished plan record (a file, or a planning worker's answer) the tab's plan
+        and draw it, re-tunable from its flows. Raises what :meth:`Session.load_plan` raises."""
+        self.session.load_plan(plan)
         if self.on_plan_opened is not None:
             self.on_plan_opened()
         self.clear()
         self.show_plan()
-        self.plan_md.content = f"Opened `{name}` (plan `{plan.id[:12]}`, made {plan.created_utc})."
-        return True
 
     def _error(self, title: str, e: Exception) -> None:
         traceback.print_exception(e)

@@ -1,4 +1,5 @@
-"""The tab's "Robots (Zenoh)" folder: executors seen live, Forward, and each forwarded plan's fate.
+"""The tab's "Robots (Zenoh)" folder: where plans are made (here or on Zenoh planning workers),
+the executors seen live, Forward, and each forwarded plan's fate.
 
 Shown only when the studio runs with ``--zenoh``. The executor list and the statuses come
 from the app's :class:`~sadiff_core.remote.client.ExecutorClient`; :meth:`RobotsPanel.refresh`
@@ -17,6 +18,7 @@ from sadiff_core.remote.client import ExecutorClient
 __all__ = ["RobotsPanel"]
 
 NONE = "(no executor seen)"
+HERE, WORKERS = "this machine", "Zenoh planning workers"
 _STATE_COLOUR = {"succeeded": "rgb(30,150,60)", "failed": "rgb(210,40,40)", "rejected": "rgb(210,40,40)",
                  "interrupted": "rgb(200,120,0)", "error": "rgb(210,40,40)"}
 
@@ -24,13 +26,17 @@ _STATE_COLOUR = {"succeeded": "rgb(30,150,60)", "failed": "rgb(210,40,40)", "rej
 class RobotsPanel:
     """Forwarding of the tab's plans to remote executors."""
 
-    def __init__(self, gui: viser.GuiApi, session: Session, client: ExecutorClient) -> None:
+    def __init__(self, gui: viser.GuiApi, session: Session, client: ExecutorClient, planners=None) -> None:
         self.session = session
         self.client = client
+        self.planners = planners  # a PlannerClient, or None
         self._lock = threading.Lock()
         self.forwarded: list[tuple[str, str]] = []  # (plan id, executor), newest last
         self._last: str | None = None
         with gui.add_folder("Robots (Zenoh)"):
+            self.plan_on = gui.add_dropdown("Plan on", [HERE, WORKERS], initial_value=HERE, visible=planners is not None,
+                                            hint="Plan here, or send the instruction to a planning worker (sadiff-planner)")
+            self.workers_md = gui.add_markdown("", visible=planners is not None)
             self.executors_md = gui.add_markdown("")
             self.executor = gui.add_dropdown("Executor", [NONE], initial_value=NONE,
                                              hint="A robot executor on Zenoh (sadiff-executor)")
@@ -58,12 +64,20 @@ class RobotsPanel:
         self.refresh()
         return self._say(r.describe() if not r.acknowledged else "")
 
+    @property
+    def plan_remotely(self) -> bool:
+        return self.planners is not None and self.plan_on.value == WORKERS
+
     def _say(self, text: str) -> str:
         self._last = text or None
         self.refresh()
         return text
 
     def refresh(self) -> None:
+        if self.planners is not None:
+            workers = self.planners.workers()
+            self.workers_md.content = ("Planning workers: " + ", ".join(f"`{w}`" for w in workers)) if workers else \
+                "*No planning worker seen. Start one: `sadiff-planner`.*"
         names = self.client.executors()
         options = names or [NONE]
         if tuple(self.executor.options) != tuple(options):

@@ -59,6 +59,7 @@ class StudioApp:
         self.server.initial_camera.look_at = CAMERA_LOOK_AT_M
         self.zenoh = None
         self.executors = None
+        self.planners = None
         if self.config.zenoh:
             self._open_zenoh()
         self.server.on_client_connect(self._on_connect)
@@ -69,6 +70,7 @@ class StudioApp:
         from pathlib import Path
 
         from sadiff_core.remote.client import ExecutorClient
+        from sadiff_core.remote.planner_worker import PlannerClient
         from sadiff_core.remote.zenoh_config import ZenohConfig
 
         zc = (ZenohConfig(file=Path(self.config.zenoh_config)) if self.config.zenoh_config
@@ -79,6 +81,7 @@ class StudioApp:
             self.server.stop()
             raise RuntimeError(f"could not join Zenoh ({zc.file or zc.listen}): {e}") from None
         self.executors = ExecutorClient(self.zenoh, on_change=self._on_remote_change)
+        self.planners = PlannerClient(self.zenoh, on_change=self._on_remote_change)
 
     def _on_remote_change(self) -> None:
         with self._lock:
@@ -97,7 +100,7 @@ class StudioApp:
     def new_tab(self, gui: viser.GuiApi, scene: viser.SceneApi, notify=None, send_file=None) -> Panels:
         """Build a tab's session and panels on the given GUI/scene APIs and load its first episode."""
         panels = Panels(gui, scene, Session(self.config, self.gl, self.detector, self.planner), self.config, notify,
-                        send_file, executors=self.executors)
+                        send_file, executors=self.executors, planners=self.planners)
         panels.load_selected()
         if panels.robots is not None:
             with self._lock:
@@ -134,6 +137,7 @@ class StudioApp:
         self.server.stop()
         if self.executors is not None:
             self.executors.close()
+            self.planners.close()
         if self.zenoh is not None:
             self.zenoh.close()
         self.gl.close()

@@ -39,3 +39,30 @@ def test_the_studio_without_zenoh_has_no_robots_panel():
     with StudioApp(StudioConfig(port=free_port(), task="pick_block_plate", seed=3)) as app:
         p = app.new_tab(app.server.gui, app.server.scene)
         assert p.robots is None and app.zenoh is None
+
+
+def test_the_studio_plans_on_a_worker_and_tunes_its_plan(tmp_path):
+    from remote_helpers import start_planner
+
+    zport = free_port()
+    with StudioApp(StudioConfig(port=free_port(), task="push_puck", seed=5, zenoh=True, zenoh_port=zport)) as app:
+        p = app.new_tab(app.server.gui, app.server.scene)
+        r = p.robots
+        r.plan_on.value = "Zenoh planning workers"
+        assert not p.plan(p.session.episode.instruction)  # no worker yet: a clear error, nothing planned
+        assert "no planning worker is alive" in p.error_md.content and p.session.plan is None
+        proc = start_planner("studio-w", zport, "--threads", "1")
+        try:
+            wait_for(lambda: "`studio-w`" in r.workers_md.content, 90, "the worker in the panel")
+            assert p.plan(p.session.episode.instruction), p.error_md.content
+            plan = p.session.plan
+            assert "on worker `studio-w`" in p.status_md.content and plan.scene["seed"] == 5
+            assert not p.planning.lam.disabled  # the worker's plan is re-tunable here, from its flows
+            p.planning.lam.value = 3.0
+            assert p.session.plan.id != plan.id and p.session.plan_config.lift.lam == 3.0
+            assert not p.plan("pick up the purple banana") and "purple banana" in p.error_md.content
+            r.plan_on.value = "this machine"
+            assert p.plan(p.session.episode.instruction) and "on worker" not in p.status_md.content
+        finally:
+            out = stop(proc)
+        assert "Traceback" not in out, out

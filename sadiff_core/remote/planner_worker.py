@@ -204,12 +204,12 @@ class PlannerWorker:
 class PlannerClient:
     """Plans through the live workers of ``session``, least-loaded first (see the module docstring)."""
 
-    def __init__(self, session: zenoh.Session) -> None:
+    def __init__(self, session: zenoh.Session, on_change=None) -> None:
         self.session = session
         self._lock = threading.Lock()
         self._inflight: dict[str, int] = {}
         self._rr = itertools.count()
-        self._live = LiveNames(session, f"{ROOT}/planners/*/alive")
+        self._live = LiveNames(session, f"{ROOT}/planners/*/alive", on_change=on_change)
 
     def workers(self) -> list[str]:
         return self._live.names()
