@@ -262,7 +262,7 @@ class PlanPanels:
 
     def _draw_lifting(self) -> None:
         s = self.session
-        lifted, plan = s.lifted, s.plan
+        lifted = s.lifted
         b = self._shown_sample if self._shown_sample is not None else lifted.best
         g = LiftGlyphs.from_lifting(lifted.points_base_m, lifted.T_base_rel[b], lifted.centroid_base_m[b],
                                     lifted.prior_base_m[b])
