@@ -12,6 +12,9 @@ Everything runs as real processes on this machine, on a loopback Zenoh port:
    forward each plan to the executor; then a stream of ``--stream`` plans (copies of those,
    new ids) forwarded back to back. Reported: planning and acknowledgement latency p50 / p95,
    and how many plans or statuses were lost (forwarded without a final status).
+3. **Studio tabs** — one studio with ``--zenoh`` and ``--clients`` tab sessions planning 3
+   instructions each at once in the studio's own process (its planner and GL thread shared,
+   as real tabs share them; drawing left out), each plan forwarded to the executor.
 """
 
 from __future__ import annotations
@@ -196,6 +199,61 @@ def _load(port: int, clients: int, stream: int, state_dir: str) -> dict:
         _stop(procs)
 
 
+def _studio_tabs(tabs: int, state_dir: str) -> dict:
+    """``tabs`` tab sessions of one studio process planning at once (each its own
+    :class:`~app.session.Session`, sharing the studio's planner and GL thread as tabs do; the
+    drawing is left out: the panels of in-process tabs would share one viser scene), each plan
+    forwarded to the executor through the studio's Zenoh client."""
+    from app.bench import _free_port
+    from app.config import StudioConfig
+    from app.session import Session
+    from app.studio import StudioApp
+
+    zport = _free_port()
+    with StudioApp(StudioConfig(port=_free_port(), task=SCENES[0][0], seed=0, zenoh=True, zenoh_port=zport)) as app:
+        proc = _spawn("sadiff_core.remote.executor", "--robot", "panda", "--name", "bench-arm", "--port", str(zport),
+                      "--state-dir", state_dir)
+        try:
+            sessions = [Session(app.config, app.gl, app.detector, app.planner) for _ in range(tabs)]
+            _wait(lambda: "bench-arm" in app.executors.executors(), 120, "the executor")
+            lat, errors, ids, unacked = [], [], [], []
+            lock = threading.Lock()
+
+            def tab(k: int) -> None:
+                s = sessions[k]
+                for j in range(3):
+                    task, variant = SCENES[(k + j) % len(SCENES)]
+                    ep = s.load(task, 80_000 + 10 * k + j, variant)
+                    t = time.perf_counter()
+                    try:
+                        plan = s.plan_instruction(ep.instruction)
+                    except Exception as e:
+                        with lock:
+                            errors.append(str(e))
+                        continue
+                    dt = time.perf_counter() - t
+                    r = app.executors.forward(plan.to_json(), plan.id, "bench-arm", timeout_s=30)
+                    with lock:
+                        lat.append(dt)
+                        ids.append(plan.id)
+                        if not r.acknowledged:
+                            unacked.append(plan.id)
+
+            app.planner.planner  # load the model before the clock starts
+            t0 = time.perf_counter()
+            with ThreadPoolExecutor(tabs) as pool:
+                list(pool.map(tab, range(tabs)))
+            wall = time.perf_counter() - t0
+            finals = {pid: app.executors.wait_final(pid, 300) for pid in ids}
+            states = {}
+            for st in finals.values():
+                states[st.state if st else "lost"] = states.get(st.state if st else "lost", 0) + 1
+            return {"tabs": tabs, "plans": len(ids), "errors": errors, "wall_s": wall, "plan_latency": _pct(lat),
+                    "unacknowledged": len(unacked), "final_states": states, "lost": states.get("lost", 0)}
+        finally:
+            _stop([proc])
+
+
 def run_zenoh_bench(requests: int = 16, clients: int = 8, stream: int = 60) -> dict:
     from app.bench import _free_port
 
@@ -203,6 +261,8 @@ def run_zenoh_bench(requests: int = 16, clients: int = 8, stream: int = 60) -> d
     out = {"throughput": [_throughput(_free_port(), n, reqs) for n in (1, 2)]}
     with TemporaryDirectory() as d:
         out["load"] = _load(_free_port(), clients, stream, d)
+    with TemporaryDirectory() as d:
+        out["studio_tabs"] = _studio_tabs(clients, d)
     return out
 
 
@@ -226,6 +286,13 @@ def format_zenoh_bench(r: dict) -> str:
               f"{s['ack_latency']['p95_ms']:.1f} |", "",
               f"Final states, clients' plans: {ld['final_states']} (unacknowledged {ld['unacknowledged']}, lost {ld['lost']}); "
               f"stream: {s['final_states']} (unacknowledged {s['unacknowledged']}, lost {s['lost']})."]
+    st = r.get("studio_tabs")
+    if st:
+        lines += ["", "### studio tabs", "",
+                  f"{st['tabs']} tab sessions of one studio planning at once in its process, {st['plans']} plans "
+                  f"({len(st['errors'])} refused): instruction → plan p50 {st['plan_latency']['p50_ms']:.0f} ms, "
+                  f"p95 {st['plan_latency']['p95_ms']:.0f} ms; forwarded plans' final states {st['final_states']} "
+                  f"(unacknowledged {st['unacknowledged']}, lost {st['lost']})."]
     return "\n".join(lines)
 
 
