@@ -377,12 +377,7 @@ class Session:
         if ep is not None:
             return (ep.robot, ep.ik, ep.q_cmd.copy(), ep.grip_cmd,
                     {"task": ep.task.name, "seed": ep.seed, "variant": ep.variant})
-        from scenes.robots import home_q, robot_config
-        from scenes.task import arm_ik
-
-        robot = robot_config(self.loaded.robot)
-        return (robot, arm_ik(robot.name), home_q(robot.name), robot.finger_open_m,
-                {"task": "", "seed": -1, "variant": "", "observation": self.loaded.source})
+        return self.loaded.arm_start()
 
     def _solve(self, sample: int | None) -> Plan:
         robot, ik, q0, grip0, scene = self._arm(self.episode)

@@ -101,6 +101,16 @@ class LoadedObservation:
     display_K: np.ndarray
     source: dict = field(default_factory=dict)
 
+    def arm_start(self) -> tuple:
+        """(robot config, its IK, q0 (n,), gripper opening m, the plan's scene record) a plan on
+        this observation starts from: its robot at the ready pose with the gripper open."""
+        from scenes.robots import home_q, robot_config
+        from scenes.task import arm_ik
+
+        robot = robot_config(self.robot)
+        return (robot, arm_ik(robot.name), home_q(robot.name), robot.finger_open_m,
+                {"task": "", "seed": -1, "variant": "", "observation": self.source})
+
 
 def _read(data: bytes | str | os.PathLike) -> tuple[bytes, str]:
     if isinstance(data, (bytes, bytearray)):

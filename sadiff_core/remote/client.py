@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import threading
+import traceback
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -179,4 +180,4 @@ class ExecutorClient:
             try:
                 self.on_change()
             except Exception:
-                pass
+                traceback.print_exc()  # a fault in the listener must not end the status tracking

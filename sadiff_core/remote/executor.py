@@ -25,6 +25,7 @@ block: the subscriber and queryables are channels drained by worker threads.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import queue
@@ -42,6 +43,7 @@ from sadiff_core.plan import Plan
 from sadiff_core.remote.adapter import AdapterError, ExecutorAdapter, Interrupted, MujocoAdapter
 from sadiff_core.remote.journal import Journal
 from sadiff_core.remote.keys import check_name, executor_key
+from sadiff_core.remote.queries import serve_queries
 from sadiff_core.remote.safety import SafetyConfig, SafetyGate, Violation
 from sadiff_core.remote.status import PlanStatus
 from sadiff_core.remote.zenoh_config import DEFAULT_PORT, ZenohConfig
@@ -87,7 +89,7 @@ class Executor:
         self._runs: queue.Queue[Plan | None] = queue.Queue()
         self._stop = threading.Event()
         self._current: str | None = None
-        self._threads: list[threading.Thread] = []
+        self._runner: threading.Thread | None = None
         self.session: zenoh.Session | None = None
 
     # ------------------------------------------------------------------ lifecycle
@@ -102,10 +104,14 @@ class Executor:
         self._plans = s.declare_subscriber(key("plans"))
         self._info_q = s.declare_queryable(key("info"))
         self._status_q = s.declare_queryable(key("status/*"))
-        for target in (self._receive_loop, self._runner_loop, self._info_loop, self._status_loop):
-            t = threading.Thread(target=target, name=f"executor-{target.__name__}", daemon=True)
+        self._runner = threading.Thread(target=self._runner_loop, name="executor-runner", daemon=True)
+        threads = [self._runner, threading.Thread(target=self._receive_loop, name="executor-receiver", daemon=True)]
+        threads += [threading.Thread(target=serve_queries, args=(queryable, answer, self._stop), daemon=True,
+                                     name=f"executor-{name}")
+                    for name, queryable, answer in (("info", self._info_q, self._answer_info),
+                                                    ("status", self._status_q, self._answer_status))]
+        for t in threads:
             t.start()
-            self._threads.append(t)
         return self
 
     def stop(self) -> None:
@@ -114,9 +120,8 @@ class Executor:
             return
         self._stop.set()
         self._runs.put(None)
-        for t in self._threads:
-            if t.name.endswith("_runner_loop"):
-                t.join(timeout=10)
+        if self._runner is not None:
+            self._runner.join(timeout=10)
         if self.session is not None:
             self.session.close()
         self.journal.close()
@@ -155,7 +160,7 @@ class Executor:
             return
         seen = self.journal.get(plan_id)
         if seen is not None:
-            self._publish(PlanStatus(**{**seen.__dict__, "duplicate": True, "time_s": time.time()}), record=False)
+            self._publish(dataclasses.replace(seen, duplicate=True, time_s=time.time()), record=False)
             return
         self._publish(PlanStatus(plan_id, self.cfg.name, "received"))
         plan, violations = self.gate.parse(payload)
@@ -212,36 +217,16 @@ class Executor:
         finally:
             self._current = None
 
-    def _info_loop(self) -> None:
-        while not self._stop.is_set():
-            try:
-                q = self._info_q.recv()
-            except Exception:
-                return
-            try:
-                q.reply(q.key_expr, json.dumps(self.info()))
-            except Exception:
-                pass  # the querier went away
-            finally:
-                q.drop()  # ends the query now (else the querier waits for its timeout)
+    def _answer_info(self, q: zenoh.Query) -> None:
+        q.reply(q.key_expr, json.dumps(self.info()))
 
-    def _status_loop(self) -> None:
-        while not self._stop.is_set():
-            try:
-                q = self._status_q.recv()
-            except Exception:
-                return
-            plan_id = str(q.key_expr).rsplit("/", 1)[-1]
-            st = self.journal.get(plan_id)
-            try:
-                if st is not None:
-                    q.reply(executor_key(self.cfg.name, f"status/{plan_id}"), st.to_json())
-                else:
-                    q.reply_err(json.dumps({"plan_id": plan_id, "reason": "this executor has not seen that plan"}))
-            except Exception:
-                pass
-            finally:
-                q.drop()
+    def _answer_status(self, q: zenoh.Query) -> None:
+        plan_id = str(q.key_expr).rsplit("/", 1)[-1]
+        st = self.journal.get(plan_id)
+        if st is not None:
+            q.reply(executor_key(self.cfg.name, f"status/{plan_id}"), st.to_json())
+        else:
+            q.reply_err(json.dumps({"plan_id": plan_id, "reason": "this executor has not seen that plan"}))
 
     # ------------------------------------------------------------------ output
     def _publish(self, status: PlanStatus, record: bool = True) -> None:
@@ -249,7 +234,7 @@ class Executor:
         if record:
             self.journal.record(status)
         elif not status.duplicate and status.state == "running":
-            self.journal.latest[status.plan_id] = status  # progress: answered to queries, not fsynced
+            self.journal.note(status)  # progress: answered to queries, not fsynced
         if self.session is None:
             return
         key = executor_key(self.cfg.name, f"status/{status.plan_id}" if _key_safe(status.plan_id) else "status/invalid")

@@ -43,6 +43,11 @@ class Journal:
             os.fsync(self._file.fileno())
             self.latest[status.plan_id] = status
 
+    def note(self, status: PlanStatus) -> None:
+        """Make ``status`` the plan's latest in memory only (frequent progress, not worth an fsync)."""
+        with self._lock:
+            self.latest[status.plan_id] = status
+
     def get(self, plan_id: str) -> PlanStatus | None:
         with self._lock:
             return self.latest.get(plan_id)

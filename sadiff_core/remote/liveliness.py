@@ -4,6 +4,7 @@ declared before we looked are seen too), kept current by a worker thread."""
 from __future__ import annotations
 
 import threading
+import traceback
 from collections.abc import Callable
 
 import zenoh
@@ -52,4 +53,4 @@ class LiveNames:
                 try:
                     self.on_change()
                 except Exception:
-                    pass
+                    traceback.print_exc()  # a fault in the listener must not end the tracking

@@ -31,6 +31,7 @@ from sadiff_core.plan import Plan, PlanError
 from sadiff_core.planner import MAX_INSTRUCTION_CHARS
 from sadiff_core.remote.keys import ROOT, check_name, planner_key
 from sadiff_core.remote.liveliness import LiveNames
+from sadiff_core.remote.queries import serve_queries
 from sadiff_core.remote.zenoh_config import DEFAULT_PORT, ZenohConfig
 
 __all__ = ["PlanRequest", "PlannerWorker", "PlannerClient", "RemotePlanningError", "main"]
@@ -130,7 +131,6 @@ class PlannerWorker:
 
             torch.set_num_threads(cfg.threads)
         self.planner = Planner.from_checkpoint(cfg.checkpoint)
-        self.served = 0
         self._stop = threading.Event()
         self.session: zenoh.Session | None = None
 
@@ -138,7 +138,8 @@ class PlannerWorker:
         self.session = self.cfg.zenoh.open()
         self._queryable = self.session.declare_queryable(planner_key(self.cfg.name, "plan"))
         self._token = self.session.liveliness().declare_token(planner_key(self.cfg.name, "alive"))
-        self._thread = threading.Thread(target=self._loop, daemon=True, name="planner-worker")
+        self._thread = threading.Thread(target=serve_queries, args=(self._queryable, self._answer, self._stop),
+                                        daemon=True, name="planner-worker")
         self._thread.start()
         return self
 
@@ -162,8 +163,6 @@ class PlannerWorker:
     def _observation(self, req: PlanRequest):
         from sadiff_core.render import RenderConfig
         from scenes.registry import make_episode
-        from scenes.robots import home_q, robot_config
-        from scenes.task import arm_ik
 
         if req.scene is not None:
             sc = req.scene
@@ -175,30 +174,18 @@ class PlannerWorker:
         from sadiff_core.observation_files import load_observation, unzip_observation
 
         loaded = load_observation(*unzip_observation(req.observation_zip))
-        robot = robot_config(loaded.robot)
-        return (loaded.observation, loaded.objects, robot, arm_ik(robot.name), home_q(robot.name), robot.finger_open_m,
-                {"task": "", "seed": -1, "variant": "", "observation": loaded.source})
+        return (loaded.observation, loaded.objects, *loaded.arm_start())
 
-    def _loop(self) -> None:
-        while not self._stop.is_set():
-            try:
-                q = self._queryable.recv()
-            except Exception:
-                return
-            try:
-                payload = q.payload.to_bytes() if q.payload is not None else b""
-                req = PlanRequest.from_json(payload)
-                plan = self.plan(req)
-                q.reply(q.key_expr, plan.to_json(), encoding=zenoh.Encoding.APPLICATION_JSON)
-            except Exception as e:
-                kind = "request" if isinstance(e, ValueError) else type(e).__name__
-                try:
-                    q.reply_err(json.dumps({"error": str(e), "kind": kind, "worker": self.cfg.name}))
-                except Exception:
-                    pass
-            finally:
-                q.drop()  # ends the query now: the querier's get returns without waiting for its timeout
-                self.served += 1
+    def _answer(self, q: zenoh.Query) -> None:
+        """Reply to one query with its plan, or with an error saying what was wrong."""
+        try:
+            req = PlanRequest.from_json(q.payload.to_bytes() if q.payload is not None else b"")
+            plan = self.plan(req)
+        except Exception as e:
+            kind = "request" if isinstance(e, ValueError) else type(e).__name__
+            q.reply_err(json.dumps({"error": str(e), "kind": kind, "worker": self.cfg.name}))
+            return
+        q.reply(q.key_expr, plan.to_json(), encoding=zenoh.Encoding.APPLICATION_JSON)
 
 
 class PlannerClient:
@@ -220,8 +207,8 @@ class PlannerClient:
         with self._lock:
             if not alive:
                 raise RemotePlanningError("no planning worker is alive (start one: sadiff-planner)")
-            turn = next(self._rr)
-            name = min(alive, key=lambda n: (self._inflight.get(n, 0), (alive.index(n) - turn) % len(alive)))
+            k = next(self._rr) % len(alive)  # ties go round-robin
+            name = min(alive[k:] + alive[:k], key=lambda n: self._inflight.get(n, 0))
             self._inflight[name] = self._inflight.get(name, 0) + 1
         try:
             for reply in self.session.get(planner_key(name, "plan"), payload=req.to_json(), timeout=timeout_s):

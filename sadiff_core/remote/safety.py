@@ -138,37 +138,31 @@ class SafetyGate:
         ``current_q``: (n,) the arm's joints now (None: the start rule is skipped). ``now``: the
         time to judge the age by (default: the clock).
         """
-        out: list[Violation] = []
-        for rule in ("robot", "timing", "age"):
-            v = getattr(self, f"_{rule}")(plan, now)
-            if v:
-                out.append(Violation(rule, v))
-        if out and out[0].rule == "robot":
-            return out  # joints of another arm: the kinematic rules would be meaningless
-        q = plan.q_rad
-        for rule, v in (("start", self._start(q, current_q)), ("position", self._position(q)),
-                        ("velocity", self._velocity(q, plan.dt_s)), ("acceleration", self._acceleration(q, plan.dt_s)),
-                        ("workspace", self._workspace(q)), ("collision", self._collision(q))):
-            if v:
-                out.append(Violation(rule, v))
-        return out
+        robot = self._robot(plan)
+        found = [("robot", robot), ("timing", self._timing(plan)), ("age", self._age(plan, now))]
+        if not robot:  # joints of another arm would make the kinematic rules meaningless
+            q = plan.q_rad
+            found += [("start", self._start(q, current_q)), ("position", self._position(q)),
+                      ("velocity", self._velocity(q, plan.dt_s)), ("acceleration", self._acceleration(q, plan.dt_s)),
+                      ("workspace", self._workspace(q)), ("collision", self._collision(q))]
+        return [Violation(rule, v) for rule, v in found if v]
 
     # ------------------------------------------------------------------ rules
-    def _robot(self, plan: Plan, now) -> str | None:
+    def _robot(self, plan: Plan) -> str | None:
         if plan.robot != self.robot.name:
             return f"the plan is for robot {plan.robot!r}; this executor drives {self.robot.name!r}"
         if list(plan.joint_names) != list(self.robot.arm_joints):
             return f"the plan's joints {plan.joint_names} are not this arm's {list(self.robot.arm_joints)}"
         return None
 
-    def _timing(self, plan: Plan, now) -> str | None:
+    def _timing(self, plan: Plan) -> str | None:
         if abs(plan.dt_s - self.dt_s) > 1e-9:
             return f"the plan's tick is {plan.dt_s} s; this executor commands every {self.dt_s} s"
         if not plan.feasible:
             return "the planner marked the plan unexecutable: " + "; ".join(plan.problems or ["no reason given"])
         return None
 
-    def _age(self, plan: Plan, now) -> str | None:
+    def _age(self, plan: Plan, now: datetime | None) -> str | None:
         try:
             created = datetime.fromisoformat(plan.created_utc)
         except (TypeError, ValueError):
