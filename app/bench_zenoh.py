@@ -1,6 +1,6 @@
 """``sadiff-bench zenoh``: planning throughput over Zenoh workers, and the load of many clients.
 
-    sadiff-bench zenoh [--requests 16] [--clients 8] [--stream 60] [--json FILE]
+    sadiff-bench zenoh [--requests 16] [--clients 8] [--stream 60] [--no-browser] [--tabs-draw-3d] [--json FILE]
 
 Everything runs as real processes on this machine, on a loopback Zenoh port:
 
@@ -15,6 +15,12 @@ Everything runs as real processes on this machine, on a loopback Zenoh port:
 3. **Studio tabs** — one studio with ``--zenoh`` and ``--clients`` tab sessions planning 3
    instructions each at once in the studio's own process (its planner and GL thread shared,
    as real tabs share them; drawing left out), each plan forwarded to the executor.
+4. **Browser tabs** — the same, as an operator does it: ``--clients`` real tabs of Debian's
+   Chromium (Playwright) on a studio process, each picking 3 scenes in turn, pressing *Plan*
+   and *Forward plan*, and waiting for the final states in its page
+   (:mod:`app.browser_tabs`); a separate Zenoh client counts every status. The tabs' 3D view
+   is built but not rasterised unless ``--tabs-draw-3d``. Left out with
+   ``--no-browser`` or where Chromium or Playwright is missing (it says so).
 """
 
 from __future__ import annotations
@@ -254,7 +260,62 @@ def _studio_tabs(tabs: int, state_dir: str) -> dict:
             _stop([proc])
 
 
-def run_zenoh_bench(requests: int = 16, clients: int = 8, stream: int = 60) -> dict:
+def _browser_tabs(tabs: int, state_dir: str, plans_per_tab: int = 3, draw_3d: bool = False) -> dict:
+    """``tabs`` real browser tabs (one headless Chromium) on a studio process started with
+    ``--zenoh``, all planning at once and forwarding each plan with the page's button to one
+    executor process; a separate Zenoh client watches every status on the executor's keys.
+    ``draw_3d``: let the pages rasterise their 3D view too. Off by default: that is the
+    operator's machine's work, and here Chromium's software WebGL would take the studio's
+    own 2 cores (with it on, the figure measures SwiftShader as much as the studio)."""
+    from app.bench import _free_port
+    from app.browser_tabs import TabJob, run_tabs, start_studio, stop_process
+    from sadiff_core.remote.client import ExecutorClient
+    from sadiff_core.remote.zenoh_config import ZenohConfig
+    from scenes.registry import make_episode
+
+    zport, hport = _free_port(), _free_port()
+    first = SCENES[0][0]
+    studio = start_studio(hport, "--zenoh", "--zenoh-port", str(zport), "--task", first)
+    procs = [_spawn("sadiff_core.remote.executor", "--robot", "panda", "--name", "bench-arm", "--port", str(zport),
+                    "--state-dir", state_dir)]
+    watch = ZenohConfig.loopback(zport).open()
+    watcher = ExecutorClient(watch)
+    try:
+        _wait(lambda: "bench-arm" in watcher.executors(), 120, "the executor")
+
+        def job(task: str, seed: int) -> TabJob:
+            return TabJob(task, seed, make_episode(task, seed).instruction)
+
+        jobs = [[job(SCENES[(k + j) % len(SCENES)][0], 90_000 + 10 * k + j) for j in range(plans_per_tab)]
+                for k in range(tabs)]
+        t0 = time.perf_counter()
+        results = run_tabs(f"http://127.0.0.1:{hport}", jobs, first, forward=True, timeout_s=600,
+                           warmup=job(first, 89_999), draw_3d=draw_3d)
+        wall = time.perf_counter() - t0
+        forwarded = sum(r.forwarded for r in results)  # rows in the pages' Robots tables
+        try:  # every plan the executor acknowledged, whoever sent it (none but the tabs here)
+            _wait(lambda: len(watcher.statuses()) >= forwarded, 60, "a status for every forwarded plan")
+        except RuntimeError:
+            pass  # counted below as unacknowledged
+        finals = {pid: watcher.wait_final(pid, 300) for pid in watcher.statuses()}
+        states: dict[str, int] = {}
+        for st in finals.values():
+            states[st.state if st else "lost"] = states.get(st.state if st else "lost", 0) + 1
+        return {"tabs": tabs, "plans_per_tab": plans_per_tab, "draw_3d": draw_3d, "wall_s": wall,
+                "plan_latency": _pct([x for r in results for x in r.plan_s]),
+                "errors": [e for r in results for e in r.errors], "forwarded": forwarded,
+                "final_in_pages": sum(r.final_in_page for r in results), "acknowledged": len(finals),
+                "unacknowledged": max(0, forwarded - len(finals)), "final_states": states,
+                "lost": states.get("lost", 0) + max(0, forwarded - len(finals))}
+    finally:
+        watcher.close()
+        watch.close()
+        _stop(procs)
+        stop_process(studio)
+
+
+def run_zenoh_bench(requests: int = 16, clients: int = 8, stream: int = 60, browser: bool = True,
+                    draw_3d: bool = False) -> dict:
     from app.bench import _free_port
 
     reqs = _requests(requests, 60_000)
@@ -263,6 +324,14 @@ def run_zenoh_bench(requests: int = 16, clients: int = 8, stream: int = 60) -> d
         out["load"] = _load(_free_port(), clients, stream, d)
     with TemporaryDirectory() as d:
         out["studio_tabs"] = _studio_tabs(clients, d)
+    from app.browser_tabs import browser_unavailable
+
+    why = "--no-browser" if not browser else browser_unavailable()
+    if why:
+        out["browser_tabs"] = {"skipped": why}
+    else:
+        with TemporaryDirectory() as d:
+            out["browser_tabs"] = _browser_tabs(clients, d, draw_3d=draw_3d)
     return out
 
 
@@ -293,6 +362,19 @@ def format_zenoh_bench(r: dict) -> str:
                   f"({len(st['errors'])} refused): instruction → plan p50 {st['plan_latency']['p50_ms']:.0f} ms, "
                   f"p95 {st['plan_latency']['p95_ms']:.0f} ms; forwarded plans' final states {st['final_states']} "
                   f"(unacknowledged {st['unacknowledged']}, lost {st['lost']})."]
+    bt = r.get("browser_tabs")
+    if bt and "skipped" in bt:
+        lines += ["", f"### browser tabs: skipped ({bt['skipped']})"]
+    elif bt:
+        lines += ["", "### browser tabs", "",
+                  f"{bt['tabs']} Chromium tabs on one studio process (the browser on the same 2 cores; its 3D "
+                  f"view {'drawn' if bt['draw_3d'] else 'built, not rasterised'}), {bt['plans_per_tab']} plans each "
+                  f"at once ({len(bt['errors'])} errors): click on Plan → \"Plan ready\" in the page p50 "
+                  f"{bt['plan_latency']['p50_ms']:.0f} ms, p95 {bt['plan_latency']['p95_ms']:.0f} ms "
+                  f"({bt['plan_latency']['n']} plans, {bt['wall_s']:.0f} s in all); {bt['forwarded']} forwarded by "
+                  f"the pages' button, {bt['acknowledged']} acknowledged, {bt['final_in_pages']} shown final in the "
+                  f"pages; final states seen on Zenoh {bt['final_states']} (lost {bt['lost']})."]
+        lines += [f"- {e}" for e in bt["errors"]]
     return "\n".join(lines)
 
 
@@ -301,12 +383,17 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--requests", type=int, default=16, help="planning requests per throughput run (default 16)")
     ap.add_argument("--clients", type=int, default=8, help="concurrent clients in the load run (default 8)")
     ap.add_argument("--stream", type=int, default=60, help="plans streamed to the executor (default 60)")
+    ap.add_argument("--no-browser", action="store_true",
+                    help="leave out the real browser tabs (they need Chromium and Playwright: pip install -e '.[test]')")
+    ap.add_argument("--tabs-draw-3d", action="store_true",
+                    help="let the browser tabs rasterise their 3D view too (software WebGL on these cores)")
     ap.add_argument("--json", type=Path, default=None, help="write the figures as JSON here")
     args = ap.parse_args(argv)
     if args.requests < 2 or args.clients < 1 or args.stream < 0:
         ap.error("--requests must be ≥ 2, --clients ≥ 1 and --stream ≥ 0")
     os.environ.setdefault("MUJOCO_GL", "egl")
-    r = run_zenoh_bench(args.requests, args.clients, args.stream)
+    r = run_zenoh_bench(args.requests, args.clients, args.stream, browser=not args.no_browser,
+                         draw_3d=args.tabs_draw_3d)
     print(format_zenoh_bench(r))
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)

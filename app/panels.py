@@ -323,8 +323,9 @@ class Panels:
             release_freed_heap()
 
     def _plan_on_worker(self, instruction: str, skill: str | None) -> bool:
-        """Send the instruction and the episode's scene to a Zenoh planning worker and show the
-        plan it returns (re-tunable here from its flows, like an opened plan file)."""
+        """Send the instruction and the episode's scene (or one's own observation, its files)
+        to a Zenoh planning worker and show the plan it returns (re-tunable here from its
+        flows, like an opened plan file)."""
         from sadiff_core.remote.planner_worker import PlanRequest, RemotePlanningError
 
         ep = self.session.episode
@@ -334,12 +335,15 @@ class Panels:
         self.status_md.content = "Planning on a Zenoh planning worker…"
         self.planning.clear("*Planning on a worker…*")
         try:
-            if ep is None:
-                raise ValueError("planning workers plan the suite's scenes from the studio; plan an observation of "
-                                 "your own on this machine")
-            req = PlanRequest(instruction, scene={"task": ep.task.name, "seed": ep.seed, "variant": ep.variant},
-                              n_samples=int(self.samples.value), steps=int(self.steps.value),
-                              seed=int(self.sample_seed.value), skill=skill or "")
+            settings = dict(n_samples=int(self.samples.value), steps=int(self.steps.value),
+                            seed=int(self.sample_seed.value), skill=skill or "")
+            if ep is not None:
+                req = PlanRequest(instruction, scene={"task": ep.task.name, "seed": ep.seed, "variant": ep.variant},
+                                  **settings)
+            elif self.session.loaded is not None:  # one's own observation travels with the request
+                req = PlanRequest(instruction, observation_zip=self.session.loaded.to_zip(), **settings)
+            else:
+                raise PlanningError("No scene is loaded yet: pick a task and seed, or open an observation of your own.")
             t = time.perf_counter()
             plan, worker = self.robots.planners.plan(req)
             with self.session.lock:
@@ -469,19 +473,21 @@ class Panels:
         self.planning.show_lifting(forced)
 
     def _after_plan_opened(self) -> None:
-        """A plan file rebuilt its episode: show that episode, its pickers and the plan's boxes."""
+        """A plan file rebuilt its episode (or was made on the observation shown): show that
+        scene, its pickers and the plan's boxes."""
         s = self.session
         ep = s.episode
-        with self._load_lock:
-            self._load_request += 1  # the picker updates below must not rebuild the episode again
-        self._quiet = True
-        try:
-            self.task.value, self.seed.value, self.variant.value = ep.task.name, ep.seed, ep.variant
-        finally:
-            self._quiet = False
-        self.view.show_episode(ep.model, ep.data, *ep.camera(self.config.display_px, self.config.display_px),
-                               s.display_rgb)
-        self.episode_md.content = _episode_markdown(s)
+        if ep is not None:
+            with self._load_lock:
+                self._load_request += 1  # the picker updates below must not rebuild the episode again
+            self._quiet = True
+            try:
+                self.task.value, self.seed.value, self.variant.value = ep.task.name, ep.seed, ep.variant
+            finally:
+                self._quiet = False
+            self.view.show_episode(ep.model, ep.data, *ep.camera(self.config.display_px, self.config.display_px),
+                                   s.display_rgb)
+            self.episode_md.content = _episode_markdown(s)
         self.instruction.value = s.instruction
         self.error_md.visible = False
         self.result_md.content = _detections_markdown(s.detections, s.config.model_px)

@@ -10,6 +10,7 @@ studio's single GL thread.
 from __future__ import annotations
 
 import dataclasses
+import json
 import threading
 from dataclasses import dataclass
 
@@ -540,7 +541,8 @@ class Session:
     def load_plan(self, plan: Plan) -> Plan:
         """Open a saved plan: rebuild its episode from ``plan.scene`` and its proposal from the
         plan's own boxes and flows (so it can be re-tuned), and keep the plan as saved (so it
-        executes exactly as recorded).
+        executes exactly as recorded). A plan made on an observation of one's own opens on the
+        observation shown, if it is that one (a planning worker's answer).
 
         Raises:
             TaskError: the plan's scene is not one of this suite's (it names what is accepted).
@@ -549,20 +551,25 @@ class Session:
         from sadiff_core.planner import choose_target
 
         sc = plan.scene
-        if not sc.get("task"):
-            raise PlanningError("this plan was made on an observation of one's own, not on an episode of the suite; "
-                                "open that observation and plan its instruction again")
         with self.lock:
-            self.load(str(sc.get("task", "")), sc.get("seed", -1), str(sc.get("variant", "")))
-            ep = self.episode
-            if ep.robot.name != plan.robot:
-                raise PlanningError(f"the plan is for the {plan.robot} but this scene has the {ep.robot.name}")
+            if not sc.get("task"):
+                # Made on an observation of one's own: it opens on that observation if it is the
+                # one shown (a planning worker's answer to this tab's request), never on another.
+                if self.loaded is None or json.loads(json.dumps(self.loaded.source)) != sc.get("observation"):
+                    raise PlanningError("this plan was made on an observation of one's own, not on an episode of the "
+                                        "suite; open that observation and plan its instruction again")
+                robot = self.loaded.robot
+            else:
+                self.load(str(sc.get("task", "")), sc.get("seed", -1), str(sc.get("variant", "")))
+                robot = self.episode.robot.name
+            if robot != plan.robot:
+                raise PlanningError(f"the plan is for the {plan.robot} but this scene has the {robot}")
             boxes = [Box(b["name"], tuple(float(v) for v in b["xyxy_px"]), b.get("phrase", "")) for b in plan.boxes]
             target = next((b for b in boxes if b.name == plan.target), None)
             if target is None:
                 raise PlanningError(f"the plan's target {plan.target!r} is not among its boxes "
                                     f"({', '.join(b.name for b in boxes) or 'none'})")
-            _, reference = choose_target([target] + [b for b in boxes if b is not target], ep.layout.objects)
+            _, reference = choose_target([target] + [b for b in boxes if b is not target], self.objects)
             obs = self.observation
             ref_pts = detection_points_base(obs, reference) if reference is not None else np.zeros((0, 3))
             self.instruction = plan.instruction

@@ -92,6 +92,8 @@ class LoadedObservation:
         robot: the robot the calibration is for.
         display_rgb: (display, display, 3) uint8 the same square at display size; display_K its intrinsics.
         source: the original (H, W) and the crop (x0, y0, side) in its pixels.
+        files: the files it was read from ({"rgb.png" or "rgb.jpg", "depth.png" or
+            "depth.npy", "camera.json"} → bytes), to send it on (:meth:`to_zip`).
     """
 
     observation: Observation
@@ -100,6 +102,13 @@ class LoadedObservation:
     display_rgb: np.ndarray
     display_K: np.ndarray
     source: dict = field(default_factory=dict)
+    files: dict[str, bytes] = field(default_factory=dict, repr=False)
+
+    def to_zip(self) -> bytes:
+        """The observation as the zip it could have been opened from (:func:`unzip_observation`)."""
+        if not self.files:
+            raise ObservationError("this observation was not read from files, so it cannot be zipped")
+        return observation_zip(self.files)
 
     def arm_start(self) -> tuple:
         """(robot config, its IK, q0 (n,), gripper opening m, the plan's scene record) a plan on
@@ -241,6 +250,7 @@ def load_observation(rgb: bytes | str | os.PathLike, depth: bytes | str | os.Pat
     """
     if isinstance(camera, dict):
         meta = camera
+        raw = json.dumps(camera).encode()
     else:
         raw, _ = _read(camera)
         if len(raw) > MAX_JSON_BYTES:
@@ -265,7 +275,8 @@ def load_observation(rgb: bytes | str | os.PathLike, depth: bytes | str | os.Pat
     if robot not in ROBOTS:
         raise ObservationError(f"unknown robot {robot!r}; accepted: {', '.join(ROBOTS)}")
 
-    rgb_img = _decode_rgb(_read(rgb)[0])
+    rgb_raw = _read(rgb)[0]
+    rgb_img = _decode_rgb(rgb_raw)
     d_raw, d_name = _read(depth)
     depth_img = _decode_depth(d_raw, d_name, float(scale))
     h, w = rgb_img.shape[:2]
@@ -298,7 +309,10 @@ def load_observation(rgb: bytes | str | os.PathLike, depth: bytes | str | os.Pat
         if box_from_mask(obs.mask(lo.name)) is None:
             raise ObservationError(f"object {lo.name!r}: no pixel of its box stands above the table in the depth "
                                    "image; check its box and the depth scale")
-    return LoadedObservation(obs, labelled, robot, disp, K_d, {"size": [w, h], "crop": [x0, y0, s]})
+    files = {"rgb.png" if rgb_raw[:4] == b"\x89PNG" else "rgb.jpg": rgb_raw,
+             "depth.npy" if d_raw[:6] == b"\x93NUMPY" or d_name.endswith(".npy") else "depth.png": d_raw,
+             "camera.json": raw}
+    return LoadedObservation(obs, labelled, robot, disp, K_d, {"size": [w, h], "crop": [x0, y0, s]}, files)
 
 
 def encode_observation(rgb: np.ndarray, depth_m: np.ndarray, K: np.ndarray, T_base_cam: np.ndarray,

@@ -25,13 +25,16 @@ import numpy as np
 from sadiff_core.actions import ActionConfig, MotionRecorder, ObjectGeometry, plan_motion
 from sadiff_core.boxes import Box
 from sadiff_core.detect import DescribedObject, Detector, GroundingDetector, is_part_of, detection_points_base
+from sadiff_core.instruction_fit import InstructionFit, suite_templates
+from sadiff_core.model.config import SKILL_PROMPTS
 from sadiff_core.keypoints import KeypointConfig, grid_keypoints
 from sadiff_core.lifting.lift import LiftedFlows, LiftSettings, lift_flows
 from sadiff_core.lifting.templates import SkillTemplates
 from sadiff_core.observation import Observation
 from sadiff_core.plan import Plan
 
-__all__ = ["PlannerConfig", "Planner", "Proposal", "choose_target", "skill_misfit", "PlanningError", "SkillMisfitError"]
+__all__ = ["PlannerConfig", "Planner", "Proposal", "choose_target", "skill_misfit", "PlanningError", "SkillMisfitError",
+           "InstructionFitError"]
 
 
 MAX_INSTRUCTION_CHARS = 500
@@ -40,6 +43,17 @@ MAX_INSTRUCTION_CHARS = 500
 
 class PlanningError(RuntimeError):
     """An instruction the pipeline cannot plan (nothing grounded, the target unseen, …)."""
+
+
+class InstructionFitError(PlanningError):
+    """The instruction asks for nothing the skills do (:mod:`sadiff_core.instruction_fit`).
+
+    Attributes: fit: the :class:`~sadiff_core.instruction_fit.Fit` that refused it.
+    """
+
+    def __init__(self, message: str, fit) -> None:
+        super().__init__(message)
+        self.fit = fit
 
 
 class SkillMisfitError(PlanningError):
@@ -64,6 +78,9 @@ class PlannerConfig:
             it), plan the next-best sample's, in score order, up to all K; the plan records the
             sample it executes in ``best``. False: only the best is tried.
         check_skill: refuse a skill that cannot move the target (:func:`skill_misfit`).
+        check_fit: refuse, before sampling, an instruction that asks for nothing the skills
+            do (:class:`~sadiff_core.instruction_fit.InstructionFit`; not when the skill is
+            given). The paper's tables turn it off: they measure unseen skills too.
         seed: sampling seed. guidance_scale: classifier-free guidance (1 = none).
         lift: :class:`LiftSettings` (λ, prior on/off). actions: :class:`ActionConfig`.
         keypoints: the keypoint grid. return_intermediates: keep every DDIM step's flow.
@@ -73,6 +90,7 @@ class PlannerConfig:
     steps: int = 10
     fallback: bool = True
     check_skill: bool = True
+    check_fit: bool = True
     seed: int = 0
     guidance_scale: float = 1.0
     lift: LiftSettings = LiftSettings()
@@ -124,12 +142,15 @@ class Planner:
         templates: the skill templates (None: no prior).
         detector: defaults to the offline grounding detector.
         checkpoint: {path, weights_sha256} recorded in plans.
+        fit: the instruction-fit check (:meth:`from_checkpoint` builds it for the model's
+            skills); None: no check.
     """
 
     generator: object
     templates: SkillTemplates | None
     detector: Detector = field(default_factory=GroundingDetector)
     checkpoint: dict = field(default_factory=dict)
+    fit: InstructionFit | None = None
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, templates: str | Path | None = None) -> "Planner":
@@ -140,8 +161,10 @@ class Planner:
         gen = FlowGenerator.from_checkpoint(path)
         tpath = Path(templates) if templates else Path(path) / "templates.json"
         tpl = SkillTemplates.load(tpath) if tpath.is_file() else None
-        sha = read_checkpoint_config(path).get("weights_sha256", "")
-        return cls(gen, tpl, checkpoint={"path": str(path), "weights_sha256": sha})
+        meta = read_checkpoint_config(path)
+        skills = meta.get("model", {}).get("skills", [])
+        fit = InstructionFit(suite_templates(skills)) if skills else None
+        return cls(gen, tpl, checkpoint={"path": str(path), "weights_sha256": meta.get("weights_sha256", "")}, fit=fit)
 
     def plan(self, observation: Observation, instruction: str, objects: Sequence[DescribedObject], *, robot, ik,
              q0: np.ndarray, grip0: float, scene: dict | None = None, config: PlannerConfig | None = None,
@@ -179,6 +202,15 @@ class Planner:
         boxes = list(boxes) if boxes is not None else self.detector.detect(observation, instruction, objects)
         target, reference = choose_target(boxes, objects)
         timings["detection"] = time.perf_counter() - t
+        if cfg.check_fit and self.fit is not None and not skill and flows_px is None:
+            t = time.perf_counter()
+            fit = self.fit.score(instruction, [b.phrase or b.name for b in boxes])
+            timings["instruction_fit"] = time.perf_counter() - t
+            if not fit.fits:
+                raise InstructionFitError(
+                    f"The instruction asks for nothing the skills do: {fit.describe()}. "
+                    f"The skills: {', '.join(SKILL_PROMPTS.get(s, s) for s in self.fit.skills)}. "
+                    "Rephrase it, or choose the skill yourself.", fit)
 
         if flows_px is None:
             mask = observation.mask(target.name) if observation.seg is not None else _box_mask(observation, target)

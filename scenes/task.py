@@ -137,6 +137,13 @@ class Task(abc.ABC):
     def instruction(self, layout: Layout, rng: np.random.Generator) -> str:
         """The instruction for this layout (template drawn from ``rng``)."""
 
+    @property
+    def templates(self) -> tuple[str, ...]:
+        """The instruction templates :meth:`instruction` draws from, with object phrases as
+        ``{name}`` placeholders (``{obj}``, ``{dest}``, ``{fixture}``…) and ``{prep}`` for a
+        preposition, ``{pos}`` for a drawer's position word."""
+        return ()
+
     @abc.abstractmethod
     def success(self, ep: "Episode") -> bool:
         """Whether the physical state of ``ep`` satisfies the task."""

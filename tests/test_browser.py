@@ -12,20 +12,16 @@ from __future__ import annotations
 
 import os
 import socket
-import subprocess
-import sys
-import time
-import urllib.request
 from pathlib import Path
 
 import pytest
 
+from app.browser_tabs import CHROMIUM, labelled_input, start_studio, stop_process
 from scenes.registry import make_episode
 
 pytestmark = pytest.mark.browser
 
 REPO = Path(__file__).resolve().parent.parent
-CHROMIUM = "/usr/bin/chromium"
 TASK, SEED = "pick_block_plate", 0
 START_TIMEOUT_S = 60.0
 UI_TIMEOUT_MS = 30_000
@@ -43,42 +39,12 @@ def _free_port() -> int:
 @pytest.fixture(scope="module")
 def studio_url():
     port = _free_port()
-    log = open(REPO / ".pytest_cache" / f"studio-{port}.log", "w") if (REPO / ".pytest_cache").is_dir() else subprocess.DEVNULL
-    proc = subprocess.Popen(
-        [sys.executable, "server.py", "--port", str(port), "--task", TASK, "--seed", str(SEED),
-         "--no-shadows"],
-        cwd=REPO, stdout=log, stderr=subprocess.STDOUT,
-    )  # fmt: skip
-    url = f"http://127.0.0.1:{port}"
+    log = REPO / ".pytest_cache" / f"studio-{port}.log" if (REPO / ".pytest_cache").is_dir() else None
+    proc = start_studio(port, "--task", TASK, "--seed", str(SEED), log=log, timeout_s=START_TIMEOUT_S)
     try:
-        deadline = time.monotonic() + START_TIMEOUT_S
-        while True:
-            if proc.poll() is not None:
-                raise RuntimeError(f"server.py exited with {proc.returncode} before serving")
-            try:
-                with urllib.request.urlopen(url, timeout=2) as r:
-                    if r.status == 200:
-                        break
-            except OSError:
-                pass
-            if time.monotonic() > deadline:
-                raise TimeoutError(f"server.py did not serve {url} within {START_TIMEOUT_S} s")
-            time.sleep(0.2)
-        yield url
+        yield f"http://127.0.0.1:{port}"
     finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=10)
-        if log is not subprocess.DEVNULL:
-            log.close()
-
-
-def _input(page, label: str):
-    # viser's labels are not linked to their inputs: find the input beside the label.
-    return page.locator(f".mantine-Flex-root:has(label:text-is('{label}')) input").first
+        stop_process(proc)
 
 
 def _open(page, url: str, ep, height_px: int, expect_timeout_ms: int):
@@ -89,7 +55,7 @@ def _open(page, url: str, ep, height_px: int, expect_timeout_ms: int):
     page.set_default_timeout(UI_TIMEOUT_MS)
     expect.set_options(timeout=expect_timeout_ms)
     page.goto(url)
-    instruction = _input(page, "Instruction")
+    instruction = labelled_input(page, "Instruction")
     expect(instruction).to_have_value(ep.instruction)
     expect(page.get_by_text("2 detected")).to_be_visible()
     return instruction
@@ -152,7 +118,7 @@ def test_first_screen(page, studio_url, tmp_path):
 
     # Changing the seed rebuilds the episode and prefills its instruction.
     other = make_episode(TASK, 3)
-    seed = _input(page, "Seed")
+    seed = labelled_input(page, "Seed")
     seed.fill("3")
     seed.press("Tab")
     expect(instruction).to_have_value(other.instruction)
@@ -162,7 +128,7 @@ def test_first_screen(page, studio_url, tmp_path):
     page2 = page.context.new_page()
     page2.set_viewport_size({"width": 900, "height": 600})
     page2.goto(studio_url)
-    expect(_input(page2, "Instruction")).to_have_value(ep.instruction)
+    expect(labelled_input(page2, "Instruction")).to_have_value(ep.instruction)
     expect(page2.get_by_text("2 detected")).to_be_visible()
     expect(instruction).to_have_value(other.instruction)
     page2.close()
@@ -231,7 +197,7 @@ def test_a_compound_instruction_plays_its_steps_in_the_browser(page, studio_url,
     ep = make_episode(TASK, SEED)
     instruction = _open(page, studio_url, ep, height_px=1100, expect_timeout_ms=PLAN_TIMEOUT_MS)
     compound = Episode(get_task("door_then_place"), SEED)
-    _input(page, "Task").click()
+    labelled_input(page, "Task").click()
     page.get_by_role("option", name="door_then_place", exact=True).click()
     expect(instruction).to_have_value(compound.instruction)
     expect(page.get_by_text("(planned in order, each on the state", exact=False)).to_be_visible()  # decomposed on load

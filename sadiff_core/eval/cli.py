@@ -3,6 +3,7 @@
     sadiff-eval --setting within|background|instance|category|embodiment|adaptation|unseen|ablation
                 [--rollouts 25] [--seeds 300000-300024] [--instructions FILE] [--json FILE] [--plot FILE]
                 [--flows model|ground-truth] [--lam 1.0] [--no-prior] [--workers 2]
+    sadiff-eval instruction-fit [--json FILE]   (sadiff_core/eval/instruction_fit.py)
 """
 
 from __future__ import annotations
@@ -71,6 +72,11 @@ def main(argv: list[str] | None = None) -> int:
     from sadiff_core.data.cli import parse_seeds
     from sadiff_core.eval.benchmark import EvalConfig, EvalError, run_benchmark, to_markdown, write_outputs
 
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["instruction-fit"]:
+        from sadiff_core.eval.instruction_fit import main as fit_main
+
+        return fit_main(argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
     seeds = None

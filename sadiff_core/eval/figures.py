@@ -39,7 +39,7 @@ def flow_figure(specs, path: Path, per_row: int = 4, display_px: int = 192) -> P
             with ep.renderer(RenderConfig(width_px=display_px, height_px=display_px)) as r:
                 rgb = r.rgb(ep.data)
             planner = _planner(s.checkpoint)
-            cfg = PlannerConfig(n_samples=s.n_samples, steps=s.steps, seed=s.seed, check_skill=False,
+            cfg = PlannerConfig(n_samples=s.n_samples, steps=s.steps, seed=s.seed, check_skill=False, check_fit=False,
                                 lift=LiftSettings(lam=s.lam, use_prior=s.use_prior))
             try:
                 prop = planner.propose(obs, s.instruction or ep.instruction, ep.layout.objects, config=cfg)

@@ -82,6 +82,12 @@ class ExecutorClient:
         with self._lock:
             return self._statuses.get(plan_id)
 
+    def statuses(self) -> dict[str, PlanStatus]:
+        """The latest status of every plan seen on any executor's status keys (forwarded by
+        anyone), by plan id."""
+        with self._lock:
+            return dict(self._statuses)
+
     def history(self, plan_id: str) -> list[PlanStatus]:
         """Every status seen for ``plan_id``, in arrival order."""
         with self._lock:

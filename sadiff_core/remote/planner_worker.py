@@ -71,6 +71,10 @@ class PlanRequest:
             raise ValueError(f"the instruction has {len(self.instruction)} characters; at most {MAX_INSTRUCTION_CHARS}")
         if (self.scene is None) == (self.observation_zip is None):
             raise ValueError("a request names exactly one observation: a scene {task, seed, variant} or an observation zip")
+        if self.observation_zip is not None and 4 * (len(self.observation_zip) + 2) // 3 + 4096 > MAX_REQUEST_BYTES:
+            raise ValueError(f"the observation zip is {len(self.observation_zip):,} bytes; a request holds at most "
+                             f"{3 * (MAX_REQUEST_BYTES - 4096) // 4:,} (base64 in JSON): plan it on this machine, "
+                             "or send a smaller image")
         if self.scene is not None and not (isinstance(self.scene, dict) and {"task", "seed"} <= set(self.scene)):
             raise ValueError(f"scene must hold task and seed (and variant), got {self.scene!r}")
         if not (1 <= int(self.n_samples) <= 16 and 1 <= int(self.steps) <= 100):

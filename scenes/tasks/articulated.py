@@ -433,6 +433,10 @@ class OpeningTask(Task):
                            extra={"kind": self.cfg.kind, **extra})
         return Layout(objects=[part, fixture], target=PART, params={"open_frac": self.cfg.open_frac})
 
+    @property
+    def templates(self) -> tuple[str, ...]:
+        return self.cfg.templates
+
     def instruction(self, layout: Layout, rng) -> str:
         objs = {o.name: o for o in layout.objects}
         return pick_template(rng, self.cfg.templates).format(fixture=objs[FIXTURE].phrase, part=objs[PART].category)

@@ -348,11 +348,15 @@ class PutAwayDrawerTask(CompoundTask):
         # Neither the order nor the roles of the drawers tell which one the instruction names.
         return Layout(objects=[*drawers, item, cabinet, *items[1:]], target=goal.name, params=params)
 
+    @property
+    def templates(self) -> tuple[str, ...]:
+        return DRAWER_TEMPLATES
+
     def instruction(self, layout: Layout, rng) -> str:
         objs = {o.name: o for o in layout.objects}
         words = UPPER_WORDS if layout.params["position"] == "upper" else LOWER_WORDS
         pos = words[int(rng.integers(len(words)))]
-        return pick_template(rng, DRAWER_TEMPLATES).format(item=objs[layout.params["item"]].phrase, pos=pos,
+        return pick_template(rng, self.templates).format(item=objs[layout.params["item"]].phrase, pos=pos,
                                                            cabinet=objs[CABINET].phrase)
 
     # ------------------------------------------------------------ verdict
@@ -495,9 +499,13 @@ class DoorThenPlaceTask(CompoundTask):
         }
         return Layout(objects=[door, block, plate, cabinet], target=DOOR, params=params)
 
+    @property
+    def templates(self) -> tuple[str, ...]:
+        return DOOR_TEMPLATES
+
     def instruction(self, layout: Layout, rng) -> str:
         objs = {o.name: o for o in layout.objects}
-        return pick_template(rng, DOOR_TEMPLATES).format(part=objs[DOOR].category, fixture=objs[CABINET].phrase,
+        return pick_template(rng, self.templates).format(part=objs[DOOR].category, fixture=objs[CABINET].phrase,
                                                          obj=objs["block"].phrase, dest=objs["plate"].phrase)
 
     # ------------------------------------------------------------ verdict

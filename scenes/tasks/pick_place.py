@@ -92,10 +92,13 @@ class PickPlaceTask(Task):
         obj = build(spec, "obj", "source", oc, o_size, o_colour, o_xy, o_yaw)
         return Layout(objects=[obj, dest], target="obj")
 
+    @property
+    def templates(self) -> tuple[str, ...]:
+        return STACK_TEMPLATES if self.skill == "stacking" else TEMPLATES
+
     def instruction(self, layout: Layout, rng) -> str:
         obj, dest = layout.objects[0], layout.objects[1]
-        templates = STACK_TEMPLATES if self.skill == "stacking" else TEMPLATES
-        return pick_template(rng, templates).format(obj=obj.phrase, dest=dest.phrase, prep=self.cfg.prep)
+        return pick_template(rng, self.templates).format(obj=obj.phrase, dest=dest.phrase, prep=self.cfg.prep)
 
     # ------------------------------------------------------------ geometry
     @staticmethod

@@ -109,9 +109,13 @@ class PouringTask(Task):
                             BEAD_RGBA, spacing)
         return Layout(objects=[src, dest], target="src", params={"beads": beads, "tracked_bodies": beads})
 
+    @property
+    def templates(self) -> tuple[str, ...]:
+        return TEMPLATES
+
     def instruction(self, layout: Layout, rng) -> str:
         src, dest = layout.objects[0], layout.objects[1]
-        return pick_template(rng, TEMPLATES).format(src=src.phrase, dest=dest.phrase)
+        return pick_template(rng, self.templates).format(src=src.phrase, dest=dest.phrase)
 
     # ------------------------------------------------------------ verdict
     @staticmethod

@@ -264,6 +264,10 @@ class PushingTask(Task):
                   "push_start_xy_m": [float(v) for v in start], "corridor_radius_m": max(CORRIDOR_RADIUS_M, r_obj + 0.01)}
         return Layout(objects=[obj, goal], target="obj", params=params)
 
+    @property
+    def templates(self) -> tuple[str, ...]:
+        return self.cfg.templates
+
     def instruction(self, layout: Layout, rng) -> str:
         obj, goal = layout.objects[0], layout.objects[1]
         nouns = (goal.category, *goal.synonyms)

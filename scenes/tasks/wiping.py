@@ -218,6 +218,10 @@ class WipingTask(Task):
         layer.conaffinity = 0
         return Layout(objects=[tool, area], target="tool")
 
+    @property
+    def templates(self) -> tuple[str, ...]:
+        return self.cfg.templates
+
     def instruction(self, layout: Layout, rng) -> str:
         tool, area = layout.objects[0], layout.objects[1]
         nouns = (area.category, *area.synonyms)
