@@ -20,6 +20,7 @@ import subprocess
 import sys
 import time
 import urllib.request
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -255,4 +256,7 @@ def run_tabs(url: str, jobs: list[list[TabJob]], first_task: str, forward: bool 
     by ``timeout_s``."""
     if why := browser_unavailable():
         raise RuntimeError(f"browser tabs cannot run: {why}")
-    return asyncio.run(_run(url, jobs, first_task, forward, timeout_s, warmup, draw_3d))
+    # On a thread of its own: the caller's thread may run an event loop already (Playwright's
+    # sync API, as pytest-playwright uses it, keeps one).
+    with ThreadPoolExecutor(1, thread_name_prefix="browser-tabs") as pool:
+        return pool.submit(asyncio.run, _run(url, jobs, first_task, forward, timeout_s, warmup, draw_3d)).result()

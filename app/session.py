@@ -205,6 +205,7 @@ class Session:
         display resolution, every visible object boxed from the segmentation render): a
         sample of the format to edit, or to open again as one's own."""
         from sadiff_core.boxes import boxes_from_segmentation
+        from sadiff_core.depth_mask import DepthMaskConfig
         from sadiff_core.detect import is_part_of
         from sadiff_core.observation_files import encode_observation, observation_zip
 
@@ -227,6 +228,8 @@ class Session:
                 if o.name not in boxes:
                     continue
                 e = {"name": o.name, "phrases": list(o.descriptors), "box_xyxy_px": list(boxes[o.name].xyxy_px)}
+                if 2 * o.size_m[2] < DepthMaskConfig().min_height_m:  # nothing of it stands above the table
+                    e["flat"] = True
                 owner = next((f for f in objs if is_part_of(o, f)), None)
                 if owner is not None and owner.name in boxes and o.name in kinds:
                     e["part_of"], e["joint"] = owner.name, kinds[o.name]

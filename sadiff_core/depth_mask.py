@@ -12,7 +12,7 @@ stack for one 30-line routine; OpenCV has no 3D plane RANSAC.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -103,12 +103,13 @@ def _fit_plane(pts: np.ndarray, camera_base_m: np.ndarray, cfg: DepthMaskConfig)
 
 
 def masks_from_depth(obs: Observation, boxes: Sequence[Box], config: DepthMaskConfig | None = None,
-                     plane: SupportPlane | None = None) -> dict[str, np.ndarray]:
+                     plane: SupportPlane | None = None, flat: Collection[str] = ()) -> dict[str, np.ndarray]:
     """Each box's object pixels: inside the box, with valid depth, above the support plane.
 
     Where boxes overlap, a pixel goes to the smallest box holding it (a small object in front
     of a large one is usually the nearer). Without a trusted plane every valid pixel of the
-    box counts.
+    box counts, as it does for the boxes named in ``flat`` (a goal marker or a mat lying on
+    the table: nothing of it stands above the plane).
 
     Returns:
         name → (H, W) bool mask (possibly empty).
@@ -130,12 +131,14 @@ def masks_from_depth(obs: Observation, boxes: Sequence[Box], config: DepthMaskCo
         smaller = b.area_px < sub
         owner[y0:y1, x0:x1][smaller] = i
         sub[smaller] = b.area_px
-    return {b.name: (owner == i) & above for i, b in enumerate(boxes)}
+    valid = valid.reshape(h, w)
+    return {b.name: (owner == i) & (valid if b.name in flat else above) for i, b in enumerate(boxes)}
 
 
-def segmentation_from_boxes(obs: Observation, boxes: Sequence[Box], config: DepthMaskConfig | None = None
-                            ) -> Observation:
-    """A copy of ``obs`` whose ``seg`` / ``object_names`` come from :func:`masks_from_depth`.
+def segmentation_from_boxes(obs: Observation, boxes: Sequence[Box], config: DepthMaskConfig | None = None,
+                            flat: Collection[str] = ()) -> Observation:
+    """A copy of ``obs`` whose ``seg`` / ``object_names`` come from :func:`masks_from_depth`
+    (``flat``: names of boxes lying flat on the table).
 
     Raises:
         ObservationError: two boxes share a name, or the depth image has no valid pixel.
@@ -145,7 +148,7 @@ def segmentation_from_boxes(obs: Observation, boxes: Sequence[Box], config: Dept
         raise ObservationError(f"box names must be unique, got {names}")
     if not np.any(np.isfinite(obs.depth_m) & (obs.depth_m > 0)):
         raise ObservationError("the depth image has no valid pixel (all zero or NaN): masks need depth")
-    masks = masks_from_depth(obs, boxes, config)
+    masks = masks_from_depth(obs, boxes, config, flat=flat)
     seg = np.full(obs.depth_m.shape, -1, np.int16)
     for i, name in enumerate(names):
         seg[masks[name]] = i

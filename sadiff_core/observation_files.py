@@ -17,11 +17,14 @@ The three files (any names):
          {"name": "mug", "phrases": ["red mug", "mug"], "box_xyxy_px": [x0, y0, x1, y1]},
          {"name": "cabinet", "phrases": ["cabinet"], "box_xyxy_px": [...]},
          {"name": "drawer", "phrases": ["drawer"], "box_xyxy_px": [...],
-          "part_of": "cabinet", "joint": "slide"}]}
+          "part_of": "cabinet", "joint": "slide"},
+         {"name": "goal", "phrases": ["green target"], "box_xyxy_px": [...], "flat": true}]}
 
 The objects are what the instruction is grounded against: its phrases, most specific first,
 and its box in the colour image's pixels. A part of a fixture (a drawer, a door, a lid) names
 its fixture in ``part_of`` and its joint (``slide`` or ``hinge``), so the planner knows it opens.
+Something lying flat on the table (a goal marker, a mat) is ``"flat": true``: its pixels are
+its box's, since none stands above the table.
 
 :func:`load_observation` crops the image to its central square, resamples it to the model's
 size (the intrinsics and boxes follow), and masks each object from depth
@@ -204,11 +207,14 @@ def _objects(d: dict, size: tuple[int, int]) -> list[dict]:
             raise ObservationError(f"{where}.box_xyxy_px must be four numbers [x0, y0, x1, y1] (pixels)") from None
         if not (0 <= x0 < x1 <= w and 0 <= y0 < y1 <= h):
             raise ObservationError(f"{where}.box_xyxy_px {box} must satisfy 0 ≤ x0 < x1 ≤ {w}, 0 ≤ y0 < y1 ≤ {h}")
+        flat = o.get("flat", False)
+        if not isinstance(flat, bool):
+            raise ObservationError(f"{where}.flat must be true or false (true: it lies flat on the table), got {flat!r}")
         joint = o.get("joint", "")
         if joint not in ("", *JOINT_KINDS):
             raise ObservationError(f"{where}.joint must be one of {', '.join(JOINT_KINDS)} (or absent), got {joint!r}")
         out.append({"name": name, "phrases": tuple(p.strip().lower() for p in phrases), "box": (x0, y0, x1, y1),
-                    "part_of": str(o.get("part_of", "")), "joint": joint})
+                    "part_of": str(o.get("part_of", "")), "joint": joint, "flat": flat})
     for o in out:
         if o["part_of"] and o["part_of"] not in seen:
             raise ObservationError(f"object {o['name']!r} is part_of {o['part_of']!r}, which is not among the objects")
@@ -304,11 +310,15 @@ def load_observation(rgb: bytes | str | os.PathLike, depth: bytes | str | os.Pat
                                    f"sees a {s}×{s} crop at x {x0}…{x0 + s}, y {y0}…{y0 + s}); move or crop the image")
         boxes.append(Box(o["name"], xyxy))
         labelled.append(LabelledObject(o["name"], o["phrases"], xyxy, o["part_of"], o["joint"]))
-    obs = segmentation_from_boxes(Observation(rgb_m, depth_m, K_m, T), boxes, mask)
+    flat = {o["name"] for o in objs if o["flat"]}
+    obs = segmentation_from_boxes(Observation(rgb_m, depth_m, K_m, T), boxes, mask, flat=flat)
     for lo in labelled:
         if box_from_mask(obs.mask(lo.name)) is None:
-            raise ObservationError(f"object {lo.name!r}: no pixel of its box stands above the table in the depth "
-                                   "image; check its box and the depth scale")
+            raise ObservationError(
+                f"object {lo.name!r}: no pixel of its box " + ("has valid depth" if lo.name in flat else
+                                                              "stands above the table in the depth image")
+                + "; check its box and the depth scale" + ("" if lo.name in flat else
+                                                          " (an object lying flat on the table: \"flat\": true)"))
     files = {"rgb.png" if rgb_raw[:4] == b"\x89PNG" else "rgb.jpg": rgb_raw,
              "depth.npy" if d_raw[:6] == b"\x93NUMPY" or d_name.endswith(".npy") else "depth.png": d_raw,
              "camera.json": raw}

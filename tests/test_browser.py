@@ -37,6 +37,15 @@ def _free_port() -> int:
 
 
 @pytest.fixture(scope="module")
+def browser(launch_browser):
+    """This module's own Chromium, closed after it (pytest-playwright's lives for the whole
+    session, and its software WebGL kept a core busy long after these tests)."""
+    b = launch_browser()
+    yield b
+    b.close()
+
+
+@pytest.fixture(scope="module")
 def studio_url():
     port = _free_port()
     log = REPO / ".pytest_cache" / f"studio-{port}.log" if (REPO / ".pytest_cache").is_dir() else None

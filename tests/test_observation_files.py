@@ -91,6 +91,7 @@ def _png(img) -> bytes:
     (lambda m: m["objects"][0].update(box_xyxy_px=[0, 0, 30, 30]), "lies outside the image's central square"),
     (lambda m: m["objects"][0].update(part_of="nothing", joint="slide"), "not among the objects"),
     (lambda m: m["objects"][0].update(joint="screw"), "joint must be one of slide, hinge"),
+    (lambda m: m["objects"][0].update(flat="yes"), "flat must be true or false"),
     (lambda m: (b"not an image", None), "not an image"),
     (lambda m: (None, b"garbage"), "is neither"),
     (lambda m: (None, _png(np.full((240, 320), 80, np.uint8))), "must be 16-bit"),
@@ -111,6 +112,30 @@ def test_a_bad_observation_is_refused_with_what_is_wrong(frame, change, message)
     rgb, depth, camera = _variant(files, apply)
     with pytest.raises(ObservationError, match=message.replace("(", r"\(")):
         load_observation(rgb, depth, camera)
+
+
+def test_a_flat_goal_is_masked_by_its_box_and_the_loaded_files_zip_back():
+    """A push scene's goal marker lies flat on the table: without "flat" it is refused (nothing
+    of it stands above the table), with it its pixels are its box's. The files it was read from
+    zip back to the same observation."""
+    ep = make_episode("push_puck", 2)
+    with ep.renderer(RenderConfig(width_px=320, height_px=240)) as r:
+        obs = r.observe(ep.data)
+    boxes = boxes_from_segmentation(obs)
+    entries = [{"name": o.name, "phrases": list(o.descriptors), "box_xyxy_px": list(boxes[o.name].xyxy_px)}
+               for o in ep.layout.objects if o.name in boxes]
+    files = encode_observation(obs.rgb, obs.depth_m, obs.K, obs.T_base_cam, entries)
+    with pytest.raises(ObservationError, match='"flat": true'):
+        load_observation(files["rgb.png"], files["depth.png"], files["camera.json"])
+    for e in entries:
+        e["flat"] = e["name"] == "goal"
+    files = encode_observation(obs.rgb, obs.depth_m, obs.K, obs.T_base_cam, entries)
+    lo = load_observation(files["rgb.png"], files["depth.png"], files["camera.json"])
+    goal = lo.observation.mask("goal")
+    x0, y0, x1, y1 = (int(round(v)) for v in next(o.box_xyxy_px for o in lo.objects if o.name == "goal"))
+    assert goal.sum() > 0.9 * (x1 - x0) * (y1 - y0)
+    again = load_observation(*unzip_observation(lo.to_zip()))
+    assert again.source == lo.source and np.array_equal(again.observation.seg, lo.observation.seg)
 
 
 def test_depth_as_npy_in_metres_loads_too(frame, tmp_path):

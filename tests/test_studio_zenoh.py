@@ -62,8 +62,7 @@ def test_the_studio_plans_on_a_worker_and_tunes_its_plan(tmp_path):
             assert p.session.plan.id != plan.id and p.session.plan_config.lift.lam == 3.0
             assert not p.plan("pick up the purple banana") and "purple banana" in p.error_md.content
             # An observation of one's own travels to the worker as its files; the answer opens on it.
-            # (a pick scene: a push scene's goal is flat on the table, which depth cannot box)
-            instruction = p.session.load("pick_block_plate", 5, "train").instruction
+            instruction = p.session.episode.instruction  # a push scene: its goal marker exported "flat"
             assert p.open_observation_zip(p.session.export_observation()), p.error_md.content
             assert p.session.episode is None and p.session.loaded is not None
             assert p.plan(instruction), p.error_md.content
