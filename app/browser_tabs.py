@@ -8,7 +8,8 @@ Robots table reach a final state. Nothing is called behind the page's back.
 
 A tab's plan latency is the time from its click on *Plan* to "Plan ready" in its page, read by
 a ``MutationObserver`` inside the page (not Playwright's polling, whose back-off would add up to
-a second): what the operator sees, including the browser drawing it.
+a second): what the operator sees, including the page receiving and laying out the plan
+(its WebGL rasterising too with ``draw_3d``).
 """
 
 from __future__ import annotations

@@ -46,6 +46,8 @@ def test_a_scene_request_returns_a_plan_the_gate_accepts(worker):
     (json.dumps({"instruction": "push it", "scene": {"task": "no_such_task", "seed": 0}}).encode(), "no_such_task"),
     (json.dumps({"instruction": "pick up the purple banana", "scene": {"task": "pick_block_plate", "seed": 0}}).encode(),
      "purple banana"),
+    (json.dumps({"instruction": "look at the blue block", "scene": {"task": "pick_block_plate", "seed": 0}}).encode(),
+     "asks for nothing the skills do"),
 ])
 def test_bad_requests_are_answered_with_the_reason(worker, payload, says):
     session, client = worker
@@ -60,3 +62,5 @@ def test_the_client_raises_the_workers_reason(worker):
         client.plan(PlanRequest("pick up the purple banana", scene={"task": "pick_block_plate", "seed": 0}))
     with pytest.raises(ValueError, match="exactly one observation"):
         PlanRequest("pick up the block")
+    with pytest.raises(ValueError, match="plan it on this machine"):
+        PlanRequest("pick up the block", observation_zip=bytes(13 * 2**20))
