@@ -43,8 +43,9 @@ _POLITE_END = re.compile(r"[\s,]*(?:please|thanks|thank you)?[\s.!?]*$")
 class FitConfig:
     """Attributes:
         min_similarity: below this cosine similarity to the nearest known instruction (both
-            with their objects masked) an instruction fits no skill. Chosen on the held-out
-            sets of :mod:`sadiff_core.eval.instruction_fit` (``sadiff-eval instruction-fit``).
+            with their objects masked) an instruction fits no skill. Chosen on the TUNE set of
+            :mod:`sadiff_core.eval.instruction_fit`; its TEST set reports it
+            (``sadiff-eval instruction-fit``).
     """
 
     min_similarity: float = 0.56
