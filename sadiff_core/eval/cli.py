@@ -23,7 +23,9 @@ def build_parser() -> argparse.ArgumentParser:
     from sadiff_core.eval.benchmark import SETTINGS
 
     p = argparse.ArgumentParser(prog="sadiff-eval", description="Roll out the planning pipeline in the MuJoCo skill suite "
-                                "and report success rates like the paper's tables (sadiff_core/eval/benchmark.py).")
+                                "and report success rates like the paper's tables (sadiff_core/eval/benchmark.py).",
+                                epilog="Also: sadiff-eval instruction-fit [--json FILE] measures the instruction-fit check "
+                                "(sadiff_core/eval/instruction_fit.py).")
     p.add_argument("--setting", required=True, choices=SETTINGS, help="which table")
     p.add_argument("--rollouts", type=int, default=25, help="rollouts per skill (per pair, per model); default 25")
     p.add_argument("--seeds", default=None, help="seeds, e.g. 300000-300024 or 5,9,12 (rollout j uses the j-th); "
