@@ -20,7 +20,7 @@ import viser
 from app.config import StudioConfig
 from app.heap import release_freed_heap
 from app.image_view import draw_boxes
-from app.plan_panels import PlanPanels
+from app.plan_panels import PlanPanels, md_escape
 from app.plan_view import PlanView
 from app.robots_panel import RobotsPanel
 from app.scene_view import DetectionGlyph, SceneView
@@ -207,7 +207,7 @@ class Panels:
             self.image.image = loaded.display_rgb
             names = ", ".join(o.phrase for o in loaded.objects)
             self.episode_md.content = (f"**Your observation** ({loaded.source['size'][0]}×{loaded.source['size'][1]} px) "
-                                       f"· robot `{loaded.robot}`  \nObjects: {_md_escape(names)}")
+                                       f"· robot `{loaded.robot}`  \nObjects: {md_escape(names)}")
             self.obs_md.content = "Opened. Type an instruction naming its objects and press Plan."
             self.instruction.value = ""
             self.error_md.visible = False
@@ -313,7 +313,7 @@ class Panels:
                 self.error_md.content = ""
                 self.planning.show_plan(forced=skill is not None)
                 total = sum(v for k, v in plan.timings_s.items() if k != "flow_total_s")
-                self.status_md.content = f"Planned **{plan.skill}** for *{_md_escape(plan.target)}* in {total:.2f} s."
+                self.status_md.content = f"Planned **{plan.skill}** for *{md_escape(plan.target)}* in {total:.2f} s."
                 return True
         finally:
             self.progress.visible = False
@@ -350,7 +350,7 @@ class Panels:
                 self.planning.show_plan_record(plan)
             self.error_md.content = ""
             self.error_md.visible = False
-            self.status_md.content = (f"Planned **{plan.skill}** for *{_md_escape(plan.target)}* on worker `{worker}` "
+            self.status_md.content = (f"Planned **{plan.skill}** for *{md_escape(plan.target)}* on worker `{worker}` "
                                       f"in {time.perf_counter() - t:.2f} s.")
             return True
         except (ValueError, RemotePlanningError, PlanningError) as e:
@@ -518,14 +518,10 @@ class Panels:
         text = str(error) if expected else f"{type(error).__name__}: {error}"
         if not expected:
             traceback.print_exception(error)
-        self.error_md.content = f"**{title}.** {_md_escape(text)}"
+        self.error_md.content = f"**{title}.** {md_escape(text)}"
         self.error_md.visible = True
         if self.notify is not None:
             self.notify(title, text, "red")
-
-
-def _md_escape(text: str) -> str:
-    return "".join("\\" + c if c in "\\`*_[]<>#|" else c for c in text)
 
 
 def _episode_markdown(session: Session) -> str:
@@ -552,7 +548,7 @@ def steps_markdown(subtasks: list, stages: list, shown: int | None, playing: int
         if k < len(stages):
             g = stages[k]
             if g.error:
-                status = f"✗ {_md_escape(g.error[:120])}"
+                status = f"✗ {md_escape(g.error[:120])}"
             elif g.executed:
                 status = "ran" + {True: " · goal met", False: " · goal not met", None: ""}[g.goal_met]
             elif g.plan is not None:
@@ -563,9 +559,9 @@ def steps_markdown(subtasks: list, stages: list, shown: int | None, playing: int
             status = "…"
         mark = " ▶" if k == playing else ""
         num = f"**{k + 1}**" if k == shown else str(k + 1)
-        why = "" if st.why == "as written" else f" *({_md_escape(st.why)})*"
-        lines.append(f"| {num}{mark} | {st.skill or 'classifier'} | {_md_escape(objs)} | "
-                     f"{_md_escape(st.instruction)}{why} | {status} |")
+        why = "" if st.why == "as written" else f" *({md_escape(st.why)})*"
+        lines.append(f"| {num}{mark} | {st.skill or 'classifier'} | {md_escape(objs)} | "
+                     f"{md_escape(st.instruction)}{why} | {status} |")
     return "\n".join(lines)
 
 
@@ -579,5 +575,5 @@ def _detections_markdown(dets: list[Detection], model_px: int) -> str:
     for i, d in enumerate(dets, 1):
         box = ",".join(f"{v:.0f}" for v in d.box.xyxy_px)
         c = "—" if d.centre_m is None else ",".join(f"{v:.3f}" for v in d.centre_m)
-        lines.append(f"| {i} | {d.label} | {_md_escape(d.box.phrase)} | {box} | {c} |")
+        lines.append(f"| {i} | {d.label} | {md_escape(d.box.phrase)} | {box} | {c} |")
     return "\n".join(lines)

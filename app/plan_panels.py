@@ -41,9 +41,10 @@ AUTO = "predicted"
 BEST = "best"
 
 
-def skill_markdown(probs: dict[str, float], chosen: str, min_prob: float, forced: bool = False) -> str:
-    """The skill probabilities as a markdown bar chart, the chosen skill in bold, and a
-    warning line when even the best is below ``min_prob``."""
+def skill_markdown(probs: dict[str, float], chosen: str, min_prob: float, forced: bool = False, fit=None) -> str:
+    """The skill probabilities as a markdown bar chart, the chosen skill in bold, a warning
+    line when even the best is below ``min_prob``, and the instruction-fit check's nearest
+    known instruction (``fit``, a :class:`~sadiff_core.instruction_fit.Fit`, or None)."""
     if not probs:
         return f"skill **{chosen}** (given with the flows)" if chosen else ""
     lines = ["| skill | probability | |", "|---|---|---|"]
@@ -57,7 +58,15 @@ def skill_markdown(probs: dict[str, float], chosen: str, min_prob: float, forced
     elif best < min_prob:
         lines.append(f"\n<span style='color:rgb(210,110,0)'><b>No known skill fits this instruction</b></span> "
                      f"(best {100 * best:.0f} % < {100 * min_prob:.0f} %). Rephrase it, or choose the skill.")
+    if fit is not None and fit.skill:
+        lines.append(f"\nRead as *{md_escape(fit.action)}*; the closest known instruction is *{md_escape(fit.nearest)}* "
+                     f"({fit.skill}, similarity {fit.similarity:.2f}).")
     return "\n".join(lines)
+
+
+def md_escape(text: str) -> str:
+    """``text`` with markdown's special characters escaped (shown as typed)."""
+    return "".join("\\" + c if c in "\\`*_[]<>#|" else c for c in text)
 
 
 class PlanPanels:
@@ -175,7 +184,8 @@ class PlanPanels:
         """The skill chart of a refused proposal (no flows drawn)."""
         prop = self.session.proposal
         if prop is not None:
-            self.skill_md.content = skill_markdown(prop.skill_probs, "", self.session.config.min_skill_prob, forced)
+            self.skill_md.content = skill_markdown(prop.skill_probs, "", self.session.config.min_skill_prob, forced,
+                                                   prop.fit)
 
     def show_lifting(self, forced: bool = False) -> None:
         """Draw the new plan's first half, before its motion exists: skill chart, flow images of
@@ -185,7 +195,7 @@ class PlanPanels:
         if prop is None or lifted is None:
             return
         self.clear(keep_playback=s.playback is not None)  # another step of a run: its playback stays
-        self.skill_md.content = skill_markdown(prop.skill_probs, prop.skill, s.config.min_skill_prob, forced)
+        self.skill_md.content = skill_markdown(prop.skill_probs, prop.skill, s.config.min_skill_prob, forced, prop.fit)
         self._send_flow_images(lifted.best)
         self._quietly_set_tuning(len(prop.flows_px))
         self._draw_lifting()

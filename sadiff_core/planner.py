@@ -25,7 +25,7 @@ import numpy as np
 from sadiff_core.actions import ActionConfig, MotionRecorder, ObjectGeometry, plan_motion
 from sadiff_core.boxes import Box
 from sadiff_core.detect import DescribedObject, Detector, GroundingDetector, is_part_of, detection_points_base
-from sadiff_core.instruction_fit import InstructionFit, suite_templates
+from sadiff_core.instruction_fit import Fit, InstructionFit, suite_templates
 from sadiff_core.model.config import SKILL_PROMPTS
 from sadiff_core.keypoints import KeypointConfig, grid_keypoints
 from sadiff_core.lifting.lift import LiftedFlows, LiftSettings, lift_flows
@@ -202,6 +202,7 @@ class Planner:
         boxes = list(boxes) if boxes is not None else self.detector.detect(observation, instruction, objects)
         target, reference = choose_target(boxes, objects)
         timings["detection"] = time.perf_counter() - t
+        fit = None
         if cfg.check_fit and self.fit is not None and not skill and flows_px is None:
             t = time.perf_counter()
             fit = self.fit.score(instruction, [b.phrase or b.name for b in boxes])
@@ -240,7 +241,7 @@ class Planner:
                                        used_skill, probs)
         ref_pts = detection_points_base(observation, reference) if reference is not None else np.zeros((0, 3))
         return Proposal(observation, instruction, boxes, target, reference, np.asarray(keypoints, np.float64), flows,
-                        probs, used_skill, inter, detection_points_base(observation, target), ref_pts, timings)
+                        probs, used_skill, inter, detection_points_base(observation, target), ref_pts, timings, fit=fit)
 
     def lift(self, proposal: "Proposal", settings: LiftSettings | None = None) -> LiftedFlows:
         """Lift the proposal's flows (every sample) with ``settings``; the lifting without prior
@@ -322,6 +323,8 @@ class Proposal:
         timings_s: stage → seconds so far.
         rough, rough_solver: the flows' lifting without prior and the solver settings it used
             (filled by :meth:`Planner.lift`).
+        fit: the instruction-fit check's verdict (None when it did not run: the skill was
+            given, the flows were, or the check is off).
     """
 
     observation: Observation
@@ -339,6 +342,7 @@ class Proposal:
     timings_s: dict[str, float] = field(default_factory=dict)
     rough: object = None
     rough_solver: object = None
+    fit: Fit | None = None
 
 
 def _box_mask(obs: Observation, box: Box) -> np.ndarray:
