@@ -181,7 +181,8 @@ async def _open(browser, url: str, timeout_s: float, draw_3d: bool):
     return ctx, page
 
 
-async def _tab(page, k: int, jobs: list[TabJob], first_task: str, forward: bool, timeout_s: float) -> TabResult:
+async def _tab(page, k: int, jobs: list[TabJob], first_task: str, forward: bool, timeout_s: float,
+               screenshot: Path | None = None) -> TabResult:
     from playwright.async_api import expect
 
     res = TabResult(k)
@@ -217,11 +218,18 @@ async def _tab(page, k: int, jobs: list[TabJob], first_task: str, forward: bool,
             res.final_in_page = n
         except Exception as e:
             res.errors.append(f"tab {k}: its Robots table could not be read: {type(e).__name__}")
+    if screenshot is not None:
+        for button in await page.locator(".mantine-Notification-root button").all():  # e.g. "software WebGL"
+            await button.click()
+        last = final if await final.count() else page.get_by_text("Robots (Zenoh)")
+        await last.last.scroll_into_view_if_needed()
+        await page.wait_for_timeout(1500)  # software WebGL needs a moment to draw the meshes
+        await page.screenshot(path=str(screenshot))
     return res
 
 
 async def _run(url: str, jobs: list[list[TabJob]], first_task: str, forward: bool, timeout_s: float,
-               warmup: TabJob | None, draw_3d: bool) -> list[TabResult]:
+               warmup: TabJob | None, draw_3d: bool, screenshot: Path | None) -> list[TabResult]:
     from playwright.async_api import async_playwright
 
     async with async_playwright() as p:
@@ -236,7 +244,7 @@ async def _run(url: str, jobs: list[list[TabJob]], first_task: str, forward: boo
                 first_tasks = [warmup.task] + [first_task] * (len(jobs) - 1)
             else:
                 first_tasks = [first_task] * len(jobs)
-            results = await asyncio.gather(*(_tab(page, k, js, ft, forward, timeout_s)
+            results = await asyncio.gather(*(_tab(page, k, js, ft, forward, timeout_s, screenshot if k == 0 else None)
                                              for k, ((_, page), js, ft) in enumerate(zip(pages, jobs, first_tasks))))
             for ctx, _ in pages:
                 await ctx.close()
@@ -246,18 +254,21 @@ async def _run(url: str, jobs: list[list[TabJob]], first_task: str, forward: boo
 
 
 def run_tabs(url: str, jobs: list[list[TabJob]], first_task: str, forward: bool = True,
-             timeout_s: float = 300.0, warmup: TabJob | None = None, draw_3d: bool = True) -> list[TabResult]:
+             timeout_s: float = 300.0, warmup: TabJob | None = None, draw_3d: bool = True,
+             screenshot: Path | None = None) -> list[TabResult]:
     """Open ``len(jobs)`` tabs on the studio at ``url`` (whose tabs open on ``first_task``), then
     have them all work through their jobs at once; ``forward``: forward each plan to the
     executor the Robots panel offers (the studio runs with ``--zenoh``) and wait for the final
     states in the page. ``warmup``: a plan the first tab makes before the others start, outside
     the results (the studio loads its model on its first plan). ``draw_3d=False`` makes the
     pages' WebGL draw calls no-ops (the 3D scene is still sent, built and uploaded; measured
-    here: 4 idle tabs cost Chromium 190 % of a core drawing, 6.5 % not). Each wait is bounded
-    by ``timeout_s``."""
+    here: 4 idle tabs cost Chromium 190 % of a core drawing, 6.5 % not). ``screenshot``: the
+    first tab's page, its Robots folder in view, at its end. Each wait is bounded by
+    ``timeout_s``."""
     if why := browser_unavailable():
         raise RuntimeError(f"browser tabs cannot run: {why}")
     # On a thread of its own: the caller's thread may run an event loop already (Playwright's
     # sync API, as pytest-playwright uses it, keeps one).
     with ThreadPoolExecutor(1, thread_name_prefix="browser-tabs") as pool:
-        return pool.submit(asyncio.run, _run(url, jobs, first_task, forward, timeout_s, warmup, draw_3d)).result()
+        return pool.submit(asyncio.run, _run(url, jobs, first_task, forward, timeout_s, warmup, draw_3d,
+                                             screenshot)).result()
