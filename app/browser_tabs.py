@@ -15,6 +15,7 @@ a second): what the operator sees, including the page receiving and laying out t
 from __future__ import annotations
 
 import asyncio
+import importlib.util
 import os
 import re
 import subprocess
@@ -97,9 +98,7 @@ def browser_unavailable() -> str | None:
     """Why real browser tabs cannot run here (no Chromium, no Playwright), or None."""
     if not Path(CHROMIUM).exists():
         return f"{CHROMIUM} is missing (apt-get install -y chromium)"
-    try:
-        import playwright  # noqa: F401
-    except ImportError:
+    if importlib.util.find_spec("playwright") is None:
         return "Playwright is not installed (pip install -e '.[test]')"
     return None
 
@@ -125,7 +124,7 @@ def start_studio(port: int, *args: str, log: Path | None = None, timeout_s: floa
                 if r.status == 200:
                     return proc
         except OSError:
-            pass
+            pass  # not listening yet
         if time.monotonic() > deadline:
             stop_process(proc)
             raise TimeoutError(f"server.py did not serve {url} within {timeout_s:.0f} s")

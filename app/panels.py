@@ -9,6 +9,7 @@ a notification, never a dead page.
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
 import traceback
@@ -292,12 +293,7 @@ class Panels:
         if self.robots is not None and self.robots.plan_remotely:
             return self._plan_on_worker(instruction, skill)
         cfg = self._planner_config()
-        self.plan_button.disabled = self.detect_button.disabled = True
-        self.progress.visible = True
-        self.progress.value = 10.0
-        self.status_md.content = "Planning: detection, skill and flow sampling…"
-        self.planning.clear("*Planning…*")
-        try:
+        with self._busy(10.0, "Planning: detection, skill and flow sampling…", "*Planning…*"):
             with self.session.lock:
                 try:
                     plan = self.session.plan_instruction(instruction, cfg, skill=skill,
@@ -315,6 +311,19 @@ class Panels:
                 total = sum(v for k, v in plan.timings_s.items() if k != "flow_total_s")
                 self.status_md.content = f"Planned **{plan.skill}** for *{md_escape(plan.target)}* in {total:.2f} s."
                 return True
+
+    @contextlib.contextmanager
+    def _busy(self, progress: float, status: str, placeholder: str):
+        """The tab while it plans: Plan and Detect off, the progress bar at ``progress``, the
+        status line, the plan panels cleared to ``placeholder``; all restored after, the
+        Robots panel refreshed and freed memory handed back."""
+        self.plan_button.disabled = self.detect_button.disabled = True
+        self.progress.visible = True
+        self.progress.value = progress
+        self.status_md.content = status
+        self.planning.clear(placeholder)
+        try:
+            yield
         finally:
             self.progress.visible = False
             self.plan_button.disabled = self.detect_button.disabled = False
@@ -329,52 +338,37 @@ class Panels:
         from sadiff_core.remote.planner_worker import PlanRequest, RemotePlanningError
 
         ep = self.session.episode
-        self.plan_button.disabled = self.detect_button.disabled = True
-        self.progress.visible = True
-        self.progress.value = 30.0
-        self.status_md.content = "Planning on a Zenoh planning worker…"
-        self.planning.clear("*Planning on a worker…*")
-        try:
-            settings = dict(n_samples=int(self.samples.value), steps=int(self.steps.value),
-                            seed=int(self.sample_seed.value), skill=skill or "")
-            if ep is not None:
-                req = PlanRequest(instruction, scene={"task": ep.task.name, "seed": ep.seed, "variant": ep.variant},
-                                  **settings)
-            elif self.session.loaded is not None:  # one's own observation travels with the request
-                req = PlanRequest(instruction, observation_zip=self.session.loaded.to_zip(), **settings)
-            else:
-                raise PlanningError("No scene is loaded yet: pick a task and seed, or open an observation of your own.")
-            t = time.perf_counter()
-            plan, worker = self.robots.planners.plan(req)
-            with self.session.lock:
-                self.planning.show_plan_record(plan)
-            self.error_md.content = ""
-            self.error_md.visible = False
-            self.status_md.content = (f"Planned **{plan.skill}** for *{md_escape(plan.target)}* on worker `{worker}` "
-                                      f"in {time.perf_counter() - t:.2f} s.")
-            return True
-        except (ValueError, RemotePlanningError, PlanningError) as e:
-            self._show_error("Could not plan", e, expected=True)
-            return False
-        except Exception as e:
-            self._show_error("Planning on a worker failed", e)
-            return False
-        finally:
-            self.progress.visible = False
-            self.plan_button.disabled = self.detect_button.disabled = False
-            self.robots.refresh()
+        with self._busy(30.0, "Planning on a Zenoh planning worker…", "*Planning on a worker…*"):
+            try:
+                settings = dict(n_samples=int(self.samples.value), steps=int(self.steps.value),
+                                seed=int(self.sample_seed.value), skill=skill or "")
+                if ep is not None:
+                    req = PlanRequest(instruction, scene={"task": ep.task.name, "seed": ep.seed, "variant": ep.variant},
+                                      **settings)
+                elif self.session.loaded is not None:  # one's own observation travels with the request
+                    req = PlanRequest(instruction, observation_zip=self.session.loaded.to_zip(), **settings)
+                else:
+                    raise PlanningError("No scene is loaded yet: pick a task and seed, or open an observation of your own.")
+                t = time.perf_counter()
+                plan, worker = self.robots.planners.plan(req)
+                with self.session.lock:
+                    self.planning.show_plan_record(plan)
+                self.error_md.content = ""
+                self.error_md.visible = False
+                self.status_md.content = (f"Planned **{plan.skill}** for *{md_escape(plan.target)}* on worker `{worker}` "
+                                          f"in {time.perf_counter() - t:.2f} s.")
+                return True
+            except (ValueError, RemotePlanningError, PlanningError) as e:
+                self._show_error("Could not plan", e, expected=True)
+                return False
+            except Exception as e:
+                self._show_error("Planning on a worker failed", e)
+                return False
 
     def plan_steps(self, instruction: str, subtasks: list) -> bool:
         """Plan and run ``subtasks`` in sequence (:meth:`Session.plan_sequence`), drawing each
         step as it is done, then play the whole run. Returns whether every step was planned."""
         n = len(subtasks)
-        self.plan_button.disabled = self.detect_button.disabled = True
-        self.progress.visible = True
-        self.progress.value = 5.0
-        self.status_md.content = f"Decomposed into {n} steps; planning step 1 on the scene as it is…"
-        self.error_md.visible = False
-        self.planning.clear("*Planning step 1…*")
-        self._show_steps(subtasks)
 
         def on_stage(k: int) -> None:
             s = self.session
@@ -386,7 +380,10 @@ class Panels:
             if k + 1 < n:
                 self.status_md.content = f"Step {k + 1} of {n} done; planning step {k + 2} on the state it left…"
 
-        try:
+        with self._busy(5.0, f"Decomposed into {n} steps; planning step 1 on the scene as it is…",
+                        "*Planning step 1…*"):
+            self.error_md.visible = False
+            self._show_steps(subtasks)
             with self.session.lock:
                 try:
                     stages = self.session.plan_sequence(instruction, subtasks, self._planner_config(),
@@ -407,12 +404,6 @@ class Panels:
                 ran = sum(st.executed for st in stages)
                 self.status_md.content = f"Planned and ran {ran} of {n} steps, each on the state the one before left."
                 return failed is None
-        finally:
-            self.progress.visible = False
-            self.plan_button.disabled = self.detect_button.disabled = False
-            if self.robots is not None:
-                self.robots.refresh()
-            release_freed_heap()
 
     def show_step(self, k: int) -> bool:
         """Show step ``k`` of the sequence: its detections, flow, lifting and motion (the

@@ -10,7 +10,6 @@ studio's single GL thread.
 from __future__ import annotations
 
 import dataclasses
-import json
 import threading
 from dataclasses import dataclass
 
@@ -558,7 +557,7 @@ class Session:
             if not sc.get("task"):
                 # Made on an observation of one's own: it opens on that observation if it is the
                 # one shown (a planning worker's answer to this tab's request), never on another.
-                if self.loaded is None or json.loads(json.dumps(self.loaded.source)) != sc.get("observation"):
+                if self.loaded is None or self.loaded.source != sc.get("observation"):
                     raise PlanningError("this plan was made on an observation of one's own, not on an episode of the "
                                         "suite; open that observation and plan its instruction again")
                 robot = self.loaded.robot
