@@ -20,11 +20,14 @@ class Box:
         xyxy_px: (x_min, y_min, x_max, y_max), pixel edges (a one-pixel object at column 3
             spans x 3 … 4).
         phrase: the instruction words that picked it (empty when not grounded).
+        role: what the instruction does with it: "target" (the object the skill moves),
+            "reference" (what it moves to), or "" (not said, or another object).
     """
 
     name: str
     xyxy_px: tuple[float, float, float, float]
     phrase: str = ""
+    role: str = ""
 
     @property
     def area_px(self) -> float:
@@ -32,7 +35,10 @@ class Box:
         return max(0.0, x1 - x0) * max(0.0, y1 - y0)
 
     def to_dict(self) -> dict:
-        return {"name": self.name, "xyxy_px": list(self.xyxy_px), "phrase": self.phrase}
+        d = {"name": self.name, "xyxy_px": list(self.xyxy_px), "phrase": self.phrase}
+        if self.role:
+            d["role"] = self.role
+        return d
 
 
 def box_from_mask(mask: np.ndarray) -> tuple[float, float, float, float] | None:

@@ -36,6 +36,9 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from sadiff_core.boxes import Box, box_from_mask
+from sadiff_core.language.lexicon import POSSESSIVE_DETERMINERS, is_object_noun
+from sadiff_core.language.normalize import normalise_tokens, tokens
+from sadiff_core.language.roles import Mention, assign_roles
 from sadiff_core.observation import Observation
 
 __all__ = [
@@ -80,7 +83,6 @@ PHRASE_BOUNDARIES = frozenset(
     "next beside behind above below across along through until so and or then but while using up down "
     "away around between against it them".split()
 )
-_TOKEN_RE = re.compile(r"[a-z0-9]+(?:-[a-z0-9]+)*|'s\b|[^\sa-z0-9]")
 
 
 class DetectionError(ValueError):
@@ -164,12 +166,17 @@ class Grounding:
         phrase: the instruction words that picked it ("red block", "blocks").
         token_start: index of the phrase's first word among the instruction's tokens (mention order).
         implicit: the object was not named but came with its fixture (see ``include_parts``).
+        role: "target" (the object the skill moves), "reference" (what it moves to or with
+            respect to) or "" (:func:`sadiff_core.language.roles.assign_roles`).
+        token_end: index after the phrase's last word.
     """
 
     name: str
     phrase: str
     token_start: int
     implicit: bool = False
+    role: str = ""
+    token_end: int = -1
 
 
 @dataclass
@@ -185,8 +192,7 @@ class _Span:
         return self.end - self.start
 
 
-def _tokens(text: str) -> list[str]:
-    return _TOKEN_RE.findall(text.lower().replace("\u2019", "'"))
+_tokens = tokens
 
 
 def _plural_forms(word: str) -> set[str]:
@@ -250,8 +256,8 @@ def ground(instruction: str, objects: Sequence[DescribedObject], config: Detecto
 
     if not isinstance(instruction, str) or not instruction.strip():
         raise fail("The instruction is empty: type what the robot should do, naming the objects.")
-    toks = _tokens(instruction)
     descs = [[_tokens(d) for d in o.descriptors if _tokens(d)] for o in objects]
+    toks = normalise_tokens(_tokens(instruction), {w for ds in descs for d in ds for w in d})
 
     # Every descriptor at every position: (start, end) → objects, plural flag.
     found: dict[tuple[int, int], _Span] = {}
@@ -325,10 +331,11 @@ def ground(instruction: str, objects: Sequence[DescribedObject], config: Detecto
         span.chosen = cands
         fixed.update(cands)
 
-    # Noun phrases opened by an article must ground something or be scene words.
-    non_object = set(cfg.non_object_words) | set(ARTICLES)
+    # A noun phrase headed by the name of a physical thing must ground something; other words
+    # ("so that its beads fall", "the way you did", "carefully") are no object references.
+    non_object = set(cfg.non_object_words)
     for k, tok in enumerate(toks):
-        if tok not in ARTICLES:
+        if tok not in ARTICLES and tok not in POSSESSIVE_DETERMINERS:
             continue
         j = k + 1
         while j < len(toks) and j - k <= 4 and toks[j] not in PHRASE_BOUNDARIES and re.match(r"[a-z0-9]", toks[j]):
@@ -336,10 +343,12 @@ def ground(instruction: str, objects: Sequence[DescribedObject], config: Detecto
         words = toks[k + 1 : j]
         if not words or taken[k + 1 : j].any():
             continue
-        if all(w in non_object or w.isdigit() for w in words):
-            continue
-        raise fail(f'The instruction names "{" ".join(words)}", which is not in the scene.')
+        nouns = [w for w in words if w not in non_object and is_object_noun(w)]
+        if nouns:
+            raise fail(f'The instruction names "{" ".join(words)}", which is not in the scene.')
 
+    mentions = [Mention(objects[c].name, sp.start, sp.end) for sp in accepted for c in sp.chosen]
+    roles = assign_roles(toks, mentions)
     out: list[Grounding] = []
     seen: set[int] = set()
     named = {c for sp in accepted for c in sp.chosen}
@@ -349,13 +358,13 @@ def ground(instruction: str, objects: Sequence[DescribedObject], config: Detecto
             if c in seen:
                 continue
             seen.add(c)
-            out.append(Grounding(objects[c].name, words, span.start))
+            out.append(Grounding(objects[c].name, words, span.start, role=roles.get(objects[c].name, ""), token_end=span.end))
             if not cfg.include_parts:
                 continue
             for p, part in enumerate(objects):
                 if p not in named and p not in seen and is_part_of(part, objects[c]):
                     seen.add(p)
-                    out.append(Grounding(part.name, words, span.start, implicit=True))
+                    out.append(Grounding(part.name, words, span.start, implicit=True, token_end=span.end))
     if not out:
         raise fail(f'The instruction "{instruction.strip()}" names no object of the scene.')
     return out
@@ -419,7 +428,7 @@ class GroundingDetector:
                     "it is occluded or out of view.",
                     phrases,
                 )
-            boxes.append(Box(g.name, xyxy, g.phrase))
+            boxes.append(Box(g.name, xyxy, g.phrase, g.role))
         return boxes
 
 

@@ -1,0 +1,110 @@
+"""Which named object moves, and which one it moves to: roles from the words around each mention.
+
+Operators do not always name the moving object first: "into the bowl, pour the cup", "fill
+the bowl with what is in the cup", "use the sponge to wipe the stain", "I want the bowl to
+get the cup's beads". Each object mention is classed by the preposition that governs it
+(looking back over articles, colours and an owner's "'s"):
+
+| class | words before the mention | role it suggests |
+|---|---|---|
+| tool | with, using, "use … to", by means of | the object that moves (a sponge wipes, a cup fills) |
+| source | from, out of, off | the object that moves (poured from, taken off) |
+| destination | into, onto, on, in, inside, to, towards, over, atop, at, "on top of", "next to", against, beside | the reference it moves to |
+| none | (the direct object) | the object that moves, when no tool or source is named |
+
+The target is the first tool mention, else the first source mention, else the first mention
+with no preposition, else the first mention; the reference is the first destination mention
+that is not the target, else the next mention. Written by hand: the clause structures of
+manipulation requests are few, and no parser model can be downloaded here.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+__all__ = ["Mention", "preposition_class", "assign_roles", "DESTINATION", "SOURCE", "TOOL"]
+
+DESTINATION = "destination"
+SOURCE = "source"
+TOOL = "tool"
+
+_MULTI = {
+    ("on", "top", "of"): DESTINATION, ("next", "to"): DESTINATION, ("out", "of"): SOURCE, ("off", "of"): SOURCE,
+    ("in", "to"): DESTINATION, ("on", "to"): DESTINATION, ("by", "means", "of"): TOOL, ("in", "front", "of"): DESTINATION,
+    ("inside", "of"): DESTINATION, ("over", "to"): DESTINATION, ("up", "to"): DESTINATION, ("down", "on"): DESTINATION,
+    ("down", "onto"): DESTINATION, ("down", "in"): DESTINATION, ("down", "into"): DESTINATION,
+}
+_SINGLE = {
+    "into": DESTINATION, "onto": DESTINATION, "on": DESTINATION, "in": DESTINATION, "inside": DESTINATION,
+    "to": DESTINATION, "towards": DESTINATION, "toward": DESTINATION, "over": DESTINATION, "atop": DESTINATION,
+    "at": DESTINATION, "against": DESTINATION, "beside": DESTINATION, "within": DESTINATION, "upon": DESTINATION,
+    "from": SOURCE, "off": SOURCE, "with": TOOL, "using": TOOL, "via": TOOL,
+}
+# Words that may stand between a preposition and its object's noun.
+_SKIP = frozenset("the a an this that these those its his her their my your our some".split())
+
+
+@dataclass(frozen=True)
+class Mention:
+    """One object mention: ``name`` (the object's key) over tokens [start, end)."""
+
+    name: str
+    start: int
+    end: int
+
+
+def preposition_class(toks: Sequence[str], start: int, spans: Sequence[tuple[int, int]] = ()) -> str:
+    """The class (:data:`DESTINATION`, :data:`SOURCE`, :data:`TOOL` or "") of the preposition
+    that governs the mention starting at token ``start``. ``spans`` are all mentions' token
+    spans: an owner's mention and its "'s" are skipped ("into the cabinet's drawer")."""
+    j = start - 1
+    owner_ends = {e for _, e in spans}
+    while j >= 0:
+        t = toks[j]
+        if t in _SKIP or t in _ADJECTIVES:
+            j -= 1
+            continue
+        if t == "'s" and j in owner_ends:  # "the cabinet's drawer": skip the owner
+            owner = next(s for s, e in spans if e == j)
+            j = owner - 1
+            continue
+        break
+    if j < 0:
+        return ""
+    for words, cls in _MULTI.items():
+        n = len(words)
+        if j - n + 1 >= 0 and tuple(toks[j - n + 1 : j + 1]) == words:
+            return cls
+    if toks[j] == "use":
+        return TOOL  # "use the sponge to wipe…"
+    return _SINGLE.get(toks[j], "")
+
+
+# Adjectives that may stand before a noun besides its colour ("the small cup", "the left plate").
+_ADJECTIVES = frozenset("""
+small big large little tiny empty full left right upper lower top bottom front back near far other same
+""".split())
+
+
+def assign_roles(toks: Sequence[str], mentions: Sequence[Mention]) -> dict[str, str]:
+    """name → "target" / "reference" for the mentions that get one (see the module docstring).
+
+    Args:
+        toks: the instruction's tokens. mentions: the grounded objects' mentions.
+    """
+    if not mentions:
+        return {}
+    spans = [(m.start, m.end) for m in mentions]
+    order = sorted(mentions, key=lambda m: m.start)
+    cls = {m.name: preposition_class(toks, m.start, spans) for m in order}
+    target = (next((m for m in order if cls[m.name] == TOOL), None)
+              or next((m for m in order if cls[m.name] == SOURCE), None)
+              or next((m for m in order if cls[m.name] == ""), None)
+              or order[0])
+    rest = [m for m in order if m.name != target.name]
+    reference = next((m for m in rest if cls[m.name] == DESTINATION), None) or (rest[0] if rest else None)
+    out = {target.name: "target"}
+    if reference is not None:
+        out[reference.name] = "reference"
+    return out
