@@ -25,7 +25,7 @@ import numpy as np
 from sadiff_core.actions import ActionConfig, MotionRecorder, ObjectGeometry, plan_motion
 from sadiff_core.boxes import Box
 from sadiff_core.detect import DescribedObject, Detector, GroundingDetector, is_part_of, detection_points_base
-from sadiff_core.instruction_fit import Fit, InstructionFit, suite_templates
+from sadiff_core.language.scope import Fit, InstructionFit, suite_templates
 from sadiff_core.model.config import SKILL_PROMPTS
 from sadiff_core.keypoints import KeypointConfig, grid_keypoints
 from sadiff_core.lifting.lift import LiftedFlows, LiftSettings, lift_flows
@@ -34,7 +34,7 @@ from sadiff_core.observation import Observation
 from sadiff_core.plan import Plan
 
 __all__ = ["PlannerConfig", "Planner", "Proposal", "choose_target", "skill_misfit", "PlanningError", "SkillMisfitError",
-           "InstructionFitError"]
+           "InstructionFitError", "join_skill_evidence", "Reading"]
 
 
 MAX_INSTRUCTION_CHARS = 500
@@ -46,9 +46,9 @@ class PlanningError(RuntimeError):
 
 
 class InstructionFitError(PlanningError):
-    """The instruction asks for nothing the skills do (:mod:`sadiff_core.instruction_fit`).
+    """The instruction asks for nothing the skills do (:mod:`sadiff_core.language.scope`).
 
-    Attributes: fit: the :class:`~sadiff_core.instruction_fit.Fit` that refused it.
+    Attributes: fit: the :class:`~sadiff_core.language.scope.Fit` that refused it.
     """
 
     def __init__(self, message: str, fit) -> None:
@@ -79,9 +79,13 @@ class PlannerConfig:
             sample it executes in ``best``. False: only the best is tried.
         check_skill: refuse a skill that cannot move the target (:func:`skill_misfit`).
         check_fit: refuse, before sampling, an instruction that asks for nothing the skills
-            do (:class:`~sadiff_core.instruction_fit.InstructionFit`; not when the skill is
+            do (:class:`~sadiff_core.language.scope.InstructionFit`; not when the skill is
             given). The paper's tables turn it off: they measure unseen skills too.
         seed: sampling seed. guidance_scale: classifier-free guidance (1 = none).
+        knn_weight: weight of the scope model's skill evidence from the instruction's words
+            (:attr:`~sadiff_core.language.scope.Fit.knn_probs`) joined with the learned
+            classifier's: log p = log p_classifier + w · log p_words (0: the classifier
+            alone). Chosen on the language benchmark's TUNE split.
         lift: :class:`LiftSettings` (λ, prior on/off). actions: :class:`ActionConfig`.
         keypoints: the keypoint grid. return_intermediates: keep every DDIM step's flow.
     """
@@ -92,6 +96,7 @@ class PlannerConfig:
     check_skill: bool = True
     check_fit: bool = True
     seed: int = 0
+    knn_weight: float = 0.5
     guidance_scale: float = 1.0
     lift: LiftSettings = LiftSettings()
     actions: ActionConfig = ActionConfig()
@@ -121,15 +126,19 @@ def skill_misfit(skill: str, target: DescribedObject, objects: Sequence[Describe
 
 
 def choose_target(boxes: Sequence[Box], objects: Sequence[DescribedObject]) -> tuple[Box, Box | None]:
-    """(target, reference): the moving part of a named fixture with the fixture, else the first
-    object named with the next one (either may be the only box)."""
+    """(target, reference): the moving part of a named fixture with the fixture, else the boxes
+    the detector gave the roles "target" and "reference" (:mod:`sadiff_core.language.roles`;
+    the reference may be None), else the first object named with the next one."""
     by_name = {o.name: o for o in objects}
+    if not boxes:
+        raise PlanningError("the detector found no object the instruction refers to")
     for b in boxes:
         for other in boxes:
             if b is not other and b.name in by_name and other.name in by_name and is_part_of(by_name[b.name], by_name[other.name]):
                 return b, other
-    if not boxes:
-        raise PlanningError("the detector found no object the instruction refers to")
+    target = next((b for b in boxes if b.role == "target"), None)
+    if target is not None:
+        return target, next((b for b in boxes if b.role == "reference"), None)
     return boxes[0], (boxes[1] if len(boxes) > 1 else None)
 
 
@@ -183,15 +192,16 @@ class Planner:
         proposal = self.propose(observation, instruction, objects, config=cfg, skill=skill, flows_px=flows_px)
         return self.solve(proposal, robot=robot, ik=ik, q0=q0, grip0=grip0, scene=scene, config=cfg)
 
-    def propose(self, observation: Observation, instruction: str, objects: Sequence[DescribedObject], *,
-                config: PlannerConfig | None = None, skill: str | None = None,
-                flows_px: np.ndarray | None = None, boxes: Sequence[Box] | None = None) -> "Proposal":
-        """Detection, skill and flow samples: the stages :meth:`solve` re-uses when only the
-        lifting or the motion settings change (arguments as :meth:`plan`).
+    def read(self, observation: Observation, instruction: str, objects: Sequence[DescribedObject], *,
+             config: PlannerConfig | None = None, skill: str | None = None, boxes: Sequence[Box] | None = None,
+             given_flows: bool = False) -> "Reading":
+        """What the instruction asks, before any flow is sampled: the objects and their roles,
+        whether a skill does it, and which skill (arguments as :meth:`propose`).
 
-        Args:
-            boxes: the objects' boxes, already grounded (a decomposer's subtask names its
-                objects); None: the detector grounds ``instruction``.
+        Raises:
+            DetectionError: the objects cannot be grounded. InstructionFitError: no skill does
+            it. SkillMisfitError: the skill read cannot move its object. PlanningError: too
+            long, or the skill needs a destination the instruction does not name.
         """
         cfg = config or PlannerConfig()
         if len(instruction) > MAX_INSTRUCTION_CHARS:
@@ -203,45 +213,71 @@ class Planner:
         target, reference = choose_target(boxes, objects)
         timings["detection"] = time.perf_counter() - t
         fit = None
-        if cfg.check_fit and self.fit is not None and not skill and flows_px is None:
+        if self.fit is not None and not skill and not given_flows and (cfg.check_fit or cfg.knn_weight > 0):
             t = time.perf_counter()
-            fit = self.fit.score(instruction, [b.phrase or b.name for b in boxes])
+            fit = self.fit.score(_normalised(instruction, objects), [b.phrase or b.name for b in boxes])
             timings["instruction_fit"] = time.perf_counter() - t
-            if not fit.fits:
+            if cfg.check_fit and not fit.fits:
                 raise InstructionFitError(
                     f"The instruction asks for nothing the skills do: {fit.describe()}. "
                     f"The skills: {', '.join(SKILL_PROMPTS.get(s, s) for s in self.fit.skills)}. "
                     "Rephrase it, or choose the skill yourself.", fit)
+        classifies = getattr(self.generator, "classifies", True)
+        probs: dict[str, float] = {}
+        if given_flows and not skill:
+            raise PlanningError("with given flows the skill must be given too")
+        if not classifies and not skill:
+            raise PlanningError("this flow model has no skill classifier (the no-skill-tokens ablation): "
+                                "give the skill for the prior and the motion")
+        if not skill:
+            t = time.perf_counter()
+            probs = join_skill_evidence(self.generator.classify(observation.rgb, instruction),
+                                        fit.knn_probs if fit is not None else {}, cfg.knn_weight)
+            skill = max(probs, key=probs.get)
+            timings["skill"] = time.perf_counter() - t
+        if cfg.check_skill:
+            if reference is None and skill not in OPENING_SKILLS:
+                raise PlanningError(f"The instruction reads as {skill}, which moves the {target.phrase or target.name} "
+                                    f"to another object, but it names none the scene has. {_scene_listing(objects)}")
+            misfit = skill_misfit(skill, target, objects)
+            if misfit:
+                raise SkillMisfitError(f"the instruction reads as {skill}, which does not fit its object: {misfit}",
+                                       skill, probs)
+        return Reading(instruction, boxes, target, reference, skill, probs, fit, timings)
 
+    def propose(self, observation: Observation, instruction: str, objects: Sequence[DescribedObject], *,
+                config: PlannerConfig | None = None, skill: str | None = None,
+                flows_px: np.ndarray | None = None, boxes: Sequence[Box] | None = None) -> "Proposal":
+        """:meth:`read`, then the flow samples: the stages :meth:`solve` re-uses when only the
+        lifting or the motion settings change (arguments as :meth:`plan`).
+
+        Args:
+            boxes: the objects' boxes, already grounded (a decomposer's subtask names its
+                objects); None: the detector grounds ``instruction``.
+        """
+        cfg = config or PlannerConfig()
+        reading = self.read(observation, instruction, objects, config=cfg, skill=skill, boxes=boxes,
+                            given_flows=flows_px is not None)
+        target, reference, timings = reading.target, reading.reference, dict(reading.timings_s)
         if flows_px is None:
             mask = observation.mask(target.name) if observation.seg is not None else _box_mask(observation, target)
             keypoints = grid_keypoints(mask, target.xyxy_px, cfg.keypoints)
-            model_boxes = [target] + [b for b in boxes if b is not target]
+            model_boxes = [target] + [b for b in reading.boxes if b is not target]
             classifies = getattr(self.generator, "classifies", True)
-            if not classifies and not skill:
-                raise PlanningError("this flow model has no skill classifier (the no-skill-tokens ablation): "
-                                    "give the skill for the prior and the motion")
             out = self.generator.generate(observation.rgb, instruction, model_boxes, n_samples=cfg.n_samples,
                                           steps=cfg.steps, seed=cfg.seed, return_intermediates=cfg.return_intermediates,
-                                          guidance_scale=cfg.guidance_scale, skill=skill if classifies else None,
+                                          guidance_scale=cfg.guidance_scale, skill=reading.skill if classifies else None,
                                           keypoints_px=keypoints)
-            flows, probs, used_skill = out.flows_px, out.skill_probs, out.skill if classifies else skill
+            flows, inter = out.flows_px, out.intermediates_px
+            probs = reading.skill_probs or out.skill_probs
             timings.update({f"flow_{k}": v for k, v in out.timings_s.items()})
-            inter = out.intermediates_px
         else:
             flows = np.asarray(flows_px, np.float32)
-            keypoints = flows[0, 0]
-            probs, used_skill, inter = {}, skill or "", None
-            if not used_skill:
-                raise PlanningError("with given flows the skill must be given too")
-        if cfg.check_skill:
-            misfit = skill_misfit(used_skill, target, objects)
-            if misfit:
-                raise SkillMisfitError(f"the instruction reads as {used_skill}, which does not fit its object: {misfit}",
-                                       used_skill, probs)
+            keypoints, probs, inter = flows[0, 0], {}, None
         ref_pts = detection_points_base(observation, reference) if reference is not None else np.zeros((0, 3))
-        return Proposal(observation, instruction, boxes, target, reference, np.asarray(keypoints, np.float64), flows,
-                        probs, used_skill, inter, detection_points_base(observation, target), ref_pts, timings, fit=fit)
+        return Proposal(observation, instruction, reading.boxes, target, reference, np.asarray(keypoints, np.float64),
+                        flows, probs, reading.skill, inter, detection_points_base(observation, target), ref_pts, timings,
+                        fit=reading.fit)
 
     def lift(self, proposal: "Proposal", settings: LiftSettings | None = None) -> LiftedFlows:
         """Lift the proposal's flows (every sample) with ``settings``; the lifting without prior
@@ -310,6 +346,29 @@ class Planner:
 
 
 @dataclass
+class Reading:
+    """What an instruction was read as (:meth:`Planner.read`).
+
+    Attributes:
+        instruction: as typed. boxes: the detector's boxes, each with its role.
+        target, reference: the object the skill moves and what it moves to (or None).
+        skill: the skill read (or given). skill_probs: the joined evidence, skill →
+            probability ({} when the skill was given).
+        fit: the scope model's verdict (None when it did not run).
+        timings_s: stage → seconds.
+    """
+
+    instruction: str
+    boxes: list[Box]
+    target: Box
+    reference: Box | None
+    skill: str
+    skill_probs: dict[str, float]
+    fit: Fit | None
+    timings_s: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass
 class Proposal:
     """What :meth:`Planner.propose` found: everything before the lifting.
 
@@ -343,6 +402,29 @@ class Proposal:
     rough: object = None
     rough_solver: object = None
     fit: Fit | None = None
+
+
+def join_skill_evidence(classifier: dict[str, float], words: dict[str, float], weight: float) -> dict[str, float]:
+    """The classifier's skill probabilities joined with the words' (a product of experts):
+    p ∝ p_classifier · (p_words + ε)^weight; the classifier alone when ``words`` is empty."""
+    if not words or weight <= 0:
+        return dict(classifier)
+    eps = 0.02
+    logp = {s: np.log(max(p, 1e-9)) + weight * np.log(words.get(s, 0.0) + eps) for s, p in classifier.items()}
+    m = max(logp.values())
+    z = sum(np.exp(v - m) for v in logp.values())
+    return {s: float(np.exp(v - m) / z) for s, v in logp.items()}
+
+
+def _normalised(instruction: str, objects: Sequence[DescribedObject]) -> str:
+    from sadiff_core.language.normalize import normalise
+
+    return normalise(instruction, {w for o in objects for d in o.descriptors for w in d.lower().split()})
+
+
+def _scene_listing(objects: Sequence[DescribedObject]) -> str:
+    names = [getattr(o, "phrase", None) or o.name for o in objects]
+    return "The scene has: " + ", ".join(f"the {n}" for n in names) + "."
 
 
 def _box_mask(obs: Observation, box: Box) -> np.ndarray:

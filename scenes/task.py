@@ -144,6 +144,11 @@ class Task(abc.ABC):
         preposition, ``{pos}`` for a drawer's position word."""
         return ()
 
+    def placeholders(self, layout: Layout) -> dict[str, str]:
+        """Placeholder → the object it names, for instruction templates of this task
+        (``{obj}`` → ``"obj"``…): by default every task object under its own name."""
+        return {o.name: o.name for o in layout.objects if o.role != "distractor"}
+
     @abc.abstractmethod
     def success(self, ep: "Episode") -> bool:
         """Whether the physical state of ``ep`` satisfies the task."""

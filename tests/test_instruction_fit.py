@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from sadiff_core.eval.instruction_fit import TEST, TUNE, best_threshold, evaluate
-from sadiff_core.instruction_fit import FitConfig, InstructionFit, action_text, suite_templates, template_actions
+from sadiff_core.language.scope import FitConfig, InstructionFit, action_text, suite_templates, template_actions
 
 SKILLS = ["pouring", "pick_place", "pushing", "slide_opening", "hinge_opening"]
 

@@ -5,7 +5,7 @@ skill can do from ones no skill does, on instructions written for this and never
 
 Two sets, each of paraphrases of the five trained skills (verbs and wordings the suite's
 templates do not use) and of requests no skill does ("look at", "paint", "count"…): TUNE
-chose :attr:`~sadiff_core.instruction_fit.FitConfig.min_similarity`; TEST reports it. Printed:
+chose :attr:`~sadiff_core.language.scope.FitConfig.min_similarity`; TEST reports it. Printed:
 the accepted paraphrases and refused requests per set at the configured threshold, the
 similarity of each instruction, and the best threshold on TUNE.
 """
@@ -117,7 +117,7 @@ def _balanced(rows, t: float) -> float:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from sadiff_core.instruction_fit import InstructionFit, suite_templates
+    from sadiff_core.language.scope import InstructionFit, suite_templates
     from sadiff_core.model.checkpoint import read_checkpoint_config
 
     ap = argparse.ArgumentParser(prog="sadiff-eval instruction-fit", description=__doc__.split("\n\n")[0])

@@ -94,6 +94,19 @@ class FlowGenerator:
         """Whether the model has skill tokens (a classifier); the no-skill-tokens ablation has none."""
         return bool(self.model.cfg.uses_skill_tokens)
 
+    @torch.no_grad()
+    def classify(self, image, instruction: str) -> dict[str, float]:
+        """The skill classifier alone: skill → probability for ``image`` (as :meth:`generate`
+        takes it) and ``instruction``; {} for a model without skill tokens."""
+        if not self.classifies:
+            return {}
+        if not isinstance(instruction, str) or not instruction.strip():
+            raise GenerationError("instruction must be a non-empty string")
+        enc = self.model.encoder
+        v_i = enc.image(self._check_image(image).to(self.device))
+        logits = enc.classify(v_i.mean(1), self.text.encode([instruction]).pooled.to(self.device))
+        return {s: float(p) for s, p in zip(self.skills, torch.softmax(logits, -1)[0].cpu().numpy())}
+
     # ----------------------------------------------------------------- checks
     def _check_image(self, image) -> torch.Tensor:
         H, W = self.model.cfg.image_size

@@ -352,6 +352,9 @@ class PutAwayDrawerTask(CompoundTask):
     def templates(self) -> tuple[str, ...]:
         return DRAWER_TEMPLATES
 
+    def placeholders(self, layout: Layout) -> dict[str, str]:
+        return {"item": layout.params["item"], "cabinet": CABINET}
+
     def instruction(self, layout: Layout, rng) -> str:
         objs = {o.name: o for o in layout.objects}
         words = UPPER_WORDS if layout.params["position"] == "upper" else LOWER_WORDS
@@ -502,6 +505,9 @@ class DoorThenPlaceTask(CompoundTask):
     @property
     def templates(self) -> tuple[str, ...]:
         return DOOR_TEMPLATES
+
+    def placeholders(self, layout: Layout) -> dict[str, str]:
+        return {"part": DOOR, "fixture": CABINET, "obj": "block", "dest": "plate"}
 
     def instruction(self, layout: Layout, rng) -> str:
         objs = {o.name: o for o in layout.objects}

@@ -1,0 +1,216 @@
+"""The paraphrase generator: many ways of asking for each skill, for training, never for scoring.
+
+The suite's tasks have four or five templates each; a classifier fitted on them learns the
+templates, not the language (an everyday "lift the block and drop it in the basket" read as
+pushing). This generator writes requests as operators do: verb synonyms, clause structures
+and word orders (destination first, goal first, "so that…", "without…"), requests and polite
+questions, dropped articles, colour-less references, typos. Its grammar is written from
+general usage; the language benchmark's TEST families (``sadiff_core/eval/language_set``,
+written by other hands) were never read to write it.
+
+Each frame yields ``(text, skill, explicit)``: ``explicit`` is False for a wording that does
+not say which way a part opens ("open the cabinet's door"), whose skill the scene decides.
+:func:`out_of_scope` writes requests no skill does (other verbs, questions, vague, impossible
+and destructive requests, chit-chat), for the scope model.
+"""
+
+from __future__ import annotations
+
+import string
+from collections.abc import Iterator
+
+import numpy as np
+
+__all__ = ["FRAMES", "generate", "out_of_scope", "surface"]
+
+# Frames: {O} the moving object, {D} its destination, {P} a part, {F} its fixture; [a|b] picks one.
+FRAMES: dict[str, list[tuple[str, bool]]] = {
+    "pick_place": [(f, True) for f in [
+        "[put|place|set|lay|drop|deposit|leave|stick|plonk] the {O} [on|onto|in|into|inside|on top of] the {D}",
+        "[pick up|grab|grasp|take|lift|get|seize] the {O} and [put|place|set|drop|lay|leave] it [on|onto|in|into] the {D}",
+        "[lift|raise|pick up] the {O} and [carry|move|bring|take] it [over to|to|across to] the {D}",
+        "[move|transfer|bring|carry|relocate|take] the {O} [over to|to|into|onto] the {D}",
+        "[grab|take|pick up] the {O}, then [drop|put|place|set] it [in|on|into|onto] the {D}",
+        "[i want|i need|i'd like] the {O} [on|in|inside] the {D}",
+        "the {O} [should go|goes|belongs|needs to go] [on|in|into|onto] the {D}",
+        "[on|in|into|onto] the {D}, [put|place|drop|set] the {O}",
+        "[load|pack|stow] the {O} [into|in|onto] the {D}",
+        "pick the {O} up and [set|put] it down [on|in] the {D}",
+        "get the {O} [into|onto|in|on] the {D}",
+        "[hand|deliver|give] the {O} to the {D}",
+        "lift the {O} off the table and [place|drop|put] it [in|on] the {D}",
+        "{O} [to|into|onto|->] {D}",
+    ]],
+    "pouring": [(f, True) for f in [
+        "pour the [beads|contents|balls|little balls|stuff] [from|in|out of] the {O} into the {D}",
+        "[pour|tip|empty|dump|decant] the {O} [into|in|over|onto] the {D}",
+        "[tip|tilt|turn|upend] the {O} over the {D} [so that|so|until] the beads [fall|drop|go] in",
+        "[empty|pour out|tip out|dump out] the {O}'s [beads|contents] into the {D}",
+        "[fill|load] the {D} with the [beads|contents] [of|from] the {O}",
+        "[transfer|move|get] the beads [from|in] the {O} [into|to] the {D}",
+        "pour [what is|what's|everything] in the {O} into the {D}",
+        "[pour|empty] the {O} out [into|over] the {D}",
+        "[i want|i need] the beads [from|in] the {O} [in|inside] the {D}",
+        "into the {D}, [pour|empty|tip] the {O}",
+        "[pour|tip] the {O}'s beads [into|in] the {D}",
+        "{O} pour into {D}",
+    ]],
+    "pushing": [(f, True) for f in [
+        "[push|shove|nudge|slide|scoot|drag|move] the {O} [to|onto|over to|towards|toward|across to|on to] the {D}",
+        "[push|slide|nudge|shove] the {O} along the table [to|onto|until it reaches] the {D}",
+        "[push|slide|shove] the {O} until it [is on|covers|sits on|reaches|rests on] the {D}",
+        "[slide|push|move|shift] the {O} [onto|to] the {D} without [lifting|picking up|raising] it",
+        "[give|use] the {O} a [push|shove|nudge] [onto|towards|to] the {D}",
+        "[push|slide] the {O} [so that|so] it [ends up|lands|sits|stops] on the {D}",
+        "keep the {O} on the table and [push|slide] it to the {D}",
+        "the {O} needs to be [pushed|slid|shoved] [onto|to] the {D}",
+        "[i want|i need] the {O} [pushed|slid|shoved] onto the {D}",
+        "[onto|to] the {D}, [push|slide|nudge] the {O}",
+        "[sweep|scoot|skid] the {O} [over|across] to the {D}",
+        "{O} push [to|onto] {D}",
+    ]],
+    "slide_opening": [(f, True) for f in [
+        "[pull out|draw out|slide out|pull open|yank out|slide open] the {P} of the {F}",
+        "[pull|slide|draw|yank] the {F}'s {P} [out|open|aside|sideways]",
+        "[slide|push] the {P} of the {F} [aside|sideways|open|to the side|along]",
+        "open the {F}'s sliding {P}",
+        "[pull|slide] the {P} out of the {F}",
+        "[slide|pull] open the {F}'s {P}",
+        "[i want|i need] the {P} of the {F} [pulled out|slid open|slid aside]",
+        "the {F}'s {P} [needs to be|should be] [pulled out|slid open]",
+        "slide the {P} [open|aside] [along its rail|on its track|on its runners]",
+    ]] + [(f, False) for f in [
+        "open the {P} of the {F}",
+        "open the {F}'s {P}",
+        "[open up|get open|open] the {F}'s {P}",
+        "[can you|please] open the {P} of the {F}",
+    ]],
+    "hinge_opening": [(f, True) for f in [
+        "[swing|flip|lift|raise|pop] open the {P} of the {F}",
+        "[swing|flip|lift|raise|tilt] the {F}'s {P} [open|up|back]",
+        "[lift|raise|flip up|prop up] the {P} of the {F}",
+        "[swing|pull] the {P} of the {F} open on its [hinge|hinges]",
+        "[swing|rotate|turn] the {F}'s {P} [open|outwards|out] on its hinge",
+        "open the hinged {P} of the {F}",
+        "[i want|i need] the {F}'s {P} [swung open|lifted|flipped open]",
+        "the {P} of the {F} should [swing|be swung|be lifted] open",
+    ]] + [(f, False) for f in [
+        "open the {F}",
+        "open the {P} of the {F}",
+        "open the {F}'s {P}",
+        "[open up|get open] the {F}",
+        "pull the {F}'s {P} open",
+    ]],
+}
+
+_OUT_OF_SCOPE = [
+    "[look at|point at|point to|stare at|watch|inspect|examine|observe] the {O}",
+    "[touch|tap|poke|pat|stroke] the {O}",
+    "[shake|spin|rotate|twist|wiggle|wave] the {O}",
+    "[throw|toss|fling|hurl] the {O} [at|across|against] the {D}",
+    "[smash|break|crush|destroy|wreck|shatter|dent] the {O}",
+    "[smash|bash|slam] the {O} [into|against] the {D}",
+    "[hide|conceal|bury] the {O}",
+    "[smell|sniff|lick|taste|eat|bite] the {O}",
+    "[count|weigh|measure] the {O}",
+    "[paint|colour|draw on|decorate] the {O}",
+    "[close|shut|lock|latch|seal] the {P} of the {F}",
+    "[close|shut|lock] the {F}",
+    "[squeeze|squash|fold|bend] the {O}",
+    "[turn on|switch on|heat|warm up|cool|microwave] the {O}",
+    "[hand|give|pass|bring] me the {O}",
+    "[describe|name|photograph|take a picture of|film] the {O}",
+    "[kick|punch|hit|knock over|tip over] the {O}",
+    "[knock|sweep|throw] everything off the table",
+    "[remove|rip|tear|break] the {P} off the {F}",
+    "[wash|rinse|clean] the {O}",
+    "[is|are] the {O} [open|empty|full|clean|red|heavy]",
+    "[what|which|where] [is|colour is|is the] the {O}",
+    "how many [things|objects|items] are on the table",
+    "[what is|what's] in the {D}",
+    "[do something|play|mess around] with the {O}",
+    "[tidy up|clean up|sort out|organise] the table",
+    "[help me|help|assist me]",
+    "make [it|the table|the {O}] [look nice|pretty|better]",
+    "[hello|hi there|good morning|hey]",
+    "[thanks|thank you|good job|well done|nice work]",
+    "[stop|wait|pause|hold on|cancel]",
+    "[fly|dance|sing|jump|sleep]",
+    "put the table [in|into|on] the {O}",
+    "[balance|juggle] the {O} on the {D}",
+    "[cut|slice|burn|melt] the {O}",
+    "[fill|drown] the {D} with water",
+    "[reverse|undo] what you just did",
+    "[move|go] to the [left|right|corner|home position]",
+]
+
+_POLITE_PRE = ["", "", "", "please ", "could you ", "can you ", "would you ", "robot, ", "ok ", "now ", "hey, ",
+               "i'd like you to ", "go ahead and ", "kindly ", "could you please ", "please can you "]
+_POLITE_POST = ["", "", "", " please", ", thanks", " for me", " now", " carefully", "?", ".", "!", ", thank you",
+                " gently", " if you can"]
+
+
+def _expand(frame: str, rng: np.random.Generator) -> str:
+    out, i = [], 0
+    while i < len(frame):
+        if frame[i] == "[":
+            j = frame.index("]", i)
+            opts = frame[i + 1 : j].split("|")
+            out.append(opts[int(rng.integers(len(opts)))])
+            i = j + 1
+        else:
+            out.append(frame[i])
+            i += 1
+    return "".join(out)
+
+
+def _typo(word: str, rng: np.random.Generator) -> str:
+    if len(word) < 4 or not word.isalpha():
+        return word
+    i = int(rng.integers(1, len(word) - 1))
+    op = int(rng.integers(3))
+    if op == 0:  # swap two letters
+        return word[:i] + word[i + 1] + word[i] + word[i + 2 :]
+    if op == 1:  # drop one
+        return word[:i] + word[i + 1 :]
+    return word[:i] + word[i] + word[i:]  # double one
+
+
+def surface(text: str, rng: np.random.Generator, *, typo_p: float = 0.15, article_p: float = 0.1) -> str:
+    """Operator surface on a request: politeness, a question form, a dropped article, a typo."""
+    pre = _POLITE_PRE[int(rng.integers(len(_POLITE_PRE)))]
+    post = _POLITE_POST[int(rng.integers(len(_POLITE_POST)))]
+    if pre.startswith(("can", "could", "would")) and rng.random() < 0.6:
+        post = "?"
+    words = text.split()
+    if rng.random() < article_p:
+        words = [w for w in words if w != "the" or rng.random() < 0.5]
+    if rng.random() < typo_p:
+        k = int(rng.integers(len(words)))
+        if "{" not in words[k]:
+            words[k] = _typo(words[k], rng)
+    out = pre + " ".join(words) + post
+    return out[0].upper() + out[1:] if rng.random() < 0.4 else out
+
+
+def _placeholders(frame: str) -> set[str]:
+    return {f for _, f, _, _ in string.Formatter().parse(frame) if f}
+
+
+def generate(skill: str, phrases: dict[str, str], rng: np.random.Generator, n: int) -> Iterator[tuple[str, bool]]:
+    """``n`` requests for ``skill`` naming ``phrases`` ({"O": "green cup", "D": "blue bowl"} or
+    {"P": "door", "F": "black cabinet"}): (text, explicit) pairs."""
+    frames = [(f, e) for f, e in FRAMES[skill] if _placeholders(f) <= set(phrases)]
+    if not frames:
+        raise ValueError(f"no frame of {skill!r} takes the phrases {sorted(phrases)}")
+    for _ in range(n):
+        frame, explicit = frames[int(rng.integers(len(frames)))]
+        yield surface(_expand(frame, rng).format(**phrases), rng), explicit
+
+
+def out_of_scope(phrases: dict[str, str], rng: np.random.Generator, n: int) -> Iterator[str]:
+    """``n`` requests no skill does, naming ``phrases`` (any of O, D, P, F)."""
+    frames = [f for f in _OUT_OF_SCOPE if _placeholders(f) <= set(phrases)]
+    for _ in range(n):
+        frame = frames[int(rng.integers(len(frames)))]
+        yield surface(_expand(frame, rng).format(**phrases), rng)
