@@ -258,6 +258,7 @@ def ground(instruction: str, objects: Sequence[DescribedObject], config: Detecto
         raise fail("The instruction is empty: type what the robot should do, naming the objects.")
     descs = [[_tokens(d) for d in o.descriptors if _tokens(d)] for o in objects]
     toks = normalise_tokens(_tokens(instruction), {w for ds in descs for d in ds for w in d})
+    toks = _read_anaphora(toks, descs)
 
     # Every descriptor at every position: (start, end) → objects, plural flag.
     found: dict[tuple[int, int], _Span] = {}
@@ -367,6 +368,28 @@ def ground(instruction: str, objects: Sequence[DescribedObject], config: Detecto
                     out.append(Grounding(part.name, words, span.start, implicit=True, token_end=span.end))
     if not out:
         raise fail(f'The instruction "{instruction.strip()}" names no object of the scene.')
+    return out
+
+
+_PRONOUNS = frozenset("you u i we they he she it be".split())
+
+
+def _read_anaphora(toks: list[str], descs: list[list[list[str]]]) -> list[str]:
+    """Words that look like object nouns but are not, and "one" standing for a noun:
+
+    - the modal "can" ("can you…", "so that I can see", "as hard as you can") is no can;
+    - "the yellow one" after "the green block" is "the yellow block".
+    """
+    nouns = {d[-1] for ds in descs for d in ds}
+    out = list(toks)
+    for i, t in enumerate(out):
+        nxt, prev = (out[i + 1] if i + 1 < len(out) else ""), (out[i - 1] if i else "")
+        if t == "can" and (nxt in _PRONOUNS or prev in _PRONOUNS or nxt in ("please", "")):
+            out[i] = "could"
+        elif t in ("one", "ones") and i:
+            last = next((w for w in reversed(out[:i - 1]) if w in nouns), None)
+            if last is not None and prev not in ("the", "a", "this", "that"):
+                out[i] = last
     return out
 
 

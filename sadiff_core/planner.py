@@ -213,9 +213,10 @@ class Planner:
         target, reference = choose_target(boxes, objects)
         timings["detection"] = time.perf_counter() - t
         fit = None
+        mended = _normalised(instruction, objects)  # typos and spelling variants mended
         if self.fit is not None and not skill and not given_flows and (cfg.check_fit or cfg.knn_weight > 0):
             t = time.perf_counter()
-            fit = self.fit.score(_normalised(instruction, objects), [b.phrase or b.name for b in boxes])
+            fit = self.fit.score(mended, [b.phrase or b.name for b in boxes])
             timings["instruction_fit"] = time.perf_counter() - t
             if cfg.check_fit and not fit.fits:
                 raise InstructionFitError(
@@ -231,7 +232,7 @@ class Planner:
                                 "give the skill for the prior and the motion")
         if not skill:
             t = time.perf_counter()
-            probs = join_skill_evidence(self.generator.classify(observation.rgb, instruction),
+            probs = join_skill_evidence(self.generator.classify(observation.rgb, mended),
                                         fit.knn_probs if fit is not None else {}, cfg.knn_weight)
             skill = max(probs, key=probs.get)
             timings["skill"] = time.perf_counter() - t

@@ -45,7 +45,11 @@ class EvalConfig:
         setting: one of :data:`SETTINGS`. rollouts: per skill (per pair, per model).
         seeds: explicit seeds (rollout j uses seeds[j]); None = ``seed_base + j``.
         checkpoint: the full model; ablation_checkpoints: {"w/o skill tokens": path, …}.
-        instructions: task id → instruction text replacing the episode's own.
+        instructions: task id → an instruction template, or a list of them cycled over the
+            task's rollouts, replacing the episode's own (placeholders:
+            :mod:`sadiff_core.language.placeholders`).
+        wordings: "template" (the episode's own) or "paraphrase" (the language benchmark's TEST
+            wordings of each task, cycled).
         flows: "model" or "ground_truth". lam, use_prior: the prior. n_samples, steps: sampling.
         workers: processes. skills: restrict to these skills.
     """
@@ -64,6 +68,7 @@ class EvalConfig:
     steps: int = 10
     workers: int = 2
     skills: tuple[str, ...] | None = None
+    wordings: str = "template"
 
     def __post_init__(self) -> None:
         if self.setting not in SETTINGS:
@@ -72,12 +77,30 @@ class EvalConfig:
             raise EvalError(f"rollouts must be ≥ 1, got {self.rollouts}")
         if self.seeds is not None and len(self.seeds) < self.rollouts:
             raise EvalError(f"{len(self.seeds)} seeds given for {self.rollouts} rollouts per skill; give at least as many")
+        if self.wordings not in ("template", "paraphrase"):
+            raise EvalError(f"wordings must be 'template' or 'paraphrase', got {self.wordings!r}")
         if self.flows not in ("model", "ground_truth"):
             raise EvalError(f"flows must be 'model' or 'ground_truth', got {self.flows!r}")
 
 
 def _seed(cfg: EvalConfig, j: int) -> int:
     return int(cfg.seeds[j]) if cfg.seeds is not None else cfg.seed_base + j
+
+
+def _template(cfg: EvalConfig, task: str, j: int) -> str:
+    """Rollout j's instruction template for ``task``: the instruction file's (cycled), else
+    the language benchmark TEST split's wordings for the task (``wordings="paraphrase"``,
+    cycled), else "" (the episode's own)."""
+    given = cfg.instructions.get(task)
+    if given:
+        given = [given] if isinstance(given, str) else list(given)
+        return given[(j // 3) % len(given)] if len(given) > 1 else given[0]
+    if cfg.wordings == "paraphrase":
+        from sadiff_core.eval.language import load_items
+
+        items = [it.text for it in load_items("test") if task in it.tasks and it.skill not in ("none", "compound")]
+        return items[(j * 7) % len(items)] if items else ""
+    return ""
 
 
 def build_specs(cfg: EvalConfig) -> list[RolloutSpec]:
@@ -96,7 +119,7 @@ def build_specs(cfg: EvalConfig) -> list[RolloutSpec]:
             for j in range(cfg.rollouts):
                 task = tasks[j % len(tasks)]
                 specs.append(RolloutSpec(task=task, seed=_seed(cfg, j), variant=variant_of(j), label=label_of(s),
-                                         instruction=cfg.instructions.get(task), **{**base, **extra}))
+                                         template=_template(cfg, task, j), **{**base, **extra}))
 
     skills = [s for s in SKILLS if cfg.skills is None or s in cfg.skills]
     if cfg.setting in ("within", "background", "instance", "category", "embodiment"):

@@ -3,7 +3,7 @@
     sadiff-eval --setting within|background|instance|category|embodiment|adaptation|unseen|ablation
                 [--rollouts 25] [--seeds 300000-300024] [--instructions FILE] [--json FILE] [--plot FILE]
                 [--flows model|ground-truth] [--lam 1.0] [--no-prior] [--workers 2]
-    sadiff-eval instruction-fit [--json FILE]   (sadiff_core/eval/instruction_fit.py)
+    sadiff-eval language [--split tune|test|both] [--json FILE]   (sadiff_core/eval/language.py)
 """
 
 from __future__ import annotations
@@ -24,14 +24,18 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = argparse.ArgumentParser(prog="sadiff-eval", description="Roll out the planning pipeline in the MuJoCo skill suite "
                                 "and report success rates like the paper's tables (sadiff_core/eval/benchmark.py).",
-                                epilog="Also: sadiff-eval instruction-fit [--json FILE] measures the instruction-fit check "
-                                "(sadiff_core/eval/instruction_fit.py).")
+                                epilog="Also: sadiff-eval language [--split tune|test|both] [--json FILE] measures "
+                                "instruction understanding on the language benchmark (sadiff_core/eval/language.py).")
     p.add_argument("--setting", required=True, choices=SETTINGS, help="which table")
     p.add_argument("--rollouts", type=int, default=25, help="rollouts per skill (per pair, per model); default 25")
     p.add_argument("--seeds", default=None, help="seeds, e.g. 300000-300024 or 5,9,12 (rollout j uses the j-th); "
                    "default 300000 + j")
     p.add_argument("--instructions", type=Path, default=None,
-                   help="JSON file {task id: instruction} replacing the episodes' own wordings")
+                   help="JSON file {task id: template or [templates]} replacing the episodes' own wordings; templates "
+                   "name the episode's objects as {src} {dest} {obj} {goal} {part} {fixture} {tool} {area} {item} "
+                   "{cabinet} {pos} {prep}, {x:noun} without the colour, {x:colour} the colour alone; several are cycled")
+    p.add_argument("--wordings", choices=("template", "paraphrase"), default="template",
+                   help="paraphrase: each task's wordings from the language benchmark's TEST split, cycled over rollouts")
     p.add_argument("--checkpoint", default=str(CKPT / "sadiff_flow"), help="the flow model (default checkpoints/sadiff_flow)")
     p.add_argument("--flows", choices=("model", "ground-truth"), default="model",
                    help="flows from the model, or the oracle's ground truth (the upper-bound reference)")
@@ -62,11 +66,24 @@ def _instructions(path: Path | None, parser) -> dict:
         parser.error(f"--instructions: no file {path}")
     except json.JSONDecodeError as e:
         parser.error(f"--instructions: {path} is not JSON ({e}); expected {{\"task id\": \"instruction\", ...}}")
-    if not isinstance(d, dict) or not all(isinstance(k, str) and isinstance(v, str) and v.strip() for k, v in d.items()):
-        parser.error("--instructions: expected a JSON object mapping task ids to non-empty instruction strings")
+    def ok(v):
+        vs = [v] if isinstance(v, str) else v
+        return isinstance(vs, list) and vs and all(isinstance(x, str) and x.strip() for x in vs)
+
+    if not isinstance(d, dict) or not all(isinstance(k, str) and ok(v) for k, v in d.items()):
+        parser.error("--instructions: expected a JSON object mapping task ids to a non-empty instruction template "
+                     "or a list of them")
     unknown = sorted(set(d) - set(task_names(include_unseen=True)))
     if unknown:
         parser.error(f"--instructions: unknown task ids {unknown}; known: {', '.join(task_names(include_unseen=True))}")
+    from sadiff_core.language.placeholders import PlaceholderError, fields
+
+    for task, v in d.items():
+        for t in [v] if isinstance(v, str) else v:
+            try:
+                fields(t)
+            except PlaceholderError as e:
+                parser.error(f"--instructions: {task}: {e}")
     return d
 
 
@@ -75,10 +92,10 @@ def main(argv: list[str] | None = None) -> int:
     from sadiff_core.eval.benchmark import EvalConfig, EvalError, run_benchmark, to_markdown, write_outputs
 
     argv = sys.argv[1:] if argv is None else list(argv)
-    if argv[:1] == ["instruction-fit"]:
-        from sadiff_core.eval.instruction_fit import main as fit_main
+    if argv[:1] == ["language"]:
+        from sadiff_core.eval.language import main as language_main
 
-        return fit_main(argv[1:])
+        return language_main(argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
     seeds = None
@@ -100,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
         cfg = EvalConfig(setting=args.setting, checkpoint=args.checkpoint, rollouts=args.rollouts, seeds=seeds,
                          ablation_checkpoints=ablations, instructions=_instructions(args.instructions, parser),
                          flows=args.flows.replace("-", "_"), lam=args.lam, use_prior=not args.no_prior,
-                         n_samples=args.samples, steps=args.steps, workers=args.workers,
+                         n_samples=args.samples, steps=args.steps, workers=args.workers, wordings=args.wordings,
                          skills=tuple(args.skills) if args.skills else None)
     except EvalError as e:
         parser.error(str(e))

@@ -1,7 +1,6 @@
 """``sadiff-eval language``: does the pipeline understand instructions worded as operators write them?
 
     sadiff-eval language [--split tune|test|both] [--checkpoint DIR] [--json FILE] [--knn-weight W]
-                         [--fit-scope]
 
 The benchmark (``sadiff_core/eval/language_set/``, JSON Lines) holds instructions for the five
 skills, the two unseen ones and the compound scenes, and requests no skill does, each a
@@ -86,10 +85,11 @@ def load_items(split: str) -> list[Item]:
     return items
 
 
-def _unambiguous(ep, filled) -> bool:
-    """Whether every colour-less reference of ``filled`` names one object of the scene."""
+def _unambiguous(ep) -> bool:
+    """Whether every task object's noun names it alone in the scene (so that a colour-less
+    reference, by placeholder or written out, is unambiguous)."""
     objs = list(ep.layout.objects)
-    for name in filled.objects.values():
+    for name in ep.task.placeholders(ep.layout).values():
         o = next(x for x in objs if x.name == name)
         nouns = {o.category, *o.synonyms}
         if sum(1 for x in objs if x is not o and nouns & {x.category, *x.synonyms}) > 0:
@@ -110,12 +110,11 @@ def instantiate(items: list[Item], split: str, tries: int = 40) -> list[Case]:
         k_in_family[it.family] += 1
         tasks = _SINGLE_TASKS if it.tasks == ("*",) else it.tasks
         task = tasks[(k + hash_family(it.family)) % len(tasks)]
-        colourless = ":noun" in it.text
         for j in range(tries):
             seed = base + (k * 7 + j) % 1000
             ep = make_episode(task, seed, "train")
             filled = fill(it.text, ep)
-            if not colourless or _unambiguous(ep, filled):
+            if _unambiguous(ep):
                 break
         cases.append(Case(it, task, seed, filled.text, filled.objects))
     return cases
@@ -253,22 +252,6 @@ def run(planner, split: str, config=None, progress: bool = True) -> tuple[list[d
     cases = instantiate(load_items(split), split)
     records = [read_case(planner, c, config) for c in tqdm(cases, desc=f"language {split}", disable=not progress)]
     return records, summarise(records)
-
-
-def fit_scope(records: list[dict]) -> tuple[float, float, float]:
-    """Logistic regression of in-scope on (s_in, s_out) over TUNE records (their "s_in"/"s_out")."""
-    from scipy.optimize import minimize
-
-    rs = [r for r in records if r.get("s_in") is not None]
-    X = np.array([[r["s_in"], r["s_out"], 1.0] for r in rs])
-    y = np.array([r["skill"] != "none" for r in rs], float)
-
-    def nll(w):
-        z = X @ w
-        return float(np.sum(np.logaddexp(0, z) - y * z) + 1e-3 * np.sum(w[:2] ** 2))
-
-    w = minimize(nll, np.zeros(3), method="BFGS").x
-    return tuple(float(v) for v in w)
 
 
 def to_markdown(summaries: dict[str, dict]) -> str:

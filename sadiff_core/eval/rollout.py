@@ -30,6 +30,9 @@ class RolloutSpec:
         lam, use_prior: the prior. n_samples, steps: sampling. label: the row this rollout counts in.
         skill: force this skill ("" = the classifier's); a model without skill tokens has no
             classifier, and its ablation rollouts are given the task's own skill.
+        template: an instruction template over the episode's object phrases
+            (:mod:`sadiff_core.language.placeholders`), filled for the episode; overrides
+            ``instruction``.
     """
 
     task: str
@@ -45,6 +48,7 @@ class RolloutSpec:
     steps: int = 10
     label: str = ""
     skill: str = ""
+    template: str = ""
 
 
 _PLANNERS: dict[str, object] = {}
@@ -100,7 +104,12 @@ def run_rollout(spec: RolloutSpec) -> dict:
     t_all = time.perf_counter()
     try:
         ep = make_episode(spec.task, spec.seed, spec.variant)
-        instruction = spec.instruction or ep.instruction
+        if spec.template:
+            from sadiff_core.language.placeholders import fill
+
+            instruction = fill(spec.template, ep).text
+        else:
+            instruction = spec.instruction or ep.instruction
         rec["instruction_used"] = instruction
         with ep.renderer(RenderConfig(width_px=128, height_px=128)) as r:
             obs = r.observe(ep.data)

@@ -24,10 +24,17 @@ _TOKEN_RE = re.compile(r"[a-z0-9]+(?:-[a-z0-9]+)*|'s\b|[^\sa-z0-9]")
 _QUOTES = str.maketrans({"\u2019": "'", "\u2018": "'", "\u201c": '"', "\u201d": '"', "\u2013": "-", "\u2014": "-"})
 
 
+_SHORTHAND = ((re.compile(r"\s*(?:->|=>|→)\s*"), " to "), (re.compile(r"\bw/\s*"), "with "), (re.compile(r"\s[&+]\s"), " and "))
+
+
 def tokens(text: str) -> list[str]:
     """Lower-cased word tokens; a possessive "'s" is its own token ("the cabinet's door" →
-    the, cabinet, 's, door); punctuation marks are single tokens."""
-    return _TOKEN_RE.findall(text.lower().translate(_QUOTES))
+    the, cabinet, 's, door); punctuation marks are single tokens. Operator shorthand is read
+    as words: "->" as "to", "w/" as "with", "&" and "+" as "and"."""
+    text = text.lower().translate(_QUOTES)
+    for pattern, words in _SHORTHAND:
+        text = pattern.sub(words, text)
+    return _TOKEN_RE.findall(text)
 
 
 @functools.cache

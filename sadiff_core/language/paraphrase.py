@@ -40,6 +40,9 @@ FRAMES: dict[str, list[tuple[str, bool]]] = {
         "[hand|deliver|give] the {O} to the {D}",
         "lift the {O} off the table and [place|drop|put] it [in|on] the {D}",
         "{O} [to|into|onto|->] {D}",
+        "[stack|pile|perch|balance] the {O} [on|onto|on top of] the {D}",
+        "[pop|stick|chuck|plop] the {O} [in|into|on|onto] the {D}",
+        "[lift|raise] the {O} and [lower|set] it [into|onto|on|in] the {D}",
     ]],
     "pouring": [(f, True) for f in [
         "pour the [beads|contents|balls|little balls|stuff] [from|in|out of] the {O} into the {D}",
@@ -68,6 +71,10 @@ FRAMES: dict[str, list[tuple[str, bool]]] = {
         "[onto|to] the {D}, [push|slide|nudge] the {O}",
         "[sweep|scoot|skid] the {O} [over|across] to the {D}",
         "{O} push [to|onto] {D}",
+        # Sliding a thing along the surface in contact: also how a sponge is rubbed over a mark.
+        "[rub|scrub|wipe|sweep|mop|scour] the {D} with the {O}",
+        "use the {O} to [rub|scrub|wipe|sweep|mop] [over|across|up] the {D}",
+        "[rub|drag|sweep|scrub] the {O} [over|across|along] the {D}",
     ]],
     "slide_opening": [(f, True) for f in [
         "[pull out|draw out|slide out|pull open|yank out|slide open] the {P} of the {F}",
@@ -123,7 +130,7 @@ _OUT_OF_SCOPE = [
     "[kick|punch|hit|knock over|tip over] the {O}",
     "[knock|sweep|throw] everything off the table",
     "[remove|rip|tear|break] the {P} off the {F}",
-    "[wash|rinse|clean] the {O}",
+    "[wash|rinse] the {O}",
     "[is|are] the {O} [open|empty|full|clean|red|heavy]",
     "[what|which|where] [is|colour is|is the] the {O}",
     "how many [things|objects|items] are on the table",
