@@ -106,6 +106,8 @@ class Panels:
             self.progress = gui.add_progress_bar(0.0, animated=True, visible=False)
             self.status_md = gui.add_markdown("")
             self.error_md = gui.add_markdown("", visible=False)
+            self.offer_button = gui.add_button("Plan as …", icon=viser.Icon.ROUTE, visible=False,
+                                               hint="Plan the refused instruction as its nearest reading")
             self.steps_md = gui.add_markdown("", visible=False)
             self.step_pick = gui.add_dropdown("Show step", ["1"], initial_value="1", visible=False,
                                               hint="Which step of the sequence the flow, lifting and motion show")
@@ -126,6 +128,8 @@ class Panels:
         for key, button in (("rgb", self.obs_rgb), ("depth", self.obs_depth), ("camera", self.obs_camera)):
             button.on_upload(lambda _, key=key, button=button: self._observation_part(key, button.value.content))
         self.obs_save.on_click(lambda _: self._save_observation())
+        self._offer: tuple[str, str] | None = None  # (instruction, skill) the offer button plans
+        self.offer_button.on_click(lambda _: self._take_offer())
 
         self._quiet = False
         self.task.on_update(lambda _: self._quiet or self.load_selected())
@@ -307,6 +311,7 @@ class Panels:
                     self._after_plan_failure(e)
                     return False
                 self.error_md.content = ""
+                self.offer_button.visible = False
                 self.planning.show_plan(forced=skill is not None)
                 total = sum(v for k, v in plan.timings_s.items() if k != "flow_total_s")
                 self.status_md.content = f"Planned **{plan.skill}** for *{md_escape(plan.target)}* in {total:.2f} s."
@@ -484,8 +489,25 @@ class Panels:
         self.result_md.content = _detections_markdown(s.detections, s.config.model_px)
         self._draw(s.detections)
 
+    def _take_offer(self) -> None:
+        if self._offer is None:
+            return
+        instruction, skill = self._offer
+        self.offer_button.visible = False
+        self.skill.value = skill
+        self.instruction.value = instruction
+        self.plan(instruction)
+
     def _after_plan_failure(self, e: Exception) -> None:
         self.status_md.content = ""
+        self.offer_button.visible = False
+        fit = getattr(e, "fit", None)
+        dets = sorted(self.session.detections, key=lambda d: {"target": 0, "reference": 1}.get(d.box.role, 2))
+        if fit is not None and fit.skill and dets:
+            names = " → ".join(f"the {d.label}" for d in dets[:2])
+            self._offer = (self.instruction.value, fit.skill)
+            self.offer_button.label = f"Plan as {fit.skill} on {names}"
+            self.offer_button.visible = True
         if isinstance(e, LowConfidenceError):
             self.planning.show_proposal_only()
             self._draw(self.session.detections)

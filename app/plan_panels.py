@@ -59,9 +59,31 @@ def skill_markdown(probs: dict[str, float], chosen: str, min_prob: float, forced
         lines.append(f"\n<span style='color:rgb(210,110,0)'><b>No known skill fits this instruction</b></span> "
                      f"(best {100 * best:.0f} % < {100 * min_prob:.0f} %). Rephrase it, or choose the skill.")
     if fit is not None and fit.skill:
-        lines.append(f"\nRead as *{md_escape(fit.action)}*; the closest known instruction is *{md_escape(fit.nearest)}* "
-                     f"({fit.skill}, similarity {fit.similarity:.2f}).")
+        near = "; ".join(f"*{md_escape(t)}* ({lab}, {sim:.2f})" for lab, t, sim in fit.neighbours[:3])
+        lines.append(f"\nRead as *{md_escape(fit.action)}*; the closest known instructions: {near}. "
+                     f"In scope {100 * fit.in_scope:.0f} %.")
     return "\n".join(lines)
+
+
+def understanding_markdown(boxes, skill: str, fit=None) -> str:
+    """What the instruction was understood as: the objects and their roles, the skill, and
+    the deciding words (the scope model's nearest known requests)."""
+    if not boxes:
+        return ""
+    def say(b):
+        return f"the {md_escape(b.phrase or b.name)}"
+    target = next((b for b in boxes if b.role == "target"), boxes[0])
+    ref = next((b for b in boxes if b.role == "reference"), None)
+    others = [b for b in boxes if b is not target and b is not ref]
+    text = f"**Understood:** {skill or '(skill not read)'} — moves {say(target)}"
+    if ref is not None:
+        text += f" to {say(ref)}"
+    if others:
+        text += "; also named: " + ", ".join(say(b) for b in others)
+    if fit is not None and fit.knn_probs:
+        best = max(fit.knn_probs, key=fit.knn_probs.get)
+        text += f". The words say {best} ({100 * fit.knn_probs[best]:.0f} % of the nearest known requests)"
+    return text + "."
 
 
 def md_escape(text: str) -> str:
@@ -195,7 +217,8 @@ class PlanPanels:
         if prop is None or lifted is None:
             return
         self.clear(keep_playback=s.playback is not None)  # another step of a run: its playback stays
-        self.skill_md.content = skill_markdown(prop.skill_probs, prop.skill, s.config.min_skill_prob, forced, prop.fit)
+        self.skill_md.content = (understanding_markdown(prop.boxes, prop.skill, prop.fit) + "\n\n"
+                                 + skill_markdown(prop.skill_probs, prop.skill, s.config.min_skill_prob, forced, prop.fit))
         self._send_flow_images(lifted.best)
         self._quietly_set_tuning(len(prop.flows_px))
         self._draw_lifting()

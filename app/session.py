@@ -348,6 +348,8 @@ class Session:
                     self.proposal = None
                 if isinstance(e, DetectionError):
                     self.detections = []
+                elif getattr(e, "boxes", None):  # refused after grounding: show what was understood
+                    self.detections = [self._lift(b) for b in e.boxes]
                 self.error = str(e)
                 raise
             self.error = ""

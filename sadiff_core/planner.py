@@ -49,11 +49,13 @@ class InstructionFitError(PlanningError):
     """The instruction asks for nothing the skills do (:mod:`sadiff_core.language.scope`).
 
     Attributes: fit: the :class:`~sadiff_core.language.scope.Fit` that refused it.
+        boxes: the objects the instruction names (grounded before the refusal).
     """
 
-    def __init__(self, message: str, fit) -> None:
+    def __init__(self, message: str, fit, boxes=()) -> None:
         super().__init__(message)
         self.fit = fit
+        self.boxes = list(boxes)
 
 
 class SkillMisfitError(PlanningError):
@@ -222,7 +224,7 @@ class Planner:
                 raise InstructionFitError(
                     f"The instruction asks for nothing the skills do: {fit.describe()}. "
                     f"The skills: {', '.join(SKILL_PROMPTS.get(s, s) for s in self.fit.skills)}. "
-                    "Rephrase it, or choose the skill yourself.", fit)
+                    "Rephrase it, or choose the skill yourself.", fit, boxes)
         classifies = getattr(self.generator, "classifies", True)
         probs: dict[str, float] = {}
         if given_flows and not skill:

@@ -170,7 +170,7 @@ def test_planning_panels_plan_tune_play_and_download():
         s = p.session
         assert s.plan is not None and not p.error_md.visible, p.error_md.content
         assert "**pick_place**" in pp.skill_md.content and "%" in pp.skill_md.content
-        assert s.proposal.fit.fits and "the closest known instruction is" in pp.skill_md.content  # the fit check
+        assert s.proposal.fit.fits and "the closest known instructions" in pp.skill_md.content  # the fit check
         assert len(pp._flow_images) == 32 and len(pp._step_images) == 3  # 4 steps: 3 intermediate + the final flow
         assert sum(h.visible for h in pp._flow_images + pp._step_images) == 1
         assert p.plan_view.n_frames == 32 and not pp.lam.disabled and pp.samples_image.visible

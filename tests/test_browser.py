@@ -223,3 +223,30 @@ def test_a_compound_instruction_plays_its_steps_in_the_browser(page, studio_url,
     assert shot.stat().st_size > 20_000
     if os.environ.get("SADIFF_UPDATE_SCREENSHOT") == "1":
         (REPO / "static" / "studio-steps.png").write_bytes(shot.read_bytes())
+
+
+def test_paraphrases_and_out_of_scope_requests_in_the_browser(page, studio_url):
+    """An operator's own wording (a typo, politeness, the destination first) plans with what
+    was understood shown; a request no skill does is refused with why, and the offer to plan
+    its nearest reading plans it."""
+    from playwright.sync_api import expect
+
+    ep = make_episode(TASK, SEED)
+    obj, dest = ep.objects["obj"].phrase, ep.objects["dest"].phrase
+    instruction = _open(page, studio_url, ep, height_px=1000, expect_timeout_ms=PLAN_TIMEOUT_MS)
+    instruction.fill(f"onto the {dest}, could you lfit the {obj} and set it down? thanks")
+    page.wait_for_timeout(200)
+    instruction.press("Enter")
+    expect(page.get_by_text("Planned pick_place", exact=False)).to_be_visible()
+    expect(page.get_by_text(f"moves the {obj} to the {dest}", exact=False)).to_be_visible()
+
+    instruction.fill(f"please look at the {obj}")
+    page.wait_for_timeout(200)
+    instruction.press("Enter")
+    expect(page.get_by_text("asks for nothing the skills do", exact=False).first).to_be_visible()
+    expect(page.get_by_text("Plan ready", exact=False)).to_have_count(0)
+    offer = page.get_by_role("button", name="Plan as", exact=False)
+    expect(offer).to_be_visible()
+    offer.click()
+    expect(page.get_by_text("Planned", exact=False).first).to_be_visible()
+    expect(page.get_by_text("Plan ready", exact=False)).to_be_visible()

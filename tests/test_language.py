@@ -1,0 +1,133 @@
+"""Language: mending, roles, placeholders, the detector's refusals, the scope model, the benchmark's sets."""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sadiff_core.detect import DetectionError, ground
+from sadiff_core.language.normalize import normalise, tokens
+from sadiff_core.language.placeholders import PlaceholderError, fields, fill
+from sadiff_core.language.roles import Mention, assign_roles
+from scenes.registry import make_episode
+
+SET_DIR = Path(__file__).resolve().parents[1] / "sadiff_core" / "eval" / "language_set"
+
+
+def test_typos_and_spelling_are_mended_but_real_words_are_not():
+    scene = ["green", "block", "grey", "plate", "bowl", "drawer", "cabinet"]
+    assert normalise("Pikc up the gren blcok and plce it on the gray plate", scene) == \
+        "pick up the green block and place it on the grey plate"
+    assert normalise("open the cabinet’s drawr", scene) == "open the cabinet's drawer"
+    assert normalise("put the ball in the bowl", scene) == "put the ball in the bowl"  # "ball" is a word
+    assert tokens("apple -> box w/ care") == ["apple", "to", "box", "with", "care"]
+
+
+@pytest.mark.parametrize("text, target, reference", [
+    ("put the red block on the blue plate", "block", "plate"),
+    ("onto the blue plate, put the red block", "block", "plate"),
+    ("into the blue bowl pour the green cup", "cup", "bowl"),
+    ("fill the blue bowl with the beads from the green cup", "cup", "bowl"),
+    ("use the yellow sponge to wipe the black stain", "sponge", "stain"),
+    ("wipe the black stain with the yellow sponge", "sponge", "stain"),
+    ("stack the red block on top of the blue plate", "block", "plate"),
+])
+def test_roles_come_from_the_prepositions(text, target, reference):
+    toks = tokens(text)
+    mentions = [Mention(n, toks.index(n) - 1, toks.index(n) + 1) for n in (target, reference)]
+    assert assign_roles(toks, mentions) == {target: "target", reference: "reference"}
+
+
+def test_placeholders_fill_each_episode_and_bad_ones_are_named():
+    ep = make_episode("push_puck", 3)
+    f = fill("nudge the {obj:noun} onto the {goal}", ep)
+    assert f.text.startswith("nudge the puck onto the ") and f.objects == {"obj": "obj", "goal": "goal"}
+    assert fill("{obj:colour} thing", ep).text == f"{ep.objects['obj'].colour} thing"
+    with pytest.raises(PlaceholderError, match=r"unknown placeholder \{foo\}.*accepted: \{src\}"):
+        fields("{foo} it")
+    with pytest.raises(PlaceholderError, match=r"\{src\} names no object of this task"):
+        fill("pour the {src}", ep)
+
+
+def test_the_detector_refuses_only_object_references():
+    ep = make_episode("pour_cup_bowl", 1)
+    src, dest = ep.objects["src"].phrase, ep.objects["dest"].phrase
+    objs = ep.layout.objects
+    g = ground(f"tip the {src} over the {dest} so that its beads fall in, carefully", objs)
+    assert [x.name for x in g] == ["src", "dest"] and g[0].role == "target" and g[1].role == "reference"
+    with pytest.raises(DetectionError, match='names "banana", which is not in the scene'):
+        ground(f"put the {src} on the banana", objs)
+    ep = make_episode("pick_can_basket", 1)
+    can, basket = ep.objects["obj"].phrase, ep.objects["dest"].phrase
+    g = ground(f"can you put the {can} in the {basket} so that I can see it?", ep.layout.objects)
+    assert [x.name for x in g] == ["obj", "dest"]  # the modal "can" is no can
+
+
+def test_one_stands_for_the_noun_before_it():
+    ep = make_episode("stack_blocks", 2)
+    a, b = ep.objects["obj"], ep.objects["dest"]
+    g = ground(f"stack the {a.phrase} on the {b.colour} one", ep.layout.objects)
+    assert [x.name for x in g] == ["obj", "dest"]
+
+
+def test_the_benchmark_sets_are_big_and_split_by_family():
+    rows = {s: [json.loads(line) for line in (SET_DIR / f"{s}.jsonl").read_text().splitlines() if line.strip()]
+            for s in ("tune", "test")}
+    fams = {s: {r["family"] for r in rs} for s, rs in rows.items()}
+    assert not fams["tune"] & fams["test"]
+    every = rows["tune"] + rows["test"]
+    counts = Counter(r["skill"] for r in every)
+    assert sum(v for k, v in counts.items() if k != "none") >= 600 and counts["none"] >= 200
+    assert {"pouring", "pick_place", "pushing", "slide_opening", "hinge_opening", "stacking", "wiping", "compound"} <= set(counts)
+    for r in every:  # every template fills on the tasks it names
+        for task in (r["tasks"] if r["tasks"] != ["*"] else ["pick_block_plate"]):
+            fill(r["text"], make_episode(task, 0))
+
+
+@pytest.fixture(scope="module")
+def planner():
+    from sadiff_core.planner import Planner
+
+    return Planner.from_checkpoint(Path(__file__).resolve().parents[1] / "checkpoints" / "sadiff_flow")
+
+
+def test_the_scope_model_refuses_what_no_skill_does(planner):
+    fit = planner.fit
+    assert not fit.score("look at it", []).fits
+    assert not fit.score("smash it", []).fits
+    assert not fit.score("is it open?", []).fits and fit.score("is it open?", []).skill == ""
+    good = fit.score("grab it and drop it onto it", [])
+    assert good.fits and good.skill == "pick_place" and max(good.knn_probs, key=good.knn_probs.get) == "pick_place"
+    assert fit.score("pull out it", []).fits  # "pull out the cabinet's drawer", masked
+
+
+def test_read_understands_an_operator_wording_and_refuses_with_the_objects(planner):
+    from sadiff_core.planner import InstructionFitError, PlanningError
+    from sadiff_core.render import RenderConfig
+
+    ep = make_episode("pick_block_plate", 4)
+    with ep.renderer(RenderConfig(width_px=128, height_px=128)) as r:
+        obs = r.observe(ep.data)
+    o, d = ep.objects["obj"].phrase, ep.objects["dest"].phrase
+    reading = planner.read(obs, f"onto the {d}, could you lfit the {o} and set it down? thx", ep.layout.objects)
+    assert reading.skill == "pick_place" and reading.target.name == "obj" and reading.reference.name == "dest"
+    assert abs(sum(reading.skill_probs.values()) - 1) < 1e-6
+    with pytest.raises(InstructionFitError) as e:
+        planner.read(obs, f"look at the {o}", ep.layout.objects)
+    assert [b.name for b in e.value.boxes] == ["obj"] and e.value.fit.skill
+    with pytest.raises(PlanningError, match="names none the scene has"):
+        planner.read(obs, f"put the {o} down over there", ep.layout.objects)
+
+
+def test_the_language_benchmark_reads_cases(planner):
+    from sadiff_core.eval.language import instantiate, load_items, read_case, summarise
+
+    items = [it for it in load_items("tune") if it.skill in ("pick_place", "none")][:6]
+    recs = [read_case(planner, c) for c in instantiate(items, "tune")]
+    s = summarise(recs)
+    assert s["n_in_scope"] + s["n_out_of_scope"] == len(items)
+    assert 0 <= s["accepted"] <= 1 and np.isfinite(s["grounding"])
