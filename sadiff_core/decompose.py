@@ -48,6 +48,7 @@ from typing import Protocol
 import numpy as np
 
 from sadiff_core.detect import DescribedObject, DetectorConfig, ground, is_part_of
+from sadiff_core.language.normalize import normalise
 
 __all__ = ["Subtask", "DecompositionError", "Decomposer", "RuleDecomposer", "SceneFacts", "SELECTORS",
            "split_clauses", "subtask_sentence", "OPENING_VERBS", "PLACING_VERBS"]
@@ -154,6 +155,34 @@ def _tokens(text: str) -> list[str]:
     return _TOKEN.findall(text.lower().replace("\u2019", "'"))
 
 
+_NUMBERED = re.compile(r"(?<=\s)\(?\d+\s*[).:]\s*")  # "1) open the drawer 2) …"
+_BEFORE = re.compile(r"^(?:before|prior to)\s+(?:you\s+)?")
+
+
+def _lemma(word: str) -> str:
+    """A verb's base form for the grammar's verbs ("putting" → "put", "placing" → "place")."""
+    if word in VERBS or not word.endswith("ing") or len(word) < 5:
+        return word
+    stem = word[:-3]
+    for cand in (stem, stem + "e", stem[:-1]):
+        if cand in VERBS:
+            return cand
+    return word
+
+
+def _before_last(clauses: list[str]) -> list[str]:
+    """"before you put X on Y, open the door": the "before" clause comes after the next one."""
+    out = list(clauses)
+    i = 0
+    while i < len(out) - 1:
+        if _BEFORE.match(out[i]):
+            out[i], out[i + 1] = out[i + 1], _BEFORE.sub("", out[i])
+            i += 2
+        else:
+            i += 1
+    return out
+
+
 def split_clauses(instruction: str) -> list[str]:
     """The clauses of ``instruction`` by the grammar's separators ("and" and "," only before a verb)."""
     parts = [p for p in _SPLIT_ALWAYS.split(instruction.strip().lower()) if p and p.strip(" ,")]
@@ -208,12 +237,15 @@ class RuleDecomposer:
             raise DecompositionError("the instruction is empty: say what the robot should do")
         objects = list(objects)
         by_name = {o.name: o for o in objects}
-        clauses = split_clauses(instruction)
+        vocab = {w for o in objects for d in o.descriptors for w in _tokens(d)}
+        text = _NUMBERED.sub(" then ", " " + normalise(instruction, vocab) + " ")
+        clauses = _before_last(split_clauses(text))
         subtasks: list[Subtask] = []
         opened: set[str] = set()
         previous: str = ""
         said: dict[str, str] = {}  # name → the selector phrase that picked it ("lower drawer")
         pending_pick: str | None = None  # the clause "pick up the X", awaiting "… it …"
+        last_opened = ""  # the part the last opening step opened ("…, the apple in")
         for clause in clauses:
             toks = _tokens(clause)
             if pending_pick is not None and any(t in PRONOUNS for t in toks):
@@ -221,14 +253,14 @@ class RuleDecomposer:
                 toks = _tokens(clause)
                 subtasks.pop()  # the pick-up is merged into this pick-and-place
             pending_pick = None
-            verb = next((t for t in toks if t in VERBS), "")
+            verb = next((_lemma(t) for t in toks if _lemma(t) in VERBS), "")
             text = self._resolve_pronouns(clause, toks, previous, by_name, said)
             selected = self._selectors(text, objects, facts)
             said.update(selected)
             aliases = [_Alias(o, (selected[o.name],)) if o.name in selected else o for o in objects]
             groundings = ground(text, aliases, self.detector)
             named = [g for g in groundings if not g.implicit]
-            step = self._clause_subtask(clause, text, verb, groundings, named, by_name, facts, said)
+            step = self._clause_subtask(clause, text, verb, groundings, named, by_name, facts, said, last_opened)
             if step.skill == "pick_place" and not step.reference and verb in ("pick", "take", "grab"):
                 pending_pick = clause
             for pre in self._prerequisites(step, objects, by_name, facts, opened, said):
@@ -236,6 +268,7 @@ class RuleDecomposer:
                 opened.add(pre.target)
             if step.skill in OPENING_SKILL_OF_JOINT.values():
                 opened.add(step.target)
+                last_opened = step.target
             subtasks.append(step)
             previous = step.target
             if len(subtasks) > self.max_subtasks:
@@ -282,7 +315,7 @@ class RuleDecomposer:
                 break
         return extra
 
-    def _clause_subtask(self, clause, text, verb, groundings, named, by_name, facts, said) -> Subtask:
+    def _clause_subtask(self, clause, text, verb, groundings, named, by_name, facts, said, last_opened="") -> Subtask:
         moving = [g.name for g in groundings if g.name in facts.joint_kinds]
         toks = _tokens(text)
         if verb in OPENING_VERBS and (moving or "open" in toks or "out" in toks):
@@ -294,20 +327,23 @@ class RuleDecomposer:
                            _open_sentence(by_name, said, part, fixture), clause)
         if not named:
             raise DecompositionError(f'"{clause}" names no object')
-        target = named[0].name
-        dest = ""
-        for g in named[1:]:
-            k = g.token_start
-            before = toks[max(0, k - 3) : k]
-            if any(w in DEST_PREPOSITIONS for w in before):
-                dest = g.name
-                break
+        role = {g.name: g.role for g in named}
+        target = next((g.name for g in named if role[g.name] == "target"), named[0].name)
+        dest = next((g.name for g in named if role[g.name] == "reference"), "")
+        if not dest:
+            for g in named:
+                k = g.token_start
+                if g.name != target and any(w in DEST_PREPOSITIONS for w in toks[max(0, k - 3) : k]):
+                    dest = g.name
+                    break
         if not dest and len(named) > 1:
-            dest = named[1].name
+            dest = next(g.name for g in named if g.name != target)
+        if not dest and toks and toks[-1] in ("in", "inside", "into", "on", "onto") and last_opened:
+            dest = last_opened  # "open the top drawer, the apple in"
         prep = next((w for w in toks if w in ("in", "into", "inside", "on", "onto")), "in")
         prep = {"into": "in", "inside": "in", "onto": "on"}.get(prep, prep)
         skill = ("pouring" if verb in POURING_VERBS else "pushing" if verb in PUSHING_VERBS
-                 else "pick_place" if verb in PLACING_VERBS else None)
+                 else "pick_place" if verb in PLACING_VERBS or (not verb and dest) else None)
         if skill is not None:
             return Subtask(skill, target, dest, subtask_sentence(skill, target, dest, by_name.values(), said, prep),
                            clause)

@@ -107,6 +107,9 @@ class PlannerConfig:
 
 
 OPENING_SKILLS = ("slide_opening", "hinge_opening")
+WORDS_OVERRULE = 0.6
+"""Share of the nearest known requests at which the words' skill, when it disagrees with the
+classifier on whether a part opens or an object moves, refuses the plan instead."""
 
 
 def skill_misfit(skill: str, target: DescribedObject, objects: Sequence[DescribedObject]) -> str:
@@ -239,6 +242,12 @@ class Planner:
             skill = max(probs, key=probs.get)
             timings["skill"] = time.perf_counter() - t
         if cfg.check_skill:
+            words = max(fit.knn_probs, key=fit.knn_probs.get) if fit is not None and fit.knn_probs else ""
+            if probs and words and (words in OPENING_SKILLS) != (skill in OPENING_SKILLS) \
+                    and fit.knn_probs[words] >= WORDS_OVERRULE:
+                raise SkillMisfitError(
+                    f"the words ask for {words} (\"{fit.nearest}\"), but the scene and instruction read as {skill}: "
+                    f"{skill_misfit(words, target, objects) or 'the two disagree on what moves'}", skill, probs)
             if reference is None and skill not in OPENING_SKILLS:
                 raise PlanningError(f"The instruction reads as {skill}, which moves the {target.phrase or target.name} "
                                     f"to another object, but it names none the scene has. {_scene_listing(objects)}")

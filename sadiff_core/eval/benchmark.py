@@ -31,6 +31,8 @@ __all__ = ["EvalConfig", "SETTINGS", "build_specs", "run_benchmark", "summarise"
 SETTINGS = ("within", "background", "instance", "category", "embodiment", "adaptation", "unseen", "ablation")
 ADAPTATION_PAIRS = (("pick_place", "pushing"), ("pushing", "pick_place"), ("pouring", "pick_place"), ("pouring", "pushing"))
 GENERALIZATION = ("background", "instance", "category")
+WORDINGS = ("template", "paraphrase", "paraphrase-tune")
+"""The episodes' own wordings, the language benchmark's TEST wordings, or its TUNE wordings (for development)."""
 
 
 class EvalError(ValueError):
@@ -48,8 +50,8 @@ class EvalConfig:
         instructions: task id → an instruction template, or a list of them cycled over the
             task's rollouts, replacing the episode's own (placeholders:
             :mod:`sadiff_core.language.placeholders`).
-        wordings: "template" (the episode's own) or "paraphrase" (the language benchmark's TEST
-            wordings of each task, cycled).
+        wordings: "template" (the episode's own), "paraphrase" (the language benchmark's TEST
+            wordings of each task, cycled) or "paraphrase-tune" (its TUNE wordings: for development).
         flows: "model" or "ground_truth". lam, use_prior: the prior. n_samples, steps: sampling.
         workers: processes. skills: restrict to these skills.
     """
@@ -77,8 +79,8 @@ class EvalConfig:
             raise EvalError(f"rollouts must be ≥ 1, got {self.rollouts}")
         if self.seeds is not None and len(self.seeds) < self.rollouts:
             raise EvalError(f"{len(self.seeds)} seeds given for {self.rollouts} rollouts per skill; give at least as many")
-        if self.wordings not in ("template", "paraphrase"):
-            raise EvalError(f"wordings must be 'template' or 'paraphrase', got {self.wordings!r}")
+        if self.wordings not in WORDINGS:
+            raise EvalError(f"wordings must be one of {', '.join(WORDINGS)}, got {self.wordings!r}")
         if self.flows not in ("model", "ground_truth"):
             raise EvalError(f"flows must be 'model' or 'ground_truth', got {self.flows!r}")
 
@@ -95,11 +97,22 @@ def _template(cfg: EvalConfig, task: str, j: int) -> str:
     if given:
         given = [given] if isinstance(given, str) else list(given)
         return given[(j // 3) % len(given)] if len(given) > 1 else given[0]
-    if cfg.wordings == "paraphrase":
-        from sadiff_core.eval.language import load_items
+    if cfg.wordings in ("paraphrase", "paraphrase-tune"):
+        from sadiff_core.eval.language import load_items, unambiguous_in
+        from scenes.registry import make_episode
 
-        items = [it.text for it in load_items("test") if task in it.tasks and it.skill not in ("none", "compound")]
-        return items[(j * 7) % len(items)] if items else ""
+        split = "test" if cfg.wordings == "paraphrase" else "tune"
+        items = [it.text for it in load_items(split) if task in it.tasks and it.skill not in ("none", "compound")]
+        if not items:
+            return ""
+        ep = make_episode(task, _seed(cfg, j), "train")
+        # The j-th wording; one that names an object by its noun alone where another object
+        # shares the noun (ambiguous in this episode) gives way to the next.
+        for k in range(len(items)):
+            text = items[(j * 7 + k) % len(items)]
+            if unambiguous_in(text, ep):
+                return text
+        return items[(j * 7) % len(items)]
     return ""
 
 

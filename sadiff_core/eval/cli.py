@@ -34,8 +34,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="JSON file {task id: template or [templates]} replacing the episodes' own wordings; templates "
                    "name the episode's objects as {src} {dest} {obj} {goal} {part} {fixture} {tool} {area} {item} "
                    "{cabinet} {pos} {prep}, {x:noun} without the colour, {x:colour} the colour alone; several are cycled")
-    p.add_argument("--wordings", choices=("template", "paraphrase"), default="template",
-                   help="paraphrase: each task's wordings from the language benchmark's TEST split, cycled over rollouts")
+    p.add_argument("--wordings", choices=("template", "paraphrase", "paraphrase-tune"), default="template",
+                   help="paraphrase: each task's wordings from the language benchmark's TEST split, cycled over rollouts "
+                   "(paraphrase-tune: its TUNE split, for development)")
     p.add_argument("--checkpoint", default=str(CKPT / "sadiff_flow"), help="the flow model (default checkpoints/sadiff_flow)")
     p.add_argument("--flows", choices=("model", "ground-truth"), default="model",
                    help="flows from the model, or the oracle's ground truth (the upper-bound reference)")

@@ -85,6 +85,25 @@ def load_items(split: str) -> list[Item]:
     return items
 
 
+def unambiguous_in(template: str, ep) -> bool:
+    """Whether ``template``'s objects are unambiguous in ``ep``: a colour-less reference
+    (``{x:noun}``, or a noun written out) only where no other object shares the noun."""
+    from sadiff_core.language.placeholders import fields
+
+    if not any(form == "noun" for _, form in fields(template)) and "{" in template and not _writes_nouns(template):
+        return True
+    return _unambiguous(ep)
+
+
+def _writes_nouns(template: str) -> bool:
+    import re
+
+    bare = re.sub(r"\{[^}]*\}", " ", template).lower()
+    from sadiff_core.language.lexicon import is_object_noun
+
+    return any(is_object_noun(w) for w in re.findall(r"[a-z]+", bare))
+
+
 def _unambiguous(ep) -> bool:
     """Whether every task object's noun names it alone in the scene (so that a colour-less
     reference, by placeholder or written out, is unambiguous)."""
@@ -179,6 +198,8 @@ def read_case(planner, case: Case, config=None) -> dict:
         rec.update(read_skill=reading.skill, probs=reading.skill_probs, target=reading.target.name,
                    reference=reading.reference.name if reading.reference is not None else "",
                    in_scope=reading.fit.in_scope if reading.fit is not None else None,
+                   s_in=reading.fit.similarity if reading.fit is not None else None,
+                   s_out=reading.fit.out_similarity if reading.fit is not None else None,
                    action=reading.fit.action if reading.fit is not None else "")
         if it.skill != "none":
             expected_target = _expected_target(it.skill, case.objects)
@@ -189,8 +210,7 @@ def read_case(planner, case: Case, config=None) -> dict:
         rec.update(refused=True, reason=f"{type(e).__name__}: {e}")
         fit = getattr(e, "fit", None)
         if fit is not None:
-            rec["in_scope"] = fit.in_scope
-            rec["action"] = fit.action
+            rec.update(in_scope=fit.in_scope, action=fit.action, s_in=fit.similarity, s_out=fit.out_similarity)
         if it.skill not in ("none",):
             rec.update(grounded=False, target_ok=False, skill_ok=False)
     return rec

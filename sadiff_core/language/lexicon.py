@@ -63,5 +63,6 @@ shove shoving nudge nudging slide slides sliding scoot drag glide roll open open
 swing swings swinging flip draw yank wipe wipes wiping clean cleaning scrub scrubbing rub mop dab polish sweep
 onto into inside over across towards toward until without beads contents lid door drawer hinge aside
 then after first finally next
+look close shut lock break smash throw touch shake spin hide count paint squeeze crush
 """.split())
 """Words of the skills' instructions that typos are mended towards (besides the scene's own words)."""

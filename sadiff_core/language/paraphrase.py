@@ -75,6 +75,8 @@ FRAMES: dict[str, list[tuple[str, bool]]] = {
         "[rub|scrub|wipe|sweep|mop|scour] the {D} with the {O}",
         "use the {O} to [rub|scrub|wipe|sweep|mop] [over|across|up] the {D}",
         "[rub|drag|sweep|scrub] the {O} [over|across|along] the {D}",
+        "[clean|wipe|scrub|rub] the {D} [off the table|off|up|away] [with|using] the {O}",
+        "[take|grab] the {O} and [wipe|rub|scrub|clean] [up|off|away|over] the {D}",
     ]],
     "slide_opening": [(f, True) for f in [
         "[pull out|draw out|slide out|pull open|yank out|slide open] the {P} of the {F}",

@@ -8,7 +8,7 @@ get the cup's beads". Each object mention is classed by the preposition that gov
 | class | words before the mention | role it suggests |
 |---|---|---|
 | tool | with, using, "use … to", by means of | the object that moves (a sponge wipes, a cup fills) |
-| source | from, out of, off | the object that moves (poured from, taken off) |
+| source | from, out of, off; "in"/"of" after the contents ("what's in", "the beads of") | the object that moves (poured from, taken off) |
 | destination | into, onto, on, in, inside, to, towards, over, atop, at, "on top of", "next to", against, beside | the reference it moves to |
 | none | (the direct object) | the object that moves, when no tool or source is named |
 
@@ -78,8 +78,16 @@ def preposition_class(toks: Sequence[str], start: int, spans: Sequence[tuple[int
             return cls
     if toks[j] == "use":
         return TOOL  # "use the sponge to wipe…"
+    before = toks[j - 1] if j >= 1 else ""
+    if before == "'s" and j >= 2:
+        before = toks[j - 2] + "'s"  # "what's" is two tokens
+    if toks[j] in ("in", "inside", "of") and before in _CONTENTS:
+        return SOURCE  # "pour what's in the cup", "the beads in the cup", "the contents of the mug"
     return _SINGLE.get(toks[j], "")
 
+
+# Words for what a container holds: "in"/"of" after them names the container poured from.
+_CONTENTS = frozenset("what's whats is everything beads bead contents content stuff all marbles balls pellets grains".split())
 
 # Adjectives that may stand before a noun besides its colour ("the small cup", "the left plate").
 _ADJECTIVES = frozenset("""
@@ -96,7 +104,11 @@ def assign_roles(toks: Sequence[str], mentions: Sequence[Mention]) -> dict[str, 
     if not mentions:
         return {}
     spans = [(m.start, m.end) for m in mentions]
-    order = sorted(mentions, key=lambda m: m.start)
+    # An owner before its part ("the cabinet's drawer") is not what is moved to: the part is.
+    starts = {m.start for m in mentions}
+    owners = {m.name for m in mentions if m.end < len(toks) and toks[m.end] == "'s"
+              and any(s in starts for s in range(m.end + 1, m.end + 4))}
+    order = sorted((m for m in mentions if m.name not in owners), key=lambda m: m.start) or sorted(mentions, key=lambda m: m.start)
     cls = {m.name: preposition_class(toks, m.start, spans) for m in order}
     target = (next((m for m in order if cls[m.name] == TOOL), None)
               or next((m for m in order if cls[m.name] == SOURCE), None)
