@@ -155,6 +155,8 @@ def _tokens(text: str) -> list[str]:
     return _TOKEN.findall(text.lower().replace("\u2019", "'"))
 
 
+_POLITE = frozenset("please can could would you u kindly also now".split())
+_ARROW_STEP = re.compile(r"\s*(?:->|=>|→)\s*(?=(?:" + "|".join(VERBS) + r")\b)")  # "open the door -> place the block …"
 _NUMBERED = re.compile(r"(?<=\s)\(?\d+\s*[).:]\s*")  # "1) open the drawer 2) …"
 _BEFORE = re.compile(r"^(?:before|prior to)\s+(?:you\s+)?")
 
@@ -192,8 +194,8 @@ def split_clauses(instruction: str) -> list[str]:
         start = 0
         for i, tok in enumerate(toks):
             if tok in ("and", ",") and i + 1 < len(toks):
-                nxt = toks[i + 1] if toks[i + 1] not in ORDER_WORDS else (toks[i + 2] if i + 2 < len(toks) else "")
-                if nxt in VERBS and i > start:
+                nxt = next((t for t in toks[i + 1 :] if t not in ORDER_WORDS and t not in _POLITE), "")
+                if _lemma(nxt) in VERBS and i > start:
                     out.append(" ".join(toks[start:i]))
                     start = i + 1
         out.append(" ".join(toks[start:]))
@@ -238,7 +240,7 @@ class RuleDecomposer:
         objects = list(objects)
         by_name = {o.name: o for o in objects}
         vocab = {w for o in objects for d in o.descriptors for w in _tokens(d)}
-        text = _NUMBERED.sub(" then ", " " + normalise(instruction, vocab) + " ")
+        text = _NUMBERED.sub(" then ", " " + normalise(_ARROW_STEP.sub(" then ", instruction.lower()), vocab) + " ")
         clauses = _before_last(split_clauses(text))
         subtasks: list[Subtask] = []
         opened: set[str] = set()

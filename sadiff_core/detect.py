@@ -384,7 +384,7 @@ def _read_anaphora(toks: list[str], descs: list[list[list[str]]]) -> list[str]:
     out = list(toks)
     for i, t in enumerate(out):
         nxt, prev = (out[i + 1] if i + 1 < len(out) else ""), (out[i - 1] if i else "")
-        if t == "can" and (nxt in _PRONOUNS or prev in _PRONOUNS or (i == 0 and nxt not in ("", "and", "to"))):
+        if t == "can" and (nxt in _PRONOUNS or prev in _PRONOUNS):
             out[i] = "could"
         elif t in ("one", "ones") and i:
             last = next((w for w in reversed(out[:i - 1]) if w in nouns), None)

@@ -98,7 +98,7 @@ class PlannerConfig:
     check_skill: bool = True
     check_fit: bool = True
     seed: int = 0
-    knn_weight: float = 0.5
+    knn_weight: float = 2.0
     guidance_scale: float = 1.0
     lift: LiftSettings = LiftSettings()
     actions: ActionConfig = ActionConfig()

@@ -274,6 +274,22 @@ def run(planner, split: str, config=None, progress: bool = True) -> tuple[list[d
     return records, summarise(records)
 
 
+def fit_scope(records: list[dict]) -> tuple[float, float, float]:
+    """The scope model's calibration, (w_in, w_out, bias), by logistic regression of "in scope"
+    on (s_in, s_out) over ``records`` (TUNE's: TEST never chooses), with a small L2 penalty."""
+    from scipy.optimize import minimize
+
+    rs = [r for r in records if r.get("s_in") is not None and r["skill"] != "compound"]
+    X = np.array([[r["s_in"], r["s_out"], 1.0] for r in rs])
+    y = np.array([r["skill"] != "none" for r in rs], float)
+
+    def nll(w):
+        z = X @ w
+        return float(np.sum(np.logaddexp(0, z) - y * z) + 1e-2 * np.sum(w[:2] ** 2))
+
+    return tuple(round(float(v), 2) for v in minimize(nll, np.zeros(3), method="BFGS").x)
+
+
 def to_markdown(summaries: dict[str, dict]) -> str:
     lines = ["| split | in-scope | out-of-scope | accepted | grounding | skill | refused (out of scope) | ECE skill | ECE scope |",
              "|---|---|---|---|---|---|---|---|---|"]
@@ -303,8 +319,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--knn-weight", type=float, default=None, help="weight of the words' skill evidence (default: the planner's)")
     p.add_argument("--json", type=Path, default=None, help="write every record and the summaries here")
     p.add_argument("--markdown", type=Path, default=None)
+    p.add_argument("--fit-scope", action="store_true",
+                   help="also fit the scope model's calibration on TUNE and print it (FitConfig.weights)")
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
+    if args.fit_scope and "tune" not in (("tune", "test") if args.split == "both" else (args.split,)):
+        p.error("--fit-scope fits on TUNE: use --split tune or both")
     if not (Path(args.checkpoint) / "config.json").is_file():
         p.error(f"--checkpoint {args.checkpoint}: no checkpoint there (config.json missing)")
     planner = Planner.from_checkpoint(args.checkpoint)
@@ -318,6 +338,8 @@ def main(argv: list[str] | None = None) -> int:
         summaries[split] = summary
     md = to_markdown(summaries)
     print(md)
+    if args.fit_scope:
+        print(f"\nscope calibration fitted on TUNE: FitConfig.weights = {fit_scope(out['tune']['records'])}")
     print(f"\n{time.perf_counter() - t:.0f} s")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)

@@ -93,6 +93,8 @@ FRAMES: dict[str, list[tuple[str, bool]]] = {
         "open the {F}'s {P}",
         "[open up|get open|open] the {F}'s {P}",
         "[can you|please] open the {P} of the {F}",
+        "[i need|i want|make|get|have] the {P} of the {F} [open|opened|to be open]",
+        "the {F}'s {P} [should be|needs to be|must be] open",
     ]],
     "hinge_opening": [(f, True) for f in [
         "[swing|flip|lift|raise|pop] open the {P} of the {F}",
@@ -109,6 +111,9 @@ FRAMES: dict[str, list[tuple[str, bool]]] = {
         "open the {F}'s {P}",
         "[open up|get open] the {F}",
         "pull the {F}'s {P} open",
+        "[i need|i want|make|get|have] the {P} of the {F} [open|opened|to be open]",
+        "the {F}'s {P} [should be|needs to be|must be] open",
+        "open the {F}",
     ]],
 }
 
@@ -153,6 +158,11 @@ _OUT_OF_SCOPE = [
     "[move|go] to the [left|right|corner|home position]",
 ]
 
+# Purpose and manner clauses that say nothing about the skill (so the words do not decide it).
+_CLAUSES = [", so that i can see inside", " so i can reach in", " all the way", " a little", " slowly and carefully",
+            " without knocking anything over", ", when you are ready", " for me please", " so it is out of the way",
+            ", which is on the table", " right now", " as far as it goes", " gently, it is fragile", ", if possible",
+            " so that i can use it", ", the one in front of you", " using your gripper", " with the robot arm"]
 _POLITE_PRE = ["", "", "", "please ", "could you ", "can you ", "would you ", "robot, ", "ok ", "now ", "hey, ",
                "i'd like you to ", "go ahead and ", "kindly ", "could you please ", "please can you "]
 _POLITE_POST = ["", "", "", " please", ", thanks", " for me", " now", " carefully", "?", ".", "!", ", thank you",
@@ -191,6 +201,8 @@ def surface(text: str, rng: np.random.Generator, *, typo_p: float = 0.15, articl
     post = _POLITE_POST[int(rng.integers(len(_POLITE_POST)))]
     if pre.startswith(("can", "could", "would")) and rng.random() < 0.6:
         post = "?"
+    if rng.random() < 0.25:
+        text += _CLAUSES[int(rng.integers(len(_CLAUSES)))]
     words = text.split()
     if rng.random() < article_p:
         words = [w for w in words if w != "the" or rng.random() < 0.5]

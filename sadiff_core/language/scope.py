@@ -64,7 +64,7 @@ class FitConfig:
         seed: the generator's seed (the bank is the same in every process).
     """
 
-    weights: tuple[float, float, float] = (22.0, -22.0, 1.0)
+    weights: tuple[float, float, float] = (23.84, -19.57, -2.51)
     min_in_scope: float = 0.5
     k: int = 12
     temperature: float = 0.05
