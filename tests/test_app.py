@@ -12,7 +12,7 @@ from app.config import StudioConfig
 from app.gl_thread import GLThread
 from app.image_view import colour_of, draw_boxes
 from app.scene_view import body_meshes, geom_trimesh
-from app.session import LowConfidenceError, Session
+from app.session import Session
 from app.studio import StudioApp
 from sadiff_core.boxes import Box
 from sadiff_core.detect import DetectionError
@@ -220,16 +220,14 @@ def test_planning_panels_plan_tune_play_and_download():
         p.instruction.value = "do something with the black block"  # asks for nothing a skill does
         p.form.submit()
         assert p.error_md.visible and "asks for nothing the skills do" in p.error_md.content
-        assert '"do something with it" is closest to' in p.error_md.content and s.plan is None
+        assert '"do something with it" is closer to what no skill does' in p.error_md.content and s.plan is None
         assert pp.execute_button.disabled
-        # Past that check (off here), the classifier splits on it: refused as low confidence.
-        from sadiff_core.planner import PlannerConfig
+        # Past that check (off here) it is still refused: whatever it reads as, it names nowhere to move to.
+        from sadiff_core.planner import PlannerConfig, PlanningError
 
-        with pytest.raises(LowConfidenceError, match="fits no known skill"):
+        with pytest.raises(PlanningError, match="names none the scene has"):
             s.plan_instruction("do something with the black block", PlannerConfig(check_fit=False))
-        assert s.proposal is not None and s.plan is None
-        pp.show_proposal_only()  # what the tab draws on that refusal
-        assert "No known skill fits" in pp.skill_md.content
+        assert s.plan is None
 
         p.instruction.value = "put the purple banana in the box"
         p.form.submit()

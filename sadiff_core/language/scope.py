@@ -47,7 +47,7 @@ _POLITE_START = re.compile(
     r"|(?:could|can|would|will) (?:you|u)\s+(?:please\s+)?|(?:i'?d like|i want|i need) you to\s+|go ahead and\s+)+")
 # A question asks to be told, not for a motion ("is the drawer open?"); a polite request
 # ("can you open it?") has lost its "can you" to _POLITE_START before this is tried.
-_QUESTION = re.compile(r"^(?:(?:is|are|was|were|am|does|did|has|have|do)\b"
+_QUESTION = re.compile(r"^(?:(?:is|are|was|were|am|has|have)\b|(?:do|does|did)\s+(?:you|u|i|we|it|they|the|this|that)\b"
                        r"|(?:what|where|which|who|whose|why|how|when)\b(?=.*\?\s*$|\s+(?:is|are|was|were|does|did|do|has|'s|colour|color|many|much)\b))")
 _POLITE_END = re.compile(r"(?:[\s,]*(?:please|pls|thanks|thank you|cheers|for me|if you can|now))*[\s.!?]*$")
 
