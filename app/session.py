@@ -568,7 +568,7 @@ class Session:
                 robot = self.episode.robot.name
             if robot != plan.robot:
                 raise PlanningError(f"the plan is for the {plan.robot} but this scene has the {robot}")
-            boxes = [Box(b["name"], tuple(float(v) for v in b["xyxy_px"]), b.get("phrase", "")) for b in plan.boxes]
+            boxes = [Box(b["name"], tuple(float(v) for v in b["xyxy_px"]), b.get("phrase", ""), b.get("role", "")) for b in plan.boxes]
             target = next((b for b in boxes if b.name == plan.target), None)
             if target is None:
                 raise PlanningError(f"the plan's target {plan.target!r} is not among its boxes "

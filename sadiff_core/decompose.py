@@ -75,8 +75,11 @@ SELECTORS: dict[str, tuple[int, float]] = {
 }  # fmt: skip
 """Selector word → (base-frame axis, sign): the candidate with the largest sign·centre wins."""
 
-_SPLIT_ALWAYS = re.compile(r"\s*(?:;|\.(?:\s|$)|,?\s*\band then\b|,?\s*\bthen\b|,?\s*\bafter that\b,?|"
-                           r",?\s*\bafterwards\b,?)\s*")
+_SPLIT_ALWAYS = re.compile(r"\s*(?:;|[.?!](?:\s|$)|,?\s*\band then\b|,?\s*\bthen\b|,?\s*\bafter that\b,?|"
+                           r",?\s*\bafterwards\b,?"
+                           # "…, and once it's open, place …": a condition that only orders the steps
+                           r"|,?\s*(?:and\s+)?(?:once|when|after)\s+(?:it|that|the \w+)\s*(?:'\s*s|is|has been)\s+"
+                           r"(?:open|opened|done)\b\s*,?)\s*")
 _TOKEN = re.compile(r"[a-z0-9]+(?:-[a-z0-9]+)*|'s\b|[^\sa-z0-9]")
 
 
@@ -155,6 +158,7 @@ def _tokens(text: str) -> list[str]:
     return _TOKEN.findall(text.lower().replace("\u2019", "'"))
 
 
+ARTICLE_WORDS = frozenset("the a an this that".split())
 _POLITE = frozenset("please can could would you u kindly also now".split())
 _ARROW_STEP = re.compile(r"\s*(?:->|=>|→)\s*(?=(?:" + "|".join(VERBS) + r")\b)")  # "open the door -> place the block …"
 _NUMBERED = re.compile(r"(?<=\s)\(?\d+\s*[).:]\s*")  # "1) open the drawer 2) …"
@@ -185,8 +189,10 @@ def _before_last(clauses: list[str]) -> list[str]:
     return out
 
 
-def split_clauses(instruction: str) -> list[str]:
-    """The clauses of ``instruction`` by the grammar's separators ("and" and "," only before a verb)."""
+def split_clauses(instruction: str, scene_words: frozenset[str] = frozenset()) -> list[str]:
+    """The clauses of ``instruction`` by the grammar's separators: "and" and "," only before a
+    verb, or before a verbless placement that starts with a scene word and names where it goes
+    ("open the top drawer, the green apple in"; ``scene_words``: the objects' words)."""
     parts = [p for p in _SPLIT_ALWAYS.split(instruction.strip().lower()) if p and p.strip(" ,")]
     out: list[str] = []
     for part in parts:
@@ -195,7 +201,12 @@ def split_clauses(instruction: str) -> list[str]:
         for i, tok in enumerate(toks):
             if tok in ("and", ",") and i + 1 < len(toks):
                 nxt = next((t for t in toks[i + 1 :] if t not in ORDER_WORDS and t not in _POLITE), "")
-                if _lemma(nxt) in VERBS and i > start:
+                rest = toks[i + 1 :]
+                rest = rest[: rest.index(",")] if "," in rest else rest
+                placement = (next((t for t in rest if t not in ARTICLE_WORDS), "") in scene_words
+                             and not any(_lemma(t) in VERBS for t in rest)
+                             and any(t in DEST_PREPOSITIONS for t in rest))
+                if (_lemma(nxt) in VERBS or placement) and i > start:
                     out.append(" ".join(toks[start:i]))
                     start = i + 1
         out.append(" ".join(toks[start:]))
@@ -241,13 +252,14 @@ class RuleDecomposer:
         by_name = {o.name: o for o in objects}
         vocab = {w for o in objects for d in o.descriptors for w in _tokens(d)}
         text = _NUMBERED.sub(" then ", " " + normalise(_ARROW_STEP.sub(" then ", instruction.lower()), vocab) + " ")
-        clauses = _before_last(split_clauses(text))
+        clauses = _before_last(split_clauses(text, frozenset(vocab)))
         subtasks: list[Subtask] = []
         opened: set[str] = set()
         previous: str = ""
         said: dict[str, str] = {}  # name → the selector phrase that picked it ("lower drawer")
         pending_pick: str | None = None  # the clause "pick up the X", awaiting "… it …"
         last_opened = ""  # the part the last opening step opened ("…, the apple in")
+        last_openable = ""  # the last part named or opened (what "open it" means)
         for clause in clauses:
             toks = _tokens(clause)
             if pending_pick is not None and any(t in PRONOUNS for t in toks):
@@ -256,7 +268,9 @@ class RuleDecomposer:
                 subtasks.pop()  # the pick-up is merged into this pick-and-place
             pending_pick = None
             verb = next((_lemma(t) for t in toks if _lemma(t) in VERBS), "")
-            text = self._resolve_pronouns(clause, toks, previous, by_name, said)
+            # "…, you'll need to open it first": "it" is what opens, not the item carried
+            referent = last_openable if verb in OPENING_VERBS and last_openable else previous
+            text = self._resolve_pronouns(clause, toks, referent, by_name, said)
             selected = self._selectors(text, objects, facts)
             said.update(selected)
             aliases = [_Alias(o, (selected[o.name],)) if o.name in selected else o for o in objects]
@@ -268,9 +282,14 @@ class RuleDecomposer:
             for pre in self._prerequisites(step, objects, by_name, facts, opened, said):
                 subtasks.append(pre)
                 opened.add(pre.target)
+                last_openable = pre.target
             if step.skill in OPENING_SKILL_OF_JOINT.values():
+                if step.target in opened:  # said again ("… open it first"): opened already
+                    continue
                 opened.add(step.target)
-                last_opened = step.target
+                last_opened = last_openable = step.target
+            elif step.reference and step.reference in facts.joint_kinds:
+                last_openable = step.reference
             subtasks.append(step)
             previous = step.target
             if len(subtasks) > self.max_subtasks:

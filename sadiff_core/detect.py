@@ -19,8 +19,15 @@ Grounding rules (all on lower-cased word tokens, so matches respect word boundar
    (the door, which is what the skill moves) right after it, unless the part is named too.
 4. A modifier (colour) word right before a grounded noun that forms no descriptor ("purple
    cup" when the scene has a black cup) is an error naming what the scene has; so is a noun
-   phrase opened by an article that grounds nothing ("the banana"), unless all its words are
-   scene words ("the left side of the table"), see :attr:`DetectorConfig.non_object_words`.
+   phrase (opened by an article or a possessive) headed by the name of a physical thing the
+   scene lacks ("the banana", :data:`~sadiff_core.language.lexicon.OBJECT_NOUNS`). Other words
+   are no object references and never fail it: "so that its beads fall", "the way you did",
+   "carefully".
+5. Words are mended first (:mod:`sadiff_core.language.normalize`: typos, spelling variants,
+   shorthand); the modal "can" ("can you…") is no can, and "the yellow one" after "the green
+   block" is "the yellow block".
+6. Each grounded object gets its role, "target" or "reference", from the preposition before it
+   (:mod:`sadiff_core.language.roles`): "into the bowl, pour the cup" moves the cup.
 
 Why hand-written rather than a parser library: the grammar of the suite's templates is tiny,
 the vocabulary comes from the scene itself, and no NLP model can be downloaded here.
@@ -294,6 +301,16 @@ def ground(instruction: str, objects: Sequence[DescribedObject], config: Detecto
         for d in obj_descs:
             if len(d) > 1 and d[1:] in obj_descs:
                 modifiers.add(d[0])
+    # A colour standing alone for the one object of that colour ("white on green, stack").
+    scene_words = {w for ds in descs for d in ds for w in d}
+    for k, tok in enumerate(toks):
+        if taken[k] or tok not in modifiers or (k + 1 < len(toks) and (toks[k + 1] in scene_words or is_object_noun(toks[k + 1]))):
+            continue
+        owners = [i for i, ds in enumerate(descs) if any(len(d) > 1 and d[0] == tok for d in ds)]
+        if len(owners) == 1:
+            taken[k] = True
+            accepted.append(_Span(k, k + 1, owners, False))
+    accepted.sort(key=lambda sp: sp.start)
     for span in accepted:
         before = toks[span.start - 1] if span.start > 0 else ""
         if before in modifiers and not taken[span.start - 1]:

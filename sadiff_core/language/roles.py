@@ -95,6 +95,29 @@ small big large little tiny empty full left right upper lower top bottom front b
 """.split())
 
 
+_TOP = (("on", "top"), ("on", "the", "top"), ("at", "the", "top"), ("on", "it"), ("on", "top", "of", "it"))
+_BOTTOM = (("at", "the", "bottom"), ("on", "the", "bottom"), ("underneath",), ("below",), ("beneath",), ("at", "bottom"))
+
+
+def _placed(toks: Sequence[str], order: Sequence[Mention]) -> dict[str, str]:
+    """Goal-state wordings of a stack: "the red block goes at the bottom, the blue block on
+    top" — name → "top" / "bottom" for a mention followed (before the next mention) by one.
+    "on top of the blue block" is a destination, not a goal state: it names the next mention."""
+    out = {}
+    for k, m in enumerate(order):
+        nxt = order[k + 1].start if k + 1 < len(order) else len(toks)
+        window = tuple(toks[m.end : min(nxt, m.end + 8)])
+        for words, where in [(w, "top") for w in _TOP] + [(w, "bottom") for w in _BOTTOM]:
+            n = len(words)
+            at = next((i for i in range(len(window) - n + 1) if window[i : i + n] == words), None)
+            if at is None:
+                continue
+            if where == "top" and window[at + n : at + n + 1] == ("of",) and k + 1 < len(order):
+                continue  # "on top of the blue block": the next mention is the destination
+            out.setdefault(m.name, where)
+    return out
+
+
 def assign_roles(toks: Sequence[str], mentions: Sequence[Mention]) -> dict[str, str]:
     """name → "target" / "reference" for the mentions that get one (see the module docstring).
 
@@ -110,12 +133,15 @@ def assign_roles(toks: Sequence[str], mentions: Sequence[Mention]) -> dict[str, 
               and any(s in starts for s in range(m.end + 1, m.end + 4))}
     order = sorted((m for m in mentions if m.name not in owners), key=lambda m: m.start) or sorted(mentions, key=lambda m: m.start)
     cls = {m.name: preposition_class(toks, m.start, spans) for m in order}
-    target = (next((m for m in order if cls[m.name] == TOOL), None)
+    placed = _placed(toks, order)
+    target = (next((m for m in order if placed.get(m.name) == "top"), None)
+              or next((m for m in order if cls[m.name] == TOOL), None)
               or next((m for m in order if cls[m.name] == SOURCE), None)
               or next((m for m in order if cls[m.name] == ""), None)
               or order[0])
     rest = [m for m in order if m.name != target.name]
-    reference = next((m for m in rest if cls[m.name] == DESTINATION), None) or (rest[0] if rest else None)
+    reference = (next((m for m in rest if placed.get(m.name) == "bottom"), None)
+                 or next((m for m in rest if cls[m.name] == DESTINATION), None) or (rest[0] if rest else None))
     out = {target.name: "target"}
     if reference is not None:
         out[reference.name] = "reference"
