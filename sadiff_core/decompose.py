@@ -159,7 +159,8 @@ def _tokens(text: str) -> list[str]:
 
 
 ARTICLE_WORDS = frozenset("the a an this that".split())
-_POLITE = frozenset("please can could would you u kindly also now".split())
+_POLITE = frozenset("please can could would you u kindly also now ' ll will have need needs to must should".split())
+_PURPOSE = re.compile(r"\s+(?:so that|so|because|since|as|in order to|otherwise)\s+(?!far\b).*$")
 _ARROW_STEP = re.compile(r"\s*(?:->|=>|→)\s*(?=(?:" + "|".join(VERBS) + r")\b)")  # "open the door -> place the block …"
 _NUMBERED = re.compile(r"(?<=\s)\(?\d+\s*[).:]\s*")  # "1) open the drawer 2) …"
 _BEFORE = re.compile(r"^(?:before|prior to)\s+(?:you\s+)?")
@@ -177,8 +178,19 @@ def _lemma(word: str) -> str:
 
 
 def _before_last(clauses: list[str]) -> list[str]:
-    """"before you put X on Y, open the door": the "before" clause comes after the next one."""
-    out = list(clauses)
+    """"before you put X on Y, open the door": the "before" clause comes after the next one
+    (a "before" clause without its comma is split where an opening verb follows a placing
+    one, or the other way round)."""
+    out = []
+    for c in clauses:
+        toks = c.split()
+        verbs = [i for i, t in enumerate(toks) if _lemma(t) in VERBS]
+        opening = [_lemma(toks[i]) in OPENING_VERBS for i in verbs]
+        cut = next((verbs[k] for k in range(1, len(verbs)) if opening[k] != opening[0]), None)
+        if _BEFORE.match(c) and cut is not None:
+            out += [" ".join(toks[:cut]), " ".join(toks[cut:])]
+        else:
+            out.append(c)
     i = 0
     while i < len(out) - 1:
         if _BEFORE.match(out[i]):
@@ -252,7 +264,9 @@ class RuleDecomposer:
         by_name = {o.name: o for o in objects}
         vocab = {w for o in objects for d in o.descriptors for w in _tokens(d)}
         text = _NUMBERED.sub(" then ", " " + normalise(_ARROW_STEP.sub(" then ", instruction.lower()), vocab) + " ")
-        clauses = _before_last(split_clauses(text, frozenset(vocab)))
+        clauses = [c for c in _before_last(split_clauses(text, frozenset(vocab)))
+                   if any(t not in ORDER_WORDS and t not in _POLITE and t.isalpha() for t in _tokens(c))]
+        clauses = [_PURPOSE.sub("", c) for c in clauses]  # "…, so it is out of the way": no step
         subtasks: list[Subtask] = []
         opened: set[str] = set()
         previous: str = ""

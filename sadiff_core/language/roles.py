@@ -95,6 +95,7 @@ small big large little tiny empty full left right upper lower top bottom front b
 """.split())
 
 
+_GOES = frozenset("goes go belongs belong should needs must has ends".split())
 _TOP = (("on", "top"), ("on", "the", "top"), ("at", "the", "top"), ("on", "it"), ("on", "top", "of", "it"))
 _BOTTOM = (("at", "the", "bottom"), ("on", "the", "bottom"), ("underneath",), ("below",), ("beneath",), ("at", "bottom"))
 
@@ -134,7 +135,10 @@ def assign_roles(toks: Sequence[str], mentions: Sequence[Mention]) -> dict[str, 
     order = sorted((m for m in mentions if m.name not in owners), key=lambda m: m.start) or sorted(mentions, key=lambda m: m.start)
     cls = {m.name: preposition_class(toks, m.start, spans) for m in order}
     placed = _placed(toks, order)
+    # "the basket: that's where the can goes": the subject of "goes" is what moves.
+    goes = [m for m in order if m.end < len(toks) and toks[m.end] in _GOES]
     target = (next((m for m in order if placed.get(m.name) == "top"), None)
+              or (goes[0] if goes and len(order) > 1 else None)
               or next((m for m in order if cls[m.name] == TOOL), None)
               or next((m for m in order if cls[m.name] == SOURCE), None)
               or next((m for m in order if cls[m.name] == ""), None)

@@ -64,7 +64,7 @@ class FitConfig:
         seed: the generator's seed (the bank is the same in every process).
     """
 
-    weights: tuple[float, float, float] = (23.84, -19.57, -2.51)
+    weights: tuple[float, float, float] = (22.69, -20.51, -0.87)
     min_in_scope: float = 0.5
     k: int = 12
     temperature: float = 0.05
