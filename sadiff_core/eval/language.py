@@ -43,9 +43,6 @@ SET_DIR = Path(__file__).resolve().parent / "language_set"
 EXPECTED_READING = {"stacking": "pick_place", "wiping": "pushing"}
 """The trained skill an unseen skill should read as (the paper's explanation)."""
 SPLIT_SEEDS = {"tune": 700000, "test": 900000}
-_SINGLE_TASKS = ("pour_cup_bowl", "pour_mug_pot", "pour_glass_tray", "pick_block_plate", "pick_can_basket",
-                 "pick_apple_box", "push_puck", "push_book", "push_brick", "open_drawer", "open_sliding_door",
-                 "open_sliding_lid", "open_cabinet_door", "open_microwave", "open_chest_lid")
 
 
 @dataclass(frozen=True)
@@ -119,15 +116,16 @@ def _unambiguous(ep) -> bool:
 def instantiate(items: list[Item], split: str, tries: int = 40) -> list[Case]:
     """Each item on one episode: its family's k-th item on the family's (k mod n)-th task."""
     from sadiff_core.language.placeholders import fill
-    from scenes.registry import make_episode
+    from scenes.registry import make_episode, task_names
 
     base = SPLIT_SEEDS[split]
+    trained_tasks = tuple(task_names(include_unseen=False))  # where a "*" request is put
     k_in_family: Counter = Counter()
     cases = []
     for it in items:
         k = k_in_family[it.family]
         k_in_family[it.family] += 1
-        tasks = _SINGLE_TASKS if it.tasks == ("*",) else it.tasks
+        tasks = trained_tasks if it.tasks == ("*",) else it.tasks
         task = tasks[(k + hash_family(it.family)) % len(tasks)]
         for j in range(tries):
             seed = base + (k * 7 + j) % 1000

@@ -95,7 +95,7 @@ small big large little tiny empty full left right upper lower top bottom front b
 """.split())
 
 
-_GOES = frozenset("goes go belongs belong should needs must has ends".split())
+_GOES = frozenset("goes go belongs belong".split())
 _TOP = (("on", "top"), ("on", "the", "top"), ("at", "the", "top"), ("on", "it"), ("on", "top", "of", "it"))
 _BOTTOM = (("at", "the", "bottom"), ("on", "the", "bottom"), ("underneath",), ("below",), ("beneath",), ("at", "bottom"))
 
