@@ -27,7 +27,7 @@ from app.robots_panel import RobotsPanel
 from app.scene_view import DetectionGlyph, SceneView
 from app.session import Detection, LowConfidenceError, Session
 from sadiff_core.detect import DetectionError
-from sadiff_core.planner import PlannerConfig, PlanningError
+from sadiff_core.planner import OPENING_SKILLS, PlannerConfig, PlanningError
 from scenes.registry import compound_task_names, task_names
 from scenes.task import SKILLS, VARIANTS
 
@@ -503,7 +503,8 @@ class Panels:
         self.offer_button.visible = False
         fit = getattr(e, "fit", None)
         dets = sorted(self.session.detections, key=lambda d: {"target": 0, "reference": 1}.get(d.box.role, 2))
-        if fit is not None and fit.skill and dets:
+        enough = len(dets) >= (1 if fit is not None and fit.skill in OPENING_SKILLS else 2)  # the reading must be plannable
+        if fit is not None and fit.skill and dets and enough:
             names = " → ".join(f"the {d.label}" for d in dets[:2])
             self._offer = (self.instruction.value, fit.skill)
             self.offer_button.label = f"Plan as {fit.skill} on {names}"

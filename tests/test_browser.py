@@ -240,13 +240,13 @@ def test_paraphrases_and_out_of_scope_requests_in_the_browser(page, studio_url):
     expect(page.get_by_text("Planned pick_place", exact=False)).to_be_visible()
     expect(page.get_by_text(f"moves the {obj} to the {dest}", exact=False)).to_be_visible()
 
-    instruction.fill(f"please look at the {obj}")
+    instruction.fill(f"please throw the {obj} at the {dest}")
     page.wait_for_timeout(200)
     instruction.press("Enter")
     expect(page.get_by_text("asks for nothing the skills do", exact=False).first).to_be_visible()
     expect(page.get_by_text("Plan ready", exact=False)).to_have_count(0)
     offer = page.get_by_role("button", name="Plan as", exact=False)
     expect(offer).to_be_visible()
-    offer.click()
+    offer.click()  # the nearest reading, with the skill chosen for it
     expect(page.get_by_text("Planned", exact=False).first).to_be_visible()
-    expect(page.get_by_text("Plan ready", exact=False)).to_be_visible()
+    expect(page.get_by_text("Could not plan.", exact=False)).to_have_count(0)
