@@ -43,7 +43,7 @@ BEST = "best"
 
 def skill_markdown(probs: dict[str, float], chosen: str, min_prob: float, forced: bool = False, fit=None) -> str:
     """The skill probabilities as a markdown bar chart, the chosen skill in bold, a warning
-    line when even the best is below ``min_prob``, and the instruction-fit check's nearest
+    line when even the best is below ``min_prob``, and the scope model's nearest
     known instruction (``fit``, a :class:`~sadiff_core.language.scope.Fit`, or None)."""
     if not probs:
         return f"skill **{chosen}** (given with the flows)" if chosen else ""

@@ -156,7 +156,7 @@ class Planner:
         templates: the skill templates (None: no prior).
         detector: defaults to the offline grounding detector.
         checkpoint: {path, weights_sha256} recorded in plans.
-        fit: the instruction-fit check (:meth:`from_checkpoint` builds it for the model's
+        fit: the scope model, :class:`~sadiff_core.language.scope.InstructionFit` (:meth:`from_checkpoint` builds it for the model's
             skills); None: no check.
     """
 
@@ -394,7 +394,7 @@ class Proposal:
         timings_s: stage → seconds so far.
         rough, rough_solver: the flows' lifting without prior and the solver settings it used
             (filled by :meth:`Planner.lift`).
-        fit: the instruction-fit check's verdict (None when it did not run: the skill was
+        fit: the scope model's verdict (None when it did not run: the skill was
             given, the flows were, or the check is off).
     """
 

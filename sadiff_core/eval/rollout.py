@@ -122,7 +122,7 @@ def run_rollout(spec: RolloutSpec) -> dict:
         elif spec.flows != "model":
             raise ValueError(f"flows must be 'model' or 'ground_truth', got {spec.flows!r}")
         planner = _planner(spec.checkpoint)
-        # No instruction-fit check: the tables measure every instruction, unseen skills too.
+        # No scope check: the tables measure every instruction, unseen skills too.
         cfg = PlannerConfig(n_samples=spec.n_samples, steps=spec.steps, seed=spec.seed, check_fit=False,
                             lift=LiftSettings(lam=spec.lam, use_prior=spec.use_prior))
         plan = planner.plan(obs, instruction, ep.layout.objects, robot=ep.robot, ik=ep.ik, q0=ep.q_cmd, grip0=ep.grip_cmd,
