@@ -432,16 +432,9 @@ class Session:
     # ------------------------------------------------------------ compound instructions
     def joint_kinds(self) -> dict[str, str]:
         """name → "slide" / "hinge" of every moving part of the scene."""
-        import mujoco
-
         if self.loaded is not None:
             return {o.name: o.joint for o in self.loaded.objects if o.joint}
-        ep = self.episode
-        if ep is None:
-            return {}
-        hinge = mujoco.mjtJoint.mjJNT_HINGE
-        return {o.name: "hinge" if ep.model.joint(o.joint).type == hinge else "slide"
-                for o in ep.layout.objects if o.joint}
+        return self.episode.joint_kinds() if self.episode is not None else {}
 
     def decompose(self, instruction: str) -> list:
         """The subtasks of ``instruction`` in this scene (one for a single-skill instruction).

@@ -47,8 +47,8 @@ from typing import Protocol
 
 import numpy as np
 
-from sadiff_core.detect import DescribedObject, DetectorConfig, ground, is_part_of
-from sadiff_core.language.normalize import normalise
+from sadiff_core.detect import ARTICLES, DescribedObject, DetectorConfig, ground, is_part_of
+from sadiff_core.language.normalize import normalise, scene_vocabulary
 
 __all__ = ["Subtask", "DecompositionError", "Decomposer", "RuleDecomposer", "SceneFacts", "SELECTORS",
            "split_clauses", "subtask_sentence", "OPENING_VERBS", "PLACING_VERBS"]
@@ -158,7 +158,6 @@ def _tokens(text: str) -> list[str]:
     return _TOKEN.findall(text.lower().replace("\u2019", "'"))
 
 
-ARTICLE_WORDS = frozenset("the a an this that".split())
 _POLITE = frozenset("please can could would you u kindly also now ' ll will have need needs to must should".split())
 _PURPOSE = re.compile(r"\s+(?:so that|so|because|since|as|in order to|otherwise)\s+(?!far\b).*$")
 _ARROW_STEP = re.compile(r"\s*(?:->|=>|→)\s*(?=(?:" + "|".join(VERBS) + r")\b)")  # "open the door -> place the block …"
@@ -215,7 +214,7 @@ def split_clauses(instruction: str, scene_words: frozenset[str] = frozenset()) -
                 nxt = next((t for t in toks[i + 1 :] if t not in ORDER_WORDS and t not in _POLITE), "")
                 rest = toks[i + 1 :]
                 rest = rest[: rest.index(",")] if "," in rest else rest
-                placement = (next((t for t in rest if t not in ARTICLE_WORDS), "") in scene_words
+                placement = (next((t for t in rest if t not in ARTICLES), "") in scene_words
                              and not any(_lemma(t) in VERBS for t in rest)
                              and any(t in DEST_PREPOSITIONS for t in rest))
                 if (_lemma(nxt) in VERBS or placement) and i > start:
@@ -262,9 +261,9 @@ class RuleDecomposer:
             raise DecompositionError("the instruction is empty: say what the robot should do")
         objects = list(objects)
         by_name = {o.name: o for o in objects}
-        vocab = {w for o in objects for d in o.descriptors for w in _tokens(d)}
+        vocab = scene_vocabulary(objects)
         text = _NUMBERED.sub(" then ", " " + normalise(_ARROW_STEP.sub(" then ", instruction.lower()), vocab) + " ")
-        clauses = [c for c in _before_last(split_clauses(text, frozenset(vocab)))
+        clauses = [c for c in _before_last(split_clauses(text, vocab))
                    if any(t not in ORDER_WORDS and t not in _POLITE and t.isalpha() for t in _tokens(c))]
         clauses = [_PURPOSE.sub("", c) for c in clauses]  # "…, so it is out of the way": no step
         subtasks: list[Subtask] = []

@@ -59,6 +59,7 @@ __all__ = [
     "detect",
     "detection_points_base",
     "is_part_of",
+    "scene_listing",
 ]
 
 COLOUR_WORDS = (
@@ -221,6 +222,11 @@ def _listing(objects: Sequence[DescribedObject]) -> str:
     return ", ".join(f"the {_scene_phrase(o)}" for o in objects) or "nothing"
 
 
+def scene_listing(objects: Sequence[DescribedObject]) -> str:
+    """"The scene has: the red block, the blue plate." — how refusals name what is there."""
+    return f"The scene has: {_listing(objects)}."
+
+
 def is_part_of(part: DescribedObject, owner: DescribedObject) -> bool:
     """Whether ``part`` is the moving part of fixture ``owner``.
 
@@ -256,7 +262,7 @@ def ground(instruction: str, objects: Sequence[DescribedObject], config: Detecto
     if len(set(names)) != len(names):
         raise ValueError(f"object names must be unique, got {names}")
     phrases = [_scene_phrase(o) for o in objects]
-    has = f"The scene has: {_listing(objects)}."
+    has = scene_listing(objects)
 
     def fail(message: str) -> DetectionError:
         return DetectionError(f"{message} {has}", phrases)
@@ -264,7 +270,8 @@ def ground(instruction: str, objects: Sequence[DescribedObject], config: Detecto
     if not isinstance(instruction, str) or not instruction.strip():
         raise fail("The instruction is empty: type what the robot should do, naming the objects.")
     descs = [[_tokens(d) for d in o.descriptors if _tokens(d)] for o in objects]
-    toks = normalise_tokens(_tokens(instruction), {w for ds in descs for d in ds for w in d})
+    scene_words = {w for ds in descs for d in ds for w in d}
+    toks = normalise_tokens(_tokens(instruction), scene_words)
     toks = _read_anaphora(toks, descs)
 
     # Every descriptor at every position: (start, end) → objects, plural flag.
@@ -302,7 +309,6 @@ def ground(instruction: str, objects: Sequence[DescribedObject], config: Detecto
             if len(d) > 1 and d[1:] in obj_descs:
                 modifiers.add(d[0])
     # A colour standing alone for the one object of that colour ("white on green, stack").
-    scene_words = {w for ds in descs for d in ds for w in d}
     for k, tok in enumerate(toks):
         if taken[k] or tok not in modifiers or (k + 1 < len(toks) and (toks[k + 1] in scene_words or is_object_noun(toks[k + 1]))):
             continue

@@ -24,7 +24,8 @@ import numpy as np
 
 from sadiff_core.actions import ActionConfig, MotionRecorder, ObjectGeometry, plan_motion
 from sadiff_core.boxes import Box
-from sadiff_core.detect import DescribedObject, Detector, GroundingDetector, is_part_of, detection_points_base
+from sadiff_core.detect import (DescribedObject, Detector, GroundingDetector, detection_points_base, is_part_of,
+                                scene_listing)
 from sadiff_core.language.scope import Fit, InstructionFit, suite_templates
 from sadiff_core.model.config import SKILL_PROMPTS
 from sadiff_core.keypoints import KeypointConfig, grid_keypoints
@@ -250,7 +251,7 @@ class Planner:
                     f"{skill_misfit(words, target, objects) or 'the two disagree on what moves'}", skill, probs)
             if reference is None and skill not in OPENING_SKILLS:
                 raise PlanningError(f"The instruction reads as {skill}, which moves the {target.phrase or target.name} "
-                                    f"to another object, but it names none the scene has. {_scene_listing(objects)}")
+                                    f"to another object, but it names none the scene has. {scene_listing(objects)}")
             misfit = skill_misfit(skill, target, objects)
             if misfit:
                 raise SkillMisfitError(f"the instruction reads as {skill}, which does not fit its object: {misfit}",
@@ -429,14 +430,9 @@ def join_skill_evidence(classifier: dict[str, float], words: dict[str, float], w
 
 
 def _normalised(instruction: str, objects: Sequence[DescribedObject]) -> str:
-    from sadiff_core.language.normalize import normalise
+    from sadiff_core.language.normalize import normalise, scene_vocabulary
 
-    return normalise(instruction, {w for o in objects for d in o.descriptors for w in d.lower().split()})
-
-
-def _scene_listing(objects: Sequence[DescribedObject]) -> str:
-    names = [getattr(o, "phrase", None) or o.name for o in objects]
-    return "The scene has: " + ", ".join(f"the {n}" for n in names) + "."
+    return normalise(instruction, scene_vocabulary(objects))
 
 
 def _box_mask(obs: Observation, box: Box) -> np.ndarray:

@@ -264,6 +264,12 @@ class Episode:
         T[:3, 3] = self.data.xpos[self._tcp_body]
         return T
 
+    def joint_kinds(self) -> dict[str, str]:
+        """Object name → "slide" / "hinge" of every moving part of the episode."""
+        hinge = mujoco.mjtJoint.mjJNT_HINGE
+        return {o.name: "hinge" if self.model.joint(o.joint).type == hinge else "slide"
+                for o in self.layout.objects if o.joint}
+
     def body_pose(self, body: str) -> np.ndarray:
         """T_base_body (4, 4) of MuJoCo body ``body`` (base = world)."""
         b = self.model.body(body).id

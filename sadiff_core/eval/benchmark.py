@@ -89,14 +89,15 @@ def _seed(cfg: EvalConfig, j: int) -> int:
     return int(cfg.seeds[j]) if cfg.seeds is not None else cfg.seed_base + j
 
 
-def _template(cfg: EvalConfig, task: str, j: int) -> str:
-    """Rollout j's instruction template for ``task``: the instruction file's (cycled), else
+def _template(cfg: EvalConfig, task: str, j: int, k: int) -> str:
+    """Rollout j's instruction template for ``task`` (the task's k-th rollout): the
+    instruction file's (cycled over the task's rollouts), else
     the language benchmark TEST split's wordings for the task (``wordings="paraphrase"``,
     cycled), else "" (the episode's own)."""
     given = cfg.instructions.get(task)
     if given:
         given = [given] if isinstance(given, str) else list(given)
-        return given[(j // 3) % len(given)] if len(given) > 1 else given[0]
+        return given[k % len(given)]
     if cfg.wordings in ("paraphrase", "paraphrase-tune"):
         from sadiff_core.eval.language import load_items, unambiguous_in
         from scenes.registry import make_episode
@@ -132,7 +133,7 @@ def build_specs(cfg: EvalConfig) -> list[RolloutSpec]:
             for j in range(cfg.rollouts):
                 task = tasks[j % len(tasks)]
                 specs.append(RolloutSpec(task=task, seed=_seed(cfg, j), variant=variant_of(j), label=label_of(s),
-                                         template=_template(cfg, task, j), **{**base, **extra}))
+                                         template=_template(cfg, task, j, j // len(tasks)), **{**base, **extra}))
 
     skills = [s for s in SKILLS if cfg.skills is None or s in cfg.skills]
     if cfg.setting in ("within", "background", "instance", "category", "embodiment"):

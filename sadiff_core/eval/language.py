@@ -27,7 +27,9 @@ by the planner up to the flow sampling (:meth:`sadiff_core.planner.Planner.read`
 from __future__ import annotations
 
 import argparse
+import functools
 import json
+import re
 import sys
 import time
 from collections import Counter, defaultdict
@@ -35,6 +37,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from sadiff_core.language.lexicon import is_object_noun
 
 __all__ = ["Item", "Case", "load_items", "instantiate", "read_case", "summarise", "main", "EXPECTED_READING",
            "SPLIT_SEEDS"]
@@ -70,8 +74,9 @@ class Case:
     objects: dict
 
 
-def load_items(split: str) -> list[Item]:
-    """The items of ``split`` ("tune" or "test")."""
+@functools.cache
+def load_items(split: str) -> tuple[Item, ...]:
+    """The items of ``split`` ("tune" or "test"), read once per process."""
     if split not in SPLIT_SEEDS:
         raise ValueError(f"unknown split {split!r}; accepted: {', '.join(SPLIT_SEEDS)}")
     items = []
@@ -79,7 +84,7 @@ def load_items(split: str) -> list[Item]:
         if line.strip():
             d = json.loads(line)
             items.append(Item(d["id"], d["family"], d["skill"], tuple(d["tasks"]), d["text"], tuple(d.get("styles", ()))))
-    return items
+    return tuple(items)
 
 
 def unambiguous_in(template: str, ep) -> bool:
@@ -93,11 +98,7 @@ def unambiguous_in(template: str, ep) -> bool:
 
 
 def _writes_nouns(template: str) -> bool:
-    import re
-
     bare = re.sub(r"\{[^}]*\}", " ", template).lower()
-    from sadiff_core.language.lexicon import is_object_noun
-
     return any(is_object_noun(w) for w in re.findall(r"[a-z]+", bare))
 
 
@@ -174,12 +175,7 @@ def read_case(planner, case: Case, config=None) -> dict:
     expected_names = set(case.objects.values())
     try:
         if it.skill == "compound":
-            import mujoco
-
-            hinge = mujoco.mjtJoint.mjJNT_HINGE
-            kinds = {o.name: "hinge" if ep.model.joint(o.joint).type == hinge else "slide"
-                     for o in ep.layout.objects if o.joint}
-            facts = SceneFacts.from_observation(obs, kinds)
+            facts = SceneFacts.from_observation(obs, ep.joint_kinds())
             steps = RuleDecomposer().decompose(case.instruction, ep.layout.objects, facts)
             truth = ep.layout.params["subtasks"]
             got = [(st.skill, st.target) for st in steps]
@@ -200,7 +196,7 @@ def read_case(planner, case: Case, config=None) -> dict:
                    s_out=reading.fit.out_similarity if reading.fit is not None else None,
                    action=reading.fit.action if reading.fit is not None else "")
         if it.skill != "none":
-            expected_target = _expected_target(it.skill, case.objects)
+            expected_target = _expected_target(case.objects)
             rec["grounded"] = bool(expected_names <= names)
             rec["target_ok"] = expected_target is None or reading.target.name == expected_target
             rec["skill_ok"] = reading.skill == EXPECTED_READING.get(it.skill, it.skill)
@@ -214,7 +210,7 @@ def read_case(planner, case: Case, config=None) -> dict:
     return rec
 
 
-def _expected_target(skill: str, objects: dict) -> str | None:
+def _expected_target(objects: dict) -> str | None:
     for key in ("src", "obj", "part", "tool", "item"):
         if key in objects:
             return objects[key]

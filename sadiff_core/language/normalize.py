@@ -18,7 +18,7 @@ from rapidfuzz.distance import DamerauLevenshtein, Indel
 
 from sadiff_core.language.lexicon import ACTION_WORDS, SPELLING
 
-__all__ = ["tokens", "normalise_tokens", "normalise", "english_words"]
+__all__ = ["tokens", "normalise_tokens", "normalise", "english_words", "scene_vocabulary"]
 
 _TOKEN_RE = re.compile(r"[a-z0-9]+(?:-[a-z0-9]+)*|'s\b|[^\sa-z0-9]")
 _QUOTES = str.maketrans({"\u2019": "'", "\u2018": "'", "\u201c": '"', "\u201d": '"', "\u2013": "-", "\u2014": "-"})
@@ -35,6 +35,11 @@ def tokens(text: str) -> list[str]:
     for pattern, words in _SHORTHAND:
         text = pattern.sub(words, text)
     return _TOKEN_RE.findall(text)
+
+
+def scene_vocabulary(objects) -> frozenset[str]:
+    """Every word of the objects' descriptors (what typos are mended towards)."""
+    return frozenset(w for o in objects for d in o.descriptors for w in tokens(d))
 
 
 @functools.cache

@@ -35,10 +35,10 @@ import numpy as np
 
 __all__ = ["FitConfig", "InstructionFit", "Fit", "NONE", "action_text", "template_actions", "suite_templates"]
 
-# Stand-ins for a template's placeholders: object phrases are masked like grounded ones; a
-# preposition or a drawer's position word is a word of the instruction and stays.
 NONE = "none"
 """The label of requests no skill does."""
+# Stand-ins for a template's placeholders: object phrases are masked like grounded ones; a
+# preposition or a drawer's position word is a word of the instruction and stays.
 _WORDS = {"prep": "on", "pos": "top"}
 _ARTICLE = r"(?:\b(?:the|a|an|this|that|these|those)\s+)?"
 # Politeness around a request asks for nothing: "could you put it on it, please" is "put it on it".
@@ -179,6 +179,7 @@ class InstructionFit:
         self.config = config or FitConfig()
         self._encoder = encoder
         self._bank: list[tuple[str, str]] = []  # (skill or "none", masked request), unique
+        self._seen: set[tuple[str, str]] = set()
         for skill, ts in templates.items():
             for t in ts:
                 self._add(skill, template_actions(t))
@@ -186,10 +187,12 @@ class InstructionFit:
         self._add_generated()
         self._emb: np.ndarray | None = None  # (N, 384) unit rows
         self._labels = np.array([lab for lab, _ in self._bank])
+        self._inside = self._labels != NONE  # (N,) the in-scope requests
         self._lock = threading.Lock()
 
     def _add(self, label: str, action: str) -> None:
-        if action.strip(" it") and (label, action) not in self._bank:
+        if action.strip(" it") and (label, action) not in self._seen:
+            self._seen.add((label, action))
             self._bank.append((label, action))
 
     def _add_generated(self) -> None:
@@ -240,7 +243,7 @@ class InstructionFit:
         if not action.strip(" it") or _QUESTION.match(action):  # it asks for nothing, or asks to be told
             return Fit(action, -1.0, "", "", cfg.min_in_scope, False)
         sims = self._emb @ self._sentences([action])[0]
-        inside = self._labels != NONE
+        inside = self._inside
         i_in = int(np.flatnonzero(inside)[np.argmax(sims[inside])])
         s_in = float(sims[i_in])
         s_out = float(sims[~inside].max()) if (~inside).any() else -1.0

@@ -82,7 +82,7 @@ def _phrases(ep, skill: str, rng: np.random.Generator, colourless_p: float) -> d
 
 def build_examples(cfg: ClassifierTrainConfig, skills: tuple[str, ...], progress: bool = True):
     """(rgb images (n, 128, 128, 3) uint8, per example: scene index, text, label index)."""
-    from sadiff_core.language.normalize import normalise
+    from sadiff_core.language.normalize import normalise, scene_vocabulary
     from sadiff_core.language.paraphrase import FRAMES, generate
     from sadiff_core.render import RenderConfig
     from scenes.registry import make_episode, tasks_for_skill
@@ -95,7 +95,7 @@ def build_examples(cfg: ClassifierTrainConfig, skills: tuple[str, ...], progress
         with ep.renderer(RenderConfig(width_px=128, height_px=128)) as r:
             images.append(r.observe(ep.data).rgb)
         k = len(images) - 1
-        vocab = {w for o in ep.layout.objects for d in o.descriptors for w in d.lower().split()}
+        vocab = scene_vocabulary(ep.layout.objects)
         ph = _phrases(ep, skill, rng, cfg.colourless_p)
 
         def add(text: str, label: str) -> None:
