@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 from pathlib import Path
 
-from sadiff_core.detect import DetectorConfig
+from sadiff_core.perception.detect import DetectorConfig
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "sadiff_flow"
 """The shipped flow model."""

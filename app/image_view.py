@@ -1,5 +1,5 @@
 """Overlays on the camera image: labelled detection boxes and flow samples, drawn with OpenCV
-(single-flow tracks come from :mod:`sadiff_core.drawing`, shared with the benchmark's figures)."""
+(single-flow tracks come from :mod:`sadiff_core.perception.drawing`, shared with the benchmark's figures)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
-from sadiff_core.boxes import Box
-from sadiff_core.drawing import draw_track_frames, draw_tracks, track_colours
+from sadiff_core.perception.boxes import Box
+from sadiff_core.perception.drawing import draw_track_frames, draw_tracks, track_colours
 
 __all__ = ["PALETTE", "colour_of", "draw_boxes", "draw_samples", "draw_track_frames", "draw_tracks", "track_colours"]
 

@@ -26,10 +26,10 @@ from app.plan_view import PlanView
 from app.robots_panel import RobotsPanel
 from app.scene_view import DetectionGlyph, SceneView
 from app.session import Detection, LowConfidenceError, Session
-from sadiff_core.detect import DetectionError
+from sadiff_core.perception.detect import DetectionError
 from sadiff_core.planner import OPENING_SKILLS, PlannerConfig, PlanningError
 from scenes.registry import compound_task_names, task_names
-from scenes.task import SKILLS, VARIANTS
+from robot.names import SKILLS, VARIANTS
 
 AUTO_SKILL = "auto (classifier)"
 
@@ -177,8 +177,8 @@ class Panels:
         self.open_observation(parts["rgb"], parts["depth"], parts["camera"])
 
     def open_observation_zip(self, content: bytes) -> bool:
-        """Open an observation zip (see :func:`sadiff_core.observation_files.unzip_observation`)."""
-        from sadiff_core.observation_files import unzip_observation
+        """Open an observation zip (see :func:`sadiff_core.perception.observation_files.unzip_observation`)."""
+        from sadiff_core.perception.observation_files import unzip_observation
 
         try:
             rgb, depth, camera = unzip_observation(content)
@@ -190,7 +190,7 @@ class Panels:
     def open_observation(self, rgb: bytes, depth: bytes, camera: bytes) -> bool:
         """Replace the scene with an observation of one's own; a bad file is refused with the
         reason and the current scene stays. Returns success."""
-        from sadiff_core.observation import ObservationError
+        from robot.camera import ObservationError
 
         with self._load_lock:
             self._load_request += 1  # a picker change queued before this must not replace it
@@ -270,7 +270,7 @@ class Panels:
         """The decomposition of ``instruction`` when it is a sequence: two or more subtasks, or one
         the detector alone cannot ground ("open the lower drawer" among two drawers). None: plan
         it as one instruction (which reports its own errors)."""
-        from sadiff_core.detect import ground
+        from sadiff_core.perception.detect import ground
 
         try:
             subtasks = self.session.decompose(instruction)

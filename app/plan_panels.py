@@ -33,7 +33,7 @@ from app.scene_view import SceneView
 from app.session import Session
 from sadiff_core.lifting.lift import LiftSettings
 from sadiff_core.plan import Plan
-from scenes.task import SKILLS
+from robot.names import SKILLS
 
 __all__ = ["PlanPanels", "skill_markdown"]
 

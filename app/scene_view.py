@@ -216,7 +216,7 @@ class SceneView:
 
     def show_body_poses(self, poses: np.ndarray) -> None:
         """Move every body frame to ``poses`` (nbody, 7): position (m) and quaternion (w, x, y, z)
-        per MuJoCo body id, as :func:`sadiff_core.actions.execute` records them."""
+        per MuJoCo body id, as :func:`scenes.execute.execute` records them."""
         for body, frame in self._frames.items():
             frame.position = np.asarray(poses[body, :3], dtype=np.float64)
             frame.wxyz = np.asarray(poses[body, 3:], dtype=np.float64)

@@ -18,16 +18,17 @@ import numpy as np
 from app.config import StudioConfig
 from app.gl_thread import GLThread
 from app.planner_service import PlannerService
-from sadiff_core.boxes import Box
-from sadiff_core.detect import DetectionError, Detector, GroundingDetector, detection_points_base
+from sadiff_core.perception.boxes import Box
+from sadiff_core.perception.detect import DetectionError, Detector, GroundingDetector, detection_points_base
 from sadiff_core.lifting.lift import LiftedFlows, LiftSettings
-from sadiff_core.observation import Observation
-from sadiff_core.observation_files import LoadedObservation, load_observation
+from robot.camera import Observation
+from sadiff_core.perception.observation_files import LoadedObservation, load_observation
 from sadiff_core.plan import Plan
 from sadiff_core.planner import PlannerConfig, PlanningError, Proposal
-from sadiff_core.render import RenderConfig
+from scenes.render import RenderConfig
 from scenes.registry import compound_task_names, get_task, task_names
-from scenes.task import VARIANTS, Episode, TaskError
+from robot.names import VARIANTS
+from scenes.task import Episode, TaskError
 
 __all__ = ["Detection", "LowConfidenceError", "Playback", "Session", "Stage"]
 
@@ -179,7 +180,7 @@ class Session:
 
     def load_observation(self, rgb: bytes, depth: bytes, camera: bytes) -> LoadedObservation:
         """Open an RGB-D observation of one's own (the three files' bytes, see
-        :mod:`sadiff_core.observation_files`); it replaces the episode. Plans made on it can
+        :mod:`sadiff_core.perception.observation_files`); it replaces the episode. Plans made on it can
         be tuned and exported but not run: there is no simulated scene behind it.
 
         Raises:
@@ -203,10 +204,10 @@ class Session:
         """The episode's camera view as an observation zip (rgb.png, depth.png, camera.json at
         display resolution, every visible object boxed from the segmentation render): a
         sample of the format to edit, or to open again as one's own."""
-        from sadiff_core.boxes import boxes_from_segmentation
-        from sadiff_core.depth_mask import DepthMaskConfig
-        from sadiff_core.detect import is_part_of
-        from sadiff_core.observation_files import encode_observation, observation_zip
+        from sadiff_core.perception.boxes import boxes_from_segmentation
+        from sadiff_core.perception.depth_mask import DepthMaskConfig
+        from sadiff_core.perception.detect import is_part_of
+        from sadiff_core.perception.observation_files import encode_observation, observation_zip
 
         with self.lock:
             ep = self.episode
@@ -294,7 +295,7 @@ class Session:
 
     def detect_named(self, names: list[str]) -> list[Detection]:
         """Detections of the named objects (a decomposition's), boxed from the segmentation."""
-        from sadiff_core.boxes import boxes_from_segmentation
+        from sadiff_core.perception.boxes import boxes_from_segmentation
 
         with self.lock:
             self._require_scene("detect")
@@ -415,7 +416,7 @@ class Session:
         return self._playback(ep, [self._execute_one(ep, plan) for plan in plans])
 
     def _execute_one(self, ep: Episode, plan: Plan):
-        from sadiff_core.actions import execute
+        from scenes.execute import execute
 
         return execute(ep, plan.q_rad, plan.gripper_per_tick(ep.robot.finger_open_m),
                        record_every=self.config.playback_every_ticks)
@@ -442,7 +443,7 @@ class Session:
         Raises:
             DecompositionError, DetectionError: what cannot be read, and why.
         """
-        from sadiff_core.decompose import SceneFacts
+        from sadiff_core.language.decompose import SceneFacts
 
         with self.lock:
             self._require_scene("plan")
@@ -505,7 +506,7 @@ class Session:
             return stages
 
     def _plan_stage(self, stage: Stage, obs: Observation, cfg: PlannerConfig, ep: Episode | None) -> None:
-        from sadiff_core.boxes import boxes_from_segmentation
+        from sadiff_core.perception.boxes import boxes_from_segmentation
 
         st = stage.subtask
         names = [n for n in (st.target, st.reference) if n]
@@ -637,10 +638,10 @@ class Session:
 
 def _decomposer(config: StudioConfig):
     """The rule-based decomposer, or the OpenAI-compatible one where the config names an endpoint."""
-    from sadiff_core.decompose import RuleDecomposer
+    from sadiff_core.language.decompose import RuleDecomposer
 
     if not config.decomposer_url:
         return RuleDecomposer(config.detector)
-    from sadiff_core.decompose_llm import LLMDecomposer, LLMDecomposerConfig
+    from sadiff_core.language.decompose_llm import LLMDecomposer, LLMDecomposerConfig
 
     return LLMDecomposer(LLMDecomposerConfig(config.decomposer_url, config.decomposer_model))

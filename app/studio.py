@@ -13,7 +13,7 @@ from app.gl_thread import GLThread
 from app.panels import Panels
 from app.planner_service import PlannerService
 from app.session import Session
-from sadiff_core.detect import Detector
+from sadiff_core.perception.detect import Detector
 
 __all__ = ["StudioApp"]
 
@@ -38,7 +38,7 @@ class StudioApp:
         self.config = config or StudioConfig()
         self.detector = detector
         from scenes.registry import compound_task_names, task_names
-        from scenes.task import VARIANTS
+        from robot.names import VARIANTS
 
         known = task_names() + compound_task_names()
         if self.config.task and self.config.task not in known:

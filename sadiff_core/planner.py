@@ -23,15 +23,15 @@ from typing import Sequence
 import numpy as np
 
 from sadiff_core.actions import ActionConfig, MotionRecorder, ObjectGeometry, plan_motion
-from sadiff_core.boxes import Box
-from sadiff_core.detect import (DescribedObject, Detector, GroundingDetector, detection_points_base, is_part_of,
+from sadiff_core.perception.boxes import Box
+from sadiff_core.perception.detect import (DescribedObject, Detector, GroundingDetector, detection_points_base, is_part_of,
                                 scene_listing)
-from sadiff_core.language.scope import Fit, InstructionFit, suite_templates
+from sadiff_core.language.scope import INSTRUCTIONS_FILE, Fit, InstructionFit, load_instruction_bank
 from sadiff_core.model.config import SKILL_PROMPTS
-from sadiff_core.keypoints import KeypointConfig, grid_keypoints
+from sadiff_core.perception.keypoints import KeypointConfig, grid_keypoints
 from sadiff_core.lifting.lift import LiftedFlows, LiftSettings, lift_flows
 from sadiff_core.lifting.templates import SkillTemplates
-from sadiff_core.observation import Observation
+from robot.camera import Observation
 from sadiff_core.plan import Plan
 
 __all__ = ["PlannerConfig", "Planner", "Proposal", "choose_target", "skill_misfit", "PlanningError", "SkillMisfitError",
@@ -169,7 +169,9 @@ class Planner:
 
     @classmethod
     def from_checkpoint(cls, path: str | Path, templates: str | Path | None = None) -> "Planner":
-        """Load the model at ``path`` and the templates beside it (``templates.json``) or at ``templates``."""
+        """Load the model at ``path``, the templates beside it (``templates.json``) or at ``templates``,
+        and the instruction bank of the scope model beside it (``instructions.json``; a model
+        with skill tokens needs one)."""
         from sadiff_core.model.checkpoint import read_checkpoint_config
         from sadiff_core.model.pipeline import FlowGenerator
 
@@ -178,7 +180,7 @@ class Planner:
         tpl = SkillTemplates.load(tpath) if tpath.is_file() else None
         meta = read_checkpoint_config(path)
         skills = meta.get("model", {}).get("skills", [])
-        fit = InstructionFit(suite_templates(skills)) if skills else None
+        fit = InstructionFit(load_instruction_bank(Path(path) / INSTRUCTIONS_FILE)) if skills else None
         return cls(gen, tpl, checkpoint={"path": str(path), "weights_sha256": meta.get("weights_sha256", "")}, fit=fit)
 
     def plan(self, observation: Observation, instruction: str, objects: Sequence[DescribedObject], *, robot, ik,
@@ -188,7 +190,7 @@ class Planner:
 
         Args:
             objects: the scene's object descriptors (what the detector grounds against).
-            robot, ik, q0, grip0: the arm (:class:`~scenes.robots.RobotConfig`, its IK) and its
+            robot, ik, q0, grip0: the arm (:class:`~robot.robots.RobotConfig`, its IK) and its
                 commanded state.
             skill: force a skill (None: the classifier's).
             flows_px: (S, T, N, 2) flows to use instead of the model's (e.g. ground truth, as an

@@ -16,9 +16,11 @@ from __future__ import annotations
 
 import functools
 
-from scenes.task import COMPOUND_SKILL, SKILLS, UNSEEN_SKILLS, Episode, Task, TaskError
+from robot.names import COMPOUND_SKILL, SKILLS, UNSEEN_SKILLS
+from scenes.task import Episode, Task, TaskError
 
-__all__ = ["TASKS", "get_task", "tasks_for_skill", "make_episode", "task_names", "compound_task_names"]
+__all__ = ["TASKS", "get_task", "tasks_for_skill", "instruction_templates", "make_episode", "task_names",
+           "compound_task_names"]
 
 
 @functools.cache
@@ -86,6 +88,19 @@ def tasks_for_skill(skill: str) -> list[Task]:
     if skill not in SKILLS + UNSEEN_SKILLS:
         raise TaskError(f"unknown skill {skill!r}; known skills: {', '.join(SKILLS + UNSEEN_SKILLS)}")
     return [t for t in _registry().values() if t.skill == skill]
+
+
+def instruction_templates(skills) -> dict[str, list[str]]:
+    """skill → every instruction template of the suite's tasks of that skill, in task order,
+    each once (what the flow model is trained on); skills without tasks are left out."""
+    out: dict[str, list[str]] = {}
+    for skill in skills:
+        seen: list[str] = []
+        for task in tasks_for_skill(skill):
+            seen += [t for t in task.templates if t not in seen]
+        if seen:
+            out[skill] = seen
+    return out
 
 
 def make_episode(task: str, seed: int, variant: str = "train") -> Episode:

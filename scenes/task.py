@@ -10,26 +10,19 @@ tick (joint positions, TCP pose, object poses) from which demonstrations are cut
 from __future__ import annotations
 
 import abc
-import functools
 from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
 
-from sadiff_core.ik import ArmIK
+from robot.commander import CONTROL_DT_S, ArmCommander
+from robot.ik import arm_ik
+from robot.names import VARIANTS
+from robot.robots import RobotConfig, home_q, robot_config
 from scenes.objects import SceneObject
-from scenes.robots import RobotConfig, home_q, robot_config, robot_urdf
 from scenes.workcell import WorkcellConfig, build_workcell
 
-__all__ = ["VARIANTS", "SKILLS", "UNSEEN_SKILLS", "COMPOUND_SKILL", "Task", "Layout", "Episode", "Placer", "Recording",
-           "TaskError", "arm_ik"]
-
-SKILLS = ("pouring", "pick_place", "pushing", "slide_opening", "hinge_opening")
-UNSEEN_SKILLS = ("stacking", "wiping")
-COMPOUND_SKILL = "compound"
-"""The ``skill`` of a compound task: several of the skills above in turn (``scenes.tasks.compound``)."""
-VARIANTS = ("train", "background", "instance", "category", "embodiment")
-CONTROL_DT_S = 0.01  # control period: 5 physics steps of 2 ms
+__all__ = ["Task", "Layout", "Episode", "Placer", "Recording", "TaskError", "quat_to_mat"]
 
 
 class TaskError(ValueError):
@@ -168,20 +161,13 @@ class Task(abc.ABC):
         return {}
 
 
-@functools.cache
-def arm_ik(robot: str) -> ArmIK:
-    """The IK of ``robot``'s arm (one per robot, shared)."""
-    cfg = robot_config(robot)
-    return ArmIK(robot_urdf(robot), cfg.arm_joints, cfg.tcp_frame, home_q(robot), np.asarray(cfg.max_vel_rad_s))
-
-
 def quat_to_mat(q_wxyz: np.ndarray) -> np.ndarray:
     m = np.empty(9)
     mujoco.mju_quat2Mat(m, np.asarray(q_wxyz, float))
     return m.reshape(3, 3)
 
 
-class Episode:
+class Episode(ArmCommander):
     """One seeded instance of a task in MuJoCo, with the robot under position control.
 
     Args:
@@ -323,67 +309,6 @@ class Episode:
         self.task.on_tick(self)
         self._record()
 
-    def follow_joints(self, q_path: np.ndarray) -> None:
-        """Command the arm along (K, n_arm) joint positions, one per control tick."""
-        for q in q_path:
-            self.q_cmd = np.asarray(q, float)
-            self.tick()
-
-    def follow(self, T_path: np.ndarray) -> float:
-        """Track (K, 4, 4) TCP targets, one per tick, by IK; returns the max tracking error, m."""
-        q_path, err = self.ik.track(self.q_cmd, T_path)
-        self.follow_joints(q_path)
-        return float(err.max()) if len(err) else 0.0
-
-    def commanded_tcp(self) -> np.ndarray:
-        """T_base_tcp (4, 4) of the commanded joint positions."""
-        return self.ik.fk(self.q_cmd)
-
-    def move_to(self, T_target: np.ndarray, duration_s: float) -> float:
-        """Move the TCP from its commanded pose to ``T_target`` along a straight minimum-jerk path."""
-        from scenes.motion import linear_path
-
-        return self.follow(linear_path(self.commanded_tcp(), T_target, duration_s, CONTROL_DT_S))
-
-    def move_to_joint(self, T_target: np.ndarray, duration_s: float | None = None,
-                      q_seed: np.ndarray | None = None) -> bool:
-        """Free-space move: IK for the goal (multi-start), then a minimum-jerk joint path.
-
-        ``q_seed`` (n_arm,) picks the IK branch: the goal is first solved from it (e.g. the
-        grasp configuration, so that the Cartesian approach that follows stays on the same
-        branch). The duration stretches so that no joint exceeds half its velocity limit.
-        Returns whether IK converged (if not, the arm goes to the best pose IK found).
-        """
-        from scenes.motion import min_jerk
-
-        ok = False
-        if q_seed is not None:
-            q_goal, ok = self.ik.solve(q_seed, T_target)
-        if not ok:
-            q_goal, ok = self.ik.solve_multi(self.q_cmd, T_target)
-        dq = q_goal - self.q_cmd
-        # Peak speed of a minimum-jerk profile is 1.875 × the mean speed.
-        v_max = 0.5 * np.asarray(self.robot.max_vel_rad_s)
-        t_min = float(np.max(1.875 * np.abs(dq) / v_max))
-        t = max(t_min, duration_s or 0.0, 0.3)
-        s = min_jerk(int(round(t / CONTROL_DT_S)) + 1)
-        self.follow_joints(self.q_cmd + s[:, None] * dq)
-        return ok
-
-    def grip(self, close: bool, duration_s: float = 0.5, squeeze_to_m: float = 0.0) -> None:
-        """Close or open the gripper, then wait.
-
-        Closing drives each finger toward ``squeeze_to_m`` (0 = fully shut); the grip force is
-        about 1000 N/m × (contact opening − squeeze_to_m), so a target just inside a thin-walled
-        object's surface holds it without crushing through its walls.
-        """
-        self.grip_cmd = float(squeeze_to_m) if close else self.robot.finger_open_m
-        self.wait(duration_s)
-
-    def wait(self, duration_s: float) -> None:
-        for _ in range(max(1, int(round(duration_s / CONTROL_DT_S)))):
-            self.tick()
-
     # ---------------------------------------------------------------- verdict
     def success(self) -> bool:
         return bool(self.task.success(self))
@@ -408,7 +333,7 @@ class Episode:
 
     def renderer(self, cfg: "RenderConfig | None" = None) -> "CameraRenderer":
         """A renderer of this episode's camera (close it, or use it as a context manager)."""
-        from sadiff_core.render import CameraRenderer, RenderConfig
+        from scenes.render import CameraRenderer, RenderConfig
 
         cfg = cfg or RenderConfig()
         K, T_base_cam = self.camera(cfg.width_px, cfg.height_px)

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from scenes.robots import robot_assets, robot_config, robot_urdf
+from robot.robots import robot_assets, robot_config, robot_urdf
 
 __all__ = ["WorkcellConfig", "CameraConfig", "build_workcell", "camera_pose", "camera_intrinsics"]
 

@@ -9,7 +9,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import pytest  # noqa: E402
 
-from app.browser_tabs import CHROMIUM, CHROMIUM_ARGS  # noqa: E402
+from bench.browser_tabs import CHROMIUM, CHROMIUM_ARGS  # noqa: E402
 
 
 @pytest.fixture(scope="session")

@@ -14,8 +14,9 @@ import numpy as np
 
 from sadiff_core.plan import Plan
 from scenes.registry import make_episode
-from scenes.robots import robot_config
-from scenes.task import CONTROL_DT_S, arm_ik
+from robot.robots import robot_config
+from robot.commander import CONTROL_DT_S
+from robot.ik import arm_ik
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -14,8 +14,8 @@ from app.image_view import colour_of, draw_boxes
 from app.scene_view import body_meshes, geom_trimesh
 from app.session import Session
 from app.studio import StudioApp
-from sadiff_core.boxes import Box
-from sadiff_core.detect import DetectionError
+from sadiff_core.perception.boxes import Box
+from sadiff_core.perception.detect import DetectionError
 from scenes.registry import make_episode
 from scenes.task import TaskError
 

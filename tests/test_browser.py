@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from app.browser_tabs import CHROMIUM, labelled_input, start_studio, stop_process
+from bench.browser_tabs import CHROMIUM, labelled_input, start_studio, stop_process
 from scenes.registry import make_episode
 
 pytestmark = pytest.mark.browser

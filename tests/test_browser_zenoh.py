@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from app.browser_tabs import TabJob, browser_unavailable, run_tabs, start_studio, stop_process
+from bench.browser_tabs import TabJob, browser_unavailable, run_tabs, start_studio, stop_process
 from remote_helpers import free_port, start_executor, stop, wait_for
 from scenes.registry import make_episode
 

@@ -6,12 +6,13 @@ import mujoco
 import numpy as np
 import pytest
 
-from sadiff_core.detect import is_part_of
+from sadiff_core.perception.detect import is_part_of
 from sadiff_core.planner import skill_misfit
-from sadiff_core.boxes import Box
-from sadiff_core.render import RenderConfig
+from sadiff_core.perception.boxes import Box
+from scenes.render import RenderConfig
 from scenes.registry import compound_task_names, get_task, make_episode, task_names, tasks_for_skill
-from scenes.task import COMPOUND_SKILL, SKILLS, UNSEEN_SKILLS, Episode, TaskError
+from robot.names import COMPOUND_SKILL, SKILLS, UNSEEN_SKILLS
+from scenes.task import Episode, TaskError
 from scenes.tasks.articulated import SUCCESS_FRACTION
 from scenes.tasks.compound import CABINET, LOWER_WORDS, UPPER_WORDS, drawer_interior
 

@@ -15,7 +15,7 @@ from sadiff_core.data.demo import DemoConfig, frame_ticks
 from sadiff_core.data.generate import GenerateConfig, generate, slot_seeds
 from sadiff_core.data.lk_eval import LKEvalConfig, dense_ticks, run_lk_eval
 from sadiff_core.data.store import DemoDataset, StoreError
-from sadiff_core.keypoints import KeypointConfig
+from sadiff_core.perception.keypoints import KeypointConfig
 
 TASKS = ("pick_block_plate", "pick_can_basket")
 SMALL = DemoConfig(width_px=64, height_px=64, n_frames=8, keypoints=KeypointConfig(nx=8, ny=8, n_points=32))

@@ -12,9 +12,9 @@ from types import SimpleNamespace as Obj
 import numpy as np
 import pytest
 
-from sadiff_core.decompose import DecompositionError, RuleDecomposer, SceneFacts, split_clauses
-from sadiff_core.decompose_llm import LLMDecomposer, LLMDecomposerConfig
-from sadiff_core.detect import DetectionError
+from sadiff_core.language.decompose import DecompositionError, RuleDecomposer, SceneFacts, split_clauses
+from sadiff_core.language.decompose_llm import LLMDecomposer, LLMDecomposerConfig
+from sadiff_core.perception.detect import DetectionError
 
 
 def _obj(name, descriptors, body=None, part="", joint="", part_of=""):

@@ -8,8 +8,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from sadiff_core.boxes import Box
-from sadiff_core.detect import (
+from sadiff_core.perception.boxes import Box
+from sadiff_core.perception.detect import (
     DetectionError,
     Detector,
     DetectorConfig,
@@ -19,10 +19,10 @@ from sadiff_core.detect import (
     ground,
     is_part_of,
 )
-from sadiff_core.observation import Observation
-from sadiff_core.render import RenderConfig
+from robot.camera import Observation
+from scenes.render import RenderConfig
 from scenes.registry import make_episode, task_names
-from scenes.task import VARIANTS
+from robot.names import VARIANTS
 
 
 @dataclass

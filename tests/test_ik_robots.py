@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from scenes.registry import make_episode
-from scenes.robots import ROBOTS, home_q, robot_config
-from scenes.task import arm_ik
+from robot.robots import ROBOTS, home_q, robot_config
+from robot.ik import arm_ik
 from scenes.workcell import WorkcellConfig, build_workcell, camera_intrinsics, camera_pose
 
 ROBOT_NAMES = sorted(ROBOTS)
@@ -71,7 +71,7 @@ def test_camera_projection_matches_the_render() -> None:
         obs = r.observe(ep.data)
     K, T = camera_intrinsics(ep.workcell.camera, 128, 128), camera_pose(ep.workcell.camera)
     np.testing.assert_allclose(obs.K, K)
-    from sadiff_core.render import project_points
+    from robot.camera import project_points
 
     for name in ("obj", "dest"):
         ys, xs = np.nonzero(obs.mask(name))
@@ -119,8 +119,8 @@ def test_track_with_a_stride_interpolates_within_a_millimetre_of_every_tick():
 @pytest.mark.parametrize("robot", ROBOT_NAMES)
 def test_direct_qp_step_equals_pink_solve_ik(robot: str) -> None:
     """The closed-form QP (the default backend) gives pink.solve_ik's step, limits active or not."""
-    from sadiff_core.ik import ArmIK, IKConfig
-    from scenes.robots import robot_urdf
+    from robot.ik import ArmIK, IKConfig
+    from robot.robots import robot_urdf
 
     cfg = robot_config(robot)
     make = lambda backend: ArmIK(robot_urdf(robot), cfg.arm_joints, cfg.tcp_frame, home_q(robot),  # noqa: E731

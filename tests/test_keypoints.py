@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sadiff_core.boxes import box_from_mask
-from sadiff_core.keypoints import KeypointConfig, KeypointError, grid_keypoints, resample_indices
+from sadiff_core.perception.boxes import box_from_mask
+from sadiff_core.perception.keypoints import KeypointConfig, KeypointError, grid_keypoints, resample_indices
 
 
 def disc_mask(h=64, w=64, cx=20.0, cy=30.0, r=5.0) -> np.ndarray:

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sadiff_core.detect import DetectionError, ground
+from sadiff_core.perception.detect import DetectionError, ground
 from sadiff_core.language.normalize import normalise, tokens
 from sadiff_core.language.placeholders import PlaceholderError, fields, fill
 from sadiff_core.language.roles import Mention, assign_roles
@@ -107,7 +107,7 @@ def test_the_scope_model_refuses_what_no_skill_does(planner):
 
 def test_read_understands_an_operator_wording_and_refuses_with_the_objects(planner):
     from sadiff_core.planner import InstructionFitError, PlanningError
-    from sadiff_core.render import RenderConfig
+    from scenes.render import RenderConfig
 
     ep = make_episode("pick_block_plate", 4)
     with ep.renderer(RenderConfig(width_px=128, height_px=128)) as r:

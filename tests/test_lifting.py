@@ -11,7 +11,7 @@ from sadiff_core.lifting.reference import fit_scipy_lm, fit_solvepnp
 from sadiff_core.lifting.solver import LiftConfig, LiftError, fit_rigid_motion
 from sadiff_core.lifting.templates import (MIN_AXIS_COHERENCE, SkillFrame, SkillTemplates, TemplateError, TemplateMode,
                                            build_templates, mirror_axis)
-from sadiff_core.observation import Observation
+from robot.camera import Observation
 
 K = np.array([[300.0, 0.0, 64.0], [0.0, 300.0, 64.0], [0.0, 0.0, 1.0]])  # a 6 cm object at 0.6 m spans ~30 px
 

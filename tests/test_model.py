@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 import torch
 
-from sadiff_core.boxes import Box
+from sadiff_core.perception.boxes import Box
 from sadiff_core.data.demo import DemoConfig
 from sadiff_core.data.generate import GenerateConfig, generate
-from sadiff_core.keypoints import KeypointConfig
+from sadiff_core.perception.keypoints import KeypointConfig
 from sadiff_core.model import (
     CheckpointError,
     ConfigError,
@@ -25,13 +25,13 @@ from sadiff_core.model import (
     load_checkpoint,
     save_checkpoint,
 )
-from sadiff_core.model.bench import flow_errors
+from bench.model import flow_errors
 from sadiff_core.model.cli import bench_main, train_main
 from sadiff_core.model.dataset import FlowData, boxes_tensor
 from sadiff_core.model.losses import skill_contrastive_loss
 from sadiff_core.model.text import get_text_encoder
 from sadiff_core.model.train import TrainConfig, model_preset, train
-from scenes.task import SKILLS
+from robot.names import SKILLS
 
 TASKS = ("pick_block_plate", "push_puck", "open_drawer")
 SMALL = DemoConfig(width_px=64, height_px=64, n_frames=8, keypoints=KeypointConfig(nx=8, ny=8, n_points=32))

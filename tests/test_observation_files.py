@@ -9,12 +9,12 @@ import cv2
 import numpy as np
 import pytest
 
-from sadiff_core.boxes import boxes_from_segmentation
-from sadiff_core.depth_mask import support_plane
-from sadiff_core.observation import ObservationError
-from sadiff_core.observation_files import (encode_observation, load_observation, observation_zip, save_observation,
+from sadiff_core.perception.boxes import boxes_from_segmentation
+from sadiff_core.perception.depth_mask import support_plane
+from robot.camera import ObservationError
+from sadiff_core.perception.observation_files import (encode_observation, load_observation, observation_zip, save_observation,
                                            unzip_observation)
-from sadiff_core.render import RenderConfig
+from scenes.render import RenderConfig
 from scenes.registry import make_episode
 
 

@@ -6,7 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from sadiff_core.render import RenderConfig
+from scenes.render import RenderConfig
 from scenes.registry import make_episode, tasks_for_skill
 from scenes.tasks.articulated import FIXTURE, PART, SUCCESS_FRACTION, joint_fraction
 

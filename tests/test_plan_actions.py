@@ -172,10 +172,10 @@ def test_eval_cli_rejects_bad_requests_with_what_is_accepted(tmp_path, capsys):
 def test_the_planner_falls_back_to_the_next_sample_when_the_best_cannot_be_followed(tiny_checkpoint):
     """Two flows of the block: the better-lifting one (exact) carries it 1 m sideways, out of
     reach; the other (1 px of noise) lifts it 10 cm. With fallback the reachable one runs."""
-    from sadiff_core.keypoints import grid_keypoints
+    from sadiff_core.perception.keypoints import grid_keypoints
     from sadiff_core.lifting.lift import LiftSettings
     from sadiff_core.planner import Planner, PlannerConfig
-    from sadiff_core.render import RenderConfig
+    from scenes.render import RenderConfig
     from scenes.registry import make_episode
 
     ep = make_episode("pick_block_plate", 300000)
@@ -212,7 +212,7 @@ def test_a_proposal_is_re_solved_without_re_sampling(tiny_checkpoint):
     from sadiff_core.lifting.lift import LiftSettings
     from sadiff_core.lifting.solver import LiftError
     from sadiff_core.planner import Planner, PlannerConfig, PlanningError
-    from sadiff_core.render import RenderConfig
+    from scenes.render import RenderConfig
     from scenes.registry import make_episode
 
     ep = make_episode("push_puck", 300001)
@@ -244,7 +244,7 @@ def test_a_proposal_is_re_solved_without_re_sampling(tiny_checkpoint):
 
 
 def test_a_skill_that_cannot_move_its_object_is_named():
-    from sadiff_core.boxes import Box
+    from sadiff_core.perception.boxes import Box
     from sadiff_core.planner import skill_misfit
     from scenes.registry import make_episode
 

@@ -6,12 +6,12 @@ import mujoco
 import numpy as np
 import pytest
 
-from sadiff_core.detect import ground
-from sadiff_core.render import RenderConfig
-from scenes.motion import pose, rot_z
+from sadiff_core.perception.detect import ground
+from scenes.render import RenderConfig
+from robot.motion import pose, rot_z
 from scenes.objects import yaw_quat
 from scenes.registry import make_episode, tasks_for_skill
-from scenes.task import UNSEEN_SKILLS
+from robot.names import UNSEEN_SKILLS
 from scenes.tasks.common import Choice, RoleChoices
 from scenes.tasks.pushing import (
     GOAL,

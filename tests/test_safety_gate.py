@@ -3,14 +3,14 @@
 from __future__ import annotations
 
 import json
-from datetime import datetime, timedelta, timezone
+from datetime import datetime, timedelta
 
 import numpy as np
 import pytest
 
 from remote_helpers import smooth_plan
 from sadiff_core.remote.safety import RULES, SafetyConfig, SafetyGate
-from scenes.robots import robot_config
+from robot.robots import robot_config
 
 
 @pytest.fixture(scope="module")

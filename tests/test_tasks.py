@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from scenes.registry import get_task, make_episode, task_names, tasks_for_skill
-from scenes.task import SKILLS, UNSEEN_SKILLS, VARIANTS, TaskError
+from robot.names import SKILLS, UNSEEN_SKILLS, VARIANTS
+from scenes.task import TaskError
 
 
 @pytest.mark.parametrize("task", task_names())

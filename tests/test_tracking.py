@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from sadiff_core.data.demo import DemoConfig, DemoRecorder
-from sadiff_core.keypoints import KeypointConfig
-from sadiff_core.tracking import LKConfig, TrackingError, track_ground_truth, track_lk
+from sadiff_core.perception.keypoints import KeypointConfig
+from sadiff_core.perception.tracking import LKConfig, TrackingError, track_ground_truth, track_lk
 
 K = np.array([[100.0, 0, 32], [0, 100.0, 32], [0, 0, 1]])
 

@@ -26,12 +26,24 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from robot.commander import CONTROL_DT_S
+from robot.grasps import (
+    FACE_HALF_M,
+    TIP_BELOW_TCP_M,
+    TIP_CLEARANCE_M,
+    grasp_handle,
+    joint_move,
+    plan_grasp,
+    pre_grasps,
+    release_and_retreat,
+    side_grasp_plan,
+    tilted_approach,
+)
+from robot.motion import linear_path, pose, top_down, wrap_grasp_yaw
 from sadiff_core.actions.geometry import ObjectGeometry
 from sadiff_core.actions.recorder import MotionRecorder
 from sadiff_core.actions.retime import RetimeConfig, moving_span, retime
 from sadiff_core.actions.smoothing import SmoothingConfig, smooth_to_limits
-from scenes.motion import pose, top_down, wrap_grasp_yaw
-from scenes.task import CONTROL_DT_S
 
 __all__ = ["ActionConfig", "MotionPlan", "plan_motion", "SKILL_PRIMITIVES"]
 
@@ -54,7 +66,7 @@ class ActionConfig:
         transit_dwell_s: a free-space move holds its last pose this long, for the IK to catch up.
         max_hand_turn_rad: while opening, the hand turns at most this far with the part.
         ik_stride: the IK solves every this many ticks and interpolates the joints between
-            (:meth:`~sadiff_core.ik.ArmIK.track`); 3 is about 2.7× faster than every tick and
+            (:meth:`~robot.ik.ArmIK.track`); 3 is about 2.7× faster than every tick and
             tracks a 10 ms path within about 1 mm of it.
         ik_substeps: IK steps per solved tick (with a stride, one reaches the same error as two).
         home_after_opening: after opening, the hand rises clear of the fixture and the arm
@@ -216,18 +228,16 @@ def _pick_place(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
 
 
 def _pouring(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
-    from scenes.tasks.pouring import PouringTask, _pre_grasps
-
     radius = max(geom.half_major_m, geom.half_minor_m)
     c = geom.centre_base_m
     grasp_z = geom.bottom_z_m + 0.6 * geom.height_m  # fingers clear of the beads' way out over the rim
     try:
-        R, d, q_pre = PouringTask._side_grasp_plan(rec, np.array([c[0], c[1], grasp_z]))
+        R, d, q_pre = side_grasp_plan(rec, np.array([c[0], c[1], grasp_z]))
     except RuntimeError:
         problems.append("no reachable side grasp of the container")
         return
     T_grasp = pose(R, [c[0], c[1], grasp_z])
-    pre, pre2 = _pre_grasps(T_grasp, d)
+    pre, pre2 = pre_grasps(T_grasp, d)
     if not rec.move_to_joint(pre, q_seed=q_pre):
         problems.append("the pre-grasp above the container is unreachable")
     _follow(rec, _linear(rec, pre2, 0.8), "descent beside the container", problems, cfg, transit=True)
@@ -275,8 +285,6 @@ def _about_approach_axis(T_rel: np.ndarray, T_grasp: np.ndarray, toward_base: np
 
 
 def _pushing(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
-    from scenes.tasks.pushing import FACE_HALF_M, TIP_BELOW_TCP_M, TIP_CLEARANCE_M
-
     c0 = geom.centre_base_m
     c_path = np.einsum("tij,j->ti", T_rel[:, :3, :3], c0) + T_rel[:, :3, 3]
     a, b = moving_span(T_rel, cfg.retime)
@@ -339,8 +347,6 @@ def _robot_side(geom: ObjectGeometry) -> np.ndarray:
 
 
 def _opening(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
-    from scenes.tasks.articulated import grasp_handle, joint_move, plan_grasp, release_and_retreat, tilted_approach
-
     centre = geom.centre_base_m
     outward = _robot_side(geom)
     s = (geom.points_base_m - centre) @ outward
@@ -399,8 +405,6 @@ SKILL_PRIMITIVES = {
 
 
 def _linear_from(T0: np.ndarray, T1: np.ndarray, duration_s: float) -> np.ndarray:
-    from scenes.motion import linear_path
-
     return linear_path(T0, T1, duration_s, CONTROL_DT_S)
 
 

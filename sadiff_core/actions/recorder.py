@@ -1,39 +1,31 @@
 """A kinematic stand-in for an episode: it plans motions tick by tick without simulating physics.
 
-The oracles' motion helpers (``scenes.tasks.*``: approach paths, IK branch choice, side grasps)
-only use an episode's kinematic side — the commanded joints, the IK, ``move_to``, ``grip``,
-``wait`` — and every one of those ends in :meth:`tick`. :class:`MotionRecorder` borrows the
-episode's own methods (the very same functions, so planned and executed motions cannot
-drift apart) and records each tick's commanded joints and gripper instead of stepping MuJoCo.
-The recording is the plan's joint trajectory; :func:`sadiff_core.actions.execute.execute`
-replays it in the simulator.
+The oracles' motion helpers (approach paths, IK branch choice, side grasps: :mod:`robot.grasps`)
+drive an :class:`~robot.commander.ArmCommander` — the commanded joints, the IK, ``move_to``,
+``grip``, ``wait`` — and every one of those ends in :meth:`~robot.commander.ArmCommander.tick`.
+:class:`MotionRecorder` is a commander like the simulated episode (the very same methods, so
+planned and executed motions cannot drift apart) that records each tick's commanded joints and
+gripper instead of stepping MuJoCo. The recording is the plan's joint trajectory;
+:func:`scenes.execute.execute` replays it in the simulator.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from scenes.robots import RobotConfig
-from scenes.task import Episode
+from robot.commander import ArmCommander
+from robot.robots import RobotConfig
 
 __all__ = ["MotionRecorder"]
 
 
-class MotionRecorder:
+class MotionRecorder(ArmCommander):
     """Records commanded (q, gripper) per control tick.
 
     Args:
-        robot: the arm's :class:`~scenes.robots.RobotConfig`. ik: its :class:`~sadiff_core.ik.ArmIK`.
+        robot: the arm's :class:`~robot.robots.RobotConfig`. ik: its :class:`~robot.ik.ArmIK`.
         q0: (n,) commanded joints to start from. grip0: commanded finger opening, metres.
     """
-
-    follow_joints = Episode.follow_joints
-    follow = Episode.follow
-    commanded_tcp = Episode.commanded_tcp
-    move_to = Episode.move_to
-    move_to_joint = Episode.move_to_joint
-    grip = Episode.grip
-    wait = Episode.wait
 
     def __init__(self, robot: RobotConfig, ik, q0: np.ndarray, grip0: float) -> None:
         self.robot, self.ik = robot, ik
@@ -44,9 +36,9 @@ class MotionRecorder:
         self.marks: dict[str, int] = {}
 
     @classmethod
-    def of(cls, ep: Episode) -> "MotionRecorder":
-        """A recorder starting from the episode's commanded state."""
-        return cls(ep.robot, ep.ik, ep.q_cmd, ep.grip_cmd)
+    def of(cls, arm: ArmCommander) -> "MotionRecorder":
+        """A recorder starting from another commander's commanded state (e.g. an episode's)."""
+        return cls(arm.robot, arm.ik, arm.q_cmd, arm.grip_cmd)
 
     def tick(self) -> None:
         self.q.append(self.q_cmd.copy())

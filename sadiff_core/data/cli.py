@@ -119,6 +119,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="leave out demos whose lifting leaves more RMS reprojection error than this (default 1.0)")
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
     t.set_defaults(tasks=None)
+
+    b = sub.add_parser("instructions", help="write a checkpoint's instruction bank (the scope model's in-scope requests)",
+                       description="Write the instruction templates of the suite's tasks, for each skill the checkpoint "
+                       "knows, as instructions.json beside it: the requests the scope model "
+                       "(sadiff_core/language/scope.py) counts as in scope.")
+    b.add_argument("--checkpoint", type=Path, required=True, help="checkpoint directory (its config.json names the skills)")
+    b.set_defaults(tasks=None)
     return p
 
 
@@ -151,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
         from sadiff_core.data.demo import DemoConfig
         from sadiff_core.data.generate import GenerateConfig, format_report, generate
         from sadiff_core.data.store import StoreError
-        from sadiff_core.keypoints import KeypointConfig
+        from sadiff_core.perception.keypoints import KeypointConfig
 
         kw = {} if args.workers is None else {"workers": args.workers}
         cfg = GenerateConfig(
@@ -171,7 +178,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0 if not report.failed_slots else 1
 
     if args.command == "oracle":
-        from scenes.task import VARIANTS
+        from robot.names import VARIANTS
 
         from sadiff_core.data.oracle_table import run_oracle_table
 
@@ -209,6 +216,20 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{s:15s} {t.n_demos[s]:4d} demos  scale {t.scale[s]:9s}  final ψ {np.round(t.psi[s][-1], 3).tolist()}")
         print(f"left out (lifting failed): {t.source['excluded_demos']}")
         print(f"wrote {args.out}")
+        return 0
+    if args.command == "instructions":
+        from sadiff_core.language.scope import INSTRUCTIONS_FILE, save_instruction_bank
+        from sadiff_core.model.checkpoint import CheckpointError, read_checkpoint_config
+        from scenes.registry import instruction_templates
+
+        try:
+            skills = read_checkpoint_config(args.checkpoint)["model"]["skills"]
+        except CheckpointError as err:
+            parser.error(str(err))
+        if not skills:
+            parser.error(f"{args.checkpoint} has no skill tokens, so no scope model: nothing to write")
+        out = save_instruction_bank(args.checkpoint / INSTRUCTIONS_FILE, instruction_templates(skills))
+        print(f"wrote {out}")
         return 0
     parser.error(f"unknown command {args.command!r}")  # argparse already rejects it
     return 2

@@ -14,10 +14,10 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from sadiff_core.boxes import Box, box_from_mask, boxes_from_segmentation
-from sadiff_core.keypoints import KeypointConfig, KeypointError, grid_keypoints
-from sadiff_core.render import CameraRenderer, RenderConfig
-from sadiff_core.tracking import GTTrackConfig, track_ground_truth
+from sadiff_core.perception.boxes import Box, box_from_mask, boxes_from_segmentation
+from sadiff_core.perception.keypoints import KeypointConfig, KeypointError, grid_keypoints
+from scenes.render import CameraRenderer, RenderConfig
+from sadiff_core.perception.tracking import GTTrackConfig, track_ground_truth
 from scenes.registry import make_episode
 from scenes.task import Episode, quat_to_mat
 

@@ -24,8 +24,9 @@ from tqdm import tqdm
 
 from sadiff_core.data.demo import Demo, DemoConfig, DemoError, record_demo
 from sadiff_core.data.store import DemoStore, StoreShape, dir_size_bytes
-from scenes.registry import get_task, task_names
-from scenes.task import CONTROL_DT_S, SKILLS, VARIANTS
+from scenes.registry import get_task, instruction_templates, task_names
+from robot.commander import CONTROL_DT_S
+from robot.names import SKILLS, VARIANTS
 
 __all__ = ["GenerateConfig", "GenerateReport", "generate", "slot_seeds", "default_tasks", "default_workers", "check_seeds_and_tasks", "format_report", "spawn_pool"]
 
@@ -183,6 +184,7 @@ def generate(out_dir: str | os.PathLike, cfg: GenerateConfig | None = None, *, p
         "tasks": tasks,
         "skills": {t: get_task(t).skill for t in tasks},
         "skill_names": list(SKILLS),
+        "instruction_templates": instruction_templates(SKILLS),
         "demos_per_task": K,
         "slot_of_demo": "slot i holds demo j = i % demos_per_task of task tasks[i // demos_per_task]",
         "variant": cfg.variant,

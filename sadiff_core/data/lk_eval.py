@@ -3,7 +3,7 @@
 For each (task, seed) a demo is recorded as for the dataset; then a denser RGB video is
 rendered (``substeps`` frames per interval between two of the T downsampled frames, so LK
 sees small motions), the first-frame keypoints are tracked through it with
-:func:`sadiff_core.tracking.track_lk`, subsampled back to the T frames and compared with the
+:func:`sadiff_core.perception.tracking.track_lk`, subsampled back to the T frames and compared with the
 ground-truth flow over the points visible in the ground truth (frames 1…T−1; frame 0 is the
 input). The "no motion" baseline — predicting every point stays put — says how much there
 was to track.
@@ -19,9 +19,9 @@ from tqdm import tqdm
 
 from sadiff_core.data.demo import DemoConfig, DemoError, DemoRecorder
 from sadiff_core.data.generate import check_seeds_and_tasks, default_workers, spawn_pool
-from sadiff_core.tracking import LKConfig, track_lk
+from sadiff_core.perception.tracking import LKConfig, track_lk
 from scenes.registry import get_task
-from scenes.task import VARIANTS
+from robot.names import VARIANTS
 
 __all__ = ["LKEvalConfig", "dense_ticks", "lk_errors", "run_lk_eval", "summarize", "to_markdown"]
 

@@ -15,7 +15,7 @@ from tqdm import tqdm
 
 from sadiff_core.data.generate import check_seeds_and_tasks, default_workers, spawn_pool
 from scenes.registry import get_task, make_episode
-from scenes.task import COMPOUND_SKILL, SKILLS, UNSEEN_SKILLS, VARIANTS
+from robot.names import COMPOUND_SKILL, SKILLS, UNSEEN_SKILLS, VARIANTS
 
 __all__ = ["OracleResult", "OracleTable", "run_oracle_table", "oracle_episode"]
 

@@ -120,7 +120,7 @@ def _template(cfg: EvalConfig, task: str, j: int, k: int) -> str:
 def build_specs(cfg: EvalConfig) -> list[RolloutSpec]:
     """Every rollout of ``cfg``, each labelled with the table row it counts in."""
     from scenes.registry import tasks_for_skill
-    from scenes.task import SKILLS, UNSEEN_SKILLS
+    from robot.names import SKILLS, UNSEEN_SKILLS
     from sadiff_core.model.counterfactual import adaptation_instruction
 
     base = dict(checkpoint=cfg.checkpoint, flows=cfg.flows, lam=cfg.lam, use_prior=cfg.use_prior, n_samples=cfg.n_samples,

@@ -19,11 +19,11 @@ def flow_figure(specs, path: Path, per_row: int = 4, display_px: int = 192) -> P
     """
     import cv2
 
-    from sadiff_core.drawing import draw_tracks, flow_grid
+    from sadiff_core.perception.drawing import draw_tracks, flow_grid
     from sadiff_core.eval.rollout import _planner
     from sadiff_core.lifting.lift import LiftSettings
     from sadiff_core.planner import PlannerConfig
-    from sadiff_core.render import RenderConfig
+    from scenes.render import RenderConfig
     from scenes.registry import make_episode
 
     rows: dict[str, list] = {}

@@ -147,7 +147,7 @@ _OBS_CACHE: dict = {}
 
 
 def _scene(task: str, seed: int):
-    from sadiff_core.render import RenderConfig
+    from scenes.render import RenderConfig
     from scenes.registry import make_episode
 
     key = (task, seed)
@@ -163,8 +163,8 @@ def _scene(task: str, seed: int):
 
 def read_case(planner, case: Case, config=None) -> dict:
     """Read ``case`` with ``planner`` up to the flow sampling; a JSON-ready record."""
-    from sadiff_core.decompose import DecompositionError, RuleDecomposer, SceneFacts
-    from sadiff_core.detect import DetectionError
+    from sadiff_core.language.decompose import DecompositionError, RuleDecomposer, SceneFacts
+    from sadiff_core.perception.detect import DetectionError
     from sadiff_core.planner import PlannerConfig, PlanningError
 
     ep, obs = _scene(case.task, case.seed)

@@ -93,10 +93,10 @@ def reached_reference(ep, target_name: str, reference_name: str, skill: str = "p
 
 def run_rollout(spec: RolloutSpec) -> dict:
     """Run ``spec``; returns a JSON-ready record (never raises: errors are failures with a reason)."""
-    from sadiff_core.actions import execute
+    from scenes.execute import execute
     from sadiff_core.planner import PlannerConfig, PlanningError
     from sadiff_core.lifting.lift import LiftSettings
-    from sadiff_core.render import RenderConfig
+    from scenes.render import RenderConfig
     from scenes.registry import make_episode
 
     rec = {**asdict(spec), "success": False, "feasible": False, "executed": False, "skill": "", "problems": [],

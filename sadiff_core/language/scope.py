@@ -25,15 +25,18 @@ sentences in the encoder the model already loads.
 
 from __future__ import annotations
 
+import json
 import re
 import string
 import threading
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
-__all__ = ["FitConfig", "InstructionFit", "Fit", "NONE", "action_text", "template_actions", "suite_templates"]
+__all__ = ["FitConfig", "InstructionFit", "Fit", "NONE", "action_text", "template_actions", "INSTRUCTIONS_FILE",
+           "InstructionBankError", "save_instruction_bank", "load_instruction_bank"]
 
 NONE = "none"
 """The label of requests no skill does."""
@@ -149,26 +152,49 @@ def template_actions(template: str) -> str:
     return action_text(template.format(**stand_in), [v for f, v in stand_in.items() if f not in _WORDS])
 
 
-def suite_templates(skills: Sequence[str]) -> dict[str, list[str]]:
-    """Every instruction template of the simulated suite's tasks of ``skills``, by skill
-    (the instructions the flow model is trained on)."""
-    from scenes.registry import tasks_for_skill
+INSTRUCTIONS_FILE = "instructions.json"
+"""The instruction bank's file name beside a checkpoint (``sadiff-data instructions``)."""
+_BANK_FORMAT = "sadiff-instructions"
 
-    out: dict[str, list[str]] = {}
-    for skill in skills:
-        seen: list[str] = []
-        for task in tasks_for_skill(skill):
-            seen += [t for t in task.templates if t not in seen]
-        if seen:
-            out[skill] = seen
-    return out
+
+class InstructionBankError(ValueError):
+    """An instruction bank file that is missing or malformed."""
+
+
+def save_instruction_bank(path: str | Path, templates: Mapping[str, Sequence[str]]) -> Path:
+    """Write skill → instruction templates (the instructions a model was trained on) as JSON,
+    atomically (temp file, then rename)."""
+    path = Path(path)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps({"format": _BANK_FORMAT, "version": 1,
+                               "skills": {s: list(ts) for s, ts in templates.items()}}, indent=1) + "\n")
+    tmp.replace(path)
+    return path
+
+
+def load_instruction_bank(path: str | Path) -> dict[str, list[str]]:
+    """skill → instruction templates, from a file of :func:`save_instruction_bank`."""
+    try:
+        d = json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise InstructionBankError(f"no instruction bank at {path} (make one with "
+                                   "`sadiff-data instructions --checkpoint DIR`)") from None
+    except json.JSONDecodeError as e:
+        raise InstructionBankError(f"{path} is not JSON: {e}") from None
+    if not isinstance(d, dict) or d.get("format") != _BANK_FORMAT or d.get("version") != 1:
+        raise InstructionBankError(f"{path}: not a {_BANK_FORMAT} file of version 1")
+    skills = d.get("skills")
+    if not isinstance(skills, dict) or not all(isinstance(ts, list) and all(isinstance(t, str) for t in ts)
+                                               for ts in skills.values()):
+        raise InstructionBankError(f"{path}: 'skills' must map each skill to a list of template strings")
+    return {s: list(ts) for s, ts in skills.items()}
 
 
 class InstructionFit:
     """The scope model: nearest known requests, in the text encoder's sentence space.
 
     Args:
-        templates: skill → its instruction templates (:func:`suite_templates`).
+        templates: skill → its instruction templates (:func:`load_instruction_bank`).
         config: the calibration and the bank's size.
         encoder: a :class:`~sadiff_core.model.text.TextEncoder` (default: the shared one).
     """

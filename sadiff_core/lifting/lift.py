@@ -19,7 +19,7 @@ import numpy as np
 
 from sadiff_core.lifting.solver import LiftConfig, LiftError, LiftResult, fit_rigid_motion
 from sadiff_core.lifting.templates import MIN_AXIS_ANGLE_RAD, SkillFrame, SkillTemplates, centroid_path_cam
-from sadiff_core.observation import Observation
+from robot.camera import Observation
 
 __all__ = ["LiftSettings", "LiftedFlows", "lift_flows"]
 

@@ -34,7 +34,7 @@ paths with the smaller RMS error in metres; the choice and both errors are store
 
 Every object position here comes from depth points, as a robot would measure it: the target's
 from its back-projected keypoints, the other object's as the median of the depth points on its
-detection (:func:`~sadiff_core.detect.detection_points_base`).
+detection (:func:`~sadiff_core.perception.detect.detection_points_base`).
 """
 
 from __future__ import annotations
@@ -310,7 +310,7 @@ def centroid_path_cam(points_cam_m: np.ndarray, weights0: np.ndarray, T_cam: np.
 
 def object_centroid_base(obs, box) -> np.ndarray | None:
     """(3,) median of a detection's observed depth points, base frame (None when none is seen)."""
-    from sadiff_core.detect import detection_points_base
+    from sadiff_core.perception.detect import detection_points_base
 
     pts = detection_points_base(obs, box)
     return np.median(pts, axis=0) if len(pts) else None
@@ -341,9 +341,9 @@ def build_templates(store: str | os.PathLike, *, skills: list[str] | None = None
     """
     from tqdm import tqdm
 
-    from sadiff_core.boxes import Box
+    from sadiff_core.perception.boxes import Box
     from sadiff_core.data.store import DemoDataset
-    from sadiff_core.observation import Observation
+    from robot.camera import Observation
 
     ds = DemoDataset(store)
     if len(ds) == 0:

@@ -84,7 +84,7 @@ def build_examples(cfg: ClassifierTrainConfig, skills: tuple[str, ...], progress
     """(rgb images (n, 128, 128, 3) uint8, per example: scene index, text, label index)."""
     from sadiff_core.language.normalize import normalise, scene_vocabulary
     from sadiff_core.language.paraphrase import FRAMES, generate
-    from sadiff_core.render import RenderConfig
+    from scenes.render import RenderConfig
     from scenes.registry import make_episode, tasks_for_skill
 
     rng = np.random.default_rng(cfg.seed)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, fields
 
-from scenes.task import SKILLS
+from robot.names import SKILLS
 
 __all__ = [
     "ConfigError",

@@ -17,8 +17,8 @@ import numpy as np
 import torch
 from diffusers import DDIMScheduler
 
-from sadiff_core.boxes import Box
-from sadiff_core.keypoints import KeypointConfig, KeypointError, grid_keypoints
+from sadiff_core.perception.boxes import Box
+from sadiff_core.perception.keypoints import KeypointConfig, KeypointError, grid_keypoints
 from sadiff_core.model.checkpoint import load_checkpoint
 from sadiff_core.model.dataset import boxes_tensor
 from sadiff_core.model.flow_ae import denormalise_flow, normalise_flow

@@ -422,6 +422,21 @@ class _Run:
                 batch.swap_valid = torch.from_numpy(valid).to(self.dev)
         return self.model.loss(batch, self._weights, z0=self.z0[idx].to(self.dev))
 
+    def _write_instruction_bank(self) -> None:
+        """The scope model's bank beside the checkpoint: the instruction templates the store
+        recorded for the model's skills (:mod:`sadiff_core.language.scope`)."""
+        from sadiff_core.language.scope import INSTRUCTIONS_FILE, save_instruction_bank
+
+        skills = self.ema.cfg.skills
+        templates = _instruction_templates(self.cfg.data)
+        if not skills:
+            return
+        if templates is None:
+            print(f"sadiff-train: {self.cfg.data} records no instruction templates (an older store); write the "
+                  f"scope model's bank with `sadiff-data instructions --checkpoint {self.out}`", file=sys.stderr)
+            return
+        save_instruction_bank(Path(self.out) / INSTRUCTIONS_FILE, {s: templates[s] for s in skills if s in templates})
+
     def run(self) -> Path:
         cfg = self.cfg
         resume = self._load_resume()
@@ -482,8 +497,16 @@ class _Run:
             "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         }
         save_checkpoint(self.out, self.ema, record)
+        self._write_instruction_bank()
         shutil.rmtree(self.resume_dir, ignore_errors=True)
         return self.out
+
+
+def _instruction_templates(store_path) -> dict | None:
+    """The suite's instruction templates by skill, as the store recorded them (None: an older store)."""
+    from sadiff_core.data.store import DemoStore
+
+    return DemoStore.open(store_path).info.get("instruction_templates")
 
 
 def train(cfg: TrainConfig, progress: bool = True) -> Path:

@@ -34,7 +34,7 @@ class ExecutorAdapter(Protocol):
     """The arm an executor drives."""
 
     robot: str
-    """Robot name (``scenes.robots.ROBOTS``); plans for another are rejected by the gate."""
+    """Robot name (``robot.robots.ROBOTS``); plans for another are rejected by the gate."""
 
     def current_q(self, plan: Plan | None = None) -> np.ndarray | None:
         """(n,) the arm's joints now, where ``plan`` would start from (None: unknown, not checked)."""
@@ -55,7 +55,7 @@ class MujocoAdapter:
     """
 
     def __init__(self, robot: str, progress_every: int = 50, realtime: bool = False) -> None:
-        from scenes.robots import robot_config
+        from robot.robots import robot_config
 
         self.robot = robot_config(robot).name
         self.progress_every = max(1, int(progress_every))
@@ -85,7 +85,7 @@ class MujocoAdapter:
             return None
 
     def execute(self, plan: Plan, progress: Callable[[float], None], should_stop: Callable[[], bool]) -> dict:
-        from scenes.task import CONTROL_DT_S
+        from robot.commander import CONTROL_DT_S
 
         ep = self._episode(plan)
         grip = plan.gripper_per_tick(ep.robot.finger_open_m)

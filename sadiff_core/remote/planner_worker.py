@@ -8,7 +8,7 @@ A worker announces itself (``sadiff/planners/<name>/alive``) and answers queries
 (:mod:`sadiff_core.plan`) out, or an error reply ``{"error": …, "kind": …}`` saying what was
 wrong. A request names the observation either as a simulated scene (task, seed, variant: the
 worker renders it) or as an RGB-D observation of one's own (the zip of
-:mod:`sadiff_core.observation_files`, base64). Requests are served one at a time per worker
+:mod:`sadiff_core.perception.observation_files`, base64). Requests are served one at a time per worker
 (planning is CPU-bound); several workers share the requests of a :class:`PlannerClient`,
 which sends each to the live worker with the fewest of its requests in flight.
 """
@@ -165,7 +165,7 @@ class PlannerWorker:
                                  config=cfg, skill=req.skill or None)
 
     def _observation(self, req: PlanRequest):
-        from sadiff_core.render import RenderConfig
+        from scenes.render import RenderConfig
         from scenes.registry import make_episode
 
         if req.scene is not None:
@@ -175,7 +175,7 @@ class PlannerWorker:
                 obs = r.observe(ep.data)
             return (obs, ep.layout.objects, ep.robot, ep.ik, ep.q_cmd.copy(), ep.grip_cmd,
                     {"task": ep.task.name, "seed": ep.seed, "variant": ep.variant})
-        from sadiff_core.observation_files import load_observation, unzip_observation
+        from sadiff_core.perception.observation_files import load_observation, unzip_observation
 
         loaded = load_observation(*unzip_observation(req.observation_zip))
         return (loaded.observation, loaded.objects, *loaded.arm_start())

@@ -90,14 +90,15 @@ class SafetyGate:
     """The checks for one robot.
 
     Args:
-        robot: the executor's robot name (``scenes.robots.ROBOTS``).
+        robot: the executor's robot name (``robot.robots.ROBOTS``).
         cfg: limits.
         dt_s: the executor's control tick, seconds.
     """
 
     def __init__(self, robot: str, cfg: SafetyConfig | None = None, dt_s: float | None = None) -> None:
-        from scenes.robots import robot_config
-        from scenes.task import CONTROL_DT_S, arm_ik
+        from robot.robots import robot_config
+        from robot.commander import CONTROL_DT_S
+        from robot.ik import arm_ik
         from scenes.workcell import WorkcellConfig, build_workcell
 
         self.robot = robot_config(robot)

@@ -9,7 +9,7 @@ target, so segmentation, boxes and flow follow it.
 Success of every opening task: the part's joint stands at ≥ 60 % of its range at the end
 (fixtures are static bodies, so they cannot be knocked over).
 
-Handle grasps follow the Panda hand's frame (``scenes.motion``): TCP z is the approach
+Handle grasps follow the Panda hand's frame (``robot.motion``): TCP z is the approach
 direction, TCP y the direction the fingers close along. The Panda cannot point its hand
 horizontally at table-top heights (its wrist joint 6 would leave its range), so handles on
 vertical faces are approached from the front and above, tilted down by ``tilt_rad``.
@@ -18,17 +18,19 @@ vertical faces are approached from the front and above, tilted down by ``tilt_ra
 from __future__ import annotations
 
 import abc
-
-import functools
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from sadiff_core.ik import ArmIK, IKConfig
-from scenes.motion import arc_path, facing, linear_path, min_jerk, pose
+from robot.commander import CONTROL_DT_S
+from robot.grasps import (
+    grasp_handle,
+    plan_grasp,
+    release_and_retreat,
+)
+from robot.motion import arc_path, linear_path
 from scenes.objects import SceneObject
-from scenes.robots import home_q, robot_config, robot_urdf
-from scenes.task import CONTROL_DT_S, Episode, Layout, Placer, Task
+from scenes.task import Episode, Layout, Placer, Task
 from scenes.tasks.common import RoleChoices, pick_template
 
 __all__ = [
@@ -43,17 +45,7 @@ __all__ = [
     "joint_fraction",
     "joint_line",
     "bar_pose",
-    "tilted_approach",
-    "grasp_rotations_from",
-    "approach_paths",
-    "wrist_flipped",
-    "branch_ik",
-    "GraspPlan",
-    "plan_grasp",
-    "joint_move",
-    "grasp_handle",
     "slide_path",
-    "release_and_retreat",
     "hinge_arc_path",
     "open_part",
 ]
@@ -203,184 +195,6 @@ def bar_pose(ep: Episode, geom: str) -> tuple[np.ndarray, np.ndarray]:
     return ep.data.geom_xpos[g].copy(), ep.data.geom_xmat[g].reshape(3, 3)[:, 2].copy()
 
 
-def tilted_approach(inward: np.ndarray, tilt_rad: float) -> np.ndarray:
-    """(3,) unit approach direction: ``inward`` made horizontal, then pitched down by ``tilt_rad``."""
-    h = np.array([inward[0], inward[1], 0.0])
-    h /= np.linalg.norm(h)
-    return np.cos(tilt_rad) * h + np.array([0.0, 0.0, -np.sin(tilt_rad)])
-
-
-def _rotation_angle(Ra: np.ndarray, Rb: np.ndarray) -> float:
-    return float(np.arccos(np.clip((np.trace(Ra.T @ Rb) - 1.0) / 2.0, -1.0, 1.0)))
-
-
-def grasp_rotations_from(R_now: np.ndarray, approach: np.ndarray, close_dir: np.ndarray) -> list[np.ndarray]:
-    """Both (3, 3) TCP orientations with z along ``approach`` and y along ±``close_dir``.
-
-    The two-finger hand is symmetric under a half turn about its approach axis, so both grasp
-    the handle alike; they differ in where the wrist starts. Nearest to ``R_now`` first.
-    """
-    cands = [facing(approach, close_dir), facing(approach, -np.asarray(close_dir))]
-    return sorted(cands, key=lambda R: _rotation_angle(R_now, R))
-
-
-def approach_paths(T_now: np.ndarray, T_grasp: np.ndarray, pre_m: float = 0.1,
-                   approach_s: float = 0.9) -> list[np.ndarray]:
-    """TCP paths (each (K, 4, 4)) to a pre-grasp ``pre_m`` back along the approach, in, and a
-    0.3 s dwell at the grasp (the IK, velocity-limited, catches up before the fingers close)."""
-    T_pre = T_grasp.copy()
-    T_pre[:3, 3] -= pre_m * T_grasp[:3, 2]
-    travel = float(np.linalg.norm(T_pre[:3, 3] - T_now[:3, 3]))
-    turn = _rotation_angle(T_now[:3, :3], T_pre[:3, :3])
-    return [
-        linear_path(T_now, T_pre, max(1.0, 0.5 + travel / 0.3 + turn / 1.2), CONTROL_DT_S),
-        linear_path(T_pre, T_grasp, approach_s, CONTROL_DT_S),
-        np.repeat(T_grasp[None], int(round(0.3 / CONTROL_DT_S)), axis=0),
-    ]
-
-
-def wrist_flipped(q: np.ndarray, lo: float, hi: float) -> np.ndarray | None:
-    """(n_arm,) ``q`` with the last arm joint turned by a half turn, or None if out of [lo, hi].
-
-    On both robots the last joint turns the hand about the TCP z axis, so the TCP keeps its
-    position and the fingers swap sides: the other branch of the same grasp, with the wrist
-    at the other end of its range.
-    """
-    for turn in (-np.pi, np.pi):
-        q2 = np.asarray(q, float).copy()
-        q2[-1] += turn
-        if lo + 0.05 <= q2[-1] <= hi - 0.05:
-            return q2
-    return None
-
-
-ORACLE_IK = IKConfig(velocity_scale=0.8)
-"""IK settings of the opening oracles: a hand turning with a door near the base needs fast
-shoulder motion; at the default half of the joint velocity limits the IK falls behind."""
-
-
-@functools.cache
-def branch_ik(robot: str, flipped: bool) -> ArmIK | None:
-    """The robot's oracle IK resting at its ready pose, or at the ready pose with the wrist
-    flipped (None if the wrist cannot turn so far).
-
-    The IK's posture task pulls toward the rest pose; on the flipped branch it must pull
-    toward the flipped rest, or the arm untwists the wrist with its other joints.
-    """
-    cfg = robot_config(robot)
-    q_rest = home_q(robot)
-    ik = ArmIK(robot_urdf(robot), cfg.arm_joints, cfg.tcp_frame, q_rest, np.asarray(cfg.max_vel_rad_s), ORACLE_IK)
-    if not flipped:
-        return ik
-    q_rest = wrist_flipped(q_rest, ik.q_lower[-1], ik.q_upper[-1])
-    if q_rest is None:
-        return None
-    return ArmIK(robot_urdf(robot), cfg.arm_joints, cfg.tcp_frame, q_rest, np.asarray(cfg.max_vel_rad_s), ORACLE_IK)
-
-
-@dataclass
-class GraspPlan:
-    """A grasp and the IK branch that carries it through the whole opening.
-
-    Attributes:
-        T_grasp: (4, 4) TCP pose of the grasp.
-        ik: the IK to track every Cartesian path with (:func:`branch_ik`).
-        q_pre: (n_arm,) joint positions at the pre-grasp on the flipped branch (the arm
-            moves there in joint space), else None.
-        err_m: the dry run's largest TCP tracking error, metres.
-        stride, substeps: the IK's for every tracked path (:meth:`ArmIK.track`; 1, 2 = every
-            tick, two steps each).
-    """
-
-    T_grasp: np.ndarray
-    ik: ArmIK
-    q_pre: np.ndarray | None
-    err_m: float
-    stride: int = 1
-    substeps: int = 2
-
-    def follow(self, ep: Episode, T_path: np.ndarray) -> float:
-        """Track (K, 4, 4) TCP targets with this plan's IK; returns the max error, m."""
-        q_path, err = self.ik.track(ep.q_cmd, T_path, stride=self.stride, substeps=self.substeps)
-        ep.follow_joints(q_path)
-        return float(err.max()) if len(err) else 0.0
-
-
-def plan_grasp(ep: Episode, position: np.ndarray, approach: np.ndarray, close_dir: np.ndarray, opening_path,
-               tol_m: float = 0.003, stride: int = 1, substeps: int = 2) -> GraspPlan:
-    """Choose the wrist branch whose whole motion the IK tracks within ``tol_m`` (else the best);
-    ``stride``, ``substeps``: the IK's (:meth:`ArmIK.track`), for the dry run and the plan's paths.
-
-    A dry run of the IK (no physics) over the approach and the opening stroke
-    ``opening_path(T_grasp) -> (K, 4, 4)``, from the commanded joints and from the same
-    joints with the wrist flipped: a hand that turns with a door by ~90° must start its
-    wrist at the right end of the range.
-    """
-    branches = [(branch_ik(ep.robot.name, False), ep.q_cmd.copy(), False)]
-    ik2 = branch_ik(ep.robot.name, True)
-    q2 = wrist_flipped(ep.q_cmd, ep.ik.q_lower[-1], ep.ik.q_upper[-1])
-    if ik2 is not None and q2 is not None:
-        branches.append((ik2, q2, True))
-    best: GraspPlan | None = None
-    for ik, q0, is_flipped in branches:
-        T0 = ik.fk(q0)
-        R = grasp_rotations_from(T0[:3, :3], approach, close_dir)[0]
-        T = pose(R, position)
-        segs = approach_paths(T0, T)
-        q, err = ik.track(q0, np.concatenate(segs + [opening_path(T)]), stride=stride, substeps=substeps)
-        plan = GraspPlan(T, ik, q[len(segs[0]) - 1].copy() if is_flipped else None, float(err.max()), stride,
-                         substeps)
-        if plan.err_m < tol_m:
-            return plan
-        if best is None or plan.err_m < best.err_m:
-            best = plan
-    return best
-
-
-def joint_move(ep: Episode, q_goal: np.ndarray, velocity_frac: float = 0.8) -> None:
-    """Oracle: a minimum-jerk joint-space move to ``q_goal`` within ``velocity_frac`` of the limits."""
-    dq = np.asarray(q_goal, float) - ep.q_cmd
-    v = velocity_frac * np.asarray(ep.robot.max_vel_rad_s)
-    t = max(1.0, float(np.max(1.875 * np.abs(dq) / v)))  # min-jerk peak speed = 1.875 × mean
-    s = min_jerk(int(round(t / CONTROL_DT_S)) + 1)
-    ep.follow_joints(ep.q_cmd + s[:, None] * dq)
-
-
-def grasp_handle(ep: Episode, plan: GraspPlan, *, opening_m: float | None = None) -> None:
-    """Oracle: move to the pre-grasp, go in along the approach, close.
-
-    ``opening_m`` (per finger) narrows the open gripper first, so the far finger fits between
-    a handle and its face.
-    """
-    if opening_m is not None:
-        ep.grip_cmd = float(opening_m)
-    if plan.q_pre is not None:
-        joint_move(ep, plan.q_pre)
-        segs = approach_paths(ep.commanded_tcp(), plan.T_grasp)[1:]
-    else:
-        segs = approach_paths(ep.commanded_tcp(), plan.T_grasp)
-    for path in segs:
-        plan.follow(ep, path)
-    ep.grip(close=True, duration_s=0.6)
-
-
-def release_and_retreat(ep: Episode, plan: GraspPlan, back_m: float = 0.1, duration_s: float = 0.8,
-                        opening_m: float | None = None) -> None:
-    """Oracle: open the gripper (to ``opening_m`` per finger, default fully) and back off along the approach.
-
-    A narrow opening keeps the far finger from pushing the part back as it lets go.
-    """
-    if opening_m is None:
-        ep.grip(close=False, duration_s=0.4)
-    else:
-        ep.grip_cmd = float(opening_m)
-        ep.wait(0.4)
-    T = ep.commanded_tcp()
-    T1 = T.copy()
-    T1[:3, 3] -= back_m * T[:3, 2]
-    plan.follow(ep, linear_path(T, T1, duration_s, CONTROL_DT_S))
-
-
 def slide_path(T0: np.ndarray, direction: np.ndarray, distance_m: float, speed_m_s: float = 0.08) -> np.ndarray:
     """(K, 4, 4) TCP targets carrying T0 ``distance_m`` along ``direction``."""
     T1 = T0.copy()
@@ -390,7 +204,7 @@ def slide_path(T0: np.ndarray, direction: np.ndarray, distance_m: float, speed_m
 
 def hinge_arc_path(T0: np.ndarray, axis_point: np.ndarray, axis_dir: np.ndarray, angle_rad: float,
                    hand_angle_rad: float, duration_s: float, dt_s: float = CONTROL_DT_S) -> np.ndarray:
-    """(K, 4, 4) TCP targets following a hinge: :func:`scenes.motion.arc_path` with the hand turning less."""
+    """(K, 4, 4) TCP targets following a hinge: :func:`robot.motion.arc_path` with the hand turning less."""
     return arc_path(T0, axis_point, axis_dir, angle_rad, duration_s, dt_s, hand_angle_rad=hand_angle_rad)
 
 

@@ -13,9 +13,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from scenes import objects as O
-from scenes.motion import linear_path, pose, top_down, wrap_grasp_yaw
+from robot.motion import linear_path, pose, top_down, wrap_grasp_yaw
 from scenes.objects import SceneObject
-from scenes.task import CONTROL_DT_S, Episode
+from robot.commander import CONTROL_DT_S
+from scenes.task import Episode
 
 TRAIN_COLOURS = ("red", "green", "blue", "yellow", "white", "black")
 INSTANCE_COLOURS = ("purple", "orange", "pink", "cyan", "teal", "navy")

@@ -53,10 +53,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from scenes import objects as O
-from scenes.motion import pose, top_down, wrap_grasp_yaw
+from robot.motion import pose, top_down, wrap_grasp_yaw
 from scenes.objects import SceneObject
-from scenes.robots import home_q
-from scenes.task import COMPOUND_SKILL, Episode, Layout, Placer, Task
+from robot.robots import home_q
+from robot.names import COMPOUND_SKILL
+from scenes.task import Episode, Layout, Placer, Task
 from scenes.tasks.articulated import (
     SUCCESS_FRACTION,
     bar_pose,
@@ -64,12 +65,11 @@ from scenes.tasks.articulated import (
     hinge_arc_path,
     joint_fraction,
     joint_line,
-    joint_move,
     open_part,
     place_facing_robot,
     slide_path,
-    tilted_approach,
 )
+from robot.grasps import joint_move, tilted_approach
 from scenes.tasks.common import (
     RoleChoices,
     checked_move,

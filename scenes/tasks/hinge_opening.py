@@ -27,7 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from scenes import objects as O
-from scenes.task import CONTROL_DT_S, Episode, Placer
+from robot.commander import CONTROL_DT_S
+from scenes.task import Episode, Placer
 from scenes.tasks.articulated import (
     FIXTURE,
     PART,
@@ -39,8 +40,8 @@ from scenes.tasks.articulated import (
     hinge_arc_path,
     joint_line,
     place_facing_robot,
-    tilted_approach,
 )
+from robot.grasps import tilted_approach
 from scenes.tasks.common import RoleChoices
 
 KINDS = ("door", "microwave", "chest")

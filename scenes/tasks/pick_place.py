@@ -19,7 +19,6 @@ from scenes.tasks.common import (
     build,
     draw_colour,
     draw_size,
-    footprint_radius,
     held,
     pick,
     pick_template,

@@ -15,7 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from scenes import objects as O
-from scenes.motion import arc_path, facing, linear_path, pose
+from robot.grasps import pre_grasps, side_grasp_plan
+from robot.motion import arc_path, linear_path, pose
 from scenes.task import Episode, Layout, Placer, Task
 from scenes.tasks.common import (
     INSTANCE_COLOURS,
@@ -34,7 +35,6 @@ TEMPLATES = (
     "pour the beads in the {src} into the {dest}",
 )
 BEAD_RGBA = (0.95, 0.75, 0.1, 1.0)
-PITCH_RAD = np.deg2rad(15.0)
 # Corners of the Panda hand's bounding box in the TCP frame, metres (x across the palm,
 # y along the finger travel, z toward the fingertips; the TCP sits between the pads).
 HAND_CORNERS_TCP = np.array(
@@ -139,58 +139,17 @@ class PouringTask(Task):
         return self.progress(ep)["fraction"] >= 0.5
 
     # ------------------------------------------------------------ oracle
-    @staticmethod
-    def _side_grasp_plan(ep: Episode, p_grasp: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Near-level side grasp at ``p_grasp`` and its approach.
-
-        Candidates: approach directions within ±30° of the radial direction from the base,
-        each with the hand rolled either way. A candidate is feasible when IK reaches the
-        grasp, the pre-grasp above it (on the same branch) and the straight approach between
-        them; among those the one whose wrist stays highest above the table wins (a level
-        hand this low can drag the forearm over the table).
-
-        Returns:
-            R: (3, 3) TCP orientation; d: (3,) horizontal approach direction;
-            q_pre: (n,) joint positions at the pre-grasp.
-        """
-        radial = np.arctan2(p_grasp[1], p_grasp[0])
-        best = None
-        for dyaw in (0.0, -0.25, 0.25, -0.5, 0.5):
-            d = np.array([np.cos(radial + dyaw), np.sin(radial + dyaw), 0.0])
-            for roll in (1.0, -1.0):
-                close = roll * np.cross([0.0, 0.0, 1.0], d)
-                # Pitched 15° down: lifts the wrist off the table.
-                R = facing(d * np.cos(PITCH_RAD) - np.array([0.0, 0.0, np.sin(PITCH_RAD)]), close)
-                T_grasp = pose(R, p_grasp)
-                q_grasp, ok = ep.ik.solve_multi(ep.q_cmd, T_grasp, n_random=4)
-                if not ok:
-                    continue
-                pre, pre2 = _pre_grasps(T_grasp, d)
-                q_pre, ok = ep.ik.solve(q_grasp, pre)
-                if not ok:
-                    continue
-                q_path, err = ep.ik.track(q_pre, np.concatenate([
-                    linear_path(pre, pre2, 0.8, 0.01), linear_path(pre2, T_grasp, 0.8, 0.01)]))
-                if err.max() > 0.004:
-                    continue
-                clearance = float(min(ep.ik.joint_positions(q)[3:, 2].min() for q in q_path[::10]))
-                if best is None or clearance > best[0] + 0.01:
-                    best = (clearance, R, d, q_pre)
-        if best is None:
-            raise RuntimeError("no reachable side grasp")
-        return best[1], best[2], best[3]
-
     def oracle(self, ep: Episode) -> None:
         src, dest = ep.objects["src"], ep.objects["dest"]
         radius, height = src.size_m[0], 2 * src.size_m[2]
         T_src = ep.body_pose(src.body)
         c = T_src[:3, 3]
         grasp_z = 0.6 * height  # the fingers stay clear of the beads' way out over the rim
-        R, d, q_pre = self._side_grasp_plan(ep, c + np.array([0.0, 0.0, grasp_z]))
+        R, d, q_pre = side_grasp_plan(ep, c + np.array([0.0, 0.0, grasp_z]))
         T_grasp = pose(R, [c[0], c[1], c[2] + grasp_z])
         # Turn the hand level high above the cup (fingers straddling its axis), then come
         # straight down around it: there is no room to approach from behind near the base.
-        pre, pre2 = _pre_grasps(T_grasp, d)
+        pre, pre2 = pre_grasps(T_grasp, d)
         ep.move_to_joint(pre, q_seed=q_pre)
         ep.move_to(pre2, 0.8)
         ep.move_to(T_grasp, 0.8)
@@ -235,15 +194,6 @@ class PouringTask(Task):
         ep.wait(1.2)
         ep.follow(arc_path(ep.commanded_tcp(), T_pour0[:3, 3], sign * axis, -self.cfg.tilt_rad, tilt_s, 0.01))
         ep.wait(0.5)
-
-
-def _pre_grasps(T_grasp: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(above, beside): 12 cm above and 3 cm short of the grasp, then 3 cm short of it."""
-    beside = T_grasp.copy()
-    beside[:3, 3] -= 0.03 * d
-    above = beside.copy()
-    above[2, 3] += 0.12
-    return above, beside
 
 
 def _corridor_clear(src_xy: np.ndarray, obstacle_xy: np.ndarray, clearance_m: float, length_m: float = 0.22) -> bool:

@@ -33,9 +33,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from scenes import objects as O
-from scenes.motion import linear_path, pose, top_down, wrap_grasp_yaw
+from robot.grasps import FACE_HALF_M, FACE_HALF_WIDTH_M, HAND_ABOVE_TCP_M, TIP_BELOW_TCP_M, TIP_CLEARANCE_M
+from robot.motion import pose, top_down, wrap_grasp_yaw
 from scenes.objects import SceneObject
-from scenes.task import CONTROL_DT_S, Episode, Layout, Placer, Task, quat_to_mat
+from robot.commander import CONTROL_DT_S
+from scenes.task import Episode, Layout, Placer, Task, quat_to_mat
 from scenes.tasks.common import (
     INSTANCE_COLOURS,
     TRAIN_COLOURS,
@@ -74,16 +76,6 @@ REACH_M = (0.3, 0.76)
 PUSH_DISTANCE_M = (0.12, 0.25)
 """Distance from the object to the goal."""
 
-FACE_HALF_M = 0.0088
-"""Half thickness of the closed fingertips along the push direction (TCP x), metres."""
-FACE_HALF_WIDTH_M = 0.015
-"""Half width of the fingertips' face across the push direction (TCP y), metres."""
-TIP_BELOW_TCP_M = 0.0095
-"""How far the fingertips reach below the TCP, metres."""
-TIP_CLEARANCE_M = 0.003
-"""Height of the fingertips above the table while pushing, metres."""
-HAND_ABOVE_TCP_M = 0.037
-"""Height of the palm's underside above the TCP: objects must be lower than the pushing palm."""
 TURN_RATE_RAD_S = 1.0
 """How fast the oracle's face turns toward the goal's bearing, rad/s."""
 WRIST_MARGIN_RAD = 1.0

@@ -35,8 +35,8 @@ from scenes.tasks.articulated import (
     joint_line,
     place_facing_robot,
     slide_path,
-    tilted_approach,
 )
+from robot.grasps import tilted_approach
 from scenes.tasks.common import RoleChoices
 
 KINDS = ("drawer", "sliding_door", "sliding_lid")

@@ -24,7 +24,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from scenes import objects as O
-from scenes.motion import pose, top_down, wrap_grasp_yaw
+from robot.grasps import TIP_BELOW_TCP_M
+from robot.motion import pose, top_down, wrap_grasp_yaw
 from scenes.objects import SceneObject
 from scenes.task import Episode, Layout, Placer, Task, quat_to_mat
 from scenes.tasks.common import (
@@ -47,8 +48,6 @@ GRID = (12, 8)
 """Cells along the area's long side (local x) × along its short side (local y)."""
 CARRY_HEIGHT_M = 0.1
 """How high the oracle carries the tool's bottom between the grasp and the wipe (over any distractor)."""
-TIP_BELOW_TCP_M = 0.0095
-"""How far the fingertips reach below the TCP, metres."""
 
 TEMPLATES = (
     "wipe the {area} with the {tool}",

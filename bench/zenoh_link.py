@@ -18,7 +18,7 @@ Everything runs as real processes on this machine, on a loopback Zenoh port:
 4. **Browser tabs** — the same, as an operator does it: ``--clients`` real tabs of Debian's
    Chromium (Playwright) on a studio process, each picking 3 scenes in turn, pressing *Plan*
    and *Forward plan*, and waiting for the final states in its page
-   (:mod:`app.browser_tabs`); a separate Zenoh client counts every status. The tabs' 3D view
+   (:mod:`bench.browser_tabs`); a separate Zenoh client counts every status. The tabs' 3D view
    is built but not rasterised unless ``--tabs-draw-3d``. Left out with
    ``--no-browser`` or where Chromium or Playwright is missing (it says so).
 """
@@ -268,7 +268,7 @@ def _browser_tabs(tabs: int, state_dir: str, plans_per_tab: int = 3, draw_3d: bo
     operator's machine's work, and here Chromium's software WebGL would take the studio's
     own 2 cores (with it on, the figure measures SwiftShader as much as the studio)."""
     from app.bench import _free_port
-    from app.browser_tabs import TabJob, run_tabs, start_studio, stop_process
+    from bench.browser_tabs import TabJob, run_tabs, start_studio, stop_process
     from sadiff_core.remote.client import ExecutorClient
     from sadiff_core.remote.zenoh_config import ZenohConfig
     from scenes.registry import make_episode
@@ -324,7 +324,7 @@ def run_zenoh_bench(requests: int = 16, clients: int = 8, stream: int = 60, brow
         out["load"] = _load(_free_port(), clients, stream, d)
     with TemporaryDirectory() as d:
         out["studio_tabs"] = _studio_tabs(clients, d)
-    from app.browser_tabs import browser_unavailable
+    from bench.browser_tabs import browser_unavailable
 
     why = "--no-browser" if not browser else browser_unavailable()
     if why:

@@ -28,7 +28,7 @@ its box's, since none stands above the table.
 
 :func:`load_observation` crops the image to its central square, resamples it to the model's
 size (the intrinsics and boxes follow), and masks each object from depth
-(:mod:`sadiff_core.depth_mask`), so the rest of the pipeline runs on it as on a simulated
+(:mod:`sadiff_core.perception.depth_mask`), so the rest of the pipeline runs on it as on a simulated
 frame. :func:`save_observation` writes the format (the studio's "save observation").
 """
 
@@ -43,9 +43,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from sadiff_core.boxes import Box, box_from_mask
-from sadiff_core.depth_mask import DepthMaskConfig, segmentation_from_boxes
-from sadiff_core.observation import Observation, ObservationError
+from sadiff_core.perception.boxes import Box, box_from_mask
+from sadiff_core.perception.depth_mask import DepthMaskConfig, segmentation_from_boxes
+from robot.camera import Observation, ObservationError
 
 __all__ = ["FORMAT", "VERSION", "JOINT_KINDS", "LabelledObject", "LoadedObservation", "load_observation",
            "save_observation", "square_resample",
@@ -64,7 +64,7 @@ class LabelledObject:
 
     Attributes:
         name: unique key. descriptors: phrases that refer to it, most specific first.
-        body: ``name`` (what :func:`~sadiff_core.detect.is_part_of` links).
+        body: ``name`` (what :func:`~sadiff_core.perception.detect.is_part_of` links).
         part_of: the owning fixture's name for a moving part, else "".
         joint: "slide" / "hinge" for a moving part, else "".
         box_xyxy_px: its box in the loaded (model-size) observation.
@@ -116,8 +116,8 @@ class LoadedObservation:
     def arm_start(self) -> tuple:
         """(robot config, its IK, q0 (n,), gripper opening m, the plan's scene record) a plan on
         this observation starts from: its robot at the ready pose with the gripper open."""
-        from scenes.robots import home_q, robot_config
-        from scenes.task import arm_ik
+        from robot.robots import home_q, robot_config
+        from robot.ik import arm_ik
 
         robot = robot_config(self.robot)
         return (robot, arm_ik(robot.name), home_q(robot.name), robot.finger_open_m,
@@ -276,7 +276,7 @@ def load_observation(rgb: bytes | str | os.PathLike, depth: bytes | str | os.Pat
     if not isinstance(scale, (int, float)) or not 0 < scale < 1:
         raise ObservationError(f"depth_scale_m must be metres per count in (0, 1), got {scale!r}")
     robot = meta.get("robot", "panda")
-    from scenes.robots import ROBOTS
+    from robot.robots import ROBOTS
 
     if robot not in ROBOTS:
         raise ObservationError(f"unknown robot {robot!r}; accepted: {', '.join(ROBOTS)}")

@@ -42,11 +42,11 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from sadiff_core.boxes import Box, box_from_mask
+from sadiff_core.perception.boxes import Box, box_from_mask
 from sadiff_core.language.lexicon import POSSESSIVE_DETERMINERS, is_object_noun
 from sadiff_core.language.normalize import normalise_tokens, tokens
 from sadiff_core.language.roles import Mention, assign_roles
-from sadiff_core.observation import Observation
+from robot.camera import Observation
 
 __all__ = [
     "DetectionError",

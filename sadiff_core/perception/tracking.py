@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from sadiff_core.render import project_points
+from robot.camera import project_points
 
 __all__ = ["TrackingError", "GTTrackConfig", "GTTracks", "track_ground_truth", "LKConfig", "track_lk"]
 

@@ -6,7 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from scenes.task import CONTROL_DT_S, Episode
+from robot.commander import CONTROL_DT_S
+from scenes.task import Episode
 
 __all__ = ["ExecutionResult", "execute"]
 

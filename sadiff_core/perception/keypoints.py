@@ -76,7 +76,7 @@ def grid_keypoints(
 
     Args:
         mask: (H, W) bool pixels of the object.
-        box_xyxy_px: (x_min, y_min, x_max, y_max) box in pixel edges (see :class:`sadiff_core.boxes.Box`).
+        box_xyxy_px: (x_min, y_min, x_max, y_max) box in pixel edges (see :class:`sadiff_core.perception.boxes.Box`).
         cfg: grid size and N.
         rng: random resampling when given; deterministic otherwise.
     Returns:

@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sadiff_core.boxes import Box
-from sadiff_core.observation import Observation, ObservationError
+from sadiff_core.perception.boxes import Box
+from robot.camera import Observation, ObservationError
 
 __all__ = ["DepthMaskConfig", "SupportPlane", "support_plane", "masks_from_depth", "segmentation_from_boxes"]
 

@@ -14,9 +14,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from sadiff_core.observation import Observation  # noqa: E402
+from robot.camera import Observation  # noqa: E402
 
-__all__ = ["RenderConfig", "CameraRenderer", "project_points"]
+__all__ = ["RenderConfig", "CameraRenderer"]
 
 
 @dataclass(frozen=True)
@@ -114,18 +114,3 @@ class CameraRenderer:
             seg=self.segmentation(data) if with_seg else None,
             object_names=self.object_names,
         )
-
-
-def project_points(K: np.ndarray, T_base_cam: np.ndarray, xyz_base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Project base-frame points into the image.
-
-    Args:
-        xyz_base: (..., 3) points in the base frame, metres.
-    Returns:
-        uv_px: (..., 2) pixel coordinates; z_cam_m: (...,) depth along the optical axis.
-    """
-    T_cam_base = np.linalg.inv(T_base_cam)
-    p = xyz_base @ T_cam_base[:3, :3].T + T_cam_base[:3, 3]
-    z = p[..., 2]
-    uv = (p[..., :2] / np.where(np.abs(z) < 1e-9, 1e-9, z)[..., None]) * np.diag(K)[:2] + K[:2, 2]
-    return uv, z

@@ -1,6 +1,6 @@
 """The optional decomposer: an OpenAI-compatible chat endpoint with JSON-schema output.
 
-Off by default (the studio uses :class:`~sadiff_core.decompose.RuleDecomposer`). Point it at
+Off by default (the studio uses :class:`~sadiff_core.language.decompose.RuleDecomposer`). Point it at
 any server that speaks ``POST {base_url}/chat/completions`` with ``response_format`` of type
 ``json_schema`` (a local model server such as vLLM, llama.cpp's server or Ollama's OpenAI
 endpoint): the schema lists the suite's skills and the scene's object names, so the answer
@@ -20,8 +20,8 @@ import urllib.request
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from sadiff_core.decompose import DecompositionError, SceneFacts, Subtask, subtask_sentence
-from sadiff_core.detect import DescribedObject, is_part_of
+from sadiff_core.language.decompose import DecompositionError, SceneFacts, Subtask, subtask_sentence
+from sadiff_core.perception.detect import DescribedObject, is_part_of
 
 __all__ = ["LLMDecomposerConfig", "LLMDecomposer", "decomposition_schema"]
 

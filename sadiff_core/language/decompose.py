@@ -3,7 +3,7 @@
 The paper plans one skill per instruction; a compound instruction ("put the apple in the
 lower drawer") is first decomposed into subtasks, each a skill with its objects, planned in
 turn on the state the previous one left. The default :class:`RuleDecomposer` is offline and
-grounded in what the robot observes; :class:`~sadiff_core.decompose_llm.LLMDecomposer` asks an
+grounded in what the robot observes; :class:`~sadiff_core.language.decompose_llm.LLMDecomposer` asks an
 OpenAI-compatible endpoint instead (off by default).
 
 Grammar of compound instructions (lower-case words; ``|`` = or, ``[ ]`` = optional)::
@@ -47,7 +47,7 @@ from typing import Protocol
 
 import numpy as np
 
-from sadiff_core.detect import ARTICLES, DescribedObject, DetectorConfig, ground, is_part_of
+from sadiff_core.perception.detect import ARTICLES, DescribedObject, DetectorConfig, ground, is_part_of
 from sadiff_core.language.normalize import normalise, scene_vocabulary
 
 __all__ = ["Subtask", "DecompositionError", "Decomposer", "RuleDecomposer", "SceneFacts", "SELECTORS",
@@ -130,8 +130,8 @@ class SceneFacts:
                          ) -> "SceneFacts":
         """The observed 3D box of every object of a segmented observation (depth points on its
         mask, ``trim_frac`` trimmed at each end per axis)."""
-        from sadiff_core.boxes import boxes_from_segmentation
-        from sadiff_core.detect import detection_points_base
+        from sadiff_core.perception.boxes import boxes_from_segmentation
+        from sadiff_core.perception.detect import detection_points_base
 
         extents = {}
         for name, box in boxes_from_segmentation(observation).items():

@@ -89,7 +89,7 @@ def synthetic_problem(seed: int = 0, T: int = 32, N: int = 256):
 
 def _demo_problems(data: str, n: int):
     from sadiff_core.data.store import DemoDataset
-    from sadiff_core.observation import Observation
+    from robot.camera import Observation
 
     ds = DemoDataset(data)
     keys = ("flow_px", "visible", "keypoints_px", "depth0_m", "K", "T_base_cam", "T_base_obj", "rgb0", "seg0",
@@ -119,7 +119,7 @@ def _truth_centroid(p: dict, c0_base: np.ndarray) -> np.ndarray:
 
 
 def _reference_base(p: dict) -> np.ndarray | None:
-    from sadiff_core.boxes import Box
+    from sadiff_core.perception.boxes import Box
     from sadiff_core.lifting.templates import object_centroid_base
 
     for n, b in zip(p["names"][:4], p["boxes"]):

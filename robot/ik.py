@@ -18,6 +18,7 @@ Two backends build that QP (``IKConfig.backend``):
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import daqp
@@ -27,7 +28,9 @@ import pink
 from pink.limits import ConfigurationLimit, VelocityLimit
 from pink.tasks import FrameTask, PostureTask
 
-__all__ = ["IKConfig", "ArmIK", "IKError"]
+from robot.robots import home_q, robot_config, robot_urdf
+
+__all__ = ["IKConfig", "ArmIK", "IKError", "arm_ik"]
 
 
 class IKError(RuntimeError):
@@ -72,7 +75,7 @@ class ArmIK:
     """IK of one arm's TCP frame over its arm joints (fingers locked).
 
     Args:
-        urdf: URDF text (see :func:`scenes.robots.robot_urdf`).
+        urdf: URDF text (see :func:`robot.robots.robot_urdf`).
         arm_joints: names of the joints IK moves, base to flange.
         tcp_frame: frame to place.
         q_rest: (n,) ready pose for the posture task, radians.
@@ -272,3 +275,10 @@ class ArmIK:
             pin.framesForwardKinematics(self.model, self.data, out[k])
             err[k] = np.linalg.norm(self.data.oMf[self.tcp_id].translation - T_all[k, :3, 3])
         return out, err
+
+
+@functools.cache
+def arm_ik(robot: str) -> ArmIK:
+    """The IK of ``robot``'s arm (one per robot, shared)."""
+    cfg = robot_config(robot)
+    return ArmIK(robot_urdf(robot), cfg.arm_joints, cfg.tcp_frame, home_q(robot), np.asarray(cfg.max_vel_rad_s))

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Observation", "ObservationError"]
+__all__ = ["Observation", "ObservationError", "project_points"]
 
 
 class ObservationError(ValueError):
@@ -89,3 +89,18 @@ class Observation:
         xyz_cam, valid = self.points_cam(np.stack([cols.ravel() + 0.5, rows.ravel() + 0.5], axis=1))
         T = self.T_base_cam
         return xyz_cam @ T[:3, :3].T + T[:3, 3], valid
+
+
+def project_points(K: np.ndarray, T_base_cam: np.ndarray, xyz_base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Project base-frame points into the image.
+
+    Args:
+        xyz_base: (..., 3) points in the base frame, metres.
+    Returns:
+        uv_px: (..., 2) pixel coordinates; z_cam_m: (...,) depth along the optical axis.
+    """
+    T_cam_base = np.linalg.inv(T_base_cam)
+    p = xyz_base @ T_cam_base[:3, :3].T + T_cam_base[:3, 3]
+    z = p[..., 2]
+    uv = (p[..., :2] / np.where(np.abs(z) < 1e-9, 1e-9, z)[..., None]) * np.diag(K)[:2] + K[:2, 2]
+    return uv, z

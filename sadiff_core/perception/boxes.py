@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sadiff_core.observation import Observation
+from robot.camera import Observation
 
 __all__ = ["Box", "box_from_mask", "boxes_from_segmentation"]
 

@@ -1,0 +1,1 @@
+"""Perception: boxes, masks from depth, keypoints, tracking, grounding, observation files, drawing."""
