@@ -16,25 +16,47 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--task", default="", help="task a new tab opens on (default: the first registered)")
     p.add_argument("--seed", type=int, default=0, help="seed a new tab opens on (default 0)")
     p.add_argument("--variant", default="train", help="variant a new tab opens on (default train)")
-    p.add_argument("--no-shadows", action="store_true",
-                   help="draw the 3D view without shadows (much faster where WebGL runs in software)")
-    p.add_argument("--decomposer-url", default="",
-                   help="OpenAI-compatible endpoint (e.g. http://127.0.0.1:8000/v1) that decomposes compound "
-                        "instructions; default: the offline rule-based decomposer. A bearer token, if needed, "
-                        "goes in $SADIFF_DECOMPOSER_API_KEY")
+    p.add_argument(
+        "--no-shadows",
+        action="store_true",
+        help="draw the 3D view without shadows (much faster where WebGL runs in software)",
+    )
+    p.add_argument(
+        "--decomposer-url",
+        default="",
+        help="OpenAI-compatible endpoint (e.g. http://127.0.0.1:8000/v1) that decomposes compound "
+        "instructions; default: the offline rule-based decomposer. A bearer token, if needed, "
+        "goes in $SADIFF_DECOMPOSER_API_KEY",
+    )
     p.add_argument("--decomposer-model", default="default", help="model name sent to --decomposer-url")
-    p.add_argument("--zenoh", action="store_true",
-                   help="join Zenoh to forward plans to executors (sadiff-executor); off by default")
-    p.add_argument("--zenoh-port", type=int, default=7447,
-                   help="loopback port the studio listens on for executors (default 7447)")
-    p.add_argument("--zenoh-config", default="",
-                   help="a Zenoh JSON5 configuration instead of loopback (TLS, authentication: docs/zenoh.md)")
+    p.add_argument(
+        "--zenoh",
+        action="store_true",
+        help="join Zenoh to forward plans to executors (sadiff-executor); off by default",
+    )
+    p.add_argument(
+        "--zenoh-port", type=int, default=7447, help="loopback port the studio listens on for executors (default 7447)"
+    )
+    p.add_argument(
+        "--zenoh-config",
+        default="",
+        help="a Zenoh JSON5 configuration instead of loopback (TLS, authentication: docs/zenoh.md)",
+    )
     args = p.parse_args(argv)
     try:
-        config = StudioConfig(host=args.host, port=args.port, task=args.task, seed=args.seed, variant=args.variant,
-                              shadows=not args.no_shadows, decomposer_url=args.decomposer_url,
-                              decomposer_model=args.decomposer_model, zenoh=args.zenoh or bool(args.zenoh_config),
-                              zenoh_port=args.zenoh_port, zenoh_config=args.zenoh_config)
+        config = StudioConfig(
+            host=args.host,
+            port=args.port,
+            task=args.task,
+            seed=args.seed,
+            variant=args.variant,
+            shadows=not args.no_shadows,
+            decomposer_url=args.decomposer_url,
+            decomposer_model=args.decomposer_model,
+            zenoh=args.zenoh or bool(args.zenoh_config),
+            zenoh_port=args.zenoh_port,
+            zenoh_config=args.zenoh_config,
+        )
     except ValueError as e:
         p.error(str(e))
     StudioApp(config).serve_forever()

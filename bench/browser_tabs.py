@@ -26,13 +26,28 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["CHROMIUM", "CHROMIUM_ARGS", "TabJob", "TabResult", "browser_unavailable", "labelled_input", "start_studio",
-           "stop_process", "run_tabs"]
+__all__ = [
+    "CHROMIUM",
+    "CHROMIUM_ARGS",
+    "TabJob",
+    "TabResult",
+    "browser_unavailable",
+    "labelled_input",
+    "start_studio",
+    "stop_process",
+    "run_tabs",
+]
 
 REPO = Path(__file__).resolve().parents[1]
 CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
-                 "--no-first-run", "--disable-sync"]
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--no-first-run",
+    "--disable-sync",
+]
 FINAL = ("succeeded", "failed", "rejected", "interrupted")
 _FINAL_CELL = re.compile(r"\b(" + "|".join(FINAL) + r")\b")
 _PLAN_ID_CELL = re.compile(r"^[0-9a-f]{8}$")  # the Robots table's first column: a plan id's first 8 hex digits
@@ -110,15 +125,22 @@ def start_studio(port: int, *args: str, log: Path | None = None, timeout_s: floa
     """
     out = open(log, "w") if log else subprocess.DEVNULL
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), "PYTHONUNBUFFERED": "1"}
-    proc = subprocess.Popen([sys.executable, "server.py", "--port", str(port), "--no-shadows", *args], cwd=REPO,
-                            env=env, stdout=out, stderr=subprocess.STDOUT)
+    proc = subprocess.Popen(
+        [sys.executable, "server.py", "--port", str(port), "--no-shadows", *args],
+        cwd=REPO,
+        env=env,
+        stdout=out,
+        stderr=subprocess.STDOUT,
+    )
     if log:
         out.close()  # the child holds its own descriptor
     url = f"http://127.0.0.1:{port}"
     deadline = time.monotonic() + timeout_s
     while True:
         if proc.poll() is not None:
-            raise RuntimeError(f"server.py exited with {proc.returncode} before serving" + (f" (log: {log})" if log else ""))
+            raise RuntimeError(
+                f"server.py exited with {proc.returncode} before serving" + (f" (log: {log})" if log else "")
+            )
         try:
             with urllib.request.urlopen(url, timeout=2) as r:
                 if r.status == 200:
@@ -180,8 +202,9 @@ async def _open(browser, url: str, timeout_s: float, draw_3d: bool):
     return ctx, page
 
 
-async def _tab(page, k: int, jobs: list[TabJob], first_task: str, forward: bool, timeout_s: float,
-               screenshot: Path | None = None) -> TabResult:
+async def _tab(
+    page, k: int, jobs: list[TabJob], first_task: str, forward: bool, timeout_s: float, screenshot: Path | None = None
+) -> TabResult:
     from playwright.async_api import expect
 
     res = TabResult(k)
@@ -197,7 +220,9 @@ async def _tab(page, k: int, jobs: list[TabJob], first_task: str, forward: bool,
             hit, _ = await _wait_text(page, ["Plan ready", "Could not plan"], timeout_s)
             dt = time.perf_counter() - t
             if hit != "Plan ready":
-                res.errors.append(f"{job.task} seed {job.seed}: " + ("refused" if hit else f"no plan in {timeout_s:.0f} s"))
+                res.errors.append(
+                    f"{job.task} seed {job.seed}: " + ("refused" if hit else f"no plan in {timeout_s:.0f} s")
+                )
                 continue
             res.plan_s.append(dt)
             if forward:
@@ -227,8 +252,16 @@ async def _tab(page, k: int, jobs: list[TabJob], first_task: str, forward: bool,
     return res
 
 
-async def _run(url: str, jobs: list[list[TabJob]], first_task: str, forward: bool, timeout_s: float,
-               warmup: TabJob | None, draw_3d: bool, screenshot: Path | None) -> list[TabResult]:
+async def _run(
+    url: str,
+    jobs: list[list[TabJob]],
+    first_task: str,
+    forward: bool,
+    timeout_s: float,
+    warmup: TabJob | None,
+    draw_3d: bool,
+    screenshot: Path | None,
+) -> list[TabResult]:
     from playwright.async_api import async_playwright
 
     async with async_playwright() as p:
@@ -243,8 +276,12 @@ async def _run(url: str, jobs: list[list[TabJob]], first_task: str, forward: boo
                 first_tasks = [warmup.task] + [first_task] * (len(jobs) - 1)
             else:
                 first_tasks = [first_task] * len(jobs)
-            results = await asyncio.gather(*(_tab(page, k, js, ft, forward, timeout_s, screenshot if k == 0 else None)
-                                             for k, ((_, page), js, ft) in enumerate(zip(pages, jobs, first_tasks))))
+            results = await asyncio.gather(
+                *(
+                    _tab(page, k, js, ft, forward, timeout_s, screenshot if k == 0 else None)
+                    for k, ((_, page), js, ft) in enumerate(zip(pages, jobs, first_tasks))
+                )
+            )
             for ctx, _ in pages:
                 await ctx.close()
             return list(results)
@@ -252,9 +289,16 @@ async def _run(url: str, jobs: list[list[TabJob]], first_task: str, forward: boo
             await browser.close()
 
 
-def run_tabs(url: str, jobs: list[list[TabJob]], first_task: str, forward: bool = True,
-             timeout_s: float = 300.0, warmup: TabJob | None = None, draw_3d: bool = True,
-             screenshot: Path | None = None) -> list[TabResult]:
+def run_tabs(
+    url: str,
+    jobs: list[list[TabJob]],
+    first_task: str,
+    forward: bool = True,
+    timeout_s: float = 300.0,
+    warmup: TabJob | None = None,
+    draw_3d: bool = True,
+    screenshot: Path | None = None,
+) -> list[TabResult]:
     """Open ``len(jobs)`` tabs on the studio at ``url`` (whose tabs open on ``first_task``), then
     have them all work through their jobs at once; ``forward``: forward each plan to the
     executor the Robots panel offers (the studio runs with ``--zenoh``) and wait for the final
@@ -269,5 +313,6 @@ def run_tabs(url: str, jobs: list[list[TabJob]], first_task: str, forward: bool 
     # On a thread of its own: the caller's thread may run an event loop already (Playwright's
     # sync API, as pytest-playwright uses it, keeps one).
     with ThreadPoolExecutor(1, thread_name_prefix="browser-tabs") as pool:
-        return pool.submit(asyncio.run, _run(url, jobs, first_task, forward, timeout_s, warmup, draw_3d,
-                                             screenshot)).result()
+        return pool.submit(
+            asyncio.run, _run(url, jobs, first_task, forward, timeout_s, warmup, draw_3d, screenshot)
+        ).result()

@@ -1,10 +1,10 @@
 """``sadiff-bench``: every benchmark of SADiff Studio behind one command.
 
-    sadiff-bench studio [--plans 50] [--json FILE]          the studio's latencies and memory (bench/studio.py)
-    sadiff-bench compound [--seeds 0-9] [--json FILE]       the long-horizon scenes (bench/compound.py)
-    sadiff-bench zenoh [...]                                 forwarding plans over Zenoh (bench/zenoh_link.py)
-    sadiff-bench model [--data DIR] [--checkpoint DIR] [--json FILE]     the flow model (bench/model.py)
-    sadiff-bench lifting [--data DIR] [--json FILE]         the batched lifting (bench/lifting.py)
+sadiff-bench studio [--plans 50] [--json FILE]          the studio's latencies and memory (bench/studio.py)
+sadiff-bench compound [--seeds 0-9] [--json FILE]       the long-horizon scenes (bench/compound.py)
+sadiff-bench zenoh [...]                                 forwarding plans over Zenoh (bench/zenoh_link.py)
+sadiff-bench model [--data DIR] [--checkpoint DIR] [--json FILE]     the flow model (bench/model.py)
+sadiff-bench lifting [--data DIR] [--json FILE]         the batched lifting (bench/lifting.py)
 """
 
 from __future__ import annotations
@@ -31,9 +31,8 @@ def main(argv: list[str] | None = None) -> int:
         return zenoh_main(argv[1:])
     if not argv or argv[0] != "studio":
         return bench_main(argv)
-    from bench.studio import format_studio_bench, run_studio_bench
-
     from bench import studio
+    from bench.studio import format_studio_bench, run_studio_bench
 
     ap = argparse.ArgumentParser(prog="sadiff-bench studio", description=studio.__doc__.split("\n\n")[1])
     ap.add_argument("--plans", type=int, default=50, help="instructions planned (default 50)")
@@ -59,8 +58,10 @@ def _report_text(text: str, r: dict, path: Path | None) -> None:
 
 
 def compound_main(argv: list[str]) -> int:
-    ap = argparse.ArgumentParser(prog="sadiff-bench compound",
-                                 description="Long-horizon scenes: decomposition, each step's goal, the whole task.")
+    ap = argparse.ArgumentParser(
+        prog="sadiff-bench compound",
+        description="Long-horizon scenes: decomposition, each step's goal, the whole task.",
+    )
     ap.add_argument("--seeds", default="0-9", help="seeds, e.g. 0-9 or 1,4,7 (default 0-9)")
     ap.add_argument("--checkpoint", default=None, help="flow model (default checkpoints/sadiff_flow)")
     ap.add_argument("--json", type=Path, default=None, help="write the figures and every rollout as JSON here")
@@ -92,24 +93,45 @@ def _seeds(text: str) -> list[int]:
 def _model_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="sadiff-bench", description="Benchmarks of SADiff Studio.")
     sub = p.add_subparsers(dest="what", required=True, metavar="{model,lifting,studio,compound,zenoh}")
-    sub.add_parser("studio", help="the studio's planning latencies and memory (bench/studio.py; `sadiff-bench studio --help`)")
-    m = sub.add_parser("model", help="skill accuracy, adaptation, flow ADE/FDE vs ablations and zero motion, DDIM latency",
-                       description="Evaluate the flow model on held-out demos and time its sampler.")
-    m.add_argument("--data", default=str(REPO / "data" / "sadiff-test"), help="held-out store (default data/sadiff-test)")
-    m.add_argument("--checkpoint", default=str(CKPT / "sadiff_flow"), help="the full model (default checkpoints/sadiff_flow)")
-    m.add_argument("--ablation-checkpoints", nargs="*", default=None,
-                   help="ablation checkpoints (default: checkpoints/sadiff_flow_no_skill_tokens and _no_contrastive where present)")
+    sub.add_parser(
+        "studio", help="the studio's planning latencies and memory (bench/studio.py; `sadiff-bench studio --help`)"
+    )
+    m = sub.add_parser(
+        "model",
+        help="skill accuracy, adaptation, flow ADE/FDE vs ablations and zero motion, DDIM latency",
+        description="Evaluate the flow model on held-out demos and time its sampler.",
+    )
+    m.add_argument(
+        "--data", default=str(REPO / "data" / "sadiff-test"), help="held-out store (default data/sadiff-test)"
+    )
+    m.add_argument(
+        "--checkpoint", default=str(CKPT / "sadiff_flow"), help="the full model (default checkpoints/sadiff_flow)"
+    )
+    m.add_argument(
+        "--ablation-checkpoints",
+        nargs="*",
+        default=None,
+        help="ablation checkpoints (default: checkpoints/sadiff_flow_no_skill_tokens and _no_contrastive where present)",
+    )
     m.add_argument("--steps", type=int, default=20, help="DDIM steps for the flow error (default 20)")
     m.add_argument("--latency-repeats", type=int, default=3, help="timed repeats per latency cell (default 3)")
     m.add_argument("--threads", type=int, default=0, help="torch threads (default: torch's)")
     m.add_argument("--json", type=Path, help="write the table as JSON here")
     m.add_argument("--no-progress", action="store_true")
-    li = sub.add_parser("lifting", help="lifting speed vs the scipy loop, agreement with solvePnP/scipy, path error",
-                        description="Benchmark the batched LM lifting (bench/lifting.py).")
-    li.add_argument("--data", default=str(REPO / "data" / "sadiff-test"), help="held-out store (default data/sadiff-test)")
+    li = sub.add_parser(
+        "lifting",
+        help="lifting speed vs the scipy loop, agreement with solvePnP/scipy, path error",
+        description="Benchmark the batched LM lifting (bench/lifting.py).",
+    )
+    li.add_argument(
+        "--data", default=str(REPO / "data" / "sadiff-test"), help="held-out store (default data/sadiff-test)"
+    )
     li.add_argument("--templates", default=str(CKPT / "sadiff_flow" / "templates.json"), help="skill templates JSON")
-    li.add_argument("--checkpoint", default=str(CKPT / "sadiff_flow"),
-                    help="flow model for the generated-flow rows (default checkpoints/sadiff_flow; 'none' skips them)")
+    li.add_argument(
+        "--checkpoint",
+        default=str(CKPT / "sadiff_flow"),
+        help="flow model for the generated-flow rows (default checkpoints/sadiff_flow; 'none' skips them)",
+    )
     li.add_argument("--demos", type=int, default=30, help="held-out demos timed and compared (default 30)")
     li.add_argument("--model-demos", type=int, default=60, help="demos lifted from generated flows (default 60)")
     li.add_argument("--samples", type=int, default=4, help="flow samples K per demo (default 4)")
@@ -135,19 +157,33 @@ def _bench_lifting(args) -> int:
         return 2
     templates = args.templates if Path(args.templates).is_file() else None
     if templates is None:
-        print(f"sadiff-bench: no templates at {args.templates}; the λ > 0 rows are skipped "
-              "(make them with `sadiff-data templates`)", file=sys.stderr)
+        print(
+            f"sadiff-bench: no templates at {args.templates}; the λ > 0 rows are skipped "
+            "(make them with `sadiff-data templates`)",
+            file=sys.stderr,
+        )
     ckpt = None if args.checkpoint == "none" else args.checkpoint
-    cfg = LiftBenchConfig(data=args.data, templates=templates, checkpoint=ckpt, demos=args.demos, model_demos=args.model_demos,
-                          samples=args.samples, repeats=args.repeats, threads=args.threads)
+    cfg = LiftBenchConfig(
+        data=args.data,
+        templates=templates,
+        checkpoint=ckpt,
+        demos=args.demos,
+        model_demos=args.model_demos,
+        samples=args.samples,
+        repeats=args.repeats,
+        threads=args.threads,
+    )
     return _report(run_lifting_bench(cfg, progress=not args.no_progress), format_lifting_bench, write_json, args.json)
 
 
 def _have_data(path: str) -> bool:
     if Path(path).is_dir():
         return True
-    print(f"sadiff-bench: held-out data {path} not found; make it with "
-          "`sadiff-data generate --out data/sadiff-test --demos-per-task 8 --seed-offset 100000`", file=sys.stderr)
+    print(
+        f"sadiff-bench: held-out data {path} not found; make it with "
+        "`sadiff-data generate --out data/sadiff-test --demos-per-task 8 --seed-offset 100000`",
+        file=sys.stderr,
+    )
     return False
 
 
@@ -165,7 +201,9 @@ def _bench_model(args) -> int:
 
     ckpts = [args.checkpoint]
     if args.ablation_checkpoints is None:
-        ckpts += [str(c) for c in (CKPT / "sadiff_flow_no_skill_tokens", CKPT / "sadiff_flow_no_contrastive") if c.is_dir()]
+        ckpts += [
+            str(c) for c in (CKPT / "sadiff_flow_no_skill_tokens", CKPT / "sadiff_flow_no_contrastive") if c.is_dir()
+        ]
     else:
         ckpts += args.ablation_checkpoints
     named = []
@@ -178,7 +216,13 @@ def _bench_model(args) -> int:
         return 2
     if not _have_data(args.data):
         return 2
-    cfg = BenchConfig(data=args.data, checkpoints=tuple(named), steps=args.steps, latency_repeats=args.latency_repeats, threads=args.threads)
+    cfg = BenchConfig(
+        data=args.data,
+        checkpoints=tuple(named),
+        steps=args.steps,
+        latency_repeats=args.latency_repeats,
+        threads=args.threads,
+    )
     return _report(run_model_bench(cfg, progress=not args.no_progress), format_bench, write_json, args.json)
 
 

@@ -44,29 +44,45 @@ def run_compound_bench(seeds: list[int], checkpoint: str | None = None, progress
                 continue
             got = [(st.skill, st.target) for st in subtasks]
             right = got == [(g["skill"], g["target"]) for g in truth] and all(
-                st.reference == g["reference"] for st, g in zip(subtasks, truth) if g["skill"] == "pick_place")
+                st.reference == g["reference"] for st, g in zip(subtasks, truth) if g["skill"] == "pick_place"
+            )
             stages = s.plan_sequence(ep.instruction, subtasks, PlannerConfig(return_intermediates=False))
-            rows.append({"task": task, "seed": seed, "instruction": ep.instruction, "decomposed": right,
-                         "steps": [st.subtask.to_dict() for st in stages],
-                         "goal_met": [st.goal_met for st in stages], "errors": [st.error for st in stages],
-                         "success": bool(s.playback is not None and s.playback.success),
-                         "wall_s": time.perf_counter() - t})
+            rows.append(
+                {
+                    "task": task,
+                    "seed": seed,
+                    "instruction": ep.instruction,
+                    "decomposed": right,
+                    "steps": [st.subtask.to_dict() for st in stages],
+                    "goal_met": [st.goal_met for st in stages],
+                    "errors": [st.error for st in stages],
+                    "success": bool(s.playback is not None and s.playback.success),
+                    "wall_s": time.perf_counter() - t,
+                }
+            )
     finally:
         gl.close()
     for task in dict.fromkeys(r["task"] for r in rows):
         rs = [r for r in rows if r["task"] == task]
         n_steps = max(len(r.get("goal_met", [])) for r in rs)
-        out[task] = {"n": len(rs), "decomposed": sum(bool(r.get("decomposed")) for r in rs),
-                     "step_goal_met": [sum(bool(r.get("goal_met", [None] * n_steps)[k]) for r in rs
-                                           if k < len(r.get("goal_met", []))) for k in range(n_steps)],
-                     "success": sum(r.get("success", False) for r in rs),
-                     "median_wall_s": float(np.median([r["wall_s"] for r in rs if "wall_s" in r] or [0.0]))}
+        out[task] = {
+            "n": len(rs),
+            "decomposed": sum(bool(r.get("decomposed")) for r in rs),
+            "step_goal_met": [
+                sum(bool(r.get("goal_met", [None] * n_steps)[k]) for r in rs if k < len(r.get("goal_met", [])))
+                for k in range(n_steps)
+            ],
+            "success": sum(r.get("success", False) for r in rs),
+            "median_wall_s": float(np.median([r["wall_s"] for r in rs if "wall_s" in r] or [0.0])),
+        }
     return {"seeds": seeds, "tasks": out, "rollouts": rows}
 
 
 def format_compound_bench(r: dict) -> str:
-    lines = ["| scene | decomposed as the scene's subtasks | step goals met | whole task | median s |",
-             "|---|---|---|---|---|"]
+    lines = [
+        "| scene | decomposed as the scene's subtasks | step goals met | whole task | median s |",
+        "|---|---|---|---|---|",
+    ]
     for task, t in r["tasks"].items():
         n = t["n"]
         steps = " · ".join(f"{k + 1}: {m}/{n}" for k, m in enumerate(t["step_goal_met"]))

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -88,12 +89,23 @@ def synthetic_problem(seed: int = 0, T: int = 32, N: int = 256):
 
 
 def _demo_problems(data: str, n: int):
-    from sadiff_core.data.store import DemoDataset
     from robot.camera import Observation
+    from sadiff_core.data.store import DemoDataset
 
     ds = DemoDataset(data)
-    keys = ("flow_px", "visible", "keypoints_px", "depth0_m", "K", "T_base_cam", "T_base_obj", "rgb0", "seg0",
-            "boxes_xyxy_px", "target_box_xyxy_px")
+    keys = (
+        "flow_px",
+        "visible",
+        "keypoints_px",
+        "depth0_m",
+        "K",
+        "T_base_cam",
+        "T_base_obj",
+        "rgb0",
+        "seg0",
+        "boxes_xyxy_px",
+        "target_box_xyxy_px",
+    )
     a = {k: ds.array(k) for k in keys}
     names = {k: ds.array(k) for k in ("skill", "target", "box_names", "distractor_names", "instruction")}
     # Spread the n demos over the store (its demos are grouped by task): evenly spaced indices.
@@ -104,11 +116,24 @@ def _demo_problems(data: str, n: int):
         obs = Observation(a["rgb0"][i], a["depth0_m"][i], a["K"][i], a["T_base_cam"][i], a["seg0"][i], on)
         X, valid = obs.points_cam(a["keypoints_px"][i])
         X[~valid] = np.nan
-        out.append({"i": int(i), "skill": str(names["skill"][i]), "obs": obs, "X": X, "valid": valid,
-                    "flow": a["flow_px"][i].astype(np.float64), "vis": a["visible"][i].astype(np.float64),
-                    "T_base_obj": a["T_base_obj"][i], "boxes": a["boxes_xyxy_px"][i], "names": on,
-                    "target": str(names["target"][i]), "target_box": a["target_box_xyxy_px"][i],
-                    "instruction": str(names["instruction"][i]), "keypoints": a["keypoints_px"][i]})
+        out.append(
+            {
+                "i": int(i),
+                "skill": str(names["skill"][i]),
+                "obs": obs,
+                "X": X,
+                "valid": valid,
+                "flow": a["flow_px"][i].astype(np.float64),
+                "vis": a["visible"][i].astype(np.float64),
+                "T_base_obj": a["T_base_obj"][i],
+                "boxes": a["boxes_xyxy_px"][i],
+                "names": on,
+                "target": str(names["target"][i]),
+                "target_box": a["target_box_xyxy_px"][i],
+                "instruction": str(names["instruction"][i]),
+                "keypoints": a["keypoints_px"][i],
+            }
+        )
     return out
 
 
@@ -119,8 +144,8 @@ def _truth_centroid(p: dict, c0_base: np.ndarray) -> np.ndarray:
 
 
 def _reference_base(p: dict) -> np.ndarray | None:
-    from sadiff_core.perception.boxes import Box
     from sadiff_core.lifting.templates import object_centroid_base
+    from sadiff_core.perception.boxes import Box
 
     for n, b in zip(p["names"][:4], p["boxes"]):
         if n and n != p["target"] and np.all(np.isfinite(b)):
@@ -140,8 +165,15 @@ def run_lifting_bench(cfg: LiftBenchConfig, progress: bool = True) -> dict:
     ours = _median_ms(lambda: fit_rigid_motion(X, uv, K, config=PLAIN), cfg.repeats)
     ref = _median_ms(lambda: [fit_scipy_lm(X, f, K) for f in uv], max(1, cfg.repeats // 2))
     agree = _pose_diff(fit_rigid_motion(X, uv, K, config=PLAIN).T_cam, np.stack([fit_scipy_lm(X, f, K) for f in uv]))
-    result["synthetic"] = {"T": 32, "N": 256, "ours_ms": ours, "scipy_loop_ms": ref, "ratio": ref / ours,
-                           "vs_scipy_mm": 1e3 * agree[0], "vs_scipy_deg": agree[1]}
+    result["synthetic"] = {
+        "T": 32,
+        "N": 256,
+        "ours_ms": ours,
+        "scipy_loop_ms": ref,
+        "ratio": ref / ours,
+        "vs_scipy_mm": 1e3 * agree[0],
+        "vs_scipy_deg": agree[1],
+    }
     # 1–3. demos
     probs = _demo_problems(cfg.data, cfg.demos)
     templates = SkillTemplates.load(cfg.templates) if cfg.templates else None
@@ -153,28 +185,56 @@ def run_lifting_bench(cfg: LiftBenchConfig, progress: bool = True) -> dict:
         t_ours = _median_ms(lambda: fit_rigid_motion(Xp, f, K, weights=w, config=PLAIN), cfg.repeats)
         t_restarts = _median_ms(lambda: fit_rigid_motion(Xp, f, K, weights=w, config=RESTARTS), cfg.repeats)
         t_ref = _median_ms(lambda: [fit_scipy_lm(Xp[ok], ft[ok], K) for ft in f], 1)
-        t_default = _median_ms(lambda: lift_flows(p["obs"], f, skill=p["skill"], templates=templates,
-                                                  reference_base_m=_reference_base(p), settings=LiftSettings(lam=1.0)), cfg.repeats)
+        t_default = _median_ms(
+            lambda: lift_flows(
+                p["obs"],
+                f,
+                skill=p["skill"],
+                templates=templates,
+                reference_base_m=_reference_base(p),
+                settings=LiftSettings(lam=1.0),
+            ),
+            cfg.repeats,
+        )
         mine = fit_rigid_motion(Xp, f, K, weights=w, config=PLAIN).T_cam
         restarted = fit_rigid_motion(Xp, f, K, weights=w, config=RESTARTS).T_cam
         sc = np.stack([fit_scipy_lm(Xp[ok], ft[ok], K) for ft in f])
         pnp = np.stack([fit_solvepnp(Xp[ok], ft[ok], K) for ft in f])
-        lifted = lift_flows(p["obs"], f, skill=p["skill"], templates=None, reference_base_m=None, settings=LiftSettings(lam=0.0))
+        lifted = lift_flows(
+            p["obs"], f, skill=p["skill"], templates=None, reference_base_m=None, settings=LiftSettings(lam=0.0)
+        )
         truth = _truth_centroid(p, lifted.centroid_base_m[0, 0])
         err = np.linalg.norm(lifted.centroid_base_m[0] - truth, axis=-1)
         pnp_close = int((np.linalg.norm(pnp[:, :3, 3] - mine[:, :3, 3], axis=-1) < 1e-3).sum())
         moved = np.linalg.norm(restarted[:, :3, 3] - mine[:, :3, 3], axis=-1) > 1e-3
-        rows.append({"demo": p["i"], "skill": p["skill"], "ours_ms": t_ours, "scipy_loop_ms": t_ref, "default_ms": t_default,
-                     "restarts_ms": t_restarts, "frames_moved_by_restarts": int(moved.sum()), "frames_within_1mm_of_solvepnp": pnp_close,
-                     "vs_scipy": _pose_diff(mine, sc), "vs_solvepnp": _pose_diff(mine, pnp),
-                     "gt_flow_err_m": float(err.mean()), "gt_flow_final_err_m": float(err[-1])})
+        rows.append(
+            {
+                "demo": p["i"],
+                "skill": p["skill"],
+                "ours_ms": t_ours,
+                "scipy_loop_ms": t_ref,
+                "default_ms": t_default,
+                "restarts_ms": t_restarts,
+                "frames_moved_by_restarts": int(moved.sum()),
+                "frames_within_1mm_of_solvepnp": pnp_close,
+                "vs_scipy": _pose_diff(mine, sc),
+                "vs_solvepnp": _pose_diff(mine, pnp),
+                "gt_flow_err_m": float(err.mean()),
+                "gt_flow_final_err_m": float(err[-1]),
+            }
+        )
     o, r = np.array([x["ours_ms"] for x in rows]), np.array([x["scipy_loop_ms"] for x in rows])
     result["demos"] = {
-        "n": len(rows), "ours_ms_median": float(np.median(o)), "scipy_loop_ms_median": float(np.median(r)),
-        "ratio_median": float(np.median(r / o)), "default_ms_median": float(np.median([x["default_ms"] for x in rows])),
+        "n": len(rows),
+        "ours_ms_median": float(np.median(o)),
+        "scipy_loop_ms_median": float(np.median(r)),
+        "ratio_median": float(np.median(r / o)),
+        "default_ms_median": float(np.median([x["default_ms"] for x in rows])),
         "restarts_ms_median": float(np.median([x["restarts_ms"] for x in rows])),
-        "frames_moved_by_restarts": int(sum(x["frames_moved_by_restarts"] for x in rows)), "frames": int(32 * len(rows)),
-        "vs_scipy_max_mm": 1e3 * max(x["vs_scipy"][0] for x in rows), "vs_scipy_max_deg": max(x["vs_scipy"][1] for x in rows),
+        "frames_moved_by_restarts": int(sum(x["frames_moved_by_restarts"] for x in rows)),
+        "frames": int(32 * len(rows)),
+        "vs_scipy_max_mm": 1e3 * max(x["vs_scipy"][0] for x in rows),
+        "vs_scipy_max_deg": max(x["vs_scipy"][1] for x in rows),
         "vs_solvepnp_max_mm": 1e3 * max(x["vs_solvepnp"][0] for x in rows),
         "vs_solvepnp_max_deg": max(x["vs_solvepnp"][1] for x in rows),
         "vs_solvepnp_median_mm": 1e3 * float(np.median([x["vs_solvepnp"][0] for x in rows])),
@@ -211,43 +271,87 @@ def _generated_rows(cfg: LiftBenchConfig, templates, progress: bool) -> dict:
     for p in tqdm(probs, desc="lifting: generated flows", disable=not progress):
         others = [b for n, b in zip(p["names"][:4], p["boxes"]) if n and n != p["target"] and np.all(np.isfinite(b))]
         boxes = np.stack([p["target_box"], *others])
-        flows = gen.generate(p["obs"].rgb, p["instruction"], boxes, n_samples=cfg.samples, steps=cfg.steps, seed=0,
-                             keypoints_px=p["keypoints"]).flows_px
+        flows = gen.generate(
+            p["obs"].rgb,
+            p["instruction"],
+            boxes,
+            n_samples=cfg.samples,
+            steps=cfg.steps,
+            seed=0,
+            keypoints_px=p["keypoints"],
+        ).flows_px
         ref = _reference_base(p)
         for lam in cfg.lams:
-            L = lift_flows(p["obs"], flows, skill=p["skill"], templates=templates, reference_base_m=ref,
-                           settings=LiftSettings(lam=lam))
+            L = lift_flows(
+                p["obs"],
+                flows,
+                skill=p["skill"],
+                templates=templates,
+                reference_base_m=ref,
+                settings=LiftSettings(lam=lam),
+            )
             truth = _truth_centroid(p, L.centroid_base_m[0, 0])
             e = np.linalg.norm(L.centroid_base_m - truth[None], axis=-1).mean(1)  # (S,) mean over frames
-            rows[lam].append({"skill": p["skill"], "first": float(e[0]), "best": float(e[L.best]), "oracle": float(e.min())})
-    return {"n": len(probs), "samples": cfg.samples, "steps": cfg.steps, "checkpoint": cfg.checkpoint,
-            "path_err_cm": {str(lam): {"first": _per_skill(v, "first", 100.0), "best_of_k": _per_skill(v, "best", 100.0),
-                                       "oracle_of_k": _per_skill(v, "oracle", 100.0)} for lam, v in rows.items()}}
+            rows[lam].append(
+                {"skill": p["skill"], "first": float(e[0]), "best": float(e[L.best]), "oracle": float(e.min())}
+            )
+    return {
+        "n": len(probs),
+        "samples": cfg.samples,
+        "steps": cfg.steps,
+        "checkpoint": cfg.checkpoint,
+        "path_err_cm": {
+            str(lam): {
+                "first": _per_skill(v, "first", 100.0),
+                "best_of_k": _per_skill(v, "best", 100.0),
+                "oracle_of_k": _per_skill(v, "oracle", 100.0),
+            }
+            for lam, v in rows.items()
+        },
+    }
 
 
 def format_lifting_bench(r: dict) -> str:
     s, d = r["synthetic"], r["demos"]
-    lines = ["### Speed (λ = 0, plain least squares, from identity; median ms per T = 32-frame flow)", "",
-             "| inputs | ours | scipy LM loop | ratio |", "|---|---|---|---|",
-             f"| synthetic near-planar patch, N = 256 | {s['ours_ms']:.1f} | {s['scipy_loop_ms']:.1f} | {s['ratio']:.1f}× |",
-             f"| ground-truth flows of {d['n']} held-out demos, N = 256 | {d['ours_ms_median']:.1f} | {d['scipy_loop_ms_median']:.1f} | "
-             f"{d['ratio_median']:.1f}× |", "",
-             f"With neighbour restarts: {d['restarts_ms_median']:.1f} ms median; they moved {d['frames_moved_by_restarts']} of "
-             f"{d['frames']} frames out of the from-identity minimum (by > 1 mm). Default settings (Huber, restarts, prior at "
-             f"λ = 1: two solves): {d['default_ms_median']:.1f} ms median.", "",
-             "### Agreement (λ = 0, from identity, no restarts: the references' problem; on the demos)", "",
-             f"- vs scipy LM: ≤ {d['vs_scipy_max_mm']:.3f} mm, ≤ {d['vs_scipy_max_deg']:.4f}° (synthetic: {s['vs_scipy_mm']:.3f} mm)",
-             f"- vs cv2.solvePnP(ITERATIVE): ≤ {d['vs_solvepnp_max_mm']:.3f} mm, ≤ {d['vs_solvepnp_max_deg']:.4f}° "
-             f"(median over demos of the largest difference {d['vs_solvepnp_median_mm']:.4f} mm); "
-             f"{d['frames_within_1mm_of_solvepnp']} of {d['frames']} frames within 1 mm", "",
-             "### Centroid path error against the simulator, ground-truth flows, λ = 0, with restarts (cm)", "",
-             " | ".join(f"{k} {v:.2f}" for k, v in d["gt_flow_err_cm"].items())]
+    lines = [
+        "### Speed (λ = 0, plain least squares, from identity; median ms per T = 32-frame flow)",
+        "",
+        "| inputs | ours | scipy LM loop | ratio |",
+        "|---|---|---|---|",
+        f"| synthetic near-planar patch, N = 256 | {s['ours_ms']:.1f} | {s['scipy_loop_ms']:.1f} | {s['ratio']:.1f}× |",
+        f"| ground-truth flows of {d['n']} held-out demos, N = 256 | {d['ours_ms_median']:.1f} | {d['scipy_loop_ms_median']:.1f} | "
+        f"{d['ratio_median']:.1f}× |",
+        "",
+        f"With neighbour restarts: {d['restarts_ms_median']:.1f} ms median; they moved {d['frames_moved_by_restarts']} of "
+        f"{d['frames']} frames out of the from-identity minimum (by > 1 mm). Default settings (Huber, restarts, prior at "
+        f"λ = 1: two solves): {d['default_ms_median']:.1f} ms median.",
+        "",
+        "### Agreement (λ = 0, from identity, no restarts: the references' problem; on the demos)",
+        "",
+        f"- vs scipy LM: ≤ {d['vs_scipy_max_mm']:.3f} mm, ≤ {d['vs_scipy_max_deg']:.4f}° (synthetic: {s['vs_scipy_mm']:.3f} mm)",
+        f"- vs cv2.solvePnP(ITERATIVE): ≤ {d['vs_solvepnp_max_mm']:.3f} mm, ≤ {d['vs_solvepnp_max_deg']:.4f}° "
+        f"(median over demos of the largest difference {d['vs_solvepnp_median_mm']:.4f} mm); "
+        f"{d['frames_within_1mm_of_solvepnp']} of {d['frames']} frames within 1 mm",
+        "",
+        "### Centroid path error against the simulator, ground-truth flows, λ = 0, with restarts (cm)",
+        "",
+        " | ".join(f"{k} {v:.2f}" for k, v in d["gt_flow_err_cm"].items()),
+    ]
     if "generated" in r:
         g = r["generated"]
         skills = [k for k in next(iter(g["path_err_cm"].values()))["first"] if k != "mean"]
-        lines += ["", f"### Centroid path error, generated flows ({g['n']} demos, K = {g['samples']}, {g['steps']} DDIM steps; cm, "
-                  "first sample / best of K by lifting score)", "",
-                  "| λ | " + " | ".join(skills) + " | mean |", "|---" * (len(skills) + 2) + "|"]
+        lines += [
+            "",
+            f"### Centroid path error, generated flows ({g['n']} demos, K = {g['samples']}, {g['steps']} DDIM steps; cm, "
+            "first sample / best of K by lifting score)",
+            "",
+            "| λ | " + " | ".join(skills) + " | mean |",
+            "|---" * (len(skills) + 2) + "|",
+        ]
         for lam, e in g["path_err_cm"].items():
-            lines.append(f"| {lam} | " + " | ".join(f"{e['first'][k]:.1f} / {e['best_of_k'][k]:.1f}" for k in skills + ["mean"]) + " |")
+            lines.append(
+                f"| {lam} | "
+                + " | ".join(f"{e['first'][k]:.1f} / {e['best_of_k'][k]:.1f}" for k in skills + ["mean"])
+                + " |"
+            )
     return "\n".join(lines)

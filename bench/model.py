@@ -32,7 +32,13 @@ from sadiff_core.model.pipeline import FlowGenerator
 __all__ = ["BenchConfig", "run_model_bench", "flow_errors", "ADAPTATION_PAIRS", "format_bench"]
 
 #: The paper's instruction-guided adaptation tasks: (scene's skill, instructed skill).
-ADAPTATION_PAIRS = (("pick_place", "pushing"), ("pushing", "pick_place"), ("pouring", "pick_place"), ("pouring", "pushing"))
+ADAPTATION_PAIRS = (
+    ("pick_place", "pushing"),
+    ("pushing", "pick_place"),
+    ("pouring", "pick_place"),
+    ("pouring", "pushing"),
+)
+
 
 @dataclass(frozen=True)
 class BenchConfig:
@@ -75,7 +81,13 @@ def _latency(gen: FlowGenerator, data: FlowData, cfg: BenchConfig) -> dict:
         idx = np.arange(b) % len(data)
         batch = data.batch(idx, gen.text)
         for steps in cfg.latency_steps:
-            args = (batch.rgb, [data.instructions[i] for i in idx], batch.boxes_xyxy_px, batch.box_mask, data.flow_px[idx, 0])
+            args = (
+                batch.rgb,
+                [data.instructions[i] for i in idx],
+                batch.boxes_xyxy_px,
+                batch.box_mask,
+                data.flow_px[idx, 0],
+            )
             gen.sample_batch(*args, steps=steps, seed=0)
             ts = []
             for r in range(cfg.latency_repeats):
@@ -96,9 +108,16 @@ def run_model_bench(cfg: BenchConfig, progress: bool = True) -> dict:
     first = next(iter(gens.values()))
     data = FlowData.load(cfg.data, first.skills, first.model.cfg.encoder.max_boxes)
     skill_names = [data.skills[i] for i in data.skill]
-    result: dict = {"data": {"path": cfg.data, "demos": len(data), "tasks": sorted(set(data.tasks)),
-                             "seeds": [int(data.seeds.min()), int(data.seeds.max())]},
-                    "sampling": {"ddim_steps": cfg.steps, "seed": cfg.seed, "n_samples": 1}, "models": {}}
+    result: dict = {
+        "data": {
+            "path": cfg.data,
+            "demos": len(data),
+            "tasks": sorted(set(data.tasks)),
+            "seeds": [int(data.seeds.min()), int(data.seeds.max())],
+        },
+        "sampling": {"ddim_steps": cfg.steps, "seed": cfg.seed, "n_samples": 1},
+        "models": {},
+    }
 
     zero = np.repeat(data.flow_px[:, :1], data.flow_px.shape[1], axis=1)
     ade0, fde0 = flow_errors(zero, data.flow_px)
@@ -109,14 +128,24 @@ def run_model_bench(cfg: BenchConfig, progress: bool = True) -> dict:
         for lo in tqdm(range(0, len(data), cfg.batch), desc=f"flows {name}", disable=not progress):
             idx = np.arange(lo, min(lo + cfg.batch, len(data)))
             b = data.batch(idx, gen.text)
-            out = gen.sample_batch(b.rgb, [data.instructions[i] for i in idx], b.boxes_xyxy_px, b.box_mask, data.flow_px[idx, 0],
-                                   steps=cfg.steps, seed=cfg.seed + lo)
+            out = gen.sample_batch(
+                b.rgb,
+                [data.instructions[i] for i in idx],
+                b.boxes_xyxy_px,
+                b.box_mask,
+                data.flow_px[idx, 0],
+                steps=cfg.steps,
+                seed=cfg.seed + lo,
+            )
             preds.append(out["flows_px"][:, 0])
             if out["skill_probs"] is not None:
                 correct += [gen.skills[int(np.argmax(p))] == skill_names[i] for p, i in zip(out["skill_probs"], idx)]
         ade, fde = flow_errors(np.concatenate(preds), data.flow_px)
-        entry = {"ablation": gen.model.cfg.ablation, "ade_px": _summary(ade, skill_names),
-                 "fde_px": _summary(fde, skill_names)}
+        entry = {
+            "ablation": gen.model.cfg.ablation,
+            "ade_px": _summary(ade, skill_names),
+            "fde_px": _summary(fde, skill_names),
+        }
         if correct:
             entry["skill_accuracy"] = _summary(np.array(correct, float), skill_names)
             entry["adaptation"] = _adaptation(gen, data, skill_names, cfg)
@@ -144,9 +173,13 @@ def _adaptation(gen: FlowGenerator, data: FlowData, skill_names: list[str], cfg:
 
 def format_bench(r: dict) -> str:
     """The result as Markdown tables."""
-    lines = [f"held-out demos: {r['data']['demos']} ({len(r['data']['tasks'])} tasks, seeds {r['data']['seeds'][0]}–{r['data']['seeds'][1]}); "
-             f"DDIM {r['sampling']['ddim_steps']} steps, 1 sample", "",
-             "| model | skill acc. | adaptation acc. | ADE px | FDE px |", "|---|---|---|---|---|"]
+    lines = [
+        f"held-out demos: {r['data']['demos']} ({len(r['data']['tasks'])} tasks, seeds {r['data']['seeds'][0]}–{r['data']['seeds'][1]}); "
+        f"DDIM {r['sampling']['ddim_steps']} steps, 1 sample",
+        "",
+        "| model | skill acc. | adaptation acc. | ADE px | FDE px |",
+        "|---|---|---|---|---|",
+    ]
     for name, e in r["models"].items():
         acc = f"{e['skill_accuracy']['mean']:.3f}" if "skill_accuracy" in e else "—"
         ada = f"{e['adaptation']['mean']:.3f}" if "adaptation" in e else "—"

@@ -15,10 +15,11 @@ no browser — and reports, over ``--plans`` instructions on varied scenes:
 from __future__ import annotations
 
 import os
-import socket
 import time
 
 import numpy as np
+
+from bench.ports import free_port
 
 __all__ = ["TASKS", "run_studio_bench", "format_studio_bench"]
 
@@ -32,19 +33,14 @@ def _rss_mib() -> float:
     return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _stats(xs: list[float]) -> dict:
     a = np.asarray(xs, float)
     return {"median_ms": float(np.median(a)), "p95_ms": float(np.percentile(a, 95)), "n": int(len(a))}
 
 
-def run_studio_bench(plans: int = 50, checkpoint: str | None = None, threads: int | None = None,
-                     progress: bool = True) -> dict:
+def run_studio_bench(
+    plans: int = 50, checkpoint: str | None = None, threads: int | None = None, progress: bool = True
+) -> dict:
     """Plan ``plans`` instructions through one tab's panels; see the module docstring."""
     import torch
     from tqdm import tqdm
@@ -56,7 +52,7 @@ def run_studio_bench(plans: int = 50, checkpoint: str | None = None, threads: in
         torch.set_num_threads(threads)
     kw = {} if checkpoint is None else {"checkpoint": checkpoint}
     plan_ms, relift_ms, motion_ms, stage_s = [], [], [], []
-    with StudioApp(StudioConfig(port=_free_port(), task=TASKS[0], seed=0, **kw)) as app:
+    with StudioApp(StudioConfig(port=free_port(), task=TASKS[0], seed=0, **kw)) as app:
         p = app.new_tab(app.server.gui, app.server.scene)
         p.plan(p.session.episode.instruction)  # warm-up: loads the model, first-call costs
         rss_warm = _rss_mib()
@@ -79,23 +75,42 @@ def run_studio_bench(plans: int = 50, checkpoint: str | None = None, threads: in
             p.planning.lam.value = 1.0
         rss_end = _rss_mib()
         p.planning.close()
-    stages = {k: float(np.median([s[k] for s in stage_s if k in s]) * 1000) for k in sorted({k for s in stage_s for k in s})}
-    return {"plans": plans, "planned": len(stage_s), "threads": torch.get_num_threads(),
-            "instruction_to_plan_drawn": _stats(plan_ms), "stage_median_ms": stages,
-            "relift_redrawn": _stats(relift_ms), "motion_replan": _stats(motion_ms),
-            "rss_mib": {"after_warmup": rss_warm, "after_all": rss_end, "growth": rss_end - rss_warm,
-                        "trace": rss_trace + [(plans, rss_end)]}}
+    stages = {
+        k: float(np.median([s[k] for s in stage_s if k in s]) * 1000) for k in sorted({k for s in stage_s for k in s})
+    }
+    return {
+        "plans": plans,
+        "planned": len(stage_s),
+        "threads": torch.get_num_threads(),
+        "instruction_to_plan_drawn": _stats(plan_ms),
+        "stage_median_ms": stages,
+        "relift_redrawn": _stats(relift_ms),
+        "motion_replan": _stats(motion_ms),
+        "rss_mib": {
+            "after_warmup": rss_warm,
+            "after_all": rss_end,
+            "growth": rss_end - rss_warm,
+            "trace": rss_trace + [(plans, rss_end)],
+        },
+    }
 
 
 def format_studio_bench(r: dict) -> str:
     a, b, c = r["instruction_to_plan_drawn"], r["relift_redrawn"], r["motion_replan"]
-    lines = [f"### studio ({r['planned']} of {r['plans']} plans made, torch threads {r['threads']})", "",
-             "| path | median ms | p95 ms |", "|---|---|---|",
-             f"| instruction → plan drawn | {a['median_ms']:.0f} | {a['p95_ms']:.0f} |",
-             f"| λ change → lifting re-solved and drawn | {b['median_ms']:.0f} | {b['p95_ms']:.0f} |",
-             f"| … then the motion re-planned | {c['median_ms']:.0f} | {c['p95_ms']:.0f} |", "",
-             "Stages (median ms): " + ", ".join(f"{k} {v:.0f}" for k, v in r["stage_median_ms"].items()), "",
-             f"Resident memory: {r['rss_mib']['after_warmup']:.0f} MiB after the warm-up plan, "
-             f"{r['rss_mib']['after_all']:.0f} MiB after all ({r['rss_mib']['growth']:+.0f} MiB); after n plans: "
-             + ", ".join(f"{n}: {m:.0f}" for n, m in r["rss_mib"].get("trace", [])) + " MiB."]
+    lines = [
+        f"### studio ({r['planned']} of {r['plans']} plans made, torch threads {r['threads']})",
+        "",
+        "| path | median ms | p95 ms |",
+        "|---|---|---|",
+        f"| instruction → plan drawn | {a['median_ms']:.0f} | {a['p95_ms']:.0f} |",
+        f"| λ change → lifting re-solved and drawn | {b['median_ms']:.0f} | {b['p95_ms']:.0f} |",
+        f"| … then the motion re-planned | {c['median_ms']:.0f} | {c['p95_ms']:.0f} |",
+        "",
+        "Stages (median ms): " + ", ".join(f"{k} {v:.0f}" for k, v in r["stage_median_ms"].items()),
+        "",
+        f"Resident memory: {r['rss_mib']['after_warmup']:.0f} MiB after the warm-up plan, "
+        f"{r['rss_mib']['after_all']:.0f} MiB after all ({r['rss_mib']['growth']:+.0f} MiB); after n plans: "
+        + ", ".join(f"{n}: {m:.0f}" for n, m in r["rss_mib"].get("trace", []))
+        + " MiB.",
+    ]
     return "\n".join(lines)

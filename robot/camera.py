@@ -44,7 +44,9 @@ class Observation:
         self.K = np.asarray(self.K, dtype=np.float64)
         self.T_base_cam = np.asarray(self.T_base_cam, dtype=np.float64)
         if self.K.shape != (3, 3) or self.T_base_cam.shape != (4, 4):
-            raise ObservationError(f"K must be (3, 3) and T_base_cam (4, 4), got {self.K.shape}, {self.T_base_cam.shape}")
+            raise ObservationError(
+                f"K must be (3, 3) and T_base_cam (4, 4), got {self.K.shape}, {self.T_base_cam.shape}"
+            )
         if self.seg is not None and self.seg.shape != (h, w):
             raise ObservationError(f"seg must be {(h, w)} like rgb, got {self.seg.shape}")
 

@@ -60,8 +60,9 @@ class ArmCommander(abc.ABC):
         """Move the TCP from its commanded pose to ``T_target`` along a straight minimum-jerk path."""
         return self.follow(linear_path(self.commanded_tcp(), T_target, duration_s, CONTROL_DT_S))
 
-    def move_to_joint(self, T_target: np.ndarray, duration_s: float | None = None,
-                      q_seed: np.ndarray | None = None) -> bool:
+    def move_to_joint(
+        self, T_target: np.ndarray, duration_s: float | None = None, q_seed: np.ndarray | None = None
+    ) -> bool:
         """Free-space move: IK for the goal (multi-start), then a minimum-jerk joint path.
 
         ``q_seed`` (n_arm,) picks the IK branch: the goal is first solved from it (e.g. the

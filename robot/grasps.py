@@ -60,6 +60,7 @@ TIP_CLEARANCE_M = 0.003
 HAND_ABOVE_TCP_M = 0.037
 """Height of the palm's underside above the TCP: objects must be lower than the pushing palm."""
 
+
 # ----------------------------------------------------------------- handle grasps
 def tilted_approach(inward: np.ndarray, tilt_rad: float) -> np.ndarray:
     """(3,) unit approach direction: ``inward`` made horizontal, then pitched down by ``tilt_rad``."""
@@ -82,8 +83,9 @@ def grasp_rotations_from(R_now: np.ndarray, approach: np.ndarray, close_dir: np.
     return sorted(cands, key=lambda R: _rotation_angle(R_now, R))
 
 
-def approach_paths(T_now: np.ndarray, T_grasp: np.ndarray, pre_m: float = 0.1,
-                   approach_s: float = 0.9) -> list[np.ndarray]:
+def approach_paths(
+    T_now: np.ndarray, T_grasp: np.ndarray, pre_m: float = 0.1, approach_s: float = 0.9
+) -> list[np.ndarray]:
     """TCP paths (each (K, 4, 4)) to a pre-grasp ``pre_m`` back along the approach, in, and a
     0.3 s dwell at the grasp (the IK, velocity-limited, catches up before the fingers close)."""
     T_pre = T_grasp.copy()
@@ -164,8 +166,16 @@ class GraspPlan:
         return float(err.max()) if len(err) else 0.0
 
 
-def plan_grasp(arm: ArmCommander, position: np.ndarray, approach: np.ndarray, close_dir: np.ndarray, opening_path,
-               tol_m: float = 0.003, stride: int = 1, substeps: int = 2) -> GraspPlan:
+def plan_grasp(
+    arm: ArmCommander,
+    position: np.ndarray,
+    approach: np.ndarray,
+    close_dir: np.ndarray,
+    opening_path,
+    tol_m: float = 0.003,
+    stride: int = 1,
+    substeps: int = 2,
+) -> GraspPlan:
     """Choose the wrist branch whose whole motion the IK tracks within ``tol_m`` (else the best);
     ``stride``, ``substeps``: the IK's (:meth:`ArmIK.track`), for the dry run and the plan's paths.
 
@@ -186,8 +196,7 @@ def plan_grasp(arm: ArmCommander, position: np.ndarray, approach: np.ndarray, cl
         T = pose(R, position)
         segs = approach_paths(T0, T)
         q, err = ik.track(q0, np.concatenate(segs + [opening_path(T)]), stride=stride, substeps=substeps)
-        plan = GraspPlan(T, ik, q[len(segs[0]) - 1].copy() if is_flipped else None, float(err.max()), stride,
-                         substeps)
+        plan = GraspPlan(T, ik, q[len(segs[0]) - 1].copy() if is_flipped else None, float(err.max()), stride, substeps)
         if plan.err_m < tol_m:
             return plan
         if best is None or plan.err_m < best.err_m:
@@ -222,8 +231,9 @@ def grasp_handle(arm: ArmCommander, plan: GraspPlan, *, opening_m: float | None 
     arm.grip(close=True, duration_s=0.6)
 
 
-def release_and_retreat(arm: ArmCommander, plan: GraspPlan, back_m: float = 0.1, duration_s: float = 0.8,
-                        opening_m: float | None = None) -> None:
+def release_and_retreat(
+    arm: ArmCommander, plan: GraspPlan, back_m: float = 0.1, duration_s: float = 0.8, opening_m: float | None = None
+) -> None:
     """Oracle: open the gripper (to ``opening_m`` per finger, default fully) and back off along the approach.
 
     A narrow opening keeps the far finger from pushing the part back as it lets go.
@@ -273,8 +283,9 @@ def side_grasp_plan(arm: ArmCommander, p_grasp: np.ndarray) -> tuple[np.ndarray,
             q_pre, ok = arm.ik.solve(q_grasp, pre)
             if not ok:
                 continue
-            q_path, err = arm.ik.track(q_pre, np.concatenate([
-                linear_path(pre, pre2, 0.8, 0.01), linear_path(pre2, T_grasp, 0.8, 0.01)]))
+            q_path, err = arm.ik.track(
+                q_pre, np.concatenate([linear_path(pre, pre2, 0.8, 0.01), linear_path(pre2, T_grasp, 0.8, 0.01)])
+            )
             if err.max() > 0.004:
                 continue
             clearance = float(min(arm.ik.joint_positions(q)[3:, 2].min() for q in q_path[::10]))

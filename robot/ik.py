@@ -23,8 +23,8 @@ from dataclasses import dataclass
 
 import daqp
 import numpy as np
-import pinocchio as pin
 import pink
+import pinocchio as pin
 from pink.limits import ConfigurationLimit, VelocityLimit
 from pink.tasks import FrameTask, PostureTask
 
@@ -106,7 +106,9 @@ class ArmIK:
         self.q_rest = np.asarray(q_rest, float)
         self.q_lower = self.model.lowerPositionLimit.copy()
         self.q_upper = self.model.upperPositionLimit.copy()
-        self._frame_task = FrameTask(tcp_frame, position_cost=self.cfg.position_cost, orientation_cost=self.cfg.orientation_cost)
+        self._frame_task = FrameTask(
+            tcp_frame, position_cost=self.cfg.position_cost, orientation_cost=self.cfg.orientation_cost
+        )
         self._posture = PostureTask(cost=self.cfg.posture_cost)
         self._posture.set_target(self.q_rest)
         self._limits = [ConfigurationLimit(self.model), VelocityLimit(self.model)]
@@ -118,9 +120,12 @@ class ArmIK:
         self._W2_frame = np.array([self.cfg.position_cost] * 3 + [self.cfg.orientation_cost] * 3) ** 2
         self._H_fixed = (self.cfg.damping + self.cfg.posture_cost**2) * np.eye(self.model.nv)
         if self.cfg.backend == "direct" and not (
-                self.model.nq == self.model.nv and len(cfg_limit.indices) == self.model.nv):
-            raise ValueError("the direct IK backend needs position-limited revolute or prismatic joints "
-                             "(q ⊖ q' = q − q'); use IKConfig(backend='pink') for this arm")
+            self.model.nq == self.model.nv and len(cfg_limit.indices) == self.model.nv
+        ):
+            raise ValueError(
+                "the direct IK backend needs position-limited revolute or prismatic joints "
+                "(q ⊖ q' = q − q'); use IKConfig(backend='pink') for this arm"
+            )
 
     @property
     def nq(self) -> int:
@@ -172,8 +177,15 @@ class ArmIK:
         """pink.solve_ik for one tick (the reference backend); returns Δq (n,)."""
         conf = pink.Configuration(self.model, self.data, q)
         self._frame_task.set_target(target)
-        v = pink.solve_ik(conf, [self._frame_task, self._posture], dt, solver=self.cfg.solver,
-                          damping=self.cfg.damping, limits=self._limits, safety_break=False)
+        v = pink.solve_ik(
+            conf,
+            [self._frame_task, self._posture],
+            dt,
+            solver=self.cfg.solver,
+            damping=self.cfg.damping,
+            limits=self._limits,
+            safety_break=False,
+        )
         return v * dt
 
     @staticmethod
@@ -237,8 +249,9 @@ class ArmIK:
             return q, False
         return best[1], True
 
-    def track(self, q0: np.ndarray, T_base_targets: np.ndarray, substeps: int = 2, stride: int = 1
-              ) -> tuple[np.ndarray, np.ndarray]:
+    def track(
+        self, q0: np.ndarray, T_base_targets: np.ndarray, substeps: int = 2, stride: int = 1
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Follow a TCP path sampled at the control rate.
 
         Args:

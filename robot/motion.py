@@ -29,8 +29,15 @@ def linear_path(T0: np.ndarray, T1: np.ndarray, duration_s: float, dt_s: float) 
     return out
 
 
-def arc_path(T0: np.ndarray, axis_point: np.ndarray, axis_dir: np.ndarray, angle_rad: float, duration_s: float,
-             dt_s: float, hand_angle_rad: float | None = None) -> np.ndarray:
+def arc_path(
+    T0: np.ndarray,
+    axis_point: np.ndarray,
+    axis_dir: np.ndarray,
+    angle_rad: float,
+    duration_s: float,
+    dt_s: float,
+    hand_angle_rad: float | None = None,
+) -> np.ndarray:
     """(K, 4, 4) poses of T0 carried about the line (axis_point, axis_dir) by 0 → angle.
 
     The orientation turns about the same axis by 0 → ``hand_angle_rad`` (default: the full

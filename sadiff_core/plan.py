@@ -142,8 +142,10 @@ class Plan:
                     if dim != want:
                         raise PlanError(f"plan field {name!r} must have shape {_pattern(pattern)}, got {a.shape}")
                 elif sizes.setdefault(want, dim) != dim:
-                    raise PlanError(f"plan field {name!r} has {want} = {dim} where other fields have {want} = {sizes[want]} "
-                                    f"(shape {_pattern(pattern)}, got {a.shape})")
+                    raise PlanError(
+                        f"plan field {name!r} has {want} = {dim} where other fields have {want} = {sizes[want]} "
+                        f"(shape {_pattern(pattern)}, got {a.shape})"
+                    )
             setattr(self, name, a)
         if not isinstance(self.instruction, str) or not self.instruction.strip():
             raise PlanError("plan field 'instruction' must be a non-empty string")
@@ -161,15 +163,21 @@ class Plan:
             if not (isinstance(b, dict) and isinstance(b.get("name"), str) and len(b.get("xyxy_px", ())) == 4):
                 raise PlanError(f"every box must be {{name: str, xyxy_px: [x0, y0, x1, y1], phrase: str}}, got {b!r}")
         for e in self.gripper:
-            if not (isinstance(e, dict) and e.get("action") in ("open", "close") and isinstance(e.get("tick"), int)
-                    and 0 <= e["tick"] <= sizes["K"]):
-                raise PlanError(f"every gripper event must be {{tick: int in 0..{sizes['K']}, action: 'open'|'close'}}, got {e!r}")
+            if not (
+                isinstance(e, dict)
+                and e.get("action") in ("open", "close")
+                and isinstance(e.get("tick"), int)
+                and 0 <= e["tick"] <= sizes["K"]
+            ):
+                raise PlanError(
+                    f"every gripper event must be {{tick: int in 0..{sizes['K']}, action: 'open'|'close'}}, got {e!r}"
+                )
 
     def gripper_per_tick(self, open_m: float) -> np.ndarray:
         """(K,) commanded finger opening per tick from the events (open before the first event)."""
         g = np.full(len(self.q_rad), float(open_m))
         for e in sorted(self.gripper, key=lambda e: e["tick"]):
-            g[e["tick"]:] = e.get("target_m", open_m if e["action"] == "open" else 0.0)
+            g[e["tick"] :] = e.get("target_m", open_m if e["action"] == "open" else 0.0)
         return g
 
     # ------------------------------------------------------------------ JSON
@@ -195,7 +203,9 @@ class Plan:
         unknown = sorted(set(d) - names - {"format", "version"})
         if unknown:
             raise PlanError(f"unknown plan fields {unknown}; accepted: {', '.join(sorted(names))}")
-        missing = sorted(f.name for f in fields(cls) if f.name not in d and f.default is MISSING and f.default_factory is MISSING)
+        missing = sorted(
+            f.name for f in fields(cls) if f.name not in d and f.default is MISSING and f.default_factory is MISSING
+        )
         if missing:
             raise PlanError(f"plan record lacks fields {missing}")
         kw = {k: v for k, v in d.items() if k in names}

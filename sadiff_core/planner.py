@@ -22,20 +22,36 @@ from typing import Sequence
 
 import numpy as np
 
+from robot.camera import Observation
 from sadiff_core.actions import ActionConfig, MotionRecorder, ObjectGeometry, plan_motion
-from sadiff_core.perception.boxes import Box
-from sadiff_core.perception.detect import (DescribedObject, Detector, GroundingDetector, detection_points_base, is_part_of,
-                                scene_listing)
 from sadiff_core.language.scope import INSTRUCTIONS_FILE, Fit, InstructionFit, load_instruction_bank
-from sadiff_core.model.config import SKILL_PROMPTS
-from sadiff_core.perception.keypoints import KeypointConfig, grid_keypoints
 from sadiff_core.lifting.lift import LiftedFlows, LiftSettings, lift_flows
 from sadiff_core.lifting.templates import SkillTemplates
-from robot.camera import Observation
+from sadiff_core.model.config import SKILL_PROMPTS
+from sadiff_core.perception.boxes import Box
+from sadiff_core.perception.detect import (
+    DescribedObject,
+    Detector,
+    GroundingDetector,
+    detection_points_base,
+    is_part_of,
+    scene_listing,
+)
+from sadiff_core.perception.keypoints import KeypointConfig, grid_keypoints
 from sadiff_core.plan import Plan
 
-__all__ = ["PlannerConfig", "Planner", "Proposal", "choose_target", "skill_misfit", "PlanningError", "SkillMisfitError",
-           "InstructionFitError", "join_skill_evidence", "Reading"]
+__all__ = [
+    "PlannerConfig",
+    "Planner",
+    "Proposal",
+    "choose_target",
+    "skill_misfit",
+    "PlanningError",
+    "SkillMisfitError",
+    "InstructionFitError",
+    "join_skill_evidence",
+    "Reading",
+]
 
 
 MAX_INSTRUCTION_CHARS = 500
@@ -122,7 +138,8 @@ def skill_misfit(skill: str, target: DescribedObject, objects: Sequence[Describe
     if obj is None or not skill:
         return ""
     jointed = bool(getattr(obj, "joint", "")) or any(
-        getattr(o, "joint", "") and is_part_of(o, obj) for o in objects)  # a part, or a fixture with one
+        getattr(o, "joint", "") and is_part_of(o, obj) for o in objects
+    )  # a part, or a fixture with one
     what = getattr(obj, "phrase", None) or target.name
     if skill in OPENING_SKILLS and not jointed:
         return f"{skill} opens a drawer, door or lid, but the {what} has no moving part"
@@ -140,7 +157,12 @@ def choose_target(boxes: Sequence[Box], objects: Sequence[DescribedObject]) -> t
         raise PlanningError("the detector found no object the instruction refers to")
     for b in boxes:
         for other in boxes:
-            if b is not other and b.name in by_name and other.name in by_name and is_part_of(by_name[b.name], by_name[other.name]):
+            if (
+                b is not other
+                and b.name in by_name
+                and other.name in by_name
+                and is_part_of(by_name[b.name], by_name[other.name])
+            ):
                 return b, other
     target = next((b for b in boxes if b.role == "target"), None)
     if target is not None:
@@ -183,9 +205,21 @@ class Planner:
         fit = InstructionFit(load_instruction_bank(Path(path) / INSTRUCTIONS_FILE)) if skills else None
         return cls(gen, tpl, checkpoint={"path": str(path), "weights_sha256": meta.get("weights_sha256", "")}, fit=fit)
 
-    def plan(self, observation: Observation, instruction: str, objects: Sequence[DescribedObject], *, robot, ik,
-             q0: np.ndarray, grip0: float, scene: dict | None = None, config: PlannerConfig | None = None,
-             skill: str | None = None, flows_px: np.ndarray | None = None) -> Plan:
+    def plan(
+        self,
+        observation: Observation,
+        instruction: str,
+        objects: Sequence[DescribedObject],
+        *,
+        robot,
+        ik,
+        q0: np.ndarray,
+        grip0: float,
+        scene: dict | None = None,
+        config: PlannerConfig | None = None,
+        skill: str | None = None,
+        flows_px: np.ndarray | None = None,
+    ) -> Plan:
         """Plan ``instruction`` in ``observation``: :meth:`propose`, then :meth:`solve`.
 
         Args:
@@ -200,9 +234,17 @@ class Planner:
         proposal = self.propose(observation, instruction, objects, config=cfg, skill=skill, flows_px=flows_px)
         return self.solve(proposal, robot=robot, ik=ik, q0=q0, grip0=grip0, scene=scene, config=cfg)
 
-    def read(self, observation: Observation, instruction: str, objects: Sequence[DescribedObject], *,
-             config: PlannerConfig | None = None, skill: str | None = None, boxes: Sequence[Box] | None = None,
-             given_flows: bool = False) -> "Reading":
+    def read(
+        self,
+        observation: Observation,
+        instruction: str,
+        objects: Sequence[DescribedObject],
+        *,
+        config: PlannerConfig | None = None,
+        skill: str | None = None,
+        boxes: Sequence[Box] | None = None,
+        given_flows: bool = False,
+    ) -> "Reading":
         """What the instruction asks, before any flow is sampled: the objects and their roles,
         whether a skill does it, and which skill (arguments as :meth:`propose`).
 
@@ -213,8 +255,10 @@ class Planner:
         """
         cfg = config or PlannerConfig()
         if len(instruction) > MAX_INSTRUCTION_CHARS:
-            raise PlanningError(f"The instruction has {len(instruction):,} characters; at most {MAX_INSTRUCTION_CHARS} "
-                                f"are accepted. Say what the robot should do in a sentence or two.")
+            raise PlanningError(
+                f"The instruction has {len(instruction):,} characters; at most {MAX_INSTRUCTION_CHARS} "
+                f"are accepted. Say what the robot should do in a sentence or two."
+            )
         timings: dict[str, float] = {}
         t = time.perf_counter()
         boxes = list(boxes) if boxes is not None else self.detector.detect(observation, instruction, objects)
@@ -230,39 +274,65 @@ class Planner:
                 raise InstructionFitError(
                     f"The instruction asks for nothing the skills do: {fit.describe()}. "
                     f"The skills: {', '.join(SKILL_PROMPTS.get(s, s) for s in self.fit.skills)}. "
-                    "Rephrase it, or choose the skill yourself.", fit, boxes)
+                    "Rephrase it, or choose the skill yourself.",
+                    fit,
+                    boxes,
+                )
         classifies = getattr(self.generator, "classifies", True)
         probs: dict[str, float] = {}
         if given_flows and not skill:
             raise PlanningError("with given flows the skill must be given too")
         if not classifies and not skill:
-            raise PlanningError("this flow model has no skill classifier (the no-skill-tokens ablation): "
-                                "give the skill for the prior and the motion")
+            raise PlanningError(
+                "this flow model has no skill classifier (the no-skill-tokens ablation): "
+                "give the skill for the prior and the motion"
+            )
         if not skill:
             t = time.perf_counter()
-            probs = join_skill_evidence(self.generator.classify(observation.rgb, mended),
-                                        fit.knn_probs if fit is not None else {}, cfg.knn_weight)
+            probs = join_skill_evidence(
+                self.generator.classify(observation.rgb, mended),
+                fit.knn_probs if fit is not None else {},
+                cfg.knn_weight,
+            )
             skill = max(probs, key=probs.get)
             timings["skill"] = time.perf_counter() - t
         if cfg.check_skill:
             words = max(fit.knn_probs, key=fit.knn_probs.get) if fit is not None and fit.knn_probs else ""
-            if probs and words and (words in OPENING_SKILLS) != (skill in OPENING_SKILLS) \
-                    and fit.knn_probs[words] >= WORDS_OVERRULE:
+            if (
+                probs
+                and words
+                and (words in OPENING_SKILLS) != (skill in OPENING_SKILLS)
+                and fit.knn_probs[words] >= WORDS_OVERRULE
+            ):
                 raise SkillMisfitError(
-                    f"the words ask for {words} (\"{fit.nearest}\"), but the scene and instruction read as {skill}: "
-                    f"{skill_misfit(words, target, objects) or 'the two disagree on what moves'}", skill, probs)
+                    f'the words ask for {words} ("{fit.nearest}"), but the scene and instruction read as {skill}: '
+                    f"{skill_misfit(words, target, objects) or 'the two disagree on what moves'}",
+                    skill,
+                    probs,
+                )
             if reference is None and skill not in OPENING_SKILLS:
-                raise PlanningError(f"The instruction reads as {skill}, which moves the {target.phrase or target.name} "
-                                    f"to another object, but it names none the scene has. {scene_listing(objects)}")
+                raise PlanningError(
+                    f"The instruction reads as {skill}, which moves the {target.phrase or target.name} "
+                    f"to another object, but it names none the scene has. {scene_listing(objects)}"
+                )
             misfit = skill_misfit(skill, target, objects)
             if misfit:
-                raise SkillMisfitError(f"the instruction reads as {skill}, which does not fit its object: {misfit}",
-                                       skill, probs)
+                raise SkillMisfitError(
+                    f"the instruction reads as {skill}, which does not fit its object: {misfit}", skill, probs
+                )
         return Reading(instruction, boxes, target, reference, skill, probs, fit, timings)
 
-    def propose(self, observation: Observation, instruction: str, objects: Sequence[DescribedObject], *,
-                config: PlannerConfig | None = None, skill: str | None = None,
-                flows_px: np.ndarray | None = None, boxes: Sequence[Box] | None = None) -> "Proposal":
+    def propose(
+        self,
+        observation: Observation,
+        instruction: str,
+        objects: Sequence[DescribedObject],
+        *,
+        config: PlannerConfig | None = None,
+        skill: str | None = None,
+        flows_px: np.ndarray | None = None,
+        boxes: Sequence[Box] | None = None,
+    ) -> "Proposal":
         """:meth:`read`, then the flow samples: the stages :meth:`solve` re-uses when only the
         lifting or the motion settings change (arguments as :meth:`plan`).
 
@@ -271,18 +341,27 @@ class Planner:
                 objects); None: the detector grounds ``instruction``.
         """
         cfg = config or PlannerConfig()
-        reading = self.read(observation, instruction, objects, config=cfg, skill=skill, boxes=boxes,
-                            given_flows=flows_px is not None)
+        reading = self.read(
+            observation, instruction, objects, config=cfg, skill=skill, boxes=boxes, given_flows=flows_px is not None
+        )
         target, reference, timings = reading.target, reading.reference, dict(reading.timings_s)
         if flows_px is None:
             mask = observation.mask(target.name) if observation.seg is not None else _box_mask(observation, target)
             keypoints = grid_keypoints(mask, target.xyxy_px, cfg.keypoints)
             model_boxes = [target] + [b for b in reading.boxes if b is not target]
             classifies = getattr(self.generator, "classifies", True)
-            out = self.generator.generate(observation.rgb, instruction, model_boxes, n_samples=cfg.n_samples,
-                                          steps=cfg.steps, seed=cfg.seed, return_intermediates=cfg.return_intermediates,
-                                          guidance_scale=cfg.guidance_scale, skill=reading.skill if classifies else None,
-                                          keypoints_px=keypoints)
+            out = self.generator.generate(
+                observation.rgb,
+                instruction,
+                model_boxes,
+                n_samples=cfg.n_samples,
+                steps=cfg.steps,
+                seed=cfg.seed,
+                return_intermediates=cfg.return_intermediates,
+                guidance_scale=cfg.guidance_scale,
+                skill=reading.skill if classifies else None,
+                keypoints_px=keypoints,
+            )
             flows, inter = out.flows_px, out.intermediates_px
             probs = reading.skill_probs or out.skill_probs
             timings.update({f"flow_{k}": v for k, v in out.timings_s.items()})
@@ -290,9 +369,22 @@ class Planner:
             flows = np.asarray(flows_px, np.float32)
             keypoints, probs, inter = flows[0, 0], {}, None
         ref_pts = detection_points_base(observation, reference) if reference is not None else np.zeros((0, 3))
-        return Proposal(observation, instruction, reading.boxes, target, reference, np.asarray(keypoints, np.float64),
-                        flows, probs, reading.skill, inter, detection_points_base(observation, target), ref_pts, timings,
-                        fit=reading.fit)
+        return Proposal(
+            observation,
+            instruction,
+            reading.boxes,
+            target,
+            reference,
+            np.asarray(keypoints, np.float64),
+            flows,
+            probs,
+            reading.skill,
+            inter,
+            detection_points_base(observation, target),
+            ref_pts,
+            timings,
+            fit=reading.fit,
+        )
 
     def lift(self, proposal: "Proposal", settings: LiftSettings | None = None) -> LiftedFlows:
         """Lift the proposal's flows (every sample) with ``settings``; the lifting without prior
@@ -301,14 +393,32 @@ class Planner:
         t = time.perf_counter()
         st = settings or LiftSettings()
         rough = proposal.rough if proposal.rough_solver == st.solver else None
-        lifted = lift_flows(proposal.observation, proposal.flows_px, skill=proposal.skill, templates=self.templates,
-                            reference_base_m=ref_c, settings=st, rough=rough)
+        lifted = lift_flows(
+            proposal.observation,
+            proposal.flows_px,
+            skill=proposal.skill,
+            templates=self.templates,
+            reference_base_m=ref_c,
+            settings=st,
+            rough=rough,
+        )
         proposal.rough, proposal.rough_solver = lifted.rough, st.solver
         lifted.wall_s = time.perf_counter() - t
         return lifted
 
-    def solve(self, proposal: "Proposal", *, robot, ik, q0: np.ndarray, grip0: float, scene: dict | None = None,
-              config: PlannerConfig | None = None, lifted: LiftedFlows | None = None, sample: int | None = None) -> Plan:
+    def solve(
+        self,
+        proposal: "Proposal",
+        *,
+        robot,
+        ik,
+        q0: np.ndarray,
+        grip0: float,
+        scene: dict | None = None,
+        config: PlannerConfig | None = None,
+        lifted: LiftedFlows | None = None,
+        sample: int | None = None,
+    ) -> Plan:
         """Lifting (unless ``lifted`` is given) and the motion, into a :class:`Plan`.
 
         Args:
@@ -335,8 +445,14 @@ class Planner:
             order = [i for i in order if np.isfinite(lifted.score[i]) or i == lifted.best]
         first = None
         for b in order:
-            motion = plan_motion(MotionRecorder(robot, ik, q0, grip0), proposal.skill, target_geom, lifted.T_base_rel[b],
-                                 ref_geom, cfg.actions)
+            motion = plan_motion(
+                MotionRecorder(robot, ik, q0, grip0),
+                proposal.skill,
+                target_geom,
+                lifted.T_base_rel[b],
+                ref_geom,
+                cfg.actions,
+            )
             first = first or (b, motion)
             if motion.feasible:
                 break
@@ -347,15 +463,34 @@ class Planner:
         qd = np.gradient(q, motion.dt_s, axis=0) if len(q) > 1 else np.zeros_like(q)
         prior = lifted.prior_base_m[b] if np.all(np.isfinite(lifted.prior_base_m[b])) else None
         return Plan(
-            instruction=proposal.instruction, scene=scene or {"task": "", "seed": -1, "variant": ""},
-            checkpoint=self.checkpoint, boxes=[bx.to_dict() for bx in proposal.boxes], target=proposal.target.name,
-            skill=proposal.skill, skill_probs=proposal.skill_probs, keypoints_px=proposal.keypoints_px,
-            flows_px=proposal.flows_px, best=b, lam=cfg.lift.lam, use_prior=prior is not None,
-            T_base_obj_rel=lifted.T_base_rel[b], centroid_base_m=lifted.centroid_base_m[b],
-            residual_px=lifted.residual_px[b], converged=lifted.converged[b], sample_scores=lifted.score,
-            robot=robot.name, joint_names=list(robot.arm_joints), T_base_tcp=motion.T_base_tcp, q_rad=q, qd_rad_s=qd,
-            dt_s=motion.dt_s, gripper=motion.gripper_events(robot.finger_open_m), feasible=motion.feasible,
-            problems=motion.problems, timings_s=timings, intermediates_px=None if proposal.intermediates_px is None else proposal.intermediates_px[:, b],
+            instruction=proposal.instruction,
+            scene=scene or {"task": "", "seed": -1, "variant": ""},
+            checkpoint=self.checkpoint,
+            boxes=[bx.to_dict() for bx in proposal.boxes],
+            target=proposal.target.name,
+            skill=proposal.skill,
+            skill_probs=proposal.skill_probs,
+            keypoints_px=proposal.keypoints_px,
+            flows_px=proposal.flows_px,
+            best=b,
+            lam=cfg.lift.lam,
+            use_prior=prior is not None,
+            T_base_obj_rel=lifted.T_base_rel[b],
+            centroid_base_m=lifted.centroid_base_m[b],
+            residual_px=lifted.residual_px[b],
+            converged=lifted.converged[b],
+            sample_scores=lifted.score,
+            robot=robot.name,
+            joint_names=list(robot.arm_joints),
+            T_base_tcp=motion.T_base_tcp,
+            q_rad=q,
+            qd_rad_s=qd,
+            dt_s=motion.dt_s,
+            gripper=motion.gripper_events(robot.finger_open_m),
+            feasible=motion.feasible,
+            problems=motion.problems,
+            timings_s=timings,
+            intermediates_px=None if proposal.intermediates_px is None else proposal.intermediates_px[:, b],
             prior_base_m=prior,
         )
 

@@ -36,8 +36,9 @@ class ExecutionResult:
     qpos: np.ndarray | None = None
 
 
-def execute(ep: Episode, q_rad: np.ndarray, gripper_m: np.ndarray, settle_s: float = 0.5,
-            record_every: int = 0) -> ExecutionResult:
+def execute(
+    ep: Episode, q_rad: np.ndarray, gripper_m: np.ndarray, settle_s: float = 0.5, record_every: int = 0
+) -> ExecutionResult:
     """Command ``q_rad`` (K, n) and ``gripper_m`` (K,) one tick each, wait ``settle_s``, judge.
 
     ``record_every``: keep every body's pose each this many ticks (0: none).
@@ -76,5 +77,13 @@ def execute(ep: Episode, q_rad: np.ndarray, gripper_m: np.ndarray, settle_s: flo
         keep()
     progress = ep.task.progress(ep) if hasattr(ep.task, "progress") else {}
     poses = np.stack(frames) if frames else None
-    return ExecutionResult(ep.success(), progress, len(q), ep.time_s, time.perf_counter() - t0, poses,
-                           np.asarray(times) if frames else None, np.stack(qpos) if frames else None)
+    return ExecutionResult(
+        ep.success(),
+        progress,
+        len(q),
+        ep.time_s,
+        time.perf_counter() - t0,
+        poses,
+        np.asarray(times) if frames else None,
+        np.stack(qpos) if frames else None,
+    )

@@ -192,7 +192,9 @@ def add_round_container(
     body = _body(spec, name, pos_bottom, yaw, free)
     m_wall = mass * 0.75 / n_walls
     bottom_m = max(wall_m, 0.008)
-    _geom(body, f"{name}_bottom", CYL, (radius_m, bottom_m / 2, 0), pos=(0, 0, bottom_m / 2), rgba=rgba, mass=mass * 0.25)
+    _geom(
+        body, f"{name}_bottom", CYL, (radius_m, bottom_m / 2, 0), pos=(0, 0, bottom_m / 2), rgba=rgba, mass=mass * 0.25
+    )
     chord = 2 * radius_m * np.tan(np.pi / n_walls) * 1.04
     for i in range(n_walls):
         a = 2 * np.pi * i / n_walls
@@ -214,8 +216,15 @@ def add_round_container(
             g.solref = [0.005, 1.0]
             g.friction = [1.5, 0.005, 0.0001]
     if handle:
-        _geom(body, f"{name}_handle", BOX, (0.005, 0.012, height_m * 0.3), pos=(0, -(radius_m + 0.012), height_m * 0.55),
-              rgba=rgba, mass=0.01)
+        _geom(
+            body,
+            f"{name}_handle",
+            BOX,
+            (0.005, 0.012, height_m * 0.3),
+            pos=(0, -(radius_m + 0.012), height_m * 0.55),
+            rgba=rgba,
+            mass=0.01,
+        )
     return body
 
 
@@ -227,11 +236,22 @@ def add_box_container(spec, name, pos_bottom, yaw, half_xy_m, height_m, rgba, *,
     _geom(body, f"{name}_bottom", BOX, (hx, hy, bottom_m / 2), pos=(0, 0, bottom_m / 2), rgba=rgba, mass=mass * 0.4)
     m = mass * 0.15
     for i, (px, py, sx, sy) in enumerate(
-        [(hx - wall_m / 2, 0, wall_m / 2, hy), (-hx + wall_m / 2, 0, wall_m / 2, hy),
-         (0, hy - wall_m / 2, hx, wall_m / 2), (0, -hy + wall_m / 2, hx, wall_m / 2)]
+        [
+            (hx - wall_m / 2, 0, wall_m / 2, hy),
+            (-hx + wall_m / 2, 0, wall_m / 2, hy),
+            (0, hy - wall_m / 2, hx, wall_m / 2),
+            (0, -hy + wall_m / 2, hx, wall_m / 2),
+        ]
     ):
-        _geom(body, f"{name}_wall{i}", BOX, (sx, sy, (height_m - bottom_m) / 2), pos=(px, py, (height_m + bottom_m) / 2),
-              rgba=rgba, mass=m)
+        _geom(
+            body,
+            f"{name}_wall{i}",
+            BOX,
+            (sx, sy, (height_m - bottom_m) / 2),
+            pos=(px, py, (height_m + bottom_m) / 2),
+            rgba=rgba,
+            mass=m,
+        )
     return body
 
 
@@ -243,7 +263,11 @@ def add_beads(spec, prefix, centre_bottom, n, radius_m, rgba, spacing_m, mass=0.
     for i in range(n):
         layer, k = divmod(i, per_layer)
         ox, oy = offsets[k]
-        p = np.asarray(centre_bottom, float) + [ox * spacing_m / 2, oy * spacing_m / 2, radius_m + layer * 2.05 * radius_m]
+        p = np.asarray(centre_bottom, float) + [
+            ox * spacing_m / 2,
+            oy * spacing_m / 2,
+            radius_m + layer * 2.05 * radius_m,
+        ]
         name = f"{prefix}{i}"
         body = spec.worldbody.add_body(name=name, pos=list(p))
         body.add_freejoint(name=f"{name}_free")
@@ -358,9 +382,25 @@ def _handle_bar(body, name, mount, axis: str, length_m, rgba, standoff_m=0.035, 
     return centre
 
 
-def add_drawer_cabinet(spec, name, pos, yaw, half_m, rgba, handle_rgba, *, drawer_h_m=0.09, travel_m=0.12,
-                       handle_len_m=0.1, standoff_m=0.05, handle_drop_m=0.035, lip_m=0.015, front_t_m=0.016,
-                       dynamics: JointDynamics = SLIDE_DYNAMICS, parent=None):
+def add_drawer_cabinet(
+    spec,
+    name,
+    pos,
+    yaw,
+    half_m,
+    rgba,
+    handle_rgba,
+    *,
+    drawer_h_m=0.09,
+    travel_m=0.12,
+    handle_len_m=0.1,
+    standoff_m=0.05,
+    handle_drop_m=0.035,
+    lip_m=0.015,
+    front_t_m=0.016,
+    dynamics: JointDynamics = SLIDE_DYNAMICS,
+    parent=None,
+):
     """A fixed cabinet (carcass centred at ``pos``) with a top drawer in its front (local −x).
 
     ``parent`` (a body; default the world) makes the cabinet a section of a larger fixture
@@ -383,27 +423,61 @@ def add_drawer_cabinet(spec, name, pos, yaw, half_m, rgba, handle_rgba, *, drawe
     z_div = hz - drawer_h_m  # top of the divider under the drawer
     lower_h = z_div + hz
     if lower_h > 0.01:
-        _geom(body, f"{name}_lower_front", BOX, (front_t_m / 2, hy, lower_h / 2 - 0.001),
-              pos=(-hx - front_t_m / 2, 0, -hz + lower_h / 2), rgba=rgba)
+        _geom(
+            body,
+            f"{name}_lower_front",
+            BOX,
+            (front_t_m / 2, hy, lower_h / 2 - 0.001),
+            pos=(-hx - front_t_m / 2, 0, -hz + lower_h / 2),
+            rgba=rgba,
+        )
         _geom(body, f"{name}_divider", BOX, (hx - wall, hy - wall, wall / 2), pos=(0, 0, z_div - wall / 2), rgba=rgba)
     drawer = body.add_body(name=f"{name}_part", pos=[0, 0, 0])
     _articulate(spec, drawer, name, mujoco.mjtJoint.mjJNT_SLIDE, (-1, 0, 0), (0, travel_m), dynamics)
     f_lo, f_hi = z_div + 0.002, hz + lip_m
-    _geom(drawer, f"{name}_dfront", BOX, (front_t_m / 2, hy - 0.002, (f_hi - f_lo) / 2),
-          pos=(-hx - front_t_m / 2, 0, (f_hi + f_lo) / 2), rgba=rgba, mass=0.15)
+    _geom(
+        drawer,
+        f"{name}_dfront",
+        BOX,
+        (front_t_m / 2, hy - 0.002, (f_hi - f_lo) / 2),
+        pos=(-hx - front_t_m / 2, 0, (f_hi + f_lo) / 2),
+        rgba=rgba,
+        mass=0.15,
+    )
     t = 0.006
     inner_lo = z_div + 0.004
     inner_h = hz - wall - 0.006 - inner_lo
     dx, dy = hx - wall / 2 - 0.004, hy - wall - 0.004  # drawer box half depth and width
     cx = -hx + dx  # box spans from the front (x = -hx) backward
     _geom(drawer, f"{name}_dbottom", BOX, (dx, dy, t / 2), pos=(cx, 0, inner_lo + t / 2), rgba=rgba, mass=0.08)
-    _geom(drawer, f"{name}_dback", BOX, (t / 2, dy, inner_h / 2), pos=(cx + dx - t / 2, 0, inner_lo + inner_h / 2),
-          rgba=rgba, mass=0.04)
+    _geom(
+        drawer,
+        f"{name}_dback",
+        BOX,
+        (t / 2, dy, inner_h / 2),
+        pos=(cx + dx - t / 2, 0, inner_lo + inner_h / 2),
+        rgba=rgba,
+        mass=0.04,
+    )
     for s in (-1, 1):
-        _geom(drawer, f"{name}_dside{'ab'[s > 0]}", BOX, (dx, t / 2, inner_h / 2),
-              pos=(cx, s * (dy - t / 2), inner_lo + inner_h / 2), rgba=rgba, mass=0.04)
-    _handle_bar(drawer, f"{name}_handle", (-hx - front_t_m, 0, f_hi - handle_drop_m), "y", handle_len_m, handle_rgba,
-                standoff_m=standoff_m)
+        _geom(
+            drawer,
+            f"{name}_dside{'ab'[s > 0]}",
+            BOX,
+            (dx, t / 2, inner_h / 2),
+            pos=(cx, s * (dy - t / 2), inner_lo + inner_h / 2),
+            rgba=rgba,
+            mass=0.04,
+        )
+    _handle_bar(
+        drawer,
+        f"{name}_handle",
+        (-hx - front_t_m, 0, f_hi - handle_drop_m),
+        "y",
+        handle_len_m,
+        handle_rgba,
+        standoff_m=standoff_m,
+    )
     return body
 
 
@@ -428,15 +502,38 @@ def add_stepped_drawer_cabinet(spec, name, pos, yaw, depth_half_m, sections, rgb
     body = _body(spec, name, pos, yaw, free=False)
     y = sum(hy for _, hy, _ in sections)
     for suffix, hy, hz in sections:
-        add_drawer_cabinet(spec, f"{name}_{suffix}", (0.0, y - hy, hz), 0.0, (depth_half_m, hy, hz), rgba, handle_rgba,
-                           parent=body, **drawer_kw)
+        add_drawer_cabinet(
+            spec,
+            f"{name}_{suffix}",
+            (0.0, y - hy, hz),
+            0.0,
+            (depth_half_m, hy, hz),
+            rgba,
+            handle_rgba,
+            parent=body,
+            **drawer_kw,
+        )
         y -= 2 * hy
     return body
 
 
-def add_sliding_door_cabinet(spec, name, pos, yaw, half_m, rgba, door_rgba, handle_rgba, *, slide_sign: int = 1,
-                             lip_m=0.03, handle_len_m=0.1, standoff_m=0.035, handle_z_frac=0.6,
-                             dynamics: JointDynamics = SLIDE_DYNAMICS):
+def add_sliding_door_cabinet(
+    spec,
+    name,
+    pos,
+    yaw,
+    half_m,
+    rgba,
+    door_rgba,
+    handle_rgba,
+    *,
+    slide_sign: int = 1,
+    lip_m=0.03,
+    handle_len_m=0.1,
+    standoff_m=0.035,
+    handle_z_frac=0.6,
+    dynamics: JointDynamics = SLIDE_DYNAMICS,
+):
     """A fixed cabinet with two front panels: one fixed, one ``{name}_part`` sliding over it.
 
     The fixed panel covers the half of the opening toward ``slide_sign``·y, the sliding panel
@@ -462,13 +559,33 @@ def add_sliding_door_cabinet(spec, name, pos, yaw, half_m, rgba, door_rgba, hand
     door = body.add_body(name=f"{name}_part", pos=[-hx - 1.5 * t - 0.002, 0, 0])
     _articulate(spec, door, name, mujoco.mjtJoint.mjJNT_SLIDE, (0, s, 0), (0, travel), dynamics)
     _geom(door, f"{name}_panel", BOX, (t / 2, w / 2, hz_p), pos=(0, -s * (hy - w / 2), zc), rgba=door_rgba, mass=0.25)
-    _handle_bar(door, f"{name}_handle", (-t / 2, -s * (hy - 0.035), -hz + 2 * hz * handle_z_frac), "z", handle_len_m,
-                handle_rgba, standoff_m=standoff_m)
+    _handle_bar(
+        door,
+        f"{name}_handle",
+        (-t / 2, -s * (hy - 0.035), -hz + 2 * hz * handle_z_frac),
+        "z",
+        handle_len_m,
+        handle_rgba,
+        standoff_m=standoff_m,
+    )
     return body
 
 
-def add_sliding_lid_box(spec, name, pos, yaw, half_m, rgba, lid_rgba, handle_rgba, *, slide_sign: int = 1,
-                        travel_frac=0.6, knob_half_m=(0.012, 0.012, 0.013), dynamics: JointDynamics = SLIDE_DYNAMICS):
+def add_sliding_lid_box(
+    spec,
+    name,
+    pos,
+    yaw,
+    half_m,
+    rgba,
+    lid_rgba,
+    handle_rgba,
+    *,
+    slide_sign: int = 1,
+    travel_frac=0.6,
+    knob_half_m=(0.012, 0.012, 0.013),
+    dynamics: JointDynamics = SLIDE_DYNAMICS,
+):
     """A fixed open-top box whose flat lid ``{name}_part`` slides along ``slide_sign``·y.
 
     ``{name}_joint`` runs 0 … travel_frac·2hy on side rails that extend past the box; a
@@ -487,8 +604,14 @@ def add_sliding_lid_box(spec, name, pos, yaw, half_m, rgba, lid_rgba, handle_rgb
     travel = 2 * hy * travel_frac
     rail_half = hy + travel / 2
     for k in (-1, 1):
-        _geom(body, f"{name}_rail{'ab'[k > 0]}", BOX, (0.005, rail_half, 0.009),
-              pos=(k * (hx + 0.005), s * travel / 2, hz + 0.003), rgba=rgba)
+        _geom(
+            body,
+            f"{name}_rail{'ab'[k > 0]}",
+            BOX,
+            (0.005, rail_half, 0.009),
+            pos=(k * (hx + 0.005), s * travel / 2, hz + 0.003),
+            rgba=rgba,
+        )
     lid = body.add_body(name=f"{name}_part", pos=[0, 0, hz + lid_t / 2])
     _articulate(spec, lid, name, mujoco.mjtJoint.mjJNT_SLIDE, (0, s, 0), (0, travel), dynamics)
     _geom(lid, f"{name}_lid", BOX, (hx, hy, lid_t / 2), rgba=lid_rgba, mass=0.12)
@@ -497,10 +620,28 @@ def add_sliding_lid_box(spec, name, pos, yaw, half_m, rgba, lid_rgba, handle_rgb
     return body
 
 
-def add_hinged_door_cabinet(spec, name, pos, yaw, half_m, rgba, door_rgba, handle_rgba, *, hinge_side: int = 1,
-                            range_rad=1.65, lip_m=0.02, panel_frac=0.0, panel_rgba=None, window_rgba=None,
-                            handle_len_m=0.1, standoff_m=0.035, handle_inset_m=0.03, handle_z_frac=0.6,
-                            dynamics: JointDynamics = HINGE_DYNAMICS):
+def add_hinged_door_cabinet(
+    spec,
+    name,
+    pos,
+    yaw,
+    half_m,
+    rgba,
+    door_rgba,
+    handle_rgba,
+    *,
+    hinge_side: int = 1,
+    range_rad=1.65,
+    lip_m=0.02,
+    panel_frac=0.0,
+    panel_rgba=None,
+    window_rgba=None,
+    handle_len_m=0.1,
+    standoff_m=0.035,
+    handle_inset_m=0.03,
+    handle_z_frac=0.6,
+    dynamics: JointDynamics = HINGE_DYNAMICS,
+):
     """A fixed cabinet whose front door ``{name}_part`` swings out on a vertical hinge.
 
     The hinge runs along the door's outer edge at local y = hinge_side·hy; ``{name}_joint``
@@ -524,24 +665,63 @@ def add_hinged_door_cabinet(spec, name, pos, yaw, half_m, rgba, door_rgba, handl
     z_lo, z_hi = -hz + 0.005, hz + lip_m
     if panel_frac > 0:
         pw = 2 * hy - w
-        _geom(body, f"{name}_panel", BOX, (t / 2, pw / 2, (z_hi - z_lo) / 2),
-              pos=(-hx - t / 2, -s * (hy - pw / 2), (z_hi + z_lo) / 2), rgba=panel_rgba or rgba)
+        _geom(
+            body,
+            f"{name}_panel",
+            BOX,
+            (t / 2, pw / 2, (z_hi - z_lo) / 2),
+            pos=(-hx - t / 2, -s * (hy - pw / 2), (z_hi + z_lo) / 2),
+            rgba=panel_rgba or rgba,
+        )
     door = body.add_body(name=f"{name}_part", pos=[-hx - t, s * hy, 0])
     _articulate(spec, door, name, mujoco.mjtJoint.mjJNT_HINGE, (0, 0, -s), (0, range_rad), dynamics)
-    _geom(door, f"{name}_door", BOX, (t / 2, w / 2 - 0.001, (z_hi - z_lo) / 2), pos=(t / 2, -s * w / 2, (z_hi + z_lo) / 2),
-          rgba=door_rgba, mass=0.3)
+    _geom(
+        door,
+        f"{name}_door",
+        BOX,
+        (t / 2, w / 2 - 0.001, (z_hi - z_lo) / 2),
+        pos=(t / 2, -s * w / 2, (z_hi + z_lo) / 2),
+        rgba=door_rgba,
+        mass=0.3,
+    )
     if window_rgba is not None:
-        g = _geom(door, f"{name}_window", BOX, (0.001, w * 0.3, (z_hi - z_lo) * 0.3),
-                  pos=(-0.001, -s * w * 0.45, (z_hi + z_lo) / 2), rgba=window_rgba)
+        g = _geom(
+            door,
+            f"{name}_window",
+            BOX,
+            (0.001, w * 0.3, (z_hi - z_lo) * 0.3),
+            pos=(-0.001, -s * w * 0.45, (z_hi + z_lo) / 2),
+            rgba=window_rgba,
+        )
         g.contype = 0
         g.conaffinity = 0
-    _handle_bar(door, f"{name}_handle", (0, -s * (w - handle_inset_m), -hz + 2 * hz * handle_z_frac), "z", handle_len_m,
-                handle_rgba, standoff_m=standoff_m)
+    _handle_bar(
+        door,
+        f"{name}_handle",
+        (0, -s * (w - handle_inset_m), -hz + 2 * hz * handle_z_frac),
+        "z",
+        handle_len_m,
+        handle_rgba,
+        standoff_m=standoff_m,
+    )
     return body
 
 
-def add_hinged_lid_chest(spec, name, pos, yaw, half_m, rgba, lid_rgba, handle_rgba, *, range_rad=1.9,
-                         handle_len_m=0.1, standoff_m=0.035, dynamics: JointDynamics = HINGE_DYNAMICS):
+def add_hinged_lid_chest(
+    spec,
+    name,
+    pos,
+    yaw,
+    half_m,
+    rgba,
+    lid_rgba,
+    handle_rgba,
+    *,
+    range_rad=1.9,
+    handle_len_m=0.1,
+    standoff_m=0.035,
+    dynamics: JointDynamics = HINGE_DYNAMICS,
+):
     """A fixed open-top chest whose lid ``{name}_part`` hinges on the back top edge (local +x).
 
     ``{name}_joint`` (axis local +y) lifts the front edge from 0 to ``range_rad``; past
@@ -556,8 +736,16 @@ def add_hinged_lid_chest(spec, name, pos, yaw, half_m, rgba, lid_rgba, handle_rg
     _shell(body, name, half_m, wall, rgba, open_side="top")
     lid = body.add_body(name=f"{name}_part", pos=[hx, 0, hz])
     _articulate(spec, lid, name, mujoco.mjtJoint.mjJNT_HINGE, (0, 1, 0), (0, range_rad), dynamics)
-    _geom(lid, f"{name}_lid", BOX, (hx + over / 2, hy + over, lid_t / 2), pos=(-hx - over / 2, 0, lid_t / 2),
-          rgba=lid_rgba, mass=0.2)
-    _handle_bar(lid, f"{name}_handle", (-2 * hx - over, 0, lid_t / 2), "y", handle_len_m, handle_rgba,
-                standoff_m=standoff_m)
+    _geom(
+        lid,
+        f"{name}_lid",
+        BOX,
+        (hx + over / 2, hy + over, lid_t / 2),
+        pos=(-hx - over / 2, 0, lid_t / 2),
+        rgba=lid_rgba,
+        mass=0.2,
+    )
+    _handle_bar(
+        lid, f"{name}_handle", (-2 * hx - over, 0, lid_t / 2), "y", handle_len_m, handle_rgba, standoff_m=standoff_m
+    )
     return body

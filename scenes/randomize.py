@@ -108,6 +108,15 @@ def add_distractors(
             x, y, z, w = Rotation.from_euler("zx", [yaw, np.pi / 2]).as_quat()  # lying on its side
             body.quat = [float(w), float(x), float(y), float(z)]
             half = (0.055, 0.008, 0.008)
-        out.append(SceneObject(name=name, category=category, colour=colour, body=name, role="distractor",
-                               synonyms=synonyms, size_m=half))
+        out.append(
+            SceneObject(
+                name=name,
+                category=category,
+                colour=colour,
+                body=name,
+                role="distractor",
+                synonyms=synonyms,
+                size_m=half,
+            )
+        )
     return out

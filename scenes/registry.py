@@ -19,8 +19,15 @@ import functools
 from robot.names import COMPOUND_SKILL, SKILLS, UNSEEN_SKILLS
 from scenes.task import Episode, Task, TaskError
 
-__all__ = ["TASKS", "get_task", "tasks_for_skill", "instruction_templates", "make_episode", "task_names",
-           "compound_task_names"]
+__all__ = [
+    "TASKS",
+    "get_task",
+    "tasks_for_skill",
+    "instruction_templates",
+    "make_episode",
+    "task_names",
+    "compound_task_names",
+]
 
 
 @functools.cache

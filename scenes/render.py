@@ -49,8 +49,15 @@ class CameraRenderer:
         object_names: names those indices refer to.
     """
 
-    def __init__(self, model: mujoco.MjModel, K: np.ndarray, T_base_cam: np.ndarray, geom_object: np.ndarray,
-                 object_names: list[str], cfg: RenderConfig | None = None) -> None:
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        K: np.ndarray,
+        T_base_cam: np.ndarray,
+        geom_object: np.ndarray,
+        object_names: list[str],
+        cfg: RenderConfig | None = None,
+    ) -> None:
         self.cfg = cfg or RenderConfig()
         self.model = model
         self.K = np.asarray(K, float)

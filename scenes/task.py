@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import abc
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
@@ -21,6 +22,9 @@ from robot.names import VARIANTS
 from robot.robots import RobotConfig, home_q, robot_config
 from scenes.objects import SceneObject
 from scenes.workcell import WorkcellConfig, build_workcell
+
+if TYPE_CHECKING:
+    from scenes.render import CameraRenderer, RenderConfig
 
 __all__ = ["Task", "Layout", "Episode", "Placer", "Recording", "TaskError", "quat_to_mat"]
 
@@ -253,8 +257,11 @@ class Episode(ArmCommander):
     def joint_kinds(self) -> dict[str, str]:
         """Object name → "slide" / "hinge" of every moving part of the episode."""
         hinge = mujoco.mjtJoint.mjJNT_HINGE
-        return {o.name: "hinge" if self.model.joint(o.joint).type == hinge else "slide"
-                for o in self.layout.objects if o.joint}
+        return {
+            o.name: "hinge" if self.model.joint(o.joint).type == hinge else "slide"
+            for o in self.layout.objects
+            if o.joint
+        }
 
     def body_pose(self, body: str) -> np.ndarray:
         """T_base_body (4, 4) of MuJoCo body ``body`` (base = world)."""

@@ -117,7 +117,9 @@ def _add_table_material(spec: mujoco.MjSpec, cfg: WorkcellConfig) -> str:
         "grain": mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
         "noise": mujoco.mjtBuiltin.mjBUILTIN_FLAT,
     }[cfg.table_texture]
-    tex = spec.add_texture(name="table_tex", type=mujoco.mjtTexture.mjTEXTURE_2D, builtin=builtin, width=128, height=128)
+    tex = spec.add_texture(
+        name="table_tex", type=mujoco.mjtTexture.mjTEXTURE_2D, builtin=builtin, width=128, height=128
+    )
     tex.rgb1 = list(cfg.table_rgba[:3])
     tex.rgb2 = list(cfg.texture_rgb2)
     if cfg.table_texture == "noise":
@@ -200,7 +202,11 @@ def build_workcell(cfg: WorkcellConfig) -> mujoco.MjSpec:
     mat = _add_table_material(spec, cfg)
     spec.add_material(name="floor_mat", rgba=[0.32, 0.34, 0.36, 1.0])
     world.add_geom(
-        name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3.0, 3.0, 0.1], pos=[0.0, 0.0, -0.75], material="floor_mat"
+        name="floor",
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        size=[3.0, 3.0, 0.1],
+        pos=[0.0, 0.0, -0.75],
+        material="floor_mat",
     )
     world.add_geom(
         name="table",
@@ -218,7 +224,9 @@ def build_workcell(cfg: WorkcellConfig) -> mujoco.MjSpec:
         specular=[0.2, 0.2, 0.2],
         castshadow=True,
     )
-    world.add_light(name="fill", pos=[1.5, -1.0, 1.5], dir=[-0.6, 0.4, -0.6], diffuse=[0.25, 0.25, 0.25], castshadow=False)
+    world.add_light(
+        name="fill", pos=[1.5, -1.0, 1.5], dir=[-0.6, 0.4, -0.6], diffuse=[0.25, 0.25, 0.25], castshadow=False
+    )
 
     cam = world.add_camera(name="front", pos=list(cfg.camera.eye_m), fovy=cfg.camera.fovy_deg)
     right, up, _ = look_at_axes(np.asarray(cfg.camera.eye_m, float), np.asarray(cfg.camera.target_m, float))

@@ -12,11 +12,11 @@ from pathlib import Path
 
 import numpy as np
 
-from sadiff_core.plan import Plan
-from scenes.registry import make_episode
-from robot.robots import robot_config
 from robot.commander import CONTROL_DT_S
 from robot.ik import arm_ik
+from robot.robots import robot_config
+from sadiff_core.plan import Plan
+from scenes.registry import make_episode
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -27,8 +27,13 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def smooth_plan(task: str = "pick_block_plate", seed: int = 0, variant: str = "train", duration_s: float = 2.0,
-                reach_rad: float = 0.3) -> Plan:
+def smooth_plan(
+    task: str = "pick_block_plate",
+    seed: int = 0,
+    variant: str = "train",
+    duration_s: float = 2.0,
+    reach_rad: float = 0.3,
+) -> Plan:
     """A plan record whose arm moves smoothly (minimum-jerk) from the episode's start to a pose
     ``reach_rad`` away on joints 1 and 4 and back: inside every limit the gate checks."""
     ep = make_episode(task, seed, variant)
@@ -44,21 +49,57 @@ def smooth_plan(task: str = "pick_block_plate", seed: int = 0, variant: str = "t
     ik = arm_ik(ep.robot.name)
     T = np.stack([ik.fk(qk) for qk in q])
     S, Tn, N = 1, 32, 4
-    return Plan(instruction="wave", scene={"task": task, "seed": seed, "variant": variant},
-                checkpoint={"path": "", "weights_sha256": ""}, boxes=[], target="", skill="pick_place",
-                skill_probs={}, keypoints_px=np.zeros((N, 2)), flows_px=np.zeros((S, Tn, N, 2)), best=0, lam=1.0,
-                use_prior=True, T_base_obj_rel=np.tile(np.eye(4), (Tn, 1, 1)), centroid_base_m=np.zeros((Tn, 3)),
-                residual_px=np.zeros(Tn), converged=np.ones(Tn, bool), sample_scores=np.zeros(S),
-                robot=cfg.name, joint_names=list(cfg.arm_joints), T_base_tcp=T, q_rad=q,
-                qd_rad_s=np.gradient(q, CONTROL_DT_S, axis=0), dt_s=CONTROL_DT_S)
+    return Plan(
+        instruction="wave",
+        scene={"task": task, "seed": seed, "variant": variant},
+        checkpoint={"path": "", "weights_sha256": ""},
+        boxes=[],
+        target="",
+        skill="pick_place",
+        skill_probs={},
+        keypoints_px=np.zeros((N, 2)),
+        flows_px=np.zeros((S, Tn, N, 2)),
+        best=0,
+        lam=1.0,
+        use_prior=True,
+        T_base_obj_rel=np.tile(np.eye(4), (Tn, 1, 1)),
+        centroid_base_m=np.zeros((Tn, 3)),
+        residual_px=np.zeros(Tn),
+        converged=np.ones(Tn, bool),
+        sample_scores=np.zeros(S),
+        robot=cfg.name,
+        joint_names=list(cfg.arm_joints),
+        T_base_tcp=T,
+        q_rad=q,
+        qd_rad_s=np.gradient(q, CONTROL_DT_S, axis=0),
+        dt_s=CONTROL_DT_S,
+    )
 
 
 def start_executor(name: str, port: int, state_dir: Path, robot: str = "panda", *extra: str) -> subprocess.Popen:
     """``sadiff-executor`` as a real process connecting to 127.0.0.1:port."""
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), "PYTHONUNBUFFERED": "1"}
-    return subprocess.Popen([sys.executable, "-m", "sadiff_core.remote.executor", "--robot", robot, "--name", name,
-                             "--port", str(port), "--state-dir", str(state_dir), *extra],
-                            cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    return subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "sadiff_core.remote.executor",
+            "--robot",
+            robot,
+            "--name",
+            name,
+            "--port",
+            str(port),
+            "--state-dir",
+            str(state_dir),
+            *extra,
+        ],
+        cwd=REPO,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
 
 
 def wait_for(pred, timeout_s: float, what: str, every_s: float = 0.05):
@@ -86,6 +127,11 @@ def stop(proc: subprocess.Popen) -> str:
 def start_planner(name: str, port: int, *extra: str) -> subprocess.Popen:
     """``sadiff-planner`` as a real process connecting to 127.0.0.1:port."""
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), "PYTHONUNBUFFERED": "1"}
-    return subprocess.Popen([sys.executable, "-m", "sadiff_core.remote.planner_worker", "--name", name,
-                             "--port", str(port), *extra],
-                            cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    return subprocess.Popen(
+        [sys.executable, "-m", "sadiff_core.remote.planner_worker", "--name", name, "--port", str(port), *extra],
+        cwd=REPO,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )

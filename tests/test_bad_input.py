@@ -6,10 +6,10 @@ fits no skill is refused in ``tests/test_app.py``; missing and NaN depth in
 from __future__ import annotations
 
 import pytest
+from remote_helpers import free_port
 
 from app.config import StudioConfig
 from app.studio import StudioApp
-from remote_helpers import free_port
 
 
 @pytest.fixture(scope="module")
@@ -18,13 +18,16 @@ def tab():
         yield app.new_tab(app.server.gui, app.server.scene)
 
 
-@pytest.mark.parametrize("instruction, says", [
-    ("", "empty"),
-    ("   ", "empty"),
-    ("pick up the " + "very " * 2000 + "red block", "characters"),
-    ("把红色方块放到盘子上", "names no object"),
-    ("pick up the purple banana 🍌", "purple banana"),
-])
+@pytest.mark.parametrize(
+    "instruction, says",
+    [
+        ("", "empty"),
+        ("   ", "empty"),
+        ("pick up the " + "very " * 2000 + "red block", "characters"),
+        ("把红色方块放到盘子上", "names no object"),
+        ("pick up the purple banana 🍌", "purple banana"),
+    ],
+)
 def test_a_bad_instruction_is_an_error_and_the_next_good_one_plans(tab, instruction, says):
     assert not tab.plan(instruction)
     assert tab.error_md.visible and says in tab.error_md.content, tab.error_md.content

@@ -6,12 +6,12 @@ import mujoco
 import numpy as np
 import pytest
 
+from robot.names import COMPOUND_SKILL, SKILLS, UNSEEN_SKILLS
+from sadiff_core.perception.boxes import Box
 from sadiff_core.perception.detect import is_part_of
 from sadiff_core.planner import skill_misfit
-from sadiff_core.perception.boxes import Box
-from scenes.render import RenderConfig
 from scenes.registry import compound_task_names, get_task, make_episode, task_names, tasks_for_skill
-from robot.names import COMPOUND_SKILL, SKILLS, UNSEEN_SKILLS
+from scenes.render import RenderConfig
 from scenes.task import Episode, TaskError
 from scenes.tasks.articulated import SUCCESS_FRACTION
 from scenes.tasks.compound import CABINET, LOWER_WORDS, UPPER_WORDS, drawer_interior
@@ -120,8 +120,9 @@ def test_stage_success_follows_the_state():
     assert ep.task.stage_success(ep) == [True, True] and ep.success(), ep.task.progress(ep)
 
 
-@pytest.mark.parametrize("task, seed", [("put_away_drawer", 0), ("put_away_drawer", 1),
-                                        ("door_then_place", 0), ("door_then_place", 1)])
+@pytest.mark.parametrize(
+    "task, seed", [("put_away_drawer", 0), ("put_away_drawer", 1), ("door_then_place", 0), ("door_then_place", 1)]
+)
 def test_oracle_reaches_every_stage(task, seed):
     ep = make_episode(task, seed)
     assert not ep.success()

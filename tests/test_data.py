@@ -137,7 +137,12 @@ def test_parse_seeds_and_cli_errors(capsys):
     assert parse_seeds("0-3,7") == [0, 1, 2, 3, 7]
     assert parse_seeds("5") == [5]
     parser = build_parser()
-    for bad in (["oracle", "--seeds", "4-2"], ["oracle", "--seeds", "a"], ["generate"], ["oracle", "--tasks", "no_such"]):
+    for bad in (
+        ["oracle", "--seeds", "4-2"],
+        ["oracle", "--seeds", "a"],
+        ["generate"],
+        ["oracle", "--tasks", "no_such"],
+    ):
         with pytest.raises(SystemExit) as e:
             main(bad)
         assert e.value.code == 2
@@ -148,7 +153,9 @@ def test_parse_seeds_and_cli_errors(capsys):
 
 def test_oracle_cli_writes_json(tmp_path):
     out = tmp_path / "oracle.json"
-    rc = main(["oracle", "--seeds", "0", "--tasks", "pick_block_plate", "--json", str(out), "--workers", "1", "--no-progress"])
+    rc = main(
+        ["oracle", "--seeds", "0", "--tasks", "pick_block_plate", "--json", str(out), "--workers", "1", "--no-progress"]
+    )
     assert rc == 0
     j = json.loads(out.read_text())
     assert j["seeds"] == [0] and j["variant"] == "train" and j["tasks"] == ["pick_block_plate"]
@@ -172,8 +179,26 @@ def test_lk_eval_reports_errors_below_the_no_motion_baseline():
 def test_generate_cli_with_two_spawned_workers_matches_the_in_process_run(dataset, tmp_path, capsys):
     out, _ = dataset
     other = tmp_path / "par"
-    args = ["generate", "--out", str(other), "--demos-per-task", "1", "--tasks", *TASKS, "--workers", "2",
-            "--size", "64", "--frames", "8", "--grid", "8", "--points", "32", "--no-progress"]
+    args = [
+        "generate",
+        "--out",
+        str(other),
+        "--demos-per-task",
+        "1",
+        "--tasks",
+        *TASKS,
+        "--workers",
+        "2",
+        "--size",
+        "64",
+        "--frames",
+        "8",
+        "--grid",
+        "8",
+        "--points",
+        "32",
+        "--no-progress",
+    ]
     assert main(args) == 0
     printed = capsys.readouterr().out
     assert "2/2 demos done" in printed and "wall time" in printed and "on disk" in printed

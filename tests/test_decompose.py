@@ -18,8 +18,14 @@ from sadiff_core.perception.detect import DetectionError
 
 
 def _obj(name, descriptors, body=None, part="", joint="", part_of=""):
-    return Obj(name=name, descriptors=tuple(descriptors), body=body or name, part=part or body or name, joint=joint,
-               part_of=part_of)
+    return Obj(
+        name=name,
+        descriptors=tuple(descriptors),
+        body=body or name,
+        part=part or body or name,
+        joint=joint,
+        part_of=part_of,
+    )
 
 
 # A cabinet with a door, a side table with two drawers, and things to put away.
@@ -39,10 +45,16 @@ def _box(lo, hi):
 
 
 FACTS = SceneFacts(
-    {"cabinet": _box([0.5, -0.1, 0], [0.6, 0.1, 0.2]), "door": _box([0.48, -0.1, 0.0], [0.5, 0.1, 0.2]),
-     "b1": _box([0.40, 0.10, 0], [0.44, 0.14, 0.04]), "b2": _box([0.40, -0.14, 0], [0.44, -0.10, 0.04]),
-     "apple": _box([0.3, 0, 0], [0.34, 0.04, 0.04]), "plate": _box([0.35, 0.2, 0], [0.45, 0.3, 0.01])},
-    {"door": "hinge"})
+    {
+        "cabinet": _box([0.5, -0.1, 0], [0.6, 0.1, 0.2]),
+        "door": _box([0.48, -0.1, 0.0], [0.5, 0.1, 0.2]),
+        "b1": _box([0.40, 0.10, 0], [0.44, 0.14, 0.04]),
+        "b2": _box([0.40, -0.14, 0], [0.44, -0.10, 0.04]),
+        "apple": _box([0.3, 0, 0], [0.34, 0.04, 0.04]),
+        "plate": _box([0.35, 0.2, 0], [0.45, 0.3, 0.01]),
+    },
+    {"door": "hinge"},
+)
 
 
 @pytest.mark.parametrize("text, clauses", [
@@ -66,19 +78,29 @@ def _steps(text, objects=OBJECTS, facts=FACTS):
 
 def test_a_compound_instruction_becomes_ordered_subtasks_with_their_skills():
     assert _steps("open the cabinet door, then put the red block on the green plate") == [
-        ("hinge_opening", "door", "cabinet"), ("pick_place", "b1", "plate")]
+        ("hinge_opening", "door", "cabinet"),
+        ("pick_place", "b1", "plate"),
+    ]
     assert _steps("put the apple on the plate and then push the black puck to the plate") == [
-        ("pick_place", "apple", "plate"), ("pushing", "puck", "plate")]
+        ("pick_place", "apple", "plate"),
+        ("pushing", "puck", "plate"),
+    ]
     assert _steps("pick up the apple and place it on the plate") == [("pick_place", "apple", "plate")]  # one skill
     assert _steps("open the cabinet and then put the apple in it") == [
-        ("hinge_opening", "door", "cabinet"), ("pick_place", "apple", "door")]  # "it" = what was opened
+        ("hinge_opening", "door", "cabinet"),
+        ("pick_place", "apple", "door"),
+    ]  # "it" = what was opened
 
 
 def test_what_must_open_first_is_inserted_once():
-    steps = RuleDecomposer().decompose("put the apple in the cabinet, then put the red block in the cabinet",
-                                       OBJECTS, FACTS)
+    steps = RuleDecomposer().decompose(
+        "put the apple in the cabinet, then put the red block in the cabinet", OBJECTS, FACTS
+    )
     assert [(s.skill, s.target, s.reference) for s in steps] == [
-        ("hinge_opening", "door", "cabinet"), ("pick_place", "apple", "cabinet"), ("pick_place", "b1", "cabinet")]
+        ("hinge_opening", "door", "cabinet"),
+        ("pick_place", "apple", "cabinet"),
+        ("pick_place", "b1", "cabinet"),
+    ]
     assert steps[0].clause == "" and "must be open" in steps[0].why
     assert steps[0].instruction == "open the door of the white cabinet"
     assert _steps("open the door, then put the apple in the cabinet")[0] == ("hinge_opening", "door", "cabinet")
@@ -87,11 +109,14 @@ def test_what_must_open_first_is_inserted_once():
 
 def test_selectors_are_read_from_the_observed_3d_boxes():
     # b1 lies at +y (the robot's left), b2 at −y.
-    steps = RuleDecomposer().decompose("put the left block on the plate then push the right block to the plate",
-                                       OBJECTS, FACTS)
+    steps = RuleDecomposer().decompose(
+        "put the left block on the plate then push the right block to the plate", OBJECTS, FACTS
+    )
     assert [(s.target, s.reference) for s in steps] == [("b1", "plate"), ("b2", "plate")]
     assert steps[0].instruction == "put the red block on the green plate"  # unique names are used as such
-    swapped = SceneFacts({**FACTS.extents_m, "b1": FACTS.extents_m["b2"], "b2": FACTS.extents_m["b1"]}, FACTS.joint_kinds)
+    swapped = SceneFacts(
+        {**FACTS.extents_m, "b1": FACTS.extents_m["b2"], "b2": FACTS.extents_m["b1"]}, FACTS.joint_kinds
+    )
     assert _steps("put the left block on the plate", facts=swapped) == [("pick_place", "b2", "plate")]
     level = SceneFacts({**FACTS.extents_m, "b2": FACTS.extents_m["b1"]}, FACTS.joint_kinds)
     with pytest.raises(DecompositionError, match="level within 1 cm"):
@@ -101,16 +126,26 @@ def test_selectors_are_read_from_the_observed_3d_boxes():
 
 
 def test_two_drawers_told_apart_by_height():
-    objs = [_obj("chest", ("brown cabinet", "cabinet")),
-            _obj("top", ("drawer",), body="chest_top", joint="j1", part_of="chest"),
-            _obj("low", ("drawer",), body="chest_low", joint="j2", part_of="chest"),
-            _obj("apple", ("red apple", "apple"))]
-    facts = SceneFacts({"chest": _box([0.5, -0.2, 0], [0.7, 0.2, 0.3]), "top": _box([0.45, 0, 0.2], [0.5, 0.2, 0.3]),
-                        "low": _box([0.45, -0.2, 0.05], [0.5, 0, 0.15]), "apple": _box([0.3, 0, 0], [0.34, 0.04, 0.04])},
-                       {"top": "slide", "low": "slide"})
+    objs = [
+        _obj("chest", ("brown cabinet", "cabinet")),
+        _obj("top", ("drawer",), body="chest_top", joint="j1", part_of="chest"),
+        _obj("low", ("drawer",), body="chest_low", joint="j2", part_of="chest"),
+        _obj("apple", ("red apple", "apple")),
+    ]
+    facts = SceneFacts(
+        {
+            "chest": _box([0.5, -0.2, 0], [0.7, 0.2, 0.3]),
+            "top": _box([0.45, 0, 0.2], [0.5, 0.2, 0.3]),
+            "low": _box([0.45, -0.2, 0.05], [0.5, 0, 0.15]),
+            "apple": _box([0.3, 0, 0], [0.34, 0.04, 0.04]),
+        },
+        {"top": "slide", "low": "slide"},
+    )
     steps = RuleDecomposer().decompose("put the apple in the lower drawer", objs, facts)
-    assert [(s.skill, s.target, s.reference) for s in steps] == [("slide_opening", "low", "chest"),
-                                                                 ("pick_place", "apple", "low")]
+    assert [(s.skill, s.target, s.reference) for s in steps] == [
+        ("slide_opening", "low", "chest"),
+        ("pick_place", "apple", "low"),
+    ]
     assert steps[0].instruction == "open the lower drawer of the brown cabinet"
     assert steps[1].instruction == "put the red apple in the lower drawer"
     assert [s.target for s in RuleDecomposer().decompose("open the top drawer", objs, facts)] == ["top"]
@@ -163,12 +198,18 @@ def endpoint():
 
 def test_the_llm_decomposer_sends_the_scene_and_a_schema_and_validates_the_answer(endpoint, monkeypatch):
     monkeypatch.setenv("SADIFF_DECOMPOSER_API_KEY", "sk-test")
-    _Endpoint.answer = {"subtasks": [{"skill": "hinge_opening", "target": "door", "reference": "cabinet"},
-                                     {"skill": "pick_place", "target": "apple", "reference": "cabinet"}]}
+    _Endpoint.answer = {
+        "subtasks": [
+            {"skill": "hinge_opening", "target": "door", "reference": "cabinet"},
+            {"skill": "pick_place", "target": "apple", "reference": "cabinet"},
+        ]
+    }
     dec = LLMDecomposer(LLMDecomposerConfig(endpoint, model="local-7b"))
     steps = dec.decompose("put the apple away in the cabinet", OBJECTS, FACTS)
-    assert [(s.skill, s.target, s.reference) for s in steps] == [("hinge_opening", "door", "cabinet"),
-                                                                 ("pick_place", "apple", "cabinet")]
+    assert [(s.skill, s.target, s.reference) for s in steps] == [
+        ("hinge_opening", "door", "cabinet"),
+        ("pick_place", "apple", "cabinet"),
+    ]
     assert steps[1].instruction == "put the red apple in the white cabinet"
     path, headers, body = _Endpoint.requests[0]
     assert path == "/v1/chat/completions" and headers["Authorization"] == "Bearer sk-test"
@@ -212,8 +253,10 @@ def test_the_studio_plans_and_runs_a_compound_instruction_step_by_step():
         p.instruction.value = "put the black block on the green plate, then put the pink block on the green plate"
         p.form.submit()
         assert not p.error_md.visible, p.error_md.content
-        assert [(st.subtask.target, st.subtask.reference) for st in s.stages] == [("obj", "dest"),
-                                                                                  ("distractor_0", "dest")]
+        assert [(st.subtask.target, st.subtask.reference) for st in s.stages] == [
+            ("obj", "dest"),
+            ("distractor_0", "dest"),
+        ]
         assert all(st.executed and st.plan.feasible for st in s.stages)
         first, second = s.stages
         # The second step saw the first step's outcome: the black block moved in its observation.
@@ -246,7 +289,12 @@ def test_a_long_horizon_scene_decomposes_as_its_ground_truth():
     gl = GLThread()
     try:
         s = Session(StudioConfig(model_px=128, display_px=96), gl)
-        for task, seed in [("put_away_drawer", 0), ("put_away_drawer", 1), ("put_away_drawer", 5), ("door_then_place", 0)]:
+        for task, seed in [
+            ("put_away_drawer", 0),
+            ("put_away_drawer", 1),
+            ("put_away_drawer", 5),
+            ("door_then_place", 0),
+        ]:
             ep = s.load(task, seed, "train")
             steps = s.decompose(ep.instruction)
             truth = ep.layout.params["subtasks"]

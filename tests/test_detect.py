@@ -8,6 +8,8 @@ import mujoco
 import numpy as np
 import pytest
 
+from robot.camera import Observation
+from robot.names import VARIANTS
 from sadiff_core.perception.boxes import Box
 from sadiff_core.perception.detect import (
     DetectionError,
@@ -19,10 +21,8 @@ from sadiff_core.perception.detect import (
     ground,
     is_part_of,
 )
-from robot.camera import Observation
-from scenes.render import RenderConfig
 from scenes.registry import make_episode, task_names
-from robot.names import VARIANTS
+from scenes.render import RenderConfig
 
 
 @dataclass
@@ -106,17 +106,21 @@ def test_named_fixture_brings_its_part():
     assert [x.implicit for x in g] == [False, True] and g[1].phrase == "black cabinet"
     assert [x.name for x in ground("open the black cabinet", CABINETS, DetectorConfig(include_parts=False))] == ["cab2"]
     # The builders' convention links a part by its body name alone: "{fixture body}_part".
-    microwave = [Obj("part", ("silver door", "door"), body="fixture_part", part="fixture_part"),
-                 Obj("fixture", ("silver microwave", "microwave"), body="fixture", part="fixture")]
+    microwave = [
+        Obj("part", ("silver door", "door"), body="fixture_part", part="fixture_part"),
+        Obj("fixture", ("silver microwave", "microwave"), body="fixture", part="fixture"),
+    ]
     assert names("open the silver microwave", microwave) == ["fixture", "part"]
     assert names("open the door of the microwave", microwave) == ["part", "fixture"]
 
 
 def test_part_of_links_several_parts_to_one_fixture():
-    cabinet = [Obj("cab", ("white cabinet", "cabinet"), body="cab"),
-               Obj("d_a", ("white drawer", "drawer"), body="cab_a_part", part_of="cab"),
-               Obj("d_b", ("white drawer", "drawer"), body="cab_b_part", part_of="cab"),
-               Obj("apple", ("red apple", "apple"), body="apple")]
+    cabinet = [
+        Obj("cab", ("white cabinet", "cabinet"), body="cab"),
+        Obj("d_a", ("white drawer", "drawer"), body="cab_a_part", part_of="cab"),
+        Obj("d_b", ("white drawer", "drawer"), body="cab_b_part", part_of="cab"),
+        Obj("apple", ("red apple", "apple"), body="apple"),
+    ]
     assert is_part_of(cabinet[1], cabinet[0]) and is_part_of(cabinet[2], cabinet[0])
     assert not is_part_of(cabinet[0], cabinet[1]) and not is_part_of(cabinet[3], cabinet[0])
     assert not is_part_of(cabinet[1], cabinet[2])
@@ -129,8 +133,9 @@ def test_part_of_links_several_parts_to_one_fixture():
 def test_hidden_implicit_part_is_skipped_named_one_is_not():
     seg = np.full((8, 8), -1, dtype=np.int16)
     seg[2:5, 2:6] = 0  # only the cabinet is visible
-    obs = Observation(np.zeros((8, 8, 3), np.uint8), np.ones((8, 8), np.float32), np.eye(3), np.eye(4), seg,
-                      ["cab1", "drawer1"])
+    obs = Observation(
+        np.zeros((8, 8, 3), np.uint8), np.ones((8, 8), np.float32), np.eye(3), np.eye(4), seg, ["cab1", "drawer1"]
+    )
     boxes = detect(obs, "open the white cabinet", CABINETS[:2])
     assert [(b.name, b.xyxy_px) for b in boxes] == [("cab1", (2.0, 2.0, 6.0, 5.0))]
     with pytest.raises(DetectionError, match="not visible"):

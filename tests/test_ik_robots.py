@@ -6,9 +6,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from scenes.registry import make_episode
-from robot.robots import ROBOTS, home_q, robot_config
 from robot.ik import arm_ik
+from robot.robots import ROBOTS, home_q, robot_config
+from scenes.registry import make_episode
 from scenes.workcell import WorkcellConfig, build_workcell, camera_intrinsics, camera_pose
 
 ROBOT_NAMES = sorted(ROBOTS)
@@ -123,8 +123,16 @@ def test_direct_qp_step_equals_pink_solve_ik(robot: str) -> None:
     from robot.robots import robot_urdf
 
     cfg = robot_config(robot)
-    make = lambda backend: ArmIK(robot_urdf(robot), cfg.arm_joints, cfg.tcp_frame, home_q(robot),  # noqa: E731
-                                 np.asarray(cfg.max_vel_rad_s), IKConfig(backend=backend))
+    def make(backend: str) -> ArmIK:
+        return ArmIK(
+            robot_urdf(robot),
+            cfg.arm_joints,
+            cfg.tcp_frame,
+            home_q(robot),
+            np.asarray(cfg.max_vel_rad_s),
+            IKConfig(backend=backend),
+        )
+
     direct, ref = make("direct"), make("pink")
     rng = np.random.default_rng(0)
     moved = 0.0

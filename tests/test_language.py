@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sadiff_core.perception.detect import DetectionError, ground
 from sadiff_core.language.normalize import normalise, tokens
 from sadiff_core.language.placeholders import PlaceholderError, fields, fill
 from sadiff_core.language.roles import Mention, assign_roles
+from sadiff_core.perception.detect import DetectionError, ground
 from scenes.registry import make_episode
 
 SET_DIR = Path(__file__).resolve().parents[1] / "sadiff_core" / "eval" / "language_set"
@@ -20,22 +20,27 @@ SET_DIR = Path(__file__).resolve().parents[1] / "sadiff_core" / "eval" / "langua
 
 def test_typos_and_spelling_are_mended_but_real_words_are_not():
     scene = ["green", "block", "grey", "plate", "bowl", "drawer", "cabinet"]
-    assert normalise("Pikc up the gren blcok and plce it on the gray plate", scene) == \
-        "pick up the green block and place it on the grey plate"
+    assert (
+        normalise("Pikc up the gren blcok and plce it on the gray plate", scene)
+        == "pick up the green block and place it on the grey plate"
+    )
     assert normalise("open the cabinet’s drawr", scene) == "open the cabinet's drawer"
     assert normalise("put the ball in the bowl", scene) == "put the ball in the bowl"  # "ball" is a word
     assert tokens("apple -> box w/ care") == ["apple", "to", "box", "with", "care"]
 
 
-@pytest.mark.parametrize("text, target, reference", [
-    ("put the red block on the blue plate", "block", "plate"),
-    ("onto the blue plate, put the red block", "block", "plate"),
-    ("into the blue bowl pour the green cup", "cup", "bowl"),
-    ("fill the blue bowl with the beads from the green cup", "cup", "bowl"),
-    ("use the yellow sponge to wipe the black stain", "sponge", "stain"),
-    ("wipe the black stain with the yellow sponge", "sponge", "stain"),
-    ("stack the red block on top of the blue plate", "block", "plate"),
-])
+@pytest.mark.parametrize(
+    "text, target, reference",
+    [
+        ("put the red block on the blue plate", "block", "plate"),
+        ("onto the blue plate, put the red block", "block", "plate"),
+        ("into the blue bowl pour the green cup", "cup", "bowl"),
+        ("fill the blue bowl with the beads from the green cup", "cup", "bowl"),
+        ("use the yellow sponge to wipe the black stain", "sponge", "stain"),
+        ("wipe the black stain with the yellow sponge", "sponge", "stain"),
+        ("stack the red block on top of the blue plate", "block", "plate"),
+    ],
+)
 def test_roles_come_from_the_prepositions(text, target, reference):
     toks = tokens(text)
     mentions = [Mention(n, toks.index(n) - 1, toks.index(n) + 1) for n in (target, reference)]
@@ -75,16 +80,27 @@ def test_one_stands_for_the_noun_before_it():
 
 
 def test_the_benchmark_sets_are_big_and_split_by_family():
-    rows = {s: [json.loads(line) for line in (SET_DIR / f"{s}.jsonl").read_text().splitlines() if line.strip()]
-            for s in ("tune", "test")}
+    rows = {
+        s: [json.loads(line) for line in (SET_DIR / f"{s}.jsonl").read_text().splitlines() if line.strip()]
+        for s in ("tune", "test")
+    }
     fams = {s: {r["family"] for r in rs} for s, rs in rows.items()}
     assert not fams["tune"] & fams["test"]
     every = rows["tune"] + rows["test"]
     counts = Counter(r["skill"] for r in every)
     assert sum(v for k, v in counts.items() if k != "none") >= 600 and counts["none"] >= 200
-    assert {"pouring", "pick_place", "pushing", "slide_opening", "hinge_opening", "stacking", "wiping", "compound"} <= set(counts)
+    assert {
+        "pouring",
+        "pick_place",
+        "pushing",
+        "slide_opening",
+        "hinge_opening",
+        "stacking",
+        "wiping",
+        "compound",
+    } <= set(counts)
     for r in every:  # every template fills on the tasks it names
-        for task in (r["tasks"] if r["tasks"] != ["*"] else ["pick_block_plate"]):
+        for task in r["tasks"] if r["tasks"] != ["*"] else ["pick_block_plate"]:
             fill(r["text"], make_episode(task, 0))
 
 

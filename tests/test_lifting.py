@@ -6,12 +6,19 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from robot.camera import Observation
 from sadiff_core.lifting.lift import LiftSettings, lift_flows
 from sadiff_core.lifting.reference import fit_scipy_lm, fit_solvepnp
 from sadiff_core.lifting.solver import LiftConfig, LiftError, fit_rigid_motion
-from sadiff_core.lifting.templates import (MIN_AXIS_COHERENCE, SkillFrame, SkillTemplates, TemplateError, TemplateMode,
-                                           build_templates, mirror_axis)
-from robot.camera import Observation
+from sadiff_core.lifting.templates import (
+    MIN_AXIS_COHERENCE,
+    SkillFrame,
+    SkillTemplates,
+    TemplateError,
+    TemplateMode,
+    build_templates,
+    mirror_axis,
+)
 
 K = np.array([[300.0, 0.0, 64.0], [0.0, 300.0, 64.0], [0.0, 0.0, 1.0]])  # a 6 cm object at 0.6 m spans ~30 px
 
@@ -100,7 +107,9 @@ def test_the_rotation_prior_pulls_the_angle_toward_its_target():
     X = _object(rng)
     Tgt = _motion(T=8, rot=(0.0, 0.0, 0.6), trans=(0.02, 0.0, 0.0))
     uv = _project(Tgt, X) + rng.normal(0, 0.5, (8, 256, 2))
-    R_bar = np.stack([Rotation.from_rotvec([0.0, 0.0, 1.2 * s]).as_matrix() for s in np.linspace(0, 1, 8)])  # twice the truth
+    R_bar = np.stack(
+        [Rotation.from_rotvec([0.0, 0.0, 1.2 * s]).as_matrix() for s in np.linspace(0, 1, 8)]
+    )  # twice the truth
     angles = []
     for lam in (0.0, 1.0, 100.0):
         r = fit_rigid_motion(X, uv, K, prior_R_cam=R_bar, lam=lam)
@@ -183,8 +192,13 @@ def test_a_modes_axis_is_mirrored_as_an_axial_vector_and_used_only_where_its_dem
     # A custom distance decides the retrieval: here one that prefers the mirrored candidate.
     far = t.align("hinge_opening", f, f.denormalise(psi, "metric"), distance=lambda a, b: -float(np.abs(a - b).sum()))
     assert np.allclose(far.phi_base_m, mirrored_path)
-    loose = TemplateMode(psi, np.zeros_like(psi), 10, ang, np.zeros(T), np.array([0.0, 0.0, 1.0]), MIN_AXIS_COHERENCE - 0.1)
-    assert SkillTemplates({"hinge_opening": [loose]}, {"hinge_opening": "metric"}).align("hinge_opening", f).axis_base is None
+    loose = TemplateMode(
+        psi, np.zeros_like(psi), 10, ang, np.zeros(T), np.array([0.0, 0.0, 1.0]), MIN_AXIS_COHERENCE - 0.1
+    )
+    assert (
+        SkillTemplates({"hinge_opening": [loose]}, {"hinge_opening": "metric"}).align("hinge_opening", f).axis_base
+        is None
+    )
     bad = t.to_dict()
     bad["skills"]["hinge_opening"]["modes"][0]["axis"] = [0.0, 2.0, 0.0]
     with pytest.raises(TemplateError, match="'axis' must be a unit 3-vector"):
@@ -211,8 +225,9 @@ def test_templates_from_demos_and_lifting_ground_truth_flows_recovers_the_object
     ds = DemoDataset(store)
     d = ds[0]
     obs = Observation(d["rgb0"], d["depth0_m"], d["K"], d["T_base_cam"])
-    lifted = lift_flows(obs, d["flow_px"], skill=str(d["skill"]), templates=t, reference_base_m=None,
-                        settings=LiftSettings(lam=0.0))
+    lifted = lift_flows(
+        obs, d["flow_px"], skill=str(d["skill"]), templates=t, reference_base_m=None, settings=LiftSettings(lam=0.0)
+    )
     rel = d["T_base_obj"] @ np.linalg.inv(d["T_base_obj"][0])
     c0 = lifted.centroid_base_m[0, 0]
     truth = np.einsum("tij,j->ti", rel[:, :3, :3], c0) + rel[:, :3, 3]

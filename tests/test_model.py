@@ -9,10 +9,11 @@ import numpy as np
 import pytest
 import torch
 
-from sadiff_core.perception.boxes import Box
+from bench.cli import bench_main
+from bench.model import flow_errors
+from robot.names import SKILLS
 from sadiff_core.data.demo import DemoConfig
 from sadiff_core.data.generate import GenerateConfig, generate
-from sadiff_core.perception.keypoints import KeypointConfig
 from sadiff_core.model import (
     CheckpointError,
     ConfigError,
@@ -25,13 +26,13 @@ from sadiff_core.model import (
     load_checkpoint,
     save_checkpoint,
 )
-from bench.model import flow_errors
-from sadiff_core.model.cli import bench_main, train_main
+from sadiff_core.model.cli import train_main
 from sadiff_core.model.dataset import FlowData, boxes_tensor
 from sadiff_core.model.losses import skill_contrastive_loss
 from sadiff_core.model.text import get_text_encoder
 from sadiff_core.model.train import TrainConfig, model_preset, train
-from robot.names import SKILLS
+from sadiff_core.perception.boxes import Box
+from sadiff_core.perception.keypoints import KeypointConfig
 
 TASKS = ("pick_block_plate", "push_puck", "open_drawer")
 SMALL = DemoConfig(width_px=64, height_px=64, n_frames=8, keypoints=KeypointConfig(nx=8, ny=8, n_points=32))
@@ -48,8 +49,22 @@ def store(tmp_path_factory):
 def trained(store, tmp_path_factory):
     """A tiny model overfit to the 6 demos (the stages, logs and checkpoint of a real run)."""
     out = tmp_path_factory.mktemp("run") / "tiny"
-    cfg = TrainConfig(data=str(store), out=str(out), preset="tiny", ae_steps=300, decoder_steps=50, steps=600,
-                      batch_size=6, lr=1e-3, ae_lr=3e-3, warmup=20, log_every=50, checkpoint_every=200, ema_decay=0.95, threads=1)
+    cfg = TrainConfig(
+        data=str(store),
+        out=str(out),
+        preset="tiny",
+        ae_steps=300,
+        decoder_steps=50,
+        steps=600,
+        batch_size=6,
+        lr=1e-3,
+        ae_lr=3e-3,
+        warmup=20,
+        log_every=50,
+        checkpoint_every=200,
+        ema_decay=0.95,
+        threads=1,
+    )
     train(cfg, progress=False)
     return out
 
@@ -61,8 +76,11 @@ def _data(store) -> FlowData:
 def _tiny_model(store, ablation="none") -> SADiffModel:
     d = _data(store)
     base = model_preset("tiny", ablation)
-    cfg = dataclasses.replace(base, encoder=dataclasses.replace(base.encoder, image_size=d.image_size),
-                              flow_ae=dataclasses.replace(base.flow_ae, frames=d.flow_px.shape[1], points=d.flow_px.shape[2]))
+    cfg = dataclasses.replace(
+        base,
+        encoder=dataclasses.replace(base.encoder, image_size=d.image_size),
+        flow_ae=dataclasses.replace(base.flow_ae, frames=d.flow_px.shape[1], points=d.flow_px.shape[2]),
+    )
     torch.manual_seed(0)
     return SADiffModel(cfg, torch.randn(len(SKILLS), 384))
 
@@ -170,7 +188,15 @@ def test_generate_shapes_determinism_and_intermediates(trained, store):
     assert np.array_equal(r1.flows_px, r2.flows_px)
     r3 = gen.generate(d.rgb[0], d.instructions[0], boxes, n_samples=3, steps=5, seed=8)
     assert not np.allclose(r1.flows_px, r3.flows_px)
-    r4 = gen.generate(d.rgb[0], d.instructions[0], [Box("x", tuple(b)) for b in boxes], steps=5, seed=7, skill="pushing", guidance_scale=2.0)
+    r4 = gen.generate(
+        d.rgb[0],
+        d.instructions[0],
+        [Box("x", tuple(b)) for b in boxes],
+        steps=5,
+        seed=7,
+        skill="pushing",
+        guidance_scale=2.0,
+    )
     assert r4.skill == "pushing" and r4.flows_px.shape == (1, T, N, 2)
     # Flows start exactly at the keypoints: given ones, or the grid inside the target box.
     r5 = gen.generate(d.rgb[0], d.instructions[0], boxes, steps=3, keypoints_px=d.flow_px[0, 0])
@@ -245,7 +271,9 @@ def test_configs_validate_and_round_trip():
     with pytest.raises(ConfigError, match="clip_weights"):
         EncoderConfig(image_encoder="open_clip")
     with pytest.raises(FileNotFoundError, match="local open_clip checkpoint"):
-        SADiffModel(ModelConfig(encoder=EncoderConfig(image_encoder="open_clip", clip_arch="ViT-B-32", clip_weights="/nope.pt")))
+        SADiffModel(
+            ModelConfig(encoder=EncoderConfig(image_encoder="open_clip", clip_arch="ViT-B-32", clip_weights="/nope.pt"))
+        )
 
 
 def test_train_cli_help_and_errors(tmp_path, store, capsys):
@@ -269,8 +297,18 @@ def test_an_interrupted_run_resumes_to_the_same_weights(store, tmp_path, monkeyp
 
     from sadiff_core.model import train as train_mod
 
-    kw = dict(data=str(store), preset="tiny", ae_steps=40, decoder_steps=10, steps=30, batch_size=4, warmup=5,
-              log_every=5, checkpoint_every=10, threads=1)
+    kw = dict(
+        data=str(store),
+        preset="tiny",
+        ae_steps=40,
+        decoder_steps=10,
+        steps=30,
+        batch_size=4,
+        warmup=5,
+        log_every=5,
+        checkpoint_every=10,
+        threads=1,
+    )
     train(TrainConfig(out=str(tmp_path / "straight"), **kw), progress=False)
 
     calls = {"n": 0}
@@ -293,6 +331,9 @@ def test_an_interrupted_run_resumes_to_the_same_weights(store, tmp_path, monkeyp
     b = load_file(str(tmp_path / "resumed" / "model.safetensors"))
     assert a.keys() == b.keys()
     assert all(torch.allclose(a[k], b[k], atol=1e-6) for k in a)
-    steps = [json.loads(line)["step"] for line in (tmp_path / "resumed" / "log.jsonl").read_text().splitlines()
-             if json.loads(line)["stage"] == "diffusion"]
+    steps = [
+        json.loads(line)["step"]
+        for line in (tmp_path / "resumed" / "log.jsonl").read_text().splitlines()
+        if json.loads(line)["stage"] == "diffusion"
+    ]
     assert steps[-1] == 30

@@ -9,13 +9,18 @@ import cv2
 import numpy as np
 import pytest
 
+from robot.camera import ObservationError
 from sadiff_core.perception.boxes import boxes_from_segmentation
 from sadiff_core.perception.depth_mask import support_plane
-from robot.camera import ObservationError
-from sadiff_core.perception.observation_files import (encode_observation, load_observation, observation_zip, save_observation,
-                                           unzip_observation)
-from scenes.render import RenderConfig
+from sadiff_core.perception.observation_files import (
+    encode_observation,
+    load_observation,
+    observation_zip,
+    save_observation,
+    unzip_observation,
+)
 from scenes.registry import make_episode
+from scenes.render import RenderConfig
 
 
 @pytest.fixture(scope="module")
@@ -27,8 +32,11 @@ def frame():
     with ep.renderer(RenderConfig(width_px=128, height_px=128)) as r:
         small = r.observe(ep.data)
     boxes = boxes_from_segmentation(obs)
-    entries = [{"name": o.name, "phrases": list(o.descriptors), "box_xyxy_px": list(boxes[o.name].xyxy_px)}
-               for o in ep.layout.objects if o.name in boxes]
+    entries = [
+        {"name": o.name, "phrases": list(o.descriptors), "box_xyxy_px": list(boxes[o.name].xyxy_px)}
+        for o in ep.layout.objects
+        if o.name in boxes
+    ]
     return ep, obs, small, entries
 
 
@@ -122,8 +130,11 @@ def test_a_flat_goal_is_masked_by_its_box_and_the_loaded_files_zip_back():
     with ep.renderer(RenderConfig(width_px=320, height_px=240)) as r:
         obs = r.observe(ep.data)
     boxes = boxes_from_segmentation(obs)
-    entries = [{"name": o.name, "phrases": list(o.descriptors), "box_xyxy_px": list(boxes[o.name].xyxy_px)}
-               for o in ep.layout.objects if o.name in boxes]
+    entries = [
+        {"name": o.name, "phrases": list(o.descriptors), "box_xyxy_px": list(boxes[o.name].xyxy_px)}
+        for o in ep.layout.objects
+        if o.name in boxes
+    ]
     files = encode_observation(obs.rgb, obs.depth_m, obs.K, obs.T_base_cam, entries)
     with pytest.raises(ObservationError, match='"flat": true'):
         load_observation(files["rgb.png"], files["depth.png"], files["camera.json"])
@@ -166,8 +177,12 @@ def test_the_studio_plans_on_an_opened_observation_but_does_not_run_it():
     notes, files = [], []
     cfg = StudioConfig(port=_free_port(), task="pick_block_plate", seed=3, display_px=96)
     with StudioApp(cfg) as app:
-        p = app.new_tab(app.server.gui, app.server.scene, lambda *a: notes.append(a),
-                        send_file=lambda name, content: files.append((name, content)))
+        p = app.new_tab(
+            app.server.gui,
+            app.server.scene,
+            lambda *a: notes.append(a),
+            send_file=lambda name, content: files.append((name, content)),
+        )
         s = p.session
         instruction = s.episode.instruction
         p.obs_save.value = True  # a click: the episode as a zip

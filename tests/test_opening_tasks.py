@@ -6,8 +6,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from scenes.render import RenderConfig
 from scenes.registry import make_episode, tasks_for_skill
+from scenes.render import RenderConfig
 from scenes.tasks.articulated import FIXTURE, PART, SUCCESS_FRACTION, joint_fraction
 
 SLIDE = ("open_drawer", "open_sliding_door", "open_sliding_lid")

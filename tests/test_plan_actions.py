@@ -15,15 +15,32 @@ T, N, S, K, J = 6, 8, 2, 5, 7
 def _plan(**over) -> Plan:
     rng = np.random.default_rng(0)
     kw = dict(
-        instruction="put the red block on the plate", scene={"task": "pick_block_plate", "seed": 3, "variant": "train"},
+        instruction="put the red block on the plate",
+        scene={"task": "pick_block_plate", "seed": 3, "variant": "train"},
         checkpoint={"path": "checkpoints/sadiff_flow", "weights_sha256": "ab"},
-        boxes=[{"name": "obj", "xyxy_px": [1, 2, 3, 4], "phrase": "red block"}], target="obj", skill="pick_place",
-        skill_probs={"pick_place": 0.9, "pushing": 0.1}, keypoints_px=rng.random((N, 2)), flows_px=rng.random((S, T, N, 2)),
-        best=1, lam=1.0, use_prior=True, T_base_obj_rel=np.tile(np.eye(4), (T, 1, 1)), centroid_base_m=rng.random((T, 3)),
-        residual_px=rng.random(T), converged=np.ones(T, bool), sample_scores=rng.random(S), robot="panda",
-        joint_names=[f"j{i}" for i in range(J)], T_base_tcp=np.tile(np.eye(4), (K, 1, 1)), q_rad=rng.random((K, J)),
-        qd_rad_s=rng.random((K, J)), dt_s=0.01, gripper=[{"tick": 2, "action": "close", "target_m": 0.0}],
-        timings_s={"lifting": 0.1}, prior_base_m=rng.random((T, 3)),
+        boxes=[{"name": "obj", "xyxy_px": [1, 2, 3, 4], "phrase": "red block"}],
+        target="obj",
+        skill="pick_place",
+        skill_probs={"pick_place": 0.9, "pushing": 0.1},
+        keypoints_px=rng.random((N, 2)),
+        flows_px=rng.random((S, T, N, 2)),
+        best=1,
+        lam=1.0,
+        use_prior=True,
+        T_base_obj_rel=np.tile(np.eye(4), (T, 1, 1)),
+        centroid_base_m=rng.random((T, 3)),
+        residual_px=rng.random(T),
+        converged=np.ones(T, bool),
+        sample_scores=rng.random(S),
+        robot="panda",
+        joint_names=[f"j{i}" for i in range(J)],
+        T_base_tcp=np.tile(np.eye(4), (K, 1, 1)),
+        q_rad=rng.random((K, J)),
+        qd_rad_s=rng.random((K, J)),
+        dt_s=0.01,
+        gripper=[{"tick": 2, "action": "close", "target_m": 0.0}],
+        timings_s={"lifting": 0.1},
+        prior_base_m=rng.random((T, 3)),
     )
     kw.update(over)
     return Plan(**kw)
@@ -41,15 +58,18 @@ def test_plan_round_trips_through_json(tmp_path):
     assert np.allclose(p.gripper_per_tick(0.04), [0.04, 0.04, 0.0, 0.0, 0.0])
 
 
-@pytest.mark.parametrize("change, message", [
-    ({"flows_px": np.zeros((S, T, N + 1, 2))}, "N = 9 where other fields have N = 8"),
-    ({"q_rad": np.zeros((K, J - 1))}, "'qd_rad_s' has J = 7 where other fields have J = 6"),
-    ({"best": 5}, "'best' must index one of the 2 flow samples"),
-    ({"instruction": "  "}, "'instruction' must be a non-empty string"),
-    ({"T_base_tcp": np.full((K, 4, 4), np.nan)}, "'T_base_tcp' holds NaN"),
-    ({"gripper": [{"tick": 99, "action": "close"}]}, "every gripper event"),
-    ({"converged": np.ones(T)}, "'converged' must be booleans"),
-])
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        ({"flows_px": np.zeros((S, T, N + 1, 2))}, "N = 9 where other fields have N = 8"),
+        ({"q_rad": np.zeros((K, J - 1))}, "'qd_rad_s' has J = 7 where other fields have J = 6"),
+        ({"best": 5}, "'best' must index one of the 2 flow samples"),
+        ({"instruction": "  "}, "'instruction' must be a non-empty string"),
+        ({"T_base_tcp": np.full((K, 4, 4), np.nan)}, "'T_base_tcp' holds NaN"),
+        ({"gripper": [{"tick": 99, "action": "close"}]}, "every gripper event"),
+        ({"converged": np.ones(T)}, "'converged' must be booleans"),
+    ],
+)
 def test_a_malformed_plan_is_rejected_with_what_was_wrong(change, message):
     with pytest.raises(PlanError, match=message.replace("(", r"\(").replace(")", r"\)")):
         _plan(**change)
@@ -125,8 +145,22 @@ def tiny_checkpoint(tmp_path_factory):
     tasks = ("pick_block_plate", "push_puck", "open_drawer", "open_cabinet_door", "pour_cup_bowl")
     generate(root / "demos", GenerateConfig(demos_per_task=1, tasks=tasks, workers=1), progress=False)
     out = root / "tiny"
-    train(TrainConfig(data=str(root / "demos"), out=str(out), preset="tiny", ae_steps=30, decoder_steps=5, steps=30,
-                      batch_size=5, warmup=5, log_every=10, checkpoint_every=1000, threads=1), progress=False)
+    train(
+        TrainConfig(
+            data=str(root / "demos"),
+            out=str(out),
+            preset="tiny",
+            ae_steps=30,
+            decoder_steps=5,
+            steps=30,
+            batch_size=5,
+            warmup=5,
+            log_every=10,
+            checkpoint_every=1000,
+            threads=1,
+        ),
+        progress=False,
+    )
     build_templates(root / "demos", progress=False).save(out / "templates.json")
     return out
 
@@ -135,7 +169,9 @@ def tiny_checkpoint(tmp_path_factory):
 def test_one_short_rollout_per_skill_runs_end_to_end(tiny_checkpoint, task):
     from sadiff_core.eval.rollout import RolloutSpec, run_rollout
 
-    r = run_rollout(RolloutSpec(task=task, seed=300000, variant="train", checkpoint=str(tiny_checkpoint), n_samples=2, steps=2))
+    r = run_rollout(
+        RolloutSpec(task=task, seed=300000, variant="train", checkpoint=str(tiny_checkpoint), n_samples=2, steps=2)
+    )
     assert r["error"] == "", r.get("traceback")
     assert r["skill"] in ("pouring", "pick_place", "pushing", "slide_opening", "hinge_opening")
     # The tiny model may read the scene as a skill that cannot move its object: refused, not executed.
@@ -163,20 +199,27 @@ def test_eval_cli_rejects_bad_requests_with_what_is_accepted(tmp_path, capsys):
     assert "3 seeds given for 5 rollouts" in capsys.readouterr().err
     # The settings' episodes: skills cycle through their tasks; adaptation instructs the other skill.
     specs = build_specs(EvalConfig(setting="adaptation", checkpoint="x", rollouts=2))
-    assert {s.label for s in specs} == {"pick_place→pushing", "pushing→pick_place", "pouring→pick_place", "pouring→pushing"}
+    assert {s.label for s in specs} == {
+        "pick_place→pushing",
+        "pushing→pick_place",
+        "pouring→pick_place",
+        "pouring→pushing",
+    }
     assert all(s.judge_skill and s.instruction for s in specs)
     within = build_specs(EvalConfig(setting="embodiment", checkpoint="x", rollouts=3, skills=("pushing",)))
-    assert [s.task for s in within] == ["push_puck", "push_book", "push_brick"] and {s.variant for s in within} == {"embodiment"}
+    assert [s.task for s in within] == ["push_puck", "push_book", "push_brick"] and {s.variant for s in within} == {
+        "embodiment"
+    }
 
 
 def test_the_planner_falls_back_to_the_next_sample_when_the_best_cannot_be_followed(tiny_checkpoint):
     """Two flows of the block: the better-lifting one (exact) carries it 1 m sideways, out of
     reach; the other (1 px of noise) lifts it 10 cm. With fallback the reachable one runs."""
-    from sadiff_core.perception.keypoints import grid_keypoints
     from sadiff_core.lifting.lift import LiftSettings
+    from sadiff_core.perception.keypoints import grid_keypoints
     from sadiff_core.planner import Planner, PlannerConfig
-    from scenes.render import RenderConfig
     from scenes.registry import make_episode
+    from scenes.render import RenderConfig
 
     ep = make_episode("pick_block_plate", 300000)
     with ep.renderer(RenderConfig(width_px=128, height_px=128)) as r:
@@ -194,13 +237,18 @@ def test_the_planner_falls_back_to_the_next_sample_when_the_best_cannot_be_follo
         return Xt[..., :2] / Xt[..., 2:] * np.diag(obs.K)[:2] + obs.K[:2, 2]
 
     far = flow([0.0, -1.0, 0.15])
-    near = flow([0.0, 0.1, 0.1]) + np.random.default_rng(0).normal(0, 1.0, (32, len(X), 2)) * (np.arange(32) > 0)[:, None, None]
+    near = (
+        flow([0.0, 0.1, 0.1])
+        + np.random.default_rng(0).normal(0, 1.0, (32, len(X), 2)) * (np.arange(32) > 0)[:, None, None]
+    )
     flows = np.stack([far, near])
     flows[:, 0] = uv0
     planner = Planner.from_checkpoint(tiny_checkpoint)
     kw = dict(robot=ep.robot, ik=ep.ik, q0=ep.q_cmd, grip0=ep.grip_cmd, flows_px=flows, skill="pick_place")
     lift = LiftSettings(use_prior=False)
-    only_best = planner.plan(obs, ep.instruction, ep.layout.objects, config=PlannerConfig(fallback=False, lift=lift), **kw)
+    only_best = planner.plan(
+        obs, ep.instruction, ep.layout.objects, config=PlannerConfig(fallback=False, lift=lift), **kw
+    )
     assert only_best.best == 0 and not only_best.feasible and only_best.problems
     assert only_best.sample_scores[0] < only_best.sample_scores[1]
     plan = planner.plan(obs, ep.instruction, ep.layout.objects, config=PlannerConfig(lift=lift), **kw)
@@ -212,8 +260,8 @@ def test_a_proposal_is_re_solved_without_re_sampling(tiny_checkpoint):
     from sadiff_core.lifting.lift import LiftSettings
     from sadiff_core.lifting.solver import LiftError
     from sadiff_core.planner import Planner, PlannerConfig, PlanningError
-    from scenes.render import RenderConfig
     from scenes.registry import make_episode
+    from scenes.render import RenderConfig
 
     ep = make_episode("push_puck", 300001)
     with ep.renderer(RenderConfig(width_px=128, height_px=128)) as r:
@@ -223,9 +271,13 @@ def test_a_proposal_is_re_solved_without_re_sampling(tiny_checkpoint):
     prop = planner.propose(obs, ep.instruction, ep.layout.objects, config=cfg)
     assert prop.flows_px.shape[:2] == (2, 32) and set(prop.skill_probs) and prop.target.name == ep.layout.target
     paths = {}
-    for name, st in {"free": LiftSettings(use_prior=False), "lam1": LiftSettings(lam=1.0),
-                     "lam10": LiftSettings(lam=10.0), "half": LiftSettings(lam=10.0, prior_scale=0.5),
-                     "other": LiftSettings(lam=10.0, prior_skill="hinge_opening")}.items():
+    for name, st in {
+        "free": LiftSettings(use_prior=False),
+        "lam1": LiftSettings(lam=1.0),
+        "lam10": LiftSettings(lam=10.0),
+        "half": LiftSettings(lam=10.0, prior_scale=0.5),
+        "other": LiftSettings(lam=10.0, prior_skill="hinge_opening"),
+    }.items():
         lifted = planner.lift(prop, st)
         paths[name] = lifted.centroid_base_m[lifted.best]
         if name != "free":

@@ -6,8 +6,8 @@ from __future__ import annotations
 import json
 
 import pytest
-
 from remote_helpers import free_port, start_planner, stop, wait_for
+
 from sadiff_core.remote.planner_worker import PlannerClient, PlanRequest, RemotePlanningError
 from sadiff_core.remote.safety import SafetyGate
 from sadiff_core.remote.zenoh_config import ZenohConfig
@@ -33,22 +33,39 @@ def worker():
 def test_a_scene_request_returns_a_plan_the_gate_accepts(worker):
     _, client = worker
     ep = make_episode("pick_block_plate", 7)
-    plan, name = client.plan(PlanRequest(ep.instruction, scene={"task": "pick_block_plate", "seed": 7, "variant": "train"},
-                                         n_samples=2, steps=6))
+    plan, name = client.plan(
+        PlanRequest(
+            ep.instruction, scene={"task": "pick_block_plate", "seed": 7, "variant": "train"}, n_samples=2, steps=6
+        )
+    )
     assert name == "w1" and plan.skill == "pick_place" and plan.scene["seed"] == 7 and plan.feasible
     assert SafetyGate("panda").check(plan, current_q=ep.q_cmd) == []
 
 
-@pytest.mark.parametrize("payload, says", [
-    (b"not json", "not JSON"),
-    (json.dumps({"instruction": "", "scene": {"task": "push_puck", "seed": 0}}).encode(), "instruction is empty"),
-    (json.dumps({"instruction": "x", "scene": {"task": "push_puck", "seed": 0}, "bogus": 1}).encode(), "unknown request fields"),
-    (json.dumps({"instruction": "push it", "scene": {"task": "no_such_task", "seed": 0}}).encode(), "no_such_task"),
-    (json.dumps({"instruction": "pick up the purple banana", "scene": {"task": "pick_block_plate", "seed": 0}}).encode(),
-     "purple banana"),
-    (json.dumps({"instruction": "look at the blue block", "scene": {"task": "pick_block_plate", "seed": 0}}).encode(),
-     "asks for nothing the skills do"),
-])
+@pytest.mark.parametrize(
+    "payload, says",
+    [
+        (b"not json", "not JSON"),
+        (json.dumps({"instruction": "", "scene": {"task": "push_puck", "seed": 0}}).encode(), "instruction is empty"),
+        (
+            json.dumps({"instruction": "x", "scene": {"task": "push_puck", "seed": 0}, "bogus": 1}).encode(),
+            "unknown request fields",
+        ),
+        (json.dumps({"instruction": "push it", "scene": {"task": "no_such_task", "seed": 0}}).encode(), "no_such_task"),
+        (
+            json.dumps(
+                {"instruction": "pick up the purple banana", "scene": {"task": "pick_block_plate", "seed": 0}}
+            ).encode(),
+            "purple banana",
+        ),
+        (
+            json.dumps(
+                {"instruction": "look at the blue block", "scene": {"task": "pick_block_plate", "seed": 0}}
+            ).encode(),
+            "asks for nothing the skills do",
+        ),
+    ],
+)
 def test_bad_requests_are_answered_with_the_reason(worker, payload, says):
     session, client = worker
     replies = list(session.get("sadiff/planners/w1/plan", payload=payload, timeout=60))

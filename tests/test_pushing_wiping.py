@@ -6,12 +6,12 @@ import mujoco
 import numpy as np
 import pytest
 
-from sadiff_core.perception.detect import ground
-from scenes.render import RenderConfig
 from robot.motion import pose, rot_z
+from robot.names import UNSEEN_SKILLS
+from sadiff_core.perception.detect import ground
 from scenes.objects import yaw_quat
 from scenes.registry import make_episode, tasks_for_skill
-from robot.names import UNSEEN_SKILLS
+from scenes.render import RenderConfig
 from scenes.tasks.common import Choice, RoleChoices
 from scenes.tasks.pushing import (
     GOAL,
@@ -24,7 +24,7 @@ from scenes.tasks.pushing import (
     PushingConfig,
     support_distance,
 )
-from scenes.tasks.wiping import COVERAGE_FRACTION, CONTACT_HEIGHT_M, CoverageTracker, WipingConfig, SPONGE, STAIN
+from scenes.tasks.wiping import CONTACT_HEIGHT_M, COVERAGE_FRACTION, SPONGE, STAIN, CoverageTracker, WipingConfig
 
 PUSH = ("push_puck", "push_book", "push_brick")
 WIPE = ("wipe_stain",)

@@ -7,8 +7,8 @@ import json
 import signal
 
 import pytest
-
 from remote_helpers import free_port, smooth_plan, start_executor, stop, wait_for
+
 from sadiff_core.remote.client import ExecutorClient
 from sadiff_core.remote.zenoh_config import ZenohConfig
 
@@ -55,12 +55,15 @@ def test_round_trip_and_a_duplicate_runs_once(hub, executor):
     assert client.query_status("arm1", plan.id).state == final.state
 
 
-@pytest.mark.parametrize("payload, says", [
-    (b"{not json", "not JSON text"),
-    ("{\"format\": \"sadiff-plan\", \"version\": 7}", "version 7 is not supported"),
-    (None, "NaN"),
-    (b"x" * (9 * 2**20), "at most"),
-])
+@pytest.mark.parametrize(
+    "payload, says",
+    [
+        (b"{not json", "not JSON text"),
+        ('{"format": "sadiff-plan", "version": 7}', "version 7 is not supported"),
+        (None, "NaN"),
+        (b"x" * (9 * 2**20), "at most"),
+    ],
+)
 def test_malformed_deliveries_are_rejected_and_the_executor_keeps_serving(hub, executor, payload, says):
     _, client = hub
     if payload is None:

@@ -7,10 +7,10 @@ from datetime import datetime, timedelta
 
 import numpy as np
 import pytest
-
 from remote_helpers import smooth_plan
-from sadiff_core.remote.safety import RULES, SafetyConfig, SafetyGate
+
 from robot.robots import robot_config
+from sadiff_core.remote.safety import RULES, SafetyConfig, SafetyGate
 
 
 @pytest.fixture(scope="module")
@@ -33,11 +33,14 @@ def test_a_smooth_plan_passes(gate, plan):
     assert v == [] and parsed.id == plan.id
 
 
-@pytest.mark.parametrize("payload, says", [
-    (b"\xff\xfe not text", "not JSON text"),
-    (b"{\"format\": ", "not JSON text"),
-    (b"[1, 2, 3]", "must be a JSON object"),
-])
+@pytest.mark.parametrize(
+    "payload, says",
+    [
+        (b"\xff\xfe not text", "not JSON text"),
+        (b'{"format": ', "not JSON text"),
+        (b"[1, 2, 3]", "must be a JSON object"),
+    ],
+)
 def test_schema_rejects_what_is_not_a_plan(gate, payload, says):
     p, v = gate.parse(payload)
     assert p is None and _rules(v) == {"schema"} and says in v[0].reason
@@ -117,7 +120,9 @@ def test_collision_rule_finds_the_arm_in_the_table(gate, plan):
     s = np.linspace(0, 1, len(plan.q_rad))[:, None]
     bump = 10 * s**3 - 15 * s**4 + 6 * s**5
     plan.q_rad = plan.q_rad[0] + bump * (low - plan.q_rad[0])
-    v = SafetyGate("panda", SafetyConfig(workspace_min_m=(-2, -2, -2), velocity_margin=10, acceleration_margin=10)).check(plan)
+    v = SafetyGate(
+        "panda", SafetyConfig(workspace_min_m=(-2, -2, -2), velocity_margin=10, acceleration_margin=10)
+    ).check(plan)
     assert _rules(v) == {"collision"} and "table" in v[0].reason
 
 

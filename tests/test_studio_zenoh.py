@@ -3,14 +3,17 @@ the executor's verdict; without an executor it says so and keeps working."""
 
 from __future__ import annotations
 
+from remote_helpers import free_port, start_executor, stop, wait_for
+
 from app.config import StudioConfig
 from app.studio import StudioApp
-from remote_helpers import free_port, start_executor, stop, wait_for
 
 
 def test_studio_forwards_a_plan_to_an_executor_and_shows_its_fate(tmp_path):
     zport = free_port()
-    with StudioApp(StudioConfig(port=free_port(), task="pick_block_plate", seed=3, zenoh=True, zenoh_port=zport)) as app:
+    with StudioApp(
+        StudioConfig(port=free_port(), task="pick_block_plate", seed=3, zenoh=True, zenoh_port=zport)
+    ) as app:
         p = app.new_tab(app.server.gui, app.server.scene)
         robots = p.robots
         assert robots is not None and "No executor seen" in robots.executors_md.content

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from scenes.registry import get_task, make_episode, task_names, tasks_for_skill
 from robot.names import SKILLS, UNSEEN_SKILLS, VARIANTS
+from scenes.registry import get_task, make_episode, task_names, tasks_for_skill
 from scenes.task import TaskError
 
 
@@ -37,7 +37,10 @@ def test_same_seed_same_episode_other_seed_other_layout() -> None:
     a, b, c = (make_episode("pick_can_basket", s) for s in (5, 5, 6))
     assert a.instruction == b.instruction
     np.testing.assert_array_equal(a.data.qpos, b.data.qpos)
-    assert not np.allclose(a.data.qpos[: c.data.qpos.size], c.data.qpos[: a.data.qpos.size]) or a.instruction != c.instruction
+    assert (
+        not np.allclose(a.data.qpos[: c.data.qpos.size], c.data.qpos[: a.data.qpos.size])
+        or a.instruction != c.instruction
+    )
 
 
 def test_every_trained_skill_has_three_tasks_and_unseen_skills_exist() -> None:

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 import zenoh
-
 from remote_helpers import REPO, free_port
+
 from sadiff_core.remote.zenoh_config import ZenohConfig
 
 
@@ -37,13 +37,54 @@ def test_a_missing_or_broken_config_file_is_a_clear_error(tmp_path):
 
 def _certs(d: Path) -> None:
     run = lambda *a: subprocess.run(a, cwd=d, check=True, capture_output=True)  # noqa: E731
-    run("openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", "ca-key.pem", "-out", "ca.pem",
-        "-days", "2", "-subj", "/CN=sadiff-test-ca")
-    run("openssl", "req", "-newkey", "rsa:2048", "-nodes", "-keyout", "studio-key.pem", "-out", "studio.csr",
-        "-subj", "/CN=localhost")
+    run(
+        "openssl",
+        "req",
+        "-x509",
+        "-newkey",
+        "rsa:2048",
+        "-nodes",
+        "-keyout",
+        "ca-key.pem",
+        "-out",
+        "ca.pem",
+        "-days",
+        "2",
+        "-subj",
+        "/CN=sadiff-test-ca",
+    )
+    run(
+        "openssl",
+        "req",
+        "-newkey",
+        "rsa:2048",
+        "-nodes",
+        "-keyout",
+        "studio-key.pem",
+        "-out",
+        "studio.csr",
+        "-subj",
+        "/CN=localhost",
+    )
     (d / "san.cnf").write_text("subjectAltName=DNS:localhost\n")
-    run("openssl", "x509", "-req", "-in", "studio.csr", "-CA", "ca.pem", "-CAkey", "ca-key.pem", "-CAcreateserial",
-        "-out", "studio-cert.pem", "-days", "2", "-extfile", "san.cnf")
+    run(
+        "openssl",
+        "x509",
+        "-req",
+        "-in",
+        "studio.csr",
+        "-CA",
+        "ca.pem",
+        "-CAkey",
+        "ca-key.pem",
+        "-CAcreateserial",
+        "-out",
+        "studio-cert.pem",
+        "-days",
+        "2",
+        "-extfile",
+        "san.cnf",
+    )
     (d / "zenoh-users.txt").write_text("studio:change-me\nexecutor:another-secret\n")
 
 

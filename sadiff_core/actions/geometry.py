@@ -59,8 +59,10 @@ class ObjectGeometry:
         p = np.asarray(points_base_m, np.float64)
         p = p[np.all(np.isfinite(p), axis=1)]
         if len(p) < min_points:
-            raise GeometryError(f"only {len(p)} observed points on the object (need ≥ {min_points}): "
-                                "is it hidden, or outside the camera's view?")
+            raise GeometryError(
+                f"only {len(p)} observed points on the object (need ≥ {min_points}): "
+                "is it hidden, or outside the camera's view?"
+            )
         xy = p[:, :2] - p[:, :2].mean(0)
         evals, evecs = np.linalg.eigh(xy.T @ xy / len(xy))
         major = np.r_[evecs[:, 1], 0.0]
@@ -70,4 +72,6 @@ class ObjectGeometry:
         lo_z, hi_z = np.percentile(p[:, 2], [trim_pct, 100 - trim_pct])
         centre = major * 0.5 * (lo_a + hi_a) + minor * 0.5 * (lo_b + hi_b)
         centre[2] = 0.5 * (lo_z + hi_z)
-        return cls(p, centre, major, minor, 0.5 * float(hi_a - lo_a), 0.5 * float(hi_b - lo_b), float(hi_z), float(lo_z))
+        return cls(
+            p, centre, major, minor, 0.5 * float(hi_a - lo_a), 0.5 * float(hi_b - lo_b), float(hi_z), float(lo_z)
+        )

@@ -124,8 +124,9 @@ class MotionPlan:
         return out
 
 
-def _follow(rec: MotionRecorder, path: np.ndarray, what: str, problems: list[str], cfg: ActionConfig,
-            transit: bool = False) -> None:
+def _follow(
+    rec: MotionRecorder, path: np.ndarray, what: str, problems: list[str], cfg: ActionConfig, transit: bool = False
+) -> None:
     """Track ``path`` (K, 4, 4) with the IK and record it.
 
     A transit (free-space move) may lag behind its minimum-jerk schedule (the IK is velocity
@@ -144,8 +145,9 @@ def _follow(rec: MotionRecorder, path: np.ndarray, what: str, problems: list[str
         problems.append(f"{what}: the IK {where} (off by {100 * e:.1f} cm > {100 * cfg.max_track_error_m:.1f} cm)")
 
 
-def _carried(T_rel: np.ndarray, T_grasp: np.ndarray, cfg: ActionConfig, slow: float = 1.0,
-             max_hand_turn_rad: float | None = None) -> np.ndarray:
+def _carried(
+    T_rel: np.ndarray, T_grasp: np.ndarray, cfg: ActionConfig, slow: float = 1.0, max_hand_turn_rad: float | None = None
+) -> np.ndarray:
     """The TCP path that carries the grasped object along T_rel's moving span, per tick, at ``slow`` × the speeds.
 
     ``max_hand_turn_rad``: the hand follows the grasp point's position but turns at most this
@@ -169,7 +171,9 @@ def _carried(T_rel: np.ndarray, T_grasp: np.ndarray, cfg: ActionConfig, slow: fl
 
 
 def _slowed(r: RetimeConfig, f: float) -> RetimeConfig:
-    return RetimeConfig(r.speed_m_s * f, r.turn_rad_s * f, r.min_step_s / f, r.dt_s, r.still_m, r.still_rad, r.smooth_window)
+    return RetimeConfig(
+        r.speed_m_s * f, r.turn_rad_s * f, r.min_step_s / f, r.dt_s, r.still_m, r.still_rad, r.smooth_window
+    )
 
 
 SLOWDOWNS = (1.0, 0.6, 0.35)
@@ -177,8 +181,16 @@ SLOWDOWNS = (1.0, 0.6, 0.35)
 behind is tracked again slower before it counts as unreachable."""
 
 
-def _follow_path(rec: MotionRecorder, make_path, what: str, problems: list[str], cfg: ActionConfig, ik=None,
-                 tol_m: float | None = None, slowdowns: tuple[float, ...] = SLOWDOWNS) -> None:
+def _follow_path(
+    rec: MotionRecorder,
+    make_path,
+    what: str,
+    problems: list[str],
+    cfg: ActionConfig,
+    ik=None,
+    tol_m: float | None = None,
+    slowdowns: tuple[float, ...] = SLOWDOWNS,
+) -> None:
     """Follow ``make_path(slow)`` (K, 4, 4) at the first speed in :data:`SLOWDOWNS` the IK (``ik``,
     default the recorder's) tracks within tolerance."""
     ik = ik or rec.ik
@@ -196,14 +208,18 @@ def _follow_path(rec: MotionRecorder, make_path, what: str, problems: list[str],
     q_path, err = best
     rec.follow_joints(q_path)
     if err.max() > tol:
-        problems.append(f"{what}: the IK cannot follow the path even at {slowdowns[-1]:.2f}× speed "
-                        f"(off by {100 * err.max():.1f} cm > {100 * tol:.1f} cm)")
+        problems.append(
+            f"{what}: the IK cannot follow the path even at {slowdowns[-1]:.2f}× speed "
+            f"(off by {100 * err.max():.1f} cm > {100 * tol:.1f} cm)"
+        )
 
 
 # ---------------------------------------------------------------------- skills
 def _pick_place(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
     round_ = geom.half_major_m < 1.15 * geom.half_minor_m
-    yaw = 0.0 if round_ else float(np.arctan2(-geom.minor_axis[0], geom.minor_axis[1]))  # fingers close along the minor axis
+    yaw = (
+        0.0 if round_ else float(np.arctan2(-geom.minor_axis[0], geom.minor_axis[1]))
+    )  # fingers close along the minor axis
     yaw = wrap_grasp_yaw(yaw)
     top = geom.top_z_m
     z = geom.centre_base_m[2]
@@ -310,13 +326,15 @@ def _pushing(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
         Rf = top_down(yaw)
         frames = np.tile(np.eye(4), (len(follow_pts), 1, 1))
         frames[:, :3, :3], frames[:, :3, 3] = Rf, follow_pts
-        cfg_push = RetimeConfig(speed_m_s=cfg.push_speed_m_s, turn_rad_s=cfg.retime.turn_rad_s, dt_s=cfg.retime.dt_s,
-                                smooth_window=0)
+        cfg_push = RetimeConfig(
+            speed_m_s=cfg.push_speed_m_s, turn_rad_s=cfg.retime.turn_rad_s, dt_s=cfg.retime.dt_s, smooth_window=0
+        )
         path = retime(frames, cfg_push)
         above, down = pose(Rf, [*start, z_above]), pose(Rf, [*start, z_push])
         q, ok = rec.ik.solve(rec.q_cmd, above)
-        _, err = rec.ik.track(q, np.concatenate([_linear_from(above, down, 0.8), path]), stride=cfg.ik_stride,
-                              substeps=cfg.ik_substeps)
+        _, err = rec.ik.track(
+            q, np.concatenate([_linear_from(above, down, 0.8), path]), stride=cfg.ik_stride, substeps=cfg.ik_substeps
+        )
         if best is None or err.max() < best[0]:
             best = (float(err.max()), above, down, path)
     _, above, down, path = best
@@ -365,8 +383,15 @@ def _opening(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
     def opening_path(T_grasp: np.ndarray, slow: float = 1.0) -> np.ndarray:
         return _carried(T_rel, T_grasp, cfg, slow, max_hand_turn_rad=cfg.max_hand_turn_rad)
 
-    plan = plan_grasp(rec, h_centre, approach, close / np.linalg.norm(close), opening_path, stride=cfg.ik_stride,
-                      substeps=cfg.ik_substeps)
+    plan = plan_grasp(
+        rec,
+        h_centre,
+        approach,
+        close / np.linalg.norm(close),
+        opening_path,
+        stride=cfg.ik_stride,
+        substeps=cfg.ik_substeps,
+    )
     grasp_handle(rec, plan, opening_m=opening_m)
     e = rec.ik.pose_error(rec.ik.fk(rec.q_cmd), plan.T_grasp)[0]
     if e > cfg.max_track_error_m:
@@ -412,8 +437,14 @@ def _linear(rec: MotionRecorder, T1: np.ndarray, duration_s: float) -> np.ndarra
     return _linear_from(rec.commanded_tcp(), T1, duration_s)
 
 
-def plan_motion(rec: MotionRecorder, skill: str, target: ObjectGeometry, T_base_rel: np.ndarray,
-                reference: ObjectGeometry | None = None, cfg: ActionConfig | None = None) -> MotionPlan:
+def plan_motion(
+    rec: MotionRecorder,
+    skill: str,
+    target: ObjectGeometry,
+    T_base_rel: np.ndarray,
+    reference: ObjectGeometry | None = None,
+    cfg: ActionConfig | None = None,
+) -> MotionPlan:
     """Record the whole motion of ``skill`` for a target lifted along ``T_base_rel`` (T, 4, 4).
 
     Args:
@@ -433,8 +464,10 @@ def plan_motion(rec: MotionRecorder, skill: str, target: ObjectGeometry, T_base_
     if cfg.smoothing is not None and len(q):
         sm = smooth_to_limits(q, q_before, CONTROL_DT_S, np.asarray(rec.robot.max_acc_rad_s2), cfg.smoothing)
         if not sm.within_limits:
-            problems.append(f"the motion needs {sm.acc_ratio:.1f}× the arm's acceleration limits even smoothed "
-                            f"over {sm.sigma_ticks:.0f} ticks")
+            problems.append(
+                f"the motion needs {sm.acc_ratio:.1f}× the arm's acceleration limits even smoothed "
+                f"over {sm.sigma_ticks:.0f} ticks"
+            )
         P = sm.pad_ticks
         q, g = sm.q_rad, np.concatenate([np.full(P, grip_before), g, np.full(P, g[-1])])
         marks = {k: v + P for k, v in marks.items()}

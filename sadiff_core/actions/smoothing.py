@@ -78,8 +78,13 @@ def acceleration_rad_s2(q_rad: np.ndarray, dt_s: float, q_before: np.ndarray | N
     return np.diff(ext, 2, axis=0)[: len(q)] / dt_s**2 if len(q) else np.zeros_like(q)
 
 
-def smooth_to_limits(q_rad: np.ndarray, q_before: np.ndarray, dt_s: float, max_acc_rad_s2: np.ndarray,
-                     cfg: SmoothingConfig = SmoothingConfig()) -> Smoothed:
+def smooth_to_limits(
+    q_rad: np.ndarray,
+    q_before: np.ndarray,
+    dt_s: float,
+    max_acc_rad_s2: np.ndarray,
+    cfg: SmoothingConfig = SmoothingConfig(),
+) -> Smoothed:
     """Smooth ``q_rad`` (K, n), commanded from rest at ``q_before`` (n,), to ``cfg.acc_margin``
     × ``max_acc_rad_s2`` (n,). Returns the widest width's result if none is enough (then
     :attr:`Smoothed.within_limits` may be false)."""

@@ -70,61 +70,96 @@ def _size(text: str) -> tuple[int, int]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="sadiff-data", description="Demonstrations and flow data of the SADiff skill suite.")
+    p = argparse.ArgumentParser(
+        prog="sadiff-data", description="Demonstrations and flow data of the SADiff skill suite."
+    )
     sub = p.add_subparsers(dest="command", required=True, metavar="{generate,oracle,lk-error}")
 
-    g = sub.add_parser("generate", help="record oracle demonstrations into a zarr dataset (resumable)",
-                       description="Record K oracle demos per task (T frames, ground-truth flow of the target "
-                       "object, first RGB-D frame, boxes, trajectories) into a zarr store; rerun to resume.")
+    g = sub.add_parser(
+        "generate",
+        help="record oracle demonstrations into a zarr dataset (resumable)",
+        description="Record K oracle demos per task (T frames, ground-truth flow of the target "
+        "object, first RGB-D frame, boxes, trajectories) into a zarr store; rerun to resume.",
+    )
     g.add_argument("--out", required=True, type=Path, help="dataset directory (zarr v3 store)")
-    g.add_argument("--demos-per-task", type=_positive, default=160, help="K demos per task (default 160: 2,400 over 15 tasks)")
+    g.add_argument(
+        "--demos-per-task", type=_positive, default=160, help="K demos per task (default 160: 2,400 over 15 tasks)"
+    )
     g.add_argument("--tasks", nargs="+", default=None, help="task ids (default: every task of the 5 trained skills)")
-    g.add_argument("--workers", type=_positive, default=None, help="worker processes (default: 2 or the cores there are)")
+    g.add_argument(
+        "--workers", type=_positive, default=None, help="worker processes (default: 2 or the cores there are)"
+    )
     g.add_argument("--size", type=_size, default=(128, 128), help="image size, N or WxH (default 128)")
     g.add_argument("--frames", type=_positive, default=32, help="T frames per demo (default 32)")
     g.add_argument("--grid", type=_positive, default=16, help="keypoint grid G × G inside the target box (default 16)")
     g.add_argument("--points", type=_positive, default=256, help="N keypoints per demo (default 256)")
     g.add_argument("--seed-offset", type=int, default=0, help="first seed of the seed plan (default 0)")
-    g.add_argument("--max-attempts", type=_positive, default=20, help="seeds a demo slot tries before giving up (default 20)")
+    g.add_argument(
+        "--max-attempts", type=_positive, default=20, help="seeds a demo slot tries before giving up (default 20)"
+    )
     g.add_argument("--no-progress", action="store_true", help="no progress bar")
 
-    o = sub.add_parser("oracle", help="oracle success table over seeds",
-                       description="Run every task's scripted oracle over the seeds; print a markdown table per "
-                       "task and per skill; optionally write JSON with success rates (fractions) and seeds.")
-    o.add_argument("--seeds", type=parse_seeds, default=parse_seeds("0-49"), help="seeds, e.g. 0-49 or 0,3,7 (default 0-49)")
+    o = sub.add_parser(
+        "oracle",
+        help="oracle success table over seeds",
+        description="Run every task's scripted oracle over the seeds; print a markdown table per "
+        "task and per skill; optionally write JSON with success rates (fractions) and seeds.",
+    )
+    o.add_argument(
+        "--seeds", type=parse_seeds, default=parse_seeds("0-49"), help="seeds, e.g. 0-49 or 0,3,7 (default 0-49)"
+    )
     o.add_argument("--tasks", nargs="+", default=None, help="task ids (default: every registered task)")
     o.add_argument("--variant", default="train", help="episode variant (default train)")
     o.add_argument("--json", type=Path, default=None, help="write the results as JSON here")
-    o.add_argument("--workers", type=_positive, default=None, help="worker processes (default: 2 or the cores there are)")
+    o.add_argument(
+        "--workers", type=_positive, default=None, help="worker processes (default: 2 or the cores there are)"
+    )
     o.add_argument("--no-progress", action="store_true", help="no progress bar")
 
-    e = sub.add_parser("lk-error", help="pyramidal Lucas–Kanade vs ground-truth tracks",
-                       description="Record demos, render a denser video, track the keypoints with OpenCV LK and "
-                       "report the mean pixel error against the ground-truth flow, per task and overall.")
+    e = sub.add_parser(
+        "lk-error",
+        help="pyramidal Lucas–Kanade vs ground-truth tracks",
+        description="Record demos, render a denser video, track the keypoints with OpenCV LK and "
+        "report the mean pixel error against the ground-truth flow, per task and overall.",
+    )
     e.add_argument("--seeds", type=parse_seeds, default=parse_seeds("0-2"), help="seeds per task (default 0-2)")
     e.add_argument("--tasks", nargs="+", default=None, help="task ids (default: every registered task)")
     e.add_argument("--size", type=_size, default=(128, 128), help="image size, N or WxH (default 128)")
     e.add_argument("--substeps", type=_positive, default=4, help="rendered frames per downsampled frame (default 4)")
     e.add_argument("--json", type=Path, default=None, help="write the results as JSON here")
-    e.add_argument("--workers", type=_positive, default=None, help="worker processes (default: 2 or the cores there are)")
+    e.add_argument(
+        "--workers", type=_positive, default=None, help="worker processes (default: 2 or the cores there are)"
+    )
     e.add_argument("--no-progress", action="store_true", help="no progress bar")
 
-    t = sub.add_parser("templates", help="build the skill templates ψ (trajectory priors) from a dataset",
-                       description="Lift every demo's ground-truth flow with its first depth frame and average the "
-                       "normalised centroid paths per skill (sadiff_core/lifting/templates.py). Written as JSON, "
-                       "beside the checkpoint by convention (checkpoints/sadiff_flow/templates.json).")
+    t = sub.add_parser(
+        "templates",
+        help="build the skill templates ψ (trajectory priors) from a dataset",
+        description="Lift every demo's ground-truth flow with its first depth frame and average the "
+        "normalised centroid paths per skill (sadiff_core/lifting/templates.py). Written as JSON, "
+        "beside the checkpoint by convention (checkpoints/sadiff_flow/templates.json).",
+    )
     t.add_argument("--data", required=True, help="training store (from `sadiff-data generate`)")
     t.add_argument("--out", type=Path, required=True, help="the JSON file to write")
-    t.add_argument("--max-residual-px", type=float, default=1.0,
-                   help="leave out demos whose lifting leaves more RMS reprojection error than this (default 1.0)")
+    t.add_argument(
+        "--max-residual-px",
+        type=float,
+        default=1.0,
+        help="leave out demos whose lifting leaves more RMS reprojection error than this (default 1.0)",
+    )
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
     t.set_defaults(tasks=None)
 
-    b = sub.add_parser("instructions", help="write a checkpoint's instruction bank (the scope model's in-scope requests)",
-                       description="Write the instruction templates of the suite's tasks, for each skill the checkpoint "
-                       "knows, as instructions.json beside it: the requests the scope model "
-                       "(sadiff_core/language/scope.py) counts as in scope.")
-    b.add_argument("--checkpoint", type=Path, required=True, help="checkpoint directory (its config.json names the skills)")
+    b = sub.add_parser(
+        "instructions",
+        help="write a checkpoint's instruction bank (the scope model's in-scope requests)",
+        description="Write the instruction templates of the suite's tasks, for each skill the checkpoint "
+        "knows, as instructions.json beside it: the requests the scope model "
+        "(sadiff_core/language/scope.py) counts as in scope.",
+    )
+    b.add_argument(
+        "--checkpoint", type=Path, required=True, help="checkpoint directory (its config.json names the skills)"
+    )
     b.set_defaults(tasks=None)
     return p
 
@@ -166,8 +201,12 @@ def main(argv: list[str] | None = None) -> int:
             tasks=tuple(args.tasks) if args.tasks else None,
             seed_offset=args.seed_offset,
             max_attempts=args.max_attempts,
-            demo=DemoConfig(width_px=args.size[0], height_px=args.size[1], n_frames=args.frames,
-                            keypoints=KeypointConfig(nx=args.grid, ny=args.grid, n_points=args.points)),
+            demo=DemoConfig(
+                width_px=args.size[0],
+                height_px=args.size[1],
+                n_frames=args.frames,
+                keypoints=KeypointConfig(nx=args.grid, ny=args.grid, n_points=args.points),
+            ),
             **kw,
         )
         try:
@@ -179,7 +218,6 @@ def main(argv: list[str] | None = None) -> int:
 
     if args.command == "oracle":
         from robot.names import VARIANTS
-
         from sadiff_core.data.oracle_table import run_oracle_table
 
         if args.variant not in VARIANTS:
@@ -213,7 +251,9 @@ def main(argv: list[str] | None = None) -> int:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         t.save(args.out)
         for s in t.skills:
-            print(f"{s:15s} {t.n_demos[s]:4d} demos  scale {t.scale[s]:9s}  final ψ {np.round(t.psi[s][-1], 3).tolist()}")
+            print(
+                f"{s:15s} {t.n_demos[s]:4d} demos  scale {t.scale[s]:9s}  final ψ {np.round(t.psi[s][-1], 3).tolist()}"
+            )
         print(f"left out (lifting failed): {t.source['excluded_demos']}")
         print(f"wrote {args.out}")
         return 0

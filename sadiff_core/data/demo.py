@@ -16,9 +16,9 @@ import numpy as np
 
 from sadiff_core.perception.boxes import Box, box_from_mask, boxes_from_segmentation
 from sadiff_core.perception.keypoints import KeypointConfig, KeypointError, grid_keypoints
-from scenes.render import CameraRenderer, RenderConfig
 from sadiff_core.perception.tracking import GTTrackConfig, track_ground_truth
 from scenes.registry import make_episode
+from scenes.render import CameraRenderer, RenderConfig
 from scenes.task import Episode, quat_to_mat
 
 __all__ = ["DemoConfig", "Demo", "DemoError", "OracleFailure", "DemoRecorder", "record_demo", "frame_ticks"]
@@ -162,8 +162,9 @@ class DemoRecorder:
         # covers a carcass, only the part follows the recorded pose.
         part = self.ep.objects[self.ep.layout.target].part
         K, T_base_cam = self.ep.camera(self.cfg.width_px, self.cfg.height_px)
-        self.part_renderer = CameraRenderer(self.ep.model, K, T_base_cam, _subtree_geom_map(self.ep.model, part),
-                                            [part], self.cfg.render)
+        self.part_renderer = CameraRenderer(
+            self.ep.model, K, T_base_cam, _subtree_geom_map(self.ep.model, part), [part], self.cfg.render
+        )
         self._recorded = False
 
     def close(self) -> None:

@@ -22,13 +22,23 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from robot.commander import CONTROL_DT_S
+from robot.names import SKILLS, VARIANTS
 from sadiff_core.data.demo import Demo, DemoConfig, DemoError, record_demo
 from sadiff_core.data.store import DemoStore, StoreShape, dir_size_bytes
 from scenes.registry import get_task, instruction_templates, task_names
-from robot.commander import CONTROL_DT_S
-from robot.names import SKILLS, VARIANTS
 
-__all__ = ["GenerateConfig", "GenerateReport", "generate", "slot_seeds", "default_tasks", "default_workers", "check_seeds_and_tasks", "format_report", "spawn_pool"]
+__all__ = [
+    "GenerateConfig",
+    "GenerateReport",
+    "generate",
+    "slot_seeds",
+    "default_tasks",
+    "default_workers",
+    "check_seeds_and_tasks",
+    "format_report",
+    "spawn_pool",
+]
 
 
 def default_tasks() -> list[str]:
@@ -197,7 +207,10 @@ def generate(out_dir: str | os.PathLike, cfg: GenerateConfig | None = None, *, p
         "demo_config": asdict(dc),
         "control_dt_s": CONTROL_DT_S,
         "units": {"length": "m", "angle": "rad", "time": "s", "image": "px, x right, y down, pixel centres at +0.5"},
-        "frames": {"base": "robot base = MuJoCo world, z up, table top at z = 0", "camera": "OpenCV (x right, y down, z forward)"},
+        "frames": {
+            "base": "robot base = MuJoCo world, z up, table top at z = 0",
+            "camera": "OpenCV (x right, y down, z forward)",
+        },
     }
     store = DemoStore.create(out_dir, shape, info)
     if "created_utc" not in store.info:
@@ -265,6 +278,7 @@ def format_report(r: GenerateReport) -> str:
         f"on disk {r.size_bytes / 1e6:.1f} MB ({r.size_bytes / max(1, r.n_done) / 1e3:.0f} kB per demo)",
     ]
     if r.failed_slots:
-        lines.append(f"{len(r.failed_slots)} slots failed every seed: " + ", ".join(f"{i} ({t})" for i, t, _ in r.failed_slots))
+        lines.append(
+            f"{len(r.failed_slots)} slots failed every seed: " + ", ".join(f"{i} ({t})" for i, t, _ in r.failed_slots)
+        )
     return "\n".join(lines)
-

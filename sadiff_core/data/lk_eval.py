@@ -17,11 +17,11 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 from tqdm import tqdm
 
+from robot.names import VARIANTS
 from sadiff_core.data.demo import DemoConfig, DemoError, DemoRecorder
 from sadiff_core.data.generate import check_seeds_and_tasks, default_workers, spawn_pool
 from sadiff_core.perception.tracking import LKConfig, track_lk
 from scenes.registry import get_task
-from robot.names import VARIANTS
 
 __all__ = ["LKEvalConfig", "dense_ticks", "lk_errors", "run_lk_eval", "summarize", "to_markdown"]
 
@@ -165,12 +165,16 @@ def to_markdown(summary: dict) -> str:
         )
     o = summary["overall"]
     lines.append("")
-    lines.append(f"mean pixel error over the suite: {f(o.get('mean_px'))} px (mean of task means {f(o.get('mean_of_task_means_px'))} px)")
+    lines.append(
+        f"mean pixel error over the suite: {f(o.get('mean_px'))} px (mean of task means {f(o.get('mean_of_task_means_px'))} px)"
+    )
     for t, v in summary["per_task"].items():
         if v["failed_seeds"]:
             lines.append(f"{t}: seeds without a demo: {'; '.join(v['failed_seeds'].values())}")
         if v["oracle_failed_seeds"]:
-            lines.append(f"{t}: oracle failed on seeds {', '.join(map(str, v['oracle_failed_seeds']))} (tracked anyway)")
+            lines.append(
+                f"{t}: oracle failed on seeds {', '.join(map(str, v['oracle_failed_seeds']))} (tracked anyway)"
+            )
     return "\n".join(lines)
 
 

@@ -13,9 +13,9 @@ from dataclasses import dataclass, field
 
 from tqdm import tqdm
 
+from robot.names import COMPOUND_SKILL, SKILLS, UNSEEN_SKILLS, VARIANTS
 from sadiff_core.data.generate import check_seeds_and_tasks, default_workers, spawn_pool
 from scenes.registry import get_task, make_episode
-from robot.names import COMPOUND_SKILL, SKILLS, UNSEEN_SKILLS, VARIANTS
 
 __all__ = ["OracleResult", "OracleTable", "run_oracle_table", "oracle_episode"]
 
@@ -89,8 +89,12 @@ class OracleTable:
         for s in self.skills():
             rows = [v for v in per_task.values() if v["skill"] == s]
             ok, n = sum(v["successes"] for v in rows), sum(v["n"] for v in rows)
-            per_skill[s] = {"tasks": [t for t, v in per_task.items() if v["skill"] == s], "successes": ok, "n": n,
-                            "success_rate": ok / n if n else 0.0}
+            per_skill[s] = {
+                "tasks": [t for t, v in per_task.items() if v["skill"] == s],
+                "successes": ok,
+                "n": n,
+                "success_rate": ok / n if n else 0.0,
+            }
         ok, n = sum(v["successes"] for v in per_task.values()), sum(v["n"] for v in per_task.values())
         return {
             "variant": self.variant,
@@ -112,7 +116,9 @@ class OracleTable:
         ]
         for t, v in j["per_task"].items():
             fails = ", ".join(map(str, v["failing_seeds"])) or "—"
-            lines.append(f"| {t} | {v['skill']} | {v['successes']}/{v['n']} | {100 * v['success_rate']:.1f} % | {fails} |")
+            lines.append(
+                f"| {t} | {v['skill']} | {v['successes']}/{v['n']} | {100 * v['success_rate']:.1f} % | {fails} |"
+            )
         lines += ["", "| skill | tasks | successes | rate |", "|---|---|---|---|"]
         for s, v in j["per_skill"].items():
             lines.append(f"| {s} | {len(v['tasks'])} | {v['successes']}/{v['n']} | {100 * v['success_rate']:.1f} % |")

@@ -167,7 +167,9 @@ class DemoStore:
         per_shard = min(shape.demos_per_shard, n)
         for key, (per_demo, dtype, fill) in _arrays(shape).items():
             shards = None if per_shard == 1 else (per_shard, *per_demo)
-            group.create_array(key, shape=(n, *per_demo), chunks=(1, *per_demo), shards=shards, dtype=dtype, fill_value=fill)
+            group.create_array(
+                key, shape=(n, *per_demo), chunks=(1, *per_demo), shards=shards, dtype=dtype, fill_value=fill
+            )
         group.attrs["info"] = full
         return cls(group)
 
@@ -259,7 +261,7 @@ class DemoStore:
             "meta/distractor_names": np.array(d_names, dtype=object),
             "meta/skipped_seeds": json.dumps([int(v) for v in skipped_seeds]),
         }
-        for key, (per_demo, dtype, _) in _arrays(s).items():
+        for key, (_per_demo, dtype, _) in _arrays(s).items():
             if key == "meta/done":
                 continue
             v = values[key]

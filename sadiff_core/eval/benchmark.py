@@ -29,7 +29,12 @@ from sadiff_core.eval.rollout import RolloutSpec, run_rollout
 __all__ = ["EvalConfig", "SETTINGS", "build_specs", "run_benchmark", "summarise", "to_markdown", "EvalError"]
 
 SETTINGS = ("within", "background", "instance", "category", "embodiment", "adaptation", "unseen", "ablation")
-ADAPTATION_PAIRS = (("pick_place", "pushing"), ("pushing", "pick_place"), ("pouring", "pick_place"), ("pouring", "pushing"))
+ADAPTATION_PAIRS = (
+    ("pick_place", "pushing"),
+    ("pushing", "pick_place"),
+    ("pouring", "pick_place"),
+    ("pouring", "pushing"),
+)
 GENERALIZATION = ("background", "instance", "category")
 WORDINGS = ("template", "paraphrase", "paraphrase-tune")
 """The episodes' own wordings, the language benchmark's TEST wordings, or its TUNE wordings (for development)."""
@@ -78,7 +83,9 @@ class EvalConfig:
         if self.rollouts < 1:
             raise EvalError(f"rollouts must be ≥ 1, got {self.rollouts}")
         if self.seeds is not None and len(self.seeds) < self.rollouts:
-            raise EvalError(f"{len(self.seeds)} seeds given for {self.rollouts} rollouts per skill; give at least as many")
+            raise EvalError(
+                f"{len(self.seeds)} seeds given for {self.rollouts} rollouts per skill; give at least as many"
+            )
         if self.wordings not in WORDINGS:
             raise EvalError(f"wordings must be one of {', '.join(WORDINGS)}, got {self.wordings!r}")
         if self.flows not in ("model", "ground_truth"):
@@ -119,12 +126,18 @@ def _template(cfg: EvalConfig, task: str, j: int, k: int) -> str:
 
 def build_specs(cfg: EvalConfig) -> list[RolloutSpec]:
     """Every rollout of ``cfg``, each labelled with the table row it counts in."""
-    from scenes.registry import tasks_for_skill
     from robot.names import SKILLS, UNSEEN_SKILLS
     from sadiff_core.model.counterfactual import adaptation_instruction
+    from scenes.registry import tasks_for_skill
 
-    base = dict(checkpoint=cfg.checkpoint, flows=cfg.flows, lam=cfg.lam, use_prior=cfg.use_prior, n_samples=cfg.n_samples,
-                steps=cfg.steps)
+    base = dict(
+        checkpoint=cfg.checkpoint,
+        flows=cfg.flows,
+        lam=cfg.lam,
+        use_prior=cfg.use_prior,
+        n_samples=cfg.n_samples,
+        steps=cfg.steps,
+    )
     specs: list[RolloutSpec] = []
 
     def per_skill(skills, variant_of, label_of, **extra):
@@ -132,8 +145,16 @@ def build_specs(cfg: EvalConfig) -> list[RolloutSpec]:
             tasks = [t.name for t in tasks_for_skill(s)]
             for j in range(cfg.rollouts):
                 task = tasks[j % len(tasks)]
-                specs.append(RolloutSpec(task=task, seed=_seed(cfg, j), variant=variant_of(j), label=label_of(s),
-                                         template=_template(cfg, task, j, j // len(tasks)), **{**base, **extra}))
+                specs.append(
+                    RolloutSpec(
+                        task=task,
+                        seed=_seed(cfg, j),
+                        variant=variant_of(j),
+                        label=label_of(s),
+                        template=_template(cfg, task, j, j // len(tasks)),
+                        **{**base, **extra},
+                    )
+                )
 
     skills = [s for s in SKILLS if cfg.skills is None or s in cfg.skills]
     if cfg.setting in ("within", "background", "instance", "category", "embodiment"):
@@ -146,8 +167,17 @@ def build_specs(cfg: EvalConfig) -> list[RolloutSpec]:
             tasks = [t.name for t in tasks_for_skill(src)]
             for j in range(cfg.rollouts):
                 task, seed = tasks[j % len(tasks)], _seed(cfg, j)
-                specs.append(RolloutSpec(task=task, seed=seed, variant="train", label=f"{src}→{dst}", judge_skill=dst,
-                                         instruction=adaptation_instruction(task, seed, "train", dst), **base))
+                specs.append(
+                    RolloutSpec(
+                        task=task,
+                        seed=seed,
+                        variant="train",
+                        label=f"{src}→{dst}",
+                        judge_skill=dst,
+                        instruction=adaptation_instruction(task, seed, "train", dst),
+                        **base,
+                    )
+                )
     elif cfg.setting == "ablation":
         models = {"full": cfg.checkpoint, **cfg.ablation_checkpoints}
         for name, ckpt in models.items():
@@ -155,7 +185,9 @@ def build_specs(cfg: EvalConfig) -> list[RolloutSpec]:
                 per_skill(skills, lambda j: GENERALIZATION[j % 3], lambda s, n=name: f"{n}|{s}", checkpoint=ckpt)
             else:  # no classifier: the task's own skill for its prior and motion (the only skill info it lacks)
                 for s in skills:
-                    per_skill([s], lambda j: GENERALIZATION[j % 3], lambda s_, n=name: f"{n}|{s_}", checkpoint=ckpt, skill=s)
+                    per_skill(
+                        [s], lambda j: GENERALIZATION[j % 3], lambda s_, n=name: f"{n}|{s_}", checkpoint=ckpt, skill=s
+                    )
         per_skill(skills, lambda j: GENERALIZATION[j % 3], lambda s: f"w/o trajectory prior|{s}", use_prior=False)
     return specs
 
@@ -188,8 +220,12 @@ def run_benchmark(cfg: EvalConfig, progress: bool = True) -> dict:
     else:
         ctx = mp.get_context("spawn")
         with ctx.Pool(cfg.workers, initializer=_init_worker, maxtasksperchild=40) as pool:
-            for r in tqdm(pool.imap_unordered(run_rollout, specs), total=len(specs), desc=f"sadiff-eval {cfg.setting}",
-                          disable=not progress):
+            for r in tqdm(
+                pool.imap_unordered(run_rollout, specs),
+                total=len(specs),
+                desc=f"sadiff-eval {cfg.setting}",
+                disable=not progress,
+            ):
                 records.append(r)
     records.sort(key=lambda r: (r["label"], r["task"], r["seed"]))
     return summarise(cfg, records, time.perf_counter() - t0)
@@ -213,10 +249,13 @@ def summarise(cfg: EvalConfig, records: list[dict], wall_s: float) -> dict:
         rows.setdefault(r["label"], []).append(r)
     table = {}
     for label, rs in rows.items():
-        table[label] = {"success": float(np.mean([r["success"] for r in rs])), "rollouts": len(rs),
-                        "infeasible": int(sum(not r["feasible"] for r in rs if not r["error"])),
-                        "errors": int(sum(bool(r["error"]) for r in rs)),
-                        "skill_predicted": _counts([r["skill"] for r in rs])}
+        table[label] = {
+            "success": float(np.mean([r["success"] for r in rs])),
+            "rollouts": len(rs),
+            "infeasible": int(sum(not r["feasible"] for r in rs if not r["error"])),
+            "errors": int(sum(bool(r["error"]) for r in rs)),
+            "skill_predicted": _counts([r["skill"] for r in rs]),
+        }
     groups: dict[str, list[float]] = {}
     for label, v in table.items():
         groups.setdefault(label.split("|")[0] if "|" in label else "", []).append(v["success"])
@@ -237,13 +276,29 @@ def summarise(cfg: EvalConfig, records: list[dict], wall_s: float) -> dict:
         t["stages_s"] = {k: float(np.mean(v)) for k, v in t["stages_s"].items()}
         t["planning_s"] = float(sum(t["stages_s"].values()))
         t["exec_wall_s"] = float(np.median(t["exec_wall_s"])) if t["exec_wall_s"] else None  # medians: one slow
-        t["exec_sim_s"] = float(np.median(t["exec_sim_s"])) if t["exec_sim_s"] else None    # rollout skews a mean
-    ckpts = {"full": _checkpoint_id(cfg.checkpoint), **{k: _checkpoint_id(v) for k, v in cfg.ablation_checkpoints.items()}}
+        t["exec_sim_s"] = float(np.median(t["exec_sim_s"])) if t["exec_sim_s"] else None  # rollout skews a mean
+    ckpts = {
+        "full": _checkpoint_id(cfg.checkpoint),
+        **{k: _checkpoint_id(v) for k, v in cfg.ablation_checkpoints.items()},
+    }
     seeds = sorted({r["seed"] for r in records})
-    return {"setting": cfg.setting, "rows": table, "average": average, "rollouts_per_row": cfg.rollouts,
-            "seeds": seeds, "flows": cfg.flows, "lam": cfg.lam, "use_prior": cfg.use_prior, "n_samples": cfg.n_samples,
-            "steps": cfg.steps, "checkpoints": ckpts, "timing": timing, "wall_s": wall_s, "workers": cfg.workers,
-            "records": records}
+    return {
+        "setting": cfg.setting,
+        "rows": table,
+        "average": average,
+        "rollouts_per_row": cfg.rollouts,
+        "seeds": seeds,
+        "flows": cfg.flows,
+        "lam": cfg.lam,
+        "use_prior": cfg.use_prior,
+        "n_samples": cfg.n_samples,
+        "steps": cfg.steps,
+        "checkpoints": ckpts,
+        "timing": timing,
+        "wall_s": wall_s,
+        "workers": cfg.workers,
+        "records": records,
+    }
 
 
 def _counts(xs: list[str]) -> dict[str, int]:
@@ -256,32 +311,49 @@ def _counts(xs: list[str]) -> dict[str, int]:
 def to_markdown(result: dict) -> str:
     """The setting's table (success %), then the timing table."""
     rows = result["rows"]
-    lines = [f"### {result['setting']} ({result['rollouts_per_row']} rollouts per row, flows: {result['flows']}, "
-             f"λ = {result['lam']}{'' if result['use_prior'] else ', no prior'})", ""]
+    lines = [
+        f"### {result['setting']} ({result['rollouts_per_row']} rollouts per row, flows: {result['flows']}, "
+        f"λ = {result['lam']}{'' if result['use_prior'] else ', no prior'})",
+        "",
+    ]
     if any("|" in k for k in rows):
         models = list(dict.fromkeys(k.split("|")[0] for k in rows))
         skills = list(dict.fromkeys(k.split("|")[1] for k in rows))
         lines += ["| model | " + " | ".join(skills) + " | average |", "|---" * (len(skills) + 2) + "|"]
         for m in models:
             vals = [rows.get(f"{m}|{s}", {}).get("success") for s in skills]
-            lines.append(f"| {m} | " + " | ".join("—" if v is None else f"{100 * v:.0f}" for v in vals)
-                         + f" | {100 * result['average'][m]:.1f} |")
+            lines.append(
+                f"| {m} | "
+                + " | ".join("—" if v is None else f"{100 * v:.0f}" for v in vals)
+                + f" | {100 * result['average'][m]:.1f} |"
+            )
     else:
-        lines += ["| row | success % | rollouts | not executed (infeasible) | errors | predicted skill |", "|---|---|---|---|---|---|"]
+        lines += [
+            "| row | success % | rollouts | not executed (infeasible) | errors | predicted skill |",
+            "|---|---|---|---|---|---|",
+        ]
         for k, v in rows.items():
             pred = ", ".join(f"{s} {n}" for s, n in sorted(v["skill_predicted"].items(), key=lambda kv: -kv[1]))
-            lines.append(f"| {k} | {100 * v['success']:.0f} | {v['rollouts']} | {v['infeasible']} | {v['errors']} | {pred} |")
+            lines.append(
+                f"| {k} | {100 * v['success']:.0f} | {v['rollouts']} | {v['infeasible']} | {v['errors']} | {pred} |"
+            )
         lines.append(f"| **average** | **{100 * result['average']['all']:.1f}** | | | | |")
-    lines += ["", "Planning time per stage (s, mean) and execution time per skill (median):", "",
-              "| skill | detection | flow (encode+sample+decode) | lifting | IK | planning total | execution (wall) | execution (simulated) |",
-              "|---|---|---|---|---|---|---|---|"]
+    lines += [
+        "",
+        "Planning time per stage (s, mean) and execution time per skill (median):",
+        "",
+        "| skill | detection | flow (encode+sample+decode) | lifting | IK | planning total | execution (wall) | execution (simulated) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for sk, t in result["timing"].items():
         st = t["stages_s"]
         flow = sum(v for k, v in st.items() if k.startswith("flow_"))
         ew = "—" if t["exec_wall_s"] is None else f"{t['exec_wall_s']:.2f}"
         es = "—" if t["exec_sim_s"] is None else f"{t['exec_sim_s']:.1f}"
-        lines.append(f"| {sk} | {st.get('detection', 0):.3f} | {flow:.2f} | {st.get('lifting', 0):.2f} | {st.get('ik', 0):.2f} | "
-                     f"{t['planning_s']:.2f} | {ew} | {es} |")
+        lines.append(
+            f"| {sk} | {st.get('detection', 0):.3f} | {flow:.2f} | {st.get('lifting', 0):.2f} | {st.get('ik', 0):.2f} | "
+            f"{t['planning_s']:.2f} | {ew} | {es} |"
+        )
     lines.append(f"\nwall time {result['wall_s']:.0f} s on {result['workers']} worker(s)")
     return "\n".join(lines)
 
@@ -321,4 +393,3 @@ def _default(o):
     if isinstance(o, np.ndarray):
         return o.tolist()
     return str(o)
-

@@ -1,9 +1,9 @@
 """``sadiff-eval`` (also ``python -m sadiff_core.eval``): the paper's tables as rollouts.
 
-    sadiff-eval --setting within|background|instance|category|embodiment|adaptation|unseen|ablation
-                [--rollouts 25] [--seeds 300000-300024] [--instructions FILE] [--json FILE] [--plot FILE]
-                [--flows model|ground-truth] [--lam 1.0] [--no-prior] [--workers 2]
-    sadiff-eval language [--split tune|test|both] [--json FILE]   (sadiff_core/eval/language.py)
+sadiff-eval --setting within|background|instance|category|embodiment|adaptation|unseen|ablation
+            [--rollouts 25] [--seeds 300000-300024] [--instructions FILE] [--json FILE] [--plot FILE]
+            [--flows model|ground-truth] [--lam 1.0] [--no-prior] [--workers 2]
+sadiff-eval language [--split tune|test|both] [--json FILE]   (sadiff_core/eval/language.py)
 """
 
 from __future__ import annotations
@@ -22,36 +22,64 @@ CKPT = REPO / "checkpoints"
 def build_parser() -> argparse.ArgumentParser:
     from sadiff_core.eval.benchmark import SETTINGS
 
-    p = argparse.ArgumentParser(prog="sadiff-eval", description="Roll out the planning pipeline in the MuJoCo skill suite "
-                                "and report success rates like the paper's tables (sadiff_core/eval/benchmark.py).",
-                                epilog="Also: sadiff-eval language [--split tune|test|both] [--json FILE] measures "
-                                "instruction understanding on the language benchmark (sadiff_core/eval/language.py).")
+    p = argparse.ArgumentParser(
+        prog="sadiff-eval",
+        description="Roll out the planning pipeline in the MuJoCo skill suite "
+        "and report success rates like the paper's tables (sadiff_core/eval/benchmark.py).",
+        epilog="Also: sadiff-eval language [--split tune|test|both] [--json FILE] measures "
+        "instruction understanding on the language benchmark (sadiff_core/eval/language.py).",
+    )
     p.add_argument("--setting", required=True, choices=SETTINGS, help="which table")
     p.add_argument("--rollouts", type=int, default=25, help="rollouts per skill (per pair, per model); default 25")
-    p.add_argument("--seeds", default=None, help="seeds, e.g. 300000-300024 or 5,9,12 (rollout j uses the j-th); "
-                   "default 300000 + j")
-    p.add_argument("--instructions", type=Path, default=None,
-                   help="JSON file {task id: template or [templates]} replacing the episodes' own wordings; templates "
-                   "name the episode's objects as {src} {dest} {obj} {goal} {part} {fixture} {tool} {area} {item} "
-                   "{cabinet} {pos} {prep}, {x:noun} without the colour, {x:colour} the colour alone; several are cycled")
-    p.add_argument("--wordings", choices=("template", "paraphrase", "paraphrase-tune"), default="template",
-                   help="paraphrase: each task's wordings from the language benchmark's TEST split, cycled over rollouts "
-                   "(paraphrase-tune: its TUNE split, for development)")
-    p.add_argument("--checkpoint", default=str(CKPT / "sadiff_flow"), help="the flow model (default checkpoints/sadiff_flow)")
-    p.add_argument("--flows", choices=("model", "ground-truth"), default="model",
-                   help="flows from the model, or the oracle's ground truth (the upper-bound reference)")
+    p.add_argument(
+        "--seeds",
+        default=None,
+        help="seeds, e.g. 300000-300024 or 5,9,12 (rollout j uses the j-th); default 300000 + j",
+    )
+    p.add_argument(
+        "--instructions",
+        type=Path,
+        default=None,
+        help="JSON file {task id: template or [templates]} replacing the episodes' own wordings; templates "
+        "name the episode's objects as {src} {dest} {obj} {goal} {part} {fixture} {tool} {area} {item} "
+        "{cabinet} {pos} {prep}, {x:noun} without the colour, {x:colour} the colour alone; several are cycled",
+    )
+    p.add_argument(
+        "--wordings",
+        choices=("template", "paraphrase", "paraphrase-tune"),
+        default="template",
+        help="paraphrase: each task's wordings from the language benchmark's TEST split, cycled over rollouts "
+        "(paraphrase-tune: its TUNE split, for development)",
+    )
+    p.add_argument(
+        "--checkpoint", default=str(CKPT / "sadiff_flow"), help="the flow model (default checkpoints/sadiff_flow)"
+    )
+    p.add_argument(
+        "--flows",
+        choices=("model", "ground-truth"),
+        default="model",
+        help="flows from the model, or the oracle's ground truth (the upper-bound reference)",
+    )
     p.add_argument("--lam", type=float, default=1.0, help="prior weight λ (default 1)")
     p.add_argument("--no-prior", action="store_true", help="lift without the skill prior (AVDC-style reference)")
-    p.add_argument("--samples", type=int, default=4, help="flow samples per plan; the best-lifting one runs (default 4)")
+    p.add_argument(
+        "--samples", type=int, default=4, help="flow samples per plan; the best-lifting one runs (default 4)"
+    )
     p.add_argument("--steps", type=int, default=10, help="DDIM steps (default 10)")
     p.add_argument("--skills", nargs="+", default=None, help="only these skills")
     p.add_argument("--workers", type=int, default=2, help="rollout processes (default 2)")
     p.add_argument("--json", type=Path, default=None, help="write the results (with every rollout) as JSON here")
     p.add_argument("--plot", type=Path, default=None, help="write a bar chart (PNG) here")
     p.add_argument("--markdown", type=Path, default=None, help="write the markdown table here")
-    p.add_argument("--flow-figure", type=Path, default=None,
-                   help="also draw the generated flows of each row's first rollouts on their camera images (PNG)")
-    p.add_argument("--flow-figure-rollouts", type=int, default=4, help="rollouts per row in the flow figure (default 4)")
+    p.add_argument(
+        "--flow-figure",
+        type=Path,
+        default=None,
+        help="also draw the generated flows of each row's first rollouts on their camera images (PNG)",
+    )
+    p.add_argument(
+        "--flow-figure-rollouts", type=int, default=4, help="rollouts per row in the flow figure (default 4)"
+    )
     p.add_argument("--no-progress", action="store_true")
     return p
 
@@ -66,14 +94,17 @@ def _instructions(path: Path | None, parser) -> dict:
     except FileNotFoundError:
         parser.error(f"--instructions: no file {path}")
     except json.JSONDecodeError as e:
-        parser.error(f"--instructions: {path} is not JSON ({e}); expected {{\"task id\": \"instruction\", ...}}")
+        parser.error(f'--instructions: {path} is not JSON ({e}); expected {{"task id": "instruction", ...}}')
+
     def ok(v):
         vs = [v] if isinstance(v, str) else v
         return isinstance(vs, list) and vs and all(isinstance(x, str) and x.strip() for x in vs)
 
     if not isinstance(d, dict) or not all(isinstance(k, str) and ok(v) for k, v in d.items()):
-        parser.error("--instructions: expected a JSON object mapping task ids to a non-empty instruction template "
-                     "or a list of them")
+        parser.error(
+            "--instructions: expected a JSON object mapping task ids to a non-empty instruction template "
+            "or a list of them"
+        )
     unknown = sorted(set(d) - set(task_names(include_unseen=True)))
     if unknown:
         parser.error(f"--instructions: unknown task ids {unknown}; known: {', '.join(task_names(include_unseen=True))}")
@@ -109,17 +140,31 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--checkpoint {args.checkpoint}: no checkpoint there (config.json missing)")
     ablations = {}
     if args.setting == "ablation":
-        for name, d in (("w/o skill tokens", "sadiff_flow_no_skill_tokens"), ("w/o contrastive", "sadiff_flow_no_contrastive")):
+        for name, d in (
+            ("w/o skill tokens", "sadiff_flow_no_skill_tokens"),
+            ("w/o contrastive", "sadiff_flow_no_contrastive"),
+        ):
             if (CKPT / d / "config.json").is_file():
                 ablations[name] = str(CKPT / d)
             else:
                 print(f"sadiff-eval: {CKPT / d} not found; its row is skipped", file=sys.stderr)
     try:
-        cfg = EvalConfig(setting=args.setting, checkpoint=args.checkpoint, rollouts=args.rollouts, seeds=seeds,
-                         ablation_checkpoints=ablations, instructions=_instructions(args.instructions, parser),
-                         flows=args.flows.replace("-", "_"), lam=args.lam, use_prior=not args.no_prior,
-                         n_samples=args.samples, steps=args.steps, workers=args.workers, wordings=args.wordings,
-                         skills=tuple(args.skills) if args.skills else None)
+        cfg = EvalConfig(
+            setting=args.setting,
+            checkpoint=args.checkpoint,
+            rollouts=args.rollouts,
+            seeds=seeds,
+            ablation_checkpoints=ablations,
+            instructions=_instructions(args.instructions, parser),
+            flows=args.flows.replace("-", "_"),
+            lam=args.lam,
+            use_prior=not args.no_prior,
+            n_samples=args.samples,
+            steps=args.steps,
+            workers=args.workers,
+            wordings=args.wordings,
+            skills=tuple(args.skills) if args.skills else None,
+        )
     except EvalError as e:
         parser.error(str(e))
     result = run_benchmark(cfg, progress=not args.no_progress)

@@ -19,28 +19,34 @@ def flow_figure(specs, path: Path, per_row: int = 4, display_px: int = 192) -> P
     """
     import cv2
 
-    from sadiff_core.perception.drawing import draw_tracks, flow_grid
-    from sadiff_core.eval.rollout import _planner
+    from sadiff_core.eval.rollout import cached_planner
     from sadiff_core.lifting.lift import LiftSettings
+    from sadiff_core.perception.drawing import draw_tracks, flow_grid
     from sadiff_core.planner import PlannerConfig
-    from scenes.render import RenderConfig
     from scenes.registry import make_episode
+    from scenes.render import RenderConfig
 
     rows: dict[str, list] = {}
     for s in specs:
         if len(rows.setdefault(s.label, [])) < per_row:
             rows[s.label].append(s)
     tiles, titles = [], []
-    for label, chosen in rows.items():
+    for chosen in rows.values():
         for s in chosen:
             ep = make_episode(s.task, s.seed, s.variant)
             with ep.renderer(RenderConfig(width_px=128, height_px=128)) as r:
                 obs = r.observe(ep.data)
             with ep.renderer(RenderConfig(width_px=display_px, height_px=display_px)) as r:
                 rgb = r.rgb(ep.data)
-            planner = _planner(s.checkpoint)
-            cfg = PlannerConfig(n_samples=s.n_samples, steps=s.steps, seed=s.seed, check_skill=False, check_fit=False,
-                                lift=LiftSettings(lam=s.lam, use_prior=s.use_prior))
+            planner = cached_planner(s.checkpoint)
+            cfg = PlannerConfig(
+                n_samples=s.n_samples,
+                steps=s.steps,
+                seed=s.seed,
+                check_skill=False,
+                check_fit=False,
+                lift=LiftSettings(lam=s.lam, use_prior=s.use_prior),
+            )
             try:
                 prop = planner.propose(obs, s.instruction or ep.instruction, ep.layout.objects, config=cfg)
                 lifted = planner.lift(prop, cfg.lift)

@@ -40,8 +40,17 @@ import numpy as np
 
 from sadiff_core.language.lexicon import is_object_noun
 
-__all__ = ["Item", "Case", "load_items", "instantiate", "read_case", "summarise", "main", "EXPECTED_READING",
-           "SPLIT_SEEDS"]
+__all__ = [
+    "Item",
+    "Case",
+    "load_items",
+    "instantiate",
+    "read_case",
+    "summarise",
+    "main",
+    "EXPECTED_READING",
+    "SPLIT_SEEDS",
+]
 
 SET_DIR = Path(__file__).resolve().parent / "language_set"
 EXPECTED_READING = {"stacking": "pick_place", "wiping": "pushing"}
@@ -83,7 +92,9 @@ def load_items(split: str) -> tuple[Item, ...]:
     for line in (SET_DIR / f"{split}.jsonl").read_text().splitlines():
         if line.strip():
             d = json.loads(line)
-            items.append(Item(d["id"], d["family"], d["skill"], tuple(d["tasks"]), d["text"], tuple(d.get("styles", ()))))
+            items.append(
+                Item(d["id"], d["family"], d["skill"], tuple(d["tasks"]), d["text"], tuple(d.get("styles", ())))
+            )
     return tuple(items)
 
 
@@ -147,8 +158,8 @@ _OBS_CACHE: dict = {}
 
 
 def _scene(task: str, seed: int):
-    from scenes.render import RenderConfig
     from scenes.registry import make_episode
+    from scenes.render import RenderConfig
 
     key = (task, seed)
     if key not in _OBS_CACHE:
@@ -169,9 +180,22 @@ def read_case(planner, case: Case, config=None) -> dict:
 
     ep, obs = _scene(case.task, case.seed)
     it = case.item
-    rec = {"id": it.id, "family": it.family, "skill": it.skill, "styles": list(it.styles), "task": case.task,
-           "seed": case.seed, "instruction": case.instruction, "refused": False, "reason": "", "read_skill": "",
-           "probs": {}, "in_scope": None, "grounded": None, "target_ok": None}
+    rec = {
+        "id": it.id,
+        "family": it.family,
+        "skill": it.skill,
+        "styles": list(it.styles),
+        "task": case.task,
+        "seed": case.seed,
+        "instruction": case.instruction,
+        "refused": False,
+        "reason": "",
+        "read_skill": "",
+        "probs": {},
+        "in_scope": None,
+        "grounded": None,
+        "target_ok": None,
+    }
     expected_names = set(case.objects.values())
     try:
         if it.skill == "compound":
@@ -181,7 +205,8 @@ def read_case(planner, case: Case, config=None) -> dict:
             got = [(st.skill, st.target) for st in steps]
             rec["read_skill"] = " → ".join(f"{s}({t})" for s, t in got)
             rec["skill_ok"] = got == [(g["skill"], g["target"]) for g in truth] and all(
-                st.reference == g["reference"] for st, g in zip(steps, truth) if g["skill"] == "pick_place")
+                st.reference == g["reference"] for st, g in zip(steps, truth) if g["skill"] == "pick_place"
+            )
             named = {st.target for st in steps} | {st.reference for st in steps if st.reference}
             rec["grounded"] = bool(expected_names <= named | {"cabinet"})
             rec["target_ok"] = rec["grounded"]
@@ -189,12 +214,16 @@ def read_case(planner, case: Case, config=None) -> dict:
         cfg = config or PlannerConfig()
         reading = planner.read(obs, case.instruction, ep.layout.objects, config=cfg)
         names = {b.name for b in reading.boxes}
-        rec.update(read_skill=reading.skill, probs=reading.skill_probs, target=reading.target.name,
-                   reference=reading.reference.name if reading.reference is not None else "",
-                   in_scope=reading.fit.in_scope if reading.fit is not None else None,
-                   s_in=reading.fit.similarity if reading.fit is not None else None,
-                   s_out=reading.fit.out_similarity if reading.fit is not None else None,
-                   action=reading.fit.action if reading.fit is not None else "")
+        rec.update(
+            read_skill=reading.skill,
+            probs=reading.skill_probs,
+            target=reading.target.name,
+            reference=reading.reference.name if reading.reference is not None else "",
+            in_scope=reading.fit.in_scope if reading.fit is not None else None,
+            s_in=reading.fit.similarity if reading.fit is not None else None,
+            s_out=reading.fit.out_similarity if reading.fit is not None else None,
+            action=reading.fit.action if reading.fit is not None else "",
+        )
         if it.skill != "none":
             expected_target = _expected_target(case.objects)
             rec["grounded"] = bool(expected_names <= names)
@@ -222,8 +251,13 @@ def _ece(conf: np.ndarray, correct: np.ndarray, bins: int = 10) -> float:
         return float("nan")
     edges = np.linspace(0, 1, bins + 1)
     idx = np.clip(np.digitize(conf, edges[1:-1]), 0, bins - 1)
-    return float(sum(abs(conf[idx == b].mean() - correct[idx == b].mean()) * (idx == b).mean()
-                     for b in range(bins) if (idx == b).any()))
+    return float(
+        sum(
+            abs(conf[idx == b].mean() - correct[idx == b].mean()) * (idx == b).mean()
+            for b in range(bins)
+            if (idx == b).any()
+        )
+    )
 
 
 def summarise(records: list[dict]) -> dict:
@@ -245,17 +279,24 @@ def summarise(records: list[dict]) -> dict:
         if s == "none":
             per_skill[s] = {"n": len(rs), "refused": sum(r["refused"] for r in rs)}
         else:
-            per_skill[s] = {"n": len(rs), "accepted": sum(not r["refused"] for r in rs),
-                            "grounded": sum(bool(r["grounded"] and r["target_ok"]) for r in rs),
-                            "skill": sum(bool(r.get("skill_ok")) for r in rs),
-                            "read_as": dict(Counter(r["read_skill"] or "(refused)" for r in rs if not r.get("skill_ok")))}
+            per_skill[s] = {
+                "n": len(rs),
+                "accepted": sum(not r["refused"] for r in rs),
+                "grounded": sum(bool(r["grounded"] and r["target_ok"]) for r in rs),
+                "skill": sum(bool(r.get("skill_ok")) for r in rs),
+                "read_as": dict(Counter(r["read_skill"] or "(refused)" for r in rs if not r.get("skill_ok"))),
+            }
     return {
-        "n_in_scope": len(ins), "n_out_of_scope": len(oos),
-        "accepted": len(accepted) / max(1, len(ins)), "grounding": len(grounded) / max(1, len(ins)),
+        "n_in_scope": len(ins),
+        "n_out_of_scope": len(oos),
+        "accepted": len(accepted) / max(1, len(ins)),
+        "grounding": len(grounded) / max(1, len(ins)),
         "skill_accuracy": len(skill_ok) / max(1, len(ins)),
         "skill_accuracy_accepted": sum(bool(r.get("skill_ok")) for r in accepted) / max(1, len(accepted)),
         "refused_out_of_scope": sum(r["refused"] for r in oos) / max(1, len(oos)),
-        "ece_skill": _ece(conf, corr), "ece_scope": _ece(s_conf, s_true), "per_skill": dict(per_skill),
+        "ece_skill": _ece(conf, corr),
+        "ece_scope": _ece(s_conf, s_true),
+        "per_skill": dict(per_skill),
     }
 
 
@@ -285,15 +326,24 @@ def fit_scope(records: list[dict]) -> tuple[float, float, float]:
 
 
 def to_markdown(summaries: dict[str, dict]) -> str:
-    lines = ["| split | in-scope | out-of-scope | accepted | grounding | skill | refused (out of scope) | ECE skill | ECE scope |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| split | in-scope | out-of-scope | accepted | grounding | skill | refused (out of scope) | ECE skill | ECE scope |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for split, s in summaries.items():
-        lines.append(f"| {split.upper()} | {s['n_in_scope']} | {s['n_out_of_scope']} | {100 * s['accepted']:.1f} % | "
-                     f"{100 * s['grounding']:.1f} % | {100 * s['skill_accuracy']:.1f} % | {100 * s['refused_out_of_scope']:.1f} % | "
-                     f"{s['ece_skill']:.3f} | {s['ece_scope']:.3f} |")
+        lines.append(
+            f"| {split.upper()} | {s['n_in_scope']} | {s['n_out_of_scope']} | {100 * s['accepted']:.1f} % | "
+            f"{100 * s['grounding']:.1f} % | {100 * s['skill_accuracy']:.1f} % | {100 * s['refused_out_of_scope']:.1f} % | "
+            f"{s['ece_skill']:.3f} | {s['ece_scope']:.3f} |"
+        )
     for split, s in summaries.items():
-        lines += ["", f"{split.upper()} per group:", "", "| group | n | accepted | grounded | skill | refused | read otherwise as |",
-                  "|---|---|---|---|---|---|---|"]
+        lines += [
+            "",
+            f"{split.upper()} per group:",
+            "",
+            "| group | n | accepted | grounded | skill | refused | read otherwise as |",
+            "|---|---|---|---|---|---|---|",
+        ]
         for g, d in s["per_skill"].items():
             if g == "none":
                 lines.append(f"| none | {d['n']} | | | | {d['refused']} | |")
@@ -310,11 +360,16 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="sadiff-eval language", description=__doc__.split("\n\n")[0])
     p.add_argument("--split", choices=("tune", "test", "both"), default="both")
     p.add_argument("--checkpoint", default=str(CKPT / "sadiff_flow"))
-    p.add_argument("--knn-weight", type=float, default=None, help="weight of the words' skill evidence (default: the planner's)")
+    p.add_argument(
+        "--knn-weight", type=float, default=None, help="weight of the words' skill evidence (default: the planner's)"
+    )
     p.add_argument("--json", type=Path, default=None, help="write every record and the summaries here")
     p.add_argument("--markdown", type=Path, default=None)
-    p.add_argument("--fit-scope", action="store_true",
-                   help="also fit the scope model's calibration on TUNE and print it (FitConfig.weights)")
+    p.add_argument(
+        "--fit-scope",
+        action="store_true",
+        help="also fit the scope model's calibration on TUNE and print it (FitConfig.weights)",
+    )
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
     if args.fit_scope and "tune" not in (("tune", "test") if args.split == "both" else (args.split,)):

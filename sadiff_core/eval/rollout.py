@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-__all__ = ["RolloutSpec", "run_rollout", "reached_reference"]
+__all__ = ["RolloutSpec", "run_rollout", "reached_reference", "cached_planner"]
 
 
 @dataclass(frozen=True)
@@ -54,7 +54,8 @@ class RolloutSpec:
 _PLANNERS: dict[str, object] = {}
 
 
-def _planner(checkpoint: str):
+def cached_planner(checkpoint: str):
+    """The planner of ``checkpoint``, loaded once per process."""
     from sadiff_core.planner import Planner
 
     if checkpoint not in _PLANNERS:
@@ -68,8 +69,9 @@ PUSH_MAX_LIFT_M = 0.01
 """… and the target never lifted more than this (the pushing tasks' own limit)."""
 
 
-def reached_reference(ep, target_name: str, reference_name: str, skill: str = "pick_place",
-                      max_lift_m: float = 0.0) -> bool:
+def reached_reference(
+    ep, target_name: str, reference_name: str, skill: str = "pick_place", max_lift_m: float = 0.0
+) -> bool:
     """Adaptation's success, by the intent of the instructed ``skill``:
 
     - pick_place: the target ends resting, let go, over the reference object's footprint;
@@ -85,7 +87,9 @@ def reached_reference(ep, target_name: str, reference_name: str, skill: str = "p
     settled = resting(ep, tgt.body) and not held(ep, tgt.body)
     if skill == "pushing":
         reach = max(tgt.size_m[0], tgt.size_m[1]) + PUSH_CONTACT_M
-        return bool(settled and max_lift_m <= PUSH_MAX_LIFT_M and PickPlaceTask.inside_footprint(ep, tgt, ref, inset_m=-reach))
+        return bool(
+            settled and max_lift_m <= PUSH_MAX_LIFT_M and PickPlaceTask.inside_footprint(ep, tgt, ref, inset_m=-reach)
+        )
     if skill != "pick_place":
         raise ValueError(f"adaptation is judged for pick_place or pushing, got {skill!r}")
     return bool(settled and PickPlaceTask.inside_footprint(ep, tgt, ref, inset_m=0.0))
@@ -93,14 +97,24 @@ def reached_reference(ep, target_name: str, reference_name: str, skill: str = "p
 
 def run_rollout(spec: RolloutSpec) -> dict:
     """Run ``spec``; returns a JSON-ready record (never raises: errors are failures with a reason)."""
-    from scenes.execute import execute
-    from sadiff_core.planner import PlannerConfig, PlanningError
     from sadiff_core.lifting.lift import LiftSettings
-    from scenes.render import RenderConfig
+    from sadiff_core.planner import PlannerConfig, PlanningError
+    from scenes.execute import execute
     from scenes.registry import make_episode
+    from scenes.render import RenderConfig
 
-    rec = {**asdict(spec), "success": False, "feasible": False, "executed": False, "skill": "", "problems": [],
-           "error": "", "timings_s": {}, "exec_wall_s": 0.0, "exec_sim_s": 0.0}
+    rec = {
+        **asdict(spec),
+        "success": False,
+        "feasible": False,
+        "executed": False,
+        "skill": "",
+        "problems": [],
+        "error": "",
+        "timings_s": {},
+        "exec_wall_s": 0.0,
+        "exec_sim_s": 0.0,
+    }
     t_all = time.perf_counter()
     try:
         ep = make_episode(spec.task, spec.seed, spec.variant)
@@ -121,28 +135,62 @@ def run_rollout(spec: RolloutSpec) -> dict:
             flows, skill = demo.flow_px[None], ep.task.skill
         elif spec.flows != "model":
             raise ValueError(f"flows must be 'model' or 'ground_truth', got {spec.flows!r}")
-        planner = _planner(spec.checkpoint)
+        planner = cached_planner(spec.checkpoint)
         # No scope check: the tables measure every instruction, unseen skills too.
-        cfg = PlannerConfig(n_samples=spec.n_samples, steps=spec.steps, seed=spec.seed, check_fit=False,
-                            lift=LiftSettings(lam=spec.lam, use_prior=spec.use_prior))
-        plan = planner.plan(obs, instruction, ep.layout.objects, robot=ep.robot, ik=ep.ik, q0=ep.q_cmd, grip0=ep.grip_cmd,
-                            scene={"task": spec.task, "seed": spec.seed, "variant": spec.variant}, config=cfg,
-                            flows_px=flows, skill=skill or spec.skill or None)
-        rec.update(skill=plan.skill, skill_probs=plan.skill_probs, feasible=plan.feasible, problems=plan.problems,
-                   timings_s=plan.timings_s, plan_id=plan.id, target=plan.target)
+        cfg = PlannerConfig(
+            n_samples=spec.n_samples,
+            steps=spec.steps,
+            seed=spec.seed,
+            check_fit=False,
+            lift=LiftSettings(lam=spec.lam, use_prior=spec.use_prior),
+        )
+        plan = planner.plan(
+            obs,
+            instruction,
+            ep.layout.objects,
+            robot=ep.robot,
+            ik=ep.ik,
+            q0=ep.q_cmd,
+            grip0=ep.grip_cmd,
+            scene={"task": spec.task, "seed": spec.seed, "variant": spec.variant},
+            config=cfg,
+            flows_px=flows,
+            skill=skill or spec.skill or None,
+        )
+        rec.update(
+            skill=plan.skill,
+            skill_probs=plan.skill_probs,
+            feasible=plan.feasible,
+            problems=plan.problems,
+            timings_s=plan.timings_s,
+            plan_id=plan.id,
+            target=plan.target,
+        )
         if plan.feasible:
-            res = execute(ep, plan.q_rad, plan.gripper_per_tick(ep.robot.finger_open_m),
-                          record_every=5 if spec.judge_skill else 0)
-            rec.update(executed=True, exec_wall_s=res.wall_s, exec_sim_s=res.sim_time_s,
-                       progress={k: (float(v) if isinstance(v, (int, float, np.number, np.bool_)) else v) for k, v in res.progress.items()})
+            res = execute(
+                ep, plan.q_rad, plan.gripper_per_tick(ep.robot.finger_open_m), record_every=5 if spec.judge_skill else 0
+            )
+            rec.update(
+                executed=True,
+                exec_wall_s=res.wall_s,
+                exec_sim_s=res.sim_time_s,
+                progress={
+                    k: (float(v) if isinstance(v, (int, float, np.number, np.bool_)) else v)
+                    for k, v in res.progress.items()
+                },
+            )
             if spec.judge_skill:
                 others = [b["name"] for b in plan.boxes if b["name"] != plan.target]
-                ref = next((o.name for o in ep.layout.objects if o.role != "distractor" and o.name != plan.target), None)
+                ref = next(
+                    (o.name for o in ep.layout.objects if o.role != "distractor" and o.name != plan.target), None
+                )
                 ref = others[0] if others else ref
                 body = ep.model.body(ep.objects[plan.target].body).id
                 lift = float(np.max(res.body_poses[:, body, 2]) - res.body_poses[0, body, 2])
                 rec["progress"]["max_lift_m"] = lift
-                rec["success"] = bool(ref is not None and reached_reference(ep, plan.target, ref, spec.judge_skill, lift))
+                rec["success"] = bool(
+                    ref is not None and reached_reference(ep, plan.target, ref, spec.judge_skill, lift)
+                )
             else:
                 rec["success"] = bool(res.success)
     except PlanningError as e:  # the planner refused (e.g. a skill that cannot move the object): not executed

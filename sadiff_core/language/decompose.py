@@ -47,15 +47,42 @@ from typing import Protocol
 
 import numpy as np
 
-from sadiff_core.perception.detect import ARTICLES, DescribedObject, DetectorConfig, ground, is_part_of
 from sadiff_core.language.normalize import normalise, scene_vocabulary
+from sadiff_core.perception.detect import ARTICLES, DescribedObject, DetectorConfig, ground, is_part_of
 
-__all__ = ["Subtask", "DecompositionError", "Decomposer", "RuleDecomposer", "SceneFacts", "SELECTORS",
-           "split_clauses", "subtask_sentence", "OPENING_VERBS", "PLACING_VERBS"]
+__all__ = [
+    "Subtask",
+    "DecompositionError",
+    "Decomposer",
+    "RuleDecomposer",
+    "SceneFacts",
+    "SELECTORS",
+    "split_clauses",
+    "subtask_sentence",
+    "OPENING_VERBS",
+    "PLACING_VERBS",
+]
 
 OPENING_VERBS = ("open", "pull", "slide", "swing", "lift", "unlatch")
-PLACING_VERBS = ("put", "place", "store", "drop", "set", "lay", "stack", "insert", "move", "transfer", "bring",
-                 "pick", "take", "grab", "carry", "stow", "return")
+PLACING_VERBS = (
+    "put",
+    "place",
+    "store",
+    "drop",
+    "set",
+    "lay",
+    "stack",
+    "insert",
+    "move",
+    "transfer",
+    "bring",
+    "pick",
+    "take",
+    "grab",
+    "carry",
+    "stow",
+    "return",
+)
 POURING_VERBS = ("pour", "empty", "tip")
 PUSHING_VERBS = ("push", "shove", "nudge")
 VERBS = OPENING_VERBS + PLACING_VERBS + POURING_VERBS + PUSHING_VERBS
@@ -75,11 +102,13 @@ SELECTORS: dict[str, tuple[int, float]] = {
 }  # fmt: skip
 """Selector word → (base-frame axis, sign): the candidate with the largest sign·centre wins."""
 
-_SPLIT_ALWAYS = re.compile(r"\s*(?:;|[.?!](?:\s|$)|,?\s*\band then\b|,?\s*\bthen\b|,?\s*\bafter that\b,?|"
-                           r",?\s*\bafterwards\b,?"
-                           # "…, and once it's open, place …": a condition that only orders the steps
-                           r"|,?\s*(?:and\s+)?(?:once|when|after)\s+(?:it|that|the \w+)\s*(?:'\s*s|is|has been)\s+"
-                           r"(?:open|opened|done)\b\s*,?)\s*")
+_SPLIT_ALWAYS = re.compile(
+    r"\s*(?:;|[.?!](?:\s|$)|,?\s*\band then\b|,?\s*\bthen\b|,?\s*\bafter that\b,?|"
+    r",?\s*\bafterwards\b,?"
+    # "…, and once it's open, place …": a condition that only orders the steps
+    r"|,?\s*(?:and\s+)?(?:once|when|after)\s+(?:it|that|the \w+)\s*(?:'\s*s|is|has been)\s+"
+    r"(?:open|opened|done)\b\s*,?)\s*"
+)
 _TOKEN = re.compile(r"[a-z0-9]+(?:-[a-z0-9]+)*|'s\b|[^\sa-z0-9]")
 
 
@@ -108,8 +137,14 @@ class Subtask:
     why: str = "as written"
 
     def to_dict(self) -> dict:
-        return {"skill": self.skill, "target": self.target, "reference": self.reference,
-                "instruction": self.instruction, "clause": self.clause, "why": self.why}
+        return {
+            "skill": self.skill,
+            "target": self.target,
+            "reference": self.reference,
+            "instruction": self.instruction,
+            "clause": self.clause,
+            "why": self.why,
+        }
 
 
 @dataclass(frozen=True)
@@ -126,8 +161,9 @@ class SceneFacts:
     joint_kinds: Mapping[str, str] = field(default_factory=dict)
 
     @classmethod
-    def from_observation(cls, observation, joint_kinds: Mapping[str, str] | None = None, trim_frac: float = 0.02
-                         ) -> "SceneFacts":
+    def from_observation(
+        cls, observation, joint_kinds: Mapping[str, str] | None = None, trim_frac: float = 0.02
+    ) -> "SceneFacts":
         """The observed 3D box of every object of a segmented observation (depth points on its
         mask, ``trim_frac`` trimmed at each end per axis)."""
         from sadiff_core.perception.boxes import boxes_from_segmentation
@@ -177,7 +213,7 @@ def _lemma(word: str) -> str:
 
 
 def _before_last(clauses: list[str]) -> list[str]:
-    """"before you put X on Y, open the door": the "before" clause comes after the next one
+    """ "before you put X on Y, open the door": the "before" clause comes after the next one
     (a "before" clause without its comma is split where an opening verb follows a placing
     one, or the other way round)."""
     out = []
@@ -214,9 +250,11 @@ def split_clauses(instruction: str, scene_words: frozenset[str] = frozenset()) -
                 nxt = next((t for t in toks[i + 1 :] if t not in ORDER_WORDS and t not in _POLITE), "")
                 rest = toks[i + 1 :]
                 rest = rest[: rest.index(",")] if "," in rest else rest
-                placement = (next((t for t in rest if t not in ARTICLES), "") in scene_words
-                             and not any(_lemma(t) in VERBS for t in rest)
-                             and any(t in DEST_PREPOSITIONS for t in rest))
+                placement = (
+                    next((t for t in rest if t not in ARTICLES), "") in scene_words
+                    and not any(_lemma(t) in VERBS for t in rest)
+                    and any(t in DEST_PREPOSITIONS for t in rest)
+                )
                 if (_lemma(nxt) in VERBS or placement) and i > start:
                     out.append(" ".join(toks[start:i]))
                     start = i + 1
@@ -247,8 +285,9 @@ class RuleDecomposer:
     detector: DetectorConfig = field(default_factory=DetectorConfig)
     max_subtasks: int = 8
 
-    def decompose(self, instruction: str, objects: Sequence[DescribedObject], facts: SceneFacts | None = None
-                  ) -> list[Subtask]:
+    def decompose(
+        self, instruction: str, objects: Sequence[DescribedObject], facts: SceneFacts | None = None
+    ) -> list[Subtask]:
         """Subtasks of ``instruction`` in execution order.
 
         Raises:
@@ -263,8 +302,11 @@ class RuleDecomposer:
         by_name = {o.name: o for o in objects}
         vocab = scene_vocabulary(objects)
         text = _NUMBERED.sub(" then ", " " + normalise(_ARROW_STEP.sub(" then ", instruction.lower()), vocab) + " ")
-        clauses = [c for c in _before_last(split_clauses(text, vocab))
-                   if any(t not in ORDER_WORDS and t not in _POLITE and t.isalpha() for t in _tokens(c))]
+        clauses = [
+            c
+            for c in _before_last(split_clauses(text, vocab))
+            if any(t not in ORDER_WORDS and t not in _POLITE and t.isalpha() for t in _tokens(c))
+        ]
         clauses = [_PURPOSE.sub("", c) for c in clauses]  # "…, so it is out of the way": no step
         subtasks: list[Subtask] = []
         opened: set[str] = set()
@@ -337,14 +379,18 @@ class RuleDecomposer:
                     continue
                 seen = [o for o in cands if facts.centre(o.name) is not None]
                 if not seen:
-                    raise DecompositionError(f'"{sel} {" ".join(words)}": none of the {len(cands)} candidates is '
-                                             "observed in 3D, so which one is meant cannot be read from the scene")
+                    raise DecompositionError(
+                        f'"{sel} {" ".join(words)}": none of the {len(cands)} candidates is '
+                        "observed in 3D, so which one is meant cannot be read from the scene"
+                    )
                 axis, sign = SELECTORS[sel]
                 score = [sign * facts.centre(o.name)[axis] for o in seen]
                 order = np.argsort(score)[::-1]
                 if len(seen) > 1 and score[order[0]] - score[order[1]] < 0.01:
-                    raise DecompositionError(f'"{sel} {" ".join(words)}": {seen[order[0]].name} and '
-                                             f"{seen[order[1]].name} are level within 1 cm; name it otherwise")
+                    raise DecompositionError(
+                        f'"{sel} {" ".join(words)}": {seen[order[0]].name} and '
+                        f"{seen[order[1]].name} are level within 1 cm; name it otherwise"
+                    )
                 extra[seen[order[0]].name] = f"{sel} {' '.join(words)}"
                 break
         return extra
@@ -357,8 +403,13 @@ class RuleDecomposer:
                 raise DecompositionError(f'"{clause}": nothing it names opens (no drawer, door or lid)')
             part = moving[0]
             fixture = _fixture_of(by_name[part], by_name.values())
-            return Subtask(OPENING_SKILL_OF_JOINT.get(facts.joint_kinds[part]), part, fixture,
-                           _open_sentence(by_name, said, part, fixture), clause)
+            return Subtask(
+                OPENING_SKILL_OF_JOINT.get(facts.joint_kinds[part]),
+                part,
+                fixture,
+                _open_sentence(by_name, said, part, fixture),
+                clause,
+            )
         if not named:
             raise DecompositionError(f'"{clause}" names no object')
         role = {g.name: g.role for g in named}
@@ -376,17 +427,26 @@ class RuleDecomposer:
             dest = last_opened  # "open the top drawer, the apple in"
         prep = next((w for w in toks if w in ("in", "into", "inside", "on", "onto")), "in")
         prep = {"into": "in", "inside": "in", "onto": "on"}.get(prep, prep)
-        skill = ("pouring" if verb in POURING_VERBS else "pushing" if verb in PUSHING_VERBS
-                 else "pick_place" if verb in PLACING_VERBS or (not verb and dest) else None)
+        skill = (
+            "pouring"
+            if verb in POURING_VERBS
+            else "pushing"
+            if verb in PUSHING_VERBS
+            else "pick_place"
+            if verb in PLACING_VERBS or (not verb and dest)
+            else None
+        )
         if skill is not None:
-            return Subtask(skill, target, dest, subtask_sentence(skill, target, dest, by_name.values(), said, prep),
-                           clause)
+            return Subtask(
+                skill, target, dest, subtask_sentence(skill, target, dest, by_name.values(), said, prep), clause
+            )
         # A verb outside the grammar: the classifier reads the clause as written.
         return Subtask(None, target, dest, text, clause)
 
     @staticmethod
-    def _prerequisites(step: Subtask, objects: list, by_name: dict, facts: SceneFacts, opened: set[str],
-                       said: dict) -> list[Subtask]:
+    def _prerequisites(
+        step: Subtask, objects: list, by_name: dict, facts: SceneFacts, opened: set[str], said: dict
+    ) -> list[Subtask]:
         """An opening step before placing into a closed drawer or a fixture with a door or lid."""
         if step.skill != "pick_place" or not step.reference:
             return []
@@ -398,8 +458,10 @@ class RuleDecomposer:
             if not parts:
                 return []
             if len(parts) > 1:
-                raise DecompositionError(f"the {ref.descriptors[0]} has {len(parts)} moving parts; say which to "
-                                         "put it in (e.g. the upper drawer)")
+                raise DecompositionError(
+                    f"the {ref.descriptors[0]} has {len(parts)} moving parts; say which to "
+                    "put it in (e.g. the upper drawer)"
+                )
             part, fixture = parts[0], step.reference
         if part in opened:
             return []
@@ -408,8 +470,14 @@ class RuleDecomposer:
         return [Subtask(kind, part, fixture, _open_sentence(by_name, said, part, fixture), "", why)]
 
 
-def subtask_sentence(skill: str | None, target: str, reference: str, objects: Sequence[DescribedObject],
-                     said: Mapping[str, str] | None = None, prep: str | None = None) -> str:
+def subtask_sentence(
+    skill: str | None,
+    target: str,
+    reference: str,
+    objects: Sequence[DescribedObject],
+    said: Mapping[str, str] | None = None,
+    prep: str | None = None,
+) -> str:
     """The suite's single-skill phrasing of a subtask ("open the drawer of the white cabinet",
     "put the red apple in the lower drawer"), naming objects as :func:`_phrase` does.
 

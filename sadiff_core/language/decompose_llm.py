@@ -92,8 +92,9 @@ class LLMDecomposer:
     def __init__(self, config: LLMDecomposerConfig) -> None:
         self.config = config
 
-    def decompose(self, instruction: str, objects: Sequence[DescribedObject], facts: SceneFacts | None = None
-                  ) -> list[Subtask]:
+    def decompose(
+        self, instruction: str, objects: Sequence[DescribedObject], facts: SceneFacts | None = None
+    ) -> list[Subtask]:
         """Raises:
         DecompositionError: the endpoint is unreachable, answers an error, or answers
             something outside the schema (the message says which).
@@ -105,23 +106,36 @@ class LLMDecomposer:
         body = {
             "model": self.config.model,
             "temperature": 0,
-            "messages": [{"role": "system", "content": SYSTEM_PROMPT},
-                         {"role": "user", "content": f"Objects:\n{_scene_text(objects, facts)}\n\n"
-                                                     f"Instruction: {instruction.strip()}"}],
-            "response_format": {"type": "json_schema", "json_schema": {
-                "name": "decomposition", "strict": True,
-                "schema": decomposition_schema(names, self.config.max_subtasks)}},
+            "messages": [
+                {"role": "system", "content": SYSTEM_PROMPT},
+                {
+                    "role": "user",
+                    "content": f"Objects:\n{_scene_text(objects, facts)}\n\nInstruction: {instruction.strip()}",
+                },
+            ],
+            "response_format": {
+                "type": "json_schema",
+                "json_schema": {
+                    "name": "decomposition",
+                    "strict": True,
+                    "schema": decomposition_schema(names, self.config.max_subtasks),
+                },
+            },
         }
         answer = self._post(body)
         try:
             content = answer["choices"][0]["message"]["content"]
             steps = json.loads(content)["subtasks"]
         except (KeyError, IndexError, TypeError, json.JSONDecodeError) as e:
-            raise DecompositionError(f"the decomposer's answer is not a chat completion holding the JSON "
-                                     f"{{\"subtasks\": [...]}} ({type(e).__name__}: {e})") from None
+            raise DecompositionError(
+                f"the decomposer's answer is not a chat completion holding the JSON "
+                f'{{"subtasks": [...]}} ({type(e).__name__}: {e})'
+            ) from None
         if not isinstance(steps, list) or not 1 <= len(steps) <= self.config.max_subtasks:
-            raise DecompositionError(f"the decomposer answered {len(steps) if isinstance(steps, list) else steps!r} "
-                                     f"subtasks; 1…{self.config.max_subtasks} are accepted")
+            raise DecompositionError(
+                f"the decomposer answered {len(steps) if isinstance(steps, list) else steps!r} "
+                f"subtasks; 1…{self.config.max_subtasks} are accepted"
+            )
         out = []
         for k, st in enumerate(steps):
             if not isinstance(st, dict):
@@ -130,10 +144,19 @@ class LLMDecomposer:
             if skill not in SKILLS:
                 raise DecompositionError(f"subtask {k}: unknown skill {skill!r}; accepted: {', '.join(SKILLS)}")
             if target not in names or (ref and ref not in names):
-                raise DecompositionError(f"subtask {k} names {target!r} / {ref!r}, not objects of the scene "
-                                         f"({', '.join(names)})")
-            out.append(Subtask(skill, target, ref or "", subtask_sentence(skill, target, ref or "", objects),
-                               instruction.strip() if len(steps) == 1 else "", f"by {self.config.model}"))
+                raise DecompositionError(
+                    f"subtask {k} names {target!r} / {ref!r}, not objects of the scene ({', '.join(names)})"
+                )
+            out.append(
+                Subtask(
+                    skill,
+                    target,
+                    ref or "",
+                    subtask_sentence(skill, target, ref or "", objects),
+                    instruction.strip() if len(steps) == 1 else "",
+                    f"by {self.config.model}",
+                )
+            )
         return out
 
     def _post(self, body: dict) -> dict:

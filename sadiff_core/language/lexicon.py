@@ -10,7 +10,8 @@ from __future__ import annotations
 
 __all__ = ["OBJECT_NOUNS", "SPELLING", "FILLER_WORDS", "POSSESSIVE_DETERMINERS", "is_object_noun"]
 
-OBJECT_NOUNS = frozenset("""
+OBJECT_NOUNS = frozenset(
+    """
 apple apples ball balls banana bananas basin basket baskets beaker bin block blocks board book books bottle
 bottles bowl bowls box boxes brick bricks bucket buckets buffet can cans canister carton cartons case chest
 closet cloth coaster coasters crate crates cube cubes cup cups cupboard dice die dish dishes drawer drawers
@@ -26,21 +27,34 @@ lunchbox bag backpack purse shoe shoes sock socks shirt hat cap glove gloves umb
 figurine duck robot-arm bucket pail tub jar lid cork stopper straw napkin tissue paper notebook folder
 envelope stapler tape ruler calculator glue brush comb mirror vase flower flowers plant leaf rock stone
 shelf sink fridge refrigerator dishwasher stove toaster blender kettle trash rubbish garbage dustbin
-""".split())
+""".split()
+)
 """Nouns of physical things an instruction may name (a phrase headed by one must be in the scene)."""
 
 SPELLING = {
-    "gray": "grey", "color": "colour", "colors": "colours", "colored": "coloured", "center": "centre",
-    "centered": "centred", "aluminum": "aluminium", "favorite": "favourite", "neighbor": "neighbour",
-    "mold": "mould", "toward": "towards", "cupbord": "cupboard", "micro-wave": "microwave",
+    "gray": "grey",
+    "color": "colour",
+    "colors": "colours",
+    "colored": "coloured",
+    "center": "centre",
+    "centered": "centred",
+    "aluminum": "aluminium",
+    "favorite": "favourite",
+    "neighbor": "neighbour",
+    "mold": "mould",
+    "toward": "towards",
+    "cupbord": "cupboard",
+    "micro-wave": "microwave",
     "tool-box": "toolbox",
 }
 """Variant → the spelling the suite's descriptors use (American → British, a few common slips)."""
 
-FILLER_WORDS = frozenset("""
+FILLER_WORDS = frozenset(
+    """
 please pls plz kindly thanks thank thx ty cheers now quickly slowly carefully gently gentle careful just
 hey hi hello ok okay robot robo buddy mate sir for me you could can would will go ahead try to real
-""".split())
+""".split()
+)
 """Words that ask for nothing (politeness, manner, address)."""
 
 POSSESSIVE_DETERMINERS = ("its", "his", "her", "their", "my", "your", "our")
@@ -55,7 +69,9 @@ def is_object_noun(word: str) -> bool:
             return True
     return False
 
-ACTION_WORDS = frozenset("""
+
+ACTION_WORDS = frozenset(
+    """
 pick picks picking up place places placing put puts putting set sets setting lay drop drops dropping move moves
 moving carry carries carrying transfer bring take grab grasp lift lifts lifting raise stack stacking pile deposit
 insert store stow pour pours pouring empty emptying tip tipping dump dumping tilt decant fill push pushes pushing
@@ -63,5 +79,6 @@ shove shoving nudge nudging slide slides sliding scoot drag glide roll open open
 swing swings swinging flip draw yank wipe wipes wiping clean cleaning scrub scrubbing rub mop dab polish sweep
 onto into inside over across towards toward until without beads contents lid door drawer hinge aside
 then after first finally next before once stash tuck plop
-""".split())
+""".split()
+)
 """Words of the skills' instructions that typos are mended towards (besides the scene's own words)."""

@@ -24,7 +24,11 @@ _TOKEN_RE = re.compile(r"[a-z0-9]+(?:-[a-z0-9]+)*|'s\b|[^\sa-z0-9]")
 _QUOTES = str.maketrans({"\u2019": "'", "\u2018": "'", "\u201c": '"', "\u201d": '"', "\u2013": "-", "\u2014": "-"})
 
 
-_SHORTHAND = ((re.compile(r"\s*(?:->|=>|→)\s*"), " to "), (re.compile(r"\bw/\s*"), "with "), (re.compile(r"\s[&+]\s"), " and "))
+_SHORTHAND = (
+    (re.compile(r"\s*(?:->|=>|→)\s*"), " to "),
+    (re.compile(r"\bw/\s*"), "with "),
+    (re.compile(r"\s[&+]\s"), " and "),
+)
 
 
 def tokens(text: str) -> list[str]:

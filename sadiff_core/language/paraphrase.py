@@ -25,97 +25,120 @@ __all__ = ["FRAMES", "generate", "out_of_scope", "surface"]
 
 # Frames: {O} the moving object, {D} its destination, {P} a part, {F} its fixture; [a|b] picks one.
 FRAMES: dict[str, list[tuple[str, bool]]] = {
-    "pick_place": [(f, True) for f in [
-        "[put|place|set|lay|drop|deposit|leave|stick|plonk] the {O} [on|onto|in|into|inside|on top of] the {D}",
-        "[pick up|grab|grasp|take|lift|get|seize] the {O} and [put|place|set|drop|lay|leave] it [on|onto|in|into] the {D}",
-        "[lift|raise|pick up] the {O} and [carry|move|bring|take] it [over to|to|across to] the {D}",
-        "[move|transfer|bring|carry|relocate|take] the {O} [over to|to|into|onto] the {D}",
-        "[grab|take|pick up] the {O}, then [drop|put|place|set] it [in|on|into|onto] the {D}",
-        "[i want|i need|i'd like] the {O} [on|in|inside] the {D}",
-        "the {O} [should go|goes|belongs|needs to go] [on|in|into|onto] the {D}",
-        "[on|in|into|onto] the {D}, [put|place|drop|set] the {O}",
-        "[load|pack|stow] the {O} [into|in|onto] the {D}",
-        "pick the {O} up and [set|put] it down [on|in] the {D}",
-        "get the {O} [into|onto|in|on] the {D}",
-        "[hand|deliver|give] the {O} to the {D}",
-        "lift the {O} off the table and [place|drop|put] it [in|on] the {D}",
-        "{O} [to|into|onto|->] {D}",
-        "[stack|pile|perch|balance] the {O} [on|onto|on top of] the {D}",
-        "[pop|stick|chuck|plop] the {O} [in|into|on|onto] the {D}",
-        "[lift|raise] the {O} and [lower|set] it [into|onto|on|in] the {D}",
-    ]],
-    "pouring": [(f, True) for f in [
-        "pour the [beads|contents|balls|little balls|stuff] [from|in|out of] the {O} into the {D}",
-        "[pour|tip|empty|dump|decant] the {O} [into|in|over|onto] the {D}",
-        "[tip|tilt|turn|upend] the {O} over the {D} [so that|so|until] the beads [fall|drop|go] in",
-        "[empty|pour out|tip out|dump out] the {O}'s [beads|contents] into the {D}",
-        "[fill|load] the {D} with the [beads|contents] [of|from] the {O}",
-        "[transfer|move|get] the beads [from|in] the {O} [into|to] the {D}",
-        "pour [what is|what's|everything] in the {O} into the {D}",
-        "[pour|empty] the {O} out [into|over] the {D}",
-        "[i want|i need] the beads [from|in] the {O} [in|inside] the {D}",
-        "into the {D}, [pour|empty|tip] the {O}",
-        "[pour|tip] the {O}'s beads [into|in] the {D}",
-        "{O} pour into {D}",
-    ]],
-    "pushing": [(f, True) for f in [
-        "[push|shove|nudge|slide|scoot|drag|move] the {O} [to|onto|over to|towards|toward|across to|on to] the {D}",
-        "[push|slide|nudge|shove] the {O} along the table [to|onto|until it reaches] the {D}",
-        "[push|slide|shove] the {O} until it [is on|covers|sits on|reaches|rests on] the {D}",
-        "[slide|push|move|shift] the {O} [onto|to] the {D} without [lifting|picking up|raising] it",
-        "[give|use] the {O} a [push|shove|nudge] [onto|towards|to] the {D}",
-        "[push|slide] the {O} [so that|so] it [ends up|lands|sits|stops] on the {D}",
-        "keep the {O} on the table and [push|slide] it to the {D}",
-        "the {O} needs to be [pushed|slid|shoved] [onto|to] the {D}",
-        "[i want|i need] the {O} [pushed|slid|shoved] onto the {D}",
-        "[onto|to] the {D}, [push|slide|nudge] the {O}",
-        "[sweep|scoot|skid] the {O} [over|across] to the {D}",
-        "{O} push [to|onto] {D}",
-        # Sliding a thing along the surface in contact: also how a sponge is rubbed over a mark.
-        "[rub|scrub|wipe|sweep|mop|scour] the {D} with the {O}",
-        "use the {O} to [rub|scrub|wipe|sweep|mop] [over|across|up] the {D}",
-        "[rub|drag|sweep|scrub] the {O} [over|across|along] the {D}",
-        "[clean|wipe|scrub|rub] the {D} [off the table|off|up|away] [with|using] the {O}",
-        "[take|grab] the {O} and [wipe|rub|scrub|clean] [up|off|away|over] the {D}",
-    ]],
-    "slide_opening": [(f, True) for f in [
-        "[pull out|draw out|slide out|yank out|slide open] the {P} of the {F}",
-        "[pull|slide|draw|yank] the {F}'s {P} [out|aside|sideways]",
-        "slide the {F}'s {P} open",
-        "[slide|push] the {P} of the {F} [aside|sideways|open|to the side|along]",
-        "open the {F}'s sliding {P}",
-        "[pull|slide] the {P} out of the {F}",
-        "slide open the {F}'s {P}",
-        "[i want|i need] the {P} of the {F} [pulled out|slid open|slid aside]",
-        "the {F}'s {P} [needs to be|should be] [pulled out|slid open]",
-        "slide the {P} [open|aside] [along its rail|on its track|on its runners]",
-    ]] + [(f, False) for f in [
-        "open the {P} of the {F}",
-        "open the {F}'s {P}",
-        "[open up|get open|open] the {F}'s {P}",
-        "[can you|please] open the {P} of the {F}",
-        "[i need|i want|make|get|have] the {P} of the {F} [open|opened|to be open]",
-        "the {F}'s {P} [should be|needs to be|must be] open",
-    ]],
-    "hinge_opening": [(f, True) for f in [
-        "[swing|flip|lift|raise|pop] open the {P} of the {F}",
-        "[swing|flip|lift|raise|tilt] the {F}'s {P} [open|up|back]",
-        "[lift|raise|flip up|prop up] the {P} of the {F}",
-        "[swing|pull] the {P} of the {F} open on its [hinge|hinges]",
-        "[swing|rotate|turn] the {F}'s {P} [open|outwards|out] on its hinge",
-        "open the hinged {P} of the {F}",
-        "[i want|i need] the {F}'s {P} [swung open|lifted|flipped open]",
-        "the {P} of the {F} should [swing|be swung|be lifted] open",
-    ]] + [(f, False) for f in [
-        "open the {F}",
-        "open the {P} of the {F}",
-        "open the {F}'s {P}",
-        "[open up|get open] the {F}",
-        "pull the {F}'s {P} open",
-        "[i need|i want|make|get|have] the {P} of the {F} [open|opened|to be open]",
-        "the {F}'s {P} [should be|needs to be|must be] open",
-        "open the {F}",
-    ]],
+    "pick_place": [
+        (f, True)
+        for f in [
+            "[put|place|set|lay|drop|deposit|leave|stick|plonk] the {O} [on|onto|in|into|inside|on top of] the {D}",
+            "[pick up|grab|grasp|take|lift|get|seize] the {O} and [put|place|set|drop|lay|leave] it [on|onto|in|into] the {D}",
+            "[lift|raise|pick up] the {O} and [carry|move|bring|take] it [over to|to|across to] the {D}",
+            "[move|transfer|bring|carry|relocate|take] the {O} [over to|to|into|onto] the {D}",
+            "[grab|take|pick up] the {O}, then [drop|put|place|set] it [in|on|into|onto] the {D}",
+            "[i want|i need|i'd like] the {O} [on|in|inside] the {D}",
+            "the {O} [should go|goes|belongs|needs to go] [on|in|into|onto] the {D}",
+            "[on|in|into|onto] the {D}, [put|place|drop|set] the {O}",
+            "[load|pack|stow] the {O} [into|in|onto] the {D}",
+            "pick the {O} up and [set|put] it down [on|in] the {D}",
+            "get the {O} [into|onto|in|on] the {D}",
+            "[hand|deliver|give] the {O} to the {D}",
+            "lift the {O} off the table and [place|drop|put] it [in|on] the {D}",
+            "{O} [to|into|onto|->] {D}",
+            "[stack|pile|perch|balance] the {O} [on|onto|on top of] the {D}",
+            "[pop|stick|chuck|plop] the {O} [in|into|on|onto] the {D}",
+            "[lift|raise] the {O} and [lower|set] it [into|onto|on|in] the {D}",
+        ]
+    ],
+    "pouring": [
+        (f, True)
+        for f in [
+            "pour the [beads|contents|balls|little balls|stuff] [from|in|out of] the {O} into the {D}",
+            "[pour|tip|empty|dump|decant] the {O} [into|in|over|onto] the {D}",
+            "[tip|tilt|turn|upend] the {O} over the {D} [so that|so|until] the beads [fall|drop|go] in",
+            "[empty|pour out|tip out|dump out] the {O}'s [beads|contents] into the {D}",
+            "[fill|load] the {D} with the [beads|contents] [of|from] the {O}",
+            "[transfer|move|get] the beads [from|in] the {O} [into|to] the {D}",
+            "pour [what is|what's|everything] in the {O} into the {D}",
+            "[pour|empty] the {O} out [into|over] the {D}",
+            "[i want|i need] the beads [from|in] the {O} [in|inside] the {D}",
+            "into the {D}, [pour|empty|tip] the {O}",
+            "[pour|tip] the {O}'s beads [into|in] the {D}",
+            "{O} pour into {D}",
+        ]
+    ],
+    "pushing": [
+        (f, True)
+        for f in [
+            "[push|shove|nudge|slide|scoot|drag|move] the {O} [to|onto|over to|towards|toward|across to|on to] the {D}",
+            "[push|slide|nudge|shove] the {O} along the table [to|onto|until it reaches] the {D}",
+            "[push|slide|shove] the {O} until it [is on|covers|sits on|reaches|rests on] the {D}",
+            "[slide|push|move|shift] the {O} [onto|to] the {D} without [lifting|picking up|raising] it",
+            "[give|use] the {O} a [push|shove|nudge] [onto|towards|to] the {D}",
+            "[push|slide] the {O} [so that|so] it [ends up|lands|sits|stops] on the {D}",
+            "keep the {O} on the table and [push|slide] it to the {D}",
+            "the {O} needs to be [pushed|slid|shoved] [onto|to] the {D}",
+            "[i want|i need] the {O} [pushed|slid|shoved] onto the {D}",
+            "[onto|to] the {D}, [push|slide|nudge] the {O}",
+            "[sweep|scoot|skid] the {O} [over|across] to the {D}",
+            "{O} push [to|onto] {D}",
+            # Sliding a thing along the surface in contact: also how a sponge is rubbed over a mark.
+            "[rub|scrub|wipe|sweep|mop|scour] the {D} with the {O}",
+            "use the {O} to [rub|scrub|wipe|sweep|mop] [over|across|up] the {D}",
+            "[rub|drag|sweep|scrub] the {O} [over|across|along] the {D}",
+            "[clean|wipe|scrub|rub] the {D} [off the table|off|up|away] [with|using] the {O}",
+            "[take|grab] the {O} and [wipe|rub|scrub|clean] [up|off|away|over] the {D}",
+        ]
+    ],
+    "slide_opening": [
+        (f, True)
+        for f in [
+            "[pull out|draw out|slide out|yank out|slide open] the {P} of the {F}",
+            "[pull|slide|draw|yank] the {F}'s {P} [out|aside|sideways]",
+            "slide the {F}'s {P} open",
+            "[slide|push] the {P} of the {F} [aside|sideways|open|to the side|along]",
+            "open the {F}'s sliding {P}",
+            "[pull|slide] the {P} out of the {F}",
+            "slide open the {F}'s {P}",
+            "[i want|i need] the {P} of the {F} [pulled out|slid open|slid aside]",
+            "the {F}'s {P} [needs to be|should be] [pulled out|slid open]",
+            "slide the {P} [open|aside] [along its rail|on its track|on its runners]",
+        ]
+    ]
+    + [
+        (f, False)
+        for f in [
+            "open the {P} of the {F}",
+            "open the {F}'s {P}",
+            "[open up|get open|open] the {F}'s {P}",
+            "[can you|please] open the {P} of the {F}",
+            "[i need|i want|make|get|have] the {P} of the {F} [open|opened|to be open]",
+            "the {F}'s {P} [should be|needs to be|must be] open",
+        ]
+    ],
+    "hinge_opening": [
+        (f, True)
+        for f in [
+            "[swing|flip|lift|raise|pop] open the {P} of the {F}",
+            "[swing|flip|lift|raise|tilt] the {F}'s {P} [open|up|back]",
+            "[lift|raise|flip up|prop up] the {P} of the {F}",
+            "[swing|pull] the {P} of the {F} open on its [hinge|hinges]",
+            "[swing|rotate|turn] the {F}'s {P} [open|outwards|out] on its hinge",
+            "open the hinged {P} of the {F}",
+            "[i want|i need] the {F}'s {P} [swung open|lifted|flipped open]",
+            "the {P} of the {F} should [swing|be swung|be lifted] open",
+        ]
+    ]
+    + [
+        (f, False)
+        for f in [
+            "open the {F}",
+            "open the {P} of the {F}",
+            "open the {F}'s {P}",
+            "[open up|get open] the {F}",
+            "pull the {F}'s {P} open",
+            "[i need|i want|make|get|have] the {P} of the {F} [open|opened|to be open]",
+            "the {F}'s {P} [should be|needs to be|must be] open",
+            "open the {F}",
+        ]
+    ],
 }
 
 _OUT_OF_SCOPE = [
@@ -160,14 +183,60 @@ _OUT_OF_SCOPE = [
 ]
 
 # Purpose and manner clauses that say nothing about the skill (so the words do not decide it).
-_CLAUSES = [", so that i can see inside", " so i can reach in", " all the way", " a little", " slowly and carefully",
-            " without knocking anything over", ", when you are ready", " for me please", " so it is out of the way",
-            ", which is on the table", " right now", " as far as it goes", " gently, it is fragile", ", if possible",
-            " so that i can use it", ", the one in front of you", " using your gripper", " with the robot arm"]
-_POLITE_PRE = ["", "", "", "please ", "could you ", "can you ", "would you ", "robot, ", "ok ", "now ", "hey, ",
-               "i'd like you to ", "go ahead and ", "kindly ", "could you please ", "please can you "]
-_POLITE_POST = ["", "", "", " please", ", thanks", " for me", " now", " carefully", "?", ".", "!", ", thank you",
-                " gently", " if you can"]
+_CLAUSES = [
+    ", so that i can see inside",
+    " so i can reach in",
+    " all the way",
+    " a little",
+    " slowly and carefully",
+    " without knocking anything over",
+    ", when you are ready",
+    " for me please",
+    " so it is out of the way",
+    ", which is on the table",
+    " right now",
+    " as far as it goes",
+    " gently, it is fragile",
+    ", if possible",
+    " so that i can use it",
+    ", the one in front of you",
+    " using your gripper",
+    " with the robot arm",
+]
+_POLITE_PRE = [
+    "",
+    "",
+    "",
+    "please ",
+    "could you ",
+    "can you ",
+    "would you ",
+    "robot, ",
+    "ok ",
+    "now ",
+    "hey, ",
+    "i'd like you to ",
+    "go ahead and ",
+    "kindly ",
+    "could you please ",
+    "please can you ",
+]
+_POLITE_POST = [
+    "",
+    "",
+    "",
+    " please",
+    ", thanks",
+    " for me",
+    " now",
+    " carefully",
+    "?",
+    ".",
+    "!",
+    ", thank you",
+    " gently",
+    " if you can",
+]
 
 
 def _expand(frame: str, rng: np.random.Generator) -> str:

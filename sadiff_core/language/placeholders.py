@@ -9,9 +9,9 @@ drew, and a distractor of the same kind does not make it ambiguous. Placeholders
 | ``{src}``, ``{dest}`` | pouring | the source and destination containers ("green cup", "blue bowl") |
 | ``{obj}``, ``{dest}`` | pick_place, stacking, door_then_place | the object moved and where it goes |
 | ``{obj}``, ``{goal}`` | pushing | the object and the goal marker ("red target", "red spot", …) |
-| ``{part}``, ``{fixture}`` | slide_opening, hinge_opening, door_then_place | the moving part's noun ("drawer", "door", "lid") and the fixture ("black cabinet") |
+| ``{part}``, ``{fixture}`` | slide_opening, hinge_opening, door_then_place | the part ("drawer", "lid"), the fixture ("black cabinet") |
 | ``{tool}``, ``{area}`` | wiping | the sponge and the stain ("black stain", "black spill", …) |
-| ``{item}``, ``{cabinet}``, ``{pos}`` | put_away_drawer | the item, the drawer cabinet, the drawer's position word ("upper"/"top", "lower"/"bottom") |
+| ``{item}``, ``{cabinet}``, ``{pos}`` | put_away_drawer | the item, the drawer cabinet, the drawer's position ("upper", "bottom") |
 | ``{prep}`` | pick_place | "on" or "in", as the destination takes |
 
 ``{x:noun}`` is the noun alone ("cup": a colour-less reference), ``{x:colour}`` the colour alone.
@@ -57,17 +57,23 @@ def fields(template: str) -> list[tuple[str, str]]:
     try:
         parsed = list(string.Formatter().parse(template))
     except ValueError as e:
-        raise PlaceholderError(f"template {template!r} is malformed ({e}); write placeholders as {{obj}} or {{obj:noun}}") from e
+        raise PlaceholderError(
+            f"template {template!r} is malformed ({e}); write placeholders as {{obj}} or {{obj:noun}}"
+        ) from e
     out = []
     for _, name, form, conv in parsed:
         if name is None:
             continue
         if name not in PLACEHOLDERS or conv:
-            raise PlaceholderError(f"unknown placeholder {{{name}}} in {template!r}; accepted: "
-                                   + ", ".join(f"{{{p}}}" for p in PLACEHOLDERS))
+            raise PlaceholderError(
+                f"unknown placeholder {{{name}}} in {template!r}; accepted: "
+                + ", ".join(f"{{{p}}}" for p in PLACEHOLDERS)
+            )
         if form not in _FORMS:
-            raise PlaceholderError(f"unknown form {{{name}:{form}}} in {template!r}; accepted: {{{name}}}, "
-                                   f"{{{name}:noun}}, {{{name}:colour}}")
+            raise PlaceholderError(
+                f"unknown form {{{name}:{form}}} in {template!r}; accepted: {{{name}}}, "
+                f"{{{name}:noun}}, {{{name}:colour}}"
+            )
         out.append((name, form))
     return out
 
@@ -77,8 +83,9 @@ def check_template(template: str, placeholders: Mapping[str, str]) -> None:
     offers (``placeholders``: placeholder → object name, as :meth:`scenes.task.Task.placeholders`)."""
     for name, _ in fields(template):
         if name not in placeholders and name not in ("pos", "prep"):
-            raise PlaceholderError(f"{{{name}}} names no object of this task; it offers "
-                                   + ", ".join(f"{{{p}}}" for p in placeholders))
+            raise PlaceholderError(
+                f"{{{name}}} names no object of this task; it offers " + ", ".join(f"{{{p}}}" for p in placeholders)
+            )
 
 
 def fill(template: str, episode, rng: np.random.Generator | None = None) -> Filled:
@@ -103,7 +110,9 @@ def fill(template: str, episode, rng: np.random.Generator | None = None) -> Fill
             pos = layout.params.get("position", "")
             if not pos:
                 raise PlaceholderError("{pos} is a drawer's position word; this task has none")
-            values[key] = ("upper", "top")[int(rng.integers(2))] if pos == "upper" else ("lower", "bottom")[int(rng.integers(2))]
+            values[key] = (
+                ("upper", "top")[int(rng.integers(2))] if pos == "upper" else ("lower", "bottom")[int(rng.integers(2))]
+            )
             continue
         if name == "prep":
             values[key] = getattr(getattr(episode.task, "cfg", None), "prep", "on")

@@ -9,7 +9,7 @@ get the cup's beads". Each object mention is classed by the preposition that gov
 |---|---|---|
 | tool | with, using, "use … to", by means of | the object that moves (a sponge wipes, a cup fills) |
 | source | from, out of, off; "in"/"of" after the contents ("what's in", "the beads of") | the object that moves (poured from, taken off) |
-| destination | into, onto, on, in, inside, to, towards, over, atop, at, "on top of", "next to", against, beside | the reference it moves to |
+| destination | into, onto, on, in, inside, to, towards, over, atop, at, "on top of", "next to", against, beside | where it goes |
 | none | (the direct object) | the object that moves, when no tool or source is named |
 
 The target is the first tool mention, else the first source mention, else the first mention
@@ -30,16 +30,43 @@ SOURCE = "source"
 TOOL = "tool"
 
 _MULTI = {
-    ("on", "top", "of"): DESTINATION, ("next", "to"): DESTINATION, ("out", "of"): SOURCE, ("off", "of"): SOURCE,
-    ("in", "to"): DESTINATION, ("on", "to"): DESTINATION, ("by", "means", "of"): TOOL, ("in", "front", "of"): DESTINATION,
-    ("inside", "of"): DESTINATION, ("over", "to"): DESTINATION, ("up", "to"): DESTINATION, ("down", "on"): DESTINATION,
-    ("down", "onto"): DESTINATION, ("down", "in"): DESTINATION, ("down", "into"): DESTINATION,
+    ("on", "top", "of"): DESTINATION,
+    ("next", "to"): DESTINATION,
+    ("out", "of"): SOURCE,
+    ("off", "of"): SOURCE,
+    ("in", "to"): DESTINATION,
+    ("on", "to"): DESTINATION,
+    ("by", "means", "of"): TOOL,
+    ("in", "front", "of"): DESTINATION,
+    ("inside", "of"): DESTINATION,
+    ("over", "to"): DESTINATION,
+    ("up", "to"): DESTINATION,
+    ("down", "on"): DESTINATION,
+    ("down", "onto"): DESTINATION,
+    ("down", "in"): DESTINATION,
+    ("down", "into"): DESTINATION,
 }
 _SINGLE = {
-    "into": DESTINATION, "onto": DESTINATION, "on": DESTINATION, "in": DESTINATION, "inside": DESTINATION,
-    "to": DESTINATION, "towards": DESTINATION, "toward": DESTINATION, "over": DESTINATION, "atop": DESTINATION,
-    "at": DESTINATION, "against": DESTINATION, "beside": DESTINATION, "within": DESTINATION, "upon": DESTINATION,
-    "from": SOURCE, "off": SOURCE, "with": TOOL, "using": TOOL, "via": TOOL,
+    "into": DESTINATION,
+    "onto": DESTINATION,
+    "on": DESTINATION,
+    "in": DESTINATION,
+    "inside": DESTINATION,
+    "to": DESTINATION,
+    "towards": DESTINATION,
+    "toward": DESTINATION,
+    "over": DESTINATION,
+    "atop": DESTINATION,
+    "at": DESTINATION,
+    "against": DESTINATION,
+    "beside": DESTINATION,
+    "within": DESTINATION,
+    "upon": DESTINATION,
+    "from": SOURCE,
+    "off": SOURCE,
+    "with": TOOL,
+    "using": TOOL,
+    "via": TOOL,
 }
 # Words that may stand between a preposition and its object's noun.
 _SKIP = frozenset("the a an this that these those its his her their my your our some".split())
@@ -87,17 +114,28 @@ def preposition_class(toks: Sequence[str], start: int, spans: Sequence[tuple[int
 
 
 # Words for what a container holds: "in"/"of" after them names the container poured from.
-_CONTENTS = frozenset("what's whats is everything beads bead contents content stuff all marbles balls pellets grains".split())
+_CONTENTS = frozenset(
+    "what's whats is everything beads bead contents content stuff all marbles balls pellets grains".split()
+)
 
 # Adjectives that may stand before a noun besides its colour ("the small cup", "the left plate").
-_ADJECTIVES = frozenset("""
+_ADJECTIVES = frozenset(
+    """
 small big large little tiny empty full left right upper lower top bottom front back near far other same
-""".split())
+""".split()
+)
 
 
 _GOES = frozenset("goes go belongs belong".split())
 _TOP = (("on", "top"), ("on", "the", "top"), ("at", "the", "top"), ("on", "it"), ("on", "top", "of", "it"))
-_BOTTOM = (("at", "the", "bottom"), ("on", "the", "bottom"), ("underneath",), ("below",), ("beneath",), ("at", "bottom"))
+_BOTTOM = (
+    ("at", "the", "bottom"),
+    ("on", "the", "bottom"),
+    ("underneath",),
+    ("below",),
+    ("beneath",),
+    ("at", "bottom"),
+)
 
 
 def _placed(toks: Sequence[str], order: Sequence[Mention]) -> dict[str, str]:
@@ -130,22 +168,32 @@ def assign_roles(toks: Sequence[str], mentions: Sequence[Mention]) -> dict[str, 
     spans = [(m.start, m.end) for m in mentions]
     # An owner before its part ("the cabinet's drawer") is not what is moved to: the part is.
     starts = {m.start for m in mentions}
-    owners = {m.name for m in mentions if m.end < len(toks) and toks[m.end] == "'s"
-              and any(s in starts for s in range(m.end + 1, m.end + 4))}
-    order = sorted((m for m in mentions if m.name not in owners), key=lambda m: m.start) or sorted(mentions, key=lambda m: m.start)
+    owners = {
+        m.name
+        for m in mentions
+        if m.end < len(toks) and toks[m.end] == "'s" and any(s in starts for s in range(m.end + 1, m.end + 4))
+    }
+    order = sorted((m for m in mentions if m.name not in owners), key=lambda m: m.start) or sorted(
+        mentions, key=lambda m: m.start
+    )
     cls = {m.name: preposition_class(toks, m.start, spans) for m in order}
     placed = _placed(toks, order)
     # "the basket: that's where the can goes": the subject of "goes" is what moves.
     goes = [m for m in order if m.end < len(toks) and toks[m.end] in _GOES]
-    target = (next((m for m in order if placed.get(m.name) == "top"), None)
-              or (goes[0] if goes and len(order) > 1 else None)
-              or next((m for m in order if cls[m.name] == TOOL), None)
-              or next((m for m in order if cls[m.name] == SOURCE), None)
-              or next((m for m in order if cls[m.name] == ""), None)
-              or order[0])
+    target = (
+        next((m for m in order if placed.get(m.name) == "top"), None)
+        or (goes[0] if goes and len(order) > 1 else None)
+        or next((m for m in order if cls[m.name] == TOOL), None)
+        or next((m for m in order if cls[m.name] == SOURCE), None)
+        or next((m for m in order if cls[m.name] == ""), None)
+        or order[0]
+    )
     rest = [m for m in order if m.name != target.name]
-    reference = (next((m for m in rest if placed.get(m.name) == "bottom"), None)
-                 or next((m for m in rest if cls[m.name] == DESTINATION), None) or (rest[0] if rest else None))
+    reference = (
+        next((m for m in rest if placed.get(m.name) == "bottom"), None)
+        or next((m for m in rest if cls[m.name] == DESTINATION), None)
+        or (rest[0] if rest else None)
+    )
     out = {target.name: "target"}
     if reference is not None:
         out[reference.name] = "reference"

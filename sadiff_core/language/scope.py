@@ -1,4 +1,4 @@
-""""None of these": does an instruction ask for anything the skills do, and which skill do its words suggest?
+""" "None of these": does an instruction ask for anything the skills do, and which skill do its words suggest?
 
 The skill classifier always answers one of its skills, and out of distribution it does so
 confidently ("look at the green block" → pick_place at 95 %): a probability over skills cannot
@@ -35,8 +35,18 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["FitConfig", "InstructionFit", "Fit", "NONE", "action_text", "template_actions", "INSTRUCTIONS_FILE",
-           "InstructionBankError", "save_instruction_bank", "load_instruction_bank"]
+__all__ = [
+    "FitConfig",
+    "InstructionFit",
+    "Fit",
+    "NONE",
+    "action_text",
+    "template_actions",
+    "INSTRUCTIONS_FILE",
+    "InstructionBankError",
+    "save_instruction_bank",
+    "load_instruction_bank",
+]
 
 NONE = "none"
 """The label of requests no skill does."""
@@ -47,24 +57,27 @@ _ARTICLE = r"(?:\b(?:the|a|an|this|that|these|those)\s+)?"
 # Politeness around a request asks for nothing: "could you put it on it, please" is "put it on it".
 _POLITE_START = re.compile(
     r"^(?:(?:please|pls|kindly|robot|now|ok|okay|hey|hi|so|right|alright)\s*,?\s+"
-    r"|(?:could|can|would|will) (?:you|u)\s+(?:please\s+)?|(?:i'?d like|i want|i need) you to\s+|go ahead and\s+)+")
+    r"|(?:could|can|would|will) (?:you|u)\s+(?:please\s+)?|(?:i'?d like|i want|i need) you to\s+|go ahead and\s+)+"
+)
 # A question asks to be told, not for a motion ("is the drawer open?"); a polite request
 # ("can you open it?") has lost its "can you" to _POLITE_START before this is tried.
-_QUESTION = re.compile(r"^(?:(?:is|are|was|were|am|has|have)\b|(?:do|does|did)\s+(?:you|u|i|we|it|they|the|this|that)\b"
-                       r"|(?:what|where|which|who|whose|why|how|when)\b(?=.*\?\s*$|\s+(?:is|are|was|were|does|did|do|has|'s|colour|color|many|much)\b))")
+_QUESTION = re.compile(
+    r"^(?:(?:is|are|was|were|am|has|have)\b|(?:do|does|did)\s+(?:you|u|i|we|it|they|the|this|that)\b"
+    r"|(?:what|where|which|who|whose|why|how|when)\b(?=.*\?\s*$|\s+(?:is|are|was|were|does|did|do|has|'s|colour|color|many|much)\b))"
+)
 _POLITE_END = re.compile(r"(?:[\s,]*(?:please|pls|thanks|thank you|cheers|for me|if you can|now))*[\s.!?]*$")
 
 
 @dataclass(frozen=True)
 class FitConfig:
     """Attributes:
-        weights: (w_in, w_out, bias) of the in-scope probability
-            ``σ(w_in · s_in + w_out · s_out + bias)``; fitted by logistic regression on the
-            language benchmark's TUNE split (``sadiff-eval language --fit-scope``).
-        min_in_scope: below this probability an instruction is refused.
-        k: neighbours of the skill evidence. temperature: of the neighbours' softmax.
-        paraphrases_per_skill, out_of_scope: requests the generator adds to the bank.
-        seed: the generator's seed (the bank is the same in every process).
+    weights: (w_in, w_out, bias) of the in-scope probability
+        ``σ(w_in · s_in + w_out · s_out + bias)``; fitted by logistic regression on the
+        language benchmark's TUNE split (``sadiff-eval language --fit-scope``).
+    min_in_scope: below this probability an instruction is refused.
+    k: neighbours of the skill evidence. temperature: of the neighbours' softmax.
+    paraphrases_per_skill, out_of_scope: requests the generator adds to the bank.
+    seed: the generator's seed (the bank is the same in every process).
     """
 
     weights: tuple[float, float, float] = (22.69, -20.51, -0.87)
@@ -116,12 +129,17 @@ class Fit:
 
     def describe(self) -> str:
         if not self.skill:
-            return f'"{self.action}" is a question, not a request for a motion' if _QUESTION.match(self.action) \
+            return (
+                f'"{self.action}" is a question, not a request for a motion'
+                if _QUESTION.match(self.action)
                 else f'"{self.action}" asks for no action'
-        verdict = (f'"{self.action}" reads as {self.skill} ("{self.nearest}", similarity {self.similarity:.2f})'
-                   if self.fits else
-                   f'"{self.action}" is closer to what no skill does ("{self.nearest_out}", {self.out_similarity:.2f}) '
-                   f'than to a skill; nearest {self.skill} request "{self.nearest}" ({self.similarity:.2f})')
+            )
+        verdict = (
+            f'"{self.action}" reads as {self.skill} ("{self.nearest}", similarity {self.similarity:.2f})'
+            if self.fits
+            else f'"{self.action}" is closer to what no skill does ("{self.nearest_out}", {self.out_similarity:.2f}) '
+            f'than to a skill; nearest {self.skill} request "{self.nearest}" ({self.similarity:.2f})'
+        )
         return f"{verdict}; in scope {100 * self.in_scope:.0f} % (needs {100 * self.threshold:.0f} %)"
 
 
@@ -166,8 +184,12 @@ def save_instruction_bank(path: str | Path, templates: Mapping[str, Sequence[str
     atomically (temp file, then rename)."""
     path = Path(path)
     tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps({"format": _BANK_FORMAT, "version": 1,
-                               "skills": {s: list(ts) for s, ts in templates.items()}}, indent=1) + "\n")
+    tmp.write_text(
+        json.dumps(
+            {"format": _BANK_FORMAT, "version": 1, "skills": {s: list(ts) for s, ts in templates.items()}}, indent=1
+        )
+        + "\n"
+    )
     tmp.replace(path)
     return path
 
@@ -177,15 +199,17 @@ def load_instruction_bank(path: str | Path) -> dict[str, list[str]]:
     try:
         d = json.loads(Path(path).read_text())
     except FileNotFoundError:
-        raise InstructionBankError(f"no instruction bank at {path} (make one with "
-                                   "`sadiff-data instructions --checkpoint DIR`)") from None
+        raise InstructionBankError(
+            f"no instruction bank at {path} (make one with `sadiff-data instructions --checkpoint DIR`)"
+        ) from None
     except json.JSONDecodeError as e:
         raise InstructionBankError(f"{path} is not JSON: {e}") from None
     if not isinstance(d, dict) or d.get("format") != _BANK_FORMAT or d.get("version") != 1:
         raise InstructionBankError(f"{path}: not a {_BANK_FORMAT} file of version 1")
     skills = d.get("skills")
-    if not isinstance(skills, dict) or not all(isinstance(ts, list) and all(isinstance(t, str) for t in ts)
-                                               for ts in skills.values()):
+    if not isinstance(skills, dict) or not all(
+        isinstance(ts, list) and all(isinstance(t, str) for t in ts) for ts in skills.values()
+    ):
         raise InstructionBankError(f"{path}: 'skills' must map each skill to a list of template strings")
     return {s: list(ts) for s, ts in skills.items()}
 
@@ -279,5 +303,16 @@ class InstructionFit:
         knn = {s: float(w[self._labels[top] == s].sum() / w.sum()) for s in self._skills}
         near = np.argsort(-sims, kind="stable")[:5]
         p = self.in_scope_probability(s_in, s_out)
-        return Fit(action, s_in, self._bank[i_in][0], self._bank[i_in][1], cfg.min_in_scope, p >= cfg.min_in_scope,
-                   s_out, self._bank[i_out][1], p, knn, tuple((self._bank[j][0], self._bank[j][1], float(sims[j])) for j in near))
+        return Fit(
+            action,
+            s_in,
+            self._bank[i_in][0],
+            self._bank[i_in][1],
+            cfg.min_in_scope,
+            p >= cfg.min_in_scope,
+            s_out,
+            self._bank[i_out][1],
+            p,
+            knn,
+            tuple((self._bank[j][0], self._bank[j][1], float(sims[j])) for j in near),
+        )

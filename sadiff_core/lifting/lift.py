@@ -17,9 +17,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from robot.camera import Observation
 from sadiff_core.lifting.solver import LiftConfig, LiftError, LiftResult, fit_rigid_motion
 from sadiff_core.lifting.templates import MIN_AXIS_ANGLE_RAD, SkillFrame, SkillTemplates, centroid_path_cam
-from robot.camera import Observation
 
 __all__ = ["LiftSettings", "LiftedFlows", "lift_flows"]
 
@@ -97,7 +97,9 @@ class LiftedFlows:
     wall_s: float = 0.0
 
 
-def _rotation_prior(rough_T_cam: np.ndarray, aligned, sigma0_rad: float, T_base_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _rotation_prior(
+    rough_T_cam: np.ndarray, aligned, sigma0_rad: float, T_base_cam: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Prior orientations (S, T, 3, 3), camera frame, and their weights (S, T), turning by the
     template's angle about the template mode's own axis where its demos share one (a door about
     its vertical hinge), else about the axis of each sample's rough rotation at its largest.
@@ -175,7 +177,9 @@ def lift_flows(
     S, T, N, _ = flows.shape
     X, valid = observation.points_cam(flows[0, 0])
     if np.count_nonzero(valid) < st.solver.min_points:
-        raise LiftError(f"only {np.count_nonzero(valid)} of the {N} keypoints have depth; need ≥ {st.solver.min_points}")
+        raise LiftError(
+            f"only {np.count_nonzero(valid)} of the {N} keypoints have depth; need ≥ {st.solver.min_points}"
+        )
     X[~valid] = np.nan
     X_s = np.broadcast_to(X, (S, N, 3)).copy()
     for s in range(1, S):  # every sample starts where the keypoints are; use its own frame 0
@@ -193,12 +197,16 @@ def lift_flows(
     skill = st.prior_skill or skill
     if st.prior_skill and templates is not None and st.prior_skill not in templates.modes:
         raise LiftError(f"no template for skill {st.prior_skill!r}; templates exist for: {', '.join(templates.modes)}")
-    use_prior = st.use_prior and st.lam > 0 and templates is not None and skill in (templates.modes if templates else {})
+    use_prior = (
+        st.use_prior and st.lam > 0 and templates is not None and skill in (templates.modes if templates else {})
+    )
     frame, prior_base, result = None, np.full((S, T, 3), np.nan), rough
     if use_prior:
         frame = SkillFrame.from_objects(rough_c[0, 0], reference_base_m)
-        aligned = [templates.align(skill, frame, rough_c[s], distance=lambda a, b: _image_distance_px(a, b, K, Tb))
-                   for s in range(S)]
+        aligned = [
+            templates.align(skill, frame, rough_c[s], distance=lambda a, b: _image_distance_px(a, b, K, Tb))
+            for s in range(S)
+        ]
         prior_base = np.stack([a.phi_base_m for a in aligned])
         if st.prior_scale != 1.0:
             prior_base = prior_base[:, :1] + st.prior_scale * (prior_base - prior_base[:, :1])
@@ -211,8 +219,19 @@ def lift_flows(
         R_prior, R_w = None, None
         if st.rotation_prior and all(a.angle_rad is not None for a in aligned):
             R_prior, R_w = _rotation_prior(rough.T_cam, aligned, st.prior_sigma_rad, Tb)
-        result = fit_rigid_motion(X_s, flows, K, weights=w, prior_cam_m=prior_cam, lam=st.lam, prior_weights=pw,
-                                  prior_R_cam=R_prior, prior_R_weights=R_w, init_T_cam=rough.T_cam, config=st.solver)
+        result = fit_rigid_motion(
+            X_s,
+            flows,
+            K,
+            weights=w,
+            prior_cam_m=prior_cam,
+            lam=st.lam,
+            prior_weights=pw,
+            prior_R_cam=R_prior,
+            prior_R_weights=R_w,
+            init_T_cam=rough.T_cam,
+            config=st.solver,
+        )
     c_final = to_base(np.stack([centroid_path_cam(X_s[s], w[s, 0], result.T_cam[s]) for s in range(S)]))
     z = np.nanmean(X_s[..., 2], axis=1)  # (S,) mean first-frame depth
     px_per_m = 0.5 * (K[0, 0] + K[1, 1]) / z
@@ -221,5 +240,18 @@ def lift_flows(
         score = score + st.lam**0.5 * px_per_m * np.nanmean(result.prior_dist_m, axis=1)
     score = np.where(np.isfinite(score), score, np.inf)
     T_base = _to_base(Tb, result.T_cam)
-    return LiftedFlows(T_base, result.T_cam, c_final, prior_base, rough_c, result.residual_px, result.prior_dist_m,
-                       result.converged, score, int(np.argmin(score)), to_base(X), frame, rough)
+    return LiftedFlows(
+        T_base,
+        result.T_cam,
+        c_final,
+        prior_base,
+        rough_c,
+        result.residual_px,
+        result.prior_dist_m,
+        result.converged,
+        score,
+        int(np.argmin(score)),
+        to_base(X),
+        frame,
+        rough,
+    )

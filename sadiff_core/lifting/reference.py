@@ -27,14 +27,18 @@ def _to_T(rvec: np.ndarray, tvec: np.ndarray) -> np.ndarray:
     return T
 
 
-def fit_scipy_lm(points_cam_m: np.ndarray, uv_px: np.ndarray, K: np.ndarray, init_T: np.ndarray | None = None) -> np.ndarray:
+def fit_scipy_lm(
+    points_cam_m: np.ndarray, uv_px: np.ndarray, K: np.ndarray, init_T: np.ndarray | None = None
+) -> np.ndarray:
     """One frame: points (N, 3) camera frame, their pixels (N, 2) → T (4, 4)."""
     X = np.asarray(points_cam_m, np.float64)
     uv = np.asarray(uv_px, np.float64)
 
     def residuals(x: np.ndarray) -> np.ndarray:
         q = X @ Rotation.from_rotvec(x[:3]).as_matrix().T + x[3:]
-        return np.concatenate([K[0, 0] * q[:, 0] / q[:, 2] + K[0, 2] - uv[:, 0], K[1, 1] * q[:, 1] / q[:, 2] + K[1, 2] - uv[:, 1]])
+        return np.concatenate(
+            [K[0, 0] * q[:, 0] / q[:, 2] + K[0, 2] - uv[:, 0], K[1, 1] * q[:, 1] / q[:, 2] + K[1, 2] - uv[:, 1]]
+        )
 
     x0 = np.zeros(6)
     if init_T is not None:
@@ -51,8 +55,16 @@ def fit_scipy_loop(points_cam_m: np.ndarray, flow_px: np.ndarray, K: np.ndarray)
 def fit_solvepnp(points_cam_m: np.ndarray, uv_px: np.ndarray, K: np.ndarray) -> np.ndarray:
     """One frame with ``cv2.solvePnP(SOLVEPNP_ITERATIVE)`` from the identity guess → T (4, 4)."""
     rvec, tvec = np.zeros((3, 1)), np.zeros((3, 1))
-    ok, rvec, tvec = cv2.solvePnP(np.asarray(points_cam_m, np.float64), np.asarray(uv_px, np.float64), np.asarray(K, np.float64),
-                                  None, rvec, tvec, useExtrinsicGuess=True, flags=cv2.SOLVEPNP_ITERATIVE)
+    ok, rvec, tvec = cv2.solvePnP(
+        np.asarray(points_cam_m, np.float64),
+        np.asarray(uv_px, np.float64),
+        np.asarray(K, np.float64),
+        None,
+        rvec,
+        tvec,
+        useExtrinsicGuess=True,
+        flags=cv2.SOLVEPNP_ITERATIVE,
+    )
     if not ok:
         raise RuntimeError("solvePnP failed")
     return _to_T(rvec, tvec)

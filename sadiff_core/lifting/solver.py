@@ -130,8 +130,18 @@ def _penalty(huber_px: float | None) -> float:
 class _Problem:
     """The flattened batch: B problems of N points."""
 
-    def __init__(self, X: np.ndarray, uv: np.ndarray, w: np.ndarray, K: np.ndarray, prior: np.ndarray | None,
-                 lam: np.ndarray, cfg: LiftConfig, prior_R: np.ndarray | None = None, lam_R: np.ndarray | None = None) -> None:
+    def __init__(
+        self,
+        X: np.ndarray,
+        uv: np.ndarray,
+        w: np.ndarray,
+        K: np.ndarray,
+        prior: np.ndarray | None,
+        lam: np.ndarray,
+        cfg: LiftConfig,
+        prior_R: np.ndarray | None = None,
+        lam_R: np.ndarray | None = None,
+    ) -> None:
         self.X, self.uv, self.w, self.cfg = X, uv, w, cfg
         self.fx, self.fy, self.cx, self.cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
         wsum = np.maximum(w.sum(1), 1e-12)
@@ -162,7 +172,9 @@ class _Problem:
         T[:, :3, 3] = self.c + u - np.einsum("bij,bj->bi", R, self.c)
         return T
 
-    def evaluate(self, R: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def evaluate(
+        self, R: np.ndarray, u: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Cost, JᵀWJ (B, 6, 6), JᵀWr (B, 6), sum of squared reprojection residuals, weight sum at (R, u)."""
         cfg = self.cfg
         rd = self.d @ R.transpose(0, 2, 1)  # R (p − c), (B, N, 3)
@@ -298,8 +310,17 @@ def fit_rigid_motion(
             if rw.shape != (*lead, T) or np.any(rw < 0) or not np.all(np.isfinite(rw)):
                 raise LiftError(f"prior_R_weights must be finite, ≥ 0 and {(*lead, T)}, got shape {rw.shape}")
             lam_R = lam_R * rw.reshape(-1)
-    prob = _Problem(np.nan_to_num(X).reshape(B, N, 3), np.nan_to_num(flow).reshape(B, N, 2), w.reshape(B, N), K,
-                    prior, lam_b, cfg, prior_R, lam_R)
+    prob = _Problem(
+        np.nan_to_num(X).reshape(B, N, 3),
+        np.nan_to_num(flow).reshape(B, N, 2),
+        w.reshape(B, N),
+        K,
+        prior,
+        lam_b,
+        cfg,
+        prior_R,
+        lam_R,
+    )
     R = np.tile(np.eye(3), (B, 1, 1))
     u = np.zeros((B, 3))
     if init_T_cam is not None:
@@ -330,11 +351,22 @@ def fit_rigid_motion(
                 continue
             sub = _Subset(prob, idx)
             Rc, uc = prob.from_T(Tsol[src[idx]], idx)
-            trial = _State(Rc, uc, *sub.evaluate(Rc, uc), iters=np.zeros(idx.size, int), converged=np.zeros(idx.size, bool))
+            trial = _State(
+                Rc, uc, *sub.evaluate(Rc, uc), iters=np.zeros(idx.size, int), converged=np.zeros(idx.size, bool)
+            )
             _lm(sub, trial, np.arange(idx.size), cfg)
             win = trial.cost < st.cost[idx]
             j = idx[win]
-            st.take(j, trial.R[win], trial.u[win], trial.cost[win], trial.H[win], trial.g[win], trial.sq[win], trial.wsum[win])
+            st.take(
+                j,
+                trial.R[win],
+                trial.u[win],
+                trial.cost[win],
+                trial.H[win],
+                trial.g[win],
+                trial.sq[win],
+                trial.wsum[win],
+            )
             st.converged[j] = trial.converged[win]
             st.iters[idx] += trial.iters
             improved[j] = True
@@ -354,10 +386,20 @@ def fit_rigid_motion(
             T_out[bad] = T_out[nearest]
     rms = np.sqrt(st.sq / np.maximum(st.wsum, 1e-12))
     rms = np.where(enough, rms, np.nan)
-    pd = np.full(B, np.nan) if prior is None else np.linalg.norm(T_out[:, :3, :3] @ prob.c[..., None] + T_out[:, :3, 3:] - prior[..., None], axis=(1, 2))
+    pd = (
+        np.full(B, np.nan)
+        if prior is None
+        else np.linalg.norm(T_out[:, :3, :3] @ prob.c[..., None] + T_out[:, :3, 3:] - prior[..., None], axis=(1, 2))
+    )
     shape = (*lead, T)
-    return LiftResult(T_out.reshape(*shape, 4, 4), rms.reshape(shape), pd.reshape(shape), converged.reshape(shape),
-                      st.iters.reshape(shape), n_pts.reshape(shape))
+    return LiftResult(
+        T_out.reshape(*shape, 4, 4),
+        rms.reshape(shape),
+        pd.reshape(shape),
+        converged.reshape(shape),
+        st.iters.reshape(shape),
+        n_pts.reshape(shape),
+    )
 
 
 @dataclass
@@ -375,7 +417,15 @@ class _State:
     converged: np.ndarray
 
     def take(self, idx, R, u, cost, H, g, sq, wsum) -> None:
-        self.R[idx], self.u[idx], self.cost[idx], self.H[idx], self.g[idx], self.sq[idx], self.wsum[idx] = R, u, cost, H, g, sq, wsum
+        self.R[idx], self.u[idx], self.cost[idx], self.H[idx], self.g[idx], self.sq[idx], self.wsum[idx] = (
+            R,
+            u,
+            cost,
+            H,
+            g,
+            sq,
+            wsum,
+        )
 
 
 def _lm(prob: _Problem, st: _State, idx: np.ndarray, cfg: LiftConfig) -> None:

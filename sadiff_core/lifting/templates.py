@@ -50,7 +50,19 @@ from scipy.spatial.transform import Rotation
 
 from sadiff_core.lifting.solver import LiftConfig, fit_rigid_motion
 
-__all__ = ["SkillFrame", "SkillTemplates", "TemplateMode", "AlignedPrior", "TemplateError", "build_templates", "centroid_path_cam", "object_centroid_base", "prediction_error_m", "FORMAT", "SCALES"]
+__all__ = [
+    "SkillFrame",
+    "SkillTemplates",
+    "TemplateMode",
+    "AlignedPrior",
+    "TemplateError",
+    "build_templates",
+    "centroid_path_cam",
+    "object_centroid_base",
+    "prediction_error_m",
+    "FORMAT",
+    "SCALES",
+]
 
 FORMAT = "sadiff-skill-templates"
 _MIN_DISTANCE_M = 0.02
@@ -117,8 +129,11 @@ class SkillFrame:
         """Template (T, 3) → base-frame prior path φ (T, 3), metres."""
         psi = np.asarray(psi, np.float64)
         d = self._divisor(scale)
-        return (self.origin_base_m + d * (psi[:, :1] * self.x_axis + psi[:, 1:2] * self.y_axis)
-                + psi[:, 2:3] * np.array([0.0, 0.0, 1.0]))
+        return (
+            self.origin_base_m
+            + d * (psi[:, :1] * self.x_axis + psi[:, 1:2] * self.y_axis)
+            + psi[:, 2:3] * np.array([0.0, 0.0, 1.0])
+        )
 
     def _divisor(self, scale: str) -> float:
         if scale not in SCALES:
@@ -190,8 +205,13 @@ class SkillTemplates:
     def n_demos(self) -> dict[str, int]:
         return {s: sum(m.n_demos for m in ms) for s, ms in self.modes.items()}
 
-    def align(self, skill: str, frame: SkillFrame, rough_path_base_m: np.ndarray | None = None,
-              distance: Callable[[np.ndarray, np.ndarray], float] | None = None) -> AlignedPrior:
+    def align(
+        self,
+        skill: str,
+        frame: SkillFrame,
+        rough_path_base_m: np.ndarray | None = None,
+        distance: Callable[[np.ndarray, np.ndarray], float] | None = None,
+    ) -> AlignedPrior:
         """The prior of ``skill`` in the scene of ``frame``.
 
         Retrieval: among the skill's modes, each also mirrored across x̂, the one whose aligned
@@ -231,17 +251,39 @@ class SkillTemplates:
         return self.align(skill, frame, rough_path_base_m).phi_base_m
 
     def to_dict(self) -> dict:
-        return {"format": FORMAT, "version": 2,
-                "frame": "skill frame: (along target→reference / D, across / D, height m), see sadiff_core/lifting/templates.py",
-                "skills": {s: {"scale": self.scale[s],
-                               "modes": [{"psi": m.psi.round(6).tolist(), "std": m.std.round(6).tolist(), "n_demos": m.n_demos,
-                                          **({} if m.angle_rad is None else {"angle_rad": m.angle_rad.round(5).tolist(),
-                                                                            "angle_std_rad": m.angle_std_rad.round(5).tolist()}),
-                                          **({} if m.axis is None else {"axis": m.axis.round(5).tolist(),
-                                                                       "axis_coherence": round(m.axis_coherence, 4)})}
-                                         for m in ms]}
-                           for s, ms in self.modes.items()},
-                "source": self.source}
+        return {
+            "format": FORMAT,
+            "version": 2,
+            "frame": "skill frame: (along target→reference / D, across / D, height m), see sadiff_core/lifting/templates.py",
+            "skills": {
+                s: {
+                    "scale": self.scale[s],
+                    "modes": [
+                        {
+                            "psi": m.psi.round(6).tolist(),
+                            "std": m.std.round(6).tolist(),
+                            "n_demos": m.n_demos,
+                            **(
+                                {}
+                                if m.angle_rad is None
+                                else {
+                                    "angle_rad": m.angle_rad.round(5).tolist(),
+                                    "angle_std_rad": m.angle_std_rad.round(5).tolist(),
+                                }
+                            ),
+                            **(
+                                {}
+                                if m.axis is None
+                                else {"axis": m.axis.round(5).tolist(), "axis_coherence": round(m.axis_coherence, 4)}
+                            ),
+                        }
+                        for m in ms
+                    ],
+                }
+                for s, ms in self.modes.items()
+            },
+            "source": self.source,
+        }
 
     def save(self, path: str | os.PathLike) -> Path:
         """Write JSON atomically (temp file, then rename)."""
@@ -264,10 +306,14 @@ class SkillTemplates:
     @classmethod
     def from_dict(cls, d: dict, where: str = "templates") -> "SkillTemplates":
         if not isinstance(d, dict) or d.get("format") != FORMAT:
-            raise TemplateError(f"{where}: not a {FORMAT} file (its 'format' is {d.get('format') if isinstance(d, dict) else d!r})")
+            raise TemplateError(
+                f"{where}: not a {FORMAT} file (its 'format' is {d.get('format') if isinstance(d, dict) else d!r})"
+            )
         if d.get("version") != 2:
-            raise TemplateError(f"{where}: template version {d.get('version')!r}; this build reads version 2 "
-                                "(rebuild with `sadiff-data templates`)")
+            raise TemplateError(
+                f"{where}: template version {d.get('version')!r}; this build reads version 2 "
+                "(rebuild with `sadiff-data templates`)"
+            )
         modes, scale, lens = {}, {}, set()
         for s, e in d.get("skills", {}).items():
             ms = []
@@ -275,18 +321,27 @@ class SkillTemplates:
                 p = np.asarray(md.get("psi"), np.float64)
                 sd = np.asarray(md.get("std", np.zeros_like(p)), np.float64)
                 if p.ndim != 2 or p.shape[1] != 3 or not np.all(np.isfinite(p)) or sd.shape != p.shape:
-                    raise TemplateError(f"{where}: skill {s!r} mode {k} needs finite (T, 3) 'psi' and 'std', got {p.shape}, {sd.shape}")
+                    raise TemplateError(
+                        f"{where}: skill {s!r} mode {k} needs finite (T, 3) 'psi' and 'std', got {p.shape}, {sd.shape}"
+                    )
                 ang = md.get("angle_rad")
                 ang = None if ang is None else np.asarray(ang, np.float64)
                 ang_sd = None if ang is None else np.asarray(md.get("angle_std_rad", np.zeros_like(ang)), np.float64)
                 if ang is not None and (ang.shape != (p.shape[0],) or ang_sd.shape != ang.shape):
-                    raise TemplateError(f"{where}: skill {s!r} mode {k}: 'angle_rad' must be ({p.shape[0]},), got {ang.shape}")
+                    raise TemplateError(
+                        f"{where}: skill {s!r} mode {k}: 'angle_rad' must be ({p.shape[0]},), got {ang.shape}"
+                    )
                 axis = md.get("axis")
                 axis = None if axis is None else np.asarray(axis, np.float64)
                 if axis is not None and (axis.shape != (3,) or not np.isclose(np.linalg.norm(axis), 1.0, atol=1e-3)):
-                    raise TemplateError(f"{where}: skill {s!r} mode {k}: 'axis' must be a unit 3-vector, got {axis.tolist()}")
-                ms.append(TemplateMode(p, sd, int(md.get("n_demos", 0)), ang, ang_sd, axis,
-                                       float(md.get("axis_coherence", 0.0))))
+                    raise TemplateError(
+                        f"{where}: skill {s!r} mode {k}: 'axis' must be a unit 3-vector, got {axis.tolist()}"
+                    )
+                ms.append(
+                    TemplateMode(
+                        p, sd, int(md.get("n_demos", 0)), ang, ang_sd, axis, float(md.get("axis_coherence", 0.0))
+                    )
+                )
                 lens.add(p.shape[0])
             if not ms:
                 raise TemplateError(f"{where}: skill {s!r} has no modes")
@@ -325,9 +380,17 @@ def _reference_centroid(obs, boxes: dict, target: str) -> np.ndarray | None:
     return None
 
 
-def build_templates(store: str | os.PathLike, *, skills: list[str] | None = None, lift: LiftConfig | None = None,
-                    max_residual_px: float = 1.0, max_modes: int = 3, mode_gain: float = 0.2, min_mode_frac: float = 0.05,
-                    progress: bool = True) -> SkillTemplates:
+def build_templates(
+    store: str | os.PathLike,
+    *,
+    skills: list[str] | None = None,
+    lift: LiftConfig | None = None,
+    max_residual_px: float = 1.0,
+    max_modes: int = 3,
+    mode_gain: float = 0.2,
+    min_mode_frac: float = 0.05,
+    progress: bool = True,
+) -> SkillTemplates:
     """Templates from the demos of a ``sadiff-data generate`` store (lifting each ground-truth flow).
 
     A demo whose lifting fails — a frame with enough points that did not converge, or an RMS
@@ -341,15 +404,28 @@ def build_templates(store: str | os.PathLike, *, skills: list[str] | None = None
     """
     from tqdm import tqdm
 
-    from sadiff_core.perception.boxes import Box
-    from sadiff_core.data.store import DemoDataset
     from robot.camera import Observation
+    from sadiff_core.data.store import DemoDataset
+    from sadiff_core.perception.boxes import Box
 
     ds = DemoDataset(store)
     if len(ds) == 0:
         raise TemplateError(f"{store} has no finished demos")
-    a = {k: ds.array(k) for k in ("flow_px", "visible", "keypoints_px", "depth0_m", "K", "T_base_cam", "rgb0", "seg0",
-                                  "boxes_xyxy_px", "distractor_boxes_xyxy_px")}
+    a = {
+        k: ds.array(k)
+        for k in (
+            "flow_px",
+            "visible",
+            "keypoints_px",
+            "depth0_m",
+            "K",
+            "T_base_cam",
+            "rgb0",
+            "seg0",
+            "boxes_xyxy_px",
+            "distractor_boxes_xyxy_px",
+        )
+    }
     names = {k: ds.array(k) for k in ("skill", "target", "box_names", "distractor_names")}
     want = set(skills) if skills else None
     paths: dict[str, dict[str, list[np.ndarray]]] = {}
@@ -375,8 +451,11 @@ def build_templates(store: str | os.PathLike, *, skills: list[str] | None = None
         c_cam = centroid_path_cam(X, valid.astype(float), res.T_cam)
         Tb = a["T_base_cam"][i]
         c_base = c_cam @ Tb[:3, :3].T + Tb[:3, 3]
-        boxes = {n: Box(n, tuple(float(v) for v in b)) for n, b in zip(object_names[:4], a["boxes_xyxy_px"][i])
-                 if n and np.all(np.isfinite(b))}
+        boxes = {
+            n: Box(n, tuple(float(v) for v in b))
+            for n, b in zip(object_names[:4], a["boxes_xyxy_px"][i])
+            if n and np.all(np.isfinite(b))
+        }
         ref = _reference_centroid(obs, boxes, str(names["target"][i]))
         frame = SkillFrame.from_objects(c_base[0], ref)
         mirrored = bool(frame.normalise(c_base)[-1, 1] < 0)
@@ -402,15 +481,41 @@ def build_templates(store: str | os.PathLike, *, skills: list[str] | None = None
     for s, by_scale in paths.items():
         errs[s] = {k: prediction_error_m([np.array(by_scale[k]).mean(0)], truth[s], k) for k in SCALES}
         chosen[s] = min(SCALES, key=lambda k: errs[s][k])
-        modes[s], errs[s]["modes"] = _modes(np.array(by_scale[chosen[s]]), truth[s], chosen[s], max_modes, mode_gain, min_mode_frac,
-                                            np.array(angles[s]), np.array(axes[s]))
-    return SkillTemplates(modes, chosen, {"store": str(store), "demos": int(sum(len(v) for v in truth.values())),
-                                          "excluded_demos": excluded, "max_residual_px": max_residual_px,
-                                          "prediction_rms_m": errs, "max_modes": max_modes, "mode_gain": mode_gain})
+        modes[s], errs[s]["modes"] = _modes(
+            np.array(by_scale[chosen[s]]),
+            truth[s],
+            chosen[s],
+            max_modes,
+            mode_gain,
+            min_mode_frac,
+            np.array(angles[s]),
+            np.array(axes[s]),
+        )
+    return SkillTemplates(
+        modes,
+        chosen,
+        {
+            "store": str(store),
+            "demos": int(sum(len(v) for v in truth.values())),
+            "excluded_demos": excluded,
+            "max_residual_px": max_residual_px,
+            "prediction_rms_m": errs,
+            "max_modes": max_modes,
+            "mode_gain": mode_gain,
+        },
+    )
 
 
-def _modes(paths: np.ndarray, demos, scale: str, max_modes: int, gain: float, min_frac: float,
-           angles: np.ndarray, axes: np.ndarray) -> tuple[list[TemplateMode], dict]:
+def _modes(
+    paths: np.ndarray,
+    demos,
+    scale: str,
+    max_modes: int,
+    gain: float,
+    min_frac: float,
+    angles: np.ndarray,
+    axes: np.ndarray,
+) -> tuple[list[TemplateMode], dict]:
     """k-means modes of a skill's normalised paths (n, T, 3): more modes only while each one
     cuts the retrieval error (every demo predicted by its nearest mode) by ``gain``."""
     from scipy.cluster.vq import kmeans2

@@ -38,7 +38,9 @@ class BoxEncoder(nn.Module):
     def __init__(self, dim: int, n_freqs: int, image_size: tuple[int, int]) -> None:
         super().__init__()
         self.n_freqs = n_freqs
-        self.register_buffer("scale", torch.tensor([image_size[1], image_size[0]] * 2, dtype=torch.float32), persistent=False)
+        self.register_buffer(
+            "scale", torch.tensor([image_size[1], image_size[0]] * 2, dtype=torch.float32), persistent=False
+        )
         self.proj = nn.Sequential(nn.Linear(8 * n_freqs, dim), nn.GELU(), nn.Linear(dim, dim))
         self.role = nn.Embedding(2, dim)  # 0: the target, 1: another task object
 

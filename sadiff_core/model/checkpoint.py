@@ -43,8 +43,13 @@ def save_checkpoint(path: str | os.PathLike, model: SADiffModel, record: dict | 
     try:
         state = {k: v.detach().contiguous().cpu() for k, v in model.state_dict().items()}
         save_file(state, str(tmp_w), metadata={"format": FORMAT, "version": str(VERSION)})
-        meta = {"format": FORMAT, "version": VERSION, "weights_sha256": _sha256(tmp_w), "model": model.cfg.to_dict(),
-                "record": record or {}}
+        meta = {
+            "format": FORMAT,
+            "version": VERSION,
+            "weights_sha256": _sha256(tmp_w),
+            "model": model.cfg.to_dict(),
+            "record": record or {},
+        }
         tmp_c.write_text(json.dumps(meta, indent=2) + "\n")
         os.replace(tmp_w, path / WEIGHTS)
         os.replace(tmp_c, path / CONFIG)
@@ -83,7 +88,9 @@ def load_checkpoint(path: str | os.PathLike, device: str | torch.device = "cpu")
     """Rebuild the model from a checkpoint directory; returns (model in eval mode, record)."""
     meta = read_checkpoint_config(path)
     if meta.get("weights_sha256") != _sha256(Path(path) / WEIGHTS):
-        raise CheckpointError(f"{path}: {WEIGHTS} does not match {CONFIG} (SHA-256 differs); the checkpoint is incomplete or mixed")
+        raise CheckpointError(
+            f"{path}: {WEIGHTS} does not match {CONFIG} (SHA-256 differs); the checkpoint is incomplete or mixed"
+        )
     try:
         cfg = ModelConfig.from_dict(meta["model"])
     except (ConfigError, TypeError, KeyError) as e:
@@ -92,5 +99,7 @@ def load_checkpoint(path: str | os.PathLike, device: str | torch.device = "cpu")
     model = SADiffModel(cfg)
     missing, unexpected = model.load_state_dict(state, strict=False)
     if missing or unexpected:
-        raise CheckpointError(f"{path}: weights do not match the config (missing {missing[:5]}, unexpected {unexpected[:5]})")
+        raise CheckpointError(
+            f"{path}: weights do not match the config (missing {missing[:5]}, unexpected {unexpected[:5]})"
+        )
     return model.to(device).eval(), meta.get("record", {})

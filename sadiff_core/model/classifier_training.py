@@ -45,10 +45,10 @@ OPENING = ("slide_opening", "hinge_opening")
 @dataclass(frozen=True)
 class ClassifierTrainConfig:
     """Attributes:
-        scenes_per_task: training scenes per task (seeds 0…n−1 of the train variant).
-        own, counterfactual: generated requests per scene of its own skill / of other skills.
-        steps, batch_size, lr, weight_decay: the optimiser's. seed: everything random.
-        colourless_p: how often a phrase drops its colour.
+    scenes_per_task: training scenes per task (seeds 0…n−1 of the train variant).
+    own, counterfactual: generated requests per scene of its own skill / of other skills.
+    steps, batch_size, lr, weight_decay: the optimiser's. seed: everything random.
+    colourless_p: how often a phrase drops its colour.
     """
 
     scenes_per_task: int = 40
@@ -62,7 +62,11 @@ class ClassifierTrainConfig:
     colourless_p: float = 0.25
 
     def __post_init__(self) -> None:
-        if min(self.scenes_per_task, self.own, self.steps, self.batch_size) < 1 or self.counterfactual < 0 or self.lr <= 0:
+        if (
+            min(self.scenes_per_task, self.own, self.steps, self.batch_size) < 1
+            or self.counterfactual < 0
+            or self.lr <= 0
+        ):
             raise ValueError("scenes_per_task, own, steps, batch_size must be ≥ 1, counterfactual ≥ 0, lr > 0")
 
 
@@ -84,8 +88,8 @@ def build_examples(cfg: ClassifierTrainConfig, skills: tuple[str, ...], progress
     """(rgb images (n, 128, 128, 3) uint8, per example: scene index, text, label index)."""
     from sadiff_core.language.normalize import normalise, scene_vocabulary
     from sadiff_core.language.paraphrase import FRAMES, generate
-    from scenes.render import RenderConfig
     from scenes.registry import make_episode, tasks_for_skill
+    from scenes.render import RenderConfig
 
     rng = np.random.default_rng(cfg.seed)
     images, scene_of, texts, labels = [], [], [], []
@@ -162,18 +166,29 @@ def train_classifier(checkpoint: Path, cfg: ClassifierTrainConfig, progress: boo
     head.eval()
     with torch.no_grad():
         acc = float((enc.classify(img[si], txt).argmax(-1) == y).float().mean())
-    rec = {**meta.get("record", {}), "classifier": {
-        "config": asdict(cfg), "examples": int(len(y)), "distinct_texts": len(uniq), "scenes": int(len(images)),
-        "final_loss": float(np.mean(losses[-100:])), "train_accuracy": acc,
-        "data_s": round(t_data, 1), "train_s": round(time.perf_counter() - t0 - t_data, 1),
-        "command": "sadiff-train-classifier " + " ".join(sys.argv[1:])}}
+    rec = {
+        **meta.get("record", {}),
+        "classifier": {
+            "config": asdict(cfg),
+            "examples": int(len(y)),
+            "distinct_texts": len(uniq),
+            "scenes": int(len(images)),
+            "final_loss": float(np.mean(losses[-100:])),
+            "train_accuracy": acc,
+            "data_s": round(t_data, 1),
+            "train_s": round(time.perf_counter() - t0 - t_data, 1),
+            "command": "sadiff-train-classifier " + " ".join(sys.argv[1:]),
+        },
+    }
     save_checkpoint(checkpoint, model, rec)
     return rec["classifier"]
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="sadiff-train-classifier", description=__doc__.split("\n\n")[0])
-    p.add_argument("--checkpoint", type=Path, required=True, help="the checkpoint whose classifier is retrained (in place)")
+    p.add_argument(
+        "--checkpoint", type=Path, required=True, help="the checkpoint whose classifier is retrained (in place)"
+    )
     for name, default in asdict(ClassifierTrainConfig()).items():
         p.add_argument("--" + name.replace("_", "-"), type=type(default), default=default, dest=name)
     p.add_argument("--threads", type=int, default=2)

@@ -35,9 +35,19 @@ def _train_parser() -> argparse.ArgumentParser:
     p.add_argument("--ablation", choices=ABLATIONS, help="ablation switch (default none)")
     p.add_argument("--preset", choices=PRESETS, help="model size (default: default)")
     p.add_argument("--ae-from", help="reuse the flow autoencoder of this checkpoint (skips stages 1-2)")
-    for name, kind in (("ae_steps", int), ("decoder_steps", int), ("steps", int), ("batch_size", int), ("lr", float),
-                       ("seed", int), ("threads", int), ("checkpoint_every", int), ("max_demos", int), ("tau", float),
-                       ("instruction_swap", float)):
+    for name, kind in (
+        ("ae_steps", int),
+        ("decoder_steps", int),
+        ("steps", int),
+        ("batch_size", int),
+        ("lr", float),
+        ("seed", int),
+        ("threads", int),
+        ("checkpoint_every", int),
+        ("max_demos", int),
+        ("tau", float),
+        ("instruction_swap", float),
+    ):
         p.add_argument("--" + name.replace("_", "-"), type=kind, dest=name)
     p.add_argument("--device", choices=("cpu", "cuda"))
     p.add_argument("--print-config", action="store_true", help="print the resolved config as JSON and exit")
@@ -63,7 +73,7 @@ def train_main(argv: list[str] | None = None) -> int:
             d[k] = v
     for k in ("data", "out"):
         if k not in d:
-            print(f"sadiff-train: --{k} is required (or set \"{k}\" in --config)", file=sys.stderr)
+            print(f'sadiff-train: --{k} is required (or set "{k}" in --config)', file=sys.stderr)
             return 2
     try:
         cfg = TrainConfig.from_dict(d)

@@ -82,15 +82,35 @@ class EncoderConfig:
     clip_weights: str = ""
 
     def __post_init__(self) -> None:
-        _check(self.image_encoder in ("conv", "open_clip"), f"image_encoder {self.image_encoder!r}; accepted: conv, open_clip")
-        _check(self.image_encoder != "open_clip" or (self.clip_arch and self.clip_weights),
-               "image_encoder open_clip needs clip_arch (e.g. ViT-B-32) and clip_weights (a local checkpoint file)")
-        _check(self.dim > 0 and self.dim % self.heads == 0, f"dim ({self.dim}) must be a positive multiple of heads ({self.heads})")
-        _check(len(self.image_size) == 2 and all(s >= 16 for s in self.image_size), f"image_size must be (H, W) ≥ 16, got {self.image_size}")
-        _check(len(self.image_channels) >= 1 and all(c > 0 for c in self.image_channels), "image_channels must be positive widths")
+        _check(
+            self.image_encoder in ("conv", "open_clip"),
+            f"image_encoder {self.image_encoder!r}; accepted: conv, open_clip",
+        )
+        _check(
+            self.image_encoder != "open_clip" or (self.clip_arch and self.clip_weights),
+            "image_encoder open_clip needs clip_arch (e.g. ViT-B-32) and clip_weights (a local checkpoint file)",
+        )
+        _check(
+            self.dim > 0 and self.dim % self.heads == 0,
+            f"dim ({self.dim}) must be a positive multiple of heads ({self.heads})",
+        )
+        _check(
+            len(self.image_size) == 2 and all(s >= 16 for s in self.image_size),
+            f"image_size must be (H, W) ≥ 16, got {self.image_size}",
+        )
+        _check(
+            len(self.image_channels) >= 1 and all(c > 0 for c in self.image_channels),
+            "image_channels must be positive widths",
+        )
         stride = 4 * 2 ** (len(self.image_channels) - 1)
-        _check(all(s % stride == 0 for s in self.image_size), f"image_size {self.image_size} must divide by the encoder's stride {stride}")
-        _check(self.max_text_tokens >= 2 and self.max_boxes >= 1 and self.box_freqs >= 1, "max_text_tokens ≥ 2, max_boxes ≥ 1, box_freqs ≥ 1")
+        _check(
+            all(s % stride == 0 for s in self.image_size),
+            f"image_size {self.image_size} must divide by the encoder's stride {stride}",
+        )
+        _check(
+            self.max_text_tokens >= 2 and self.max_boxes >= 1 and self.box_freqs >= 1,
+            "max_text_tokens ≥ 2, max_boxes ≥ 1, box_freqs ≥ 1",
+        )
         _check(0.0 <= self.classifier_image_dropout < 1.0, "classifier_image_dropout must lie in [0, 1)")
 
 
@@ -119,7 +139,10 @@ class FlowAEConfig:
     def __post_init__(self) -> None:
         _check(self.frames >= 2 and self.points >= 1, f"frames ≥ 2 and points ≥ 1, got {self.frames}, {self.points}")
         _check(self.hidden >= 8 and self.blocks >= 0, f"hidden ≥ 8 and blocks ≥ 0, got {self.hidden}, {self.blocks}")
-        _check(self.latent_channels >= 1 and self.latent_slots >= 1 and self.kl_weight >= 0, "latent_channels, latent_slots ≥ 1 and kl_weight ≥ 0")
+        _check(
+            self.latent_channels >= 1 and self.latent_slots >= 1 and self.kl_weight >= 0,
+            "latent_channels, latent_slots ≥ 1 and kl_weight ≥ 0",
+        )
 
     @property
     def latent_shape(self) -> tuple[int, int, int]:
@@ -151,10 +174,18 @@ class UNetConfig:
     groups: int = 8
 
     def __post_init__(self) -> None:
-        _check(len(self.channels) >= 1 and all(c > 0 and c % self.groups == 0 for c in self.channels),
-               f"channels {self.channels} must be positive multiples of groups ({self.groups})")
-        _check(all(c % self.heads == 0 for c in self.channels), f"channels {self.channels} must divide by heads ({self.heads})")
-        _check(all(0 <= lv < len(self.channels) for lv in self.attention_levels), f"attention_levels {self.attention_levels} outside 0…{len(self.channels) - 1}")
+        _check(
+            len(self.channels) >= 1 and all(c > 0 and c % self.groups == 0 for c in self.channels),
+            f"channels {self.channels} must be positive multiples of groups ({self.groups})",
+        )
+        _check(
+            all(c % self.heads == 0 for c in self.channels),
+            f"channels {self.channels} must divide by heads ({self.heads})",
+        )
+        _check(
+            all(0 <= lv < len(self.channels) for lv in self.attention_levels),
+            f"attention_levels {self.attention_levels} outside 0…{len(self.channels) - 1}",
+        )
         _check(0.0 <= self.cond_dropout < 1.0, "cond_dropout must lie in [0, 1)")
 
 
@@ -185,11 +216,16 @@ class DiffusionConfig:
 
     def __post_init__(self) -> None:
         _check(self.train_steps >= 10, "train_steps must be ≥ 10")
-        _check(self.beta_schedule in ("linear", "scaled_linear", "squaredcos_cap_v2"),
-               f"beta_schedule {self.beta_schedule!r}; accepted: linear, scaled_linear, squaredcos_cap_v2")
+        _check(
+            self.beta_schedule in ("linear", "scaled_linear", "squaredcos_cap_v2"),
+            f"beta_schedule {self.beta_schedule!r}; accepted: linear, scaled_linear, squaredcos_cap_v2",
+        )
         _check(1 <= self.default_sample_steps <= self.train_steps, "default_sample_steps must lie in 1…train_steps")
         _check(self.clip_latent > 0, "clip_latent must be > 0")
-        _check(self.prediction_type in ("epsilon", "v_prediction"), f"prediction_type {self.prediction_type!r}; accepted: epsilon, v_prediction")
+        _check(
+            self.prediction_type in ("epsilon", "v_prediction"),
+            f"prediction_type {self.prediction_type!r}; accepted: epsilon, v_prediction",
+        )
 
 
 @dataclass(frozen=True)
@@ -214,7 +250,10 @@ class ModelConfig:
     latent_scale: float = 1.0
 
     def __post_init__(self) -> None:
-        _check(len(self.skills) >= 2 and len(set(self.skills)) == len(self.skills), f"skills must be ≥ 2 distinct names, got {self.skills}")
+        _check(
+            len(self.skills) >= 2 and len(set(self.skills)) == len(self.skills),
+            f"skills must be ≥ 2 distinct names, got {self.skills}",
+        )
         unknown = [s for s in self.skills if s not in SKILL_PROMPTS]
         _check(not unknown, f"no skill prompt for {unknown}; known: {', '.join(SKILL_PROMPTS)}")
         _check(self.ablation in ABLATIONS, f"ablation {self.ablation!r}; accepted: {', '.join(ABLATIONS)}")

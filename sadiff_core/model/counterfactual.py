@@ -27,7 +27,14 @@ import numpy as np
 
 from scenes.tasks import pick_place, pouring, pushing
 
-__all__ = ["SWAP_SKILLS", "HELD_OUT_TEMPLATES", "TRAIN_TEMPLATES", "object_phrases", "adaptation_instruction", "SwapBank"]
+__all__ = [
+    "SWAP_SKILLS",
+    "HELD_OUT_TEMPLATES",
+    "TRAIN_TEMPLATES",
+    "object_phrases",
+    "adaptation_instruction",
+    "SwapBank",
+]
 
 #: The benchmark's phrasing of each instructed skill ({obj}: the scene's target, {dest}: the other object).
 HELD_OUT_TEMPLATES = {
@@ -87,7 +94,9 @@ class SwapBank:
     @classmethod
     def build(cls, tasks: list[str], seeds: np.ndarray, skill: np.ndarray, skills: tuple[str, ...]) -> "SwapBank":
         """Rebuild the scenes of the demos (about 30 ms each) to read their objects' phrases."""
-        phrases = [object_phrases(t, int(s)) if skills[k] in SWAP_SKILLS else None for t, s, k in zip(tasks, seeds, skill)]
+        phrases = [
+            object_phrases(t, int(s)) if skills[k] in SWAP_SKILLS else None for t, s, k in zip(tasks, seeds, skill)
+        ]
         return cls(tuple(skills), np.asarray(skill), phrases)
 
     @property

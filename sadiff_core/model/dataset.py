@@ -22,7 +22,9 @@ from sadiff_core.model.text import TextEmbedding, TextEncoder
 __all__ = ["FlowData", "boxes_tensor"]
 
 
-def boxes_tensor(target_xyxy_px: np.ndarray, other_xyxy_px: np.ndarray, max_boxes: int) -> tuple[np.ndarray, np.ndarray]:
+def boxes_tensor(
+    target_xyxy_px: np.ndarray, other_xyxy_px: np.ndarray, max_boxes: int
+) -> tuple[np.ndarray, np.ndarray]:
     """The model's box slots: the target's box, then the other boxes (NaN rows skipped).
 
     Args:
@@ -67,7 +69,9 @@ class FlowData:
         return len(self.skill)
 
     @classmethod
-    def load(cls, path: str | os.PathLike, skills: tuple[str, ...], max_boxes: int, tasks: list[str] | None = None) -> "FlowData":
+    def load(
+        cls, path: str | os.PathLike, skills: tuple[str, ...], max_boxes: int, tasks: list[str] | None = None
+    ) -> "FlowData":
         """Load the finished demos of a store; demos of skills outside ``skills`` are an error."""
         ds = DemoDataset(path, tasks)
         if len(ds) == 0:
@@ -75,7 +79,9 @@ class FlowData:
         skill_names = [str(s) for s in ds.array("skill")]
         unknown = sorted(set(skill_names) - set(skills))
         if unknown:
-            raise ValueError(f"dataset {path} has demos of skills {unknown} the model does not know ({', '.join(skills)})")
+            raise ValueError(
+                f"dataset {path} has demos of skills {unknown} the model does not know ({', '.join(skills)})"
+            )
         target = ds.array("target_box_xyxy_px")
         others = ds.array("boxes_xyxy_px")
         bm = [boxes_tensor(t, o, max_boxes) for t, o in zip(target, others)]
@@ -95,9 +101,18 @@ class FlowData:
 
     def subset(self, idx: np.ndarray) -> "FlowData":
         idx = np.asarray(idx)
-        return FlowData(self.rgb[idx], self.flow_px[idx], self.boxes_xyxy_px[idx], self.box_mask[idx],
-                        [self.instructions[i] for i in idx], [self.tasks[i] for i in idx], self.skill[idx],
-                        self.seeds[idx], self.skills, self.image_size)
+        return FlowData(
+            self.rgb[idx],
+            self.flow_px[idx],
+            self.boxes_xyxy_px[idx],
+            self.box_mask[idx],
+            [self.instructions[i] for i in idx],
+            [self.tasks[i] for i in idx],
+            self.skill[idx],
+            self.seeds[idx],
+            self.skills,
+            self.image_size,
+        )
 
     def batch(self, idx: np.ndarray, text: TextEncoder, device: str | torch.device = "cpu") -> FlowBatch:
         """The demos ``idx`` as a :class:`FlowBatch` on ``device``."""
@@ -105,6 +120,11 @@ class FlowData:
         rgb = torch.from_numpy(self.rgb[idx]).permute(0, 3, 1, 2).float().div_(255.0)
         emb: TextEmbedding = text.encode([self.instructions[i] for i in idx])
         flow = normalise_flow(torch.from_numpy(self.flow_px[idx]), self.image_size)
-        return FlowBatch(rgb.to(device), emb.to(device), torch.from_numpy(self.boxes_xyxy_px[idx]).to(device),
-                         torch.from_numpy(self.box_mask[idx]).to(device), flow.to(device),
-                         torch.from_numpy(self.skill[idx]).to(device))
+        return FlowBatch(
+            rgb.to(device),
+            emb.to(device),
+            torch.from_numpy(self.boxes_xyxy_px[idx]).to(device),
+            torch.from_numpy(self.box_mask[idx]).to(device),
+            flow.to(device),
+            torch.from_numpy(self.skill[idx]).to(device),
+        )

@@ -30,8 +30,10 @@ class ConvImageEncoder(nn.Module):
 
     def __init__(self, dim: int, channels: tuple[int, ...], image_size: tuple[int, int]) -> None:
         super().__init__()
+
         def norm(c):
             return nn.GroupNorm(8 if c % 8 == 0 else 1, c)
+
         layers: list[nn.Module] = [nn.Conv2d(3, channels[0], 4, stride=4), norm(channels[0]), nn.SiLU()]
         c_in = channels[0]
         for c in channels[1:]:
@@ -67,7 +69,9 @@ class OpenClipImageEncoder(nn.Module):
         try:
             import open_clip
         except ImportError as e:
-            raise RuntimeError("OpenClipImageEncoder needs the open_clip_torch package (pip install open_clip_torch)") from e
+            raise RuntimeError(
+                "OpenClipImageEncoder needs the open_clip_torch package (pip install open_clip_torch)"
+            ) from e
         model, _, preprocess = open_clip.create_model_and_transforms(arch, pretrained=str(path))
         self.visual = model.visual.eval().requires_grad_(False)
         self.visual.output_tokens = True

@@ -32,7 +32,9 @@ class Attention(nn.Module):
         self.to_v = nn.Linear(ctx, dim, bias=False)
         self.to_out = nn.Linear(dim, dim)
 
-    def forward(self, x: torch.Tensor, context: torch.Tensor | None = None, key_mask: torch.Tensor | None = None) -> torch.Tensor:
+    def forward(
+        self, x: torch.Tensor, context: torch.Tensor | None = None, key_mask: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """``key_mask``: (B, Lk) bool, True where a key may be attended to."""
         ctx = x if context is None else context
         B, Lq, D = x.shape

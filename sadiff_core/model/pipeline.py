@@ -17,13 +17,13 @@ import numpy as np
 import torch
 from diffusers import DDIMScheduler
 
-from sadiff_core.perception.boxes import Box
-from sadiff_core.perception.keypoints import KeypointConfig, KeypointError, grid_keypoints
 from sadiff_core.model.checkpoint import load_checkpoint
 from sadiff_core.model.dataset import boxes_tensor
 from sadiff_core.model.flow_ae import denormalise_flow, normalise_flow
 from sadiff_core.model.sadiff import SADiffModel
 from sadiff_core.model.text import TextEncoder, get_text_encoder
+from sadiff_core.perception.boxes import Box
+from sadiff_core.perception.keypoints import KeypointConfig, KeypointError, grid_keypoints
 
 __all__ = ["GenerationError", "GenerationResult", "FlowGenerator", "DEFAULT_CHECKPOINT"]
 
@@ -112,14 +112,18 @@ class FlowGenerator:
         H, W = self.model.cfg.image_size
         arr = np.asarray(image)
         if arr.shape != (H, W, 3):
-            raise GenerationError(f"image must be an RGB array of shape ({H}, {W}, 3) (the model's input size), got shape {arr.shape}")
+            raise GenerationError(
+                f"image must be an RGB array of shape ({H}, {W}, 3) (the model's input size), got shape {arr.shape}"
+            )
         if arr.dtype == np.uint8:
             x = arr.astype(np.float32) / 255.0
         elif arr.dtype in (np.float32, np.float64):
             if not np.all(np.isfinite(arr)):
                 raise GenerationError("image has NaN or infinite values")
             if arr.min() < 0.0 or arr.max() > 1.0:
-                raise GenerationError(f"a float image must lie in [0, 1], got values in [{arr.min():.3g}, {arr.max():.3g}]")
+                raise GenerationError(
+                    f"a float image must lie in [0, 1], got values in [{arr.min():.3g}, {arr.max():.3g}]"
+                )
             x = arr.astype(np.float32)
         else:
             raise GenerationError(f"image dtype must be uint8 (0…255) or float32/float64 (0…1), got {arr.dtype}")
@@ -139,7 +143,8 @@ class FlowGenerator:
             if not (-0.5 <= x0 < x1 <= W + 0.5 and -0.5 <= y0 < y1 <= H + 0.5):
                 raise GenerationError(
                     f"box {i} {np.round(r, 2).tolist()} lies outside the {W}×{H} image or is empty: "
-                    f"need 0 ≤ x_min < x_max ≤ {W} and 0 ≤ y_min < y_max ≤ {H}")
+                    f"need 0 ≤ x_min < x_max ≤ {W} and 0 ≤ y_min < y_max ≤ {H}"
+                )
         if not 0 <= target < len(rows):
             raise GenerationError(f"target must index the boxes (0…{len(rows) - 1}), got {target}")
         others = np.stack([r for i, r in enumerate(rows) if i != target]) if len(rows) > 1 else np.zeros((0, 4))
@@ -159,7 +164,7 @@ class FlowGenerator:
         if target_mask is None:
             mask = np.zeros((H, W), bool)
             x0, y0, x1, y1 = box_xyxy
-            mask[max(0, int(np.floor(y0))): int(np.ceil(y1)), max(0, int(np.floor(x0))): int(np.ceil(x1))] = True
+            mask[max(0, int(np.floor(y0))) : int(np.ceil(y1)), max(0, int(np.floor(x0))) : int(np.ceil(x1))] = True
         else:
             mask = np.asarray(target_mask, bool)
             if mask.shape != (H, W):
@@ -210,7 +215,9 @@ class FlowGenerator:
                 outside the image, NaNs, unknown skill, bad counts).
         """
         if not isinstance(instruction, str) or not instruction.strip():
-            raise GenerationError("instruction must be a non-empty string, e.g. 'pour the beads from the black cup into the white bowl'")
+            raise GenerationError(
+                "instruction must be a non-empty string, e.g. 'pour the beads from the black cup into the white bowl'"
+            )
         if not isinstance(n_samples, (int, np.integer)) or not 1 <= n_samples <= 64:
             raise GenerationError(f"n_samples must be an integer in 1…64, got {n_samples!r}")
         steps = int(steps or self.model.cfg.diffusion.default_sample_steps)
@@ -227,10 +234,22 @@ class FlowGenerator:
         kp = self._keypoints(keypoints_px, target_mask, box_t[0, 0].numpy())
 
         t0 = time.perf_counter()
-        out = self.sample_batch(rgb, [instruction], box_t, box_m, kp[None], n_samples=n_samples, steps=steps, seed=seed,
-                                return_intermediates=return_intermediates, guidance_scale=guidance_scale,
-                                skill=None if skill is None else [skill])
-        probs = {s: float(v) for s, v in zip(self.skills, out["skill_probs"][0])} if out["skill_probs"] is not None else {}
+        out = self.sample_batch(
+            rgb,
+            [instruction],
+            box_t,
+            box_m,
+            kp[None],
+            n_samples=n_samples,
+            steps=steps,
+            seed=seed,
+            return_intermediates=return_intermediates,
+            guidance_scale=guidance_scale,
+            skill=None if skill is None else [skill],
+        )
+        probs = (
+            {s: float(v) for s, v in zip(self.skills, out["skill_probs"][0])} if out["skill_probs"] is not None else {}
+        )
         skill_name = out["skills"][0]
         flows = out["flows_px"][0]
         inter_px = None if out["intermediates_px"] is None else out["intermediates_px"][:, 0]
@@ -272,7 +291,9 @@ class FlowGenerator:
         p1 = normalise_flow(torch.as_tensor(np.asarray(keypoints_px), dtype=torch.float32), size).to(dev)
         p1 = p1.repeat_interleave(n_samples, 0)
         t0 = time.perf_counter()
-        enc = m.encoder.encode(rgb.to(dev), self.text.encode(instructions).to(dev), boxes_xyxy_px.to(dev), box_mask.to(dev))
+        enc = m.encoder.encode(
+            rgb.to(dev), self.text.encode(instructions).to(dev), boxes_xyxy_px.to(dev), box_mask.to(dev)
+        )
         probs, names, skill_idx = None, [""] * B, None
         if enc.skill_logits is not None:
             probs = torch.softmax(enc.skill_logits, -1).cpu().numpy()
@@ -309,6 +330,11 @@ class FlowGenerator:
             inter_px = denormalise_flow(torch.stack(inter), size).cpu().numpy().astype(np.float32)
             inter_px = inter_px.reshape(len(inter), B, n_samples, *inter_px.shape[2:])
         t3 = time.perf_counter()
-        return {"flows_px": flows, "skills": names, "skill_probs": probs, "intermediates_px": inter_px,
-                "timesteps": sched.timesteps.cpu().numpy().copy(),
-                "timings_s": {"encode_s": t1 - t0, "sample_s": t2 - t1, "decode_s": t3 - t2}}
+        return {
+            "flows_px": flows,
+            "skills": names,
+            "skill_probs": probs,
+            "intermediates_px": inter_px,
+            "timesteps": sched.timesteps.cpu().numpy().copy(),
+            "timings_s": {"encode_s": t1 - t0, "sample_s": t2 - t1, "decode_s": t3 - t2},
+        }

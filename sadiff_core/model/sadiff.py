@@ -30,8 +30,14 @@ __all__ = ["SADiffModel", "FlowBatch", "LossWeights", "make_ddpm"]
 def make_ddpm(cfg: ModelConfig) -> DDPMScheduler:
     d = cfg.diffusion
     kw = {"beta_start": 0.00085, "beta_end": 0.012} if d.beta_schedule == "scaled_linear" else {}
-    return DDPMScheduler(num_train_timesteps=d.train_steps, beta_schedule=d.beta_schedule, prediction_type=d.prediction_type,
-                         clip_sample=True, clip_sample_range=d.clip_latent, **kw)
+    return DDPMScheduler(
+        num_train_timesteps=d.train_steps,
+        beta_schedule=d.beta_schedule,
+        prediction_type=d.prediction_type,
+        clip_sample=True,
+        clip_sample_range=d.clip_latent,
+        **kw,
+    )
 
 
 @dataclass
@@ -73,8 +79,11 @@ class LossWeights:
 
 
 def _take(enc: EncodedInputs, idx: torch.Tensor) -> EncodedInputs:
-    return EncodedInputs({k: v[idx] for k, v in enc.h.items()}, {k: v[idx] for k, v in enc.masks.items()},
-                         None if enc.skill_logits is None else enc.skill_logits[idx])
+    return EncodedInputs(
+        {k: v[idx] for k, v in enc.h.items()},
+        {k: v[idx] for k, v in enc.masks.items()},
+        None if enc.skill_logits is None else enc.skill_logits[idx],
+    )
 
 
 class SADiffModel(nn.Module):
@@ -94,7 +103,9 @@ class SADiffModel(nn.Module):
         self.flow_ae = FlowAutoencoder(cfg.flow_ae)
         self.unet = FlowUNet(cfg.unet, cfg.flow_ae.latent_channels, D)
         self.null_cond = nn.Parameter(torch.zeros(1, 1, D))
-        self.contrastive_head = nn.Sequential(nn.Linear(self.unet.mid_channels, D), nn.GELU(), nn.Linear(D, cfg.encoder.text_dim))
+        self.contrastive_head = nn.Sequential(
+            nn.Linear(self.unet.mid_channels, D), nn.GELU(), nn.Linear(D, cfg.encoder.text_dim)
+        )
         bank = prompt_bank if prompt_bank is not None else torch.zeros(ns, cfg.encoder.text_dim)
         if bank.shape != (ns, cfg.encoder.text_dim):
             raise ValueError(f"prompt_bank must be ({ns}, {cfg.encoder.text_dim}), got {tuple(bank.shape)}")
@@ -122,7 +133,9 @@ class SADiffModel(nn.Module):
         return self.contrastive_head(mid.mean(dim=(2, 3)))
 
     # ----------------------------------------------------------------- training
-    def loss(self, batch: FlowBatch, weights: LossWeights, z0: torch.Tensor | None = None) -> tuple[torch.Tensor, dict[str, float]]:
+    def loss(
+        self, batch: FlowBatch, weights: LossWeights, z0: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, dict[str, float]]:
         """The total loss and its terms (floats) for one batch.
 
         ``z0``: the batch's scaled latents when precomputed (the autoencoder is frozen), else
@@ -170,7 +183,9 @@ class SADiffModel(nn.Module):
         logs["loss"] = total.item()
         return total, logs
 
-    def contrastive(self, enc: EncodedInputs, zt: torch.Tensor, t: torch.Tensor, skill: torch.Tensor, weights: LossWeights) -> torch.Tensor:
+    def contrastive(
+        self, enc: EncodedInputs, zt: torch.Tensor, t: torch.Tensor, skill: torch.Tensor, weights: LossWeights
+    ) -> torch.Tensor:
         """Skill contrastive loss on the first ``contrastive_samples`` samples: each is passed
         through the down path and middle block once per skill token."""
         ns = len(self.cfg.skills)

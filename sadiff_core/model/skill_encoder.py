@@ -95,7 +95,9 @@ class SkillAwareEncoder(nn.Module):
 
     MODALITIES = ("I", "L", "B")
 
-    def __init__(self, cfg: EncoderConfig, n_skills: int, use_skill_tokens: bool = True, image_encoder: nn.Module | None = None) -> None:
+    def __init__(
+        self, cfg: EncoderConfig, n_skills: int, use_skill_tokens: bool = True, image_encoder: nn.Module | None = None
+    ) -> None:
         super().__init__()
         D = cfg.dim
         self.cfg, self.n_skills, self.use_skill_tokens = cfg, n_skills, use_skill_tokens
@@ -113,14 +115,18 @@ class SkillAwareEncoder(nn.Module):
             self.skill_tokens = nn.Parameter(torch.randn(n_skills, D) * 0.02)  # S ∈ R^{Ns×D}
             self.skill_fc = nn.Linear(D, D)
             self.classifier = nn.Sequential(
-                nn.Linear(D + cfg.text_dim, cfg.classifier_hidden), nn.GELU(),
-                nn.Linear(cfg.classifier_hidden, cfg.classifier_hidden), nn.GELU(),
+                nn.Linear(D + cfg.text_dim, cfg.classifier_hidden),
+                nn.GELU(),
+                nn.Linear(cfg.classifier_hidden, cfg.classifier_hidden),
+                nn.GELU(),
                 nn.Linear(cfg.classifier_hidden, n_skills),
             )
             self.query = nn.ModuleDict({m: _SkillQuery(D, cfg.heads) for m in self.MODALITIES})
         self.out_norm = nn.LayerNorm(D)
 
-    def encode(self, rgb: torch.Tensor, text: TextEmbedding, boxes_xyxy_px: torch.Tensor, box_mask: torch.Tensor) -> EncodedInputs:
+    def encode(
+        self, rgb: torch.Tensor, text: TextEmbedding, boxes_xyxy_px: torch.Tensor, box_mask: torch.Tensor
+    ) -> EncodedInputs:
         """rgb (B, 3, H, W) in [0, 1]; text of B instructions; boxes (B, K, 4) px, slot 0 the target; box_mask (B, K)."""
         v_i = self.image(rgb)
         L = min(text.tokens.shape[1], self.cfg.max_text_tokens)
@@ -137,7 +143,9 @@ class SkillAwareEncoder(nn.Module):
         if self.use_skill_tokens:
             img_feat = img_pooled
             if self.training and self.cfg.classifier_image_dropout > 0:
-                keep = (torch.rand(img_feat.shape[0], 1, device=img_feat.device) >= self.cfg.classifier_image_dropout).float()
+                keep = (
+                    torch.rand(img_feat.shape[0], 1, device=img_feat.device) >= self.cfg.classifier_image_dropout
+                ).float()
                 img_feat = img_feat * keep
             logits = self.classify(img_feat, text.pooled)
         return EncodedInputs(h, masks, logits, img_pooled)

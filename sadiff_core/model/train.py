@@ -37,7 +37,15 @@ from safetensors.torch import load_file, save_file
 from tqdm import tqdm
 
 from sadiff_core.model.checkpoint import load_checkpoint, save_checkpoint
-from sadiff_core.model.config import ABLATIONS, SKILL_PROMPTS, ConfigError, EncoderConfig, FlowAEConfig, ModelConfig, UNetConfig
+from sadiff_core.model.config import (
+    ABLATIONS,
+    SKILL_PROMPTS,
+    ConfigError,
+    EncoderConfig,
+    FlowAEConfig,
+    ModelConfig,
+    UNetConfig,
+)
 from sadiff_core.model.counterfactual import SwapBank
 from sadiff_core.model.dataset import FlowData
 from sadiff_core.model.flow_ae import normalise_flow
@@ -140,8 +148,13 @@ class TrainConfig:
                 raise ConfigError(f"{name} must be > 0, got {getattr(self, name)}")
         if not 0.0 <= self.ema_decay < 1.0:
             raise ConfigError(f"ema_decay must lie in [0, 1), got {self.ema_decay}")
-        if min(self.omega_ce, self.omega_contrastive, self.instruction_swap, self.latent_noise, self.weight_decay) < 0 or self.grad_clip <= 0:
-            raise ConfigError("omega_ce, omega_contrastive, instruction_swap, latent_noise and weight_decay must be ≥ 0, grad_clip > 0")
+        if (
+            min(self.omega_ce, self.omega_contrastive, self.instruction_swap, self.latent_noise, self.weight_decay) < 0
+            or self.grad_clip <= 0
+        ):
+            raise ConfigError(
+                "omega_ce, omega_contrastive, instruction_swap, latent_noise and weight_decay must be ≥ 0, grad_clip > 0"
+            )
         if self.device not in ("cpu", "cuda"):
             raise ConfigError(f"device must be cpu or cuda, got {self.device!r}")
         if self.max_demos is not None and self.max_demos < 1:
@@ -166,8 +179,13 @@ class TrainConfig:
 
 # --------------------------------------------------------------------- helpers
 def _machine() -> dict:
-    info = {"platform": platform.platform(), "python": platform.python_version(), "torch": torch.__version__,
-            "cpu_count": os.cpu_count(), "torch_threads": torch.get_num_threads()}
+    info = {
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+        "cpu_count": os.cpu_count(),
+        "torch_threads": torch.get_num_threads(),
+    }
     if torch.cuda.is_available():
         info["gpu"] = torch.cuda.get_device_name(0)
     return info
@@ -175,8 +193,12 @@ def _machine() -> dict:
 
 def _git_commit() -> str | None:
     try:
-        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).parent, capture_output=True, text=True,
-                              timeout=5).stdout.strip() or None
+        return (
+            subprocess.run(
+                ["git", "rev-parse", "HEAD"], cwd=Path(__file__).parent, capture_output=True, text=True, timeout=5
+            ).stdout.strip()
+            or None
+        )
     except (OSError, subprocess.SubprocessError):
         return None
 
@@ -284,12 +306,18 @@ class _Run:
         torch.manual_seed(cfg.seed)
         self.text = get_text_encoder()
         mcfg = model_preset(cfg.preset, cfg.ablation)
-        mcfg = dataclasses.replace(mcfg, diffusion=dataclasses.replace(mcfg.diffusion, prediction_type=cfg.prediction_type))
+        mcfg = dataclasses.replace(
+            mcfg, diffusion=dataclasses.replace(mcfg.diffusion, prediction_type=cfg.prediction_type)
+        )
         self.data = FlowData.load(cfg.data, mcfg.skills, mcfg.encoder.max_boxes, list(cfg.tasks) if cfg.tasks else None)
         if cfg.max_demos is not None and cfg.max_demos < len(self.data):
-            self.data = self.data.subset(np.sort(np.random.default_rng(cfg.seed).choice(len(self.data), cfg.max_demos, replace=False)))
+            self.data = self.data.subset(
+                np.sort(np.random.default_rng(cfg.seed).choice(len(self.data), cfg.max_demos, replace=False))
+            )
         if tuple(self.data.image_size) != tuple(mcfg.image_size):
-            mcfg = dataclasses.replace(mcfg, encoder=dataclasses.replace(mcfg.encoder, image_size=tuple(self.data.image_size)))
+            mcfg = dataclasses.replace(
+                mcfg, encoder=dataclasses.replace(mcfg.encoder, image_size=tuple(self.data.image_size))
+            )
         T, N = self.data.flow_px.shape[1:3]
         if (T, N) != (mcfg.flow_ae.frames, mcfg.flow_ae.points):
             mcfg = dataclasses.replace(mcfg, flow_ae=dataclasses.replace(mcfg.flow_ae, frames=int(T), points=int(N)))
@@ -310,8 +338,11 @@ class _Run:
         tensors = {f"model.{k}": v.detach().cpu().contiguous() for k, v in self.model.state_dict().items()}
         if self.ema is not None:
             tensors.update({f"ema.{k}": v.detach().cpu().contiguous() for k, v in self.ema.state_dict().items()})
-        meta = {"state": {**self.state, "batches": batches.state()}, "model": self.model.cfg.to_dict(),
-                "rng_torch": torch.get_rng_state().tolist()}
+        meta = {
+            "state": {**self.state, "batches": batches.state()},
+            "model": self.model.cfg.to_dict(),
+            "rng_torch": torch.get_rng_state().tolist(),
+        }
         if opt is not None:
             ot, om = _optim_tensors(opt)
             tensors.update(ot)
@@ -327,8 +358,12 @@ class _Run:
         meta = json.loads((self.resume_dir / "state.json").read_text())
         saved = meta["model"]
         fresh = json.loads(json.dumps(self.model.cfg.to_dict()))
-        if {k: v for k, v in saved.items() if k != "latent_scale"} != {k: v for k, v in fresh.items() if k != "latent_scale"}:
-            raise ConfigError(f"{self.out} holds a run of another model config; pick another --out or delete {self.resume_dir}")
+        if {k: v for k, v in saved.items() if k != "latent_scale"} != {
+            k: v for k, v in fresh.items() if k != "latent_scale"
+        }:
+            raise ConfigError(
+                f"{self.out} holds a run of another model config; pick another --out or delete {self.resume_dir}"
+            )
         tensors = load_file(str(self.resume_dir / "state.safetensors"))
         self.model.cfg = ModelConfig.from_dict(saved)
         self.model.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("model.")})
@@ -358,7 +393,9 @@ class _Run:
             start = int(self.state["step"])
         self.state.update(stage=stage)
         t_start = time.perf_counter() - float(self.state["stage_time_s"].get(stage, 0.0))
-        bar = tqdm(range(start, steps), desc=stage, disable=not self.progress, initial=start, total=steps, dynamic_ncols=True)
+        bar = tqdm(
+            range(start, steps), desc=stage, disable=not self.progress, initial=start, total=steps, dynamic_ncols=True
+        )
         for step in bar:
             for g in opt.param_groups:
                 g["lr"] = _lr_at(step, steps, lr, warmup)
@@ -371,8 +408,13 @@ class _Run:
             if stage == "diffusion":
                 self._ema_update(step)
             if (step + 1) % cfg.log_every == 0 or step + 1 == steps:
-                row = {"stage": stage, "step": step + 1, "lr": opt.param_groups[0]["lr"],
-                       "time_s": round(time.perf_counter() - t_start, 2), **{k: round(v, 6) for k, v in logs.items()}}
+                row = {
+                    "stage": stage,
+                    "step": step + 1,
+                    "lr": opt.param_groups[0]["lr"],
+                    "time_s": round(time.perf_counter() - t_start, 2),
+                    **{k: round(v, 6) for k, v in logs.items()},
+                }
                 self._log(row)
                 bar.set_postfix({k: f"{v:.4g}" for k, v in logs.items() if k in ("loss", "ae_mse", "mse", "skill_acc")})
             if (step + 1) % cfg.checkpoint_every == 0 and step + 1 < steps:
@@ -432,8 +474,11 @@ class _Run:
         if not skills:
             return
         if templates is None:
-            print(f"sadiff-train: {self.cfg.data} records no instruction templates (an older store); write the "
-                  f"scope model's bank with `sadiff-data instructions --checkpoint {self.out}`", file=sys.stderr)
+            print(
+                f"sadiff-train: {self.cfg.data} records no instruction templates (an older store); write the "
+                f"scope model's bank with `sadiff-data instructions --checkpoint {self.out}`",
+                file=sys.stderr,
+            )
             return
         save_instruction_bank(Path(self.out) / INSTRUCTIONS_FILE, {s: templates[s] for s in skills if s in templates})
 
@@ -451,7 +496,15 @@ class _Run:
             self.state.update(stage="diffusion", step=0)
         if self.state["stage"] == "ae":
             m.flow_ae.train()
-            self._loop("ae", cfg.ae_steps, m.flow_ae.parameters(), cfg.ae_lr, min(cfg.warmup, cfg.ae_steps), self._ae_step, resume)
+            self._loop(
+                "ae",
+                cfg.ae_steps,
+                m.flow_ae.parameters(),
+                cfg.ae_lr,
+                min(cfg.warmup, cfg.ae_steps),
+                self._ae_step,
+                resume,
+            )
             self.state.update(stage="decoder", step=0)
             resume = None
         if self.state["stage"] == "decoder":
@@ -468,7 +521,9 @@ class _Run:
         # Stage 3: the autoencoder is frozen from here on.
         m.flow_ae.eval().requires_grad_(False)
         self.z0 = self._encode_all() * m.cfg.latent_scale
-        self._weights = LossWeights(cfg.omega_ce, cfg.omega_contrastive, cfg.tau, cfg.contrastive_samples, cfg.instruction_swap)
+        self._weights = LossWeights(
+            cfg.omega_ce, cfg.omega_contrastive, cfg.tau, cfg.contrastive_samples, cfg.instruction_swap
+        )
         self.swaps = None
         if cfg.instruction_swap > 0 and m.cfg.uses_skill_tokens:
             self.swaps = SwapBank.build(self.data.tasks, self.data.seeds, self.data.skill, m.cfg.skills)

@@ -111,8 +111,12 @@ class FlowUNet(nn.Module):
         super().__init__()
         self.cfg = cfg
         ch = cfg.channels
-        self.time = nn.Sequential(nn.Linear(cfg.time_dim, cfg.time_dim), nn.SiLU(), nn.Linear(cfg.time_dim, cfg.time_dim))
-        self.pooled_cond = nn.Sequential(nn.Linear(cond_dim, cfg.time_dim), nn.SiLU(), nn.Linear(cfg.time_dim, cfg.time_dim))
+        self.time = nn.Sequential(
+            nn.Linear(cfg.time_dim, cfg.time_dim), nn.SiLU(), nn.Linear(cfg.time_dim, cfg.time_dim)
+        )
+        self.pooled_cond = nn.Sequential(
+            nn.Linear(cond_dim, cfg.time_dim), nn.SiLU(), nn.Linear(cfg.time_dim, cfg.time_dim)
+        )
         self.conv_in = nn.Conv2d(latent_channels, ch[0], 3, padding=1)
         self.down = nn.ModuleList()
         self.downsample = nn.ModuleList()
@@ -128,9 +132,15 @@ class FlowUNet(nn.Module):
         for lv in reversed(range(len(ch))):
             c = ch[lv]
             self.up.append(_Stage(c_prev + c, c, cfg, cond_dim, lv in cfg.attention_levels))
-            self.upsample.append(nn.Sequential(nn.Upsample(scale_factor=2, mode="nearest"), nn.Conv2d(c, ch[lv - 1], 3, padding=1)) if lv > 0 else nn.Identity())
+            self.upsample.append(
+                nn.Sequential(nn.Upsample(scale_factor=2, mode="nearest"), nn.Conv2d(c, ch[lv - 1], 3, padding=1))
+                if lv > 0
+                else nn.Identity()
+            )
             c_prev = ch[lv - 1] if lv > 0 else c
-        self.out = nn.Sequential(nn.GroupNorm(cfg.groups, ch[0]), nn.SiLU(), nn.Conv2d(ch[0], latent_channels, 3, padding=1))
+        self.out = nn.Sequential(
+            nn.GroupNorm(cfg.groups, ch[0]), nn.SiLU(), nn.Conv2d(ch[0], latent_channels, 3, padding=1)
+        )
         nn.init.zeros_(self.out[-1].weight)
         nn.init.zeros_(self.out[-1].bias)
 
@@ -152,7 +162,9 @@ class FlowUNet(nn.Module):
         x = self.mid2(x, temb)
         return x, skips, temb
 
-    def forward(self, z: torch.Tensor, t: torch.Tensor, cond: torch.Tensor, cond_mask: torch.Tensor, return_mid: bool = False):
+    def forward(
+        self, z: torch.Tensor, t: torch.Tensor, cond: torch.Tensor, cond_mask: torch.Tensor, return_mid: bool = False
+    ):
         """ε̂ (B, C_z, T, M); with ``return_mid`` also the middle feature (B, C_mid, T', M')."""
         x, skips, temb = self._down_mid(z, t, cond, cond_mask)
         mid = x
@@ -162,6 +174,8 @@ class FlowUNet(nn.Module):
         eps = self.out(x)
         return (eps, mid) if return_mid else eps
 
-    def mid_feature(self, z: torch.Tensor, t: torch.Tensor, cond: torch.Tensor, cond_mask: torch.Tensor) -> torch.Tensor:
+    def mid_feature(
+        self, z: torch.Tensor, t: torch.Tensor, cond: torch.Tensor, cond_mask: torch.Tensor
+    ) -> torch.Tensor:
         """Only the down path and the middle block: (B, C_mid, T', M')."""
         return self._down_mid(z, t, cond, cond_mask)[0]

@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sadiff_core.perception.boxes import Box
 from robot.camera import Observation, ObservationError
+from sadiff_core.perception.boxes import Box
 
 __all__ = ["DepthMaskConfig", "SupportPlane", "support_plane", "masks_from_depth", "segmentation_from_boxes"]
 
@@ -44,8 +44,10 @@ class DepthMaskConfig:
 
     def __post_init__(self) -> None:
         if not 0 < self.inlier_m < 0.1 or not 0 <= self.min_height_m < 0.5:
-            raise ValueError(f"inlier_m must lie in (0, 0.1) m and min_height_m in [0, 0.5) m, "
-                             f"got {self.inlier_m}, {self.min_height_m}")
+            raise ValueError(
+                f"inlier_m must lie in (0, 0.1) m and min_height_m in [0, 0.5) m, "
+                f"got {self.inlier_m}, {self.min_height_m}"
+            )
         if self.iterations < 1 or self.max_points < 3:
             raise ValueError(f"iterations must be ≥ 1 and max_points ≥ 3, got {self.iterations}, {self.max_points}")
 
@@ -102,8 +104,13 @@ def _fit_plane(pts: np.ndarray, camera_base_m: np.ndarray, cfg: DepthMaskConfig)
     return SupportPlane(normal, float(c @ normal), frac)
 
 
-def masks_from_depth(obs: Observation, boxes: Sequence[Box], config: DepthMaskConfig | None = None,
-                     plane: SupportPlane | None = None, flat: Collection[str] = ()) -> dict[str, np.ndarray]:
+def masks_from_depth(
+    obs: Observation,
+    boxes: Sequence[Box],
+    config: DepthMaskConfig | None = None,
+    plane: SupportPlane | None = None,
+    flat: Collection[str] = (),
+) -> dict[str, np.ndarray]:
     """Each box's object pixels: inside the box, with valid depth, above the support plane.
 
     Where boxes overlap, a pixel goes to the smallest box holding it (a small object in front
@@ -135,8 +142,9 @@ def masks_from_depth(obs: Observation, boxes: Sequence[Box], config: DepthMaskCo
     return {b.name: (owner == i) & (valid if b.name in flat else above) for i, b in enumerate(boxes)}
 
 
-def segmentation_from_boxes(obs: Observation, boxes: Sequence[Box], config: DepthMaskConfig | None = None,
-                            flat: Collection[str] = ()) -> Observation:
+def segmentation_from_boxes(
+    obs: Observation, boxes: Sequence[Box], config: DepthMaskConfig | None = None, flat: Collection[str] = ()
+) -> Observation:
     """A copy of ``obs`` whose ``seg`` / ``object_names`` come from :func:`masks_from_depth`
     (``flat``: names of boxes lying flat on the table).
 

@@ -42,11 +42,11 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from sadiff_core.perception.boxes import Box, box_from_mask
+from robot.camera import Observation
 from sadiff_core.language.lexicon import POSSESSIVE_DETERMINERS, is_object_noun
 from sadiff_core.language.normalize import normalise_tokens, tokens
 from sadiff_core.language.roles import Mention, assign_roles
-from robot.camera import Observation
+from sadiff_core.perception.boxes import Box, box_from_mask
 
 __all__ = [
     "DetectionError",
@@ -223,7 +223,7 @@ def _listing(objects: Sequence[DescribedObject]) -> str:
 
 
 def scene_listing(objects: Sequence[DescribedObject]) -> str:
-    """"The scene has: the red block, the blue plate." — how refusals name what is there."""
+    """ "The scene has: the red block, the blue plate." — how refusals name what is there."""
     return f"The scene has: {_listing(objects)}."
 
 
@@ -241,10 +241,14 @@ def is_part_of(part: DescribedObject, owner: DescribedObject) -> bool:
     if getattr(part, "part_of", "") == owner_body:
         return True
     owner_part = getattr(owner, "part", None)
-    return (bool(owner_part) and owner_part != owner_body and part_body == owner_part) or part_body == f"{owner_body}_part"
+    return (
+        bool(owner_part) and owner_part != owner_body and part_body == owner_part
+    ) or part_body == f"{owner_body}_part"
 
 
-def ground(instruction: str, objects: Sequence[DescribedObject], config: DetectorConfig | None = None) -> list[Grounding]:
+def ground(
+    instruction: str, objects: Sequence[DescribedObject], config: DetectorConfig | None = None
+) -> list[Grounding]:
     """Ground the object phrases of ``instruction`` against the objects' descriptors.
 
     Args:
@@ -310,7 +314,11 @@ def ground(instruction: str, objects: Sequence[DescribedObject], config: Detecto
                 modifiers.add(d[0])
     # A colour standing alone for the one object of that colour ("white on green, stack").
     for k, tok in enumerate(toks):
-        if taken[k] or tok not in modifiers or (k + 1 < len(toks) and (toks[k + 1] in scene_words or is_object_noun(toks[k + 1]))):
+        if (
+            taken[k]
+            or tok not in modifiers
+            or (k + 1 < len(toks) and (toks[k + 1] in scene_words or is_object_noun(toks[k + 1])))
+        ):
             continue
         owners = [i for i, ds in enumerate(descs) if any(len(d) > 1 and d[0] == tok for d in ds)]
         if len(owners) == 1:
@@ -349,9 +357,7 @@ def ground(instruction: str, objects: Sequence[DescribedObject], config: Detecto
             cands = rest or cands
         if len(cands) > 1:
             words = " ".join(toks[span.start : span.end])
-            raise fail(
-                f'"{words}" could mean any of {_listing([objects[c] for c in cands])}: name it more precisely.'
-            )
+            raise fail(f'"{words}" could mean any of {_listing([objects[c] for c in cands])}: name it more precisely.')
         span.chosen = cands
         fixed.update(cands)
 
@@ -382,7 +388,9 @@ def ground(instruction: str, objects: Sequence[DescribedObject], config: Detecto
             if c in seen:
                 continue
             seen.add(c)
-            out.append(Grounding(objects[c].name, words, span.start, role=roles.get(objects[c].name, ""), token_end=span.end))
+            out.append(
+                Grounding(objects[c].name, words, span.start, role=roles.get(objects[c].name, ""), token_end=span.end)
+            )
             if not cfg.include_parts:
                 continue
             for p, part in enumerate(objects):
@@ -410,7 +418,7 @@ def _read_anaphora(toks: list[str], descs: list[list[list[str]]]) -> list[str]:
         if t == "can" and (nxt in _PRONOUNS or prev in _PRONOUNS):
             out[i] = "could"
         elif t in ("one", "ones") and i:
-            last = next((w for w in reversed(out[:i - 1]) if w in nouns), None)
+            last = next((w for w in reversed(out[: i - 1]) if w in nouns), None)
             if last is not None and prev not in ("the", "a", "this", "that"):
                 out[i] = last
     return out
@@ -470,7 +478,7 @@ class GroundingDetector:
                 continue  # a fixture's part that was not named may be hidden (a drawer pushed in)
             if xyxy is None:
                 raise DetectionError(
-                    f"The {_scene_phrase(by_name[g.name])} (\"{g.phrase}\") is not visible in the camera image: "
+                    f'The {_scene_phrase(by_name[g.name])} ("{g.phrase}") is not visible in the camera image: '
                     "it is occluded or out of view.",
                     phrases,
                 )

@@ -61,7 +61,9 @@ def _dots(img: np.ndarray, pts_px: np.ndarray, thick: int) -> None:
     img[ys[ok], xs[ok]] = colours[ok]
 
 
-def draw_tracks(rgb: np.ndarray, flow_px: np.ndarray, frame: int, flow_image_px: int, tail: int | None = None) -> np.ndarray:
+def draw_tracks(
+    rgb: np.ndarray, flow_px: np.ndarray, frame: int, flow_image_px: int, tail: int | None = None
+) -> np.ndarray:
     """The image with every keypoint's track up to ``frame`` and its point at ``frame``.
 
     Args:
@@ -91,8 +93,9 @@ def draw_track_frames(rgb: np.ndarray, flow_px: np.ndarray, flow_image_px: int) 
     for t in range(len(pts)):
         if t:
             for c, ix in groups:
-                cv2.polylines(lines, list(pts[t - 1 : t + 1, ix].transpose(1, 0, 2)), False, c, thick, cv2.LINE_AA,
-                              _SHIFT)
+                cv2.polylines(
+                    lines, list(pts[t - 1 : t + 1, ix].transpose(1, 0, 2)), False, c, thick, cv2.LINE_AA, _SHIFT
+                )
         img = lines.copy()
         _dots(img, px[t], thick)
         frames.append(img)
@@ -111,5 +114,7 @@ def flow_grid(tiles: list[np.ndarray], titles: list[str], columns: int = 4) -> n
         r, c = divmod(i, columns)
         y, x = r * (h + band), c * w
         out[y + band : y + band + h, x : x + w] = tile
-        cv2.putText(out, title[: max(8, w // 6)], (x + 3, y + 13), cv2.FONT_HERSHEY_SIMPLEX, 0.36, (0, 0, 0), 1, cv2.LINE_AA)
+        cv2.putText(
+            out, title[: max(8, w // 6)], (x + 3, y + 13), cv2.FONT_HERSHEY_SIMPLEX, 0.36, (0, 0, 0), 1, cv2.LINE_AA
+        )
     return out

@@ -109,7 +109,9 @@ def grid_keypoints(
         # A tiny object: the grid misses it, so take the centres of its pixels (those in the
         # box, or all of them when the box and mask do not overlap).
         in_box = np.zeros_like(mask)
-        in_box[max(0, int(np.floor(y0))):max(0, int(np.ceil(y1))), max(0, int(np.floor(x0))):max(0, int(np.ceil(x1)))] = True
+        in_box[
+            max(0, int(np.floor(y0))) : max(0, int(np.ceil(y1))), max(0, int(np.floor(x0))) : max(0, int(np.ceil(x1)))
+        ] = True
         rows, cols = np.nonzero(mask & in_box)
         if len(rows) == 0:
             rows, cols = np.nonzero(mask)

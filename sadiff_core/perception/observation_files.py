@@ -43,13 +43,23 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from robot.camera import Observation, ObservationError
 from sadiff_core.perception.boxes import Box, box_from_mask
 from sadiff_core.perception.depth_mask import DepthMaskConfig, segmentation_from_boxes
-from robot.camera import Observation, ObservationError
 
-__all__ = ["FORMAT", "VERSION", "JOINT_KINDS", "LabelledObject", "LoadedObservation", "load_observation",
-           "save_observation", "square_resample",
-           "encode_observation", "observation_zip", "unzip_observation"]
+__all__ = [
+    "FORMAT",
+    "VERSION",
+    "JOINT_KINDS",
+    "LabelledObject",
+    "LoadedObservation",
+    "load_observation",
+    "save_observation",
+    "square_resample",
+    "encode_observation",
+    "observation_zip",
+    "unzip_observation",
+]
 
 FORMAT = "sadiff-observation"
 VERSION = 1
@@ -116,12 +126,17 @@ class LoadedObservation:
     def arm_start(self) -> tuple:
         """(robot config, its IK, q0 (n,), gripper opening m, the plan's scene record) a plan on
         this observation starts from: its robot at the ready pose with the gripper open."""
-        from robot.robots import home_q, robot_config
         from robot.ik import arm_ik
+        from robot.robots import home_q, robot_config
 
         robot = robot_config(self.robot)
-        return (robot, arm_ik(robot.name), home_q(robot.name), robot.finger_open_m,
-                {"task": "", "seed": -1, "variant": "", "observation": self.source})
+        return (
+            robot,
+            arm_ik(robot.name),
+            home_q(robot.name),
+            robot.finger_open_m,
+            {"task": "", "seed": -1, "variant": "", "observation": self.source},
+        )
 
 
 def _read(data: bytes | str | os.PathLike) -> tuple[bytes, str]:
@@ -153,8 +168,10 @@ def _decode_depth(data: bytes, name: str, scale_m: float) -> np.ndarray:
     if img is None:
         raise ObservationError("the depth file is neither a 16-bit PNG nor a .npy array")
     if img.dtype != np.uint16:
-        raise ObservationError(f"a depth PNG must be 16-bit (counts × depth_scale_m = metres), got {img.dtype}; "
-                               "an 8-bit image cannot hold metric depth")
+        raise ObservationError(
+            f"a depth PNG must be 16-bit (counts × depth_scale_m = metres), got {img.dtype}; "
+            "an 8-bit image cannot hold metric depth"
+        )
     return img.astype(np.float32) * np.float32(scale_m)
 
 
@@ -175,8 +192,10 @@ def _check_calibration(K: np.ndarray, T: np.ndarray) -> None:
         raise ObservationError("K must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0 (pixels)")
     R = T[:3, :3]
     if not np.allclose(T[3], [0, 0, 0, 1]) or not np.allclose(R.T @ R, np.eye(3), atol=1e-3) or np.linalg.det(R) < 0:
-        raise ObservationError("T_base_cam must be a rigid transform: a rotation (orthonormal, det +1) and a "
-                               "translation in metres, last row [0, 0, 0, 1]")
+        raise ObservationError(
+            "T_base_cam must be a rigid transform: a rotation (orthonormal, det +1) and a "
+            "translation in metres, last row [0, 0, 0, 1]"
+        )
 
 
 def _objects(d: dict, size: tuple[int, int]) -> list[dict]:
@@ -197,9 +216,8 @@ def _objects(d: dict, size: tuple[int, int]) -> list[dict]:
             raise ObservationError(f"object name {name!r} appears twice; names must be unique")
         seen.add(name)
         phrases = o.get("phrases", [name])
-        if (not isinstance(phrases, list) or not phrases
-                or not all(isinstance(p, str) and p.strip() for p in phrases)):
-            raise ObservationError(f"{where}.phrases must be a non-empty list of phrases (\"red mug\", \"mug\")")
+        if not isinstance(phrases, list) or not phrases or not all(isinstance(p, str) and p.strip() for p in phrases):
+            raise ObservationError(f'{where}.phrases must be a non-empty list of phrases ("red mug", "mug")')
         box = o.get("box_xyxy_px")
         try:
             x0, y0, x1, y1 = (float(v) for v in box)
@@ -209,12 +227,22 @@ def _objects(d: dict, size: tuple[int, int]) -> list[dict]:
             raise ObservationError(f"{where}.box_xyxy_px {box} must satisfy 0 ≤ x0 < x1 ≤ {w}, 0 ≤ y0 < y1 ≤ {h}")
         flat = o.get("flat", False)
         if not isinstance(flat, bool):
-            raise ObservationError(f"{where}.flat must be true or false (true: it lies flat on the table), got {flat!r}")
+            raise ObservationError(
+                f"{where}.flat must be true or false (true: it lies flat on the table), got {flat!r}"
+            )
         joint = o.get("joint", "")
         if joint not in ("", *JOINT_KINDS):
             raise ObservationError(f"{where}.joint must be one of {', '.join(JOINT_KINDS)} (or absent), got {joint!r}")
-        out.append({"name": name, "phrases": tuple(p.strip().lower() for p in phrases), "box": (x0, y0, x1, y1),
-                    "part_of": str(o.get("part_of", "")), "joint": joint, "flat": flat})
+        out.append(
+            {
+                "name": name,
+                "phrases": tuple(p.strip().lower() for p in phrases),
+                "box": (x0, y0, x1, y1),
+                "part_of": str(o.get("part_of", "")),
+                "joint": joint,
+                "flat": flat,
+            }
+        )
     for o in out:
         if o["part_of"] and o["part_of"] not in seen:
             raise ObservationError(f"object {o['name']!r} is part_of {o['part_of']!r}, which is not among the objects")
@@ -223,8 +251,9 @@ def _objects(d: dict, size: tuple[int, int]) -> list[dict]:
     return out
 
 
-def square_resample(image: np.ndarray, K: np.ndarray, side_px: int, nearest: bool = False
-                    ) -> tuple[np.ndarray, np.ndarray, tuple[int, int, int]]:
+def square_resample(
+    image: np.ndarray, K: np.ndarray, side_px: int, nearest: bool = False
+) -> tuple[np.ndarray, np.ndarray, tuple[int, int, int]]:
     """Crop ``image`` to its central square and resize it to ``side_px`` (``nearest``: pixel-centre
     aligned nearest sampling, for depth, where averaging would invent points between surfaces).
 
@@ -246,9 +275,15 @@ def square_resample(image: np.ndarray, K: np.ndarray, side_px: int, nearest: boo
     return out, K2, (x0, y0, s)
 
 
-def load_observation(rgb: bytes | str | os.PathLike, depth: bytes | str | os.PathLike,
-                     camera: bytes | str | os.PathLike | dict, *, model_px: int = 128, display_px: int = 256,
-                     mask: DepthMaskConfig | None = None) -> LoadedObservation:
+def load_observation(
+    rgb: bytes | str | os.PathLike,
+    depth: bytes | str | os.PathLike,
+    camera: bytes | str | os.PathLike | dict,
+    *,
+    model_px: int = 128,
+    display_px: int = 256,
+    mask: DepthMaskConfig | None = None,
+) -> LoadedObservation:
     """Read the three files (paths or their bytes; ``camera`` may be the parsed JSON).
 
     Raises:
@@ -266,9 +301,11 @@ def load_observation(rgb: bytes | str | os.PathLike, depth: bytes | str | os.Pat
         except (UnicodeDecodeError, json.JSONDecodeError) as e:
             raise ObservationError(f"the camera file is not JSON: {e}") from None
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-        raise ObservationError(f"the camera JSON must have \"format\": \"{FORMAT}\" (see the format in the docs)")
+        raise ObservationError(f'the camera JSON must have "format": "{FORMAT}" (see the format in the docs)')
     if meta.get("version") != VERSION:
-        raise ObservationError(f"observation version {meta.get('version')!r} is not supported; this build reads {VERSION}")
+        raise ObservationError(
+            f"observation version {meta.get('version')!r} is not supported; this build reads {VERSION}"
+        )
     K = _matrix(meta, "K", (3, 3))
     T = _matrix(meta, "T_base_cam", (4, 4))
     _check_calibration(K, T)
@@ -289,8 +326,10 @@ def load_observation(rgb: bytes | str | os.PathLike, depth: bytes | str | os.Pat
     if max(h, w) > MAX_SIDE_PX or min(h, w) < 32:
         raise ObservationError(f"the colour image is {w}×{h}; sides of 32…{MAX_SIDE_PX} px are accepted")
     if depth_img.shape != (h, w):
-        raise ObservationError(f"the depth image is {depth_img.shape[1]}×{depth_img.shape[0]} but the colour image "
-                               f"is {w}×{h}: they must be registered at one resolution")
+        raise ObservationError(
+            f"the depth image is {depth_img.shape[1]}×{depth_img.shape[0]} but the colour image "
+            f"is {w}×{h}: they must be registered at one resolution"
+        )
     depth_img = np.where(np.isfinite(depth_img) & (depth_img > 0), depth_img, 0).astype(np.float32)
     if not depth_img.any():
         raise ObservationError("the depth image has no valid pixel (all zero or NaN)")
@@ -303,11 +342,17 @@ def load_observation(rgb: bytes | str | os.PathLike, depth: bytes | str | os.Pat
     boxes, labelled = [], []
     for o in objs:
         bx0, by0, bx1, by1 = o["box"]
-        xyxy = (max(0.0, (bx0 - x0) * k), max(0.0, (by0 - y0) * k),
-                min(float(model_px), (bx1 - x0) * k), min(float(model_px), (by1 - y0) * k))
+        xyxy = (
+            max(0.0, (bx0 - x0) * k),
+            max(0.0, (by0 - y0) * k),
+            min(float(model_px), (bx1 - x0) * k),
+            min(float(model_px), (by1 - y0) * k),
+        )
         if xyxy[2] - xyxy[0] < 1 or xyxy[3] - xyxy[1] < 1:
-            raise ObservationError(f"object {o['name']!r} lies outside the image's central square (the model "
-                                   f"sees a {s}×{s} crop at x {x0}…{x0 + s}, y {y0}…{y0 + s}); move or crop the image")
+            raise ObservationError(
+                f"object {o['name']!r} lies outside the image's central square (the model "
+                f"sees a {s}×{s} crop at x {x0}…{x0 + s}, y {y0}…{y0 + s}); move or crop the image"
+            )
         boxes.append(Box(o["name"], xyxy))
         labelled.append(LabelledObject(o["name"], o["phrases"], xyxy, o["part_of"], o["joint"]))
     flat = {o["name"] for o in objs if o["flat"]}
@@ -315,18 +360,28 @@ def load_observation(rgb: bytes | str | os.PathLike, depth: bytes | str | os.Pat
     for lo in labelled:
         if box_from_mask(obs.mask(lo.name)) is None:
             raise ObservationError(
-                f"object {lo.name!r}: no pixel of its box " + ("has valid depth" if lo.name in flat else
-                                                              "stands above the table in the depth image")
-                + "; check its box and the depth scale" + ("" if lo.name in flat else
-                                                          " (an object lying flat on the table: \"flat\": true)"))
-    files = {"rgb.png" if rgb_raw[:4] == b"\x89PNG" else "rgb.jpg": rgb_raw,
-             "depth.npy" if d_raw[:6] == b"\x93NUMPY" or d_name.endswith(".npy") else "depth.png": d_raw,
-             "camera.json": raw}
+                f"object {lo.name!r}: no pixel of its box "
+                + ("has valid depth" if lo.name in flat else "stands above the table in the depth image")
+                + "; check its box and the depth scale"
+                + ("" if lo.name in flat else ' (an object lying flat on the table: "flat": true)')
+            )
+    files = {
+        "rgb.png" if rgb_raw[:4] == b"\x89PNG" else "rgb.jpg": rgb_raw,
+        "depth.npy" if d_raw[:6] == b"\x93NUMPY" or d_name.endswith(".npy") else "depth.png": d_raw,
+        "camera.json": raw,
+    }
     return LoadedObservation(obs, labelled, robot, disp, K_d, {"size": [w, h], "crop": [x0, y0, s]}, files)
 
 
-def encode_observation(rgb: np.ndarray, depth_m: np.ndarray, K: np.ndarray, T_base_cam: np.ndarray,
-                       objects: list[dict], robot: str = "panda", depth_scale_m: float = 0.001) -> dict[str, bytes]:
+def encode_observation(
+    rgb: np.ndarray,
+    depth_m: np.ndarray,
+    K: np.ndarray,
+    T_base_cam: np.ndarray,
+    objects: list[dict],
+    robot: str = "panda",
+    depth_scale_m: float = 0.001,
+) -> dict[str, bytes]:
     """The three files' bytes: {"rgb.png", "depth.png" (16-bit, ``depth_scale_m`` per count), "camera.json"}.
 
     Args:
@@ -334,17 +389,27 @@ def encode_observation(rgb: np.ndarray, depth_m: np.ndarray, K: np.ndarray, T_ba
     """
     counts = np.where(np.isfinite(depth_m) & (depth_m > 0), np.round(depth_m / depth_scale_m), 0)
     if counts.max() > 65535:
-        raise ObservationError(f"depth up to {float(np.nanmax(depth_m)):.2f} m does not fit 16 bits at "
-                               f"{depth_scale_m} m per count")
-    meta = {"format": FORMAT, "version": VERSION, "K": np.asarray(K).tolist(),
-            "T_base_cam": np.asarray(T_base_cam).tolist(), "depth_scale_m": depth_scale_m, "robot": robot,
-            "objects": objects}
+        raise ObservationError(
+            f"depth up to {float(np.nanmax(depth_m)):.2f} m does not fit 16 bits at {depth_scale_m} m per count"
+        )
+    meta = {
+        "format": FORMAT,
+        "version": VERSION,
+        "K": np.asarray(K).tolist(),
+        "T_base_cam": np.asarray(T_base_cam).tolist(),
+        "depth_scale_m": depth_scale_m,
+        "robot": robot,
+        "objects": objects,
+    }
     ok_rgb, png_rgb = cv2.imencode(".png", np.ascontiguousarray(rgb[:, :, ::-1]))
     ok_d, png_d = cv2.imencode(".png", counts.astype(np.uint16))
     if not (ok_rgb and ok_d):
         raise ObservationError("could not encode the images as PNG")
-    return {"rgb.png": png_rgb.tobytes(), "depth.png": png_d.tobytes(),
-            "camera.json": json.dumps(meta, indent=1).encode()}
+    return {
+        "rgb.png": png_rgb.tobytes(),
+        "depth.png": png_d.tobytes(),
+        "camera.json": json.dumps(meta, indent=1).encode(),
+    }
 
 
 def save_observation(directory: str | os.PathLike, files: dict[str, bytes]) -> dict[str, Path]:
@@ -395,9 +460,13 @@ def unzip_observation(data: bytes) -> tuple[bytes, bytes, bytes]:
             for ext in exts:
                 if stem + ext in names:
                     return z.read(names[stem + ext])
-        raise ObservationError(f"the zip has no {what} ({' / '.join(s + exts[0] for s in stems)}); "
-                               f"it holds {', '.join(sorted(names)) or 'nothing'}")
+        raise ObservationError(
+            f"the zip has no {what} ({' / '.join(s + exts[0] for s in stems)}); "
+            f"it holds {', '.join(sorted(names)) or 'nothing'}"
+        )
 
-    return (pick("colour image", ("rgb", "color", "colour"), (".png", ".jpg", ".jpeg")),
-            pick("depth image", ("depth",), (".png", ".npy")),
-            pick("camera JSON", ("camera",), (".json",)))
+    return (
+        pick("colour image", ("rgb", "color", "colour"), (".png", ".jpg", ".jpeg")),
+        pick("depth image", ("depth",), (".png", ".npy")),
+        pick("camera JSON", ("camera",), (".json",)),
+    )

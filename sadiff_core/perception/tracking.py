@@ -138,7 +138,9 @@ def track_ground_truth(
     if depths_m is not None and np.shape(depths_m) != (n_frames, *depth0_m.shape):
         raise TrackingError(f"depths_m must be {(n_frames, *depth0_m.shape)}, got {np.shape(depths_m)}")
     if target_masks is not None and (depths_m is None or np.shape(target_masks) != np.shape(depths_m)):
-        raise TrackingError(f"target_masks must come with depths_m and be {(n_frames, *depth0_m.shape)}, got {np.shape(target_masks)}")
+        raise TrackingError(
+            f"target_masks must come with depths_m and be {(n_frames, *depth0_m.shape)}, got {np.shape(target_masks)}"
+        )
 
     z0, inside0 = _sample_nearest(depth0_m, p0)
     bad = ~inside0 | ~np.isfinite(z0) | (z0 <= 0)
@@ -220,7 +222,9 @@ def _gray(frame: np.ndarray) -> np.ndarray:
     return cv2.cvtColor(frame, cv2.COLOR_RGB2GRAY)
 
 
-def track_lk(frames_rgb: np.ndarray, points0_px: np.ndarray, cfg: LKConfig | None = None) -> tuple[np.ndarray, np.ndarray]:
+def track_lk(
+    frames_rgb: np.ndarray, points0_px: np.ndarray, cfg: LKConfig | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Track points forward through a video, frame to frame, with pyramidal LK.
 
     A point LK loses in a frame keeps its last position and is tried again from there in the

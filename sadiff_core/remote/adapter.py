@@ -66,14 +66,18 @@ class MujocoAdapter:
 
         scene = plan.scene
         if not scene.get("task"):
-            raise AdapterError("the MuJoCo adapter replays plans of simulated scenes; this plan's scene has no task "
-                               "(it was planned on an observation of a real scene)")
+            raise AdapterError(
+                "the MuJoCo adapter replays plans of simulated scenes; this plan's scene has no task "
+                "(it was planned on an observation of a real scene)"
+            )
         try:
             ep = make_episode(scene["task"], int(scene["seed"]), scene.get("variant", "train"))
         except Exception as e:
             raise AdapterError(f"cannot build the plan's scene {scene}: {e}") from None
         if ep.robot.name != self.robot:
-            raise AdapterError(f"the plan's scene {scene} has the {ep.robot.name}; this executor drives the {self.robot}")
+            raise AdapterError(
+                f"the plan's scene {scene} has the {ep.robot.name}; this executor drives the {self.robot}"
+            )
         return ep
 
     def current_q(self, plan: Plan | None = None) -> np.ndarray | None:
@@ -104,6 +108,10 @@ class MujocoAdapter:
         ep.wait(0.5)
         measures = ep.task.progress(ep) if hasattr(ep.task, "progress") else {}
         progress(1.0)
-        return {"success": bool(ep.success()), "progress": {k: float(v) for k, v in measures.items()},
-                "final_q_rad": [float(v) for v in ep.q_arm()], "ticks": K,
-                "sim_time_s": float(ep.time_s)}
+        return {
+            "success": bool(ep.success()),
+            "progress": {k: float(v) for k, v in measures.items()},
+            "final_q_rad": [float(v) for v in ep.q_arm()],
+            "ticks": K,
+            "sim_time_s": float(ep.time_s),
+        }

@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import json
 import threading
-import traceback
 import time
+import traceback
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -50,8 +50,10 @@ class ForwardResult:
 
     def describe(self) -> str:
         if not self.acknowledged:
-            return (f"{self.executor} did not acknowledge plan {self.plan_id} in {self.waited_s:.1f} s "
-                    f"({self.attempts} deliveries); it may be down or unreachable")
+            return (
+                f"{self.executor} did not acknowledge plan {self.plan_id} in {self.waited_s:.1f} s "
+                f"({self.attempts} deliveries); it may be down or unreachable"
+            )
         return f"{self.executor} acknowledged plan {self.plan_id} ({self.status.state}) after {self.attempts} delivery(ies)"
 
 
@@ -116,8 +118,9 @@ class ExecutorClient:
         return None
 
     # ------------------------------------------------------------------ forwarding
-    def forward(self, payload: bytes | str, plan_id: str, executor: str, retry_s: float = 0.5,
-                timeout_s: float = 5.0) -> ForwardResult:
+    def forward(
+        self, payload: bytes | str, plan_id: str, executor: str, retry_s: float = 0.5, timeout_s: float = 5.0
+    ) -> ForwardResult:
         """Deliver a plan's JSON to ``executor`` until acknowledged or ``timeout_s`` (see the module docstring)."""
         check_name(executor)
         data = payload.encode() if isinstance(payload, str) else bytes(payload)

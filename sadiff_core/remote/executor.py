@@ -97,19 +97,30 @@ class Executor:
         s = self.session = self.cfg.zenoh.open()
         key = lambda leaf: executor_key(self.cfg.name, leaf)  # noqa: E731
         for st in self.journal.unfinished():  # stopped or killed during these: say so, durably
-            self._publish(PlanStatus(st.plan_id, self.cfg.name, "interrupted",
-                                     reason=f"the executor stopped while the plan was {st.state}; it was not resumed",
-                                     progress=st.progress))
+            self._publish(
+                PlanStatus(
+                    st.plan_id,
+                    self.cfg.name,
+                    "interrupted",
+                    reason=f"the executor stopped while the plan was {st.state}; it was not resumed",
+                    progress=st.progress,
+                )
+            )
         self._token = s.liveliness().declare_token(key("alive"))
         self._plans = s.declare_subscriber(key("plans"))
         self._info_q = s.declare_queryable(key("info"))
         self._status_q = s.declare_queryable(key("status/*"))
         self._runner = threading.Thread(target=self._runner_loop, name="executor-runner", daemon=True)
         threads = [self._runner, threading.Thread(target=self._receive_loop, name="executor-receiver", daemon=True)]
-        threads += [threading.Thread(target=serve_queries, args=(queryable, answer, self._stop), daemon=True,
-                                     name=f"executor-{name}")
-                    for name, queryable, answer in (("info", self._info_q, self._answer_info),
-                                                    ("status", self._status_q, self._answer_status))]
+        threads += [
+            threading.Thread(
+                target=serve_queries, args=(queryable, answer, self._stop), daemon=True, name=f"executor-{name}"
+            )
+            for name, queryable, answer in (
+                ("info", self._info_q, self._answer_info),
+                ("status", self._status_q, self._answer_status),
+            )
+        ]
         for t in threads:
             t.start()
         return self
@@ -133,10 +144,17 @@ class Executor:
         self.stop()
 
     def info(self) -> dict:
-        return {"name": self.cfg.name, "robot": self.cfg.robot, "version": EXECUTOR_VERSION,
-                "plan_version": PLAN_VERSION, "state": "running" if self._current else "idle",
-                "current_plan": self._current, "queued": self._runs.qsize(),
-                "max_payload_bytes": self.cfg.safety.max_payload_bytes, "pid": os.getpid()}
+        return {
+            "name": self.cfg.name,
+            "robot": self.cfg.robot,
+            "version": EXECUTOR_VERSION,
+            "plan_version": PLAN_VERSION,
+            "state": "running" if self._current else "idle",
+            "current_plan": self._current,
+            "queued": self._runs.qsize(),
+            "max_payload_bytes": self.cfg.safety.max_payload_bytes,
+            "pid": os.getpid(),
+        }
 
     # ------------------------------------------------------------------ threads
     def _receive_loop(self) -> None:
@@ -154,9 +172,15 @@ class Executor:
         payload = sample.payload.to_bytes()
         plan_id = _attached_id(sample) or _id_in_json(payload)
         if plan_id is None:
-            self._publish(PlanStatus("unidentified", self.cfg.name, "rejected",
-                                     reason="the message carries no plan id (attachment or JSON 'id'); it was ignored"),
-                          record=False)
+            self._publish(
+                PlanStatus(
+                    "unidentified",
+                    self.cfg.name,
+                    "rejected",
+                    reason="the message carries no plan id (attachment or JSON 'id'); it was ignored",
+                ),
+                record=False,
+            )
             return
         seen = self.journal.get(plan_id)
         if seen is not None:
@@ -183,13 +207,19 @@ class Executor:
             plan = self._runs.get()
             if plan is None or self._stop.is_set():
                 if plan is not None:
-                    self._publish(PlanStatus(plan.id, self.cfg.name, "interrupted",
-                                             reason="the executor stopped before the plan ran"))
+                    self._publish(
+                        PlanStatus(
+                            plan.id, self.cfg.name, "interrupted", reason="the executor stopped before the plan ran"
+                        )
+                    )
                 while not self._runs.empty():  # accepted but never started: say so
                     p = self._runs.get_nowait()
                     if p is not None:
-                        self._publish(PlanStatus(p.id, self.cfg.name, "interrupted",
-                                                 reason="the executor stopped before the plan ran"))
+                        self._publish(
+                            PlanStatus(
+                                p.id, self.cfg.name, "interrupted", reason="the executor stopped before the plan ran"
+                            )
+                        )
                 return
             self._run(plan)
 
@@ -209,8 +239,9 @@ class Executor:
         except AdapterError as e:
             self._publish(PlanStatus(plan.id, self.cfg.name, "error", reason=str(e), progress=last[0]))
         except Exception as e:
-            self._publish(PlanStatus(plan.id, self.cfg.name, "error", reason=f"{type(e).__name__}: {e}",
-                                     progress=last[0]))
+            self._publish(
+                PlanStatus(plan.id, self.cfg.name, "error", reason=f"{type(e).__name__}: {e}", progress=last[0])
+            )
         else:
             state = "succeeded" if result.get("success") else "failed"
             self._publish(PlanStatus(plan.id, self.cfg.name, state, progress=1.0, result=result))
@@ -241,7 +272,9 @@ class Executor:
         try:
             self.session.put(key, status.to_json(), encoding=zenoh.Encoding.APPLICATION_JSON)
         except Exception as e:
-            print(f"executor {self.cfg.name}: could not publish {status.state} of {status.plan_id}: {e}", file=sys.stderr)
+            print(
+                f"executor {self.cfg.name}: could not publish {status.state} of {status.plan_id}: {e}", file=sys.stderr
+            )
 
 
 def _attached_id(sample: zenoh.Sample) -> str | None:
@@ -269,32 +302,46 @@ def _key_safe(plan_id: str) -> bool:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="sadiff-executor", description="Take plans over Zenoh, check them, run them "
-                                                                     "in headless MuJoCo, report their status.")
+    ap = argparse.ArgumentParser(
+        prog="sadiff-executor",
+        description="Take plans over Zenoh, check them, run them in headless MuJoCo, report their status.",
+    )
     ap.add_argument("--robot", required=True, choices=["panda", "ur10"], help="the arm this executor drives")
     ap.add_argument("--name", default=None, help="its key name (default: the robot's name)")
-    ap.add_argument("--zenoh-config", type=Path, default=None,
-                    help="a Zenoh JSON5 configuration (default: loopback, scouting off; see docs/zenoh.md)")
+    ap.add_argument(
+        "--zenoh-config",
+        type=Path,
+        default=None,
+        help="a Zenoh JSON5 configuration (default: loopback, scouting off; see docs/zenoh.md)",
+    )
     ap.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"loopback port (default {DEFAULT_PORT})")
     ap.add_argument("--listen", action="store_true", help="listen on the port instead of connecting to it")
     ap.add_argument("--state-dir", type=Path, default=ExecutorConfig.state_dir, help="where the journal lives")
     ap.add_argument("--max-age-s", type=float, default=SafetyConfig.max_age_s, help="oldest plan accepted, seconds")
-    ap.add_argument("--realtime", action="store_true",
-                    help="run the simulation no faster than wall time (the pace of a real arm)")
+    ap.add_argument(
+        "--realtime", action="store_true", help="run the simulation no faster than wall time (the pace of a real arm)"
+    )
     args = ap.parse_args(argv)
     os.environ.setdefault("MUJOCO_GL", "egl")
     zcfg = ZenohConfig(file=args.zenoh_config) if args.zenoh_config else ZenohConfig.loopback(args.port, args.listen)
     try:
-        cfg = ExecutorConfig(name=args.name or args.robot, robot=args.robot, state_dir=args.state_dir, zenoh=zcfg,
-                             safety=SafetyConfig(max_age_s=args.max_age_s))
+        cfg = ExecutorConfig(
+            name=args.name or args.robot,
+            robot=args.robot,
+            state_dir=args.state_dir,
+            zenoh=zcfg,
+            safety=SafetyConfig(max_age_s=args.max_age_s),
+        )
         ex = Executor(cfg, MujocoAdapter(cfg.robot, cfg.progress_every_ticks, realtime=args.realtime)).start()
     except (ValueError, FileNotFoundError) as e:
         ap.error(str(e))
     done = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: done.set())
-    print(f"sadiff-executor {cfg.name} ({cfg.robot}) on {executor_key(cfg.name, 'plans')}; journal "
-          f"{ex.journal.path}", flush=True)
+    print(
+        f"sadiff-executor {cfg.name} ({cfg.robot}) on {executor_key(cfg.name, 'plans')}; journal {ex.journal.path}",
+        flush=True,
+    )
     done.wait()
     ex.stop()
     return 0

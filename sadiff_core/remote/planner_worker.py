@@ -70,11 +70,15 @@ class PlanRequest:
         if len(self.instruction) > MAX_INSTRUCTION_CHARS:
             raise ValueError(f"the instruction has {len(self.instruction)} characters; at most {MAX_INSTRUCTION_CHARS}")
         if (self.scene is None) == (self.observation_zip is None):
-            raise ValueError("a request names exactly one observation: a scene {task, seed, variant} or an observation zip")
+            raise ValueError(
+                "a request names exactly one observation: a scene {task, seed, variant} or an observation zip"
+            )
         if self.observation_zip is not None and 4 * (len(self.observation_zip) + 2) // 3 + 4096 > MAX_REQUEST_BYTES:
-            raise ValueError(f"the observation zip is {len(self.observation_zip):,} bytes; a request holds at most "
-                             f"{3 * (MAX_REQUEST_BYTES - 4096) // 4:,} (base64 in JSON): plan it on this machine, "
-                             "or send a smaller image")
+            raise ValueError(
+                f"the observation zip is {len(self.observation_zip):,} bytes; a request holds at most "
+                f"{3 * (MAX_REQUEST_BYTES - 4096) // 4:,} (base64 in JSON): plan it on this machine, "
+                "or send a smaller image"
+            )
         if self.scene is not None and not (isinstance(self.scene, dict) and {"task", "seed"} <= set(self.scene)):
             raise ValueError(f"scene must hold task and seed (and variant), got {self.scene!r}")
         if not (1 <= int(self.n_samples) <= 16 and 1 <= int(self.steps) <= 100):
@@ -97,7 +101,9 @@ class PlanRequest:
             raise ValueError("the request must be a JSON object")
         unknown = set(d) - set(cls.__dataclass_fields__)
         if unknown:
-            raise ValueError(f"unknown request fields {sorted(unknown)}; accepted: {', '.join(cls.__dataclass_fields__)}")
+            raise ValueError(
+                f"unknown request fields {sorted(unknown)}; accepted: {', '.join(cls.__dataclass_fields__)}"
+            )
         if d.get("observation_zip") is not None:
             try:
                 d["observation_zip"] = base64.b64decode(d["observation_zip"], validate=True)
@@ -142,8 +148,9 @@ class PlannerWorker:
         self.session = self.cfg.zenoh.open()
         self._queryable = self.session.declare_queryable(planner_key(self.cfg.name, "plan"))
         self._token = self.session.liveliness().declare_token(planner_key(self.cfg.name, "alive"))
-        self._thread = threading.Thread(target=serve_queries, args=(self._queryable, self._answer, self._stop),
-                                        daemon=True, name="planner-worker")
+        self._thread = threading.Thread(
+            target=serve_queries, args=(self._queryable, self._answer, self._stop), daemon=True, name="planner-worker"
+        )
         self._thread.start()
         return self
 
@@ -157,24 +164,45 @@ class PlannerWorker:
         from sadiff_core.lifting.lift import LiftSettings
         from sadiff_core.planner import PlannerConfig
 
-        cfg = PlannerConfig(n_samples=int(req.n_samples), steps=int(req.steps), seed=int(req.seed),
-                            lift=LiftSettings(lam=float(req.lam), use_prior=bool(req.use_prior)),
-                            return_intermediates=False)
+        cfg = PlannerConfig(
+            n_samples=int(req.n_samples),
+            steps=int(req.steps),
+            seed=int(req.seed),
+            lift=LiftSettings(lam=float(req.lam), use_prior=bool(req.use_prior)),
+            return_intermediates=False,
+        )
         obs, objects, robot, ik, q0, grip0, scene = self._observation(req)
-        return self.planner.plan(obs, req.instruction, objects, robot=robot, ik=ik, q0=q0, grip0=grip0, scene=scene,
-                                 config=cfg, skill=req.skill or None)
+        return self.planner.plan(
+            obs,
+            req.instruction,
+            objects,
+            robot=robot,
+            ik=ik,
+            q0=q0,
+            grip0=grip0,
+            scene=scene,
+            config=cfg,
+            skill=req.skill or None,
+        )
 
     def _observation(self, req: PlanRequest):
-        from scenes.render import RenderConfig
         from scenes.registry import make_episode
+        from scenes.render import RenderConfig
 
         if req.scene is not None:
             sc = req.scene
             ep = make_episode(str(sc["task"]), int(sc["seed"]), str(sc.get("variant", "train")))
             with ep.renderer(RenderConfig(width_px=128, height_px=128)) as r:
                 obs = r.observe(ep.data)
-            return (obs, ep.layout.objects, ep.robot, ep.ik, ep.q_cmd.copy(), ep.grip_cmd,
-                    {"task": ep.task.name, "seed": ep.seed, "variant": ep.variant})
+            return (
+                obs,
+                ep.layout.objects,
+                ep.robot,
+                ep.ik,
+                ep.q_cmd.copy(),
+                ep.grip_cmd,
+                {"task": ep.task.name, "seed": ep.seed, "variant": ep.variant},
+            )
         from sadiff_core.perception.observation_files import load_observation, unzip_observation
 
         loaded = load_observation(*unzip_observation(req.observation_zip))

@@ -80,7 +80,9 @@ class SafetyConfig:
         if self.max_payload_bytes <= 0 or self.max_age_s <= 0 or self.collision_every < 1:
             raise ValueError("max_payload_bytes, max_age_s and collision_every must be positive")
         if not all(a < b for a, b in zip(self.workspace_min_m, self.workspace_max_m)):
-            raise ValueError(f"workspace_min_m {self.workspace_min_m} must lie below workspace_max_m {self.workspace_max_m}")
+            raise ValueError(
+                f"workspace_min_m {self.workspace_min_m} must lie below workspace_max_m {self.workspace_max_m}"
+            )
 
 
 _HAND_BODIES = ("panda_hand", "panda_leftfinger", "panda_rightfinger")
@@ -96,9 +98,9 @@ class SafetyGate:
     """
 
     def __init__(self, robot: str, cfg: SafetyConfig | None = None, dt_s: float | None = None) -> None:
-        from robot.robots import robot_config
         from robot.commander import CONTROL_DT_S
         from robot.ik import arm_ik
+        from robot.robots import robot_config
         from scenes.workcell import WorkcellConfig, build_workcell
 
         self.robot = robot_config(robot)
@@ -113,7 +115,9 @@ class SafetyGate:
         if base == 0:
             raise ValueError(f"the {robot} model's first arm joint hangs from the world, not a base link")
         self._robot_bodies = {b for b in range(1, m.nbody) if _descends_from(m, b, base)}
-        self._hand_bodies = {m.body(n).id for n in _HAND_BODIES if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n) >= 0}
+        self._hand_bodies = {
+            m.body(n).id for n in _HAND_BODIES if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n) >= 0
+        }
         self._table = m.geom("table").id
         self._self_pairs = self._non_adjacent_pairs()
 
@@ -121,8 +125,12 @@ class SafetyGate:
     def parse(self, payload: bytes) -> tuple[Plan | None, list[Violation]]:
         """The ``schema`` rule: a plan message → (the plan, []) or (None, [why not])."""
         if len(payload) > self.cfg.max_payload_bytes:
-            return None, [Violation("schema", f"the message is {len(payload):,} bytes; at most "
-                                              f"{self.cfg.max_payload_bytes:,} are accepted")]
+            return None, [
+                Violation(
+                    "schema",
+                    f"the message is {len(payload):,} bytes; at most {self.cfg.max_payload_bytes:,} are accepted",
+                )
+            ]
         try:
             d = json.loads(payload.decode("utf-8"), parse_constant=_refuse_constant)
         except (UnicodeDecodeError, json.JSONDecodeError, ValueError) as e:
@@ -143,9 +151,14 @@ class SafetyGate:
         found = [("robot", robot), ("timing", self._timing(plan)), ("age", self._age(plan, now))]
         if not robot:  # joints of another arm would make the kinematic rules meaningless
             q = plan.q_rad
-            found += [("start", self._start(q, current_q)), ("position", self._position(q)),
-                      ("velocity", self._velocity(q, plan.dt_s)), ("acceleration", self._acceleration(q, plan.dt_s)),
-                      ("workspace", self._workspace(q)), ("collision", self._collision(q))]
+            found += [
+                ("start", self._start(q, current_q)),
+                ("position", self._position(q)),
+                ("velocity", self._velocity(q, plan.dt_s)),
+                ("acceleration", self._acceleration(q, plan.dt_s)),
+                ("workspace", self._workspace(q)),
+                ("collision", self._collision(q)),
+            ]
         return [Violation(rule, v) for rule, v in found if v]
 
     # ------------------------------------------------------------------ rules
@@ -183,8 +196,10 @@ class SafetyGate:
         d = np.abs(q[0] - np.asarray(current_q, float))
         j = int(np.argmax(d))
         if d[j] > self.cfg.start_tolerance_rad:
-            return (f"the plan starts {d[j]:.3f} rad from the arm's current position at {self.robot.arm_joints[j]} "
-                    f"(at most {self.cfg.start_tolerance_rad} rad)")
+            return (
+                f"the plan starts {d[j]:.3f} rad from the arm's current position at {self.robot.arm_joints[j]} "
+                f"(at most {self.cfg.start_tolerance_rad} rad)"
+            )
         return None
 
     def _position(self, q: np.ndarray) -> str | None:
@@ -192,8 +207,10 @@ class SafetyGate:
         bad = (q < lo - 1e-9) | (q > hi + 1e-9)
         if bad.any():
             k, j = map(int, np.argwhere(bad)[0])
-            return (f"{self.robot.arm_joints[j]} at {q[k, j]:.3f} rad at tick {k}, outside its limits "
-                    f"[{lo[j]:.3f}, {hi[j]:.3f}]")
+            return (
+                f"{self.robot.arm_joints[j]} at {q[k, j]:.3f} rad at tick {k}, outside its limits "
+                f"[{lo[j]:.3f}, {hi[j]:.3f}]"
+            )
         return None
 
     def _velocity(self, q: np.ndarray, dt_s: float) -> str | None:
@@ -213,8 +230,10 @@ class SafetyGate:
         for k in range(len(q)):
             p = self.ik.fk(q[k])[:3, 3]
             if np.any(p < lo) or np.any(p > hi):
-                return (f"the TCP reaches ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m at tick {k}, outside the workspace "
-                        f"{_xyz(lo)} … {_xyz(hi)} m")
+                return (
+                    f"the TCP reaches ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m at tick {k}, outside the workspace "
+                    f"{_xyz(lo)} … {_xyz(hi)} m"
+                )
         return None
 
     def _collision(self, q: np.ndarray) -> str | None:
@@ -231,15 +250,23 @@ class SafetyGate:
                 if len(robot_side) != 1:
                     continue
                 other = c.geom2 if b1 in self._robot_bodies else c.geom1
-                if robot_side[0] in self._hand_bodies and other == self._table and c.dist > -self.cfg.finger_penetration_m:
+                if (
+                    robot_side[0] in self._hand_bodies
+                    and other == self._table
+                    and c.dist > -self.cfg.finger_penetration_m
+                ):
                     continue
-                return (f"{m.body(robot_side[0]).name} touches {m.geom(other).name or 'the world'} at tick {k} "
-                        f"({-c.dist * 1000:.1f} mm deep)")
+                return (
+                    f"{m.body(robot_side[0]).name} touches {m.geom(other).name or 'the world'} at tick {k} "
+                    f"({-c.dist * 1000:.1f} mm deep)"
+                )
             for g1, g2 in self._self_pairs:
                 dist = mujoco.mj_geomDistance(m, d, g1, g2, 0.05, None)
                 if dist < self.cfg.self_clearance_m:
-                    return (f"{m.body(m.geom_bodyid[g1]).name} and {m.body(m.geom_bodyid[g2]).name} collide at tick {k} "
-                            f"({dist * 1000:.1f} mm apart)")
+                    return (
+                        f"{m.body(m.geom_bodyid[g1]).name} and {m.body(m.geom_bodyid[g2]).name} collide at tick {k} "
+                        f"({dist * 1000:.1f} mm apart)"
+                    )
         return None
 
     # ------------------------------------------------------------------ model
@@ -254,7 +281,7 @@ class SafetyGate:
         depth = {b: _chain_depth(m, b) for b in self._robot_bodies}
         pairs = []
         for i, g1 in enumerate(geoms):
-            for g2 in geoms[i + 1:]:
+            for g2 in geoms[i + 1 :]:
                 b1, b2 = m.geom_bodyid[g1], m.geom_bodyid[g2]
                 if b1 == b2 or abs(depth[b1] - depth[b2]) < 2 or {b1, b2} <= self._hand_bodies:
                     continue
@@ -282,8 +309,10 @@ def _worst(ratio: np.ndarray, value: np.ndarray, limit: np.ndarray, joints, unit
     if not ratio.size or ratio.max() <= 1.0:
         return None
     k, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
-    return (f"{joints[j]} {what} {value[k, j]:.2f} {unit} at tick {k}, over its limit {limit[j]:.2f} {unit} "
-            f"({int((ratio > 1).sum())} tick-joint values over)")
+    return (
+        f"{joints[j]} {what} {value[k, j]:.2f} {unit} at tick {k}, over its limit {limit[j]:.2f} {unit} "
+        f"({int((ratio > 1).sum())} tick-joint values over)"
+    )
 
 
 def _xyz(p: np.ndarray) -> str:

@@ -5,9 +5,9 @@ By default one process — the studio with ``--zenoh``, or any process started w
 (executors, planning workers) are *clients* connecting to it: the router relays between them
 (peers without scouting would only reach the process they connect to). Multicast and gossip
 scouting are off, so nothing is reachable from, or discovered on, the network. A client
-started before its router waits for it; one whose router restarts reconnects by itself. ``--zenoh-config FILE`` replaces it with a Zenoh JSON5 configuration (for
-instance ``docs/zenoh-tls.json5``: TLS links with user/password authentication; see
-``docs/zenoh.md``).
+started before its router waits for it; one whose router restarts reconnects by itself.
+``--zenoh-config FILE`` replaces it with a Zenoh JSON5 configuration (for instance
+``docs/zenoh-tls.json5``: TLS links with user/password authentication; see ``docs/zenoh.md``).
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ class ZenohConfig:
 
     @property
     def mode(self) -> str:
-        """"router" when it listens, else "client"."""
+        """ "router" when it listens, else "client"."""
         return "router" if self.listen else "client"
 
     @classmethod
@@ -85,10 +85,16 @@ class ZenohConfig:
                 return zenoh.open(self.to_zenoh())
             except zenoh.ZError as e:
                 if self.wait_s is not None and time.monotonic() - t0 > self.wait_s:
-                    raise ConnectionError(f"no Zenoh router at {', '.join(self.connect)} after {self.wait_s:.0f} s "
-                                          f"(start the studio with --zenoh, or a process with --listen): {e}") from None
+                    raise ConnectionError(
+                        f"no Zenoh router at {', '.join(self.connect)} after {self.wait_s:.0f} s "
+                        f"(start the studio with --zenoh, or a process with --listen): {e}"
+                    ) from None
                 if not said:
-                    print(f"waiting for a Zenoh router at {', '.join(self.connect)} (the studio with --zenoh, or a "
-                          f"process with --listen)…", file=sys.stderr, flush=True)
+                    print(
+                        f"waiting for a Zenoh router at {', '.join(self.connect)} (the studio with --zenoh, or a "
+                        f"process with --listen)…",
+                        file=sys.stderr,
+                        flush=True,
+                    )
                     said = True
                 time.sleep(0.5)

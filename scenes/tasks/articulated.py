@@ -202,8 +202,15 @@ def slide_path(T0: np.ndarray, direction: np.ndarray, distance_m: float, speed_m
     return linear_path(T0, T1, 0.6 + abs(distance_m) / speed_m_s, CONTROL_DT_S)
 
 
-def hinge_arc_path(T0: np.ndarray, axis_point: np.ndarray, axis_dir: np.ndarray, angle_rad: float,
-                   hand_angle_rad: float, duration_s: float, dt_s: float = CONTROL_DT_S) -> np.ndarray:
+def hinge_arc_path(
+    T0: np.ndarray,
+    axis_point: np.ndarray,
+    axis_dir: np.ndarray,
+    angle_rad: float,
+    hand_angle_rad: float,
+    duration_s: float,
+    dt_s: float = CONTROL_DT_S,
+) -> np.ndarray:
     """(K, 4, 4) TCP targets following a hinge: :func:`robot.motion.arc_path` with the hand turning less."""
     return arc_path(T0, axis_point, axis_dir, angle_rad, duration_s, dt_s, hand_angle_rad=hand_angle_rad)
 
@@ -234,17 +241,33 @@ class OpeningTask(Task):
         colour = choice.colours[int(rng.integers(len(choice.colours)))]
         part_pool = [c for c in choice.part_colours if c != colour] or list(choice.part_colours or [colour])
         part_colour = part_pool[int(rng.integers(len(part_pool)))]
-        handle_pool = [c for c in choice.handle_colours if c not in (colour, part_colour)] or list(choice.handle_colours)
+        handle_pool = [c for c in choice.handle_colours if c not in (colour, part_colour)] or list(
+            choice.handle_colours
+        )
         handle_colour = handle_pool[int(rng.integers(len(handle_pool)))]
         colours = {"fixture": colour, "part": part_colour, "handle": handle_colour}
         half, extra = self.build(spec, rng, choice, placer, colours)
-        fixture = SceneObject(name=FIXTURE, category=choice.category, colour=colour, body=FIXTURE, role="fixture",
-                              synonyms=choice.synonyms, size_m=tuple(float(v) for v in half),
-                              extra={"kind": self.cfg.kind})
-        part = SceneObject(name=PART, category=choice.part, colour=part_colour, body=f"{FIXTURE}_part", role="source",
-                           joint=f"{FIXTURE}_joint", synonyms=choice.part_synonyms,
-                           size_m=tuple(float(v) for v in extra.pop("part_half_m")),
-                           extra={"kind": self.cfg.kind, **extra})
+        fixture = SceneObject(
+            name=FIXTURE,
+            category=choice.category,
+            colour=colour,
+            body=FIXTURE,
+            role="fixture",
+            synonyms=choice.synonyms,
+            size_m=tuple(float(v) for v in half),
+            extra={"kind": self.cfg.kind},
+        )
+        part = SceneObject(
+            name=PART,
+            category=choice.part,
+            colour=part_colour,
+            body=f"{FIXTURE}_part",
+            role="source",
+            joint=f"{FIXTURE}_joint",
+            synonyms=choice.part_synonyms,
+            size_m=tuple(float(v) for v in extra.pop("part_half_m")),
+            extra={"kind": self.cfg.kind, **extra},
+        )
         return Layout(objects=[part, fixture], target=PART, params={"open_frac": self.cfg.open_frac})
 
     @property
@@ -281,8 +304,13 @@ class OpeningTask(Task):
         raise NotImplementedError
 
     def oracle(self, ep: Episode) -> None:
-        open_part(ep, ep.objects[PART].joint, self.cfg.open_frac, self.grasp_spec(ep),
-                  lambda T, q: self.opening_path(ep, T, q))
+        open_part(
+            ep,
+            ep.objects[PART].joint,
+            self.cfg.open_frac,
+            self.grasp_spec(ep),
+            lambda T, q: self.opening_path(ep, T, q),
+        )
 
 
 def open_part(ep: Episode, joint: str, open_frac: float, grasp: tuple, opening_path) -> None:

@@ -12,10 +12,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from scenes import objects as O
-from robot.motion import linear_path, pose, top_down, wrap_grasp_yaw
-from scenes.objects import SceneObject
 from robot.commander import CONTROL_DT_S
+from robot.motion import linear_path, pose, top_down, wrap_grasp_yaw
+from scenes import objects as O
+from scenes.objects import SceneObject
 from scenes.task import Episode
 
 TRAIN_COLOURS = ("red", "green", "blue", "yellow", "white", "black")
@@ -47,11 +47,25 @@ class Choice:
     mass_kg: float = 0.1
 
 
-def choice(category: str, shape: str, size_lo, size_hi, colours: tuple[str, ...] | None = None,
-           synonyms: tuple[str, ...] = (), mass: float = 0.1) -> Choice:
+def choice(
+    category: str,
+    shape: str,
+    size_lo,
+    size_hi,
+    colours: tuple[str, ...] | None = None,
+    synonyms: tuple[str, ...] = (),
+    mass: float = 0.1,
+) -> Choice:
     """A :class:`Choice` in one line (training colours unless ``colours`` is given)."""
-    return Choice(category, shape, tuple(size_lo), tuple(size_hi), colours=colours or TRAIN_COLOURS,
-                  synonyms=synonyms, mass_kg=mass)
+    return Choice(
+        category,
+        shape,
+        tuple(size_lo),
+        tuple(size_hi),
+        colours=colours or TRAIN_COLOURS,
+        synonyms=synonyms,
+        mass_kg=mass,
+    )
 
 
 @dataclass(frozen=True)
@@ -73,8 +87,9 @@ def draw_colour(choice: Choice, rng: np.random.Generator, exclude: set[str] = fr
     return pool[int(rng.integers(len(pool)))]
 
 
-def build(spec, name: str, role: str, choice: Choice, size: np.ndarray, colour: str, xy, yaw: float,
-          free: bool = True) -> SceneObject:
+def build(
+    spec, name: str, role: str, choice: Choice, size: np.ndarray, colour: str, xy, yaw: float, free: bool = True
+) -> SceneObject:
     """Add object ``name`` resting on the table at ``xy``; returns its record (size_m = half extents)."""
     rgba = O.COLOURS[colour]
     s = choice.shape
@@ -88,21 +103,42 @@ def build(spec, name: str, role: str, choice: Choice, size: np.ndarray, colour: 
         O.add_sphere(spec, name, (xy[0], xy[1], size[0]), size[0], rgba, mass=choice.mass_kg, free=free)
         half = (size[0],) * 3
     elif s in ("cup", "mug", "bowl"):
-        O.add_round_container(spec, name, (xy[0], xy[1], 0.0), yaw, size[0], size[1], rgba, mass=choice.mass_kg,
-                              free=free, handle=(s == "mug"), n_walls=14 if s != "bowl" else 18,
-                              wall_m=0.007 if s != "bowl" else 0.005, stiff=s != "bowl")
+        O.add_round_container(
+            spec,
+            name,
+            (xy[0], xy[1], 0.0),
+            yaw,
+            size[0],
+            size[1],
+            rgba,
+            mass=choice.mass_kg,
+            free=free,
+            handle=(s == "mug"),
+            n_walls=14 if s != "bowl" else 18,
+            wall_m=0.007 if s != "bowl" else 0.005,
+            stiff=s != "bowl",
+        )
         half = (size[0], size[0], size[1] / 2)
     elif s == "plate":
         O.add_cylinder(spec, name, (xy[0], xy[1], size[1]), yaw, size[0], size[1], rgba, mass=choice.mass_kg, free=free)
         half = (size[0], size[0], size[1])
     elif s == "bin":
-        O.add_box_container(spec, name, (xy[0], xy[1], 0.0), yaw, (size[0], size[2]), size[1], rgba,
-                            mass=choice.mass_kg, free=free)
+        O.add_box_container(
+            spec, name, (xy[0], xy[1], 0.0), yaw, (size[0], size[2]), size[1], rgba, mass=choice.mass_kg, free=free
+        )
         half = (size[0], size[2], size[1] / 2)
     else:
         raise ValueError(f"unknown shape {s!r}")
-    return SceneObject(name=name, category=choice.category, colour=colour, body=name, role=role,
-                       synonyms=choice.synonyms, size_m=tuple(float(v) for v in half), extra={"shape": s})
+    return SceneObject(
+        name=name,
+        category=choice.category,
+        colour=colour,
+        body=name,
+        role=role,
+        synonyms=choice.synonyms,
+        size_m=tuple(float(v) for v in half),
+        extra={"shape": s},
+    )
 
 
 def footprint_radius(obj_half: tuple[float, float, float]) -> float:

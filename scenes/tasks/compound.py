@@ -52,11 +52,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from scenes import objects as O
+from robot.grasps import joint_move, tilted_approach
 from robot.motion import pose, top_down, wrap_grasp_yaw
-from scenes.objects import SceneObject
-from robot.robots import home_q
 from robot.names import COMPOUND_SKILL
+from robot.robots import home_q
+from scenes import objects as O
+from scenes.objects import SceneObject
 from scenes.task import Episode, Layout, Placer, Task
 from scenes.tasks.articulated import (
     SUCCESS_FRACTION,
@@ -69,7 +70,6 @@ from scenes.tasks.articulated import (
     place_facing_robot,
     slide_path,
 )
-from robot.grasps import joint_move, tilted_approach
 from scenes.tasks.common import (
     RoleChoices,
     checked_move,
@@ -111,8 +111,15 @@ INSTANCE_WOOD = ("navy", "teal", "beige", "orange")
 
 SMALL_CAN = RoleChoices(
     train=choice("can", "cylinder", (0.02, 0.03, 0), (0.024, 0.035, 0), synonyms=("tin",), mass=0.12),
-    instance=choice("can", "cylinder", (0.02, 0.03, 0), (0.024, 0.035, 0), ("purple", "orange", "pink", "cyan"),
-                    synonyms=("tin",), mass=0.12),
+    instance=choice(
+        "can",
+        "cylinder",
+        (0.02, 0.03, 0),
+        (0.024, 0.035, 0),
+        ("purple", "orange", "pink", "cyan"),
+        synonyms=("tin",),
+        mass=0.12,
+    ),
     category=choice("jar", "cylinder", (0.026, 0.03, 0), (0.028, 0.034, 0), mass=0.12),
 )
 """A can short enough (6–7 cm) to go into a drawer (the pick-and-place suite's instance can)."""
@@ -267,8 +274,9 @@ class PutAwayDrawerTask(CompoundTask):
     name = "put_away_drawer"
     horizon_s = 40.0
 
-    def __init__(self, sizes: StepCabinetSizes = StepCabinetSizes(), tilt_rad: float = 1.35,
-                 pull_speed_m_s: float = 0.08) -> None:
+    def __init__(
+        self, sizes: StepCabinetSizes = StepCabinetSizes(), tilt_rad: float = 1.35, pull_speed_m_s: float = 0.08
+    ) -> None:
         self.sizes = sizes
         self.tilt_rad = tilt_rad
         self.pull_speed_m_s = pull_speed_m_s
@@ -297,22 +305,57 @@ class PutAwayDrawerTask(CompoundTask):
         half = np.array([hx, hy[0] + hy[1], max(hz)])
         reach = opts["travel_m"] + 0.1  # the drawers out plus the gripper in front of them
         front_y = tuple(sorted((0.12 * side, 0.16 * side)))
-        centre, yaw = place_facing_robot(rng, placer, half, (0.47, 0.51), front_y, yaw_jitter_rad=0.1,
-                                         keep_out=((-hx - reach / 2, 0.0, float(np.hypot(reach / 2, half[1]))),))
-        O.add_stepped_drawer_cabinet(spec, CABINET, (centre[0], centre[1], 0.0), yaw, hx,
-                                     [("a", hy[0], hz[0]), ("b", hy[1], hz[1])], O.COLOURS[colour],
-                                     O.COLOURS[handle_colour], **opts)
-        cabinet = SceneObject(name=CABINET, category="cabinet", colour=colour, body=CABINET, role="fixture",
-                              synonyms=("cupboard",), size_m=tuple(float(v) for v in half),
-                              extra={"kind": "stepped_drawer_cabinet"})
+        centre, yaw = place_facing_robot(
+            rng,
+            placer,
+            half,
+            (0.47, 0.51),
+            front_y,
+            yaw_jitter_rad=0.1,
+            keep_out=((-hx - reach / 2, 0.0, float(np.hypot(reach / 2, half[1]))),),
+        )
+        O.add_stepped_drawer_cabinet(
+            spec,
+            CABINET,
+            (centre[0], centre[1], 0.0),
+            yaw,
+            hx,
+            [("a", hy[0], hz[0]), ("b", hy[1], hz[1])],
+            O.COLOURS[colour],
+            O.COLOURS[handle_colour],
+            **opts,
+        )
+        cabinet = SceneObject(
+            name=CABINET,
+            category="cabinet",
+            colour=colour,
+            body=CABINET,
+            role="fixture",
+            synonyms=("cupboard",),
+            size_m=tuple(float(v) for v in half),
+            extra={"kind": "stepped_drawer_cabinet"},
+        )
         drawers = []
         for k, key in enumerate("ab"):
             section = f"{CABINET}_{key}"
-            drawers.append(SceneObject(
-                name=f"drawer_{key}", category="drawer", colour=colour, body=f"{section}_part", role="fixture",
-                joint=f"{section}_joint", part_of=CABINET, size_m=(hx, hy[k], opts["drawer_h_m"] / 2),
-                extra={"kind": "drawer", "section": section, "handle_geom": f"{section}_handle_bar",
-                       "section_half_m": (hx, hy[k], hz[k])}))
+            drawers.append(
+                SceneObject(
+                    name=f"drawer_{key}",
+                    category="drawer",
+                    colour=colour,
+                    body=f"{section}_part",
+                    role="fixture",
+                    joint=f"{section}_joint",
+                    part_of=CABINET,
+                    size_m=(hx, hy[k], opts["drawer_h_m"] / 2),
+                    extra={
+                        "kind": "drawer",
+                        "section": section,
+                        "handle_geom": f"{section}_handle_bar",
+                        "section_half_m": (hx, hy[k], hz[k]),
+                    },
+                )
+            )
         upper, lower = drawers[tall], drawers[1 - tall]
 
         # Items on the other side of the table, clear of the cabinet and the drawers' sweep.
@@ -359,8 +402,9 @@ class PutAwayDrawerTask(CompoundTask):
         objs = {o.name: o for o in layout.objects}
         words = UPPER_WORDS if layout.params["position"] == "upper" else LOWER_WORDS
         pos = words[int(rng.integers(len(words)))]
-        return pick_template(rng, self.templates).format(item=objs[layout.params["item"]].phrase, pos=pos,
-                                                           cabinet=objs[CABINET].phrase)
+        return pick_template(rng, self.templates).format(
+            item=objs[layout.params["item"]].phrase, pos=pos, cabinet=objs[CABINET].phrase
+        )
 
     # ------------------------------------------------------------ verdict
     def progress(self, ep: Episode) -> dict:
@@ -458,14 +502,40 @@ class DoorThenPlaceTask(CompoundTask):
         sweep = ((-hx - 0.55 * w, side * (hy - 0.5 * w), 0.8 * w),)
         front_y = (0.1, 0.15) if side > 0 else (-0.15, -0.1)
         centre, yaw = place_facing_robot(rng, placer, half, (0.5, 0.55), front_y, yaw_jitter_rad=0.1, keep_out=sweep)
-        O.add_hinged_door_cabinet(spec, CABINET, (centre[0], centre[1], hz), yaw, half, O.COLOURS[colour],
-                                  O.COLOURS[door_colour], O.COLOURS[handle_colour], hinge_side=side, **opts)
-        cabinet = SceneObject(name=CABINET, category=fc.category, colour=colour, body=CABINET, role="fixture",
-                              synonyms=fc.synonyms, size_m=(hx, hy, hz), extra={"kind": "door"})
-        door = SceneObject(name=DOOR, category=fc.part, colour=door_colour, body=f"{CABINET}_part", role="source",
-                           joint=f"{CABINET}_joint", part_of=CABINET, synonyms=fc.part_synonyms,
-                           size_m=(0.007, hy, hz),
-                           extra={"kind": "door", "handle_geom": f"{CABINET}_handle_bar", "hinge_side": side})
+        O.add_hinged_door_cabinet(
+            spec,
+            CABINET,
+            (centre[0], centre[1], hz),
+            yaw,
+            half,
+            O.COLOURS[colour],
+            O.COLOURS[door_colour],
+            O.COLOURS[handle_colour],
+            hinge_side=side,
+            **opts,
+        )
+        cabinet = SceneObject(
+            name=CABINET,
+            category=fc.category,
+            colour=colour,
+            body=CABINET,
+            role="fixture",
+            synonyms=fc.synonyms,
+            size_m=(hx, hy, hz),
+            extra={"kind": "door"},
+        )
+        door = SceneObject(
+            name=DOOR,
+            category=fc.part,
+            colour=door_colour,
+            body=f"{CABINET}_part",
+            role="source",
+            joint=f"{CABINET}_joint",
+            part_of=CABINET,
+            synonyms=fc.part_synonyms,
+            size_m=(0.007, hy, hz),
+            extra={"kind": "door", "handle_geom": f"{CABINET}_handle_bar", "hinge_side": side},
+        )
 
         # Block and plate as in pick_block_plate, on the other side of the table.
         oc, dc = BLOCK.pick(variant), PLATE.pick(variant)
@@ -511,8 +581,9 @@ class DoorThenPlaceTask(CompoundTask):
 
     def instruction(self, layout: Layout, rng) -> str:
         objs = {o.name: o for o in layout.objects}
-        return pick_template(rng, self.templates).format(part=objs[DOOR].category, fixture=objs[CABINET].phrase,
-                                                         obj=objs["block"].phrase, dest=objs["plate"].phrase)
+        return pick_template(rng, self.templates).format(
+            part=objs[DOOR].category, fixture=objs[CABINET].phrase, obj=objs["block"].phrase, dest=objs["plate"].phrase
+        )
 
     # ------------------------------------------------------------ verdict
     @staticmethod
@@ -520,8 +591,9 @@ class DoorThenPlaceTask(CompoundTask):
         obj, dest = ep.objects["block"], ep.objects["plate"]
         bottom = ep.body_pose(obj.body)[2, 3] - obj.size_m[2]
         height = bottom - PickPlaceTask.support_z(ep, dest)
-        return bool(PickPlaceTask.inside_footprint(ep, obj, dest) and -0.02 <= height <= 0.03
-                    and _at_rest_released(ep, obj))
+        return bool(
+            PickPlaceTask.inside_footprint(ep, obj, dest) and -0.02 <= height <= 0.03 and _at_rest_released(ep, obj)
+        )
 
     def progress(self, ep: Episode) -> dict:
         return {"door_open_frac": joint_fraction(ep, ep.objects[DOOR].joint), "block_on_plate": self._on_plate(ep)}

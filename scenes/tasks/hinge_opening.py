@@ -26,8 +26,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from scenes import objects as O
 from robot.commander import CONTROL_DT_S
+from robot.grasps import tilted_approach
+from scenes import objects as O
 from scenes.task import Episode, Placer
 from scenes.tasks.articulated import (
     FIXTURE,
@@ -41,7 +42,6 @@ from scenes.tasks.articulated import (
     joint_line,
     place_facing_robot,
 )
-from robot.grasps import tilted_approach
 from scenes.tasks.common import RoleChoices
 
 KINDS = ("door", "microwave", "chest")
@@ -113,14 +113,27 @@ class HingeOpeningTask(OpeningTask):
             centre, yaw = place_facing_robot(rng, placer, half, front_x, front_y, keep_out=sweep)
             window = O.COLOURS["black"] if self.cfg.kind == "microwave" else None
             panel_rgba = O.COLOURS["black"] if colours["fixture"] != "black" else O.COLOURS["grey"]
-            O.add_hinged_door_cabinet(spec, FIXTURE, (centre[0], centre[1], hz), yaw, half, rgba, part_rgba,
-                                      handle_rgba, hinge_side=side, panel_rgba=panel_rgba, window_rgba=window, **opts)
-            return half, {"handle_geom": f"{FIXTURE}_handle_bar", "part_half_m": (0.007, w / 2, hz),
-                          "hinge_side": side}
-        centre, yaw = place_facing_robot(rng, placer, half, (0.42, 0.46), (-0.14, 0.14),
-                                         keep_out=((-hx - 0.06, 0.0, 0.08),))
-        O.add_hinged_lid_chest(spec, FIXTURE, (centre[0], centre[1], hz), yaw, half, rgba, part_rgba, handle_rgba,
-                               **opts)
+            O.add_hinged_door_cabinet(
+                spec,
+                FIXTURE,
+                (centre[0], centre[1], hz),
+                yaw,
+                half,
+                rgba,
+                part_rgba,
+                handle_rgba,
+                hinge_side=side,
+                panel_rgba=panel_rgba,
+                window_rgba=window,
+                **opts,
+            )
+            return half, {"handle_geom": f"{FIXTURE}_handle_bar", "part_half_m": (0.007, w / 2, hz), "hinge_side": side}
+        centre, yaw = place_facing_robot(
+            rng, placer, half, (0.42, 0.46), (-0.14, 0.14), keep_out=((-hx - 0.06, 0.0, 0.08),)
+        )
+        O.add_hinged_lid_chest(
+            spec, FIXTURE, (centre[0], centre[1], hz), yaw, half, rgba, part_rgba, handle_rgba, **opts
+        )
         return half, {"handle_geom": f"{FIXTURE}_handle_bar", "part_half_m": (hx, hy, 0.006)}
 
     # ------------------------------------------------------------ oracle
@@ -144,46 +157,138 @@ class HingeOpeningTask(OpeningTask):
 
 
 def _f(category, part, lo, hi, colours, part_colours=(), synonyms=(), part_synonyms=(), **options) -> FixtureChoice:
-    return FixtureChoice(category, part, lo, hi, colours, part_colours=part_colours, synonyms=synonyms,
-                         part_synonyms=part_synonyms, options=options)
+    return FixtureChoice(
+        category,
+        part,
+        lo,
+        hi,
+        colours,
+        part_colours=part_colours,
+        synonyms=synonyms,
+        part_synonyms=part_synonyms,
+        options=options,
+    )
 
 
 TRAIN_WOOD = ("white", "brown", "grey", "black")
 INSTANCE_WOOD = ("navy", "teal", "beige", "orange")
 
 CABINET_DOOR = RoleChoices(
-    train=_f("cabinet", "door", (0.08, 0.09, 0.1), (0.095, 0.12, 0.13), TRAIN_WOOD,
-             part_colours=("white", "brown", "grey", "black"), synonyms=("cupboard",), range_rad=1.65),
-    instance=_f("cabinet", "door", (0.08, 0.075, 0.09), (0.09, 0.085, 0.1), INSTANCE_WOOD,
-                part_colours=("teal", "beige", "orange"), synonyms=("cupboard",), range_rad=1.65, handle_len_m=0.07),
-    category=_f("wardrobe", "door", (0.09, 0.08, 0.14), (0.095, 0.09, 0.16), ("brown", "white", "beige"),
-                part_colours=("brown", "white", "beige"), synonyms=("closet",), range_rad=1.65, handle_len_m=0.14),
+    train=_f(
+        "cabinet",
+        "door",
+        (0.08, 0.09, 0.1),
+        (0.095, 0.12, 0.13),
+        TRAIN_WOOD,
+        part_colours=("white", "brown", "grey", "black"),
+        synonyms=("cupboard",),
+        range_rad=1.65,
+    ),
+    instance=_f(
+        "cabinet",
+        "door",
+        (0.08, 0.075, 0.09),
+        (0.09, 0.085, 0.1),
+        INSTANCE_WOOD,
+        part_colours=("teal", "beige", "orange"),
+        synonyms=("cupboard",),
+        range_rad=1.65,
+        handle_len_m=0.07,
+    ),
+    category=_f(
+        "wardrobe",
+        "door",
+        (0.09, 0.08, 0.14),
+        (0.095, 0.09, 0.16),
+        ("brown", "white", "beige"),
+        part_colours=("brown", "white", "beige"),
+        synonyms=("closet",),
+        range_rad=1.65,
+        handle_len_m=0.14,
+    ),
 )
 MICROWAVE = RoleChoices(
-    train=_f("microwave", "door", (0.085, 0.14, 0.09), (0.095, 0.16, 0.105), ("black", "white", "silver", "grey"),
-             synonyms=("microwave oven",), range_rad=1.7, panel_frac=(0.22, 0.28), handle_len_m=0.09,
-             handle_z_frac=0.65),
-    instance=_f("microwave", "door", (0.08, 0.12, 0.08), (0.09, 0.13, 0.09), ("red", "navy", "beige", "teal"),
-                synonyms=("microwave oven",), range_rad=1.7, panel_frac=(0.28, 0.32), handle_len_m=0.07,
-                handle_z_frac=0.65),
-    category=_f("safe", "door", (0.09, 0.11, 0.11), (0.1, 0.12, 0.12), ("grey", "green", "black"),
-                part_colours=("grey", "green", "black"), synonyms=("strongbox",), range_rad=1.65, panel_frac=0.0,
-                handle_len_m=0.08),
+    train=_f(
+        "microwave",
+        "door",
+        (0.085, 0.14, 0.09),
+        (0.095, 0.16, 0.105),
+        ("black", "white", "silver", "grey"),
+        synonyms=("microwave oven",),
+        range_rad=1.7,
+        panel_frac=(0.22, 0.28),
+        handle_len_m=0.09,
+        handle_z_frac=0.65,
+    ),
+    instance=_f(
+        "microwave",
+        "door",
+        (0.08, 0.12, 0.08),
+        (0.09, 0.13, 0.09),
+        ("red", "navy", "beige", "teal"),
+        synonyms=("microwave oven",),
+        range_rad=1.7,
+        panel_frac=(0.28, 0.32),
+        handle_len_m=0.07,
+        handle_z_frac=0.65,
+    ),
+    category=_f(
+        "safe",
+        "door",
+        (0.09, 0.11, 0.11),
+        (0.1, 0.12, 0.12),
+        ("grey", "green", "black"),
+        part_colours=("grey", "green", "black"),
+        synonyms=("strongbox",),
+        range_rad=1.65,
+        panel_frac=0.0,
+        handle_len_m=0.08,
+    ),
 )
 CHEST = RoleChoices(
-    train=_f("chest", "lid", (0.08, 0.12, 0.05), (0.09, 0.15, 0.065), ("brown", "white", "black", "red"),
-             part_colours=("brown", "white", "black", "red"), synonyms=("trunk",), range_rad=1.9, standoff_m=0.045),
-    instance=_f("chest", "lid", (0.075, 0.16, 0.07), (0.08, 0.18, 0.08), ("navy", "teal", "beige", "orange"),
-                part_colours=("navy", "teal", "beige", "orange"), synonyms=("trunk",), range_rad=1.9,
-                handle_len_m=0.14, standoff_m=0.045),
-    category=_f("toolbox", "lid", (0.06, 0.15, 0.055), (0.07, 0.18, 0.065), ("red", "blue", "yellow", "green"),
-                part_colours=("red", "blue", "yellow", "green"), synonyms=("tool box",), range_rad=1.9,
-                handle_len_m=0.08, standoff_m=0.045),
+    train=_f(
+        "chest",
+        "lid",
+        (0.08, 0.12, 0.05),
+        (0.09, 0.15, 0.065),
+        ("brown", "white", "black", "red"),
+        part_colours=("brown", "white", "black", "red"),
+        synonyms=("trunk",),
+        range_rad=1.9,
+        standoff_m=0.045,
+    ),
+    instance=_f(
+        "chest",
+        "lid",
+        (0.075, 0.16, 0.07),
+        (0.08, 0.18, 0.08),
+        ("navy", "teal", "beige", "orange"),
+        part_colours=("navy", "teal", "beige", "orange"),
+        synonyms=("trunk",),
+        range_rad=1.9,
+        handle_len_m=0.14,
+        standoff_m=0.045,
+    ),
+    category=_f(
+        "toolbox",
+        "lid",
+        (0.06, 0.15, 0.055),
+        (0.07, 0.18, 0.065),
+        ("red", "blue", "yellow", "green"),
+        part_colours=("red", "blue", "yellow", "green"),
+        synonyms=("tool box",),
+        range_rad=1.9,
+        handle_len_m=0.08,
+        standoff_m=0.045,
+    ),
 )
 
 TASKS = [
     HingeOpeningTask(HingeOpeningConfig("open_cabinet_door", "door", CABINET_DOOR, DOOR_TEMPLATES, open_frac=0.88)),
     HingeOpeningTask(HingeOpeningConfig("open_microwave", "microwave", MICROWAVE, MICROWAVE_TEMPLATES, open_frac=0.88)),
-    HingeOpeningTask(HingeOpeningConfig("open_chest_lid", "chest", CHEST, LID_TEMPLATES, open_frac=0.92,
-                                        tilt_rad=1.35, hand_turn_max_rad=0.55)),
+    HingeOpeningTask(
+        HingeOpeningConfig(
+            "open_chest_lid", "chest", CHEST, LID_TEMPLATES, open_frac=0.92, tilt_rad=1.35, hand_turn_max_rad=0.55
+        )
+    ),
 ]

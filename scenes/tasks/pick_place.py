@@ -14,9 +14,9 @@ import numpy as np
 from scenes.task import Episode, Layout, Placer, Task
 from scenes.tasks.common import (
     INSTANCE_COLOURS,
-    choice,
     RoleChoices,
     build,
+    choice,
     draw_colour,
     draw_size,
     held,
@@ -144,7 +144,6 @@ class PickPlaceTask(Task):
         ep.wait(0.5)
 
 
-
 PLATE = RoleChoices(
     train=choice("plate", "plate", (0.075, 0.006, 0), (0.09, 0.008, 0), mass=0.4),
     instance=choice("plate", "plate", (0.095, 0.005, 0), (0.105, 0.007, 0), INSTANCE_COLOURS, mass=0.4),
@@ -157,7 +156,9 @@ BASKET = RoleChoices(
 )
 BOX = RoleChoices(
     train=choice("box", "bin", (0.08, 0.035, 0.065), (0.1, 0.045, 0.08), synonyms=("crate",), mass=0.5),
-    instance=choice("box", "bin", (0.1, 0.03, 0.06), (0.11, 0.04, 0.065), INSTANCE_COLOURS, synonyms=("crate",), mass=0.5),
+    instance=choice(
+        "box", "bin", (0.1, 0.03, 0.06), (0.11, 0.04, 0.065), INSTANCE_COLOURS, synonyms=("crate",), mass=0.5
+    ),
     category=choice("box", "bin", (0.08, 0.035, 0.065), (0.1, 0.045, 0.08), synonyms=("crate",), mass=0.5),
 )
 BLOCK = RoleChoices(
@@ -167,7 +168,9 @@ BLOCK = RoleChoices(
 )
 CAN = RoleChoices(
     train=choice("can", "cylinder", (0.025, 0.045, 0), (0.03, 0.055, 0), synonyms=("tin",), mass=0.15),
-    instance=choice("can", "cylinder", (0.02, 0.03, 0), (0.024, 0.035, 0), INSTANCE_COLOURS, synonyms=("tin",), mass=0.12),
+    instance=choice(
+        "can", "cylinder", (0.02, 0.03, 0), (0.024, 0.035, 0), INSTANCE_COLOURS, synonyms=("tin",), mass=0.12
+    ),
     category=choice("jar", "cylinder", (0.031, 0.035, 0), (0.033, 0.04, 0), mass=0.15),
 )
 APPLE = RoleChoices(
@@ -182,7 +185,9 @@ RED_BLOCK = RoleChoices(
 )
 BASE_BLOCK = RoleChoices(
     train=choice("block", "box", (0.03, 0.03, 0.025), (0.035, 0.035, 0.03), synonyms=("cube",), mass=0.3),
-    instance=choice("block", "box", (0.035, 0.04, 0.02), (0.04, 0.045, 0.025), INSTANCE_COLOURS, synonyms=("cube",), mass=0.3),
+    instance=choice(
+        "block", "box", (0.035, 0.04, 0.02), (0.04, 0.045, 0.025), INSTANCE_COLOURS, synonyms=("cube",), mass=0.3
+    ),
     category=choice("book", "box", (0.05, 0.07, 0.015), (0.055, 0.08, 0.02), mass=0.3),
 )
 

@@ -14,15 +14,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from scenes import objects as O
 from robot.grasps import pre_grasps, side_grasp_plan
 from robot.motion import arc_path, linear_path, pose
+from scenes import objects as O
 from scenes.task import Episode, Layout, Placer, Task
 from scenes.tasks.common import (
     INSTANCE_COLOURS,
-    choice,
     RoleChoices,
     build,
+    choice,
     draw_colour,
     draw_size,
     pick_template,
@@ -88,8 +88,10 @@ class PouringTask(Task):
             cand = placer.sample(s_size[0] + 0.05, x_range=(0.4, 0.66), y_range=(-0.3, 0.3))
             if cand is None:
                 break
-            if 0.16 <= np.linalg.norm(cand - d_xy) <= 0.32 and 0.42 <= np.linalg.norm(cand) <= 0.66 and _corridor_clear(
-                cand, d_xy, d_rad + s_size[0] + 0.05
+            if (
+                0.16 <= np.linalg.norm(cand - d_xy) <= 0.32
+                and 0.42 <= np.linalg.norm(cand) <= 0.66
+                and _corridor_clear(cand, d_xy, d_rad + s_size[0] + 0.05)
             ):
                 s_xy = cand
                 break
@@ -103,10 +105,13 @@ class PouringTask(Task):
         inner_r = s_size[0] - 0.007
         spacing = min(2.3 * self.cfg.bead_radius_m, np.sqrt(2) * (inner_r - self.cfg.bead_radius_m) - 0.001)
         if spacing < 2.05 * self.cfg.bead_radius_m:
-            raise ValueError(f"{self.name}: beads of radius {self.cfg.bead_radius_m} m do not fit a "
-                             f"{sc.category} of inner radius {inner_r:.3f} m")
-        beads = O.add_beads(spec, "bead", (s_xy[0], s_xy[1], 0.008), self.cfg.n_beads, self.cfg.bead_radius_m,
-                            BEAD_RGBA, spacing)
+            raise ValueError(
+                f"{self.name}: beads of radius {self.cfg.bead_radius_m} m do not fit a "
+                f"{sc.category} of inner radius {inner_r:.3f} m"
+            )
+        beads = O.add_beads(
+            spec, "bead", (s_xy[0], s_xy[1], 0.008), self.cfg.n_beads, self.cfg.bead_radius_m, BEAD_RGBA, spacing
+        )
         return Layout(objects=[src, dest], target="src", params={"beads": beads, "tracked_bodies": beads})
 
     @property
@@ -203,7 +208,6 @@ def _corridor_clear(src_xy: np.ndarray, obstacle_xy: np.ndarray, clearance_m: fl
         if np.linalg.norm(src_xy - s * d - obstacle_xy) < clearance_m:
             return False
     return True
-
 
 
 CUP = RoleChoices(

@@ -32,11 +32,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from scenes import objects as O
+from robot.commander import CONTROL_DT_S
 from robot.grasps import FACE_HALF_M, FACE_HALF_WIDTH_M, HAND_ABOVE_TCP_M, TIP_BELOW_TCP_M, TIP_CLEARANCE_M
 from robot.motion import pose, top_down, wrap_grasp_yaw
+from scenes import objects as O
 from scenes.objects import SceneObject
-from robot.commander import CONTROL_DT_S
 from scenes.task import Episode, Layout, Placer, Task, quat_to_mat
 from scenes.tasks.common import (
     INSTANCE_COLOURS,
@@ -194,8 +194,10 @@ def _reachable(xy: np.ndarray) -> bool:
 
 
 def _inside(xy: np.ndarray, margin_m: float = 0.0) -> bool:
-    return (WORKSPACE_X_M[0] + margin_m <= xy[0] <= WORKSPACE_X_M[1] - margin_m
-            and WORKSPACE_Y_M[0] + margin_m <= xy[1] <= WORKSPACE_Y_M[1] - margin_m)
+    return (
+        WORKSPACE_X_M[0] + margin_m <= xy[0] <= WORKSPACE_X_M[1] - margin_m
+        and WORKSPACE_Y_M[0] + margin_m <= xy[1] <= WORKSPACE_Y_M[1] - margin_m
+    )
 
 
 @dataclass
@@ -245,15 +247,26 @@ class PushingTask(Task):
         length = float(np.linalg.norm(g_xy - start))
         for s in np.linspace(0.0, length, max(2, int(np.ceil(length / 0.03)) + 1)):
             placer.occupy(start + s / length * (g_xy - start), max(CORRIDOR_RADIUS_M, r_obj + 0.01))
-        goal = SceneObject(name="goal", category=gc.category, colour=g_colour, body="goal", role="goal",
-                           synonyms=gc.synonyms, size_m=(float(g_size[0]), float(g_size[0]), float(g_size[1])),
-                           extra={"shape": "marker"})
+        goal = SceneObject(
+            name="goal",
+            category=gc.category,
+            colour=g_colour,
+            body="goal",
+            role="goal",
+            synonyms=gc.synonyms,
+            size_m=(float(g_size[0]), float(g_size[0]), float(g_size[1])),
+            extra={"shape": "marker"},
+        )
         O.add_marker(spec, "goal", (g_xy[0], g_xy[1], g_size[1]), 0.0, goal.size_m, O.COLOURS[g_colour])
         obj = build(spec, "obj", "source", oc, o_size, o_colour, o_xy, o_yaw)
         # Wood on wood: the table's friction (0.6) governs the sliding; the fingers keep their own.
         spec.geom("obj_g").friction = [0.6, 0.005, 0.0001]
-        params = {"goal_xy_m": [float(v) for v in g_xy], "obj_xy_m": [float(v) for v in o_xy],
-                  "push_start_xy_m": [float(v) for v in start], "corridor_radius_m": max(CORRIDOR_RADIUS_M, r_obj + 0.01)}
+        params = {
+            "goal_xy_m": [float(v) for v in g_xy],
+            "obj_xy_m": [float(v) for v in o_xy],
+            "push_start_xy_m": [float(v) for v in start],
+            "corridor_radius_m": max(CORRIDOR_RADIUS_M, r_obj + 0.01),
+        }
         return Layout(objects=[obj, goal], target="obj", params=params)
 
     @property
@@ -295,8 +308,9 @@ class PushingTask(Task):
         """TCP height while pushing: the fingertips :data:`TIP_CLEARANCE_M` above the table."""
         return TIP_BELOW_TCP_M + TIP_CLEARANCE_M
 
-    def approach(self, ep: Episode, obj: SceneObject, goal_xy: np.ndarray, gap_m: float = 0.03,
-                 max_error_m: float | None = None) -> tuple[float, float] | None:
+    def approach(
+        self, ep: Episode, obj: SceneObject, goal_xy: np.ndarray, gap_m: float = 0.03, max_error_m: float | None = None
+    ) -> tuple[float, float] | None:
         """Come down ``gap_m`` behind ``obj`` (seen from the goal), the face toward the goal.
 
         The fingertips are symmetric under a half turn, so two hand yaws push alike; an IK dry
@@ -350,8 +364,16 @@ class PushingTask(Task):
         checked_move(ep, T_down, 0.7)
         return heading, yaw - heading
 
-    def push(self, ep: Episode, obj: SceneObject, goal_xy: np.ndarray, heading: float, flip: float,
-             max_s: float = 8.0, tol_m: float = 0.006) -> _PushState:
+    def push(
+        self,
+        ep: Episode,
+        obj: SceneObject,
+        goal_xy: np.ndarray,
+        heading: float,
+        flip: float,
+        max_s: float = 8.0,
+        tol_m: float = 0.006,
+    ) -> _PushState:
         """Closed-loop push from the current pose until the object's centre is within ``tol_m`` of the goal.
 
         Each tick the face (normal n, angle ``heading``) advances along n at the push speed,
@@ -403,8 +425,9 @@ class PushingTask(Task):
             if obj.extra.get("shape") == "box":
                 keep = max(keep, support_distance(obj, _yaw_of(ep, obj.body), perp) - 0.02)
             if float(np.linalg.norm(lateral)) > keep and along < 0.01:
-                return _PushState(False, "object slipped off the face", heading,
-                                  {"lateral_m": float(np.linalg.norm(lateral))})
+                return _PushState(
+                    False, "object slipped off the face", heading, {"lateral_m": float(np.linalg.norm(lateral))}
+                )
             # Slow down near the goal: the object stops with the face (quasi-static sliding).
             v = float(np.clip(SLOWDOWN_PER_S * (e @ n), 0.01, v_max))
             step = n * v * CONTROL_DT_S
@@ -452,29 +475,51 @@ def _c(category, shape, lo, hi, colours=TRAIN_COLOURS, synonyms=(), mass=0.2) ->
 GOAL_COLOURS = ("green", "blue", "red", "yellow", "white", "black")
 GOAL = RoleChoices(
     train=_c("target", "cylinder", (0.035, 0.001, 0), (0.045, 0.001, 0), GOAL_COLOURS, ("goal", "spot", "marker")),
-    instance=_c("target", "cylinder", (0.03, 0.001, 0), (0.05, 0.001, 0), ("purple", "orange", "cyan", "pink"),
-                ("goal", "spot", "marker")),
+    instance=_c(
+        "target",
+        "cylinder",
+        (0.03, 0.001, 0),
+        (0.05, 0.001, 0),
+        ("purple", "orange", "cyan", "pink"),
+        ("goal", "spot", "marker"),
+    ),
     category=_c("target", "cylinder", (0.035, 0.001, 0), (0.045, 0.001, 0), GOAL_COLOURS, ("goal", "spot", "marker")),
 )
 PUCK = RoleChoices(
     train=_c("puck", "cylinder", (0.03, 0.01, 0), (0.04, 0.014, 0), mass=0.15),
     instance=_c("puck", "cylinder", (0.042, 0.008, 0), (0.048, 0.01, 0), INSTANCE_COLOURS, mass=0.15),
-    category=_c("coaster", "cylinder", (0.045, 0.006, 0), (0.05, 0.007, 0), ("brown", "beige", "white", "black"),
-                mass=0.08),
+    category=_c(
+        "coaster", "cylinder", (0.045, 0.006, 0), (0.05, 0.007, 0), ("brown", "beige", "white", "black"), mass=0.08
+    ),
 )
 BOOK = RoleChoices(
     train=_c("book", "box", (0.055, 0.075, 0.012), (0.065, 0.09, 0.016), mass=0.3),
     instance=_c("book", "box", (0.045, 0.06, 0.018), (0.05, 0.065, 0.021), INSTANCE_COLOURS, mass=0.3),
-    category=_c("tablet", "box", (0.065, 0.09, 0.006), (0.07, 0.1, 0.007), ("black", "white", "silver", "grey"),
-                mass=0.3),
+    category=_c(
+        "tablet", "box", (0.065, 0.09, 0.006), (0.07, 0.1, 0.007), ("black", "white", "silver", "grey"), mass=0.3
+    ),
 )
 BRICK = RoleChoices(
-    train=_c("brick", "box", (0.025, 0.055, 0.018), (0.03, 0.065, 0.022), ("red", "orange", "brown", "grey", "yellow"),
-             mass=0.4),
-    instance=_c("brick", "box", (0.02, 0.07, 0.015), (0.023, 0.08, 0.018), ("purple", "cyan", "navy", "pink"),
-                mass=0.35),
-    category=_c("carton", "box", (0.032, 0.06, 0.02), (0.036, 0.07, 0.022), ("white", "beige", "blue", "green"),
-                synonyms=("box",), mass=0.2),
+    train=_c(
+        "brick",
+        "box",
+        (0.025, 0.055, 0.018),
+        (0.03, 0.065, 0.022),
+        ("red", "orange", "brown", "grey", "yellow"),
+        mass=0.4,
+    ),
+    instance=_c(
+        "brick", "box", (0.02, 0.07, 0.015), (0.023, 0.08, 0.018), ("purple", "cyan", "navy", "pink"), mass=0.35
+    ),
+    category=_c(
+        "carton",
+        "box",
+        (0.032, 0.06, 0.02),
+        (0.036, 0.07, 0.022),
+        ("white", "beige", "blue", "green"),
+        synonyms=("box",),
+        mass=0.2,
+    ),
 )
 
 TASKS = [

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from robot.grasps import tilted_approach
 from scenes import objects as O
 from scenes.task import Episode, Placer
 from scenes.tasks.articulated import (
@@ -36,7 +37,6 @@ from scenes.tasks.articulated import (
     place_facing_robot,
     slide_path,
 )
-from robot.grasps import tilted_approach
 from scenes.tasks.common import RoleChoices
 
 KINDS = ("drawer", "sliding_door", "sliding_lid")
@@ -97,27 +97,61 @@ class SlideOpeningTask(OpeningTask):
         if self.cfg.kind == "drawer":
             travel = opts.pop("travel_frac") * 2 * hx
             reach = travel + 0.08  # the drawer out plus the gripper in front of it
-            centre, yaw = place_facing_robot(rng, placer, half, (0.49, 0.54), (-0.15, 0.15),
-                                             keep_out=((-hx - reach / 2, 0.0, float(np.hypot(reach / 2, hy))),))
-            O.add_drawer_cabinet(spec, FIXTURE, (centre[0], centre[1], hz), yaw, half, rgba, handle_rgba,
-                                 travel_m=travel, **opts)
+            centre, yaw = place_facing_robot(
+                rng,
+                placer,
+                half,
+                (0.49, 0.54),
+                (-0.15, 0.15),
+                keep_out=((-hx - reach / 2, 0.0, float(np.hypot(reach / 2, hy))),),
+            )
+            O.add_drawer_cabinet(
+                spec, FIXTURE, (centre[0], centre[1], hz), yaw, half, rgba, handle_rgba, travel_m=travel, **opts
+            )
             part_half = (hx, hy, opts["drawer_h_m"] / 2)
             handle = f"{FIXTURE}_handle_bar"
         elif self.cfg.kind == "sliding_door":
             sign = int(rng.choice([-1, 1]))
-            centre, yaw = place_facing_robot(rng, placer, half, (0.48, 0.54), (-0.12, 0.12),
-                                             keep_out=((-hx - 0.09, 0.0, float(np.hypot(0.09, hy))),))
-            O.add_sliding_door_cabinet(spec, FIXTURE, (centre[0], centre[1], hz), yaw, half, rgba, part_rgba,
-                                       handle_rgba, slide_sign=sign, **opts)
+            centre, yaw = place_facing_robot(
+                rng, placer, half, (0.48, 0.54), (-0.12, 0.12), keep_out=((-hx - 0.09, 0.0, float(np.hypot(0.09, hy))),)
+            )
+            O.add_sliding_door_cabinet(
+                spec,
+                FIXTURE,
+                (centre[0], centre[1], hz),
+                yaw,
+                half,
+                rgba,
+                part_rgba,
+                handle_rgba,
+                slide_sign=sign,
+                **opts,
+            )
             part_half = (0.006, (hy + 0.01) / 2, hz)
             handle = f"{FIXTURE}_handle_bar"
         else:
             sign = int(rng.choice([-1, 1]))
             travel = 2 * hy * opts.get("travel_frac", 0.6)
-            centre, yaw = place_facing_robot(rng, placer, half, (0.36, 0.46), (-0.14, 0.14),
-                                             keep_out=((0.0, sign * travel, float(np.hypot(hx, hy))),))
-            O.add_sliding_lid_box(spec, FIXTURE, (centre[0], centre[1], hz), yaw, half, rgba, part_rgba, handle_rgba,
-                                  slide_sign=sign, **opts)
+            centre, yaw = place_facing_robot(
+                rng,
+                placer,
+                half,
+                (0.36, 0.46),
+                (-0.14, 0.14),
+                keep_out=((0.0, sign * travel, float(np.hypot(hx, hy))),),
+            )
+            O.add_sliding_lid_box(
+                spec,
+                FIXTURE,
+                (centre[0], centre[1], hz),
+                yaw,
+                half,
+                rgba,
+                part_rgba,
+                handle_rgba,
+                slide_sign=sign,
+                **opts,
+            )
             part_half = (hx, hy, 0.006)
             handle = f"{FIXTURE}_knob"
         return half, {"handle_geom": handle, "part_half_m": part_half}
@@ -144,44 +178,129 @@ class SlideOpeningTask(OpeningTask):
 
 
 def _f(category, part, lo, hi, colours, part_colours=(), synonyms=(), part_synonyms=(), **options) -> FixtureChoice:
-    return FixtureChoice(category, part, lo, hi, colours, part_colours=part_colours, synonyms=synonyms,
-                         part_synonyms=part_synonyms, options=options)
+    return FixtureChoice(
+        category,
+        part,
+        lo,
+        hi,
+        colours,
+        part_colours=part_colours,
+        synonyms=synonyms,
+        part_synonyms=part_synonyms,
+        options=options,
+    )
 
 
 TRAIN_WOOD = ("white", "brown", "grey", "black")
 INSTANCE_WOOD = ("navy", "teal", "beige", "orange")
 
 DRAWER = RoleChoices(
-    train=_f("cabinet", "drawer", (0.09, 0.12, 0.075), (0.1, 0.15, 0.1), TRAIN_WOOD, synonyms=("cupboard",),
-             drawer_h_m=(0.08, 0.1), travel_frac=(0.6, 0.66), handle_len_m=(0.08, 0.11)),
-    instance=_f("cabinet", "drawer", (0.085, 0.16, 0.065), (0.095, 0.18, 0.075), INSTANCE_WOOD, synonyms=("cupboard",),
-                drawer_h_m=(0.07, 0.08), travel_frac=(0.6, 0.66), handle_len_m=(0.12, 0.14)),
-    category=_f("nightstand", "drawer", (0.09, 0.1, 0.11), (0.1, 0.11, 0.13), ("beige", "brown", "white"),
-                synonyms=("bedside table",), drawer_h_m=(0.07, 0.08), travel_frac=(0.6, 0.66),
-                handle_len_m=(0.07, 0.08)),
+    train=_f(
+        "cabinet",
+        "drawer",
+        (0.09, 0.12, 0.075),
+        (0.1, 0.15, 0.1),
+        TRAIN_WOOD,
+        synonyms=("cupboard",),
+        drawer_h_m=(0.08, 0.1),
+        travel_frac=(0.6, 0.66),
+        handle_len_m=(0.08, 0.11),
+    ),
+    instance=_f(
+        "cabinet",
+        "drawer",
+        (0.085, 0.16, 0.065),
+        (0.095, 0.18, 0.075),
+        INSTANCE_WOOD,
+        synonyms=("cupboard",),
+        drawer_h_m=(0.07, 0.08),
+        travel_frac=(0.6, 0.66),
+        handle_len_m=(0.12, 0.14),
+    ),
+    category=_f(
+        "nightstand",
+        "drawer",
+        (0.09, 0.1, 0.11),
+        (0.1, 0.11, 0.13),
+        ("beige", "brown", "white"),
+        synonyms=("bedside table",),
+        drawer_h_m=(0.07, 0.08),
+        travel_frac=(0.6, 0.66),
+        handle_len_m=(0.07, 0.08),
+    ),
 )
 SLIDING_DOOR = RoleChoices(
-    train=_f("cabinet", "door", (0.08, 0.14, 0.1), (0.095, 0.17, 0.12), TRAIN_WOOD,
-             part_colours=("white", "grey", "brown", "black"), synonyms=("cupboard",), part_synonyms=("panel",)),
-    instance=_f("cabinet", "door", (0.08, 0.12, 0.09), (0.09, 0.13, 0.1), INSTANCE_WOOD,
-                part_colours=("teal", "beige", "orange"), synonyms=("cupboard",), part_synonyms=("panel",),
-                handle_len_m=0.08),
-    category=_f("sideboard", "door", (0.08, 0.18, 0.085), (0.09, 0.2, 0.095), ("brown", "white", "beige"),
-                part_colours=("grey", "black", "beige"), synonyms=("buffet",), part_synonyms=("panel",),
-                handle_len_m=0.08, lip_m=0.025),
+    train=_f(
+        "cabinet",
+        "door",
+        (0.08, 0.14, 0.1),
+        (0.095, 0.17, 0.12),
+        TRAIN_WOOD,
+        part_colours=("white", "grey", "brown", "black"),
+        synonyms=("cupboard",),
+        part_synonyms=("panel",),
+    ),
+    instance=_f(
+        "cabinet",
+        "door",
+        (0.08, 0.12, 0.09),
+        (0.09, 0.13, 0.1),
+        INSTANCE_WOOD,
+        part_colours=("teal", "beige", "orange"),
+        synonyms=("cupboard",),
+        part_synonyms=("panel",),
+        handle_len_m=0.08,
+    ),
+    category=_f(
+        "sideboard",
+        "door",
+        (0.08, 0.18, 0.085),
+        (0.09, 0.2, 0.095),
+        ("brown", "white", "beige"),
+        part_colours=("grey", "black", "beige"),
+        synonyms=("buffet",),
+        part_synonyms=("panel",),
+        handle_len_m=0.08,
+        lip_m=0.025,
+    ),
 )
 SLIDING_LID = RoleChoices(
-    train=_f("box", "lid", (0.07, 0.08, 0.04), (0.09, 0.11, 0.06), ("brown", "white", "red", "blue", "green"),
-             part_colours=("white", "brown", "black", "yellow"), synonyms=("crate",), travel_frac=0.6),
-    instance=_f("box", "lid", (0.1, 0.1, 0.03), (0.11, 0.12, 0.035), ("purple", "orange", "pink", "cyan"),
-                part_colours=("teal", "navy", "beige"), synonyms=("crate",), travel_frac=0.55),
-    category=_f("pencil case", "lid", (0.04, 0.11, 0.022), (0.045, 0.13, 0.026), ("blue", "red", "green", "yellow"),
-                part_colours=("black", "white", "silver"), synonyms=("pencil box",), travel_frac=0.6),
+    train=_f(
+        "box",
+        "lid",
+        (0.07, 0.08, 0.04),
+        (0.09, 0.11, 0.06),
+        ("brown", "white", "red", "blue", "green"),
+        part_colours=("white", "brown", "black", "yellow"),
+        synonyms=("crate",),
+        travel_frac=0.6,
+    ),
+    instance=_f(
+        "box",
+        "lid",
+        (0.1, 0.1, 0.03),
+        (0.11, 0.12, 0.035),
+        ("purple", "orange", "pink", "cyan"),
+        part_colours=("teal", "navy", "beige"),
+        synonyms=("crate",),
+        travel_frac=0.55,
+    ),
+    category=_f(
+        "pencil case",
+        "lid",
+        (0.04, 0.11, 0.022),
+        (0.045, 0.13, 0.026),
+        ("blue", "red", "green", "yellow"),
+        part_colours=("black", "white", "silver"),
+        synonyms=("pencil box",),
+        travel_frac=0.6,
+    ),
 )
 
 TASKS = [
     SlideOpeningTask(SlideOpeningConfig("open_drawer", "drawer", DRAWER, DRAWER_TEMPLATES, tilt_rad=1.35)),
-    SlideOpeningTask(SlideOpeningConfig("open_sliding_door", "sliding_door", SLIDING_DOOR, SLIDING_DOOR_TEMPLATES,
-                                        tilt_rad=1.3)),
+    SlideOpeningTask(
+        SlideOpeningConfig("open_sliding_door", "sliding_door", SLIDING_DOOR, SLIDING_DOOR_TEMPLATES, tilt_rad=1.3)
+    ),
     SlideOpeningTask(SlideOpeningConfig("open_sliding_lid", "sliding_lid", SLIDING_LID, SLIDING_LID_TEMPLATES)),
 ]

@@ -23,9 +23,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from scenes import objects as O
 from robot.grasps import TIP_BELOW_TCP_M
 from robot.motion import pose, top_down, wrap_grasp_yaw
+from scenes import objects as O
 from scenes.objects import SceneObject
 from scenes.task import Episode, Layout, Placer, Task, quat_to_mat
 from scenes.tasks.common import (
@@ -144,8 +144,10 @@ class WipingConfig:
             if c.shape != "box":
                 raise ValueError(f"{self.name}: the wiping tool is a box, got {c.shape!r}")
             if c.size_lo[0] < c.size_hi[1] or 2 * c.size_hi[1] > 0.072:
-                raise ValueError(f"{self.name}: a {c.category} needs x as its long side and a narrow side "
-                                 f"under 7.2 cm (the open gripper spans 8 cm), got {c.size_lo}..{c.size_hi}")
+                raise ValueError(
+                    f"{self.name}: a {c.category} needs x as its long side and a narrow side "
+                    f"under 7.2 cm (the open gripper spans 8 cm), got {c.size_lo}..{c.size_hi}"
+                )
         for c in (self.area.train, self.area.instance, self.area.category):
             if c.shape != "box" or c.size_lo[0] < c.size_hi[1]:
                 raise ValueError(f"{self.name}: the area is a rectangle with x its long side, got {c}")
@@ -203,16 +205,28 @@ class WipingTask(Task):
         if t_xy is None:
             raise RuntimeError(f"{self.name}: could not place the {tc.category}")
         t_yaw = float(rng.uniform(-np.pi / 2, np.pi / 2))
-        area = SceneObject(name="area", category=ac.category, colour=a_colour, body="area", role="goal",
-                           synonyms=ac.synonyms, size_m=(sx, sy, 0.0008), extra={"shape": "marker"})
+        area = SceneObject(
+            name="area",
+            category=ac.category,
+            colour=a_colour,
+            body="area",
+            role="goal",
+            synonyms=ac.synonyms,
+            size_m=(sx, sy, 0.0008),
+            extra={"shape": "marker"},
+        )
         O.add_marker(spec, "area", (a_xy[0], a_xy[1], 0.0008), a_yaw, area.size_m, O.COLOURS[a_colour], shape="box")
         tool = build(spec, "tool", "source", tc, t_size, t_colour, t_xy, t_yaw)
         # A darker bottom layer, visual only: the look of a two-layer sponge from the side,
         # while the top face the camera sees keeps the colour the instruction names.
         rgba = np.array(O.COLOURS[t_colour]) * [0.6, 0.6, 0.6, 1.0]
-        layer = spec.body("tool").add_geom(name="tool_layer", type=O.BOX, rgba=list(rgba),
-                                           size=[t_size[0] + 0.0005, t_size[1] + 0.0005, 0.0035],
-                                           pos=[0, 0, -t_size[2] + 0.003])
+        layer = spec.body("tool").add_geom(
+            name="tool_layer",
+            type=O.BOX,
+            rgba=list(rgba),
+            size=[t_size[0] + 0.0005, t_size[1] + 0.0005, 0.0035],
+            pos=[0, 0, -t_size[2] + 0.003],
+        )
         layer.contype = 0
         layer.conaffinity = 0
         return Layout(objects=[tool, area], target="tool")
@@ -331,16 +345,37 @@ def _c(category, lo, hi, colours, synonyms=(), mass=0.05) -> Choice:
 SPONGE = RoleChoices(
     train=_c("sponge", (0.045, 0.028, 0.018), (0.05, 0.032, 0.022), ("yellow", "green", "blue", "red", "white")),
     instance=_c("sponge", (0.055, 0.024, 0.014), (0.06, 0.027, 0.016), ("purple", "orange", "pink", "cyan", "teal")),
-    category=_c("towel", (0.05, 0.03, 0.011), (0.055, 0.033, 0.013), ("white", "blue", "beige", "pink"),
-                synonyms=("cloth", "rag"), mass=0.06),
+    category=_c(
+        "towel",
+        (0.05, 0.03, 0.011),
+        (0.055, 0.033, 0.013),
+        ("white", "blue", "beige", "pink"),
+        synonyms=("cloth", "rag"),
+        mass=0.06,
+    ),
 )
 STAIN = RoleChoices(
-    train=_c("stain", (0.06, 0.04, 0.0), (0.075, 0.05, 0.0), ("brown", "black", "red", "green", "blue"),
-             synonyms=("spill", "mark")),
-    instance=_c("stain", (0.07, 0.035, 0.0), (0.085, 0.042, 0.0), ("purple", "orange", "navy", "teal"),
-                synonyms=("spill", "mark")),
-    category=_c("stain", (0.06, 0.04, 0.0), (0.075, 0.05, 0.0), ("brown", "black", "red", "green", "blue"),
-                synonyms=("spill", "mark")),
+    train=_c(
+        "stain",
+        (0.06, 0.04, 0.0),
+        (0.075, 0.05, 0.0),
+        ("brown", "black", "red", "green", "blue"),
+        synonyms=("spill", "mark"),
+    ),
+    instance=_c(
+        "stain",
+        (0.07, 0.035, 0.0),
+        (0.085, 0.042, 0.0),
+        ("purple", "orange", "navy", "teal"),
+        synonyms=("spill", "mark"),
+    ),
+    category=_c(
+        "stain",
+        (0.06, 0.04, 0.0),
+        (0.075, 0.05, 0.0),
+        ("brown", "black", "red", "green", "blue"),
+        synonyms=("spill", "mark"),
+    ),
 )
 
 TASKS = [WipingTask(WipingConfig("wipe_stain", SPONGE, STAIN))]
