@@ -20,7 +20,7 @@ from robot.names import COMPOUND_SKILL, SKILLS, UNSEEN_SKILLS
 from scenes.task import Episode, Task, TaskError
 
 __all__ = [
-    "TASKS",
+    "all_tasks",
     "get_task",
     "tasks_for_skill",
     "instruction_templates",
@@ -44,8 +44,9 @@ def _modules() -> tuple:
 
 
 @functools.cache
-def _registry() -> dict[str, Task]:
-    # Every module of scenes.tasks that defines TASKS contributes its tasks.
+def all_tasks() -> dict[str, Task]:
+    """Task name → task, in skill order: every module of ``scenes.tasks`` that defines ``TASKS``
+    contributes its tasks (built once)."""
     out: dict[str, Task] = {}
     for module in (m for m in _modules() if hasattr(m, "TASKS")):
         for task in module.TASKS:
@@ -64,7 +65,7 @@ def _compound_registry() -> dict[str, Task]:
     out: dict[str, Task] = {}
     for module in (m for m in _modules() if hasattr(m, "COMPOUND_TASKS")):
         for task in module.COMPOUND_TASKS:
-            if task.name in out or task.name in _registry():
+            if task.name in out or task.name in all_tasks():
                 raise RuntimeError(f"task {task.name!r} registered twice")
             if task.skill != COMPOUND_SKILL:
                 raise RuntimeError(f"compound task {task.name!r} has skill {task.skill!r}, not {COMPOUND_SKILL!r}")
@@ -74,7 +75,7 @@ def _compound_registry() -> dict[str, Task]:
 
 def task_names(include_unseen: bool = True) -> list[str]:
     """The skill suite's task ids in skill order (never the compound tasks)."""
-    return [n for n, t in _registry().items() if include_unseen or t.skill in SKILLS]
+    return [n for n, t in all_tasks().items() if include_unseen or t.skill in SKILLS]
 
 
 def compound_task_names() -> list[str]:
@@ -84,9 +85,9 @@ def compound_task_names() -> list[str]:
 
 def get_task(name: str) -> Task:
     """The task ``name``: a task of the suite or a compound task."""
-    task = _registry().get(name) or _compound_registry().get(name)
+    task = all_tasks().get(name) or _compound_registry().get(name)
     if task is None:
-        known = [*_registry(), *_compound_registry()]
+        known = [*all_tasks(), *_compound_registry()]
         raise TaskError(f"unknown task {name!r}; known tasks: {', '.join(known)}")
     return task
 
@@ -94,7 +95,7 @@ def get_task(name: str) -> Task:
 def tasks_for_skill(skill: str) -> list[Task]:
     if skill not in SKILLS + UNSEEN_SKILLS:
         raise TaskError(f"unknown skill {skill!r}; known skills: {', '.join(SKILLS + UNSEEN_SKILLS)}")
-    return [t for t in _registry().values() if t.skill == skill]
+    return [t for t in all_tasks().values() if t.skill == skill]
 
 
 def instruction_templates(skills) -> dict[str, list[str]]:
@@ -113,6 +114,3 @@ def instruction_templates(skills) -> dict[str, list[str]]:
 def make_episode(task: str, seed: int, variant: str = "train") -> Episode:
     """Build and reset one episode of task ``task``."""
     return Episode(get_task(task), seed, variant)
-
-
-TASKS = _registry
