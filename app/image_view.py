@@ -64,7 +64,9 @@ def draw_boxes(rgb: np.ndarray, boxes: Sequence[Box], labels: Sequence[str], box
         tx = min(max(0, p0[0]), max(0, w - tw - 2))
         for _ in range(len(placed) + 1):
             rect = (tx, ty - th - 2, tx + tw + 2, ty + base - 1)
-            hit = next((r for r in placed if rect[0] < r[2] and r[0] < rect[2] and rect[1] < r[3] and r[1] < rect[3]), None)
+            hit = next(
+                (r for r in placed if rect[0] < r[2] and r[0] < rect[2] and rect[1] < r[3] and r[1] < rect[3]), None
+            )
             if hit is None:
                 break
             ty = hit[3] + th + 3
@@ -95,9 +97,24 @@ def draw_samples(rgb: np.ndarray, flows_px: np.ndarray, flow_image_px: int, chos
         thick = max(1, round(min(h, w) / 300)) * (2 if k == chosen else 1)
         pts = np.round(flows[k] * scale * (1 << shift)).astype(np.int32)  # (T, N, 2)
         step = max(1, flows.shape[2] // 48)  # a readable subset of the tracks
-        cv2.polylines(out, [np.ascontiguousarray(pts[:, n]) for n in range(0, flows.shape[2], step)], False, c, thick,
-                      cv2.LINE_AA, shift)
+        cv2.polylines(
+            out,
+            [np.ascontiguousarray(pts[:, n]) for n in range(0, flows.shape[2], step)],
+            False,
+            c,
+            thick,
+            cv2.LINE_AA,
+            shift,
+        )
         end = flows[k, -1].mean(0) * scale
-        cv2.putText(out, f"#{k}", (int(end[0]) + 3, int(end[1]) - 3), cv2.FONT_HERSHEY_SIMPLEX, max(0.35, min(h, w) / 640),
-                    c, 1, cv2.LINE_AA)
+        cv2.putText(
+            out,
+            f"#{k}",
+            (int(end[0]) + 3, int(end[1]) - 3),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            max(0.35, min(h, w) / 640),
+            c,
+            1,
+            cv2.LINE_AA,
+        )
     return out

@@ -3,8 +3,11 @@ the planning panels (:mod:`app.plan_panels`).
 
 Built on a tab's own ``client.gui`` / ``client.scene`` (GUI on ``server.gui`` would be shared
 by every tab). Every callback is a plain ``def`` (viser runs it on its thread pool) that calls
-the tab's :class:`~app.session.Session` and then redraws; failures become an error panel and
-a notification, never a dead page.
+the tab's :class:`~app.session.Session` and then redraws; the panels decide nothing about the
+scene or the plan (the session does, under its own lock). A tab lock of the panels' own makes
+a session call and the redraw of its result one step, so two callbacks never draw over each
+other. Failures go to the tab's one :class:`~app.error_display.ErrorDisplay` (an error panel
+and a notification), never a dead page.
 """
 
 from __future__ import annotations
@@ -12,24 +15,25 @@ from __future__ import annotations
 import contextlib
 import threading
 import time
-import traceback
 from collections.abc import Callable
 
 import numpy as np
 import viser
 
 from app.config import StudioConfig
+from app.error_display import ErrorDisplay
 from app.heap import release_freed_heap
 from app.image_view import draw_boxes
-from app.plan_panels import PlanPanels, md_escape
+from app.markdown import md_escape
+from app.plan_panels import PlanPanels
 from app.plan_view import PlanView
 from app.robots_panel import RobotsPanel
+from app.scene_source import check_episode_choice, episode_tasks
 from app.scene_view import DetectionGlyph, SceneView
 from app.session import Detection, LowConfidenceError, Session
+from robot.names import SKILLS, VARIANTS
 from sadiff_core.perception.detect import DetectionError
 from sadiff_core.planner import OPENING_SKILLS, PlannerConfig, PlanningError
-from scenes.registry import compound_task_names, task_names
-from robot.names import SKILLS, VARIANTS
 
 AUTO_SKILL = "auto (classifier)"
 
@@ -50,73 +54,124 @@ class Panels:
         send_file: ``client.send_file_download`` (plan download), or None.
     """
 
-    def __init__(self, gui: viser.GuiApi, scene: viser.SceneApi, session: Session, config: StudioConfig,
-                 notify: Notify | None = None, send_file=None, executors=None, planners=None) -> None:
+    def __init__(
+        self,
+        gui: viser.GuiApi,
+        scene: viser.SceneApi,
+        session: Session,
+        config: StudioConfig,
+        notify: Notify | None = None,
+        send_file=None,
+        executors=None,
+        planners=None,
+    ) -> None:
         self.gui = gui
         self.session = session
         self.config = config
         self.notify = notify
+        self.errors = ErrorDisplay(notify)
         self.view = SceneView(scene)
         self.plan_view = PlanView(scene)
+        self._lock = threading.RLock()
+        """The tab's: one callback's session call and redraw at a time (re-entrant: a plan
+        redraws through callbacks of its own, and a picker set by code fires its callback)."""
         self._load_lock = threading.Lock()
         self._load_request = 0
-        tasks = task_names() + compound_task_names()  # the suite's, then the long-horizon scenes
+        tasks = episode_tasks()  # the suite's, then the long-horizon scenes
         task = config.task or tasks[0]
-        if task not in tasks:
-            raise ValueError(f"unknown task {task!r} in the studio config; known tasks: {', '.join(tasks)}")
-        if config.variant not in VARIANTS:
-            raise ValueError(f"unknown variant {config.variant!r}; accepted: {', '.join(VARIANTS)}")
+        check_episode_choice(task, config.variant)
 
         with gui.add_folder("Episode"):
             self.task = gui.add_dropdown("Task", tasks, initial_value=task, hint="Task of the skill suite")
-            self.seed = gui.add_number("Seed", config.seed, min=0, max=config.max_seed, step=1,
-                                       hint="Episode seed: object poses, distractors, light")
-            self.variant = gui.add_dropdown("Variant", VARIANTS, initial_value=config.variant,
-                                            hint="Evaluation setting (train = training distribution)")
+            self.seed = gui.add_number(
+                "Seed",
+                config.seed,
+                min=0,
+                max=config.max_seed,
+                step=1,
+                hint="Episode seed: object poses, distractors, light",
+            )
+            self.variant = gui.add_dropdown(
+                "Variant",
+                VARIANTS,
+                initial_value=config.variant,
+                hint="Evaluation setting (train = training distribution)",
+            )
             self.episode_md = gui.add_markdown("")
             with gui.add_folder("Your own observation", expand_by_default=False):
-                gui.add_markdown("An RGB-D frame of your own: a colour image, its registered depth and a "
-                                 "camera JSON (intrinsics, camera pose, the objects' phrases and boxes). "
-                                 "The format is in `docs/studio.md`; save an episode to see a sample.")
-                self.obs_zip = gui.add_upload_button("Open observation (.zip)", icon=viser.Icon.UPLOAD,
-                                                     mime_type="application/zip",
-                                                     hint="A zip of rgb.png, depth.png (or depth.npy) and camera.json")
+                gui.add_markdown(
+                    "An RGB-D frame of your own: a colour image, its registered depth and a "
+                    "camera JSON (intrinsics, camera pose, the objects' phrases and boxes). "
+                    "The format is in `docs/studio.md`; save an episode to see a sample."
+                )
+                self.obs_zip = gui.add_upload_button(
+                    "Open observation (.zip)",
+                    icon=viser.Icon.UPLOAD,
+                    mime_type="application/zip",
+                    hint="A zip of rgb.png, depth.png (or depth.npy) and camera.json",
+                )
                 self.obs_rgb = gui.add_upload_button("Colour image", icon=viser.Icon.PHOTO, mime_type="image/*")
-                self.obs_depth = gui.add_upload_button("Depth (16-bit PNG or .npy)", icon=viser.Icon.STACK_2,
-                                                       mime_type="*/*")
-                self.obs_camera = gui.add_upload_button("Camera and objects (JSON)", icon=viser.Icon.CAMERA,
-                                                        mime_type="application/json")
+                self.obs_depth = gui.add_upload_button(
+                    "Depth (16-bit PNG or .npy)", icon=viser.Icon.STACK_2, mime_type="*/*"
+                )
+                self.obs_camera = gui.add_upload_button(
+                    "Camera and objects (JSON)", icon=viser.Icon.CAMERA, mime_type="application/json"
+                )
                 self.obs_md = gui.add_markdown("")
-                self.obs_save = gui.add_button("Save this episode as an observation", icon=viser.Icon.DOWNLOAD,
-                                               visible=send_file is not None)
+                self.obs_save = gui.add_button(
+                    "Save this episode as an observation", icon=viser.Icon.DOWNLOAD, visible=send_file is not None
+                )
         with gui.add_folder("Instruction"):
             with gui.add_form(None) as self.form:
                 self.instruction = gui.add_text("Instruction", "", hint="What the robot should do; Enter plans")
-            self.skill = gui.add_dropdown("Skill", [AUTO_SKILL, *SKILLS], initial_value=AUTO_SKILL,
-                                          hint="Let the classifier choose the skill, or choose it yourself")
+            self.skill = gui.add_dropdown(
+                "Skill",
+                [AUTO_SKILL, *SKILLS],
+                initial_value=AUTO_SKILL,
+                hint="Let the classifier choose the skill, or choose it yourself",
+            )
             with gui.add_folder("Sampling", expand_by_default=False):
-                self.samples = gui.add_slider("Samples", min=1, max=8, step=1, initial_value=4,
-                                              hint="Flows sampled; the best-lifting one is executed")
+                self.samples = gui.add_slider(
+                    "Samples",
+                    min=1,
+                    max=8,
+                    step=1,
+                    initial_value=4,
+                    hint="Flows sampled; the best-lifting one is executed",
+                )
                 self.steps = gui.add_slider("DDIM steps", min=2, max=50, step=1, initial_value=10)
                 self.sample_seed = gui.add_number("Sampling seed", 0, min=0, max=2**31 - 1, step=1)
-            self.plan_button = gui.add_button("Plan", icon=viser.Icon.ROUTE,
-                                              hint="Detect, sample the flow, lift it and plan the motion")
-            self.detect_button = gui.add_button("Detect only", icon=viser.Icon.SEARCH,
-                                                hint="Box the objects the instruction names")
+            self.plan_button = gui.add_button(
+                "Plan", icon=viser.Icon.ROUTE, hint="Detect, sample the flow, lift it and plan the motion"
+            )
+            self.detect_button = gui.add_button(
+                "Detect only", icon=viser.Icon.SEARCH, hint="Box the objects the instruction names"
+            )
             self.progress = gui.add_progress_bar(0.0, animated=True, visible=False)
             self.status_md = gui.add_markdown("")
             self.error_md = gui.add_markdown("", visible=False)
-            self.offer_button = gui.add_button("Plan as …", icon=viser.Icon.ROUTE, visible=False,
-                                               hint="Plan the refused instruction as its nearest reading")
+            self.offer_button = gui.add_button(
+                "Plan as …",
+                icon=viser.Icon.ROUTE,
+                visible=False,
+                hint="Plan the refused instruction as its nearest reading",
+            )
             self.steps_md = gui.add_markdown("", visible=False)
-            self.step_pick = gui.add_dropdown("Show step", ["1"], initial_value="1", visible=False,
-                                              hint="Which step of the sequence the flow, lifting and motion show")
+            self.step_pick = gui.add_dropdown(
+                "Show step",
+                ["1"],
+                initial_value="1",
+                visible=False,
+                hint="Which step of the sequence the flow, lifting and motion show",
+            )
             self.result_md = gui.add_markdown("")
         with gui.add_folder("Camera"):
             blank = np.full((config.display_px, config.display_px, 3), 235, dtype=np.uint8)
             self.image = gui.add_image(blank, label="front RGB-D camera · detected boxes", format="png")
 
-        self.planning = PlanPanels(gui, session, self.view, self.plan_view, notify, send_file)
+        self.planning = PlanPanels(
+            gui, session, self.view, self.plan_view, notify, send_file, errors=self.errors, lock=self._lock
+        )
         self.robots = RobotsPanel(gui, session, executors, planners) if executors is not None else None
         self.planning.on_plan_opened = self._after_plan_opened
         self.planning.on_playback_frame = self._on_playback_frame
@@ -150,18 +205,19 @@ class Panels:
         with self._load_lock:
             self._load_request += 1
             ticket = self._load_request
-        with self.session.lock:
+        with self._lock:
             if ticket != self._load_request:
                 return False
             try:
                 ep = self.session.load(self.task.value, self.seed.value, self.variant.value)
             except Exception as e:  # any failure of a task module must leave the page working
-                self._show_error("Could not build the episode", e)
+                self.errors.show("Could not build the episode", e, self.error_md)
                 return False
             self.planning.clear()
             self._show_steps(None)
-            self.view.show_episode(ep.model, ep.data, *ep.camera(self.config.display_px, self.config.display_px),
-                                   self.session.display_rgb)
+            self.view.show_episode(
+                ep.model, ep.data, *ep.camera(self.config.display_px, self.config.display_px), self.session.display_rgb
+            )
             self.image.image = self.session.display_rgb
             self.episode_md.content = _episode_markdown(self.session)
             self.instruction.value = ep.instruction
@@ -183,7 +239,7 @@ class Panels:
         try:
             rgb, depth, camera = unzip_observation(content)
         except Exception as e:
-            self._show_error("Could not open the observation", e, expected=True)
+            self.errors.show("Could not open the observation", e, self.error_md, expected=True)
             return False
         return self.open_observation(rgb, depth, camera)
 
@@ -194,25 +250,28 @@ class Panels:
 
         with self._load_lock:
             self._load_request += 1  # a picker change queued before this must not replace it
-        with self.session.lock:
+        with self._lock:
             try:
                 loaded = self.session.load_observation(rgb, depth, camera)
             except ObservationError as e:
-                self._show_error("Could not open the observation", e, expected=True)
+                self.errors.show("Could not open the observation", e, self.error_md, expected=True)
                 return False
             except Exception as e:
-                self._show_error("Could not open the observation", e)
+                self.errors.show("Could not open the observation", e, self.error_md)
                 return False
             self.planning.clear()
             self._show_steps(None)
             obs = loaded.observation
             xyz, valid = obs.pixel_points_base()
-            self.view.show_observation(xyz[valid], obs.rgb.reshape(-1, 3)[valid], loaded.display_K, obs.T_base_cam,
-                                       loaded.display_rgb)
+            self.view.show_observation(
+                xyz[valid], obs.rgb.reshape(-1, 3)[valid], loaded.display_K, obs.T_base_cam, loaded.display_rgb
+            )
             self.image.image = loaded.display_rgb
             names = ", ".join(o.phrase for o in loaded.objects)
-            self.episode_md.content = (f"**Your observation** ({loaded.source['size'][0]}×{loaded.source['size'][1]} px) "
-                                       f"· robot `{loaded.robot}`  \nObjects: {md_escape(names)}")
+            w_px, h_px = loaded.source["size"][:2]
+            self.episode_md.content = (
+                f"**Your observation** ({w_px}×{h_px} px) · robot `{loaded.robot}`  \nObjects: {md_escape(names)}"
+            )
             self.obs_md.content = "Opened. Type an instruction naming its objects and press Plan."
             self.instruction.value = ""
             self.error_md.visible = False
@@ -224,7 +283,7 @@ class Panels:
         try:
             data = self.session.export_observation()
         except Exception as e:
-            self._show_error("Could not save the observation", e, expected=isinstance(e, PlanningError))
+            self.errors.show("Could not save the observation", e, self.error_md, expected=isinstance(e, PlanningError))
             return
         ep = self.session.episode
         self.send_file(f"sadiff-observation-{ep.task.name}-{ep.seed}.zip", data)
@@ -233,26 +292,18 @@ class Panels:
         """Detect the objects of ``instruction`` and draw them; errors go to the error panel. Returns success."""
         self.detect_button.disabled = True
         try:
-            with self.session.lock:
+            with self._lock:
                 try:
-                    dets = self.session.detect(instruction)
-                    self._show_steps(self._subtasks(instruction))  # a compound instruction: its steps, before planning
+                    dets, subtasks = self.session.detect_steps(instruction)
                 except DetectionError as e:
-                    subtasks = self._subtasks(instruction)  # a compound instruction names its objects by step
-                    if subtasks is not None:
-                        dets = self.session.detect_named([n for st in subtasks for n in (st.target, st.reference) if n])
-                        self.error_md.visible = False
-                        self.result_md.content = _detections_markdown(dets, self.session.config.model_px)
-                        self._show_steps(subtasks)
-                        self._draw(dets)
-                        return True
-                    self._show_error("Detection failed", e, expected=True)
+                    self.errors.show("Detection failed", e, self.error_md, expected=True)
                     self.result_md.content = ""
                     self._draw([])
                     return False
                 except Exception as e:
-                    self._show_error("Detection failed", e)
+                    self.errors.show("Detection failed", e, self.error_md)
                     return False
+                self._show_steps(subtasks)  # a compound instruction: its steps, before planning
                 self.error_md.visible = False
                 self.error_md.content = ""
                 self.result_md.content = _detections_markdown(dets, self.session.config.model_px)
@@ -262,27 +313,13 @@ class Panels:
             self.detect_button.disabled = False
 
     def _planner_config(self) -> PlannerConfig:
-        return PlannerConfig(n_samples=int(self.samples.value), steps=int(self.steps.value),
-                             seed=int(self.sample_seed.value), return_intermediates=True,
-                             lift=self.session.plan_config.lift)
-
-    def _subtasks(self, instruction: str) -> list | None:
-        """The decomposition of ``instruction`` when it is a sequence: two or more subtasks, or one
-        the detector alone cannot ground ("open the lower drawer" among two drawers). None: plan
-        it as one instruction (which reports its own errors)."""
-        from sadiff_core.perception.detect import ground
-
-        try:
-            subtasks = self.session.decompose(instruction)
-        except Exception:
-            return None
-        if len(subtasks) >= 2:
-            return subtasks
-        try:
-            ground(instruction, self.session.objects, self.config.detector)
-        except DetectionError:
-            return subtasks
-        return None
+        return PlannerConfig(
+            n_samples=int(self.samples.value),
+            steps=int(self.steps.value),
+            seed=int(self.sample_seed.value),
+            return_intermediates=True,
+            lift=self.session.plan_config.lift,
+        )
 
     def plan(self, instruction: str) -> bool:
         """Plan ``instruction`` with the sampling settings and draw everything; a compound
@@ -290,24 +327,24 @@ class Panels:
         skill = None if self.skill.value == AUTO_SKILL else self.skill.value
         self._show_steps(None)
         if skill is None:
-            with self.session.lock:
-                subtasks = self._subtasks(instruction)
+            subtasks = self.session.subtasks(instruction)  # a compound instruction: its steps in turn
             if subtasks is not None:
                 return self.plan_steps(instruction, subtasks)
         if self.robots is not None and self.robots.plan_remotely:
             return self._plan_on_worker(instruction, skill)
         cfg = self._planner_config()
         with self._busy(10.0, "Planning: detection, skill and flow sampling…", "*Planning…*"):
-            with self.session.lock:
+            with self._lock:
                 try:
-                    plan = self.session.plan_instruction(instruction, cfg, skill=skill,
-                                                         on_lifted=lambda: self._draw_lifted(skill is not None))
+                    plan = self.session.plan_instruction(
+                        instruction, cfg, skill=skill, on_lifted=lambda: self._draw_lifted(skill is not None)
+                    )
                 except (DetectionError, LowConfidenceError, PlanningError) as e:
-                    self._show_error("Could not plan", e, expected=True)
+                    self.errors.show("Could not plan", e, self.error_md, expected=True)
                     self._after_plan_failure(e)
                     return False
                 except Exception as e:
-                    self._show_error("Planning failed", e)
+                    self.errors.show("Planning failed", e, self.error_md)
                     self._after_plan_failure(e)
                     return False
                 self.error_md.content = ""
@@ -340,34 +377,27 @@ class Panels:
         """Send the instruction and the episode's scene (or one's own observation, its files)
         to a Zenoh planning worker and show the plan it returns (re-tunable here from its
         flows, like an opened plan file)."""
-        from sadiff_core.remote.planner_worker import PlanRequest, RemotePlanningError
+        from sadiff_core.remote.planner_worker import RemotePlanningError
 
-        ep = self.session.episode
         with self._busy(30.0, "Planning on a Zenoh planning worker…", "*Planning on a worker…*"):
             try:
-                settings = dict(n_samples=int(self.samples.value), steps=int(self.steps.value),
-                                seed=int(self.sample_seed.value), skill=skill or "")
-                if ep is not None:
-                    req = PlanRequest(instruction, scene={"task": ep.task.name, "seed": ep.seed, "variant": ep.variant},
-                                      **settings)
-                elif self.session.loaded is not None:  # one's own observation travels with the request
-                    req = PlanRequest(instruction, observation_zip=self.session.loaded.to_zip(), **settings)
-                else:
-                    raise PlanningError("No scene is loaded yet: pick a task and seed, or open an observation of your own.")
+                req = self.session.worker_request(instruction, self._planner_config(), skill)
                 t = time.perf_counter()
                 plan, worker = self.robots.planners.plan(req)
-                with self.session.lock:
-                    self.planning.show_plan_record(plan)
+                self.planning.show_plan_record(plan)  # under the tab's lock
                 self.error_md.content = ""
                 self.error_md.visible = False
-                self.status_md.content = (f"Planned **{plan.skill}** for *{md_escape(plan.target)}* on worker `{worker}` "
-                                          f"in {time.perf_counter() - t:.2f} s.")
+                self.status_md.content = (
+                    f"Planned **{plan.skill}** for *{md_escape(plan.target)}* "
+                    f"on worker `{worker}` "
+                    f"in {time.perf_counter() - t:.2f} s."
+                )
                 return True
             except (ValueError, RemotePlanningError, PlanningError) as e:
-                self._show_error("Could not plan", e, expected=True)
+                self.errors.show("Could not plan", e, self.error_md, expected=True)
                 return False
             except Exception as e:
-                self._show_error("Planning on a worker failed", e)
+                self.errors.show("Planning on a worker failed", e, self.error_md)
                 return False
 
     def plan_steps(self, instruction: str, subtasks: list) -> bool:
@@ -385,24 +415,30 @@ class Panels:
             if k + 1 < n:
                 self.status_md.content = f"Step {k + 1} of {n} done; planning step {k + 2} on the state it left…"
 
-        with self._busy(5.0, f"Decomposed into {n} steps; planning step 1 on the scene as it is…",
-                        "*Planning step 1…*"):
+        with self._busy(
+            5.0, f"Decomposed into {n} steps; planning step 1 on the scene as it is…", "*Planning step 1…*"
+        ):
             self.error_md.visible = False
             self._show_steps(subtasks)
-            with self.session.lock:
+            with self._lock:
                 try:
-                    stages = self.session.plan_sequence(instruction, subtasks, self._planner_config(),
-                                                        on_stage=on_stage)
+                    stages = self.session.plan_sequence(
+                        instruction, subtasks, self._planner_config(), on_stage=on_stage
+                    )
                 except Exception as e:
-                    self._show_error("Planning the steps failed", e)
+                    self.errors.show("Planning the steps failed", e, self.error_md)
                     self._after_plan_failure(e)
                     return False
                 s = self.session
                 self._show_steps(subtasks)
                 failed = next((k for k, st in enumerate(stages) if st.error), None)
                 if failed is not None:
-                    self._show_error(f"Step {failed + 1} could not be done", Exception(stages[failed].error),
-                                     expected=True)
+                    self.errors.show(
+                        f"Step {failed + 1} could not be done",
+                        Exception(stages[failed].error),
+                        self.error_md,
+                        expected=True,
+                    )
                 if s.plan is not None:
                     self._redraw_step()
                     self.planning.show_playback()
@@ -413,11 +449,11 @@ class Panels:
     def show_step(self, k: int) -> bool:
         """Show step ``k`` of the sequence: its detections, flow, lifting and motion (the
         playback of the whole run stays)."""
-        with self.session.lock:
+        with self._lock:
             try:
                 self.session.show_stage(k)
             except PlanningError as e:
-                self._show_error("Cannot show that step", e, expected=True)
+                self.errors.show("Cannot show that step", e, self.error_md, expected=True)
                 return False
             self._redraw_step()
             self._show_steps([st.subtask for st in self.session.stages])
@@ -481,8 +517,9 @@ class Panels:
                 self.task.value, self.seed.value, self.variant.value = ep.task.name, ep.seed, ep.variant
             finally:
                 self._quiet = False
-            self.view.show_episode(ep.model, ep.data, *ep.camera(self.config.display_px, self.config.display_px),
-                                   s.display_rgb)
+            self.view.show_episode(
+                ep.model, ep.data, *ep.camera(self.config.display_px, self.config.display_px), s.display_rgb
+            )
             self.episode_md.content = _episode_markdown(s)
         self.instruction.value = s.instruction
         self.error_md.visible = False
@@ -503,7 +540,8 @@ class Panels:
         self.offer_button.visible = False
         fit = getattr(e, "fit", None)
         dets = sorted(self.session.detections, key=lambda d: {"target": 0, "reference": 1}.get(d.box.role, 2))
-        enough = len(dets) >= (1 if fit is not None and fit.skill in OPENING_SKILLS else 2)  # the reading must be plannable
+        # The reading must be plannable: an opening names one object, the others two.
+        enough = len(dets) >= (1 if fit is not None and fit.skill in OPENING_SKILLS else 2)
         if fit is not None and fit.skill and dets and enough:
             names = " → ".join(f"the {d.label}" for d in dets[:2])
             self._offer = (self.instruction.value, fit.skill)
@@ -528,15 +566,6 @@ class Panels:
             [DetectionGlyph(d.label, d.lo_m, d.hi_m, d.points_base) for d in dets if d.lo_m is not None]
         )
 
-    def _show_error(self, title: str, error: Exception, expected: bool = False) -> None:
-        text = str(error) if expected else f"{type(error).__name__}: {error}"
-        if not expected:
-            traceback.print_exception(error)
-        self.error_md.content = f"**{title}.** {md_escape(text)}"
-        self.error_md.visible = True
-        if self.notify is not None:
-            self.notify(title, text, "red")
-
 
 def _episode_markdown(session: Session) -> str:
     ep = session.episode
@@ -546,8 +575,9 @@ def _episode_markdown(session: Session) -> str:
     return f"**{ep.task.name}** · skill `{ep.task.skill}` · robot `{ep.robot.name}`  \nObjects: {objs}"
 
 
-def steps_markdown(subtasks: list, stages: list, shown: int | None, playing: int | None,
-                   labels: dict[str, str] | None = None) -> str:
+def steps_markdown(
+    subtasks: list, stages: list, shown: int | None, playing: int | None, labels: dict[str, str] | None = None
+) -> str:
     """The decomposed steps as a table: skill, objects, the sentence planned, and how it went.
 
     Args:
@@ -555,10 +585,16 @@ def steps_markdown(subtasks: list, stages: list, shown: int | None, playing: int
             whose plan is drawn and the one the playback is in. labels: object name → phrase.
     """
     labels = labels or {}
-    lines = ["**Steps** (planned in order, each on the state the one before left)", "",
-             "| # | skill | objects | planned as | status |", "|---|---|---|---|---|"]
+    lines = [
+        "**Steps** (planned in order, each on the state the one before left)",
+        "",
+        "| # | skill | objects | planned as | status |",
+        "|---|---|---|---|---|",
+    ]
     for k, st in enumerate(subtasks):
-        objs = labels.get(st.target, st.target) + (f" → {labels.get(st.reference, st.reference)}" if st.reference else "")
+        objs = labels.get(st.target, st.target)
+        if st.reference:
+            objs += f" → {labels.get(st.reference, st.reference)}"
         if k < len(stages):
             g = stages[k]
             if g.error:
@@ -574,8 +610,10 @@ def steps_markdown(subtasks: list, stages: list, shown: int | None, playing: int
         mark = " ▶" if k == playing else ""
         num = f"**{k + 1}**" if k == shown else str(k + 1)
         why = "" if st.why == "as written" else f" *({md_escape(st.why)})*"
-        lines.append(f"| {num}{mark} | {st.skill or 'classifier'} | {md_escape(objs)} | "
-                     f"{md_escape(st.instruction)}{why} | {status} |")
+        lines.append(
+            f"| {num}{mark} | {st.skill or 'classifier'} | {md_escape(objs)} | "
+            f"{md_escape(st.instruction)}{why} | {status} |"
+        )
     return "\n".join(lines)
 
 

@@ -13,27 +13,35 @@ and turns the tuning controls into session calls:
   re-plans the motion.
 - **Playback**: run the plan in MuJoCo (headless); the 3D robot replays the simulated body
   poses with a timeline; the verdict is the task's physical predicate.
-- **Plan file**: download the plan record as JSON.
+- **Plan file**: download the plan record as JSON, or open one (a file, or a planning worker's
+  answer).
+
+The tab's callbacks here (tuning, Run, opening a plan) take the tab's lock, shared with
+:class:`~app.panels.Panels`, so a re-solve never redraws over a plan being drawn; failures go to
+the tab's :class:`~app.error_display.ErrorDisplay`.
 """
 
 from __future__ import annotations
 
+import threading
 import time
-import traceback
 from collections.abc import Callable
 
 import numpy as np
 import viser
 
+from app.error_display import ErrorDisplay
 from app.image_pool import ImagePool
 from app.image_view import draw_samples, draw_track_frames, draw_tracks
+from app.markdown import md_escape
 from app.plan_view import PATH_COLOURS, LiftGlyphs, PlanView
 from app.player import Player
 from app.scene_view import SceneView
 from app.session import Session
+from robot.names import SKILLS
 from sadiff_core.lifting.lift import LiftSettings
 from sadiff_core.plan import Plan
-from robot.names import SKILLS
+from sadiff_core.planner import PlanningError
 
 __all__ = ["PlanPanels", "skill_markdown"]
 
@@ -56,12 +64,16 @@ def skill_markdown(probs: dict[str, float], chosen: str, min_prob: float, forced
     if forced:
         lines.append(f"\nSkill **{chosen}** chosen by the operator.")
     elif best < min_prob:
-        lines.append(f"\n<span style='color:rgb(210,110,0)'><b>No known skill fits this instruction</b></span> "
-                     f"(best {100 * best:.0f} % < {100 * min_prob:.0f} %). Rephrase it, or choose the skill.")
+        lines.append(
+            f"\n<span style='color:rgb(210,110,0)'><b>No known skill fits this instruction</b></span> "
+            f"(best {100 * best:.0f} % < {100 * min_prob:.0f} %). Rephrase it, or choose the skill."
+        )
     if fit is not None and fit.skill:
         near = "; ".join(f"*{md_escape(t)}* ({lab}, {sim:.2f})" for lab, t, sim in fit.neighbours[:3])
-        lines.append(f"\nRead as *{md_escape(fit.action)}*; the closest known instructions: {near}. "
-                     f"In scope {100 * fit.in_scope:.0f} %.")
+        lines.append(
+            f"\nRead as *{md_escape(fit.action)}*; the closest known instructions: {near}. "
+            f"In scope {100 * fit.in_scope:.0f} %."
+        )
     return "\n".join(lines)
 
 
@@ -70,8 +82,10 @@ def understanding_markdown(boxes, skill: str, fit=None) -> str:
     the deciding words (the scope model's nearest known requests)."""
     if not boxes:
         return ""
+
     def say(b):
         return f"the {md_escape(b.phrase or b.name)}"
+
     target = next((b for b in boxes if b.role == "target"), boxes[0])
     ref = next((b for b in boxes if b.role == "reference"), None)
     others = [b for b in boxes if b is not target and b is not ref]
@@ -86,11 +100,6 @@ def understanding_markdown(boxes, skill: str, fit=None) -> str:
     return text + "."
 
 
-def md_escape(text: str) -> str:
-    """``text`` with markdown's special characters escaped (shown as typed)."""
-    return "".join("\\" + c if c in "\\`*_[]<>#|" else c for c in text)
-
-
 class PlanPanels:
     """Skill, flow, tuning, playback and plan-file folders on a tab's GUI.
 
@@ -99,16 +108,28 @@ class PlanPanels:
             robot's bodies move there during playback). plan_view: the plan's 3D glyphs.
         notify: notification callback (title, body, colour) or None.
         send_file: ``client.send_file_download`` or None (no download button then).
+        errors: the tab's error display (default: one on ``notify``).
+        lock: the tab's lock (re-entrant), shared with the tab's other panels (default: a new one).
     """
 
-    def __init__(self, gui: viser.GuiApi, session: Session, scene_view: SceneView, plan_view: PlanView,
-                 notify: Callable[[str, str, str], None] | None = None,
-                 send_file: Callable[[str, bytes], None] | None = None) -> None:
+    def __init__(
+        self,
+        gui: viser.GuiApi,
+        session: Session,
+        scene_view: SceneView,
+        plan_view: PlanView,
+        notify: Callable[[str, str, str], None] | None = None,
+        send_file: Callable[[str, bytes], None] | None = None,
+        errors: ErrorDisplay | None = None,
+        lock: threading.RLock | None = None,
+    ) -> None:
         self.gui = gui
         self.session = session
         self.scene_view = scene_view
         self.plan_view = plan_view
         self.notify = notify
+        self.errors = errors or ErrorDisplay(notify)
+        self._lock = lock or threading.RLock()
         self.send_file = send_file
         self._tuning_quiet = False
         self._flow_images: list[viser.GuiImageHandle] = []
@@ -123,36 +144,86 @@ class PlanPanels:
         with gui.add_folder("Skill"):
             self.skill_md = gui.add_markdown("*Plan an instruction to see its skill.*")
         with gui.add_folder("Flow") as self.flow_folder:
-            self.step_slider = gui.add_slider("Denoising step", min=1, max=2, step=1, initial_value=2, disabled=True,
-                                              hint="DDIM step whose decoded flow is shown (the last is the final flow)")
-            self.frame_slider = gui.add_slider("Frame", min=0, max=31, step=1, initial_value=0, disabled=True,
-                                               hint="Frame of the final flow (and of its 3D lifting)")
+            self.step_slider = gui.add_slider(
+                "Denoising step",
+                min=1,
+                max=2,
+                step=1,
+                initial_value=2,
+                disabled=True,
+                hint="DDIM step whose decoded flow is shown (the last is the final flow)",
+            )
+            self.frame_slider = gui.add_slider(
+                "Frame",
+                min=0,
+                max=31,
+                step=1,
+                initial_value=0,
+                disabled=True,
+                hint="Frame of the final flow (and of its 3D lifting)",
+            )
             self.play_buttons = gui.add_button_group("Play", ["▶ flow", "▶ denoising", "❚❚"])
             self.flow_md = gui.add_markdown("")
         with gui.add_folder("Tuning"):
-            self.lam = gui.add_slider("λ (prior weight)", min=0.0, max=10.0, step=0.1, initial_value=1.0, disabled=True,
-                                      hint="Weight of the skill prior in the lifting (0 = the flow alone)")
-            self.use_prior = gui.add_checkbox("Skill prior", True, disabled=True, hint="Lift with the trajectory prior φ")
-            self.template = gui.add_dropdown("Template", [AUTO, *skills], initial_value=AUTO, disabled=True,
-                                             hint="Whose trajectory template is the prior (predicted = the plan's skill)")
-            self.scale = gui.add_slider("Prior scale", min=0.25, max=2.0, step=0.05, initial_value=1.0, disabled=True,
-                                        hint="The prior's displacement from the start, times this")
-            self.sample = gui.add_dropdown("Flow sample", [BEST], initial_value=BEST, disabled=True,
-                                           hint="Which sampled flow to execute (best = best-lifting, with fallback)")
-            self.samples_image = gui.add_image(np.full((8, 8, 3), 235, np.uint8), label="all flow samples (#k)",
-                                               format="jpeg", visible=False)
+            self.lam = gui.add_slider(
+                "λ (prior weight)",
+                min=0.0,
+                max=10.0,
+                step=0.1,
+                initial_value=1.0,
+                disabled=True,
+                hint="Weight of the skill prior in the lifting (0 = the flow alone)",
+            )
+            self.use_prior = gui.add_checkbox(
+                "Skill prior", True, disabled=True, hint="Lift with the trajectory prior φ"
+            )
+            self.template = gui.add_dropdown(
+                "Template",
+                [AUTO, *skills],
+                initial_value=AUTO,
+                disabled=True,
+                hint="Whose trajectory template is the prior (predicted = the plan's skill)",
+            )
+            self.scale = gui.add_slider(
+                "Prior scale",
+                min=0.25,
+                max=2.0,
+                step=0.05,
+                initial_value=1.0,
+                disabled=True,
+                hint="The prior's displacement from the start, times this",
+            )
+            self.sample = gui.add_dropdown(
+                "Flow sample",
+                [BEST],
+                initial_value=BEST,
+                disabled=True,
+                hint="Which sampled flow to execute (best = best-lifting, with fallback)",
+            )
+            self.samples_image = gui.add_image(
+                np.full((8, 8, 3), 235, np.uint8), label="all flow samples (#k)", format="jpeg", visible=False
+            )
             self.tuning_md = gui.add_markdown("")
         with gui.add_folder("Playback") as self.playback_folder:
-            self.execute_button = gui.add_button("Run in MuJoCo", icon=viser.Icon.PLAYER_PLAY, disabled=True,
-                                                 hint="Execute the plan in the physics simulator and replay it")
+            self.execute_button = gui.add_button(
+                "Run in MuJoCo",
+                icon=viser.Icon.PLAYER_PLAY,
+                disabled=True,
+                hint="Execute the plan in the physics simulator and replay it",
+            )
             self.timeline = gui.add_slider("Time (s)", min=0.0, max=1.0, step=0.04, initial_value=0.0, disabled=True)
             self.playback_play = gui.add_button("Play / pause", icon=viser.Icon.PLAYER_PAUSE, disabled=True)
             self.verdict_md = gui.add_markdown("")
         with gui.add_folder("Plan file", expand_by_default=False):
-            self.download = gui.add_button("Download plan (JSON)", icon=viser.Icon.DOWNLOAD, disabled=True,
-                                           visible=send_file is not None)
-            self.upload = gui.add_upload_button("Open a plan (JSON)", icon=viser.Icon.UPLOAD, mime_type="application/json",
-                                                hint="A plan downloaded from the studio or written by the benchmark")
+            self.download = gui.add_button(
+                "Download plan (JSON)", icon=viser.Icon.DOWNLOAD, disabled=True, visible=send_file is not None
+            )
+            self.upload = gui.add_upload_button(
+                "Open a plan (JSON)",
+                icon=viser.Icon.UPLOAD,
+                mime_type="application/json",
+                hint="A plan downloaded from the studio or written by the benchmark",
+            )
             self.plan_md = gui.add_markdown("")
 
         self._frame_pool = ImagePool(gui, self.flow_folder, self.flow_md.order - 0.5)
@@ -169,7 +240,9 @@ class PlanPanels:
             control.on_update(lambda _: self.retune())
         self.sample.on_update(lambda _: self.retune(lift=False))
         self.execute_button.on_click(lambda _: self.execute())
-        self.timeline.on_update(lambda _: self._from_slider(self.playback_player, self._playback_index(self.timeline.value)))
+        self.timeline.on_update(
+            lambda _: self._from_slider(self.playback_player, self._playback_index(self.timeline.value))
+        )
         self.playback_play.on_click(lambda _: self.playback_player.toggle())
         self.download.on_click(lambda _: self._download())
         self.upload.on_upload(lambda _: self.open_plan_file(self.upload.value.name, self.upload.value.content))
@@ -191,8 +264,16 @@ class PlanPanels:
         self.plan_view.clear()
         self.samples_image.visible = False
         self.skill_md.content = message or "*Plan an instruction to see its skill.*"
-        for c in (self.step_slider, self.frame_slider, self.lam, self.use_prior, self.template, self.scale, self.sample,
-                  self.download):
+        for c in (
+            self.step_slider,
+            self.frame_slider,
+            self.lam,
+            self.use_prior,
+            self.template,
+            self.scale,
+            self.sample,
+            self.download,
+        ):
             c.disabled = True
         self.flow_md.content = self.tuning_md.content = self.plan_md.content = ""
         if not keep_playback:
@@ -206,8 +287,9 @@ class PlanPanels:
         """The skill chart of a refused proposal (no flows drawn)."""
         prop = self.session.proposal
         if prop is not None:
-            self.skill_md.content = skill_markdown(prop.skill_probs, "", self.session.config.min_skill_prob, forced,
-                                                   prop.fit)
+            self.skill_md.content = skill_markdown(
+                prop.skill_probs, "", self.session.config.min_skill_prob, forced, prop.fit
+            )
 
     def show_lifting(self, forced: bool = False) -> None:
         """Draw the new plan's first half, before its motion exists: skill chart, flow images of
@@ -217,8 +299,11 @@ class PlanPanels:
         if prop is None or lifted is None:
             return
         self.clear(keep_playback=s.playback is not None)  # another step of a run: its playback stays
-        self.skill_md.content = (understanding_markdown(prop.boxes, prop.skill, prop.fit) + "\n\n"
-                                 + skill_markdown(prop.skill_probs, prop.skill, s.config.min_skill_prob, forced, prop.fit))
+        self.skill_md.content = (
+            understanding_markdown(prop.boxes, prop.skill, prop.fit)
+            + "\n\n"
+            + skill_markdown(prop.skill_probs, prop.skill, s.config.min_skill_prob, forced, prop.fit)
+        )
         self._send_flow_images(lifted.best)
         self._quietly_set_tuning(len(prop.flows_px))
         self._draw_lifting()
@@ -240,8 +325,10 @@ class PlanPanels:
             c.disabled = sequence  # a later step was planned on this one's outcome: re-plan to change it
         self.download.disabled = False
         if sequence:
-            self.tuning_md.content = ("*A step of a sequence: each step was planned on the state the one before "
-                                      "left, so tuning one would stale the rest; plan again to change it.*")
+            self.tuning_md.content = (
+                "*A step of a sequence: each step was planned on the state the one before "
+                "left, so tuning one would stale the rest; plan again to change it.*"
+            )
 
     def _send_flow_images(self, sample: int) -> None:
         """Every frame of flow sample ``sample``, and every denoising step, as hidden images."""
@@ -252,10 +339,13 @@ class PlanPanels:
         T = flow.shape[0]
         steps = [] if prop.intermediates_px is None else list(prop.intermediates_px[:, sample])
         self._shown_image = None
-        self._flow_images = self._frame_pool.fill(draw_track_frames(rgb, flow, px),
-                                                  (f"flow · frame {t}" for t in range(T)))
-        self._step_images = self._step_pool.fill((draw_tracks(rgb, f, T - 1, px) for f in steps[:-1]),
-                                                 (f"denoising · step {k + 1} of {len(steps)}" for k in range(len(steps) - 1)))
+        self._flow_images = self._frame_pool.fill(
+            draw_track_frames(rgb, flow, px), (f"flow · frame {t}" for t in range(T))
+        )
+        self._step_images = self._step_pool.fill(
+            (draw_tracks(rgb, f, T - 1, px) for f in steps[:-1]),
+            (f"denoising · step {k + 1} of {len(steps)}" for k in range(len(steps) - 1)),
+        )
         self.frame_slider.max = T - 1
         self.frame_slider.disabled = False
         self.step_slider.max = max(2, len(steps))
@@ -267,8 +357,9 @@ class PlanPanels:
         S = prop.flows_px.shape[0]
         self.samples_image.image = draw_samples(rgb, prop.flows_px, px, sample)  # once per plan or pick
         self.samples_image.visible = S > 1
-        self.flow_md.content = (f"{S} sample{'s' * (S > 1)}, showing #{sample} · {T} frames · "
-                                f"{len(steps)} DDIM steps drawn")
+        self.flow_md.content = (
+            f"{S} sample{'s' * (S > 1)}, showing #{sample} · {T} frames · {len(steps)} DDIM steps drawn"
+        )
         self._shown_sample = sample
 
     def _show_image(self, handle: viser.GuiImageHandle | None) -> None:
@@ -297,19 +388,25 @@ class PlanPanels:
         s = self.session
         lifted = s.lifted
         b = self._shown_sample if self._shown_sample is not None else lifted.best
-        g = LiftGlyphs.from_lifting(lifted.points_base_m, lifted.T_base_rel[b], lifted.centroid_base_m[b],
-                                    lifted.prior_base_m[b])
+        g = LiftGlyphs.from_lifting(
+            lifted.points_base_m, lifted.T_base_rel[b], lifted.centroid_base_m[b], lifted.prior_base_m[b]
+        )
         self.plan_view.show_lifting(g, frame=self.frame_slider.value)
         res = lifted.residual_px[b]
-        prior = "off" if not np.all(np.isfinite(lifted.prior_base_m[b])) else (
-            f"{100 * float(np.nanmean(lifted.prior_dist_m[b])):.1f} cm mean distance from φ")
+        prior = (
+            "off"
+            if not np.all(np.isfinite(lifted.prior_base_m[b]))
+            else (f"{100 * float(np.nanmean(lifted.prior_dist_m[b])):.1f} cm mean distance from φ")
+        )
         self.tuning_md.content = (
-            f"Sample #{b}: reprojection RMS {float(np.nanmean(res)):.2f} px mean, {float(np.nanmax(res)):.2f} px worst; "
+            f"Sample #{b}: reprojection RMS {float(np.nanmean(res)):.2f} px mean, "
+            f"{float(np.nanmax(res)):.2f} px worst; "
             f"prior {prior}; {int(np.sum(lifted.converged[b]))}/{len(res)} frames converged.  \n"
             f"Scores (lower is better): {', '.join(f'#{k} {v:.2f}' for k, v in enumerate(lifted.score))}  \n"
             f"<span style='color:rgb{PATH_COLOURS['lifted']}'>━ lifted path</span> · "
             f"<span style='color:rgb{PATH_COLOURS['prior']}'>━ prior φ</span> · "
-            f"<span style='color:rgb{PATH_COLOURS['tcp']}'>━ end-effector</span>")
+            f"<span style='color:rgb{PATH_COLOURS['tcp']}'>━ end-effector</span>"
+        )
 
     def _draw_motion(self) -> None:
         plan = self.session.plan
@@ -331,32 +428,38 @@ class PlanPanels:
     # ------------------------------------------------------------ tuning
     def current_lift(self) -> LiftSettings:
         base = self.session.plan_config.lift
-        return LiftSettings(lam=float(self.lam.value), use_prior=bool(self.use_prior.value),
-                            prior_sigma_m=base.prior_sigma_m, rotation_prior=base.rotation_prior,
-                            prior_sigma_rad=base.prior_sigma_rad,
-                            prior_skill=None if self.template.value == AUTO else self.template.value,
-                            prior_scale=float(self.scale.value), solver=base.solver)
+        return LiftSettings(
+            lam=float(self.lam.value),
+            use_prior=bool(self.use_prior.value),
+            prior_sigma_m=base.prior_sigma_m,
+            rotation_prior=base.rotation_prior,
+            prior_sigma_rad=base.prior_sigma_rad,
+            prior_skill=None if self.template.value == AUTO else self.template.value,
+            prior_scale=float(self.scale.value),
+            solver=base.solver,
+        )
 
     def retune(self, lift: bool = True) -> bool:
         """Re-solve from the same flows with the tuning controls; redraw. Returns success."""
         if self._tuning_quiet or self.session.proposal is None:
             return False
-        try:
-            t0 = time.perf_counter()
-            if lift:
-                self.session.relift(self.current_lift())
-                self.last_resolve_ms["lifting"] = 1000 * (time.perf_counter() - t0)
-                self._draw_lifting()
-            t1 = time.perf_counter()
-            sample = None if self.sample.value == BEST else int(self.sample.value)
-            self.session.resolve_motion(sample)
-            self.last_resolve_ms["motion"] = 1000 * (time.perf_counter() - t1)
-            self._show_executed_sample()
-            self._draw_motion()
-            return True
-        except Exception as e:
-            self._error("Re-solving failed", e)
-            return False
+        with self._lock:
+            try:
+                t0 = time.perf_counter()
+                if lift:
+                    self.session.relift(self.current_lift())
+                    self.last_resolve_ms["lifting"] = 1000 * (time.perf_counter() - t0)
+                    self._draw_lifting()
+                t1 = time.perf_counter()
+                sample = None if self.sample.value == BEST else int(self.sample.value)
+                self.session.resolve_motion(sample)
+                self.last_resolve_ms["motion"] = 1000 * (time.perf_counter() - t1)
+                self._show_executed_sample()
+                self._draw_motion()
+                return True
+            except Exception as e:
+                self._error("Re-solving failed", e)
+                return False
 
     def _show_executed_sample(self) -> None:
         """Where the motion executes another sample than the one drawn (picked, or the
@@ -414,16 +517,17 @@ class PlanPanels:
     # ------------------------------------------------------------ playback
     def execute(self) -> bool:
         """Run the plan in MuJoCo and start its replay. Returns success of the call (not of the task)."""
-        self.execute_button.disabled = True
-        try:
-            self.session.execute()
-        except Exception as e:
-            self._error("Execution failed", e)
+        with self._lock:
+            self.execute_button.disabled = True
+            try:
+                self.session.execute()
+            except Exception as e:
+                self._error("Execution failed", e)
+                self.execute_button.disabled = False
+                return False
             self.execute_button.disabled = False
-            return False
-        self.execute_button.disabled = False
-        self.show_playback()
-        return True
+            self.show_playback()
+            return True
 
     def show_playback(self) -> None:
         """Load the session's playback into the timeline, send its camera frames, start it."""
@@ -438,11 +542,16 @@ class PlanPanels:
         self.playback_player.load(F)
         self._send_camera_frames(pb.camera_rgb)
         self._on_playback_frame(0)
-        verdict = ("<span style='color:rgb(30,150,60)'><b>Success</b></span>" if pb.success
-                   else "<span style='color:rgb(210,40,40)'><b>Failure</b></span>")
+        verdict = (
+            "<span style='color:rgb(30,150,60)'><b>Success</b></span>"
+            if pb.success
+            else "<span style='color:rgb(210,40,40)'><b>Failure</b></span>"
+        )
         prog = ", ".join(f"{k} {v:.2f}" if isinstance(v, float) else f"{k} {v}" for k, v in pb.progress.items())
-        self.verdict_md.content = (f"{verdict} by the task's physical predicate ({prog}). "
-                                   f"Simulated {pb.frame_time_s[-1]:.1f} s in {pb.wall_s:.2f} s.")
+        self.verdict_md.content = (
+            f"{verdict} by the task's physical predicate ({prog}). "
+            f"Simulated {pb.frame_time_s[-1]:.1f} s in {pb.wall_s:.2f} s."
+        )
         self.playback_player.play()
 
     def _clear_camera(self) -> None:
@@ -493,8 +602,7 @@ class PlanPanels:
             plan = Plan.from_json(content.decode("utf-8"))
             self.show_plan_record(plan)
         except Exception as e:
-            self._error(f"Could not open {name}", e)
-            self.plan_md.content = f"**Could not open {name}:** {e}"
+            self._error(f"Could not open {name}", e, self.plan_md)
             return False
         self.plan_md.content = f"Opened `{name}` (plan `{plan.id[:12]}`, made {plan.created_utc})."
         return True
@@ -502,17 +610,17 @@ class PlanPanels:
     def show_plan_record(self, plan: Plan) -> None:
         """Make a finished plan record (a file, or a planning worker's answer) the tab's plan
         and draw it, re-tunable from its flows. Raises what :meth:`Session.load_plan` raises."""
-        self.session.load_plan(plan)
-        if self.on_plan_opened is not None:
-            self.on_plan_opened()
-        self.clear()
-        self.show_plan()
+        with self._lock:
+            self.session.load_plan(plan)
+            if self.on_plan_opened is not None:
+                self.on_plan_opened()
+            self.clear()
+            self.show_plan()
 
-    def _error(self, title: str, e: Exception) -> None:
-        traceback.print_exception(e)
-        self.verdict_md.content = f"**{title}.** {e}"
-        if self.notify is not None:
-            self.notify(title, str(e), "red")
+    def _error(self, title: str, e: Exception, *more: viser.GuiMarkdownHandle) -> None:
+        """A failure of these panels, in the playback verdict (and ``more`` panels): a refusal
+        (a bad file, a plan that cannot run) as its message, anything else with its type."""
+        self.errors.show(title, e, self.verdict_md, *more, expected=isinstance(e, (ValueError, PlanningError)))
 
     def close(self) -> None:
         for p in (self.flow_player, self.step_player, self.playback_player):
@@ -525,5 +633,8 @@ def _motion_verdict(plan: Plan, simulated: bool) -> str:
         return "**Not executable:** " + "; ".join(plan.problems)
     text = f"Plan ready: {len(plan.q_rad)} ticks ({len(plan.q_rad) * plan.dt_s:.1f} s) on {plan.robot}."
     if not simulated:
-        text += " Planned on your own observation: there is no simulated scene to run it in; download the plan for your robot."
+        text += (
+            " Planned on your own observation: there is no simulated scene to run it in; "
+            "download the plan for your robot."
+        )
     return text

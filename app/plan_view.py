@@ -39,8 +39,13 @@ class LiftGlyphs:
     prior_base_m: np.ndarray | None
 
     @classmethod
-    def from_lifting(cls, points0_base_m: np.ndarray, T_base_rel: np.ndarray, centroid_base_m: np.ndarray,
-                     prior_base_m: np.ndarray | None) -> "LiftGlyphs":
+    def from_lifting(
+        cls,
+        points0_base_m: np.ndarray,
+        T_base_rel: np.ndarray,
+        centroid_base_m: np.ndarray,
+        prior_base_m: np.ndarray | None,
+    ) -> "LiftGlyphs":
         """From the first-frame points (N, 3; NaN at depth holes) and T_{1→t} (T, 4, 4), base frame."""
         p = np.asarray(points0_base_m, np.float64)
         p = p[np.all(np.isfinite(p), axis=1)]
@@ -80,22 +85,44 @@ class PlanView:
         self._lift_root = self.scene.add_frame(f"{self.root}/lift", show_axes=False)
         colours = track_colours(N)
         self._frames = [
-            self.scene.add_point_cloud(f"{self.root}/lift/points/t{t:02d}", g.points_base_m[t].astype(np.float32), colours,
-                                       point_size=0.006, point_shape="circle", visible=t == self._frame)
+            self.scene.add_point_cloud(
+                f"{self.root}/lift/points/t{t:02d}",
+                g.points_base_m[t].astype(np.float32),
+                colours,
+                point_size=0.006,
+                point_shape="circle",
+                visible=t == self._frame,
+            )
             for t in range(T)
         ]
         if T > 1 and N:
             segs = np.stack([g.points_base_m[:-1], g.points_base_m[1:]], axis=2).reshape(-1, 2, 3)  # (T-1)·N
             cols = np.repeat(np.tile(colours[None], (T - 1, 1, 1)).reshape(-1, 1, 3), 2, axis=1)
-            self.scene.add_line_segments(f"{self.root}/lift/tracks", segs.astype(np.float32), cols, thickness=1.5,
-                                         thickness_units="screen")
-            self.scene.add_line_segments(f"{self.root}/lift/centroid", _polyline(g.centroid_base_m), PATH_COLOURS["lifted"],
-                                         thickness=5.0, thickness_units="screen")
+            self.scene.add_line_segments(
+                f"{self.root}/lift/tracks", segs.astype(np.float32), cols, thickness=1.5, thickness_units="screen"
+            )
+            self.scene.add_line_segments(
+                f"{self.root}/lift/centroid",
+                _polyline(g.centroid_base_m),
+                PATH_COLOURS["lifted"],
+                thickness=5.0,
+                thickness_units="screen",
+            )
             if g.prior_base_m is not None:
-                self.scene.add_line_segments(f"{self.root}/lift/prior", _polyline(g.prior_base_m), PATH_COLOURS["prior"],
-                                             thickness=4.0, thickness_units="screen")
-                self.scene.add_point_cloud(f"{self.root}/lift/prior_end", g.prior_base_m[-1:].astype(np.float32),
-                                           PATH_COLOURS["prior"], point_size=0.016, point_shape="circle")
+                self.scene.add_line_segments(
+                    f"{self.root}/lift/prior",
+                    _polyline(g.prior_base_m),
+                    PATH_COLOURS["prior"],
+                    thickness=4.0,
+                    thickness_units="screen",
+                )
+                self.scene.add_point_cloud(
+                    f"{self.root}/lift/prior_end",
+                    g.prior_base_m[-1:].astype(np.float32),
+                    PATH_COLOURS["prior"],
+                    point_size=0.016,
+                    point_shape="circle",
+                )
 
     def show_frame(self, t: int) -> None:
         """Show the lifted keypoints of flow frame ``t`` (toggles visibility; nothing is resent)."""
@@ -116,8 +143,9 @@ class PlanView:
             return
         p = np.asarray(T_base_tcp)[::every, :3, 3]
         p = np.concatenate([p, np.asarray(T_base_tcp)[-1:, :3, 3]])
-        self._tcp = self.scene.add_line_segments(f"{self.root}/tcp", _polyline(p), PATH_COLOURS["tcp"], thickness=3.0,
-                                                 thickness_units="screen")
+        self._tcp = self.scene.add_line_segments(
+            f"{self.root}/tcp", _polyline(p), PATH_COLOURS["tcp"], thickness=3.0, thickness_units="screen"
+        )
 
     def clear(self) -> None:
         if self._lift_root is not None:

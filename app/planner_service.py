@@ -2,8 +2,10 @@
 
 Loading the checkpoint takes seconds and its weights tens of megabytes, so the tabs share one
 :class:`~sadiff_core.planner.Planner`. Sampling flows runs torch on every core, so one tab
-samples at a time (the others wait for :meth:`PlannerService.propose`); the lifting and the IK
-are numpy and run in each tab's own callback thread.
+samples at a time (the others wait for :meth:`PlannerService.propose`); the lifting
+(:meth:`PlannerService.lift`) and the motion (:meth:`PlannerService.solve`, primitive and IK)
+are numpy and run in each tab's own callback thread, several tabs at once. The tabs call these
+three methods, never the planner itself, so the service decides what is serialised.
 """
 
 from __future__ import annotations
@@ -11,7 +13,9 @@ from __future__ import annotations
 import threading
 from pathlib import Path
 
-from sadiff_core.planner import Planner
+from sadiff_core.lifting.lift import LiftedFlows, LiftSettings
+from sadiff_core.plan import Plan
+from sadiff_core.planner import Planner, Proposal
 
 __all__ = ["PlannerService"]
 
@@ -44,7 +48,8 @@ class PlannerService:
                 if not (self.checkpoint / "config.json").is_file():
                     raise FileNotFoundError(
                         f"no flow model at {self.checkpoint} (expected its config.json); the repository ships "
-                        "checkpoints/sadiff_flow, or train one with `sadiff-train`")
+                        "checkpoints/sadiff_flow, or train one with `sadiff-train`"
+                    )
                 if self.threads:
                     import torch
 
@@ -58,8 +63,22 @@ class PlannerService:
         t = self.planner.templates
         return list(t.modes) if t is not None else []
 
-    def propose(self, *args, **kwargs):
-        """:meth:`Planner.propose` under :attr:`sample_lock`."""
+    def propose(self, *args, **kwargs) -> Proposal:
+        """:meth:`Planner.propose` (detection, skill, flow samples) under :attr:`sample_lock`."""
         planner = self.planner
         with self.sample_lock:
             return planner.propose(*args, **kwargs)
+
+    def lift(self, proposal: Proposal, settings: LiftSettings | None = None) -> LiftedFlows:
+        """:meth:`Planner.lift`: every flow sample of ``proposal`` lifted to 3D with ``settings``.
+
+        Not under :attr:`sample_lock`: a lifting is tens of ms of numpy, and a tab tuning λ must
+        not wait for another tab's sampling.
+        """
+        return self.planner.lift(proposal, settings)
+
+    def solve(self, proposal: Proposal, **kwargs) -> Plan:
+        """:meth:`Planner.solve`: the motion (primitive and IK) of ``proposal``'s lifting
+        (keyword arguments as there: robot, ik, q0, grip0, scene, config, lifted, sample).
+        Not under :attr:`sample_lock`, like :meth:`lift`."""
+        return self.planner.solve(proposal, **kwargs)

@@ -19,8 +19,13 @@ __all__ = ["RobotsPanel"]
 
 NONE = "(no executor seen)"
 HERE, WORKERS = "this machine", "Zenoh planning workers"
-_STATE_COLOUR = {"succeeded": "rgb(30,150,60)", "failed": "rgb(210,40,40)", "rejected": "rgb(210,40,40)",
-                 "interrupted": "rgb(200,120,0)", "error": "rgb(210,40,40)"}
+_STATE_COLOUR = {
+    "succeeded": "rgb(30,150,60)",
+    "failed": "rgb(210,40,40)",
+    "rejected": "rgb(210,40,40)",
+    "interrupted": "rgb(200,120,0)",
+    "error": "rgb(210,40,40)",
+}
 
 
 class RobotsPanel:
@@ -34,14 +39,24 @@ class RobotsPanel:
         self.forwarded: list[tuple[str, str]] = []  # (plan id, executor), newest last
         self._last: str | None = None
         with gui.add_folder("Robots (Zenoh)"):
-            self.plan_on = gui.add_dropdown("Plan on", [HERE, WORKERS], initial_value=HERE, visible=planners is not None,
-                                            hint="Plan here, or send the instruction to a planning worker (sadiff-planner)")
+            self.plan_on = gui.add_dropdown(
+                "Plan on",
+                [HERE, WORKERS],
+                initial_value=HERE,
+                visible=planners is not None,
+                hint="Plan here, or send the instruction to a planning worker (sadiff-planner)",
+            )
             self.workers_md = gui.add_markdown("", visible=planners is not None)
             self.executors_md = gui.add_markdown("")
-            self.executor = gui.add_dropdown("Executor", [NONE], initial_value=NONE,
-                                             hint="A robot executor on Zenoh (sadiff-executor)")
-            self.forward_button = gui.add_button("Forward plan", icon=viser.Icon.SEND, disabled=True,
-                                                 hint="Send the shown plan to the executor; its safety gate checks it")
+            self.executor = gui.add_dropdown(
+                "Executor", [NONE], initial_value=NONE, hint="A robot executor on Zenoh (sadiff-executor)"
+            )
+            self.forward_button = gui.add_button(
+                "Forward plan",
+                icon=viser.Icon.SEND,
+                disabled=True,
+                hint="Send the shown plan to the executor; its safety gate checks it",
+            )
             self.forwarded_md = gui.add_markdown("")
         self.forward_button.on_click(lambda _: self.forward())
         self.refresh()
@@ -76,16 +91,22 @@ class RobotsPanel:
     def refresh(self) -> None:
         if self.planners is not None:
             workers = self.planners.workers()
-            self.workers_md.content = ("Planning workers: " + ", ".join(f"`{w}`" for w in workers)) if workers else \
-                "*No planning worker seen. Start one: `sadiff-planner`.*"
+            self.workers_md.content = (
+                ("Planning workers: " + ", ".join(f"`{w}`" for w in workers))
+                if workers
+                else "*No planning worker seen. Start one: `sadiff-planner`.*"
+            )
         names = self.client.executors()
         options = names or [NONE]
         if tuple(self.executor.options) != tuple(options):
             keep = self.executor.value if self.executor.value in options else options[0]
             self.executor.options = options
             self.executor.value = keep
-        self.executors_md.content = ("Executors seen: " + ", ".join(f"`{n}`" for n in names)) if names else \
-            "*No executor seen. Start one: `sadiff-executor --robot panda`.*"
+        self.executors_md.content = (
+            ("Executors seen: " + ", ".join(f"`{n}`" for n in names))
+            if names
+            else "*No executor seen. Start one: `sadiff-executor --robot panda`.*"
+        )
         self.forward_button.disabled = self.session.plan is None or not names
         with self._lock:
             rows = list(self.forwarded[-8:])
@@ -104,7 +125,10 @@ class RobotsPanel:
                     elif st.reason:
                         detail = st.reason.replace("|", "/")[:300]
                     elif st.result:
-                        detail = "success by the task's predicate" if st.result.get("success") else \
-                            "executed; the task's predicate says not done"
+                        detail = (
+                            "success by the task's predicate"
+                            if st.result.get("success")
+                            else "executed; the task's predicate says not done"
+                        )
                 lines.append(f"| `{pid[:8]}` | {name} | {shown} | {detail} |")
         self.forwarded_md.content = "\n".join(lines)

@@ -82,8 +82,9 @@ def geom_trimesh(model: mujoco.MjModel, g: int) -> trimesh.Trimesh | None:
         va, nv = int(model.mesh_vertadr[m]), int(model.mesh_vertnum[m])
         fa, nf = int(model.mesh_faceadr[m]), int(model.mesh_facenum[m])
         # Compiled mesh vertices are already in the geom's frame (MuJoCo re-centres meshes).
-        mesh = trimesh.Trimesh(model.mesh_vert[va : va + nv].astype(np.float64), model.mesh_face[fa : fa + nf],
-                               process=False)
+        mesh = trimesh.Trimesh(
+            model.mesh_vert[va : va + nv].astype(np.float64), model.mesh_face[fa : fa + nf], process=False
+        )
     else:
         return None
     T = np.eye(4)
@@ -105,7 +106,11 @@ def body_meshes(model: mujoco.MjModel) -> list[BodyMesh]:
         mesh = geom_trimesh(model, g)
         if mesh is None:
             continue
-        key = (int(model.geom_bodyid[g]), tuple(round(float(c), 3) for c in rgba), int(model.geom_type[g]) in _SMOOTH_TYPES)
+        key = (
+            int(model.geom_bodyid[g]),
+            tuple(round(float(c), 3) for c in rgba),
+            int(model.geom_type[g]) in _SMOOTH_TYPES,
+        )
         groups.setdefault(key, []).append(mesh)
     out = []
     for (body, rgba, smooth), meshes in groups.items():
@@ -148,8 +153,9 @@ class SceneView:
         self._detections: viser.FrameHandle | None = None
         self.mesh_count = 0
 
-    def show_episode(self, model: mujoco.MjModel, data: mujoco.MjData, K: np.ndarray, T_base_cam: np.ndarray,
-                     image: np.ndarray) -> None:
+    def show_episode(
+        self, model: mujoco.MjModel, data: mujoco.MjData, K: np.ndarray, T_base_cam: np.ndarray, image: np.ndarray
+    ) -> None:
         """Replace the shown episode: meshes once, per-body frames, the camera with its image.
 
         Args:
@@ -179,8 +185,9 @@ class SceneView:
         self.update_poses(data)
         self._add_frustum(K, T_base_cam, image)
 
-    def show_observation(self, xyz_base_m: np.ndarray, rgb: np.ndarray, K: np.ndarray, T_base_cam: np.ndarray,
-                         image: np.ndarray) -> None:
+    def show_observation(
+        self, xyz_base_m: np.ndarray, rgb: np.ndarray, K: np.ndarray, T_base_cam: np.ndarray, image: np.ndarray
+    ) -> None:
         """Replace the shown scene with an observation of one's own: its depth as a coloured
         point cloud (sent once) and the camera with its image.
 
@@ -189,8 +196,9 @@ class SceneView:
         """
         self.clear()
         self._root_handle = self.scene.add_frame(self.root, show_axes=False)
-        self.scene.add_point_cloud(f"{self.root}/depth", np.asarray(xyz_base_m, np.float32), colors=rgb,
-                                   point_size=0.005, point_shape="square")
+        self.scene.add_point_cloud(
+            f"{self.root}/depth", np.asarray(xyz_base_m, np.float32), colors=rgb, point_size=0.005, point_shape="square"
+        )
         self._add_frustum(K, T_base_cam, image)
 
     def _add_frustum(self, K: np.ndarray, T_base_cam: np.ndarray, image: np.ndarray) -> None:
@@ -239,13 +247,30 @@ class SceneView:
             base = f"{self.root}/detections/d{i}"
             centre = (np.asarray(g.lo_m) + np.asarray(g.hi_m)) / 2.0
             dims = np.maximum(np.asarray(g.hi_m) - np.asarray(g.lo_m), 0.004)
-            self.scene.add_box(f"{base}", color=colour, dimensions=dims, wireframe=True, position=centre,
-                               cast_shadow=False, receive_shadow=False)
-            self.scene.add_label(f"{base}/label", g.label, position=(0.0, 0.0, dims[2] / 2 + 0.015),
-                                 anchor="bottom-center", font_screen_scale=0.9)
+            self.scene.add_box(
+                f"{base}",
+                color=colour,
+                dimensions=dims,
+                wireframe=True,
+                position=centre,
+                cast_shadow=False,
+                receive_shadow=False,
+            )
+            self.scene.add_label(
+                f"{base}/label",
+                g.label,
+                position=(0.0, 0.0, dims[2] / 2 + 0.015),
+                anchor="bottom-center",
+                font_screen_scale=0.9,
+            )
             if len(g.points_m):
-                self.scene.add_point_cloud(f"{base}/points", np.asarray(g.points_m) - centre, colors=colour,
-                                           point_size=0.004, point_shape="circle")
+                self.scene.add_point_cloud(
+                    f"{base}/points",
+                    np.asarray(g.points_m) - centre,
+                    colors=colour,
+                    point_size=0.004,
+                    point_shape="circle",
+                )
 
     def clear(self) -> None:
         if self._root_handle is not None:

@@ -12,6 +12,7 @@ from app.config import StudioConfig
 from app.gl_thread import GLThread
 from app.panels import Panels
 from app.planner_service import PlannerService
+from app.scene_source import check_episode_choice, episode_tasks
 from app.session import Session
 from sadiff_core.perception.detect import Detector
 
@@ -29,7 +30,8 @@ class StudioApp:
     shared ``server.gui``. Call :meth:`stop` to shut down (or use it as a context manager).
 
     Args:
-        config: studio settings.
+        config: studio settings (an unknown task or variant raises :class:`~scenes.task.TaskError`,
+            a ``ValueError``).
         detector: the detector every tab uses (default: the grounding detector); plug a
             vision-language model in here.
     """
@@ -37,23 +39,19 @@ class StudioApp:
     def __init__(self, config: StudioConfig | None = None, detector: Detector | None = None) -> None:
         self.config = config or StudioConfig()
         self.detector = detector
-        from scenes.registry import compound_task_names, task_names
-        from robot.names import VARIANTS
-
-        known = task_names() + compound_task_names()
-        if self.config.task and self.config.task not in known:
-            raise ValueError(f"unknown task {self.config.task!r}; known tasks: {', '.join(known)}")
-        if self.config.variant not in VARIANTS:
-            raise ValueError(f"unknown variant {self.config.variant!r}; accepted: {', '.join(VARIANTS)}")
+        # Refused before the server starts, in the words the episode picker uses ("" = the first task).
+        check_episode_choice(self.config.task or episode_tasks()[0], self.config.variant)
         self.gl = GLThread()
         self.planner = PlannerService(self.config.checkpoint)
         self._lock = threading.Lock()
         self.tabs: dict[int, Panels] = {}
         self._robot_panels: weakref.WeakSet = weakref.WeakSet()  # every tab's, refreshed on Zenoh changes
-        self.server = viser.ViserServer(host=self.config.host, port=self.config.port, label="SADiff Studio",
-                                        verbose=False)
-        self.server.gui.configure_theme(control_width="large", show_share_button=False, show_logo=False,
-                                        brand_color=(38, 110, 200))
+        self.server = viser.ViserServer(
+            host=self.config.host, port=self.config.port, label="SADiff Studio", verbose=False
+        )
+        self.server.gui.configure_theme(
+            control_width="large", show_share_button=False, show_logo=False, brand_color=(38, 110, 200)
+        )
         self.server.scene.set_up_direction("+z")
         self.server.initial_camera.position = CAMERA_POSITION_M
         self.server.initial_camera.look_at = CAMERA_LOOK_AT_M
@@ -73,8 +71,11 @@ class StudioApp:
         from sadiff_core.remote.planner_worker import PlannerClient
         from sadiff_core.remote.zenoh_config import ZenohConfig
 
-        zc = (ZenohConfig(file=Path(self.config.zenoh_config)) if self.config.zenoh_config
-              else ZenohConfig.loopback(self.config.zenoh_port, listen=True))
+        zc = (
+            ZenohConfig(file=Path(self.config.zenoh_config))
+            if self.config.zenoh_config
+            else ZenohConfig.loopback(self.config.zenoh_port, listen=True)
+        )
         try:
             self.zenoh = zc.open()
         except Exception as e:
@@ -99,8 +100,16 @@ class StudioApp:
 
     def new_tab(self, gui: viser.GuiApi, scene: viser.SceneApi, notify=None, send_file=None) -> Panels:
         """Build a tab's session and panels on the given GUI/scene APIs and load its first episode."""
-        panels = Panels(gui, scene, Session(self.config, self.gl, self.detector, self.planner), self.config, notify,
-                        send_file, executors=self.executors, planners=self.planners)
+        panels = Panels(
+            gui,
+            scene,
+            Session(self.config, self.gl, self.detector, self.planner),
+            self.config,
+            notify,
+            send_file,
+            executors=self.executors,
+            planners=self.planners,
+        )
         panels.load_selected()
         if panels.robots is not None:
             with self._lock:

@@ -161,8 +161,12 @@ def test_planning_panels_plan_tune_play_and_download():
     notes, files = [], []
     cfg = StudioConfig(port=_free_port(), task="pick_block_plate", seed=3, display_px=96)
     with StudioApp(cfg) as app:
-        p = app.new_tab(app.server.gui, app.server.scene, lambda *a: notes.append(a),
-                        send_file=lambda name, content: files.append((name, content)))
+        p = app.new_tab(
+            app.server.gui,
+            app.server.scene,
+            lambda *a: notes.append(a),
+            send_file=lambda name, content: files.append((name, content)),
+        )
         pp = p.planning
         p.steps.value = 4
         p.samples.value = 2
@@ -210,11 +214,18 @@ def test_planning_panels_plan_tune_play_and_download():
         p.seed.value = 5  # elsewhere; opening the file brings its scene, boxes and flows back
         assert pp.open_plan_file(*files[0])
         assert s.episode.seed == 3 and p.seed.value == 3 and s.plan.id == back.id
-        assert np.array_equal(s.proposal.flows_px, back.flows_px) and not pp.lam.disabled and "Opened" in pp.plan_md.content
+        assert (
+            np.array_equal(s.proposal.flows_px, back.flows_px)
+            and not pp.lam.disabled
+            and "Opened" in pp.plan_md.content
+        )
         pp.lam.value = 4.0  # a re-solve of the opened plan's flows
         assert s.plan.id != back.id and s.plan_config.lift.lam == 4.0
         pp.lam.value = 1.0
-        assert not pp.open_plan_file("broken.json", b'{"instruction": 3}') and "Could not open broken.json" in pp.plan_md.content
+        assert (
+            not pp.open_plan_file("broken.json", b'{"instruction": 3}')
+            and "Could not open broken.json" in pp.plan_md.content
+        )
         assert s.plan is not None  # the open plan survives a bad file
 
         p.instruction.value = "do something with the black block"  # asks for nothing a skill does

@@ -123,6 +123,7 @@ def test_direct_qp_step_equals_pink_solve_ik(robot: str) -> None:
     from robot.robots import robot_urdf
 
     cfg = robot_config(robot)
+
     def make(backend: str) -> ArmIK:
         return ArmIK(
             robot_urdf(robot),
