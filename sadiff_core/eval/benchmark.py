@@ -59,6 +59,9 @@ class EvalConfig:
             wordings of each task, cycled) or "paraphrase-tune" (its TUNE wordings: for development).
         flows: "model" or "ground_truth". lam, use_prior: the prior. n_samples, steps: sampling.
         workers: processes. skills: restrict to these skills.
+        replans: closed loop: re-plan from a new observation up to this many times where the
+            goal is not seen met (0 = single shot, the paper's protocol; see
+            :func:`~sadiff_core.eval.rollout.run_rollout`).
     """
 
     setting: str
@@ -76,6 +79,7 @@ class EvalConfig:
     workers: int = 2
     skills: tuple[str, ...] | None = None
     wordings: str = "template"
+    replans: int = 0
 
     def __post_init__(self) -> None:
         if self.setting not in SETTINGS:
@@ -90,6 +94,10 @@ class EvalConfig:
             raise EvalError(f"wordings must be one of {', '.join(WORDINGS)}, got {self.wordings!r}")
         if self.flows not in ("model", "ground_truth"):
             raise EvalError(f"flows must be 'model' or 'ground_truth', got {self.flows!r}")
+        if not 0 <= self.replans <= 10:
+            raise EvalError(f"replans must lie in 0…10, got {self.replans}")
+        if self.replans and self.flows == "ground_truth":
+            raise EvalError("--replans needs the model's flows: the ground-truth flow exists for the first frame only")
 
 
 def _seed(cfg: EvalConfig, j: int) -> int:
@@ -137,6 +145,7 @@ def build_specs(cfg: EvalConfig) -> list[RolloutSpec]:
         use_prior=cfg.use_prior,
         n_samples=cfg.n_samples,
         steps=cfg.steps,
+        replans=cfg.replans,
     )
     specs: list[RolloutSpec] = []
 
@@ -255,11 +264,14 @@ def summarise(cfg: EvalConfig, records: list[dict], wall_s: float) -> dict:
             "infeasible": int(sum(not r["feasible"] for r in rs if not r["error"])),
             "errors": int(sum(bool(r["error"]) for r in rs)),
             "skill_predicted": _counts([r["skill"] for r in rs]),
+            "success_single_shot": float(np.mean([r.get("success_single_shot", r["success"]) for r in rs])),
+            "attempts_mean": float(np.mean([max(1, len(r.get("attempts", []))) for r in rs])),
         }
     groups: dict[str, list[float]] = {}
     for label, v in table.items():
         groups.setdefault(label.split("|")[0] if "|" in label else "", []).append(v["success"])
     average = {g or "all": float(np.mean(v)) for g, v in groups.items()}
+    single = float(np.mean([v["success_single_shot"] for v in table.values()])) if table else 0.0
     timing: dict[str, dict] = {}
     for r in records:
         if r["error"]:
@@ -286,6 +298,8 @@ def summarise(cfg: EvalConfig, records: list[dict], wall_s: float) -> dict:
         "setting": cfg.setting,
         "rows": table,
         "average": average,
+        "average_single_shot": single,
+        "replans": cfg.replans,
         "rollouts_per_row": cfg.rollouts,
         "seeds": seeds,
         "flows": cfg.flows,
@@ -327,6 +341,23 @@ def to_markdown(result: dict) -> str:
                 + " | ".join("—" if v is None else f"{100 * v:.0f}" for v in vals)
                 + f" | {100 * result['average'][m]:.1f} |"
             )
+    elif result.get("replans"):
+        lines += [
+            f"Closed loop: up to {result['replans']} re-plans where the goal is not seen met.",
+            "",
+            "| row | single shot % | closed loop % | attempts (mean) | rollouts | errors | predicted skill |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for k, v in rows.items():
+            pred = ", ".join(f"{s} {n}" for s, n in sorted(v["skill_predicted"].items(), key=lambda kv: -kv[1]))
+            lines.append(
+                f"| {k} | {100 * v['success_single_shot']:.0f} | {100 * v['success']:.0f} | {v['attempts_mean']:.2f} "
+                f"| {v['rollouts']} | {v['errors']} | {pred} |"
+            )
+        lines.append(
+            f"| **average** | **{100 * result['average_single_shot']:.1f}** | **{100 * result['average']['all']:.1f}** "
+            "| | | | |"
+        )
     else:
         lines += [
             "| row | success % | rollouts | not executed (infeasible) | errors | predicted skill |",

@@ -61,6 +61,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="flows from the model, or the oracle's ground truth (the upper-bound reference)",
     )
     p.add_argument("--lam", type=float, default=1.0, help="prior weight λ (default 1)")
+    p.add_argument(
+        "--replans",
+        type=int,
+        default=0,
+        help="closed loop: after a plan whose goal the camera does not see met, plan again from the new "
+        "observation, up to N times; the table then shows single shot and closed loop side by side "
+        "(default 0: single shot, the paper's protocol)",
+    )
     p.add_argument("--no-prior", action="store_true", help="lift without the skill prior (AVDC-style reference)")
     p.add_argument(
         "--samples", type=int, default=4, help="flow samples per plan; the best-lifting one runs (default 4)"
@@ -164,6 +172,7 @@ def main(argv: list[str] | None = None) -> int:
             workers=args.workers,
             wordings=args.wordings,
             skills=tuple(args.skills) if args.skills else None,
+            replans=args.replans,
         )
     except EvalError as e:
         parser.error(str(e))

@@ -30,6 +30,8 @@ class RolloutSpec:
         lam, use_prior: the prior. n_samples, steps: sampling. label: the row this rollout counts in.
         skill: force this skill ("" = the classifier's); a model without skill tokens has no
             classifier, and its ablation rollouts are given the task's own skill.
+        replans: after a plan whose goal is not seen met, plan again from the new observation,
+            up to this many times (0 = single shot, the paper's protocol).
         template: an instruction template over the episode's object phrases
             (:mod:`sadiff_core.language.placeholders`), filled for the episode; overrides
             ``instruction``.
@@ -49,7 +51,12 @@ class RolloutSpec:
     label: str = ""
     skill: str = ""
     template: str = ""
+    replans: int = 0
 
+
+REPLAN_SEED_STRIDE = 7919
+"""A re-plan samples with the rollout's seed + this × its attempt number (a prime: no collisions
+with neighbouring rollouts' seeds)."""
 
 _PLANNERS: dict[str, object] = {}
 
@@ -96,8 +103,17 @@ def reached_reference(
 
 
 def run_rollout(spec: RolloutSpec) -> dict:
-    """Run ``spec``; returns a JSON-ready record (never raises: errors are failures with a reason)."""
+    """Run ``spec``; returns a JSON-ready record (never raises: errors are failures with a reason).
+
+    With ``spec.replans`` > 0 the loop is closed: after each executed plan the camera observes
+    again and :func:`sadiff_core.outcome.observe_outcome` judges from the two frames alone
+    whether the goal is met; where it is not, the planner plans again from the new frame (a new
+    sampling seed), up to ``replans`` times. ``success`` is the task's verdict at the end;
+    ``success_single_shot`` the verdict after the first plan (the paper's protocol), read
+    for the record only; ``attempts`` holds each plan's observed verdict.
+    """
     from sadiff_core.lifting.lift import LiftSettings
+    from sadiff_core.outcome import observe_outcome
     from sadiff_core.planner import PlannerConfig, PlanningError
     from scenes.execute import execute
     from scenes.registry import make_episode
@@ -114,6 +130,7 @@ def run_rollout(spec: RolloutSpec) -> dict:
         "timings_s": {},
         "exec_wall_s": 0.0,
         "exec_sim_s": 0.0,
+        "attempts": [],
     }
     t_all = time.perf_counter()
     try:
@@ -125,8 +142,7 @@ def run_rollout(spec: RolloutSpec) -> dict:
         else:
             instruction = spec.instruction or ep.instruction
         rec["instruction_used"] = instruction
-        with ep.renderer(RenderConfig(width_px=128, height_px=128)) as r:
-            obs = r.observe(ep.data)
+        renderer = ep.renderer(RenderConfig(width_px=128, height_px=128))
         flows, skill = None, None
         if spec.flows == "ground_truth":
             from sadiff_core.data.demo import record_demo
@@ -136,67 +152,104 @@ def run_rollout(spec: RolloutSpec) -> dict:
         elif spec.flows != "model":
             raise ValueError(f"flows must be 'model' or 'ground_truth', got {spec.flows!r}")
         planner = cached_planner(spec.checkpoint)
-        # No scope check: the tables measure every instruction, unseen skills too.
-        cfg = PlannerConfig(
-            n_samples=spec.n_samples,
-            steps=spec.steps,
-            seed=spec.seed,
-            check_fit=False,
-            lift=LiftSettings(lam=spec.lam, use_prior=spec.use_prior),
-        )
-        plan = planner.plan(
-            obs,
-            instruction,
-            ep.layout.objects,
-            robot=ep.robot,
-            ik=ep.ik,
-            q0=ep.q_cmd,
-            grip0=ep.grip_cmd,
-            scene={"task": spec.task, "seed": spec.seed, "variant": spec.variant},
-            config=cfg,
-            flows_px=flows,
-            skill=skill or spec.skill or None,
-        )
-        rec.update(
-            skill=plan.skill,
-            skill_probs=plan.skill_probs,
-            feasible=plan.feasible,
-            problems=plan.problems,
-            timings_s=plan.timings_s,
-            plan_id=plan.id,
-            target=plan.target,
-        )
-        if plan.feasible:
-            res = execute(
-                ep, plan.q_rad, plan.gripper_per_tick(ep.robot.finger_open_m), record_every=5 if spec.judge_skill else 0
-            )
-            rec.update(
-                executed=True,
-                exec_wall_s=res.wall_s,
-                exec_sim_s=res.sim_time_s,
-                progress={
-                    k: (float(v) if isinstance(v, (int, float, np.number, np.bool_)) else v)
-                    for k, v in res.progress.items()
-                },
-            )
-            if spec.judge_skill:
-                others = [b["name"] for b in plan.boxes if b["name"] != plan.target]
-                ref = next(
-                    (o.name for o in ep.layout.objects if o.role != "distractor" and o.name != plan.target), None
+        max_lift_m = 0.0
+        with renderer as r:
+            obs = r.observe(ep.data)
+            for attempt in range(1 + spec.replans):
+                # No scope check: the tables measure every instruction, unseen skills too.
+                cfg = PlannerConfig(
+                    n_samples=spec.n_samples,
+                    steps=spec.steps,
+                    seed=spec.seed + REPLAN_SEED_STRIDE * attempt,
+                    check_fit=False,
+                    lift=LiftSettings(lam=spec.lam, use_prior=spec.use_prior),
                 )
-                ref = others[0] if others else ref
-                body = ep.model.body(ep.objects[plan.target].body).id
-                lift = float(np.max(res.body_poses[:, body, 2]) - res.body_poses[0, body, 2])
-                rec["progress"]["max_lift_m"] = lift
-                rec["success"] = bool(
-                    ref is not None and reached_reference(ep, plan.target, ref, spec.judge_skill, lift)
+                t_plan = time.perf_counter()
+                try:
+                    plan = planner.plan(
+                        obs,
+                        instruction,
+                        ep.layout.objects,
+                        robot=ep.robot,
+                        ik=ep.ik,
+                        q0=ep.q_cmd,
+                        grip0=ep.grip_cmd,
+                        scene={"task": spec.task, "seed": spec.seed, "variant": spec.variant},
+                        config=cfg,
+                        flows_px=flows if attempt == 0 else None,
+                        skill=skill or spec.skill or None,
+                    )
+                except PlanningError:
+                    if attempt == 0:
+                        raise
+                    rec["attempts"].append({"attempt": attempt, "feasible": False, "refused": True})
+                    break
+                step = {
+                    "attempt": attempt,
+                    "skill": plan.skill,
+                    "feasible": plan.feasible,
+                    "planning_s": time.perf_counter() - t_plan,
+                }
+                if attempt == 0:
+                    rec.update(
+                        skill=plan.skill,
+                        skill_probs=plan.skill_probs,
+                        feasible=plan.feasible,
+                        problems=plan.problems,
+                        timings_s=plan.timings_s,
+                        plan_id=plan.id,
+                        target=plan.target,
+                    )
+                if not plan.feasible:
+                    rec["attempts"].append({**step, "problems": plan.problems})
+                    if attempt == 0 and spec.replans == 0:
+                        break
+                    continue  # another seed may sample a feasible plan
+                res = execute(
+                    ep,
+                    plan.q_rad,
+                    plan.gripper_per_tick(ep.robot.finger_open_m),
+                    record_every=5 if spec.judge_skill else 0,
                 )
-            else:
-                rec["success"] = bool(res.success)
+                rec.update(
+                    executed=True,
+                    exec_wall_s=rec["exec_wall_s"] + res.wall_s,
+                    exec_sim_s=rec["exec_sim_s"] + res.sim_time_s,
+                    progress={
+                        k: (float(v) if isinstance(v, (int, float, np.number, np.bool_)) else v)
+                        for k, v in res.progress.items()
+                    },
+                )
+                if spec.judge_skill:
+                    body = ep.model.body(ep.objects[plan.target].body).id
+                    max_lift_m = max(max_lift_m, float(np.max(res.body_poses[:, body, 2]) - res.body_poses[0, body, 2]))
+                    rec["progress"]["max_lift_m"] = max_lift_m
+                    success = _adapted(ep, plan, spec.judge_skill, max_lift_m)
+                else:
+                    success = bool(res.success)
+                rec["success"] = success
+                if attempt == 0:
+                    rec["success_single_shot"] = success
+                before, obs = obs, r.observe(ep.data)
+                outcome = observe_outcome(planner.detector, before, obs, plan, ep.layout.objects)
+                rec["attempts"].append({**step, "observed": outcome.to_dict(), "task_verdict": success})
+                if outcome.met:
+                    break
+        rec.setdefault("success_single_shot", False)
     except PlanningError as e:  # the planner refused (e.g. a skill that cannot move the object): not executed
         rec.update(problems=[str(e)], skill=getattr(e, "skill", ""), skill_probs=getattr(e, "skill_probs", {}))
+        rec["success_single_shot"] = False
     except Exception as e:  # a failed rollout is a data point, not a crash of the benchmark
         rec["error"] = f"{type(e).__name__}: {e}"
         rec["traceback"] = traceback.format_exc(limit=4)
+        rec["success_single_shot"] = False
     rec["wall_s"] = time.perf_counter() - t_all
     return rec
+
+
+def _adapted(ep, plan, judge_skill: str, max_lift_m: float) -> bool:
+    """Adaptation's verdict for the plan's target against the scene's other task object."""
+    others = [b["name"] for b in plan.boxes if b["name"] != plan.target]
+    ref = next((o.name for o in ep.layout.objects if o.role != "distractor" and o.name != plan.target), None)
+    ref = others[0] if others else ref
+    return bool(ref is not None and reached_reference(ep, plan.target, ref, judge_skill, max_lift_m))

@@ -1,0 +1,81 @@
+"""The observed verdict of an executed plan (sadiff_core/outcome.py) and the closed loop built
+on it (sadiff_core/eval/rollout.py): judged from camera frames alone, checked against the
+simulator's own verdict."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sadiff_core.data.demo import record_demo
+from sadiff_core.outcome import OutcomeConfig, observe_outcome
+from sadiff_core.planner import Planner, PlannerConfig
+from scenes.execute import execute
+from scenes.registry import make_episode
+from scenes.render import RenderConfig
+
+CKPT = Path(__file__).resolve().parents[1] / "checkpoints" / "sadiff_flow"
+
+
+@pytest.fixture(scope="module")
+def planner():
+    return Planner.from_checkpoint(CKPT)
+
+
+def _plan(planner, ep, obs, flows=None):
+    return planner.plan(
+        obs,
+        ep.instruction,
+        ep.layout.objects,
+        robot=ep.robot,
+        ik=ep.ik,
+        q0=ep.q_cmd,
+        grip0=ep.grip_cmd,
+        config=PlannerConfig(n_samples=1, steps=4, seed=1, check_fit=False),
+        flows_px=flows,
+        skill=ep.task.skill if flows is not None else None,
+    )
+
+
+@pytest.mark.parametrize("task, seed", [("pick_block_plate", 3), ("open_drawer", 2)])
+def test_the_verdict_from_the_camera_agrees_with_the_simulator(planner, task, seed):
+    ep = make_episode(task, seed)
+    with ep.renderer(RenderConfig()) as r:
+        before = r.observe(ep.data)
+        plan = _plan(planner, ep, before, record_demo(task, seed).flow_px[None])  # the oracle's own flow
+        assert plan.feasible
+        unchanged = observe_outcome(planner.detector, before, before, plan, ep.layout.objects)
+        res = execute(ep, plan.q_rad, plan.gripper_per_tick(ep.robot.finger_open_m))
+        after = r.observe(ep.data)
+    assert not unchanged.met and np.allclose(unchanged.observed_disp_m, 0.0)  # nothing moved: not met
+    seen = observe_outcome(planner.detector, before, after, plan, ep.layout.objects)
+    assert res.success, "the oracle's flow should succeed on this seed"
+    assert seen.met, seen.reason
+    assert np.linalg.norm(seen.observed_disp_m) > 0.05  # the object (or part) moved by centimetres
+    assert "cm" in seen.reason or "%" in seen.reason
+
+
+def test_outcome_config_rejects_nonsense():
+    with pytest.raises(ValueError, match="open_progress"):
+        OutcomeConfig(open_progress=0.0)
+    with pytest.raises(ValueError, match="place_tol_m"):
+        OutcomeConfig(place_tol_m=-1)
+
+
+def test_a_closed_loop_rollout_reports_each_attempt():
+    from sadiff_core.eval.rollout import RolloutSpec, run_rollout
+
+    rec = run_rollout(
+        RolloutSpec(
+            task="push_puck", seed=500003, variant="train", checkpoint=str(CKPT), n_samples=2, steps=4, replans=2
+        )
+    )
+    assert not rec["error"], rec.get("traceback")
+    assert 1 <= len(rec["attempts"]) <= 3
+    assert all("observed" in a or not a["feasible"] for a in rec["attempts"])
+    last = rec["attempts"][-1]
+    if len(rec["attempts"]) < 3 and last.get("observed"):
+        assert last["observed"]["met"]  # the loop stops only when the goal is seen met (or out of attempts)
+    assert isinstance(rec["success_single_shot"], bool) and isinstance(rec["success"], bool)
