@@ -1,36 +1,41 @@
-"""Was a plan's goal met? Judged from a new camera observation alone, as a robot would judge it.
+"""Was a plan's goal met? Judged from camera frames alone, as a robot would judge it.
 
-After a plan runs, the camera observes the scene again. The detector boxes the plan's target
-and reference in the new frame. The target's observed displacement is then compared with the
-displacement the plan intended:
+After a plan runs, the camera observes the scene again. The plan's objects (its target and the
+reference it moves to) are boxed in the frame before and the frame after, from each frame's
+object masks, the same source the detector boxes from. Their observed depth points then say
+where they are:
 
-    d_obs = median(points_after) − median(points_before)        observed, base frame, metres
-    d_int = c_T − c_1                                           the lifted centroid path's end − start
+    c_before, c_after = median(target points)             base frame, metres
+    d_obs = c_after − c_before                            the target's observed displacement
+    d_int = c_T − c_1                                     the plan's lifted centroid path: end − start
 
-Both medians come from the same detector's depth points (``detection_points_base``), so the
-bias of a median against the keypoints' centroid cancels. Per skill:
+Medians of the same kind of points are compared, so a median's bias against the keypoints'
+centroid cancels. Per skill:
 
 | skill | met when |
 |---|---|
-| pick_place, stacking | the target rests within ``place_tol_m`` (horizontally) of the intended end |
-| pushing, wiping | the target is within ``push_tol_m`` (horizontally) of the intended end |
+| pick_place, stacking | the target is over the reference's footprint (the hull of its points from above) |
+| pushing, wiping | the target is within ``push_tol_m`` (horizontally) of the reference's centre seen before, or hides it |
 | slide_opening, hinge_opening | the part moved at least ``open_progress`` of the intended way |
 | pouring | the source moved at all (``moved_m``): a pour that ran cannot be poured again |
 
-Nothing here reads the simulator's state or the task's success predicate. The thresholds
-were chosen on the development seeds 500000–500024 (``sadiff-eval --seeds 500000-500024``),
-never on the evaluation seeds.
+Where the reference is not seen (hidden, or none is named), the target must instead end within
+``place_tol_m`` / ``push_tol_m`` of the plan's intended end.
+
+Nothing here reads the simulator's state or the task's success predicate. The thresholds were
+chosen on the development seeds 500000–500024 (``sadiff-eval --setting within --seeds
+500000-500024``), never on the evaluation seeds.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
 from robot.camera import Observation
-from sadiff_core.perception.detect import DescribedObject, DetectionError, Detector, detection_points_base
+from sadiff_core.perception.boxes import boxes_from_segmentation
+from sadiff_core.perception.detect import detection_points_base
 from sadiff_core.plan import Plan
 
 __all__ = ["OutcomeConfig", "Outcome", "observe_outcome"]
@@ -77,6 +82,7 @@ class Outcome:
         intended_disp_m: (3,) the displacement the plan intended.
         error_m: horizontal distance between them, metres (None: not seen).
         progress: observed displacement along the intended one, as a fraction of it.
+        judged: False where the frames cannot say (no object masks): ``met`` is then False.
     """
 
     met: bool
@@ -85,6 +91,7 @@ class Outcome:
     intended_disp_m: np.ndarray
     error_m: float | None
     progress: float | None
+    judged: bool = True
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -93,60 +100,99 @@ class Outcome:
         return d
 
 
-def _target_median(detector: Detector, obs: Observation, plan: Plan, objects, min_points: int) -> np.ndarray | None:
-    try:
-        boxes = detector.detect(obs, plan.instruction, objects)
-    except DetectionError:
+def _points(obs: Observation, name: str, min_points: int) -> np.ndarray | None:
+    """(n, 3) observed depth points of object ``name``, base frame (None: not seen)."""
+    if obs.seg is None or name not in obs.object_names:
         return None
-    box = next((b for b in boxes if b.name == plan.target), None)
+    box = boxes_from_segmentation(obs, [name]).get(name)
     if box is None:
         return None
     pts = detection_points_base(obs, box)
-    return np.median(pts, axis=0) if len(pts) >= min_points else None
+    return pts if len(pts) >= min_points else None
+
+
+def _over_footprint(xy: np.ndarray, ref_pts: np.ndarray) -> bool:
+    """Whether the point ``xy`` (2,) lies over the convex hull of the points' xy (n, 3)."""
+    from matplotlib.path import Path as Polygon
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        hull = ConvexHull(ref_pts[:, :2])
+    except QhullError:  # degenerate (a line of points): no footprint to be over
+        return False
+    return bool(Polygon(ref_pts[hull.vertices, :2]).contains_point(xy))
 
 
 def observe_outcome(
-    detector: Detector,
     before: Observation,
     after: Observation,
     plan: Plan,
-    objects: Sequence[DescribedObject],
     config: OutcomeConfig | None = None,
 ) -> Outcome:
-    """Judge ``plan`` from the observations ``before`` and ``after`` it ran (module docstring).
+    """Judge ``plan`` from the frames ``before`` and ``after`` it ran (module docstring).
 
     Args:
-        detector: boxes the plan's target in both frames (by the plan's instruction).
-        before, after: the camera's frames the plan was made from and after it ran.
-        plan: the executed plan (its skill, target and lifted centroid path).
-        objects: the scene's object descriptors.
+        before, after: the camera's frames the plan was made from and after it ran (with object
+            masks; a frame without them cannot be judged: ``judged`` is False).
+        plan: the executed plan (its skill, target, boxes and lifted centroid path).
     """
     cfg = config or OutcomeConfig()
     intended = np.asarray(plan.centroid_base_m[-1] - plan.centroid_base_m[0], float)
-    c0 = _target_median(detector, before, plan, objects, cfg.min_points)
-    c1 = _target_median(detector, after, plan, objects, cfg.min_points)
-    if c0 is None or c1 is None:
+    if before.seg is None or after.seg is None:
         return Outcome(
             False,
-            f"the {plan.target} is not seen {'before' if c0 is None else 'after'} the plan",
+            "no object masks in the frames: the outcome cannot be judged",
+            None,
+            intended,
+            None,
+            None,
+            judged=False,
+        )
+    p0 = _points(before, plan.target, cfg.min_points)
+    p1 = _points(after, plan.target, cfg.min_points)
+    if p0 is None or p1 is None:
+        return Outcome(
+            False,
+            f"the {plan.target} is not seen {'before' if p0 is None else 'after'} the plan",
             None,
             intended,
             None,
             None,
         )
+    c0, c1 = np.median(p0, axis=0), np.median(p1, axis=0)
     observed = c1 - c0
     err = float(np.linalg.norm((observed - intended)[:2]))
     n2 = float(intended @ intended)
     progress = float(observed @ intended / n2) if n2 > 1e-8 else None
     moved = float(np.linalg.norm(observed))
+    refs = [b["name"] for b in plan.boxes if b["name"] != plan.target]
     skill = plan.skill
-    if skill in PLACING or skill in PUSHING:
-        tol = cfg.place_tol_m if skill in PLACING else cfg.push_tol_m
-        met = err <= tol
-        reason = f"the {plan.target} ended {100 * err:.1f} cm from where the plan put it (accepted: {100 * tol:.0f} cm)"
+    if skill in PLACING:
+        ref_after = _points(after, refs[0], cfg.min_points) if refs else None
+        if ref_after is not None:
+            met = _over_footprint(c1[:2], ref_after)
+            reason = f"the {plan.target} is {'' if met else 'not '}over the {refs[0]}"
+        else:
+            met = err <= cfg.place_tol_m
+            reason = (
+                f"the {plan.target} ended {100 * err:.1f} cm from where the plan put it (accepted: "
+                f"{100 * cfg.place_tol_m:.0f} cm)"
+            )
+    elif skill in PUSHING:
+        ref_before = _points(before, refs[0], cfg.min_points) if refs else None
+        ref_after = _points(after, refs[0], cfg.min_points) if refs else None
+        if ref_before is not None and ref_after is None:  # a flat goal marker hidden: the target covers it
+            return Outcome(True, f"the {plan.target} covers the {refs[0]}", observed, intended, err, progress)
+        if ref_before is not None:
+            dist = float(np.linalg.norm(c1[:2] - np.median(ref_before, axis=0)[:2]))
+            what = f"the {refs[0]}"
+        else:
+            dist, what = err, "where the plan put it"
+        met = dist <= cfg.push_tol_m
+        reason = f"the {plan.target} ended {100 * dist:.1f} cm from {what} (accepted: {100 * cfg.push_tol_m:.0f} cm)"
     elif skill in OPENING:
         met = progress is not None and progress >= cfg.open_progress
-        shown = "no" if progress is None else f"{100 * progress:.0f} %"
+        shown = "none" if progress is None else f"{100 * progress:.0f} %"
         reason = f"the {plan.target} moved {shown} of the intended way (needed: {100 * cfg.open_progress:.0f} %)"
     elif skill == "pouring":
         met = moved >= cfg.moved_m

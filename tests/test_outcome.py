@@ -46,15 +46,15 @@ def test_the_verdict_from_the_camera_agrees_with_the_simulator(planner, task, se
         before = r.observe(ep.data)
         plan = _plan(planner, ep, before, record_demo(task, seed).flow_px[None])  # the oracle's own flow
         assert plan.feasible
-        unchanged = observe_outcome(planner.detector, before, before, plan, ep.layout.objects)
+        unchanged = observe_outcome(before, before, plan)
         res = execute(ep, plan.q_rad, plan.gripper_per_tick(ep.robot.finger_open_m))
         after = r.observe(ep.data)
     assert not unchanged.met and np.allclose(unchanged.observed_disp_m, 0.0)  # nothing moved: not met
-    seen = observe_outcome(planner.detector, before, after, plan, ep.layout.objects)
+    seen = observe_outcome(before, after, plan)
     assert res.success, "the oracle's flow should succeed on this seed"
     assert seen.met, seen.reason
     assert np.linalg.norm(seen.observed_disp_m) > 0.05  # the object (or part) moved by centimetres
-    assert "cm" in seen.reason or "%" in seen.reason
+    assert seen.judged and seen.reason
 
 
 def test_outcome_config_rejects_nonsense():

@@ -114,6 +114,7 @@ def run_rollout(spec: RolloutSpec) -> dict:
     """
     from sadiff_core.lifting.lift import LiftSettings
     from sadiff_core.outcome import observe_outcome
+    from sadiff_core.perception.detect import DetectionError
     from sadiff_core.planner import PlannerConfig, PlanningError
     from scenes.execute import execute
     from scenes.registry import make_episode
@@ -179,11 +180,11 @@ def run_rollout(spec: RolloutSpec) -> dict:
                         flows_px=flows if attempt == 0 else None,
                         skill=skill or spec.skill or None,
                     )
-                except PlanningError:
+                except (PlanningError, DetectionError) as e:
                     if attempt == 0:
                         raise
-                    rec["attempts"].append({"attempt": attempt, "feasible": False, "refused": True})
-                    break
+                    rec["attempts"].append({"attempt": attempt, "feasible": False, "refused": str(e)})
+                    break  # a re-plan the new frame does not allow: the last plan's outcome stands
                 step = {
                     "attempt": attempt,
                     "skill": plan.skill,
@@ -231,9 +232,9 @@ def run_rollout(spec: RolloutSpec) -> dict:
                 if attempt == 0:
                     rec["success_single_shot"] = success
                 before, obs = obs, r.observe(ep.data)
-                outcome = observe_outcome(planner.detector, before, obs, plan, ep.layout.objects)
+                outcome = observe_outcome(before, obs, plan)
                 rec["attempts"].append({**step, "observed": outcome.to_dict(), "task_verdict": success})
-                if outcome.met:
+                if outcome.met or not outcome.judged:
                     break
         rec.setdefault("success_single_shot", False)
     except PlanningError as e:  # the planner refused (e.g. a skill that cannot move the object): not executed
