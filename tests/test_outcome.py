@@ -79,3 +79,49 @@ def test_a_closed_loop_rollout_reports_each_attempt():
     if len(rec["attempts"]) < 3 and last.get("observed"):
         assert last["observed"]["met"]  # the loop stops only when the goal is seen met (or out of attempts)
     assert isinstance(rec["success_single_shot"], bool) and isinstance(rec["success"], bool)
+
+
+def test_a_failed_rollout_is_assigned_its_stage_with_a_camera_strip(tmp_path):
+    from sadiff_core.eval.failures import STAGES, failure_table
+    from sadiff_core.eval.rollout import RolloutSpec, run_rollout
+
+    # A development seed whose first plan fails (the push stops off its goal).
+    rec = run_rollout(
+        RolloutSpec(
+            task="push_book",
+            seed=500010,
+            variant="train",
+            checkpoint=str(CKPT),
+            diagnose=True,
+            strips_dir=str(tmp_path),
+        )
+    )
+    assert not rec["error"], rec.get("traceback")
+    assert not rec["success_single_shot"]
+    f = rec["failure"]
+    assert f["stage"] in STAGES and f["why"]
+    assert Path(f["strip"]).is_file() and Path(f["strip"]).stat().st_size > 1000
+    assert failure_table([rec]) == {"pushing": {f["stage"]: 1}}
+
+
+def test_a_plan_read_as_another_skill_fails_at_the_skill_stage(planner):
+    from sadiff_core.eval.failures import diagnose
+
+    ep = make_episode("pick_block_plate", 3)
+    with ep.renderer(RenderConfig()) as r:
+        obs = r.observe(ep.data)
+    plan = planner.plan(
+        obs,
+        ep.instruction,
+        ep.layout.objects,
+        robot=ep.robot,
+        ik=ep.ik,
+        q0=ep.q_cmd,
+        grip0=ep.grip_cmd,
+        config=PlannerConfig(n_samples=1, steps=4, seed=1, check_fit=False),
+        skill="pushing",
+    )
+    got = diagnose(ep, plan, None, expected_skill="pick_place", expected_target=ep.layout.target)
+    assert got["stage"] == "skill" and "pushing" in got["why"]
+    got = diagnose(ep, plan, None, expected_skill="pick_place", expected_target="plate")
+    assert got["stage"] == "detection"

@@ -62,6 +62,8 @@ class EvalConfig:
         replans: closed loop: re-plan from a new observation up to this many times where the
             goal is not seen met (0 = single shot, the paper's protocol; see
             :func:`~sadiff_core.eval.rollout.run_rollout`).
+        diagnose: assign each failed rollout its stage (:mod:`sadiff_core.eval.failures`);
+            strips_dir: save each failure's camera strip there ("" = none).
     """
 
     setting: str
@@ -80,6 +82,8 @@ class EvalConfig:
     skills: tuple[str, ...] | None = None
     wordings: str = "template"
     replans: int = 0
+    diagnose: bool = False
+    strips_dir: str = ""
 
     def __post_init__(self) -> None:
         if self.setting not in SETTINGS:
@@ -146,6 +150,8 @@ def build_specs(cfg: EvalConfig) -> list[RolloutSpec]:
         n_samples=cfg.n_samples,
         steps=cfg.steps,
         replans=cfg.replans,
+        diagnose=cfg.diagnose,
+        strips_dir=cfg.strips_dir,
     )
     specs: list[RolloutSpec] = []
 
@@ -300,6 +306,7 @@ def summarise(cfg: EvalConfig, records: list[dict], wall_s: float) -> dict:
         "average": average,
         "average_single_shot": single,
         "replans": cfg.replans,
+        **({"failures": _failures(records)} if cfg.diagnose else {}),
         "rollouts_per_row": cfg.rollouts,
         "seeds": seeds,
         "flows": cfg.flows,
@@ -313,6 +320,38 @@ def summarise(cfg: EvalConfig, records: list[dict], wall_s: float) -> dict:
         "workers": cfg.workers,
         "records": records,
     }
+
+
+def _failures(records: list[dict]) -> dict:
+    """skill → stage → count, and each failure with its evidence."""
+    from sadiff_core.eval.failures import failure_table
+
+    return {
+        "table": failure_table(records),
+        "rollouts": [
+            {"task": r["task"], "seed": r["seed"], "label": r["label"], **r["failure"]}
+            for r in records
+            if r.get("failure")
+        ],
+    }
+
+
+def failures_markdown(result: dict) -> str:
+    """The failure report as a table: failed rollouts per skill and stage."""
+    from sadiff_core.eval.failures import STAGES
+
+    table = result["failures"]["table"]
+    lines = [
+        f"### failures of {result['setting']} by stage (first plan of each rollout)",
+        "",
+        "| skill | " + " | ".join(STAGES) + " | failed |",
+        "|---" * (len(STAGES) + 2) + "|",
+    ]
+    for skill, row in sorted(table.items()):
+        lines.append(
+            f"| {skill} | " + " | ".join(str(row.get(st, 0) or "") for st in STAGES) + f" | {sum(row.values())} |"
+        )
+    return "\n".join(lines)
 
 
 def _counts(xs: list[str]) -> dict[str, int]:

@@ -62,6 +62,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--lam", type=float, default=1.0, help="prior weight λ (default 1)")
     p.add_argument(
+        "--failures",
+        type=Path,
+        default=None,
+        help="write a failure report here (JSON): each failed rollout's stage (detection, skill, flow, lifting, "
+        "grasp, transport, release, physics after release) with its evidence, and a strip of its camera frames "
+        "in FILE's folder <name>_strips/; the table of causes per skill is printed",
+    )
+    p.add_argument(
         "--replans",
         type=int,
         default=0,
@@ -173,6 +181,8 @@ def main(argv: list[str] | None = None) -> int:
             wordings=args.wordings,
             skills=tuple(args.skills) if args.skills else None,
             replans=args.replans,
+            diagnose=args.failures is not None,
+            strips_dir="" if args.failures is None else str(args.failures.with_name(args.failures.stem + "_strips")),
         )
     except EvalError as e:
         parser.error(str(e))
@@ -180,6 +190,15 @@ def main(argv: list[str] | None = None) -> int:
     md = to_markdown(result)
     print(md)
     write_outputs(result, args.json, args.plot)
+    if args.failures is not None:
+        from sadiff_core.eval.benchmark import failures_markdown
+
+        print("\n" + failures_markdown(result))
+        args.failures.parent.mkdir(parents=True, exist_ok=True)
+        tmp = args.failures.with_name(args.failures.name + ".tmp")
+        tmp.write_text(json.dumps(result["failures"], indent=1))
+        tmp.replace(args.failures)
+        print(f"wrote {args.failures}")
     if args.markdown:
         args.markdown.parent.mkdir(parents=True, exist_ok=True)
         args.markdown.write_text(md + "\n")

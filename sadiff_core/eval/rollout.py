@@ -10,6 +10,7 @@ from __future__ import annotations
 import time
 import traceback
 from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -32,6 +33,9 @@ class RolloutSpec:
             classifier, and its ablation rollouts are given the task's own skill.
         replans: after a plan whose goal is not seen met, plan again from the new observation,
             up to this many times (0 = single shot, the paper's protocol).
+        diagnose: where the first plan fails, assign the failure its stage
+            (:func:`sadiff_core.eval.failures.diagnose`, record key ``failure``); strips_dir: also
+            save a strip of its camera frames there ("" = none).
         template: an instruction template over the episode's object phrases
             (:mod:`sadiff_core.language.placeholders`), filled for the episode; overrides
             ``instruction``.
@@ -52,6 +56,8 @@ class RolloutSpec:
     skill: str = ""
     template: str = ""
     replans: int = 0
+    diagnose: bool = False
+    strips_dir: str = ""
 
 
 REPLAN_SEED_STRIDE = 7919
@@ -154,6 +160,7 @@ def run_rollout(spec: RolloutSpec) -> dict:
             raise ValueError(f"flows must be 'model' or 'ground_truth', got {spec.flows!r}")
         planner = cached_planner(spec.checkpoint)
         max_lift_m = 0.0
+        first, first_plan = None, None  # the first plan's (plan, execution, frame), for the failure report
         with renderer as r:
             obs = r.observe(ep.data)
             for attempt in range(1 + spec.replans):
@@ -192,6 +199,7 @@ def run_rollout(spec: RolloutSpec) -> dict:
                     "planning_s": time.perf_counter() - t_plan,
                 }
                 if attempt == 0:
+                    first_plan = plan
                     rec.update(
                         skill=plan.skill,
                         skill_probs=plan.skill_probs,
@@ -210,7 +218,7 @@ def run_rollout(spec: RolloutSpec) -> dict:
                     ep,
                     plan.q_rad,
                     plan.gripper_per_tick(ep.robot.finger_open_m),
-                    record_every=5 if spec.judge_skill else 0,
+                    record_every=5 if (spec.judge_skill or spec.diagnose) else 0,
                 )
                 rec.update(
                     executed=True,
@@ -231,21 +239,51 @@ def run_rollout(spec: RolloutSpec) -> dict:
                 rec["success"] = success
                 if attempt == 0:
                     rec["success_single_shot"] = success
+                    first = (plan, res, obs)
                 before, obs = obs, r.observe(ep.data)
                 outcome = observe_outcome(before, obs, plan)
                 rec["attempts"].append({**step, "observed": outcome.to_dict(), "task_verdict": success})
                 if outcome.met or not outcome.judged:
                     break
         rec.setdefault("success_single_shot", False)
+        if spec.diagnose and not rec["success_single_shot"]:
+            _report_failure(rec, spec, ep, first, first_plan)
     except PlanningError as e:  # the planner refused (e.g. a skill that cannot move the object): not executed
         rec.update(problems=[str(e)], skill=getattr(e, "skill", ""), skill_probs=getattr(e, "skill_probs", {}))
         rec["success_single_shot"] = False
+        if spec.diagnose:
+            want = spec.judge_skill or ep.task.skill
+            stage = "skill" if rec["skill"] and rec["skill"] != want else "detection"
+            rec["failure"] = {"stage": stage, "why": str(e)}
+            rec["expected_skill"] = want
     except Exception as e:  # a failed rollout is a data point, not a crash of the benchmark
         rec["error"] = f"{type(e).__name__}: {e}"
         rec["traceback"] = traceback.format_exc(limit=4)
         rec["success_single_shot"] = False
     rec["wall_s"] = time.perf_counter() - t_all
     return rec
+
+
+def _report_failure(rec: dict, spec: RolloutSpec, ep, first, plan) -> None:
+    """Put the first plan's failure stage (and its camera strip) into ``rec``."""
+    from sadiff_core.eval.failures import camera_strip, diagnose
+
+    res, obs = (first[1], first[2]) if first is not None else (None, None)
+    want = spec.judge_skill or ep.task.skill
+    target = plan.target if spec.judge_skill else ep.layout.target
+    rec["expected_skill"] = want
+    rec["failure"] = diagnose(
+        ep,
+        plan,
+        res,
+        expected_skill=want,
+        expected_target=target,
+        K=None if obs is None else obs.K,
+        T_base_cam=None if obs is None else obs.T_base_cam,
+    )
+    if spec.strips_dir and res is not None:
+        path = camera_strip(ep, res, plan, Path(spec.strips_dir) / f"{spec.task}_{spec.seed}.png")
+        rec["failure"]["strip"] = None if path is None else str(path)
 
 
 def _adapted(ep, plan, judge_skill: str, max_lift_m: float) -> bool:
