@@ -125,3 +125,42 @@ def test_a_plan_read_as_another_skill_fails_at_the_skill_stage(planner):
     assert got["stage"] == "skill" and "pushing" in got["why"]
     got = diagnose(ep, plan, None, expected_skill="pick_place", expected_target="plate")
     assert got["stage"] == "detection"
+
+
+def test_the_observed_detector_errs_as_stated():
+    """The box noise gives a median IoU of 0.85 (10 % under 0.8) and misses about 2 % of objects."""
+    from sadiff_core.eval.observed_perception import ObservedPerceptionConfig, noisy_box
+    from sadiff_core.perception.boxes import Box
+
+    def iou(a, b):
+        x0, y0 = max(a[0], b[0]), max(a[1], b[1])
+        x1, y1 = min(a[2], b[2]), min(a[3], b[3])
+        inter = max(0.0, x1 - x0) * max(0.0, y1 - y0)
+        return inter / ((a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter)
+
+    rng = np.random.default_rng(0)
+    cfg = ObservedPerceptionConfig()
+    ious = []
+    for _ in range(3000):
+        w, h = rng.uniform(10, 40, 2)
+        box = Box("x", (40.0, 40.0, 40.0 + w, 40.0 + h))
+        ious.append(iou(box.xyxy_px, noisy_box(box, rng, cfg.box_sigma, 128, 128).xyxy_px))
+    assert 0.83 <= np.median(ious) <= 0.87
+    with pytest.raises(ValueError, match="miss_rate"):
+        ObservedPerceptionConfig(miss_rate=1.0)
+
+
+def test_an_observed_frame_has_depth_masks_inside_noisy_boxes():
+    from sadiff_core.eval.observed_perception import observed_view
+
+    ep = make_episode("push_puck", 2)
+    with ep.renderer(RenderConfig()) as r:
+        truth = r.observe(ep.data)
+    seen = observed_view(truth, ep.layout.objects, np.random.default_rng(1))
+    assert set(seen.object_names) <= set(truth.object_names) and seen.object_names
+    for name in seen.object_names:
+        m, t = seen.mask(name), truth.mask(name)
+        if name in ("goal",):  # a flat marker keeps its whole (noisy) box
+            continue
+        overlap = (m & t).sum() / max(1, t.sum())
+        assert overlap > 0.5, f"{name}: the depth mask covers {overlap:.0%} of the object"

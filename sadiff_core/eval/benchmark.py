@@ -64,6 +64,7 @@ class EvalConfig:
             :func:`~sadiff_core.eval.rollout.run_rollout`).
         diagnose: assign each failed rollout its stage (:mod:`sadiff_core.eval.failures`);
             strips_dir: save each failure's camera strip there ("" = none).
+        perception: "privileged" or "observed" (:mod:`sadiff_core.eval.observed_perception`).
     """
 
     setting: str
@@ -84,6 +85,7 @@ class EvalConfig:
     replans: int = 0
     diagnose: bool = False
     strips_dir: str = ""
+    perception: str = "privileged"
 
     def __post_init__(self) -> None:
         if self.setting not in SETTINGS:
@@ -100,6 +102,8 @@ class EvalConfig:
             raise EvalError(f"flows must be 'model' or 'ground_truth', got {self.flows!r}")
         if not 0 <= self.replans <= 10:
             raise EvalError(f"replans must lie in 0…10, got {self.replans}")
+        if self.perception not in ("privileged", "observed"):
+            raise EvalError(f"perception must be 'privileged' or 'observed', got {self.perception!r}")
         if self.replans and self.flows == "ground_truth":
             raise EvalError("--replans needs the model's flows: the ground-truth flow exists for the first frame only")
 
@@ -152,6 +156,7 @@ def build_specs(cfg: EvalConfig) -> list[RolloutSpec]:
         replans=cfg.replans,
         diagnose=cfg.diagnose,
         strips_dir=cfg.strips_dir,
+        perception=cfg.perception,
     )
     specs: list[RolloutSpec] = []
 
@@ -306,6 +311,7 @@ def summarise(cfg: EvalConfig, records: list[dict], wall_s: float) -> dict:
         "average": average,
         "average_single_shot": single,
         "replans": cfg.replans,
+        "perception": cfg.perception,
         **({"failures": _failures(records)} if cfg.diagnose else {}),
         "rollouts_per_row": cfg.rollouts,
         "seeds": seeds,

@@ -62,6 +62,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--lam", type=float, default=1.0, help="prior weight λ (default 1)")
     p.add_argument(
+        "--perception",
+        choices=("privileged", "observed"),
+        default="privileged",
+        help="privileged (default): boxes and masks from the segmentation render; observed: a detector's noisy "
+        "boxes (median IoU 0.85, 2 %% missed) and masks from depth inside them, as a real robot perceives",
+    )
+    p.add_argument(
         "--failures",
         type=Path,
         default=None,
@@ -181,6 +188,7 @@ def main(argv: list[str] | None = None) -> int:
             wordings=args.wordings,
             skills=tuple(args.skills) if args.skills else None,
             replans=args.replans,
+            perception=args.perception,
             diagnose=args.failures is not None,
             strips_dir="" if args.failures is None else str(args.failures.with_name(args.failures.stem + "_strips")),
         )

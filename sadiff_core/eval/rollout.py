@@ -36,6 +36,9 @@ class RolloutSpec:
         diagnose: where the first plan fails, assign the failure its stage
             (:func:`sadiff_core.eval.failures.diagnose`, record key ``failure``); strips_dir: also
             save a strip of its camera frames there ("" = none).
+        perception: "privileged" (boxes and masks from the segmentation render) or "observed"
+            (a detector's noisy boxes and masks from depth:
+            :mod:`sadiff_core.eval.observed_perception`), for every frame the planner sees.
         template: an instruction template over the episode's object phrases
             (:mod:`sadiff_core.language.placeholders`), filled for the episode; overrides
             ``instruction``.
@@ -58,6 +61,7 @@ class RolloutSpec:
     replans: int = 0
     diagnose: bool = False
     strips_dir: str = ""
+    perception: str = "privileged"
 
 
 REPLAN_SEED_STRIDE = 7919
@@ -161,8 +165,9 @@ def run_rollout(spec: RolloutSpec) -> dict:
         planner = cached_planner(spec.checkpoint)
         max_lift_m = 0.0
         first, first_plan = None, None  # the first plan's (plan, execution, frame), for the failure report
+        view = _perceiver(spec, ep)
         with renderer as r:
-            obs = r.observe(ep.data)
+            obs = view(r.observe(ep.data))
             for attempt in range(1 + spec.replans):
                 # No scope check: the tables measure every instruction, unseen skills too.
                 cfg = PlannerConfig(
@@ -240,7 +245,7 @@ def run_rollout(spec: RolloutSpec) -> dict:
                 if attempt == 0:
                     rec["success_single_shot"] = success
                     first = (plan, res, obs)
-                before, obs = obs, r.observe(ep.data)
+                before, obs = obs, view(r.observe(ep.data))
                 outcome = observe_outcome(before, obs, plan)
                 rec["attempts"].append({**step, "observed": outcome.to_dict(), "task_verdict": success})
                 if outcome.met or not outcome.judged:
@@ -248,7 +253,7 @@ def run_rollout(spec: RolloutSpec) -> dict:
         rec.setdefault("success_single_shot", False)
         if spec.diagnose and not rec["success_single_shot"]:
             _report_failure(rec, spec, ep, first, first_plan)
-    except PlanningError as e:  # the planner refused (e.g. a skill that cannot move the object): not executed
+    except (PlanningError, DetectionError) as e:  # refused (a skill that cannot move it, an object not seen)
         rec.update(problems=[str(e)], skill=getattr(e, "skill", ""), skill_probs=getattr(e, "skill_probs", {}))
         rec["success_single_shot"] = False
         if spec.diagnose:
@@ -262,6 +267,21 @@ def run_rollout(spec: RolloutSpec) -> dict:
         rec["success_single_shot"] = False
     rec["wall_s"] = time.perf_counter() - t_all
     return rec
+
+
+def _perceiver(spec: RolloutSpec, ep):
+    """frame → the frame as the planner perceives it under ``spec.perception``."""
+    if spec.perception == "privileged":
+        return lambda obs: obs
+    if spec.perception != "observed":
+        raise ValueError(f"perception must be 'privileged' or 'observed', got {spec.perception!r}")
+    import zlib
+
+    from sadiff_core.eval.observed_perception import observed_view
+
+    # Per rollout (seed and task): a detector's misses are independent from scene to scene.
+    rng = np.random.default_rng([spec.seed, zlib.crc32(spec.task.encode())])
+    return lambda obs: observed_view(obs, ep.layout.objects, rng)
 
 
 def _report_failure(rec: dict, spec: RolloutSpec, ep, first, plan) -> None:
