@@ -24,7 +24,7 @@ def planner():
     return Planner.from_checkpoint(CKPT)
 
 
-def _plan(planner, ep, obs, flows=None):
+def _plan(planner, ep, obs, flows=None, skill=None):
     return planner.plan(
         obs,
         ep.instruction,
@@ -35,7 +35,7 @@ def _plan(planner, ep, obs, flows=None):
         grip0=ep.grip_cmd,
         config=PlannerConfig(n_samples=1, steps=4, seed=1, check_fit=False),
         flows_px=flows,
-        skill=ep.task.skill if flows is not None else None,
+        skill=skill or (ep.task.skill if flows is not None else None),
     )
 
 
@@ -110,17 +110,7 @@ def test_a_plan_read_as_another_skill_fails_at_the_skill_stage(planner):
     ep = make_episode("pick_block_plate", 3)
     with ep.renderer(RenderConfig()) as r:
         obs = r.observe(ep.data)
-    plan = planner.plan(
-        obs,
-        ep.instruction,
-        ep.layout.objects,
-        robot=ep.robot,
-        ik=ep.ik,
-        q0=ep.q_cmd,
-        grip0=ep.grip_cmd,
-        config=PlannerConfig(n_samples=1, steps=4, seed=1, check_fit=False),
-        skill="pushing",
-    )
+    plan = _plan(planner, ep, obs, skill="pushing")
     got = diagnose(ep, plan, None, expected_skill="pick_place", expected_target=ep.layout.target)
     assert got["stage"] == "skill" and "pushing" in got["why"]
     got = diagnose(ep, plan, None, expected_skill="pick_place", expected_target="plate")
