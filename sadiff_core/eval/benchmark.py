@@ -434,13 +434,18 @@ def to_markdown(result: dict) -> str:
     return "\n".join(lines)
 
 
+def write_json(obj: dict, path: Path) -> None:
+    """``obj`` as JSON at ``path``, atomically (temp file, then rename)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=1, default=_default))
+    tmp.replace(path)
+
+
 def write_outputs(result: dict, json_path: Path | None, plot_path: Path | None) -> None:
     """JSON (atomically) and a bar chart of the rows."""
     if json_path is not None:
-        json_path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = json_path.with_name(json_path.name + ".tmp")
-        tmp.write_text(json.dumps(result, indent=1, default=_default))
-        tmp.replace(json_path)
+        write_json(result, json_path)
     if plot_path is not None:
         import matplotlib
 

@@ -199,13 +199,10 @@ def main(argv: list[str] | None = None) -> int:
     print(md)
     write_outputs(result, args.json, args.plot)
     if args.failures is not None:
-        from sadiff_core.eval.benchmark import failures_markdown
+        from sadiff_core.eval.benchmark import failures_markdown, write_json
 
         print("\n" + failures_markdown(result))
-        args.failures.parent.mkdir(parents=True, exist_ok=True)
-        tmp = args.failures.with_name(args.failures.name + ".tmp")
-        tmp.write_text(json.dumps(result["failures"], indent=1))
-        tmp.replace(args.failures)
+        write_json(result["failures"], args.failures)
         print(f"wrote {args.failures}")
     if args.markdown:
         args.markdown.parent.mkdir(parents=True, exist_ok=True)

@@ -27,6 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
+from robot.camera import project_points
+from robot.commander import CONTROL_DT_S
+
 __all__ = ["STAGES", "diagnose", "failure_table"]
 
 STAGES = (
@@ -50,6 +53,10 @@ PUSH_GOAL_M = 0.03
 """A push's goal: the object within this of the goal marker's centre (the pushing tasks' own)."""
 OPEN_STALLED = 0.1
 """An opening that reached less than this fraction of its range never moved the part."""
+GRIP_CLOSE_S = 0.6
+"""The primitives' grip closes this long after the command (``grip(close=True, duration_s=0.6)``)."""
+GRIP_OPEN_S = 0.5
+"""… and opens this long after it (``grip(close=False, duration_s=0.5)``)."""
 EXPECTED_SKILL = {"stacking": "pick_place", "wiping": "pushing"}
 """The skill each unseen skill should be read as (the paper's explanation)."""
 
@@ -76,13 +83,6 @@ def _goal_xy(ep, plan) -> tuple[np.ndarray | None, float]:
     if plan.skill == "pushing":
         return c, PUSH_GOAL_M
     return c, float(min(ref.size_m[0], ref.size_m[1]))
-
-
-def _project(obs_K: np.ndarray, T_base_cam: np.ndarray, p_base: np.ndarray) -> np.ndarray:
-    from robot.camera import project_points
-
-    uv, _ = project_points(obs_K, T_base_cam, p_base)
-    return uv
 
 
 def diagnose(
@@ -138,7 +138,7 @@ def diagnose(
             stage, why = "flow", "the plan's end misses the goal"
             if K is not None and T_base_cam is not None:
                 flow_end = plan.flows_px[plan.best, -1].mean(axis=0)
-                goal_uv = _project(K, T_base_cam, np.array([goal[0], goal[1], end[2]]))
+                goal_uv, _ = project_points(K, T_base_cam, np.array([goal[0], goal[1], end[2]]))
                 r_px = radius * K[0, 0] / float(np.linalg.norm((np.linalg.inv(T_base_cam) @ [*end, 1.0])[:3]))
                 evidence["flow_end_from_goal_px"] = round(float(np.linalg.norm(flow_end - goal_uv)), 1)
                 if evidence["flow_end_from_goal_px"] <= max(r_px, 2.0):
@@ -157,7 +157,7 @@ def diagnose(
     close, opened = _events(plan)
     if close is None:
         return {"stage": "transport", "why": "the object did not reach the plan's end", "evidence": evidence}
-    f_close = _frame(close + int(0.6 / 0.01), n)  # the grip has closed 0.6 s after the command
+    f_close = _frame(close + round(GRIP_CLOSE_S / CONTROL_DT_S), n)  # the grip has closed 0.6 s after the command
     f_open = _frame(opened, n)
     gap = np.linalg.norm(obj - hand, axis=1)
     carried = float(np.linalg.norm(obj[f_open] - obj[f_close]))
@@ -179,7 +179,7 @@ def diagnose(
             "why": "carried and tilted as planned; the contents missed",
             "evidence": evidence,
         }
-    f_after = _frame((opened or 0) + int(0.5 / 0.01), n)
+    f_after = _frame((opened or 0) + round(GRIP_OPEN_S / CONTROL_DT_S), n)
     during = float(np.linalg.norm(obj[f_after] - obj[f_open]))
     evidence["moved_while_opening_m"] = round(during, 4)
     if during > MOVED_M:

@@ -153,7 +153,6 @@ def run_rollout(spec: RolloutSpec) -> dict:
         else:
             instruction = spec.instruction or ep.instruction
         rec["instruction_used"] = instruction
-        renderer = ep.renderer(RenderConfig(width_px=128, height_px=128))
         flows, skill = None, None
         if spec.flows == "ground_truth":
             from sadiff_core.data.demo import record_demo
@@ -164,9 +163,9 @@ def run_rollout(spec: RolloutSpec) -> dict:
             raise ValueError(f"flows must be 'model' or 'ground_truth', got {spec.flows!r}")
         planner = cached_planner(spec.checkpoint)
         max_lift_m = 0.0
-        first, first_plan = None, None  # the first plan's (plan, execution, frame), for the failure report
+        first_plan, first_run = None, None  # the first plan and its (execution, frame), for the failure report
         view = _perceiver(spec, ep)
-        with renderer as r:
+        with ep.renderer(RenderConfig(width_px=128, height_px=128)) as r:
             obs = view(r.observe(ep.data))
             for attempt in range(1 + spec.replans):
                 # No scope check: the tables measure every instruction, unseen skills too.
@@ -244,7 +243,7 @@ def run_rollout(spec: RolloutSpec) -> dict:
                 rec["success"] = success
                 if attempt == 0:
                     rec["success_single_shot"] = success
-                    first = (plan, res, obs)
+                    first_run = (res, obs)
                 before, obs = obs, view(r.observe(ep.data))
                 outcome = observe_outcome(before, obs, plan)
                 rec["attempts"].append({**step, "observed": outcome.to_dict(), "task_verdict": success})
@@ -252,7 +251,7 @@ def run_rollout(spec: RolloutSpec) -> dict:
                     break
         rec.setdefault("success_single_shot", False)
         if spec.diagnose and not rec["success_single_shot"]:
-            _report_failure(rec, spec, ep, first, first_plan)
+            _report_failure(rec, spec, ep, first_plan, first_run)
     except (PlanningError, DetectionError) as e:  # refused (a skill that cannot move it, an object not seen)
         rec.update(problems=[str(e)], skill=getattr(e, "skill", ""), skill_probs=getattr(e, "skill_probs", {}))
         rec["success_single_shot"] = False
@@ -284,11 +283,12 @@ def _perceiver(spec: RolloutSpec, ep):
     return lambda obs: observed_view(obs, ep.layout.objects, rng)
 
 
-def _report_failure(rec: dict, spec: RolloutSpec, ep, first, plan) -> None:
-    """Put the first plan's failure stage (and its camera strip) into ``rec``."""
+def _report_failure(rec: dict, spec: RolloutSpec, ep, plan, run) -> None:
+    """Put the first plan's failure stage (and its camera strip) into ``rec``; ``run`` is its
+    (execution, camera frame), None where it did not run."""
     from sadiff_core.eval.failures import camera_strip, diagnose
 
-    res, obs = (first[1], first[2]) if first is not None else (None, None)
+    res, obs = run if run is not None else (None, None)
     want = spec.judge_skill or ep.task.skill
     target = plan.target if spec.judge_skill else ep.layout.target
     rec["expected_skill"] = want
