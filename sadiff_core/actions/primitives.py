@@ -25,6 +25,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from robot.commander import CONTROL_DT_S
 from robot.grasps import (
@@ -64,13 +65,23 @@ class ActionConfig:
         handle_tilt_rad: a handle is approached from the robot's side pitched down by this
             (1.35 rad: nearly from above, the fingers straddling the bar or the part's edge).
         transit_dwell_s: a free-space move holds its last pose this long, for the IK to catch up.
-        max_hand_turn_rad: while opening, the hand turns at most this far with the part.
+        hand_turns_rad: while opening, how far the hand may turn with the part, tried in turn
+            (None: all the way, as the oracle's hand does) until the IK's dry run of the
+            grasp and the stroke tracks within ``max_track_error_m``. A hand that turns less
+            lets the handle turn between its pads, which reaches further round a lid but lets
+            a door's handle slip out at about the turn allowed (0.9 rad: 55 % of a door).
         ik_stride: the IK solves every this many ticks and interpolates the joints between
             (:meth:`~robot.ik.ArmIK.track`); 3 is about 2.7× faster than every tick and
             tracks a 10 ms path within about 1 mm of it.
         ik_substeps: IK steps per solved tick (with a stride, one reaches the same error as two).
         home_after_opening: after opening, the hand rises clear of the fixture and the arm
             returns to its ready pose (so a following step starts clear of the opened part).
+        push_settle_frac: the share of a push's stroke over which the face gains what a box's
+            back loses as it turns flush with the face (:func:`_push_backs`).
+        pour_hold_s: the pour holds its most tipped pose this long (the oracle's 1.2 s).
+        pour_aim_short: at the most tipped pose the mouth is this fraction of the destination's
+            radius short of its middle (the oracle's 0.4: the contents leave moving onward).
+        pour_mouth_clearance_m: the mouth stays at least this far above the destination's top.
         smoothing: how the recorded joints are smoothed to the arm's acceleration limits
             (:mod:`~sadiff_core.actions.smoothing`); None: not at all.
     """
@@ -82,10 +93,14 @@ class ActionConfig:
     handle_depth_m: float = 0.012
     handle_tilt_rad: float = 1.35
     transit_dwell_s: float = 0.3
-    max_hand_turn_rad: float = 0.9
+    hand_turns_rad: tuple[float | None, ...] = (None, 0.9)
     ik_stride: int = 3
     ik_substeps: int = 1
     home_after_opening: bool = True
+    push_settle_frac: float = 0.5
+    pour_hold_s: float = 1.2
+    pour_aim_short: float = 0.4
+    pour_mouth_clearance_m: float = 0.03
     smoothing: SmoothingConfig | None = SmoothingConfig()
 
     def __post_init__(self) -> None:
@@ -159,8 +174,6 @@ def _carried(
         return np.zeros((0, 4, 4))
     frames = T_rel[a : b + 1] @ T_grasp
     if max_hand_turn_rad is not None:
-        from scipy.spatial.transform import Rotation
-
         rel = Rotation.from_matrix(frames[:, :3, :3]) * Rotation.from_matrix(frames[0, :3, :3]).inv()
         total = float(rel.magnitude().max())
         if total > max_hand_turn_rad:
@@ -244,7 +257,6 @@ def _pick_place(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
 
 
 def _pouring(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
-    radius = max(geom.half_major_m, geom.half_minor_m)
     c = geom.centre_base_m
     grasp_z = geom.bottom_z_m + 0.6 * geom.height_m  # fingers clear of the beads' way out over the rim
     try:
@@ -259,30 +271,59 @@ def _pouring(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
     _follow(rec, _linear(rec, pre2, 0.8), "descent beside the container", problems, cfg, transit=True)
     _follow(rec, _linear(rec, T_grasp, 0.8), "approach to the side grasp", problems, cfg)
     rec.mark("grasp")
-    rec.grip(close=True, duration_s=0.6, squeeze_to_m=max(0.0, radius - 0.012))
+    rec.grip(close=True, duration_s=0.6, squeeze_to_m=max(0.0, _vessel_radius_m(geom) - 0.012))
     rec.mark("follow")
-    toward = None if ref is None else ref.centre_base_m - c
-    T_pour = _about_approach_axis(T_rel, T_grasp, toward)
-    _follow_path(rec, lambda f: _carried(T_pour, T_grasp, cfg, f), "pouring along the lifted path", problems, cfg)
+    mouth_base_m = np.array([c[0], c[1], geom.top_z_m])
+    preferred = _tilt_sign(T_rel, T_grasp, None if ref is None else ref.centre_base_m - c)
+    # Either way of turning pours once the mouth is aimed (below); the way toward the
+    # destination is tried first, the other where the wrist cannot follow it (its last joint's
+    # travel decides, as for the oracle).
+    best = None
+    for sign in (preferred, -preferred):
+        T_pour = _about_approach_axis(T_rel, T_grasp, sign)
+        if ref is not None:
+            T_pour = _mouth_over(T_pour, mouth_base_m, ref, cfg)
+        peak = int(np.argmax(_tilt_rad(T_pour)))
+        tilt, back = _carried(T_pour[: peak + 1], T_grasp, cfg), _carried(T_pour[peak:], T_grasp, cfg)
+        _, err = rec.ik.track(rec.q_cmd, np.concatenate([tilt, back]), stride=cfg.ik_stride, substeps=cfg.ik_substeps)
+        if best is None or err.max() < best[0] - 1e-9:
+            best = (float(err.max()), T_pour, peak)
+        if err.max() <= cfg.max_follow_error_m:
+            break
+    _, T_pour, peak = best
+    # Tip, hold while the contents run out, then turn back: the lifted path passes its peak in
+    # one flow frame, far too short for beads to leave the mouth.
+    _follow_path(
+        rec, lambda f: _carried(T_pour[: peak + 1], T_grasp, cfg, f), "pouring along the lifted path", problems, cfg
+    )
+    rec.wait(cfg.pour_hold_s)
+    _follow_path(rec, lambda f: _carried(T_pour[peak:], T_grasp, cfg, f), "turning back upright", problems, cfg)
     rec.mark("release")
     rec.wait(0.5)
 
 
-def _about_approach_axis(T_rel: np.ndarray, T_grasp: np.ndarray, toward_base: np.ndarray | None = None) -> np.ndarray:
-    """T_rel (T, 4, 4) with each frame's rotation replaced by the same angle about the grasp's
-    approach axis (TCP z), and the grasp point moving along its lifted path.
+def _vessel_radius_m(geom: ObjectGeometry) -> float:
+    """A container's body radius from its points: the larger half extent, unless one is well over
+    the other (a mug's handle sticks out along the major axis; the minor then spans the body).
 
-    The hand pours by turning its last joint, which turns the TCP about its z axis; a lifted
-    rotation about a slightly different axis (the flow of a small cup pins it down poorly)
-    would ask the whole arm to swing the cup around instead.
-
-    The way it turns: the one that tips the container's mouth toward ``toward_base`` (3,), the
-    direction to the destination seen in the depth points, where the approach axis leaves a
-    choice; else the way the lifted rotation turns. A generated flow gets a small cup's tilt
-    angle right far more often than its axis (whose sign decides where the beads go).
+    Too large a radius squeezes too little: a mug measured across its handle (3.6 cm against
+    its 2.8 cm body) slipped out of the hand while tipped.
     """
-    from scipy.spatial.transform import Rotation
+    lo, hi = sorted((geom.half_major_m, geom.half_minor_m))
+    return lo if hi > 1.2 * lo else hi
 
+
+def _tilt_rad(T_rel: np.ndarray) -> np.ndarray:
+    """(T,) each frame's rotation angle."""
+    return Rotation.from_matrix(T_rel[:, :3, :3]).magnitude()
+
+
+def _tilt_sign(T_rel: np.ndarray, T_grasp: np.ndarray, toward_base: np.ndarray | None) -> float:
+    """+1 or −1: the way about the grasp's approach axis (TCP z) that tips the container's mouth
+    toward ``toward_base`` (3,), the direction to the destination seen in the depth points,
+    where the approach axis leaves a choice; else the way the lifted rotation turns. A
+    generated flow gets a small cup's tilt angle right far more often than its axis (whose
+    sign decides where the beads go)."""
     z = T_grasp[:3, 2]
     rv = Rotation.from_matrix(T_rel[:, :3, :3]).as_rotvec()
     ang = np.linalg.norm(rv, axis=1)
@@ -293,10 +334,52 @@ def _about_approach_axis(T_rel: np.ndarray, T_grasp: np.ndarray, toward_base: np
         tip = np.cross(z, [0.0, 0.0, 1.0])  # where the mouth (up) heads when turning by + about z
         if np.linalg.norm(d) > 1e-6 and abs(tip @ d) > 0.3 * np.linalg.norm(tip) * np.linalg.norm(d):
             sign = 1.0 if tip @ d > 0 else -1.0
+    return sign
+
+
+def _about_approach_axis(T_rel: np.ndarray, T_grasp: np.ndarray, sign: float) -> np.ndarray:
+    """T_rel (T, 4, 4) with each frame's rotation replaced by the same angle about the grasp's
+    approach axis (TCP z), turning by ``sign``, and the grasp point moving along its lifted path.
+
+    The hand pours by turning its last joint, which turns the TCP about its z axis; a lifted
+    rotation about a slightly different axis (the flow of a small cup pins it down poorly)
+    would ask the whole arm to swing the cup around instead.
+    """
+    z = T_grasp[:3, 2]
+    ang = _tilt_rad(T_rel)
     p_grasp = T_rel[:, :3, :3] @ T_grasp[:3, 3] + T_rel[:, :3, 3]  # where the lifted motion takes the grasp point
     out = np.tile(np.eye(4), (len(T_rel), 1, 1))
     out[:, :3, :3] = Rotation.from_rotvec(sign * ang[:, None] * z).as_matrix()
     out[:, :3, 3] = p_grasp - out[:, :3, :3] @ T_grasp[:3, 3]
+    return out
+
+
+def _mouth_over(T_pour: np.ndarray, mouth_base_m: np.ndarray, ref: ObjectGeometry, cfg: ActionConfig) -> np.ndarray:
+    """T_pour (T, 4, 4) shifted so that at its most tipped frame the container's mouth (centre of
+    its rim, ``mouth_base_m`` (3,) before the motion) is over the destination seen in the depth
+    points, short of its middle by ``pour_aim_short`` of its radius against the way the mouth
+    points (the contents leave moving that way), and at least ``pour_mouth_clearance_m`` above
+    its top. The shift grows with the distance travelled up to that frame and stays after it.
+
+    The lifted path gets the pour's shape right but its end only to the flow's accuracy: a few
+    centimetres of a bowl's radius decide whether beads land inside.
+    """
+    peak = int(np.argmax(_tilt_rad(T_pour)))
+    R_k, t_k = T_pour[peak, :3, :3], T_pour[peak, :3, 3]
+    mouth_k = R_k @ mouth_base_m + t_k
+    points = R_k[:, 2].copy()  # the container's axis, out of its mouth
+    points[2] = 0.0
+    if np.linalg.norm(points) < 1e-6:
+        return T_pour
+    points /= np.linalg.norm(points)
+    r_dest = min(ref.half_major_m, ref.half_minor_m)
+    aim = ref.centre_base_m[:2] - cfg.pour_aim_short * r_dest * points[:2]
+    shift = np.r_[aim - mouth_k[:2], max(0.0, ref.top_z_m + cfg.pour_mouth_clearance_m - mouth_k[2])]
+    travelled = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(T_pour[:, :3, 3], axis=0), axis=1))]
+    w = np.clip(travelled / max(travelled[peak], 1e-9), 0.0, 1.0)
+    w[peak:] = 1.0
+    out = T_pour.copy()
+    out[:, :3, 3] += w[:, None] * shift
     return out
 
 
@@ -310,16 +393,20 @@ def _pushing(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
         return
     u = np.r_[disp / np.linalg.norm(disp), 0.0]
     gap = 0.03
-    back = geom.reach_m(-u) + FACE_HALF_M
-    start = c0[:2] - u[:2] * (back + gap)
+    back0, back1 = _push_backs(geom, u)
+    start = c0[:2] - u[:2] * (back0 + FACE_HALF_M + gap)
     z_push = TIP_BELOW_TCP_M + TIP_CLEARANCE_M
     z_above = max(geom.top_z_m + TIP_BELOW_TCP_M + 0.04, 0.08)
     heading = float(np.arctan2(u[1], u[0]))
     rec.grip_cmd = 0.0  # the fingertips, closed, are the pushing face
     # The push: the face (TCP yaw = heading, or the half turn) closes the gap to the object's
-    # back, then translates with it.
-    contact = c0[:2] - u[:2] * back
-    follow_pts = np.r_[[[*start, z_push]], np.c_[c_path[a : b + 1, :2] - c0[:2] + contact, np.full(b - a + 1, z_push)]]
+    # back, then translates with it, gaining on the centre what the box's back loses as it
+    # turns flush with the face (over the first half of the stroke).
+    travelled = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(c_path[a : b + 1, :2], axis=0), axis=1))]
+    settle = np.clip(travelled / max(cfg.push_settle_frac * travelled[-1], 1e-9), 0.0, 1.0)
+    behind = back0 + FACE_HALF_M + settle * (back1 - back0)
+    face_path = c_path[a : b + 1, :2] - u[:2] * behind[:, None]
+    follow_pts = np.r_[[[*start, z_push]], np.c_[face_path, np.full(b - a + 1, z_push)]]
     best = None
     yaw0 = wrap_grasp_yaw(heading)
     for yaw in (yaw0, yaw0 - np.pi if yaw0 > 0 else yaw0 + np.pi):
@@ -356,6 +443,29 @@ def _pushing(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
     _follow(rec, _linear(rec, T2, 0.6), "lifting off", problems, cfg, transit=True)
 
 
+def _push_backs(geom: ObjectGeometry, u: np.ndarray) -> tuple[float, float]:
+    """How far behind the centre the pushing face touches, at the start and once the push has settled.
+
+    A flat face pushing a box along ``u`` (3,) turns it until one of its sides lies flush
+    with the face, then drives it straight: the box's back comes from its reach at the start
+    (a corner, for a box turned toward the push) to that side's half extent, the side that
+    needs the smaller turn. The face must gain the difference on the box's centre, or it ends
+    that much short (a brick pushed corner first: 3 cm). Read from the observed axes; a round
+    object keeps its reach (a percentile of its points along the push).
+
+    Returns (start, settled), metres from the centre to the face's contact, both ≥ 0.
+    """
+    if geom.half_major_m < 1.15 * geom.half_minor_m:
+        reach = geom.reach_m(-u)
+        return reach, reach
+    along_major = abs(float(geom.major_axis @ u))
+    along_minor = abs(float(geom.minor_axis @ u))
+    # The rectangle's support: a percentile of the points falls short of a corner, where few lie.
+    start = geom.half_major_m * along_major + geom.half_minor_m * along_minor
+    settled = geom.half_major_m if along_major >= along_minor else geom.half_minor_m
+    return start, min(start, settled)
+
+
 def _robot_side(geom: ObjectGeometry) -> np.ndarray:
     """(3,) horizontal unit direction from the part toward the robot's base: the side a
     fixture's front (its handle) faces in these workcells."""
@@ -380,18 +490,25 @@ def _opening(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
         close = np.cross([0.0, 0.0, 1.0], approach)
     opening_m = 0.02
 
-    def opening_path(T_grasp: np.ndarray, slow: float = 1.0) -> np.ndarray:
-        return _carried(T_rel, T_grasp, cfg, slow, max_hand_turn_rad=cfg.max_hand_turn_rad)
+    def opening_path(T_grasp: np.ndarray, slow: float = 1.0, turn: float | None = None) -> np.ndarray:
+        return _carried(T_rel, T_grasp, cfg, slow, max_hand_turn_rad=turn)
 
-    plan = plan_grasp(
-        rec,
-        h_centre,
-        approach,
-        close / np.linalg.norm(close),
-        opening_path,
-        stride=cfg.ik_stride,
-        substeps=cfg.ik_substeps,
-    )
+    best = None
+    for turn in cfg.hand_turns_rad:
+        plan = plan_grasp(
+            rec,
+            h_centre,
+            approach,
+            close / np.linalg.norm(close),
+            lambda T, turn=turn: opening_path(T, turn=turn),
+            stride=cfg.ik_stride,
+            substeps=cfg.ik_substeps,
+        )
+        if best is None or plan.err_m < best[0].err_m:
+            best = (plan, turn)
+        if plan.err_m <= cfg.max_track_error_m:
+            break
+    plan, turn = best
     grasp_handle(rec, plan, opening_m=opening_m)
     e = rec.ik.pose_error(rec.ik.fk(rec.q_cmd), plan.T_grasp)[0]
     if e > cfg.max_track_error_m:
@@ -399,7 +516,9 @@ def _opening(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
     rec.mark("grasp")
     rec.mark("follow")
     T_held = rec.commanded_tcp()
-    _follow_path(rec, lambda f: opening_path(T_held, f), "opening along the lifted path", problems, cfg, ik=plan.ik)
+    _follow_path(
+        rec, lambda f: opening_path(T_held, f, turn), "opening along the lifted path", problems, cfg, ik=plan.ik
+    )
     rec.wait(0.2)
     rec.mark("release")
     release_and_retreat(rec, plan, opening_m=opening_m)
