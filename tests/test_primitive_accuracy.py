@@ -26,20 +26,23 @@ def _disc_points(centre, radius, height, n=400, seed=0) -> np.ndarray:
 
 
 def test_a_box_turned_toward_the_push_is_pushed_on_until_its_side_lies_flush():
+    cfg = ActionConfig()
     u = np.array([1.0, 0.0, 0.0])
     square_on = ObjectGeometry.from_points(_box_points([0.5, 0.0, 0.0], 0.03, 0.06, 0.04))
-    b0, b1 = _push_backs(square_on, u)
-    assert b0 == pytest.approx(0.03, abs=0.005) and b1 == pytest.approx(0.03, abs=0.004)
+    b0, b1 = _push_backs(square_on, u, cfg)
+    assert b0 == pytest.approx(b1) and b0 == pytest.approx(0.03, abs=0.004)
 
     corner_first = ObjectGeometry.from_points(_box_points([0.5, 0.0, 0.0], 0.03, 0.06, 0.04, yaw_rad=np.deg2rad(40)))
-    b0, b1 = _push_backs(corner_first, u)
-    # The corner reaches 3·cos40° + 6·sin40° ≈ 6.1 cm back; the side that turns flush (the short
-    # one, 40° away) is 3 cm: the face must gain about 3 cm on the centre.
-    assert b0 == pytest.approx(0.061, abs=0.005)
+    b0, b1 = _push_backs(corner_first, u, cfg)
+    # The corner reaches 3·cos40° + 6·sin40° ≈ 6.1 cm back (the points' 98th percentile a little
+    # less: few lie near a corner); the side that turns flush (the short one, 40° away) is 3 cm:
+    # the face must gain well over a centimetre on the centre.
+    assert b0 > b1 + 0.015
     assert b1 == pytest.approx(0.03, abs=0.004)
 
     puck = ObjectGeometry.from_points(_disc_points([0.5, 0.0, 0.0], 0.03, 0.025))
-    b0, b1 = _push_backs(puck, u)
+    assert puck.footprint_fill < cfg.box_min_fill < corner_first.footprint_fill
+    b0, b1 = _push_backs(puck, u, cfg)
     assert b0 == b1
 
 
@@ -72,12 +75,28 @@ def test_the_tipped_mouth_is_aimed_short_of_the_destinations_middle():
         assert np.allclose(aimed[0], np.eye(4))  # the shift grows from nothing at the grasp
 
 
+def test_a_ball_is_found_by_its_sphere_and_a_box_is_not():
+    rng = np.random.default_rng(1)
+    d = rng.normal(size=(300, 3))
+    d[:, 0] = -np.abs(d[:, 0])  # the half toward a camera at −x
+    d[:, 2] = np.abs(d[:, 2])  # and above the equator
+    centre = np.array([0.5, 0.1, 0.03])
+    ball = ObjectGeometry.from_points(centre + 0.03 * d / np.linalg.norm(d, axis=1, keepdims=True))
+    c, r, rms = ball.sphere_fit()
+    assert np.allclose(c, centre, atol=1e-6) and r == pytest.approx(0.03)
+    assert ball.centre_base_m[2] > centre[2] + 0.01  # the extents' middle is well above the centre
+    box = ObjectGeometry.from_points(_box_points([0.5, 0.0, 0.0], 0.03, 0.06, 0.04))
+    _, r_box, rms_box = box.sphere_fit()
+    assert rms < ActionConfig().ball_fit_rms * r < rms_box / r_box * r
+
+
 @pytest.mark.parametrize(
     "task, seed",
     [
         ("pour_cup_bowl", 500006),  # the lifted mouth ended 7.6 cm off a bowl of 8.3 cm: no bead in
         ("pour_mug_pot", 500007),  # the turn toward the pot ran the wrist out of travel
         ("push_brick", 500023),  # pushed corner first, the brick turned flush and stopped 2.9 cm short
+        ("pick_apple_box", 500032),  # closed a centimetre above the ball's equator: it popped out
     ],
 )
 def test_the_oracles_own_flows_now_succeed_where_the_primitive_failed(task, seed):

@@ -53,6 +53,36 @@ class ObjectGeometry:
         d /= max(np.linalg.norm(d), 1e-12)
         return float(np.percentile((self.points_base_m - self.centre_base_m) @ d, 98))
 
+    @property
+    def footprint_fill(self) -> float:
+        """The points' horizontal convex hull over its bounding rectangle along the axes: about 1
+        for a box, π/4 ≈ 0.79 for a disc or a ball (whatever part of it the camera sees)."""
+        from scipy.spatial import ConvexHull, QhullError
+
+        xy = self.points_base_m[:, :2]
+        try:
+            hull = ConvexHull(xy)
+        except QhullError:  # collinear points: no area
+            return 0.0
+        corners = xy[hull.vertices]
+        spans = [np.ptp(corners @ axis[:2]) for axis in (self.major_axis, self.minor_axis)]
+        return float(hull.volume / max(spans[0] * spans[1], 1e-12))  # a 2-D hull's "volume" is its area
+
+    def sphere_fit(self) -> tuple[np.ndarray, float, float]:
+        """The least-squares sphere through the points: (centre (3,), radius, rms distance off it), metres.
+
+        The camera sees a ball's upper front only, so the middle of the points' extent lies about
+        a centimetre above and in front of its centre; the sphere through them finds it. (The
+        algebraic fit: |p|² = 2 p·c + (r² − |c|²) is linear in c and r² − |c|².)
+        """
+        p = self.points_base_m
+        A = np.c_[2.0 * p, np.ones(len(p))]
+        sol, *_ = np.linalg.lstsq(A, np.einsum("ij,ij->i", p, p), rcond=None)
+        centre = sol[:3]
+        radius = float(np.sqrt(max(sol[3] + centre @ centre, 0.0)))
+        rms = float(np.sqrt(np.mean((np.linalg.norm(p - centre, axis=1) - radius) ** 2)))
+        return centre, radius, rms
+
     @classmethod
     def from_points(cls, points_base_m: np.ndarray, min_points: int = 8, trim_pct: float = 2.0) -> "ObjectGeometry":
         """Measure ``points_base_m`` (N, 3); percentiles ``trim_pct`` … 100 − ``trim_pct`` bound the extents."""

@@ -78,6 +78,12 @@ class ActionConfig:
             returns to its ready pose (so a following step starts clear of the opened part).
         push_settle_frac: the share of a push's stroke over which the face gains what a box's
             back loses as it turns flush with the face (:func:`_push_backs`).
+        ball_fit_rms: points within this fraction of the radius (rms) of their least-squares
+            sphere are a ball: picked at the sphere's centre
+            (:meth:`~sadiff_core.actions.geometry.ObjectGeometry.sphere_fit`).
+        box_min_fill: an object whose points' footprint fills at least this much of the
+            bounding rectangle is a box (a disc fills π/4 ≈ 0.79, a box 1; the observed pucks of
+            the development seeds 0.75–0.78, books and bricks 0.88–0.98).
         pour_hold_s: the pour holds its most tipped pose this long (the oracle's 1.2 s).
         pour_aim_short: at the most tipped pose the mouth is this fraction of the destination's
             radius short of its middle (the oracle's 0.4: the contents leave moving onward).
@@ -98,6 +104,8 @@ class ActionConfig:
     ik_substeps: int = 1
     home_after_opening: bool = True
     push_settle_frac: float = 0.5
+    ball_fit_rms: float = 0.08
+    box_min_fill: float = 0.83
     pour_hold_s: float = 1.2
     pour_aim_short: float = 0.4
     pour_mouth_clearance_m: float = 0.03
@@ -229,17 +237,22 @@ def _follow_path(
 
 # ---------------------------------------------------------------------- skills
 def _pick_place(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
-    round_ = geom.half_major_m < 1.15 * geom.half_minor_m
+    centre = geom.centre_base_m
+    ball_c, ball_r, ball_rms = geom.sphere_fit()
+    ball = ball_rms <= cfg.ball_fit_rms * ball_r and ball_r <= 1.5 * geom.half_major_m
+    round_ = ball or geom.half_major_m < 1.15 * geom.half_minor_m
     yaw = (
         0.0 if round_ else float(np.arctan2(-geom.minor_axis[0], geom.minor_axis[1]))
     )  # fingers close along the minor axis
     yaw = wrap_grasp_yaw(yaw)
     top = geom.top_z_m
-    z = geom.centre_base_m[2]
-    if not round_:
+    z = centre[2]
+    if ball:  # closed across its equator: above it the squeeze pops a ball up and out
+        centre, z = ball_c, float(ball_c[2])
+    elif not round_:
         z = max(z, top - 0.025)  # tall boxes near their top
     z = max(0.011, min(z, top - 0.014))  # pads clear the table; the fingers' slant clears the top
-    T_grasp = pose(top_down(yaw), [geom.centre_base_m[0], geom.centre_base_m[1], z])
+    T_grasp = pose(top_down(yaw), [centre[0], centre[1], z])
     above = T_grasp.copy()
     above[2, 3] += 0.12
     travel = float(np.linalg.norm(rec.commanded_tcp()[:3, 3] - above[:3, 3]))
@@ -393,7 +406,7 @@ def _pushing(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
         return
     u = np.r_[disp / np.linalg.norm(disp), 0.0]
     gap = 0.03
-    back0, back1 = _push_backs(geom, u)
+    back0, back1 = _push_backs(geom, u, cfg)
     start = c0[:2] - u[:2] * (back0 + FACE_HALF_M + gap)
     z_push = TIP_BELOW_TCP_M + TIP_CLEARANCE_M
     z_above = max(geom.top_z_m + TIP_BELOW_TCP_M + 0.04, 0.08)
@@ -443,7 +456,7 @@ def _pushing(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
     _follow(rec, _linear(rec, T2, 0.6), "lifting off", problems, cfg, transit=True)
 
 
-def _push_backs(geom: ObjectGeometry, u: np.ndarray) -> tuple[float, float]:
+def _push_backs(geom: ObjectGeometry, u: np.ndarray, cfg: ActionConfig) -> tuple[float, float]:
     """How far behind the centre the pushing face touches, at the start and once the push has settled.
 
     A flat face pushing a box along ``u`` (3,) turns it until one of its sides lies flush
@@ -451,17 +464,15 @@ def _push_backs(geom: ObjectGeometry, u: np.ndarray) -> tuple[float, float]:
     (a corner, for a box turned toward the push) to that side's half extent, the side that
     needs the smaller turn. The face must gain the difference on the box's centre, or it ends
     that much short (a brick pushed corner first: 3 cm). Read from the observed axes; a round
-    object keeps its reach (a percentile of its points along the push).
+    object (its footprint fills less than ``box_min_fill`` of its rectangle) keeps its reach.
 
     Returns (start, settled), metres from the centre to the face's contact, both ≥ 0.
     """
-    if geom.half_major_m < 1.15 * geom.half_minor_m:
-        reach = geom.reach_m(-u)
-        return reach, reach
+    start = geom.reach_m(-u)
+    if geom.footprint_fill < cfg.box_min_fill:
+        return start, start
     along_major = abs(float(geom.major_axis @ u))
     along_minor = abs(float(geom.minor_axis @ u))
-    # The rectangle's support: a percentile of the points falls short of a corner, where few lie.
-    start = geom.half_major_m * along_major + geom.half_minor_m * along_minor
     settled = geom.half_major_m if along_major >= along_minor else geom.half_minor_m
     return start, min(start, settled)
 
