@@ -16,7 +16,7 @@ centroid cancels. Per skill:
 |---|---|
 | pick_place, stacking | the target is over the reference's footprint (the hull of its points from above) |
 | pushing, wiping | the target is within ``push_tol_m`` (horizontally) of the reference's centre seen before, or hides it |
-| slide_opening, hinge_opening | the part moved at least ``open_progress`` of the intended way |
+| slide_opening, hinge_opening | the part moved at least ``open_progress`` of the intended way (a sliding part: its median or its trailing edge) |
 | pouring | the source moved at all (``moved_m``): a pour that ran cannot be poured again |
 
 Where the reference is not seen (hidden, or none is named), the target must instead end within
@@ -38,7 +38,7 @@ from sadiff_core.perception.boxes import boxes_from_segmentation
 from sadiff_core.perception.detect import detection_points_base
 from sadiff_core.plan import Plan
 
-__all__ = ["OutcomeConfig", "Outcome", "observe_outcome"]
+__all__ = ["OutcomeConfig", "Outcome", "observe_outcome", "undoes"]
 
 PLACING = ("pick_place", "stacking")
 PUSHING = ("pushing", "wiping")
@@ -53,6 +53,8 @@ class OutcomeConfig:
         place_tol_m: a placed object's horizontal distance from the intended end, metres.
         push_tol_m: a pushed object's horizontal distance from the intended end, metres.
         open_progress: the fraction of the intended displacement a part must have moved.
+        edge_pct: a sliding part's progress is also read from this percentile of its points
+            along the intended way, its trailing edge (the larger of the two counts).
         moved_m: below this displacement an object counts as not moved, metres.
         min_points: fewer observed depth points of the target than this: not seen.
     """
@@ -60,6 +62,7 @@ class OutcomeConfig:
     place_tol_m: float = 0.03
     push_tol_m: float = 0.03
     open_progress: float = 0.6
+    edge_pct: float = 5.0
     moved_m: float = 0.02
     min_points: int = 5
 
@@ -121,6 +124,21 @@ def _over_footprint(xy: np.ndarray, ref_pts: np.ndarray) -> bool:
     except QhullError:  # degenerate (a line of points): no footprint to be over
         return False
     return bool(Polygon(ref_pts[hull.vertices, :2]).contains_point(xy))
+
+
+def _trailing_edge_progress(p0: np.ndarray, p1: np.ndarray, intended: np.ndarray, pct: float) -> float:
+    """How far a sliding part's trailing edge (the ``pct`` percentile of its points along the
+    intended way) moved, as a fraction of the intended displacement.
+
+    A sliding door or lid runs behind its fixed panel or off the fixture's edge as it opens, so
+    its visible points' median moves by less than the part does (39–57 % of the way on doors the
+    simulator counts open); the edge it leaves behind stays in view and moves with it.
+    """
+    n = float(np.linalg.norm(intended))
+    if n < 1e-8:
+        return 0.0
+    u = intended / n
+    return float((np.percentile(p1 @ u, pct) - np.percentile(p0 @ u, pct)) / n)
 
 
 def observe_outcome(
@@ -191,6 +209,8 @@ def observe_outcome(
         met = dist <= cfg.push_tol_m
         reason = f"the {plan.target} ended {100 * dist:.1f} cm from {what} (accepted: {100 * cfg.push_tol_m:.0f} cm)"
     elif skill in OPENING:
+        if skill == "slide_opening" and progress is not None:
+            progress = max(progress, _trailing_edge_progress(p0, p1, intended, cfg.edge_pct))
         met = progress is not None and progress >= cfg.open_progress
         shown = "none" if progress is None else f"{100 * progress:.0f} %"
         reason = f"the {plan.target} moved {shown} of the intended way (needed: {100 * cfg.open_progress:.0f} %)"
@@ -205,3 +225,18 @@ def observe_outcome(
         met = err <= cfg.place_tol_m
         reason = f"the {plan.target} ended {100 * err:.1f} cm from where the plan put it"
     return Outcome(bool(met), reason, observed, intended, err, progress)
+
+
+def undoes(previous: Outcome, plan: Plan) -> bool:
+    """Whether ``plan``, a re-plan after ``previous``, would move an opened part back.
+
+    A part opened part of the way looks, to a flow model trained on closed parts, like one
+    still to open, and a sample may slide or swing it the other way; a re-plan whose intended
+    displacement points against what the last attempt was seen to achieve is not run.
+    """
+    if plan.skill not in OPENING or previous.observed_disp_m is None or not previous.progress:
+        return False
+    if previous.progress <= 0.0:
+        return False
+    intended = np.asarray(plan.centroid_base_m[-1] - plan.centroid_base_m[0], float)
+    return float(intended[:2] @ np.asarray(previous.observed_disp_m)[:2]) < 0.0

@@ -84,6 +84,9 @@ class ActionConfig:
         box_min_fill: an object whose points' footprint fills at least this much of the
             bounding rectangle is a box (a disc fills π/4 ≈ 0.79, a box 1; the observed pucks of
             the development seeds 0.75–0.78, books and bricks 0.88–0.98).
+        place_margin_m, place_drop_m, place_floor_m: a placement whose lifted end is not this
+            far inside the destination's floor (its points this close to the lowest) is released
+            over the floor's middle, this high above the destination's top (:func:`_release_over`).
         pour_hold_s: the pour holds its most tipped pose this long (the oracle's 1.2 s).
         pour_aim_short: at the most tipped pose the mouth is this fraction of the destination's
             radius short of its middle (the oracle's 0.4: the contents leave moving onward).
@@ -106,6 +109,9 @@ class ActionConfig:
     push_settle_frac: float = 0.5
     ball_fit_rms: float = 0.08
     box_min_fill: float = 0.83
+    place_margin_m: float = 0.01
+    place_floor_m: float = 0.015
+    place_drop_m: float = 0.015
     pour_hold_s: float = 1.2
     pour_aim_short: float = 0.4
     pour_mouth_clearance_m: float = 0.03
@@ -261,12 +267,57 @@ def _pick_place(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
     rec.mark("grasp")
     rec.grip(close=True, duration_s=0.6)
     rec.mark("follow")
+    if ref is not None:
+        T_rel = _release_over(T_rel, geom, ref, cfg)
     _follow_path(rec, lambda f: _carried(T_rel, T_grasp, cfg, f), "carrying along the lifted path", problems, cfg)
     rec.mark("release")
     rec.grip(close=False, duration_s=0.5)
     up = rec.commanded_tcp()
     up[2, 3] += 0.12
     _follow(rec, _linear(rec, up, 0.7), "retreat", problems, cfg, transit=True)
+
+
+def _release_over(T_rel: np.ndarray, geom: ObjectGeometry, ref: ObjectGeometry, cfg: ActionConfig) -> np.ndarray:
+    """T_rel (T, 4, 4), its end moved where the destination is seen to take things, if the lifted end misses it.
+
+    What takes a placed object is the destination's floor: its lowest seen points (within
+    ``place_floor_m`` of the lowest), the whole of a plate, the bottom inside a basket's walls,
+    the part of an open drawer's floor that stands out of the cabinet. The lifted end stands
+    where the flow put it when the object's centre lies at least ``place_margin_m`` inside the
+    floor's convex hull and its bottom no lower than the floor. Otherwise the end goes over the
+    floor's middle (if the centre was outside it) with the object's bottom ``place_drop_m``
+    above the destination's top, from where it drops in. The shift grows with the distance
+    carried: its height within the first half (the object rises before it comes over a raised
+    destination's walls), its sideways part all the way.
+
+    A destination the model never saw as one (an open drawer, up to 18 cm up in the cabinet)
+    leaves the flow ending on the table in front of it.
+    """
+    from scipy.spatial import ConvexHull, QhullError
+
+    c0 = geom.centre_base_m
+    c_path = np.einsum("tij,j->ti", T_rel[:, :3, :3], c0) + T_rel[:, :3, 3]
+    end = c_path[-1]
+    below_m = c0[2] - geom.bottom_z_m
+    floor = ref.points_base_m[ref.points_base_m[:, 2] <= ref.bottom_z_m + cfg.place_floor_m]
+    try:
+        hull = ConvexHull(floor[:, :2])
+    except (QhullError, ValueError):  # too few or collinear floor points: nothing to aim at
+        return T_rel
+    inside_m = float(-np.max(hull.equations[:, :2] @ end[:2] + hull.equations[:, 2]))  # > 0 inside
+    low = end[2] - below_m < ref.bottom_z_m - 0.02
+    if inside_m >= cfg.place_margin_m and not low:
+        return T_rel
+    goal = end.copy()
+    if inside_m < cfg.place_margin_m:
+        goal[:2] = floor[:, :2].mean(0)
+    goal[2] = max(end[2], ref.top_z_m + cfg.place_drop_m + below_m)
+    travelled = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(c_path, axis=0), axis=1))]
+    s_ = travelled / max(travelled[-1], 1e-9)
+    w = np.c_[s_, s_, np.clip(2.0 * s_, 0.0, 1.0)]
+    out = T_rel.copy()
+    out[:, :3, 3] += w * (goal - end)
+    return out
 
 
 def _pouring(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:

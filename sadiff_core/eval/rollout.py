@@ -123,7 +123,7 @@ def run_rollout(spec: RolloutSpec) -> dict:
     for the record only; ``attempts`` holds each plan's observed verdict.
     """
     from sadiff_core.lifting.lift import LiftSettings
-    from sadiff_core.outcome import observe_outcome
+    from sadiff_core.outcome import observe_outcome, undoes
     from sadiff_core.perception.detect import DetectionError
     from sadiff_core.planner import PlannerConfig, PlanningError
     from scenes.execute import execute
@@ -165,6 +165,7 @@ def run_rollout(spec: RolloutSpec) -> dict:
         max_lift_m = 0.0
         first_plan, first_run = None, None  # the first plan and its (execution, frame), for the failure report
         view = _perceiver(spec, ep)
+        outcome = None  # the last executed plan's observed verdict
         with ep.renderer(RenderConfig(width_px=128, height_px=128)) as r:
             obs = view(r.observe(ep.data))
             for attempt in range(1 + spec.replans):
@@ -202,6 +203,9 @@ def run_rollout(spec: RolloutSpec) -> dict:
                     "feasible": plan.feasible,
                     "planning_s": time.perf_counter() - t_plan,
                 }
+                if outcome is not None and undoes(outcome, plan):
+                    rec["attempts"].append({**step, "refused": "the new plan would move the opened part back"})
+                    break  # the last plan's outcome stands
                 if attempt == 0:
                     first_plan = plan
                     rec.update(
