@@ -16,7 +16,7 @@ centroid cancels. Per skill:
 |---|---|
 | pick_place, stacking | the target is over the reference's footprint (the hull of its points from above) |
 | pushing, wiping | the target is within ``push_tol_m`` (horizontally) of the reference's centre seen before, or hides it |
-| slide_opening, hinge_opening | the part moved at least ``open_progress`` of the intended way (a sliding part: its median or its trailing edge) |
+| slide_opening, hinge_opening | the part moved ``open_progress`` of the intended way (sliding: median or trailing edge) |
 | pouring | the source moved at all (``moved_m``): a pour that ran cannot be poured again |
 
 Where the reference is not seen (hidden, or none is named), the target must instead end within
