@@ -12,7 +12,9 @@ and turns the tuning controls into session calls:
   each change re-solves the lifting from the same flows (no re-sampling), redraws it, then
   re-plans the motion.
 - **Playback**: run the plan in MuJoCo (headless); the 3D robot replays the simulated body
-  poses with a timeline; the verdict is the task's physical predicate.
+  poses with a timeline; the verdict is the task's physical predicate. *Run until seen done*
+  closes the loop (:mod:`app.closed_loop`): each attempt is listed with what the camera saw
+  after it, and all of them replay on one timeline.
 - **Plan file**: download the plan record as JSON, or open one (a file, or a planning worker's
   answer).
 
@@ -30,6 +32,7 @@ from collections.abc import Callable
 import numpy as np
 import viser
 
+from app.closed_loop import MAX_REPLANS, Attempt
 from app.error_display import ErrorDisplay
 from app.image_pool import ImagePool
 from app.image_view import draw_samples, draw_track_frames, draw_tracks
@@ -211,6 +214,21 @@ class PlanPanels:
                 disabled=True,
                 hint="Execute the plan in the physics simulator and replay it",
             )
+            self.replans = gui.add_number(
+                "Re-plans",
+                initial_value=3,
+                min=1,
+                max=MAX_REPLANS,
+                step=1,
+                hint="Closed loop: how many times to plan again from the camera where the goal is not seen met",
+            )
+            self.closed_loop_button = gui.add_button(
+                "Run until seen done",
+                icon=viser.Icon.REPEAT,
+                disabled=True,
+                hint="Run, look with the camera, re-plan from the new view until the goal is seen met",
+            )
+            self.attempts_md = gui.add_markdown("")
             self.timeline = gui.add_slider("Time (s)", min=0.0, max=1.0, step=0.04, initial_value=0.0, disabled=True)
             self.playback_play = gui.add_button("Play / pause", icon=viser.Icon.PLAYER_PAUSE, disabled=True)
             self.verdict_md = gui.add_markdown("")
@@ -240,6 +258,7 @@ class PlanPanels:
             control.on_update(lambda _: self.retune())
         self.sample.on_update(lambda _: self.retune(lift=False))
         self.execute_button.on_click(lambda _: self.execute())
+        self.closed_loop_button.on_click(lambda _: self.run_closed_loop())
         self.timeline.on_update(
             lambda _: self._from_slider(self.playback_player, self._playback_index(self.timeline.value))
         )
@@ -279,9 +298,9 @@ class PlanPanels:
         if not keep_playback:
             self.playback_player.load(0)
             self._clear_camera()
-            for c in (self.execute_button, self.timeline, self.playback_play):
+            for c in (self.execute_button, self.closed_loop_button, self.timeline, self.playback_play):
                 c.disabled = True
-            self.verdict_md.content = ""
+            self.verdict_md.content = self.attempts_md.content = ""
 
     def show_proposal_only(self, forced: bool = False) -> None:
         """The skill chart of a refused proposal (no flows drawn)."""
@@ -412,6 +431,7 @@ class PlanPanels:
         plan = self.session.plan
         self.plan_view.show_tcp_path(plan.T_base_tcp if plan is not None else None)
         if self.session.playback is None:  # a motion re-planned: its old playback is gone
+            self.attempts_md.content = ""
             self.playback_player.load(0)
             self._clear_camera()
             self.timeline.disabled = self.playback_play.disabled = True
@@ -423,6 +443,7 @@ class PlanPanels:
         if self.session.playback is None:  # (a sequence's steps keep the verdict of their run)
             self.verdict_md.content = _motion_verdict(plan, simulated)
         self.execute_button.disabled = not (plan.feasible and simulated)
+        self.closed_loop_button.disabled = not (plan.feasible and simulated) or bool(self.session.sequence.stages)
         self.plan_md.content = f"plan `{plan.id[:12]}` · {stages}"
 
     # ------------------------------------------------------------ tuning
@@ -529,6 +550,28 @@ class PlanPanels:
             self.show_playback()
             return True
 
+    def run_closed_loop(self) -> bool:
+        """Run the plan in the closed loop (:meth:`Session.run_closed_loop`), list its attempts and
+        start the replay of all of them. Returns success of the call (not of the task)."""
+        with self._lock:
+            for c in (self.execute_button, self.closed_loop_button):
+                c.disabled = True
+            self.attempts_md.content = "*Running, looking, re-planning…*"
+            try:
+                attempts = self.session.run_closed_loop(int(self.replans.value))
+            except Exception as e:
+                self.attempts_md.content = ""
+                self._error("The closed loop failed", e)
+                return False
+            finally:
+                for c in (self.execute_button, self.closed_loop_button):
+                    c.disabled = False
+            self.clear(keep_playback=True)  # the last attempt's flows and motion replace the first's
+            self.attempts_md.content = attempts_markdown(attempts)
+            self.show_plan()
+            self.show_playback()
+            return True
+
     def show_playback(self) -> None:
         """Load the session's playback into the timeline, send its camera frames, start it."""
         pb = self.session.playback
@@ -625,6 +668,32 @@ class PlanPanels:
     def close(self) -> None:
         for p in (self.flow_player, self.step_player, self.playback_player):
             p.close()
+
+
+def attempts_markdown(attempts: list[Attempt]) -> str:
+    """The closed loop's attempts as a table: what the camera saw after each, and what followed."""
+    rows = ["| attempt | the camera saw | then |", "|---|---|---|"]
+    for k, a in enumerate(attempts):
+        if a.outcome is None:
+            seen, then = "—", md_escape(a.error)
+        else:
+            seen = md_escape(a.outcome.reason)
+            if a.met:
+                then = "goal seen met"
+            elif k + 1 < len(attempts):
+                then = "re-planned from this view"
+            elif not a.outcome.judged:
+                then = "cannot be judged: stopped"
+            else:
+                then = "no re-plans left"
+        took = f" ({a.planning_s:.1f} s to plan)" if a.planning_s else ""
+        rows.append(f"| {a.index}{took} | {seen} | {then} |")
+    ran = sum(a.outcome is not None for a in attempts)
+    last = next((a for a in reversed(attempts) if a.outcome is not None), None)
+    head = f"**Closed loop:** {ran} plan{'s' if ran != 1 else ''} run; the goal is " + (
+        "**seen met**." if last is not None and last.met else "**not seen met**."
+    )
+    return head + "\n\n" + "\n".join(rows)
 
 
 def _motion_verdict(plan: Plan, simulated: bool) -> str:

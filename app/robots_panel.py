@@ -112,7 +112,7 @@ class RobotsPanel:
             rows = list(self.forwarded[-8:])
         lines = [f"*{self._last}*"] if self._last else []
         if rows:
-            lines += ["| plan | executor | state | detail |", "|---|---|---|---|"]
+            lines += ["| plan | attempt | executor | state | detail |", "|---|---|---|---|---|"]
             for pid, name in reversed(rows):
                 st = self.client.status(pid)
                 state = st.state if st else "sent"
@@ -130,5 +130,7 @@ class RobotsPanel:
                             if st.result.get("success")
                             else "executed; the task's predicate says not done"
                         )
-                lines.append(f"| `{pid[:8]}` | {name} | {shown} | {detail} |")
+                a = st.attempt if st is not None else {}
+                attempt = f"{a['index']} of ≤ {a['max']}" if a.get("index") else "—"
+                lines.append(f"| `{pid[:8]}` | {attempt} | {name} | {shown} | {detail} |")
         self.forwarded_md.content = "\n".join(lines)

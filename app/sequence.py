@@ -30,7 +30,7 @@ from sadiff_core.plan import Plan
 from sadiff_core.planner import PlannerConfig, PlanningError, Proposal
 from scenes.task import Episode
 
-__all__ = ["Sequence", "Stage", "make_decomposer", "step_object_names"]
+__all__ = ["Sequence", "Stage", "make_decomposer", "plan_named", "step_object_names"]
 
 
 @dataclass
@@ -74,6 +74,38 @@ def make_decomposer(config: StudioConfig):
 def step_object_names(subtasks: list) -> list[str]:
     """The objects the steps name (targets and references, in order; repeats kept)."""
     return [n for st in subtasks for n in (st.target, st.reference) if n]
+
+
+def plan_named(
+    planner: PlannerService,
+    source: SceneSource,
+    obs: Observation,
+    instruction: str,
+    skill: str | None,
+    names: list[str],
+    cfg: PlannerConfig,
+    ep: Episode | None,
+) -> tuple[Proposal, LiftedFlows, Plan]:
+    """Plan ``instruction`` on ``obs`` with its objects boxed by name from the frame's
+    segmentation (``names``: target first, then the reference) and ``skill`` given (None: the
+    classifier's), the arm starting where ``ep`` stands. A step of a sequence, or a closed
+    loop's re-plan, on the frame the previous motion left.
+
+    Raises:
+        PlanningError: a named object is not visible in ``obs``; what the planner raises.
+    """
+    from sadiff_core.perception.boxes import boxes_from_segmentation
+
+    found = boxes_from_segmentation(obs, [n for n in names if n in obs.object_names])
+    missing = [n for n in names if n not in found]
+    if missing:
+        raise PlanningError(f"the {missing[0]} is not visible in the camera image at this step")
+    boxes = [Box(n, found[n].xyxy_px, n) for n in names]
+    prop = planner.propose(obs, instruction, source.objects, config=cfg, skill=skill, boxes=boxes)
+    lifted = planner.lift(prop, cfg.lift)
+    robot, ik, q0, grip0, scene = source.arm_start(ep)
+    plan = planner.solve(prop, robot=robot, ik=ik, q0=q0, grip0=grip0, scene=scene, config=cfg, lifted=lifted)
+    return prop, lifted, plan
 
 
 class Sequence:
@@ -197,23 +229,11 @@ class Sequence:
         return stages
 
     def _plan_stage(self, stage: Stage, obs: Observation, cfg: PlannerConfig, ep: Episode | None) -> None:
-        """Plan ``stage`` on ``obs``: its objects boxed by name from the segmentation, its skill
-        the decomposer's (or the classifier's)."""
-        from sadiff_core.perception.boxes import boxes_from_segmentation
-
+        """Plan ``stage`` on ``obs``: its objects boxed by name, its skill the decomposer's (or the classifier's)."""
         st = stage.subtask
         names = [n for n in (st.target, st.reference) if n]
-        found = boxes_from_segmentation(obs, [n for n in names if n in obs.object_names])
-        missing = [n for n in names if n not in found]
-        if missing:
-            raise PlanningError(f"the {missing[0]} is not visible in the camera image at this step")
-        boxes = [Box(n, found[n].xyxy_px, n) for n in names]
-        prop = self.planner.propose(obs, st.instruction, self.source.objects, config=cfg, skill=st.skill, boxes=boxes)
-        stage.proposal = prop
-        stage.lifted = self.planner.lift(prop, cfg.lift)
-        robot, ik, q0, grip0, scene = self.source.arm_start(ep)
-        stage.plan = self.planner.solve(
-            prop, robot=robot, ik=ik, q0=q0, grip0=grip0, scene=scene, config=cfg, lifted=stage.lifted
+        stage.proposal, stage.lifted, stage.plan = plan_named(
+            self.planner, self.source, obs, st.instruction, st.skill, names, cfg, ep
         )
 
     # ------------------------------------------------------------ showing a step

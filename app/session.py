@@ -31,6 +31,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from app.closed_loop import Attempt, ClosedLoop
 from app.config import StudioConfig
 from app.execution import Execution, Playback
 from app.gl_thread import GLThread
@@ -45,10 +46,10 @@ from sadiff_core.lifting.lift import LiftedFlows, LiftSettings
 from sadiff_core.perception.detect import DetectionError, Detector, GroundingDetector
 from sadiff_core.perception.observation_files import LoadedObservation
 from sadiff_core.plan import Plan
-from sadiff_core.planner import PlannerConfig, Proposal
+from sadiff_core.planner import PlannerConfig, PlanningError, Proposal
 from scenes.task import Episode
 
-__all__ = ["Detection", "LowConfidenceError", "Playback", "Session", "Stage"]
+__all__ = ["Attempt", "Detection", "LowConfidenceError", "Playback", "Session", "Stage"]
 
 
 class Session:
@@ -80,6 +81,7 @@ class Session:
         self.execution = Execution(config, gl)
         self.sequence = Sequence(config, self.planner, self.source, self.perception, self.planning, self.execution)
         self.plan_files = PlanFiles(self.source, self.perception, self.planning)
+        self.closed_loop = ClosedLoop(self.planner, self.source, self.planning, self.execution)
         self.error: str = ""
         """Text of the last failed action ('' after a success)."""
 
@@ -200,7 +202,12 @@ class Session:
     def _clear_plan(self) -> None:
         self.sequence.clear()
         self.planning.clear()
+        self._clear_run()
+
+    def _clear_run(self) -> None:
+        """The shown plan changed: its playback and closed-loop attempts no longer match it."""
         self.execution.clear()
+        self.closed_loop.clear()
 
     # ------------------------------------------------------------ detection
     def detect(self, instruction: str) -> list[Detection]:
@@ -286,7 +293,7 @@ class Session:
         is stale until :meth:`resolve_motion`. This is the live-tuning path: tens of ms."""
         with self.lock:
             lifted = self.planning.relift(lift)
-            self.execution.clear()
+            self._clear_run()
             return lifted
 
     def resolve_motion(self, sample: int | None = None) -> Plan:
@@ -294,7 +301,7 @@ class Session:
         to execute (None: the best-lifting one, falling back when it cannot be followed)."""
         with self.lock:
             plan = self.planning.resolve_motion(sample)
-            self.execution.clear()
+            self._clear_run()
             return plan
 
     def worker_request(self, instruction: str, config: PlannerConfig, skill: str | None = None):
@@ -314,7 +321,33 @@ class Session:
         """
         with self.lock:
             plan = self.planning.plan
+            self.closed_loop.clear()
             return self.execution.execute(plan, self.source.episode, self.sequence.plans_to_run(plan))
+
+    def run_closed_loop(self, replans: int = 3) -> list[Attempt]:
+        """Run the plan, observe, and re-plan from the camera until the goal is seen met, at most
+        ``replans`` times (:mod:`app.closed_loop`); the attempts are recorded into one playback
+        and the last one becomes the tab's plan.
+
+        Raises:
+            PlanningError: no plan, a compound instruction's steps, an observation of one's own
+                (nothing to observe after the run), an infeasible plan, or ``replans`` out of range.
+        """
+        with self.lock:
+            plan, proposal, lifted = self.planning.plan, self.planning.proposal, self.planning.lifted
+            if plan is None or proposal is None or lifted is None:
+                raise PlanningError("Nothing to execute yet: plan an instruction first.")
+            if self.sequence.stages:
+                raise PlanningError(
+                    "the closed loop re-plans a single-skill instruction; this one ran as a sequence of steps "
+                    "(each step's goal is checked as it runs)"
+                )
+            return self.closed_loop.run(plan, proposal, lifted, self.planning.plan_config, replans)
+
+    @property
+    def attempts(self) -> list[Attempt]:
+        """The last closed-loop run's attempts (empty if the shown plan has not run in one)."""
+        return self.closed_loop.attempts
 
     # ------------------------------------------------------------ compound instructions
     def decompose(self, instruction: str) -> list:

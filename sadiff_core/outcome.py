@@ -38,7 +38,11 @@ from sadiff_core.perception.boxes import boxes_from_segmentation
 from sadiff_core.perception.detect import detection_points_base
 from sadiff_core.plan import Plan
 
-__all__ = ["OutcomeConfig", "Outcome", "observe_outcome", "undoes"]
+__all__ = ["OutcomeConfig", "Outcome", "observe_outcome", "undoes", "REPLAN_SEED_STRIDE"]
+
+REPLAN_SEED_STRIDE = 7919
+"""A re-plan samples with the first plan's seed + this × its attempt number (0-based; a prime:
+no collisions with neighbouring rollouts' seeds)."""
 
 PLACING = ("pick_place", "stacking")
 PUSHING = ("pushing", "wiping")

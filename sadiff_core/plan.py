@@ -33,6 +33,7 @@ Schema (``format`` = "sadiff-plan", ``version`` = 1):
 | feasible | bool; problems [str] | what made the plan unexecutable, if anything |
 | timings_s | {stage: s} | detection, skill, diffusion, lifting, ik, … |
 | subtasks | [{instruction, skill, plan_id}] | the decomposition of a long-horizon instruction |
+| attempt | {} or {index, max, previous} | a closed loop's attempt (1-based) of at most max; previous: [{plan_id, met, reason}] |
 """
 
 from __future__ import annotations
@@ -107,6 +108,7 @@ class Plan:
     problems: list[str] = field(default_factory=list)
     timings_s: dict[str, float] = field(default_factory=dict)
     subtasks: list[dict] = field(default_factory=list)
+    attempt: dict = field(default_factory=dict)
     intermediates_px: np.ndarray | None = None
     prior_base_m: np.ndarray | None = None
     id: str = field(default_factory=lambda: uuid.uuid4().hex)
@@ -172,6 +174,25 @@ class Plan:
                 raise PlanError(
                     f"every gripper event must be {{tick: int in 0..{sizes['K']}, action: 'open'|'close'}}, got {e!r}"
                 )
+
+        if self.attempt:
+            a = self.attempt
+            if not (
+                isinstance(a, dict)
+                and isinstance(a.get("index"), int)
+                and isinstance(a.get("max"), int)
+                and 1 <= a["index"] <= a["max"]
+                and isinstance(a.get("previous", []), list)
+            ):
+                raise PlanError(
+                    "plan field 'attempt' must be {} or {index: int ≥ 1, max: int ≥ index, previous: "
+                    f"[{{plan_id, met, reason}}]}}, got {a!r}"
+                )
+
+    @property
+    def attempt_label(self) -> str:
+        """ "attempt 2 of up to 4" for a closed loop's re-plan, "" for a plan made once."""
+        return f"attempt {self.attempt['index']} of up to {self.attempt['max']}" if self.attempt else ""
 
     def gripper_per_tick(self, open_m: float) -> np.ndarray:
         """(K,) commanded finger opening per tick from the events (open before the first event)."""

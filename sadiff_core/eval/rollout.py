@@ -64,10 +64,6 @@ class RolloutSpec:
     perception: str = "privileged"
 
 
-REPLAN_SEED_STRIDE = 7919
-"""A re-plan samples with the rollout's seed + this × its attempt number (a prime: no collisions
-with neighbouring rollouts' seeds)."""
-
 _PLANNERS: dict[str, object] = {}
 
 
@@ -123,7 +119,7 @@ def run_rollout(spec: RolloutSpec) -> dict:
     for the record only; ``attempts`` holds each plan's observed verdict.
     """
     from sadiff_core.lifting.lift import LiftSettings
-    from sadiff_core.outcome import observe_outcome, undoes
+    from sadiff_core.outcome import REPLAN_SEED_STRIDE, observe_outcome, undoes
     from sadiff_core.perception.detect import DetectionError
     from sadiff_core.planner import PlannerConfig, PlanningError
     from scenes.execute import execute

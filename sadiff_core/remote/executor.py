@@ -199,7 +199,7 @@ class Executor:
         if violations:
             self._publish(PlanStatus(plan_id, self.cfg.name, "rejected", reason="; ".join(map(str, violations))))
             return
-        self._publish(PlanStatus(plan_id, self.cfg.name, "accepted"))
+        self._publish(PlanStatus(plan_id, self.cfg.name, "accepted", attempt=plan.attempt))
         self._runs.put(plan)
 
     def _runner_loop(self) -> None:
@@ -229,22 +229,28 @@ class Executor:
 
         def progress(f: float) -> None:
             last[0] = f
-            self._publish(PlanStatus(plan.id, self.cfg.name, "running", progress=float(f)), record=f == 0.0)
+            self._publish(
+                PlanStatus(plan.id, self.cfg.name, "running", progress=float(f), attempt=plan.attempt), record=f == 0.0
+            )
 
         try:
             progress(0.0)
             result = self.adapter.execute(plan, progress, self._stop.is_set)
         except Interrupted as e:
-            self._publish(PlanStatus(plan.id, self.cfg.name, "interrupted", reason=str(e), progress=last[0]))
+            self._publish(
+                PlanStatus(plan.id, self.cfg.name, "interrupted", reason=str(e), progress=last[0], attempt=plan.attempt)
+            )
         except AdapterError as e:
-            self._publish(PlanStatus(plan.id, self.cfg.name, "error", reason=str(e), progress=last[0]))
+            self._publish(
+                PlanStatus(plan.id, self.cfg.name, "error", reason=str(e), progress=last[0], attempt=plan.attempt)
+            )
         except Exception as e:
             self._publish(
                 PlanStatus(plan.id, self.cfg.name, "error", reason=f"{type(e).__name__}: {e}", progress=last[0])
             )
         else:
             state = "succeeded" if result.get("success") else "failed"
-            self._publish(PlanStatus(plan.id, self.cfg.name, state, progress=1.0, result=result))
+            self._publish(PlanStatus(plan.id, self.cfg.name, state, progress=1.0, result=result, attempt=plan.attempt))
         finally:
             self._current = None
 

@@ -41,6 +41,8 @@ class PlanStatus:
         reason: why (rejected, interrupted, error). progress: fraction of the ticks commanded.
         result: the verdict and final state (succeeded / failed): success, progress measures,
             final joints. duplicate: this answers a repeated delivery. time_s: Unix time sent.
+        attempt: the plan's own ``attempt`` (a closed loop's re-plan: its index, the most
+            allowed, the verdicts before it), echoed once the plan is read ({} otherwise).
     """
 
     plan_id: str
@@ -51,6 +53,7 @@ class PlanStatus:
     result: dict = field(default_factory=dict)
     duplicate: bool = False
     time_s: float = field(default_factory=time.time)
+    attempt: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.state not in STATES:
