@@ -2,9 +2,11 @@
 
 *Run until seen done* executes the tab's plan in a fresh copy of its episode, renders the
 camera, and judges from the frames before and after alone (:func:`sadiff_core.outcome.observe_outcome`)
-whether the goal is met. Where it is not, the instruction is planned again on the new frame
-(the same objects, skill and settings, a new sampling seed), up to ``replans`` times; a re-plan
-that would move an opened part back is not run (:func:`sadiff_core.outcome.undoes`). Every
+whether the goal is met (an opening over the whole loop: :func:`sadiff_core.outcome.judge_attempt`).
+Where it is not, the instruction is planned again on the new frame (the same objects, skill and
+settings, a new sampling seed; a partly opened hinged part continues its turn about the hinge
+the frames showed), up to ``replans`` times; a re-plan that would move an opened part back is
+not run (:func:`sadiff_core.outcome.undoes`). Every
 attempt is recorded into one playback and listed with its observed verdict; the last one
 becomes the tab's plan, its ``attempt`` field naming which attempt it is and what the
 camera saw of the ones before, so a forwarded plan carries that too.
@@ -23,7 +25,7 @@ from app.planning import Planning
 from app.scene_source import SceneSource
 from app.sequence import plan_named
 from sadiff_core.lifting.lift import LiftedFlows
-from sadiff_core.outcome import REPLAN_SEED_STRIDE, Outcome, observe_outcome, undoes
+from sadiff_core.outcome import REPLAN_SEED_STRIDE, Outcome, judge_attempt, replan_actions, undoes
 from sadiff_core.plan import Plan
 from sadiff_core.planner import PlannerConfig, PlanningError, Proposal
 
@@ -117,7 +119,8 @@ class ClosedLoop:
             raise PlanningError("the plan is not executable: " + "; ".join(plan.problems))
         names = [b.name for b in proposal.boxes]  # the target first, then the reference
         attempts = [Attempt(1, plan, proposal, lifted)]
-        before, results = proposal.observation, []
+        start = before = proposal.observation
+        results = []
         for k in range(1 + replans):
             att = attempts[-1]
             start = sum(len(r.body_poses) for r in results)
@@ -125,12 +128,16 @@ class ClosedLoop:
             att.frames = (start, start + len(results[-1].body_poses))
             att.task_success = bool(results[-1].success)
             after, _ = self.source.observe(ep)
-            att.outcome = observe_outcome(before, after, att.plan)
+            att.outcome = judge_attempt(start, before, after, plan, att.plan)
             if att.outcome.met or not att.outcome.judged or k == replans:
                 break
             nxt = Attempt(k + 2)
             attempts.append(nxt)
-            cfg = dataclasses.replace(config, seed=config.seed + REPLAN_SEED_STRIDE * (k + 1))
+            cfg = dataclasses.replace(
+                config,
+                seed=config.seed + REPLAN_SEED_STRIDE * (k + 1),
+                actions=replan_actions(start, after, plan, att.outcome, config.actions),
+            )
             t = time.perf_counter()
             try:
                 nxt.proposal, nxt.lifted, nxt.plan = plan_named(

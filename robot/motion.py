@@ -9,7 +9,17 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
-__all__ = ["min_jerk", "linear_path", "arc_path", "pose", "top_down", "facing", "rot_z", "wrap_grasp_yaw"]
+__all__ = [
+    "min_jerk",
+    "linear_path",
+    "arc_path",
+    "pose",
+    "top_down",
+    "facing",
+    "rot_z",
+    "wrap_grasp_yaw",
+    "squared_to_table",
+]
 
 
 def min_jerk(n: int) -> np.ndarray:
@@ -87,3 +97,17 @@ def facing(approach: np.ndarray, close_dir: np.ndarray) -> np.ndarray:
     y = y / np.linalg.norm(y)
     x = np.cross(y, z)
     return np.stack([x, y, z], axis=1)
+
+
+def squared_to_table(axis: np.ndarray, max_rad: float = 0.35) -> np.ndarray:
+    """``axis`` (3,) unit, squared to the table the fixtures stand on: within ``max_rad`` of the
+    vertical it becomes ±z, within ``max_rad`` of the horizontal it loses its vertical part;
+    otherwise it is returned as it is. (A fixture stands upright but faces the robot at any
+    yaw, so only the vertical is known.)"""
+    a = np.asarray(axis, float) / max(float(np.linalg.norm(axis)), 1e-12)
+    if abs(a[2]) >= np.cos(max_rad):
+        return np.array([0.0, 0.0, float(np.sign(a[2]))])
+    if abs(a[2]) <= np.sin(max_rad):
+        h = np.array([a[0], a[1], 0.0])
+        return h / np.linalg.norm(h)
+    return a

@@ -15,8 +15,8 @@ centroid cancels. Per skill:
 | skill | met when |
 |---|---|
 | pick_place, stacking | the target is over the reference's footprint (the hull of its points from above) |
-| pushing, wiping | the target is within ``push_tol_m`` (horizontally) of the reference's centre seen before, or hides it |
-| slide_opening, hinge_opening | the part moved ``open_progress`` of the intended way (sliding: median or trailing edge) |
+| pushing, wiping | the target is within ``push_tol_m`` (horizontally) of the reference's centre seen before |
+| slide_opening, hinge_opening | moved ``open_progress`` of the intended way (median; slide: or trailing edge; hinge: or angle) |
 | pouring | the source moved at all (``moved_m``): a pour that ran cannot be poured again |
 
 Where the reference is not seen (hidden, or none is named), the target must instead end within
@@ -34,11 +34,22 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from robot.camera import Observation
+from robot.motion import squared_to_table
 from sadiff_core.perception.boxes import boxes_from_segmentation
 from sadiff_core.perception.detect import detection_points_base
 from sadiff_core.plan import Plan
 
-__all__ = ["OutcomeConfig", "Outcome", "observe_outcome", "undoes", "REPLAN_SEED_STRIDE"]
+__all__ = [
+    "OutcomeConfig",
+    "Outcome",
+    "observe_outcome",
+    "judge_attempt",
+    "undoes",
+    "seen_turn",
+    "continuation",
+    "replan_actions",
+    "REPLAN_SEED_STRIDE",
+]
 
 REPLAN_SEED_STRIDE = 7919
 """A re-plan samples with the first plan's seed + this × its attempt number (0-based; a prime:
@@ -145,6 +156,20 @@ def _trailing_edge_progress(p0: np.ndarray, p1: np.ndarray, intended: np.ndarray
     return float((np.percentile(p1 @ u, pct) - np.percentile(p0 @ u, pct)) / n)
 
 
+def _turn_progress(before: Observation, after: Observation, plan: Plan, min_points: int) -> float:
+    """The angle a hinged part was seen to turn (:func:`seen_turn`) over the plan's intended one.
+
+    A flow that swings a door from the wrong edge intends a centroid path the door cannot
+    take; pulled by its handle it still opens, about its real hinge, and its centroid's
+    progress along the intended path says less than the angle does.
+    """
+    from scipy.spatial.transform import Rotation
+
+    seen = seen_turn(before, after, plan, min_points)
+    intended = float(Rotation.from_matrix(plan.T_base_obj_rel[:, :3, :3]).magnitude().max())
+    return seen[2] / intended if seen is not None and intended > 0.1 else 0.0
+
+
 def observe_outcome(
     before: Observation,
     after: Observation,
@@ -202,9 +227,8 @@ def observe_outcome(
             )
     elif skill in PUSHING:
         ref_before = _points(before, refs[0], cfg.min_points) if refs else None
-        ref_after = _points(after, refs[0], cfg.min_points) if refs else None
-        if ref_before is not None and ref_after is None:  # a flat goal marker hidden: the target covers it
-            return Outcome(True, f"the {plan.target} covers the {refs[0]}", observed, intended, err, progress)
+        # A goal marker hidden after the push is not taken for covered: the target hides it as
+        # well from in front (5 of 25 pushes on the development seeds ended off the goal so).
         if ref_before is not None:
             dist = float(np.linalg.norm(c1[:2] - np.median(ref_before, axis=0)[:2]))
             what = f"the {refs[0]}"
@@ -215,6 +239,8 @@ def observe_outcome(
     elif skill in OPENING:
         if skill == "slide_opening" and progress is not None:
             progress = max(progress, _trailing_edge_progress(p0, p1, intended, cfg.edge_pct))
+        elif skill == "hinge_opening" and progress is not None:
+            progress = max(progress, _turn_progress(before, after, plan, cfg.min_points))
         met = progress is not None and progress >= cfg.open_progress
         shown = "none" if progress is None else f"{100 * progress:.0f} %"
         reason = f"the {plan.target} moved {shown} of the intended way (needed: {100 * cfg.open_progress:.0f} %)"
@@ -244,3 +270,90 @@ def undoes(previous: Outcome, plan: Plan) -> bool:
         return False
     intended = np.asarray(plan.centroid_base_m[-1] - plan.centroid_base_m[0], float)
     return float(intended[:2] @ np.asarray(previous.observed_disp_m)[:2]) < 0.0
+
+
+def seen_turn(before: Observation, after: Observation, plan: Plan, min_points: int = 5) -> tuple | None:
+    """The turn a hinged part was seen to make between two frames: (a point on its hinge line
+    (3,), the signed axis (3,), the angle turned, rad), or None where the frames cannot tell.
+
+    The axis is the plan's lifted one squared to the table (fixtures stand upright). Seen
+    along it, the part's points form a bar from the hinge to the free edge: of the bar's two
+    ends before, the hinge end is the one that still has points of the part next to it after;
+    the angle is that of the points' middle about it.
+    """
+    from scipy.spatial import cKDTree
+    from scipy.spatial.transform import Rotation
+
+    p0 = _points(before, plan.target, min_points)
+    p1 = _points(after, plan.target, min_points)
+    if p0 is None or p1 is None:
+        return None
+    rv = Rotation.from_matrix(plan.T_base_obj_rel[:, :3, :3]).as_rotvec()
+    k = int(np.argmax(np.linalg.norm(rv, axis=1)))
+    if np.linalg.norm(rv[k]) < 0.1:
+        return None
+    axis = squared_to_table(rv[k])
+    basis = np.linalg.svd(np.eye(3) - np.outer(axis, axis))[0][:, :2]  # the plane across the axis
+    q0, q1 = p0 @ basis, p1 @ basis
+    c0 = q0.mean(0)
+    a = np.linalg.svd(q0 - c0, full_matrices=False)[2][0]
+    s0 = (q0 - c0) @ a
+    ends = [q0[s0 <= np.percentile(s0, 5)].mean(0), q0[s0 >= np.percentile(s0, 95)].mean(0)]
+    gap = cKDTree(q1).query(np.array(ends))[0]
+    hinge = ends[int(np.argmin(gap))]
+    u, v = c0 - hinge, q1.mean(0) - hinge
+    if np.linalg.norm(u) < 0.02 or np.linalg.norm(v) < 0.02:
+        return None
+    cross = u[0] * v[1] - u[1] * v[0]
+    turned = float(np.arctan2(cross, u @ v))
+    n = np.cross(basis[:, 0], basis[:, 1])  # the plane's own normal: positive turns are about it
+    signed = n if turned >= 0 else -n
+    along = float(p0.mean(0) @ axis)
+    return basis @ hinge + along * axis, signed, abs(turned)
+
+
+def continuation(start: Observation, after: Observation, first: Plan, outcome: Outcome) -> tuple | None:
+    """For a re-plan of a hinged part opened only part of the way: (the hinge's point (3,), its
+    signed axis (3,), the angle still to turn, rad), as the frames show; None otherwise.
+
+    ``start`` is the frame the loop's first executed plan ``first`` was made from, ``after`` the
+    latest, ``outcome`` the loop's verdict over both (:func:`judge_attempt`). The flow model
+    learned parts opening from closed: on a part already turned a way it predicts little
+    more, so the re-plan turns the rest of the first plan's intended angle about the hinge
+    the frames showed (:attr:`~sadiff_core.actions.ActionConfig.hinge_turn`).
+    """
+    from scipy.spatial.transform import Rotation
+
+    if first.skill != "hinge_opening" or outcome.met or not outcome.progress or outcome.progress <= 0.05:
+        return None
+    seen = seen_turn(start, after, first)
+    if seen is None:
+        return None
+    p, axis, turned = seen
+    rest = float(Rotation.from_matrix(first.T_base_obj_rel[:, :3, :3]).magnitude().max()) - turned
+    if rest <= 0.1:
+        return None
+    return tuple(map(float, p)), tuple(map(float, axis)), rest
+
+
+def judge_attempt(start: Observation, before: Observation, after: Observation, first: Plan, plan: Plan) -> Outcome:
+    """A closed loop's verdict after ``plan`` ran (between the frames ``before`` and ``after``).
+
+    An opening is judged over the whole loop: from ``start``, the frame the first executed plan
+    ``first`` was made from, against that plan's intended way; a re-plan of a part already
+    partly open intends only the rest, and one that slides it back loses what was gained.
+    Anything else is judged from the frames around ``plan``.
+    """
+    if plan.skill in OPENING and first.skill == plan.skill:
+        return observe_outcome(start, after, first)
+    return observe_outcome(before, after, plan)
+
+
+def replan_actions(start: Observation, after: Observation, first: Plan, outcome: Outcome, base):
+    """The motion settings for the next re-plan: ``base`` (an
+    :class:`~sadiff_core.actions.ActionConfig`), continuing a partly opened hinged part's turn
+    where the frames show one (:func:`continuation`)."""
+    import dataclasses
+
+    turn = continuation(start, after, first, outcome)
+    return dataclasses.replace(base, hinge_turn=turn) if turn is not None else base

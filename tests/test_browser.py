@@ -181,12 +181,19 @@ def test_plan_tune_and_play_in_the_browser(page, studio_url, tmp_path):
     if os.environ.get("SADIFF_UPDATE_SCREENSHOT") == "1":
         (REPO / "static" / "studio-plan.png").write_bytes(shot.read_bytes())
 
+    # The closed loop: run, look, re-plan where the goal is not seen met; every attempt listed.
+    page.get_by_role("button", name="Run until seen done").click()
+    expect(page.get_by_text("Closed loop:", exact=False)).to_be_visible()
+    expect(page.get_by_text("the camera saw", exact=False)).to_be_visible()
+    _close_notifications(page)
+
     # A bad instruction: refused with why, the drawn plan gone; then a good one plans again.
     instruction.fill("put the purple banana in the box")
     page.wait_for_timeout(200)
     instruction.press("Enter")
     expect(page.get_by_text('names "purple banana", which is not in the scene', exact=False).first).to_be_visible()
     expect(page.get_by_text("Plan ready", exact=False)).to_have_count(0)
+    expect(page.get_by_text("Closed loop:", exact=False)).to_have_count(0)  # the attempts went with the plan
     instruction.fill(ep.instruction)
     page.wait_for_timeout(200)
     instruction.press("Enter")

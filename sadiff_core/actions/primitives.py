@@ -40,7 +40,7 @@ from robot.grasps import (
     side_grasp_plan,
     tilted_approach,
 )
-from robot.motion import linear_path, pose, top_down, wrap_grasp_yaw
+from robot.motion import linear_path, min_jerk, pose, squared_to_table, top_down, wrap_grasp_yaw
 from sadiff_core.actions.geometry import ObjectGeometry
 from sadiff_core.actions.recorder import MotionRecorder
 from sadiff_core.actions.retime import RetimeConfig, moving_span, retime
@@ -84,6 +84,15 @@ class ActionConfig:
         box_min_fill: an object whose points' footprint fills at least this much of the
             bounding rectangle is a box (a disc fills π/4 ≈ 0.79, a box 1; the observed pucks of
             the development seeds 0.75–0.78, books and bricks 0.88–0.98).
+        regular_openings: a hinged part's lifted motion is made a turn about one fixed line, a
+            sliding part's a straight run (:func:`_hinge_arc`, :func:`_slide_line`).
+        hinge_turn: (point (3,), signed axis (3,), angle rad): a hinged part already turned part
+            of the way is turned this much more about this line, in place of the lifted motion
+            (a closed loop's re-plan: :func:`sadiff_core.outcome.continuation`).
+        hinge_snap_rad: a hinge's or a slide's lifted axis within this of the vertical or the
+            horizontal is squared to it (:func:`~robot.motion.squared_to_table`).
+        hinge_min_rad: a lifted turn smaller than this is left as it is.
+        hinge_side_min_m: a handle at least this far off its part's middle tells the hinge's side.
         place_margin_m, place_drop_m, place_floor_m: a placement whose lifted end is not this
             far inside the destination's floor (its points this close to the lowest) is released
             over the floor's middle, this high above the destination's top (:func:`_release_over`).
@@ -109,6 +118,11 @@ class ActionConfig:
     push_settle_frac: float = 0.5
     ball_fit_rms: float = 0.08
     box_min_fill: float = 0.83
+    regular_openings: bool = True
+    hinge_turn: tuple | None = None
+    hinge_snap_rad: float = 0.35
+    hinge_min_rad: float = 0.1
+    hinge_side_min_m: float = 0.03
     place_margin_m: float = 0.01
     place_floor_m: float = 0.015
     place_drop_m: float = 0.015
@@ -536,7 +550,12 @@ def _robot_side(geom: ObjectGeometry) -> np.ndarray:
     return n / max(np.linalg.norm(n), 1e-9)
 
 
-def _opening(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
+def _handle(geom: ObjectGeometry, cfg: ActionConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The handle seen in a part's points: (its bar's centre (3,), the bar's axis (3,)), base frame.
+
+    The handle is what stands out most toward the robot (the points within ``handle_depth_m``
+    of the most protruding one); its bar's axis their principal direction.
+    """
     centre = geom.centre_base_m
     outward = _robot_side(geom)
     s = (geom.points_base_m - centre) @ outward
@@ -545,7 +564,12 @@ def _opening(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
         handle = geom.points_base_m[s >= np.percentile(s, 90)]
     h_centre = handle.mean(0) - 0.005 * outward  # the bar's axis lies behind its visible face
     evals, evecs = np.linalg.eigh(np.cov((handle - handle.mean(0)).T) + 1e-12 * np.eye(3))
-    bar = evecs[:, -1]
+    return h_centre, evecs[:, -1]
+
+
+def _opening(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
+    outward = _robot_side(geom)
+    h_centre, bar = _handle(geom, cfg)
     approach = tilted_approach(-outward, cfg.handle_tilt_rad)
     close = np.cross(bar, approach)
     if np.linalg.norm(close) < 1e-6:
@@ -599,14 +623,111 @@ def _opening(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
     rec.wait(0.5)
 
 
+def _hinge_arc(T_rel: np.ndarray, cfg: ActionConfig, geom: ObjectGeometry | None = None) -> np.ndarray:
+    """T_rel (T, 4, 4) of a hinged part made a turn about one fixed line, the hinge.
+
+    The axis is the lifted end rotation's (squared to the table within ``hinge_snap_rad``);
+    the line's point the least-squares solution of (I − R_t) p = t_t over the frames; the
+    angle the lifted one, made monotone. A generated flow bends the path off the circle a
+    handle must follow, and a held handle pulled off its circle slips out of the fingers.
+
+    With the part's points (``geom``), the hinge's side is also read from them: a hinge lies at
+    the part's edge away from its handle, and the handle swings out toward the robot (or up).
+    Where the lifted line lies on the handle's side of the part instead (the flow swung the
+    door from the wrong edge: 4 of 25 cabinet doors on the development seeds, each stalling
+    at 13–51 %), the seen line and its way of turning replace it.
+    """
+    rv = Rotation.from_matrix(T_rel[:, :3, :3]).as_rotvec()
+    end = rv[int(np.argmax(np.linalg.norm(rv, axis=1)))]
+    if np.linalg.norm(end) < cfg.hinge_min_rad:
+        return T_rel
+    axis = squared_to_table(end / np.linalg.norm(end), cfg.hinge_snap_rad)
+    ang = np.maximum.accumulate(np.clip(rv @ axis, 0.0, None))
+    R = Rotation.from_rotvec(ang[:, None] * axis).as_matrix()
+    use = ang > cfg.hinge_min_rad
+    A = (np.eye(3)[None] - R[use]).reshape(-1, 3)
+    p, *_ = np.linalg.lstsq(A, T_rel[use, :3, 3].reshape(-1), rcond=None)
+    seen = _seen_hinge(geom, axis, cfg) if geom is not None else None
+    if seen is not None:
+        p_seen, axis_seen, lever = seen
+        if float((_across(geom.centre_base_m - p, axis)) @ lever) <= 0.0 or float(axis @ axis_seen) < 0.0:
+            p, axis = p_seen, axis_seen
+            R = Rotation.from_rotvec(ang[:, None] * axis).as_matrix()
+    out = np.tile(np.eye(4), (len(T_rel), 1, 1))
+    out[:, :3, :3] = R
+    out[:, :3, 3] = p - R @ p
+    return out
+
+
+def _across(v: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """``v`` without its component along the unit ``axis``."""
+    return v - (v @ axis) * axis
+
+
+def _seen_hinge(geom: ObjectGeometry, axis: np.ndarray, cfg: ActionConfig) -> tuple | None:
+    """The hinge line a part's points show for a turn about ``axis`` (3,), or None where they
+    cannot tell (a handle in the middle of the part).
+
+    Returns (a point on the line (3,), the signed axis (3,) that swings the handle out toward
+    the robot and up, the unit lever (3,) from the hinge toward the part's middle).
+    """
+    h_centre, _ = _handle(geom, cfg)
+    lever = _across(h_centre - geom.centre_base_m, axis)
+    if np.linalg.norm(lever) < cfg.hinge_side_min_m:
+        return None
+    e = lever / np.linalg.norm(lever)
+    back = float(np.percentile((geom.points_base_m - geom.centre_base_m) @ e, 2))  # the edge away from the handle
+    p = geom.centre_base_m + back * e
+    swing = np.cross(axis, h_centre - p)
+    signed = axis if float(swing @ (_robot_side(geom) + np.array([0.0, 0.0, 1.0]))) >= 0.0 else -axis
+    return p, signed, e
+
+
+def _slide_line(T_rel: np.ndarray, cfg: ActionConfig) -> np.ndarray:
+    """T_rel (T, 4, 4) of a sliding part made a straight, monotone translation without turning,
+    along the lifted end displacement (squared to the table within ``hinge_snap_rad``): a
+    drawer or a sliding door runs on a rail, and a held handle pulled off it slips."""
+    d = T_rel[-1, :3, 3] - T_rel[0, :3, 3]
+    if np.linalg.norm(d) < 1e-3:
+        return T_rel
+    u = squared_to_table(d / np.linalg.norm(d), cfg.hinge_snap_rad)
+    s_ = np.maximum.accumulate(np.clip((T_rel[:, :3, 3] - T_rel[0, :3, 3]) @ u, 0.0, None))
+    out = np.tile(np.eye(4), (len(T_rel), 1, 1))
+    out[:, :3, 3] = T_rel[0, :3, 3] + s_[:, None] * u
+    return out
+
+
+def _continued_turn(n_frames: int, turn: tuple) -> np.ndarray:
+    """(n_frames, 4, 4) a turn by ``turn`` = (point on the hinge (3,), signed axis (3,), angle rad)
+    about that line, minimum-jerk timed."""
+    p, axis, angle = np.asarray(turn[0], float), np.asarray(turn[1], float), float(turn[2])
+    R = Rotation.from_rotvec((angle * np.r_[0.0, min_jerk(n_frames)][:n_frames])[:, None] * axis).as_matrix()
+    out = np.tile(np.eye(4), (n_frames, 1, 1))
+    out[:, :3, :3] = R
+    out[:, :3, 3] = p - R @ p
+    return out
+
+
+def _hinge_opening(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
+    if cfg.hinge_turn is not None:  # a closed loop's continuation: the rest of the turn, about the hinge seen
+        T_rel = _continued_turn(len(T_rel), cfg.hinge_turn)
+    elif cfg.regular_openings:
+        T_rel = _hinge_arc(T_rel, cfg, geom)
+    _opening(rec, geom, T_rel, ref, cfg, problems)
+
+
+def _slide_opening(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
+    _opening(rec, geom, _slide_line(T_rel, cfg) if cfg.regular_openings else T_rel, ref, cfg, problems)
+
+
 SKILL_PRIMITIVES = {
     "pick_place": _pick_place,
     "stacking": _pick_place,
     "pouring": _pouring,
     "pushing": _pushing,
     "wiping": _pushing,
-    "slide_opening": _opening,
-    "hinge_opening": _opening,
+    "slide_opening": _slide_opening,
+    "hinge_opening": _hinge_opening,
 }
 
 

@@ -112,14 +112,15 @@ def run_rollout(spec: RolloutSpec) -> dict:
     """Run ``spec``; returns a JSON-ready record (never raises: errors are failures with a reason).
 
     With ``spec.replans`` > 0 the loop is closed: after each executed plan the camera observes
-    again and :func:`sadiff_core.outcome.observe_outcome` judges from the two frames alone
+    again and :func:`sadiff_core.outcome.judge_attempt` judges from the frames alone
     whether the goal is met; where it is not, the planner plans again from the new frame (a new
     sampling seed), up to ``replans`` times. ``success`` is the task's verdict at the end;
     ``success_single_shot`` the verdict after the first plan (the paper's protocol), read
     for the record only; ``attempts`` holds each plan's observed verdict.
     """
+    from sadiff_core.actions import ActionConfig
     from sadiff_core.lifting.lift import LiftSettings
-    from sadiff_core.outcome import REPLAN_SEED_STRIDE, observe_outcome, undoes
+    from sadiff_core.outcome import REPLAN_SEED_STRIDE, judge_attempt, replan_actions, undoes
     from sadiff_core.perception.detect import DetectionError
     from sadiff_core.planner import PlannerConfig, PlanningError
     from scenes.execute import execute
@@ -162,8 +163,9 @@ def run_rollout(spec: RolloutSpec) -> dict:
         first_plan, first_run = None, None  # the first plan and its (execution, frame), for the failure report
         view = _perceiver(spec, ep)
         outcome = None  # the last executed plan's observed verdict
+        first_run_plan, actions = None, ActionConfig()  # the first executed plan; the next plan's motion settings
         with ep.renderer(RenderConfig(width_px=128, height_px=128)) as r:
-            obs = view(r.observe(ep.data))
+            obs = start = view(r.observe(ep.data))
             for attempt in range(1 + spec.replans):
                 # No scope check: the tables measure every instruction, unseen skills too.
                 cfg = PlannerConfig(
@@ -172,6 +174,7 @@ def run_rollout(spec: RolloutSpec) -> dict:
                     seed=spec.seed + REPLAN_SEED_STRIDE * attempt,
                     check_fit=False,
                     lift=LiftSettings(lam=spec.lam, use_prior=spec.use_prior),
+                    actions=actions,
                 )
                 t_plan = time.perf_counter()
                 try:
@@ -245,10 +248,19 @@ def run_rollout(spec: RolloutSpec) -> dict:
                     rec["success_single_shot"] = success
                     first_run = (res, obs)
                 before, obs = obs, view(r.observe(ep.data))
-                outcome = observe_outcome(before, obs, plan)
-                rec["attempts"].append({**step, "observed": outcome.to_dict(), "task_verdict": success})
+                first_run_plan = first_run_plan or plan
+                outcome = judge_attempt(start, before, obs, first_run_plan, plan)
+                rec["attempts"].append(
+                    {
+                        **step,
+                        "observed": outcome.to_dict(),
+                        "task_verdict": success,
+                        "continued_turn": actions.hinge_turn is not None,
+                    }
+                )
                 if outcome.met or not outcome.judged:
                     break
+                actions = replan_actions(start, obs, first_run_plan, outcome, ActionConfig())
         rec.setdefault("success_single_shot", False)
         if spec.diagnose and not rec["success_single_shot"]:
             _report_failure(rec, spec, ep, first_plan, first_run)
