@@ -15,7 +15,7 @@ centroid cancels. Per skill:
 | skill | met when |
 |---|---|
 | pick_place, stacking | the target is over the reference's footprint (the hull of its points from above) |
-| pushing, wiping | the target is within ``push_tol_m`` (horizontally) of the reference's centre seen before |
+| pushing, wiping | the target is within ``push_tol_m`` (horizontally) of the reference's centre seen before, or hides it |
 | slide_opening, hinge_opening | moved ``open_progress`` of the intended way (median; slide: or trailing edge; hinge: or angle) |
 | pouring | the source moved at all (``moved_m``): a pour that ran cannot be poured again |
 
@@ -227,8 +227,12 @@ def observe_outcome(
             )
     elif skill in PUSHING:
         ref_before = _points(before, refs[0], cfg.min_points) if refs else None
-        # A goal marker hidden after the push is not taken for covered: the target hides it as
-        # well from in front (5 of 25 pushes on the development seeds ended off the goal so).
+        ref_after = _points(after, refs[0], cfg.min_points) if refs else None
+        if ref_before is not None and ref_after is None:  # a flat goal marker hidden: the target covers it
+            # (Dropping this reading was tried on the development seeds: the pushed object's
+            # visible points lie centimetres off its centre, and the agreement fell from 20 to
+            # 18 of 25.)
+            return Outcome(True, f"the {plan.target} covers the {refs[0]}", observed, intended, err, progress)
         if ref_before is not None:
             dist = float(np.linalg.norm(c1[:2] - np.median(ref_before, axis=0)[:2]))
             what = f"the {refs[0]}"
