@@ -601,6 +601,8 @@ def steps_markdown(
                 status = f"✗ {md_escape(g.error[:120])}"
             elif g.executed:
                 status = "ran" + {True: " · goal met", False: " · goal not met", None: ""}[g.goal_met]
+                if len(g.attempts) > 1:
+                    status += f" · {len(g.attempts)} plans"
             elif g.plan is not None:
                 status = "planned"
             else:

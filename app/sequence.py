@@ -10,9 +10,10 @@ before they plan or detect.
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -47,6 +48,8 @@ class Stage:
             scene has no per-stage verdict, or it did not run).
         frames: (start, stop) of its frames in the sequence's playback.
         display_rgb: the camera's view at display size when the stage was planned.
+        attempts: with re-plans, what the camera saw after each plan of this step:
+            [{attempt, plan_id, met, reason}] (the last is ``plan``'s).
     """
 
     subtask: object
@@ -58,6 +61,7 @@ class Stage:
     goal_met: bool | None = None
     frames: tuple[int, int] = (0, 0)
     display_rgb: np.ndarray | None = None
+    attempts: list[dict] = field(default_factory=list)
 
 
 def make_decomposer(config: StudioConfig):
@@ -184,12 +188,20 @@ class Sequence:
 
     # ------------------------------------------------------------ planning and running the steps
     def plan_sequence(
-        self, subtasks: list, config: PlannerConfig, on_stage: Callable[[int], None] | None = None
+        self,
+        subtasks: list,
+        config: PlannerConfig,
+        on_stage: Callable[[int], None] | None = None,
+        replans: int = 0,
     ) -> list[Stage]:
         """Plan and run ``subtasks`` in order, each on the state the previous one left (the
         scene's plan cleared and ``config`` set by the caller; see
         :meth:`app.session.Session.plan_sequence`). The last planned stage is shown and the run's
-        recording kept as the execution's playback."""
+        recording kept as the execution's playback.
+
+        ``replans`` > 0 closes the loop on each step: where the camera does not see its goal met
+        after it ran (:func:`sadiff_core.outcome.judge_attempt`), the step is planned again on
+        the new frame, up to ``replans`` times, before the next step starts."""
         stages = [Stage(st) for st in subtasks]
         with self._lock:
             self.stages = stages
@@ -212,7 +224,9 @@ class Sequence:
                 start = sum(len(r.body_poses) for r in results)
                 results.append(self.execution.execute_one(ep, stage.plan))
                 stage.executed = True
-                stage.frames = (start, start + len(results[-1].body_poses))
+                if replans:
+                    results += self._close_loop(stage, obs, config, ep, replans)
+                stage.frames = (start, sum(len(r.body_poses) for r in results))
                 goals = ep.task.stage_success(ep) if hasattr(ep.task, "stage_success") else None
                 stage.goal_met = bool(goals[k]) if goals is not None and k < len(goals) else None
             elif stage.plan is not None and not stage.plan.feasible:
@@ -227,6 +241,42 @@ class Sequence:
         if results:
             self.execution.keep(self.execution.record(ep, results))
         return stages
+
+    def _close_loop(self, stage: Stage, start: Observation, config: PlannerConfig, ep: Episode, replans: int) -> list:
+        """Observe after ``stage`` ran from ``start``; re-plan and run it while its goal is not
+        seen met, up to ``replans`` times. Returns the re-plans' executions (the first's is the
+        caller's); ``stage.plan`` becomes the last one run."""
+        from sadiff_core.outcome import REPLAN_SEED_STRIDE, judge_attempt, replan_actions, undoes
+
+        first, before, results = stage.plan, start, []
+        st = stage.subtask
+        names = [n for n in (st.target, st.reference) if n]
+        for k in range(replans + 1):
+            after, _ = self.source.observe(ep)
+            outcome = judge_attempt(start, before, after, first, stage.plan)
+            stage.attempts.append(
+                {"attempt": k + 1, "plan_id": stage.plan.id, "met": outcome.met, "reason": outcome.reason}
+            )
+            if outcome.met or not outcome.judged or k == replans:
+                break
+            cfg = dataclasses.replace(
+                config,
+                seed=config.seed + REPLAN_SEED_STRIDE * (k + 1),
+                actions=replan_actions(start, after, first, outcome, config.actions),
+            )
+            try:
+                prop, lifted, plan = plan_named(
+                    self.planner, self.source, after, st.instruction, st.skill, names, cfg, ep
+                )
+            except Exception:  # the new frame does not allow a plan: the last outcome stands
+                break
+            if not plan.feasible or undoes(outcome, plan):
+                break
+            plan.attempt = {"index": k + 2, "max": replans + 1, "previous": list(stage.attempts)}
+            stage.proposal, stage.lifted, stage.plan = prop, lifted, plan
+            results.append(self.execution.execute_one(ep, plan))
+            before = after
+        return results
 
     def _plan_stage(self, stage: Stage, obs: Observation, cfg: PlannerConfig, ep: Episode | None) -> None:
         """Plan ``stage`` on ``obs``: its objects boxed by name, its skill the decomposer's (or the classifier's)."""

@@ -371,6 +371,7 @@ class Session:
         subtasks: list,
         config: PlannerConfig | None = None,
         on_stage: Callable[[int], None] | None = None,
+        replans: int = 0,
     ) -> list[Stage]:
         """Plan and run ``subtasks`` in order, each on the state the previous one left.
 
@@ -382,6 +383,8 @@ class Session:
 
         Args:
             on_stage: called with the stage index (lock held) after each stage, for a viewer.
+            replans: re-plan a step whose goal the camera does not see met, up to this many
+                times, before the next step (0: each step runs once).
         Returns: the stages (also :attr:`stages`); the last planned one is :attr:`plan`.
         """
         with self.lock:
@@ -390,7 +393,7 @@ class Session:
             self.perception.set_instruction(instruction)
             self._clear_plan()
             self.planning.set_config(cfg)
-            return self.sequence.plan_sequence(subtasks, cfg, on_stage)
+            return self.sequence.plan_sequence(subtasks, cfg, on_stage, replans)
 
     def show_stage(self, k: int) -> Stage:
         """Make stage ``k``'s proposal, lifting and plan the shown ones (the panels draw them)."""

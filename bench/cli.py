@@ -1,7 +1,7 @@
 """``sadiff-bench``: every benchmark of SADiff Studio behind one command.
 
 sadiff-bench studio [--plans 50] [--json FILE]          the studio's latencies and memory (bench/studio.py)
-sadiff-bench compound [--seeds 0-9] [--json FILE]       the long-horizon scenes (bench/compound.py)
+sadiff-bench compound [--seeds 0-9] [--replans N] [--json FILE]   the long-horizon scenes (bench/compound.py)
 sadiff-bench zenoh [...]                                 forwarding plans over Zenoh (bench/zenoh_link.py)
 sadiff-bench model [--data DIR] [--checkpoint DIR] [--json FILE]     the flow model (bench/model.py)
 sadiff-bench lifting [--data DIR] [--json FILE]         the batched lifting (bench/lifting.py)
@@ -64,9 +64,18 @@ def compound_main(argv: list[str]) -> int:
     )
     ap.add_argument("--seeds", default="0-9", help="seeds, e.g. 0-9 or 1,4,7 (default 0-9)")
     ap.add_argument("--checkpoint", default=None, help="flow model (default checkpoints/sadiff_flow)")
+    ap.add_argument(
+        "--replans",
+        type=int,
+        default=0,
+        help="closed loop per step: re-plan a step whose goal the camera does not see met, up to N times "
+        "(0…5; default 0: each step once)",
+    )
     ap.add_argument("--json", type=Path, default=None, help="write the figures and every rollout as JSON here")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
+    if not 0 <= args.replans <= 5:
+        ap.error(f"--replans must lie in 0…5, got {args.replans}")
     try:
         seeds = _seeds(args.seeds)
     except ValueError:
@@ -74,7 +83,7 @@ def compound_main(argv: list[str]) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
     from bench.compound import format_compound_bench, run_compound_bench
 
-    r = run_compound_bench(seeds, args.checkpoint, progress=not args.no_progress)
+    r = run_compound_bench(seeds, args.checkpoint, progress=not args.no_progress, replans=args.replans)
     _report_text(format_compound_bench(r), r, args.json)
     return 0
 

@@ -1,11 +1,13 @@
 """The long-horizon scenes through the studio.
 
-    sadiff-bench compound [--seeds 0-9] [--json FILE]
+    sadiff-bench compound [--seeds 0-9] [--replans N] [--json FILE]
 
 runs each long-horizon scene's own instruction through the studio's decomposer and
 step-by-step planning and execution (:meth:`app.session.Session.plan_sequence`) and reports,
 per scene: how often the decomposition matches the scene's ground-truth subtasks, how often
-each step's own goal holds after it ran, and how often the whole task succeeded.
+each step's own goal holds after it ran, and how often the whole task succeeded. With
+``--replans N`` each step is re-planned from the camera where its goal is not seen met, up to
+N times (the plans per step are reported).
 """
 
 from __future__ import annotations
@@ -17,7 +19,9 @@ import numpy as np
 __all__ = ["run_compound_bench", "format_compound_bench"]
 
 
-def run_compound_bench(seeds: list[int], checkpoint: str | None = None, progress: bool = True) -> dict:
+def run_compound_bench(
+    seeds: list[int], checkpoint: str | None = None, progress: bool = True, replans: int = 0
+) -> dict:
     """Decompose, plan and run every compound scene on ``seeds``; see the module docstring."""
     from tqdm import tqdm
 
@@ -46,7 +50,9 @@ def run_compound_bench(seeds: list[int], checkpoint: str | None = None, progress
             right = got == [(g["skill"], g["target"]) for g in truth] and all(
                 st.reference == g["reference"] for st, g in zip(subtasks, truth) if g["skill"] == "pick_place"
             )
-            stages = s.plan_sequence(ep.instruction, subtasks, PlannerConfig(return_intermediates=False))
+            stages = s.plan_sequence(
+                ep.instruction, subtasks, PlannerConfig(return_intermediates=False), replans=replans
+            )
             rows.append(
                 {
                     "task": task,
@@ -55,6 +61,7 @@ def run_compound_bench(seeds: list[int], checkpoint: str | None = None, progress
                     "decomposed": right,
                     "steps": [st.subtask.to_dict() for st in stages],
                     "goal_met": [st.goal_met for st in stages],
+                    "plans_per_step": [max(1, len(st.attempts)) if st.executed else 0 for st in stages],
                     "errors": [st.error for st in stages],
                     "success": bool(s.playback is not None and s.playback.success),
                     "wall_s": time.perf_counter() - t,
@@ -73,18 +80,22 @@ def run_compound_bench(seeds: list[int], checkpoint: str | None = None, progress
                 for k in range(n_steps)
             ],
             "success": sum(r.get("success", False) for r in rs),
+            "plans_per_step": float(np.mean([p for r in rs for p in r.get("plans_per_step", []) if p] or [0.0])),
             "median_wall_s": float(np.median([r["wall_s"] for r in rs if "wall_s" in r] or [0.0])),
         }
-    return {"seeds": seeds, "tasks": out, "rollouts": rows}
+    return {"seeds": seeds, "replans": replans, "tasks": out, "rollouts": rows}
 
 
 def format_compound_bench(r: dict) -> str:
     lines = [
-        "| scene | decomposed as the scene's subtasks | step goals met | whole task | median s |",
-        "|---|---|---|---|---|",
+        "| scene | decomposed as the scene's subtasks | step goals met | whole task | plans per step (mean) | median s |",
+        "|---|---|---|---|---|---|",
     ]
     for task, t in r["tasks"].items():
         n = t["n"]
         steps = " · ".join(f"{k + 1}: {m}/{n}" for k, m in enumerate(t["step_goal_met"]))
-        lines.append(f"| {task} | {t['decomposed']}/{n} | {steps} | {t['success']}/{n} | {t['median_wall_s']:.1f} |")
+        lines.append(
+            f"| {task} | {t['decomposed']}/{n} | {steps} | {t['success']}/{n} | "
+            f"{t.get('plans_per_step', 1.0):.2f} | {t['median_wall_s']:.1f} |"
+        )
     return "\n".join(lines)
