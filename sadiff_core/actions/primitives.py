@@ -84,12 +84,13 @@ class ActionConfig:
         box_min_fill: an object whose points' footprint fills at least this much of the
             bounding rectangle is a box (a disc fills π/4 ≈ 0.79, a box 1; the observed pucks of
             the development seeds 0.75–0.78, books and bricks 0.88–0.98).
-        regular_openings: a hinged part's lifted motion is made a turn about one fixed line, a
-            sliding part's a straight run (:func:`_hinge_arc`, :func:`_slide_line`).
+        regular_openings: a hinged part's lifted motion is made a turn about one fixed line
+            (:func:`_hinge_arc`). (Straightening a slide's too was tried: on the development
+            seeds it lost sliding lids, 27 of 30 against 29 with the oracle's own flows.)
         hinge_turn: (point (3,), signed axis (3,), angle rad): a hinged part already turned part
             of the way is turned this much more about this line, in place of the lifted motion
             (a closed loop's re-plan: :func:`sadiff_core.outcome.continuation`).
-        hinge_snap_rad: a hinge's or a slide's lifted axis within this of the vertical or the
+        hinge_snap_rad: a hinge's lifted axis within this of the vertical or the
             horizontal is squared to it (:func:`~robot.motion.squared_to_table`).
         hinge_min_rad: a lifted turn smaller than this is left as it is.
         hinge_side_min_m: a handle at least this far off its part's middle tells the hinge's side.
@@ -683,20 +684,6 @@ def _seen_hinge(geom: ObjectGeometry, axis: np.ndarray, cfg: ActionConfig) -> tu
     return p, signed, e
 
 
-def _slide_line(T_rel: np.ndarray, cfg: ActionConfig) -> np.ndarray:
-    """T_rel (T, 4, 4) of a sliding part made a straight, monotone translation without turning,
-    along the lifted end displacement (squared to the table within ``hinge_snap_rad``): a
-    drawer or a sliding door runs on a rail, and a held handle pulled off it slips."""
-    d = T_rel[-1, :3, 3] - T_rel[0, :3, 3]
-    if np.linalg.norm(d) < 1e-3:
-        return T_rel
-    u = squared_to_table(d / np.linalg.norm(d), cfg.hinge_snap_rad)
-    s_ = np.maximum.accumulate(np.clip((T_rel[:, :3, 3] - T_rel[0, :3, 3]) @ u, 0.0, None))
-    out = np.tile(np.eye(4), (len(T_rel), 1, 1))
-    out[:, :3, 3] = T_rel[0, :3, 3] + s_[:, None] * u
-    return out
-
-
 def _continued_turn(n_frames: int, turn: tuple) -> np.ndarray:
     """(n_frames, 4, 4) a turn by ``turn`` = (point on the hinge (3,), signed axis (3,), angle rad)
     about that line, minimum-jerk timed."""
@@ -716,17 +703,13 @@ def _hinge_opening(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None
     _opening(rec, geom, T_rel, ref, cfg, problems)
 
 
-def _slide_opening(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
-    _opening(rec, geom, _slide_line(T_rel, cfg) if cfg.regular_openings else T_rel, ref, cfg, problems)
-
-
 SKILL_PRIMITIVES = {
     "pick_place": _pick_place,
     "stacking": _pick_place,
     "pouring": _pouring,
     "pushing": _pushing,
     "wiping": _pushing,
-    "slide_opening": _slide_opening,
+    "slide_opening": _opening,
     "hinge_opening": _hinge_opening,
 }
 
