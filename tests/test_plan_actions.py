@@ -215,6 +215,7 @@ def test_eval_cli_rejects_bad_requests_with_what_is_accepted(tmp_path, capsys):
 def test_the_planner_falls_back_to_the_next_sample_when_the_best_cannot_be_followed(tiny_checkpoint):
     """Two flows of the block: the better-lifting one (exact) carries it 1 m sideways, out of
     reach; the other (1 px of noise) lifts it 10 cm. With fallback the reachable one runs."""
+    from sadiff_core.actions import ActionConfig
     from sadiff_core.lifting.lift import LiftSettings
     from sadiff_core.perception.keypoints import grid_keypoints
     from sadiff_core.planner import Planner, PlannerConfig
@@ -246,12 +247,13 @@ def test_the_planner_falls_back_to_the_next_sample_when_the_best_cannot_be_follo
     planner = Planner.from_checkpoint(tiny_checkpoint)
     kw = dict(robot=ep.robot, ik=ep.ik, q0=ep.q_cmd, grip0=ep.grip_cmd, flows_px=flows, skill="pick_place")
     lift = LiftSettings(use_prior=False)
+    acts = ActionConfig(place_on_seen_floor=False)  # the far flow's end stays off the plate, out of reach
     only_best = planner.plan(
-        obs, ep.instruction, ep.layout.objects, config=PlannerConfig(fallback=False, lift=lift), **kw
+        obs, ep.instruction, ep.layout.objects, config=PlannerConfig(fallback=False, lift=lift, actions=acts), **kw
     )
     assert only_best.best == 0 and not only_best.feasible and only_best.problems
     assert only_best.sample_scores[0] < only_best.sample_scores[1]
-    plan = planner.plan(obs, ep.instruction, ep.layout.objects, config=PlannerConfig(lift=lift), **kw)
+    plan = planner.plan(obs, ep.instruction, ep.layout.objects, config=PlannerConfig(lift=lift, actions=acts), **kw)
     assert plan.best == 1 and plan.feasible, plan.problems
 
 

@@ -94,6 +94,8 @@ class ActionConfig:
             horizontal is squared to it (:func:`~robot.motion.squared_to_table`).
         hinge_min_rad: a lifted turn smaller than this is left as it is.
         hinge_side_min_m: a handle at least this far off its part's middle tells the hinge's side.
+        place_on_seen_floor: a placement whose lifted end misses the destination goes over it
+            (:func:`_release_over`); False: the lifted end stands.
         place_margin_m, place_drop_m, place_floor_m: a placement whose lifted end is not this
             far inside the destination's floor (its points this close to the lowest) is released
             over the floor's middle, this high above the destination's top (:func:`_release_over`).
@@ -124,6 +126,7 @@ class ActionConfig:
     hinge_snap_rad: float = 0.35
     hinge_min_rad: float = 0.1
     hinge_side_min_m: float = 0.03
+    place_on_seen_floor: bool = True
     place_margin_m: float = 0.01
     place_floor_m: float = 0.015
     place_drop_m: float = 0.015
@@ -282,7 +285,7 @@ def _pick_place(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
     rec.mark("grasp")
     rec.grip(close=True, duration_s=0.6)
     rec.mark("follow")
-    if ref is not None:
+    if ref is not None and cfg.place_on_seen_floor:
         T_rel = _release_over(T_rel, geom, ref, cfg)
     _follow_path(rec, lambda f: _carried(T_rel, T_grasp, cfg, f), "carrying along the lifted path", problems, cfg)
     rec.mark("release")
