@@ -3,11 +3,10 @@ studio's *Run until seen done* (app/closed_loop.py) on real MuJoCo scenes."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import mujoco
 import numpy as np
 import pytest
+from test_outcome import CKPT, _plan
 
 from app.config import StudioConfig
 from app.gl_thread import GLThread
@@ -20,8 +19,6 @@ from sadiff_core.planner import Planner, PlannerConfig, PlanningError
 from scenes.registry import make_episode
 from scenes.render import RenderConfig
 from scenes.tasks.articulated import joint_line
-
-CKPT = Path(__file__).resolve().parents[1] / "checkpoints" / "sadiff_flow"
 
 
 @pytest.fixture(scope="module")
@@ -38,18 +35,7 @@ def test_the_turn_of_a_door_is_read_from_two_frames():
     anchor, axis = joint_line(ep, part.joint)
     with ep.renderer(RenderConfig()) as r:
         before = r.observe(ep.data)
-        plan = Planner.from_checkpoint(CKPT).plan(
-            before,
-            ep.instruction,
-            ep.layout.objects,
-            robot=ep.robot,
-            ik=ep.ik,
-            q0=ep.q_cmd,
-            grip0=ep.grip_cmd,
-            config=PlannerConfig(n_samples=1, steps=4, seed=1, check_fit=False),
-            flows_px=record_demo("open_cabinet_door", 500002).flow_px[None],
-            skill="hinge_opening",
-        )
+        plan = _plan(Planner.from_checkpoint(CKPT), ep, before, record_demo("open_cabinet_door", 500002).flow_px[None])
         turned = 0.35 * (hi - lo)
         ep.data.qpos[ep.model.joint(part.joint).qposadr[0]] = lo + turned
         mujoco.mj_forward(ep.model, ep.data)
