@@ -42,6 +42,13 @@ def main(argv: list[str] | None = None) -> None:
         default="",
         help="a Zenoh JSON5 configuration instead of loopback (TLS, authentication: docs/zenoh.md)",
     )
+    p.add_argument(
+        "--perception",
+        choices=("privileged", "observed"),
+        default="privileged",
+        help="suite scenes' boxes and masks: from the simulator's segmentation (default), or observed "
+        "(a detector's noisy boxes, masks from depth inside them: what a real robot perceives)",
+    )
     args = p.parse_args(argv)
     try:
         config = StudioConfig(
@@ -56,6 +63,7 @@ def main(argv: list[str] | None = None) -> None:
             zenoh=args.zenoh or bool(args.zenoh_config),
             zenoh_port=args.zenoh_port,
             zenoh_config=args.zenoh_config,
+            perception=args.perception,
         )
     except ValueError as e:
         p.error(str(e))

@@ -7,6 +7,8 @@ from pathlib import Path
 
 from sadiff_core.perception.detect import DetectorConfig
 
+PERCEPTIONS = ("privileged", "observed")
+"""How a suite scene's frames may be perceived (:attr:`StudioConfig.perception`)."""
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "sadiff_flow"
 """The shipped flow model."""
 
@@ -46,6 +48,10 @@ class StudioConfig:
         zenoh_port: the loopback port the studio listens on for executors and planners.
         zenoh_config: a Zenoh JSON5 configuration file instead (TLS, authentication; see
             ``docs/zenoh.md``).
+        perception: how a suite scene's frames are perceived: "privileged" (default: boxes and
+            masks from the simulator's segmentation) or "observed" (a detector's noisy boxes and
+            masks from depth inside them, as ``sadiff-eval --perception observed``; one's own
+            observations always are).
     """
 
     host: str = "127.0.0.1"
@@ -68,8 +74,11 @@ class StudioConfig:
     zenoh: bool = False
     zenoh_port: int = 7447
     zenoh_config: str = ""
+    perception: str = "privileged"
 
     def __post_init__(self) -> None:
+        if self.perception not in PERCEPTIONS:
+            raise ValueError(f"perception must be one of {', '.join(PERCEPTIONS)}, got {self.perception!r}")
         if not 1 <= self.port <= 65535:
             raise ValueError(f"port must lie in 1…65535, got {self.port}")
         if not self.host:

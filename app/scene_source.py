@@ -94,6 +94,7 @@ class SceneSource:
         self.observation: Observation | None = None
         self.display_rgb: np.ndarray | None = None
         self.display_K: np.ndarray | None = None
+        self._frames = 0  # frames rendered (each observed frame draws its own detector errors)
 
     # ------------------------------------------------------------ opening a scene
     def load_episode(self, task: str, seed: int, variant: str) -> Episode:
@@ -233,10 +234,23 @@ class SceneSource:
         }  # fmt: skip
 
     def _render(self, ep: Episode) -> tuple[Observation, np.ndarray]:
-        """On the GL thread: the model-resolution observation and the display image."""
+        """On the GL thread: the model-resolution observation and the display image. With
+        ``perception="observed"`` the observation's boxes and masks are a detector's (noisy
+        boxes, masks from depth; :mod:`sadiff_core.eval.observed_perception`), drawn afresh
+        for each frame from the episode's seed, task and the frame's number."""
         px, dpx = self.config.model_px, self.config.display_px
         with ep.renderer(RenderConfig(width_px=px, height_px=px)) as r:
             obs = r.observe(ep.data)
         with ep.renderer(RenderConfig(width_px=dpx, height_px=dpx)) as r:
             rgb = r.rgb(ep.data)
+        if self.config.perception == "observed":
+            import zlib
+
+            from sadiff_core.eval.observed_perception import observed_view
+
+            with self._lock:
+                self._frames += 1
+                k = self._frames
+            rng = np.random.default_rng([ep.seed, zlib.crc32(ep.task.name.encode()), k])
+            obs = observed_view(obs, ep.layout.objects, rng)
         return obs, rgb

@@ -270,3 +270,19 @@ def test_flow_drawings_mark_the_tracks():
     assert two[8, 20].sum() > 0 and two[28, 20].sum() > 0
     with pytest.raises(ValueError, match=r"\(S, T, N, 2\)"):
         draw_samples(rgb, flow, 32, 0)
+
+
+def test_a_suite_scene_perceived_as_a_real_robot_would(gl):
+    """``perception="observed"``: the detector's noisy boxes and masks from depth, not the
+    simulator's segmentation, and a plan made on them."""
+    with pytest.raises(ValueError, match="perception must be one of privileged, observed"):
+        StudioConfig(perception="oracle")
+    truth = Session(StudioConfig(display_px=96), gl)
+    seen = Session(StudioConfig(display_px=96, perception="observed"), gl)
+    ep = truth.load("push_puck", 2, "train")
+    seen.load("push_puck", 2, "train")
+    a, b = truth.observation, seen.observation
+    assert np.array_equal(a.depth_m, b.depth_m) and set(b.object_names) <= set(a.object_names)
+    assert any(not np.array_equal(a.mask(n), b.mask(n)) for n in b.object_names)  # masks from depth, not the render
+    plan = seen.plan_instruction(ep.instruction)
+    assert plan.skill == "pushing" and plan.target == "obj"
