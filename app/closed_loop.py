@@ -14,7 +14,6 @@ camera saw of the ones before, so a forwarded plan carries that too.
 
 from __future__ import annotations
 
-import dataclasses
 import threading
 import time
 from dataclasses import dataclass
@@ -22,10 +21,10 @@ from dataclasses import dataclass
 from app.execution import Execution
 from app.planner_service import PlannerService
 from app.planning import Planning
+from app.replanning import Attempting, replan
 from app.scene_source import SceneSource
-from app.sequence import plan_named
 from sadiff_core.lifting.lift import LiftedFlows
-from sadiff_core.outcome import REPLAN_SEED_STRIDE, Outcome, judge_attempt, replan_actions, undoes
+from sadiff_core.outcome import Outcome, judge_attempt
 from sadiff_core.plan import Plan
 from sadiff_core.planner import PlannerConfig, PlanningError, Proposal
 
@@ -123,9 +122,9 @@ class ClosedLoop:
         results = []
         for k in range(1 + replans):
             att = attempts[-1]
-            start = sum(len(r.body_poses) for r in results)
+            first_frame = sum(len(r.body_poses) for r in results)
             results.append(self.execution.execute_one(ep, att.plan))
-            att.frames = (start, start + len(results[-1].body_poses))
+            att.frames = (first_frame, first_frame + len(results[-1].body_poses))
             att.task_success = bool(results[-1].success)
             after, _ = self.source.observe(ep)
             att.outcome = judge_attempt(start, before, after, plan, att.plan)
@@ -133,31 +132,31 @@ class ClosedLoop:
                 break
             nxt = Attempt(k + 2)
             attempts.append(nxt)
-            cfg = dataclasses.replace(
-                config,
-                seed=config.seed + REPLAN_SEED_STRIDE * (k + 1),
-                actions=replan_actions(start, after, plan, att.outcome, config.actions),
-            )
+            previous = [{"plan_id": a.plan.id, "met": a.met, "reason": a.outcome.reason} for a in attempts[:-1]]
             t = time.perf_counter()
             try:
-                nxt.proposal, nxt.lifted, nxt.plan = plan_named(
-                    self.planner, self.source, after, plan.instruction, plan.skill, names, cfg, ep
+                r = replan(
+                    self.planner,
+                    self.source,
+                    ep,
+                    start,
+                    after,
+                    plan,
+                    att.outcome,
+                    config,
+                    plan.instruction,
+                    plan.skill,
+                    names,
+                    Attempting(nxt.index, 1 + replans, previous),
                 )
             except Exception as e:  # the new frame does not allow a plan: the last outcome stands
                 nxt.error = f"not re-planned: {e}"
                 break
             finally:
                 nxt.planning_s = time.perf_counter() - t
-            nxt.plan.attempt = {
-                "index": nxt.index,
-                "max": 1 + replans,
-                "previous": [{"plan_id": a.plan.id, "met": a.met, "reason": a.outcome.reason} for a in attempts[:-1]],
-            }
-            if not nxt.plan.feasible:
-                nxt.error = "not run: the arm cannot follow it: " + "; ".join(nxt.plan.problems)
-                break
-            if undoes(att.outcome, nxt.plan):
-                nxt.error = "not run: the new plan would move the opened part back"
+            nxt.proposal, nxt.lifted, nxt.plan = r.proposal, r.lifted, r.plan
+            if r.refused:
+                nxt.error = f"not run: {r.refused}"
                 break
             before = after
         self.execution.keep(self.execution.record(ep, results))

@@ -10,7 +10,6 @@ before they plan or detect.
 
 from __future__ import annotations
 
-import dataclasses
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -22,16 +21,17 @@ from app.execution import Execution
 from app.perception import Perception
 from app.planner_service import PlannerService
 from app.planning import Planning
+from app.replanning import Attempting, plan_named, replan
 from app.scene_source import SceneSource
 from robot.camera import Observation
 from sadiff_core.lifting.lift import LiftedFlows
-from sadiff_core.perception.boxes import Box
+from sadiff_core.outcome import judge_attempt
 from sadiff_core.perception.detect import DetectionError
 from sadiff_core.plan import Plan
 from sadiff_core.planner import PlannerConfig, PlanningError, Proposal
 from scenes.task import Episode
 
-__all__ = ["Sequence", "Stage", "make_decomposer", "plan_named", "step_object_names"]
+__all__ = ["Sequence", "Stage", "make_decomposer", "step_object_names"]
 
 
 @dataclass
@@ -78,38 +78,6 @@ def make_decomposer(config: StudioConfig):
 def step_object_names(subtasks: list) -> list[str]:
     """The objects the steps name (targets and references, in order; repeats kept)."""
     return [n for st in subtasks for n in (st.target, st.reference) if n]
-
-
-def plan_named(
-    planner: PlannerService,
-    source: SceneSource,
-    obs: Observation,
-    instruction: str,
-    skill: str | None,
-    names: list[str],
-    cfg: PlannerConfig,
-    ep: Episode | None,
-) -> tuple[Proposal, LiftedFlows, Plan]:
-    """Plan ``instruction`` on ``obs`` with its objects boxed by name from the frame's
-    segmentation (``names``: target first, then the reference) and ``skill`` given (None: the
-    classifier's), the arm starting where ``ep`` stands. A step of a sequence, or a closed
-    loop's re-plan, on the frame the previous motion left.
-
-    Raises:
-        PlanningError: a named object is not visible in ``obs``; what the planner raises.
-    """
-    from sadiff_core.perception.boxes import boxes_from_segmentation
-
-    found = boxes_from_segmentation(obs, [n for n in names if n in obs.object_names])
-    missing = [n for n in names if n not in found]
-    if missing:
-        raise PlanningError(f"the {missing[0]} is not visible in the camera image at this step")
-    boxes = [Box(n, found[n].xyxy_px, n) for n in names]
-    prop = planner.propose(obs, instruction, source.objects, config=cfg, skill=skill, boxes=boxes)
-    lifted = planner.lift(prop, cfg.lift)
-    robot, ik, q0, grip0, scene = source.arm_start(ep)
-    plan = planner.solve(prop, robot=robot, ik=ik, q0=q0, grip0=grip0, scene=scene, config=cfg, lifted=lifted)
-    return prop, lifted, plan
 
 
 class Sequence:
@@ -246,8 +214,6 @@ class Sequence:
         """Observe after ``stage`` ran from ``start``; re-plan and run it while its goal is not
         seen met, up to ``replans`` times. Returns the re-plans' executions (the first's is the
         caller's); ``stage.plan`` becomes the last one run."""
-        from sadiff_core.outcome import REPLAN_SEED_STRIDE, judge_attempt, replan_actions, undoes
-
         first, before, results = stage.plan, start, []
         st = stage.subtask
         names = [n for n in (st.target, st.reference) if n]
@@ -259,22 +225,27 @@ class Sequence:
             )
             if outcome.met or not outcome.judged or k == replans:
                 break
-            cfg = dataclasses.replace(
-                config,
-                seed=config.seed + REPLAN_SEED_STRIDE * (k + 1),
-                actions=replan_actions(start, after, first, outcome, config.actions),
-            )
             try:
-                prop, lifted, plan = plan_named(
-                    self.planner, self.source, after, st.instruction, st.skill, names, cfg, ep
+                nxt = replan(
+                    self.planner,
+                    self.source,
+                    ep,
+                    start,
+                    after,
+                    first,
+                    outcome,
+                    config,
+                    st.instruction,
+                    st.skill,
+                    names,
+                    Attempting(k + 2, replans + 1, list(stage.attempts)),
                 )
             except Exception:  # the new frame does not allow a plan: the last outcome stands
                 break
-            if not plan.feasible or undoes(outcome, plan):
+            if nxt.refused:
                 break
-            plan.attempt = {"index": k + 2, "max": replans + 1, "previous": list(stage.attempts)}
-            stage.proposal, stage.lifted, stage.plan = prop, lifted, plan
-            results.append(self.execution.execute_one(ep, plan))
+            stage.proposal, stage.lifted, stage.plan = nxt.proposal, nxt.lifted, nxt.plan
+            results.append(self.execution.execute_one(ep, nxt.plan))
             before = after
         return results
 

@@ -156,6 +156,14 @@ def _trailing_edge_progress(p0: np.ndarray, p1: np.ndarray, intended: np.ndarray
     return float((np.percentile(p1 @ u, pct) - np.percentile(p0 @ u, pct)) / n)
 
 
+def _lifted_turn(plan: Plan) -> np.ndarray:
+    """(3,) the rotation vector of the plan's most turned lifted frame (its axis times its angle, rad)."""
+    from scipy.spatial.transform import Rotation
+
+    rv = Rotation.from_matrix(plan.T_base_obj_rel[:, :3, :3]).as_rotvec()
+    return rv[int(np.argmax(np.linalg.norm(rv, axis=1)))]
+
+
 def _turn_progress(before: Observation, after: Observation, plan: Plan, min_points: int) -> float:
     """The angle a hinged part was seen to turn (:func:`seen_turn`) over the plan's intended one.
 
@@ -163,10 +171,8 @@ def _turn_progress(before: Observation, after: Observation, plan: Plan, min_poin
     take; pulled by its handle it still opens, about its real hinge, and its centroid's
     progress along the intended path says less than the angle does.
     """
-    from scipy.spatial.transform import Rotation
-
     seen = seen_turn(before, after, plan, min_points)
-    intended = float(Rotation.from_matrix(plan.T_base_obj_rel[:, :3, :3]).magnitude().max())
+    intended = float(np.linalg.norm(_lifted_turn(plan)))
     return seen[2] / intended if seen is not None and intended > 0.1 else 0.0
 
 
@@ -268,9 +274,7 @@ def undoes(previous: Outcome, plan: Plan) -> bool:
     still to open, and a sample may slide or swing it the other way; a re-plan whose intended
     displacement points against what the last attempt was seen to achieve is not run.
     """
-    if plan.skill not in OPENING or previous.observed_disp_m is None or not previous.progress:
-        return False
-    if previous.progress <= 0.0:
+    if plan.skill not in OPENING or previous.observed_disp_m is None or not (previous.progress or 0.0) > 0.0:
         return False
     intended = np.asarray(plan.centroid_base_m[-1] - plan.centroid_base_m[0], float)
     return float(intended[:2] @ np.asarray(previous.observed_disp_m)[:2]) < 0.0
@@ -286,17 +290,13 @@ def seen_turn(before: Observation, after: Observation, plan: Plan, min_points: i
     the angle is that of the points' middle about it.
     """
     from scipy.spatial import cKDTree
-    from scipy.spatial.transform import Rotation
 
     p0 = _points(before, plan.target, min_points)
     p1 = _points(after, plan.target, min_points)
-    if p0 is None or p1 is None:
+    turn = _lifted_turn(plan)
+    if p0 is None or p1 is None or np.linalg.norm(turn) < 0.1:
         return None
-    rv = Rotation.from_matrix(plan.T_base_obj_rel[:, :3, :3]).as_rotvec()
-    k = int(np.argmax(np.linalg.norm(rv, axis=1)))
-    if np.linalg.norm(rv[k]) < 0.1:
-        return None
-    axis = squared_to_table(rv[k])
+    axis = squared_to_table(turn)
     basis = np.linalg.svd(np.eye(3) - np.outer(axis, axis))[0][:, :2]  # the plane across the axis
     q0, q1 = p0 @ basis, p1 @ basis
     c0 = q0.mean(0)
@@ -326,15 +326,13 @@ def continuation(start: Observation, after: Observation, first: Plan, outcome: O
     more, so the re-plan turns the rest of the first plan's intended angle about the hinge
     the frames showed (:attr:`~sadiff_core.actions.ActionConfig.hinge_turn`).
     """
-    from scipy.spatial.transform import Rotation
-
     if first.skill != "hinge_opening" or outcome.met or not outcome.progress or outcome.progress <= 0.05:
         return None
     seen = seen_turn(start, after, first)
     if seen is None:
         return None
     p, axis, turned = seen
-    rest = float(Rotation.from_matrix(first.T_base_obj_rel[:, :3, :3]).magnitude().max()) - turned
+    rest = float(np.linalg.norm(_lifted_turn(first))) - turned
     if rest <= 0.1:
         return None
     return tuple(map(float, p)), tuple(map(float, axis)), rest

@@ -85,3 +85,13 @@ def test_run_until_seen_done_re_plans_from_the_camera_and_lists_each_attempt(gl)
         assert s.plan.attempt_label.startswith(f"attempt {ran[-1].index} of up to 3")
     s.resolve_motion()  # tuning the shown plan: the attempts no longer match it
     assert s.attempts == [] and s.playback is None
+
+
+def test_run_until_seen_done_judges_an_opening_over_the_whole_loop(gl):
+    """An opening is judged from the frame the first plan was made from (not the last one's)."""
+    s = Session(StudioConfig(model_px=128, display_px=128), gl)
+    ep = s.load("open_drawer", 7, "train")
+    s.plan_instruction(ep.instruction, PlannerConfig(n_samples=1, steps=4, seed=2))
+    attempts = s.run_closed_loop(1)
+    assert 1 <= len(attempts) <= 2 and attempts[0].outcome is not None
+    assert "of the intended way" in attempts[0].outcome.reason

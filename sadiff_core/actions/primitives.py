@@ -654,10 +654,15 @@ def _hinge_arc(T_rel: np.ndarray, cfg: ActionConfig, geom: ObjectGeometry | None
     seen = _seen_hinge(geom, axis, cfg) if geom is not None else None
     if seen is not None:
         p_seen, axis_seen, lever = seen
-        if float((_across(geom.centre_base_m - p, axis)) @ lever) <= 0.0 or float(axis @ axis_seen) < 0.0:
+        if float(_across(geom.centre_base_m - p, axis) @ lever) <= 0.0 or float(axis @ axis_seen) < 0.0:
             p, axis = p_seen, axis_seen
             R = Rotation.from_rotvec(ang[:, None] * axis).as_matrix()
-    out = np.tile(np.eye(4), (len(T_rel), 1, 1))
+    return _turn_about(R, p)
+
+
+def _turn_about(R: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """(T, 4, 4) the rotations ``R`` (T, 3, 3) about the line through ``p`` (3,): p stays put."""
+    out = np.tile(np.eye(4), (len(R), 1, 1))
     out[:, :3, :3] = R
     out[:, :3, 3] = p - R @ p
     return out
@@ -692,10 +697,7 @@ def _continued_turn(n_frames: int, turn: tuple) -> np.ndarray:
     about that line, minimum-jerk timed."""
     p, axis, angle = np.asarray(turn[0], float), np.asarray(turn[1], float), float(turn[2])
     R = Rotation.from_rotvec((angle * np.r_[0.0, min_jerk(n_frames)][:n_frames])[:, None] * axis).as_matrix()
-    out = np.tile(np.eye(4), (n_frames, 1, 1))
-    out[:, :3, :3] = R
-    out[:, :3, 3] = p - R @ p
-    return out
+    return _turn_about(R, p)
 
 
 def _hinge_opening(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:

@@ -246,7 +246,14 @@ class Executor:
             )
         except Exception as e:
             self._publish(
-                PlanStatus(plan.id, self.cfg.name, "error", reason=f"{type(e).__name__}: {e}", progress=last[0])
+                PlanStatus(
+                    plan.id,
+                    self.cfg.name,
+                    "error",
+                    reason=f"{type(e).__name__}: {e}",
+                    progress=last[0],
+                    attempt=plan.attempt,
+                )
             )
         else:
             state = "succeeded" if result.get("success") else "failed"
