@@ -108,3 +108,54 @@ def test_the_oracles_own_flows_now_succeed_where_the_primitive_failed(task, seed
     assert r["error"] == "", r.get("traceback")
     assert r["feasible"], r["problems"]
     assert r["success"], r.get("progress")
+
+
+def _drawer_points(front_x=0.40, half_depth=0.075, half_width=0.065, wall=0.07, front=0.10, seed=0) -> np.ndarray:
+    """(n, 3) what the camera sees of an open drawer from behind its cabinet: the inside of its
+    front (x = ``front_x``) down to the floor's edge, its side walls' tops reaching back toward
+    the carcass (+x), and a handle standing 6 cm off the front's far side. No floor."""
+    rng = np.random.default_rng(seed)
+    face = np.c_[np.full(300, front_x), rng.uniform(-half_width - 0.015, half_width + 0.015, 300), rng.uniform(0.005, front, 300)]
+    tops = np.c_[rng.uniform(front_x, front_x + half_depth, 120), np.repeat([-half_width, half_width], 60), np.full(120, wall)]
+    handle = np.c_[np.full(40, front_x - 0.06), rng.uniform(-0.04, 0.04, 40), np.full(40, 0.07)]
+    return np.concatenate([face, tops, handle])
+
+
+def test_a_walled_destination_takes_the_object_inside_its_walls_lowered_in_with_the_palm_along_it():
+    """The lifted end misses an open drawer seen only by its front's inside and its walls' tops:
+    the object goes between the walls, clear of them and off the handle's side, is lowered
+    straight in to 2 cm over the floor, and the palm turns along the drawer's width."""
+    from robot.motion import pose, top_down
+    from sadiff_core.actions.primitives import _release_over
+
+    cfg = ActionConfig()
+    drawer = ObjectGeometry.from_points(_drawer_points())
+    block = ObjectGeometry.from_points(_box_points([0.55, 0.30, 0.0], 0.02, 0.02, 0.04))
+    c0 = block.centre_base_m
+    T = 32
+    T_rel = np.repeat(np.eye(4)[None], T, axis=0)
+    T_rel[:, :3, 3] = np.linspace([0, 0, 0], [0.40 - 0.10 - c0[0], -c0[1], 0.0], T)  # ends 10 cm short of the front
+    T_grasp = pose(top_down(np.deg2rad(30.0)), c0)  # fingers 30° off the drawer's width
+    out = _release_over(T_rel, T_grasp, block, drawer, cfg)
+    c = np.einsum("tij,j->ti", out[:, :3, :3], c0) + out[:, :3, 3]
+    end = c[-1]
+    assert 0.40 + 0.02 + 0.01 <= end[0] <= 0.40 + 0.075, end  # inside: behind the front, not by the handle
+    assert abs(end[1]) <= 0.065 - 0.02 - 0.01 + 1e-9, end  # clear of the side walls
+    assert end[2] - (c0[2] - block.bottom_z_m) == pytest.approx(drawer.bottom_z_m + cfg.place_lower_m, abs=1e-6)
+    over = len(c) - 1 - int(np.argmax(c[::-1, 2] >= c[:, 2].max() - 1e-9))  # the last frame over the walls
+    assert c[over, 2] - (c0[2] - block.bottom_z_m) >= drawer.top_z_m
+    assert np.ptp(c[over:, :2], axis=0).max() < 1e-6  # from there straight down
+    finger = (out[-1] @ T_grasp)[:3, 1]
+    assert abs(finger[1]) == pytest.approx(1.0, abs=1e-3)  # the palm along the drawer's width (base y)
+
+
+def test_a_placement_whose_lifted_end_lies_on_the_destination_is_left_as_it_is():
+    from robot.motion import pose, top_down
+    from sadiff_core.actions.primitives import _release_over
+
+    basket = ObjectGeometry.from_points(_box_points([0.5, 0.0, 0.0], 0.08, 0.08, 0.10))
+    block = ObjectGeometry.from_points(_box_points([0.5, 0.3, 0.0], 0.02, 0.02, 0.04))
+    T_rel = np.repeat(np.eye(4)[None], 16, axis=0)
+    T_rel[:, :3, 3] = np.linspace([0, 0, 0], [0.0, -0.3, 0.0], 16)
+    out = _release_over(T_rel, pose(top_down(0.0), block.centre_base_m), block, basket, ActionConfig())
+    np.testing.assert_array_equal(out, T_rel)

@@ -40,7 +40,7 @@ from robot.grasps import (
     side_grasp_plan,
     tilted_approach,
 )
-from robot.motion import linear_path, min_jerk, pose, squared_to_table, top_down, wrap_grasp_yaw
+from robot.motion import linear_path, min_jerk, pose, rot_z, squared_to_table, top_down, wrap_grasp_yaw
 from sadiff_core.actions.geometry import ObjectGeometry
 from sadiff_core.actions.recorder import MotionRecorder
 from sadiff_core.actions.retime import RetimeConfig, moving_span, retime
@@ -99,6 +99,10 @@ class ActionConfig:
         place_margin_m, place_drop_m, place_floor_m: a placement whose lifted end is not this
             far inside the destination's floor (its points this close to the lowest) is released
             over the floor's middle, this high above the destination's top (:func:`_release_over`).
+        place_wall_m, place_clear_m, place_lower_m: a destination whose seen top stands at least
+            ``place_wall_m`` over its floor has walls: the object goes where it keeps
+            ``place_clear_m`` from them (:func:`_walled_floor_xy`) and is lowered in, released with
+            its bottom ``place_lower_m`` over the floor (the oracle's 2 cm).
         pour_hold_s: the pour holds its most tipped pose this long (the oracle's 1.2 s).
         pour_aim_short: at the most tipped pose the mouth is this fraction of the destination's
             radius short of its middle (the oracle's 0.4: the contents leave moving onward).
@@ -130,6 +134,9 @@ class ActionConfig:
     place_margin_m: float = 0.01
     place_floor_m: float = 0.015
     place_drop_m: float = 0.015
+    place_wall_m: float = 0.03
+    place_clear_m: float = 0.01
+    place_lower_m: float = 0.02
     pour_hold_s: float = 1.2
     pour_aim_short: float = 0.4
     pour_mouth_clearance_m: float = 0.03
@@ -286,7 +293,7 @@ def _pick_place(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
     rec.grip(close=True, duration_s=0.6)
     rec.mark("follow")
     if ref is not None and cfg.place_on_seen_floor:
-        T_rel = _release_over(T_rel, geom, ref, cfg)
+        T_rel = _release_over(T_rel, T_grasp, geom, ref, cfg)
     _follow_path(rec, lambda f: _carried(T_rel, T_grasp, cfg, f), "carrying along the lifted path", problems, cfg)
     rec.mark("release")
     rec.grip(close=False, duration_s=0.5)
@@ -295,7 +302,9 @@ def _pick_place(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
     _follow(rec, _linear(rec, up, 0.7), "retreat", problems, cfg, transit=True)
 
 
-def _release_over(T_rel: np.ndarray, geom: ObjectGeometry, ref: ObjectGeometry, cfg: ActionConfig) -> np.ndarray:
+def _release_over(
+    T_rel: np.ndarray, T_grasp: np.ndarray, geom: ObjectGeometry, ref: ObjectGeometry, cfg: ActionConfig
+) -> np.ndarray:
     """T_rel (T, 4, 4), its end moved where the destination is seen to take things, if the lifted end misses it.
 
     What takes a placed object is the destination's floor: its lowest seen points (within
@@ -308,6 +317,14 @@ def _release_over(T_rel: np.ndarray, geom: ObjectGeometry, ref: ObjectGeometry, 
     carried: its height within the first half (the object rises before it comes over a raised
     destination's walls), its sideways part all the way.
 
+    A destination with walls (its seen top ``place_wall_m`` over its floor: a basket, an open
+    drawer) takes the object where it keeps clear of them (:func:`_walled_floor_xy`); the
+    object crosses over the walls and is then lowered straight in, to ``place_lower_m`` over
+    the floor: dropped from over a drawer's front, an apple rolls onto the wall or out. On the
+    way the hand (held at ``T_grasp`` (4, 4) in the object's first pose) turns its palm, which
+    spans 20 cm along the fingers, along the destination's longer side: turned across a
+    drawer, it strikes the front or the section beside.
+
     A destination the model never saw as one (an open drawer, up to 18 cm up in the cabinet)
     leaves the flow ending on the table in front of it.
     """
@@ -318,24 +335,86 @@ def _release_over(T_rel: np.ndarray, geom: ObjectGeometry, ref: ObjectGeometry, 
     end = c_path[-1]
     below_m = c0[2] - geom.bottom_z_m
     floor = ref.points_base_m[ref.points_base_m[:, 2] <= ref.bottom_z_m + cfg.place_floor_m]
+    if len(floor) < 3:  # nothing to aim at
+        return T_rel
     try:
         hull = ConvexHull(floor[:, :2])
-    except (QhullError, ValueError):  # too few or collinear floor points: nothing to aim at
-        return T_rel
-    inside_m = float(-np.max(hull.equations[:, :2] @ end[:2] + hull.equations[:, 2]))  # > 0 inside
+        inside_m = float(-np.max(hull.equations[:, :2] @ end[:2] + hull.equations[:, 2]))  # > 0 inside
+    except QhullError:  # the feet of one wall, in a line: nothing to be inside of
+        inside_m = -np.inf
     low = end[2] - below_m < ref.bottom_z_m - 0.02
     if inside_m >= cfg.place_margin_m and not low:
         return T_rel
+    walled = ref.top_z_m - ref.bottom_z_m >= cfg.place_wall_m
     goal = end.copy()
     if inside_m < cfg.place_margin_m:
-        goal[:2] = floor[:, :2].mean(0)
+        round_ = geom.footprint_fill < cfg.box_min_fill  # a disc or ball turns in no way that widens it
+        half_m = geom.half_major_m if round_ else float(np.hypot(geom.half_major_m, geom.half_minor_m))
+        radius_m = half_m + cfg.place_clear_m
+        goal[:2] = _walled_floor_xy(ref, floor, radius_m, cfg) if walled else floor[:, :2].mean(0)
     goal[2] = max(end[2], ref.top_z_m + cfg.place_drop_m + below_m)
     travelled = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(c_path, axis=0), axis=1))]
     s_ = travelled / max(travelled[-1], 1e-9)
     w = np.c_[s_, s_, np.clip(2.0 * s_, 0.0, 1.0)]
     out = T_rel.copy()
+    if walled:
+        finger = (T_rel[-1] @ T_grasp)[:3, 1]
+        turn = float(np.arctan2(ref.major_axis[1], ref.major_axis[0]) - np.arctan2(finger[1], finger[0]))
+        turn = (turn + np.pi / 2) % np.pi - np.pi / 2  # the palm is the same turned half a turn
+        for k, (a, c) in enumerate(zip(turn * s_, c_path)):  # about the object's centre: it stays on its path
+            Rz = rot_z(a)
+            out[k, :3, :3] = Rz @ T_rel[k, :3, :3]
+            out[k, :3, 3] = Rz @ T_rel[k, :3, 3] + c - Rz @ c
     out[:, :3, 3] += w * (goal - end)
+    if walled:  # lowered in, straight down, a centimetre a frame
+        depth_m = goal[2] - (ref.bottom_z_m + cfg.place_lower_m + below_m)
+        n = int(np.ceil(max(depth_m, 0.0) / 0.01))
+        down = np.repeat(out[-1:], n, axis=0)
+        down[:, 2, 3] -= depth_m * np.arange(1, n + 1) / max(n, 1)
+        out = np.concatenate([out, down])
     return out
+
+
+def _walled_floor_xy(ref: ObjectGeometry, floor: np.ndarray, radius_m: float, cfg: ActionConfig) -> np.ndarray:
+    """Where inside a walled destination an object of ``radius_m`` (its half extent and the
+    clearance) goes: (2,) base-frame xy.
+
+    The camera rarely sees such a floor: over a drawer's front or a basket's near wall it sees
+    the walls' faces down to their feet (the ``floor`` points (n, 3) are those feet). So the
+    candidates (a 5 mm grid) lie inside the horizontal hull of the destination's body, its
+    largest part seen from above (a drawer's handle stands off the front with nothing seen
+    between: no place for things). Of those at least ``radius_m`` from every wall point (over
+    ``place_floor_m`` above the floor), the nearest to the seen feet wins; if none is that
+    clear, the clearest.
+
+    (A grid over a few hundred points costs well under a millisecond; SciPy's cKDTree answers
+    the clearance and the connected parts. No largest-empty-circle routine made for this was
+    found in the project's libraries.)
+    """
+    from matplotlib.path import Path as Polygon
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import ConvexHull, QhullError, cKDTree
+
+    pts = ref.points_base_m
+    links = cKDTree(pts[:, :2]).sparse_distance_matrix(cKDTree(pts[:, :2]), 0.02)
+    _, part = connected_components(links, directed=False)
+    body = pts[part == np.bincount(part).argmax()]
+    walls = pts[pts[:, 2] > ref.bottom_z_m + cfg.place_floor_m]
+    try:
+        hull = ConvexHull(body[:, :2])
+    except QhullError:
+        return floor[:, :2].mean(0)
+    lo, hi = body[:, :2].min(0), body[:, :2].max(0)
+    gx, gy = np.meshgrid(np.arange(lo[0], hi[0], 0.005), np.arange(lo[1], hi[1], 0.005))
+    cand = np.c_[gx.ravel(), gy.ravel()]
+    cand = cand[Polygon(body[hull.vertices, :2]).contains_points(cand)]
+    if len(cand) == 0:
+        return floor[:, :2].mean(0)
+    clear = cKDTree(walls[:, :2]).query(cand)[0] if len(walls) else np.full(len(cand), np.inf)
+    ok = clear >= radius_m
+    if ok.any():
+        return cand[ok][np.argmin(cKDTree(floor[:, :2]).query(cand[ok])[0])]
+    return cand[np.argmax(clear)]
 
 
 def _pouring(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
