@@ -97,6 +97,7 @@ def test_a_ball_is_found_by_its_sphere_and_a_box_is_not():
         ("pour_mug_pot", 500007),  # the turn toward the pot ran the wrist out of travel
         ("push_brick", 500023),  # pushed corner first, the brick turned flush and stopped 2.9 cm short
         ("pick_apple_box", 500032),  # closed a centimetre above the ball's equator: it popped out
+        ("open_cabinet_door", 500012),  # seen by its top edge only: grasped at the edge's middle, it stalled at 41 %
     ],
 )
 def test_the_oracles_own_flows_now_succeed_where_the_primitive_failed(task, seed):
@@ -159,3 +160,30 @@ def test_a_placement_whose_lifted_end_lies_on_the_destination_is_left_as_it_is()
     T_rel[:, :3, 3] = np.linspace([0, 0, 0], [0.0, -0.3, 0.0], 16)
     out = _release_over(T_rel, pose(top_down(0.0), block.centre_base_m), block, basket, ActionConfig())
     np.testing.assert_array_equal(out, T_rel)
+
+
+def _door_edge_points(hinge_y=-0.10, width=0.20, top=0.25, height=0.02, thick=0.018, seed=0) -> np.ndarray:
+    """(n, 3) a closed door's top edge as the camera behind its cabinet sees it: a strip
+    ``width`` long (base y, from the hinge at ``hinge_y``), ``thick`` deep (x about 0.5), ``height`` high."""
+    rng = np.random.default_rng(seed)
+    n = 200
+    return np.c_[rng.uniform(0.5 - thick / 2, 0.5 + thick / 2, n), rng.uniform(hinge_y, hinge_y + width, n), rng.uniform(top - height, top, n)]
+
+
+def test_a_door_seen_by_its_top_edge_is_pinched_there_at_the_end_away_from_its_hinge():
+    from sadiff_core.actions.primitives import _edge_pinch, _turn_about
+
+    cfg = ActionConfig()
+    door = ObjectGeometry.from_points(_door_edge_points())
+    hinge = np.array([0.5, -0.10, 0.0])
+    R = Rotation.from_rotvec(np.linspace(0.0, 1.4, 32)[:, None] * np.array([0.0, 0.0, 1.0])).as_matrix()
+    point, approach, close = _edge_pinch(door, _turn_about(R, hinge), cfg)
+    assert point[1] == pytest.approx(0.10 - cfg.edge_inset_m, abs=0.01)  # in from the free end
+    assert point[2] == pytest.approx(door.top_z_m - cfg.edge_depth_m)
+    np.testing.assert_allclose(approach, [0.0, 0.0, -1.0])
+    assert abs(close[0]) == pytest.approx(1.0, abs=0.02)  # across the panel, not along it
+    # The same door hinged at its other edge is pinched at the other end.
+    other = _edge_pinch(door, _turn_about(R.transpose(0, 2, 1), np.array([0.5, 0.10, 0.0])), cfg)
+    assert other[0][1] == pytest.approx(-0.10 + cfg.edge_inset_m, abs=0.01)
+    # A door seen whole (20 cm of it high) keeps the handle grasp.
+    assert _edge_pinch(ObjectGeometry.from_points(_door_edge_points(height=0.20)), _turn_about(R, hinge), cfg) is None

@@ -94,6 +94,10 @@ class ActionConfig:
             horizontal is squared to it (:func:`~robot.motion.squared_to_table`).
         hinge_min_rad: a lifted turn smaller than this is left as it is.
         hinge_side_min_m: a handle at least this far off its part's middle tells the hinge's side.
+        edge_pinch, edge_only_frac, edge_inset_m, edge_depth_m: a hinged part seen lower than
+            ``edge_only_frac`` of its width (its top edge only: no handle seen) is pinched across
+            its top edge, ``edge_inset_m`` in from its free end and ``edge_depth_m`` under its top
+            (:func:`_edge_pinch`); False: grasped by what stands out, as a handle.
         place_on_seen_floor: a placement whose lifted end misses the destination goes over it
             (:func:`_release_over`); False: the lifted end stands.
         place_margin_m, place_drop_m, place_floor_m: a placement whose lifted end is not this
@@ -130,6 +134,10 @@ class ActionConfig:
     hinge_snap_rad: float = 0.35
     hinge_min_rad: float = 0.1
     hinge_side_min_m: float = 0.03
+    edge_pinch: bool = True
+    edge_only_frac: float = 0.25
+    edge_inset_m: float = 0.03
+    edge_depth_m: float = 0.015
     place_on_seen_floor: bool = True
     place_margin_m: float = 0.01
     place_floor_m: float = 0.015
@@ -650,20 +658,27 @@ def _handle(geom: ObjectGeometry, cfg: ActionConfig) -> tuple[np.ndarray, np.nda
     return h_centre, evecs[:, -1]
 
 
-def _opening(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
+def _opening(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems, pinch: tuple | None = None) -> None:
+    """Grasp the part's handle (or ``pinch`` = (point (3,), approach (3,), closing direction (3,))
+    where no handle is seen: :func:`_edge_pinch`), carry it along T_rel, let go and clear up."""
     outward = _robot_side(geom)
-    h_centre, bar = _handle(geom, cfg)
-    approach = tilted_approach(-outward, cfg.handle_tilt_rad)
-    close = np.cross(bar, approach)
-    if np.linalg.norm(close) < 1e-6:
-        close = np.cross([0.0, 0.0, 1.0], approach)
+    if pinch is None:
+        h_centre, bar = _handle(geom, cfg)
+        approach = tilted_approach(-outward, cfg.handle_tilt_rad)
+        close = np.cross(bar, approach)
+        if np.linalg.norm(close) < 1e-6:
+            close = np.cross([0.0, 0.0, 1.0], approach)
+        turns = cfg.hand_turns_rad
+    else:  # a pinched panel cannot turn between the pads: the hand turns all the way with it
+        h_centre, approach, close = pinch
+        turns = (None,)
     opening_m = 0.02
 
     def opening_path(T_grasp: np.ndarray, slow: float = 1.0, turn: float | None = None) -> np.ndarray:
         return _carried(T_rel, T_grasp, cfg, slow, max_hand_turn_rad=turn)
 
     best = None
-    for turn in cfg.hand_turns_rad:
+    for turn in turns:
         plan = plan_grasp(
             rec,
             h_centre,
@@ -730,7 +745,7 @@ def _hinge_arc(T_rel: np.ndarray, cfg: ActionConfig, geom: ObjectGeometry | None
     use = ang > cfg.hinge_min_rad
     A = (np.eye(3)[None] - R[use]).reshape(-1, 3)
     p, *_ = np.linalg.lstsq(A, T_rel[use, :3, 3].reshape(-1), rcond=None)
-    seen = _seen_hinge(geom, axis, cfg) if geom is not None else None
+    seen = _seen_hinge(geom, axis, cfg) if geom is not None and not _edge_only(geom, cfg) else None
     if seen is not None:
         p_seen, axis_seen, lever = seen
         if float(_across(geom.centre_base_m - p, axis) @ lever) <= 0.0 or float(axis @ axis_seen) < 0.0:
@@ -784,7 +799,58 @@ def _hinge_opening(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None
         T_rel = _continued_turn(len(T_rel), cfg.hinge_turn)
     elif cfg.regular_openings:
         T_rel = _hinge_arc(T_rel, cfg, geom)
-    _opening(rec, geom, T_rel, ref, cfg, problems)
+    _opening(rec, geom, T_rel, ref, cfg, problems, pinch=_edge_pinch(geom, T_rel, cfg) if cfg.edge_pinch else None)
+
+
+def _edge_only(geom: ObjectGeometry, cfg: ActionConfig) -> bool:
+    """Whether a part is seen by its top edge alone (lower than ``edge_only_frac`` of its width):
+    what stands out of it toward the robot is then the edge, not a handle."""
+    return geom.height_m < cfg.edge_only_frac * 2.0 * geom.half_major_m
+
+
+def _turn_line(T_rel: np.ndarray, min_rad: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """(a point (3,), the unit axis (3,)) of the line T_rel (T, 4, 4) turns about, from its most
+    turned frame (None where it turns less than ``min_rad``): (I − R) p = t, least squares."""
+    rv = Rotation.from_matrix(T_rel[:, :3, :3]).as_rotvec()
+    k = int(np.argmax(np.linalg.norm(rv, axis=1)))
+    if np.linalg.norm(rv[k]) < min_rad:
+        return None
+    p, *_ = np.linalg.lstsq(np.eye(3) - T_rel[k, :3, :3], T_rel[k, :3, 3], rcond=None)
+    return p, rv[k] / np.linalg.norm(rv[k])
+
+
+def _edge_pinch(geom: ObjectGeometry, T_rel: np.ndarray, cfg: ActionConfig) -> tuple | None:
+    """Where a door's handle is not seen, the pinch of its top edge at its free end: (point (3,),
+    approach (3,), closing direction (3,)), or None where a handle may be seen.
+
+    The camera behind the table sees a cabinet's or a microwave's door only by its top edge
+    (a strip under 3 cm high, 18–23 cm wide, on the development seeds): what stands out most
+    toward the robot there is the edge itself, and its middle is no handle. Grasped there, a
+    door turns about a lever of half its width, the fingers slip, and it stalls at 30–50 %
+    (7 of 17 cabinet doors with the oracle's own flows, development seeds 500000–500049). So
+    where the seen part is lower than ``edge_only_frac`` of its width and turns about an
+    upright line, the hand comes down on the top edge ``edge_inset_m`` in from the end
+    farthest from that line and closes across the panel.
+    """
+    line = _turn_line(T_rel, cfg.hinge_min_rad)
+    if line is None or abs(line[1][2]) < np.cos(cfg.hinge_snap_rad):
+        return None  # no turn, or a lid's: about a level line
+    if not _edge_only(geom, cfg):
+        return None
+    p, axis = line
+    pts = geom.points_base_m
+    edge = pts[pts[:, 2] >= geom.top_z_m - 0.015]
+    rel = edge - p
+    lever = np.linalg.norm(rel - np.outer(rel @ axis, axis), axis=1)
+    along = geom.major_axis if float(geom.major_axis @ _across(geom.centre_base_m - p, axis)) >= 0.0 else -geom.major_axis
+    end = np.percentile(edge @ along, 98)  # the free end: the major axis points away from the hinge
+    at = edge[np.abs(edge @ along - (end - cfg.edge_inset_m)) <= 0.01]
+    if len(at) < 3 or lever.max() < 2 * cfg.edge_inset_m:
+        return None
+    point = at.mean(0)
+    point[2] = geom.top_z_m - cfg.edge_depth_m
+    close = np.cross([0.0, 0.0, 1.0], along)
+    return point, np.array([0.0, 0.0, -1.0]), close / np.linalg.norm(close)
 
 
 SKILL_PRIMITIVES = {
