@@ -33,6 +33,8 @@ __all__ = [
     "TIP_CLEARANCE_M",
     "HAND_ABOVE_TCP_M",
     "SIDE_GRASP_PITCH_RAD",
+    "SIDE_GRASP_PITCHES_RAD",
+    "MIN_WRIST_CLEARANCE_M",
     "tilted_approach",
     "grasp_rotations_from",
     "approach_paths",
@@ -252,16 +254,25 @@ def release_and_retreat(
 # ----------------------------------------------------------------- side grasps of vessels
 SIDE_GRASP_PITCH_RAD = np.deg2rad(15.0)
 """How far a side grasp's approach is pitched down from level (lifts the wrist off the table)."""
+SIDE_GRASP_PITCHES_RAD = (SIDE_GRASP_PITCH_RAD, np.deg2rad(30.0), np.deg2rad(45.0))
+"""The pitches :func:`side_grasp_plan` tries in turn, until the wrist clears the table."""
+MIN_WRIST_CLEARANCE_M = 0.08
+"""How high above the table a side grasp keeps the joints from the elbow on (their origins)."""
 
 
 def side_grasp_plan(arm: ArmCommander, p_grasp: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Near-level side grasp at ``p_grasp`` and its approach.
 
     Candidates: approach directions within ±30° of the radial direction from the base,
-    each with the hand rolled either way. A candidate is feasible when IK reaches the
+    each with the hand rolled either way, pitched down by each of
+    :data:`SIDE_GRASP_PITCHES_RAD` in turn. A candidate is feasible when IK reaches the
     grasp, the pre-grasp above it (on the same branch) and the straight approach between
     them; among those the one whose wrist stays highest above the table wins (a level
-    hand this low can drag the forearm over the table).
+    hand this low can drag the forearm over the table). The first pitch whose best candidate
+    keeps every joint from the third on (the elbow on) :data:`MIN_WRIST_CLEARANCE_M` above the table is
+    taken: the Panda's 15° always does (11 cm and more on the development seeds), while the
+    UR10's wrist, level with a grasp 6 cm up, lies on the table (1–2 cm) and needs 30–45°.
+    Where none does, the clearest candidate of all.
 
     Returns:
         R: (3, 3) TCP orientation; d: (3,) horizontal approach direction;
@@ -269,28 +280,30 @@ def side_grasp_plan(arm: ArmCommander, p_grasp: np.ndarray) -> tuple[np.ndarray,
     """
     radial = np.arctan2(p_grasp[1], p_grasp[0])
     best = None
-    for dyaw in (0.0, -0.25, 0.25, -0.5, 0.5):
-        d = np.array([np.cos(radial + dyaw), np.sin(radial + dyaw), 0.0])
-        for roll in (1.0, -1.0):
-            close = roll * np.cross([0.0, 0.0, 1.0], d)
-            # Pitched 15° down: lifts the wrist off the table.
-            R = facing(d * np.cos(SIDE_GRASP_PITCH_RAD) - np.array([0.0, 0.0, np.sin(SIDE_GRASP_PITCH_RAD)]), close)
-            T_grasp = pose(R, p_grasp)
-            q_grasp, ok = arm.ik.solve_multi(arm.q_cmd, T_grasp, n_random=4)
-            if not ok:
-                continue
-            pre, pre2 = pre_grasps(T_grasp, d)
-            q_pre, ok = arm.ik.solve(q_grasp, pre)
-            if not ok:
-                continue
-            q_path, err = arm.ik.track(
-                q_pre, np.concatenate([linear_path(pre, pre2, 0.8, 0.01), linear_path(pre2, T_grasp, 0.8, 0.01)])
-            )
-            if err.max() > 0.004:
-                continue
-            clearance = float(min(arm.ik.joint_positions(q)[3:, 2].min() for q in q_path[::10]))
-            if best is None or clearance > best[0] + 0.01:
-                best = (clearance, R, d, q_pre)
+    for pitch in SIDE_GRASP_PITCHES_RAD:
+        for dyaw in (0.0, -0.25, 0.25, -0.5, 0.5):
+            d = np.array([np.cos(radial + dyaw), np.sin(radial + dyaw), 0.0])
+            for roll in (1.0, -1.0):
+                close = roll * np.cross([0.0, 0.0, 1.0], d)
+                R = facing(d * np.cos(pitch) - np.array([0.0, 0.0, np.sin(pitch)]), close)
+                T_grasp = pose(R, p_grasp)
+                q_grasp, ok = arm.ik.solve_multi(arm.q_cmd, T_grasp, n_random=4)
+                if not ok:
+                    continue
+                pre, pre2 = pre_grasps(T_grasp, d)
+                q_pre, ok = arm.ik.solve(q_grasp, pre)
+                if not ok:
+                    continue
+                q_path, err = arm.ik.track(
+                    q_pre, np.concatenate([linear_path(pre, pre2, 0.8, 0.01), linear_path(pre2, T_grasp, 0.8, 0.01)])
+                )
+                if err.max() > 0.004:
+                    continue
+                clearance = float(min(arm.ik.joint_positions(q)[2:, 2].min() for q in q_path[::10]))
+                if best is None or clearance > best[0] + 0.01:
+                    best = (clearance, R, d, q_pre)
+        if best is not None and best[0] >= MIN_WRIST_CLEARANCE_M:
+            break
     if best is None:
         raise RuntimeError("no reachable side grasp")
     return best[1], best[2], best[3]

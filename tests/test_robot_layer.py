@@ -8,6 +8,7 @@ import pytest
 
 from robot.commander import CONTROL_DT_S, ArmCommander
 from robot.grasps import (
+    MIN_WRIST_CLEARANCE_M,
     SIDE_GRASP_PITCH_RAD,
     grasp_rotations_from,
     plan_grasp,
@@ -85,6 +86,19 @@ def test_side_grasp_of_a_cup_is_reachable_and_pitched_down():
     assert np.isclose(np.arcsin(-R[2, 2]), SIDE_GRASP_PITCH_RAD)  # the approach z pitched 15° down
     above, _ = pre_grasps(pose(R, p), d)
     np.testing.assert_allclose(ep.ik.fk(q_pre)[:3, 3], above[:3, 3], atol=2e-3)
+
+
+def test_the_ur10s_side_grasp_pitches_down_until_its_wrist_clears_the_table():
+    """Level with a cup's side 6 cm up, the UR10's wrist lies on the table (development seed
+    500003: 1.9 cm); the grasp pitches down further until it clears it."""
+    ep = make_episode("pour_cup_bowl", 500003, "embodiment")
+    cup = ep.objects["src"]
+    c = ep.body_pose(cup.body)[:3, 3]
+    p = c + [0.0, 0.0, 0.6 * 2 * cup.size_m[2]]
+    R, d, q_pre = side_grasp_plan(MotionRecorder.of(ep), p)
+    assert np.arcsin(-R[2, 2]) > SIDE_GRASP_PITCH_RAD + 1e-6
+    q, ok = ep.ik.solve_multi(q_pre, pose(R, p), n_random=4)
+    assert ok and ep.ik.joint_positions(q)[2:, 2].min() >= MIN_WRIST_CLEARANCE_M
 
 
 @pytest.mark.parametrize("task", ["open_drawer", "open_cabinet_door"])
