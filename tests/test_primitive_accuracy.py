@@ -116,8 +116,12 @@ def _drawer_points(front_x=0.40, half_depth=0.075, half_width=0.065, wall=0.07, 
     front (x = ``front_x``) down to the floor's edge, its side walls' tops reaching back toward
     the carcass (+x), and a handle standing 6 cm off the front's far side. No floor."""
     rng = np.random.default_rng(seed)
-    face = np.c_[np.full(300, front_x), rng.uniform(-half_width - 0.015, half_width + 0.015, 300), rng.uniform(0.005, front, 300)]
-    tops = np.c_[rng.uniform(front_x, front_x + half_depth, 120), np.repeat([-half_width, half_width], 60), np.full(120, wall)]
+    face = np.c_[
+        np.full(300, front_x), rng.uniform(-half_width - 0.015, half_width + 0.015, 300), rng.uniform(0.005, front, 300)
+    ]
+    tops = np.c_[
+        rng.uniform(front_x, front_x + half_depth, 120), np.repeat([-half_width, half_width], 60), np.full(120, wall)
+    ]
     handle = np.c_[np.full(40, front_x - 0.06), rng.uniform(-0.04, 0.04, 40), np.full(40, 0.07)]
     return np.concatenate([face, tops, handle])
 
@@ -167,7 +171,11 @@ def _door_edge_points(hinge_y=-0.10, width=0.20, top=0.25, height=0.02, thick=0.
     ``width`` long (base y, from the hinge at ``hinge_y``), ``thick`` deep (x about 0.5), ``height`` high."""
     rng = np.random.default_rng(seed)
     n = 200
-    return np.c_[rng.uniform(0.5 - thick / 2, 0.5 + thick / 2, n), rng.uniform(hinge_y, hinge_y + width, n), rng.uniform(top - height, top, n)]
+    return np.c_[
+        rng.uniform(0.5 - thick / 2, 0.5 + thick / 2, n),
+        rng.uniform(hinge_y, hinge_y + width, n),
+        rng.uniform(top - height, top, n),
+    ]
 
 
 def test_a_door_seen_by_its_top_edge_is_pinched_there_at_the_end_away_from_its_hinge():

@@ -842,7 +842,9 @@ def _edge_pinch(geom: ObjectGeometry, T_rel: np.ndarray, cfg: ActionConfig) -> t
     edge = pts[pts[:, 2] >= geom.top_z_m - 0.015]
     rel = edge - p
     lever = np.linalg.norm(rel - np.outer(rel @ axis, axis), axis=1)
-    along = geom.major_axis if float(geom.major_axis @ _across(geom.centre_base_m - p, axis)) >= 0.0 else -geom.major_axis
+    along = (
+        geom.major_axis if float(geom.major_axis @ _across(geom.centre_base_m - p, axis)) >= 0.0 else -geom.major_axis
+    )
     end = np.percentile(edge @ along, 98)  # the free end: the major axis points away from the hinge
     at = edge[np.abs(edge @ along - (end - cfg.edge_inset_m)) <= 0.01]
     if len(at) < 3 or lever.max() < 2 * cfg.edge_inset_m:
