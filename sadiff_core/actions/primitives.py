@@ -94,8 +94,9 @@ class ActionConfig:
             horizontal is squared to it (:func:`~robot.motion.squared_to_table`).
         hinge_min_rad: a lifted turn smaller than this is left as it is.
         hinge_side_min_m: a handle at least this far off its part's middle tells the hinge's side.
-        edge_pinch, edge_only_frac, edge_inset_m, edge_depth_m: a hinged part seen lower than
-            ``edge_only_frac`` of its width (its top edge only: no handle seen) is pinched across
+        edge_pinch, edge_only_share, edge_band_m, edge_inset_m, edge_depth_m: a hinged part
+            with ``edge_only_share`` of its points within ``edge_band_m`` of its top (its top
+            edge only: no handle seen; 0.96–1 on the development seeds' doors) is pinched across
             its top edge, ``edge_inset_m`` in from its free end and ``edge_depth_m`` under its top
             (:func:`_edge_pinch`); False: grasped by what stands out, as a handle.
         place_on_seen_floor: a placement whose lifted end misses the destination goes over it
@@ -135,7 +136,8 @@ class ActionConfig:
     hinge_min_rad: float = 0.1
     hinge_side_min_m: float = 0.03
     edge_pinch: bool = True
-    edge_only_frac: float = 0.25
+    edge_only_share: float = 0.8
+    edge_band_m: float = 0.03
     edge_inset_m: float = 0.03
     edge_depth_m: float = 0.015
     place_on_seen_floor: bool = True
@@ -803,9 +805,12 @@ def _hinge_opening(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None
 
 
 def _edge_only(geom: ObjectGeometry, cfg: ActionConfig) -> bool:
-    """Whether a part is seen by its top edge alone (lower than ``edge_only_frac`` of its width):
-    what stands out of it toward the robot is then the edge, not a handle."""
-    return geom.height_m < cfg.edge_only_frac * 2.0 * geom.half_major_m
+    """Whether a part is seen by its top edge alone (at least ``edge_only_share`` of its points
+    within ``edge_band_m`` of its top): what stands out of it toward the robot is then the
+    edge, not a handle. (Its height alone misleads: a few points of a door's side seen past its
+    cabinet made one door of 17 look 18 cm high.)"""
+    pts = geom.points_base_m
+    return bool(np.mean(pts[:, 2] >= geom.top_z_m - cfg.edge_band_m) >= cfg.edge_only_share)
 
 
 def _turn_line(T_rel: np.ndarray, min_rad: float) -> tuple[np.ndarray, np.ndarray] | None:
@@ -828,8 +833,8 @@ def _edge_pinch(geom: ObjectGeometry, T_rel: np.ndarray, cfg: ActionConfig) -> t
     toward the robot there is the edge itself, and its middle is no handle. Grasped there, a
     door turns about a lever of half its width, the fingers slip, and it stalls at 30–50 %
     (7 of 17 cabinet doors with the oracle's own flows, development seeds 500000–500049). So
-    where the seen part is lower than ``edge_only_frac`` of its width and turns about an
-    upright line, the hand comes down on the top edge ``edge_inset_m`` in from the end
+    where the part is seen by its top edge (:func:`_edge_only`) and turns about an upright
+    line, the hand comes down on the top edge ``edge_inset_m`` in from the end
     farthest from that line and closes across the panel.
     """
     line = _turn_line(T_rel, cfg.hinge_min_rad)
