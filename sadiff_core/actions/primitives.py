@@ -40,7 +40,7 @@ from robot.grasps import (
     side_grasp_plan,
     tilted_approach,
 )
-from robot.motion import linear_path, min_jerk, pose, rot_z, squared_to_table, top_down, wrap_grasp_yaw
+from robot.motion import linear_path, min_jerk, pose, squared_to_table, top_down, wrap_grasp_yaw
 from sadiff_core.actions.geometry import ObjectGeometry
 from sadiff_core.actions.recorder import MotionRecorder
 from sadiff_core.actions.retime import RetimeConfig, moving_span, retime
@@ -371,10 +371,9 @@ def _release_over(
         finger = (T_rel[-1] @ T_grasp)[:3, 1]
         turn = float(np.arctan2(ref.major_axis[1], ref.major_axis[0]) - np.arctan2(finger[1], finger[0]))
         turn = (turn + np.pi / 2) % np.pi - np.pi / 2  # the palm is the same turned half a turn
-        for k, (a, c) in enumerate(zip(turn * s_, c_path)):  # about the object's centre: it stays on its path
-            Rz = rot_z(a)
-            out[k, :3, :3] = Rz @ T_rel[k, :3, :3]
-            out[k, :3, 3] = Rz @ T_rel[k, :3, 3] + c - Rz @ c
+        Rz = Rotation.from_rotvec(np.outer(turn * s_, [0.0, 0.0, 1.0])).as_matrix()  # (T, 3, 3)
+        out[:, :3, :3] = Rz @ T_rel[:, :3, :3]  # about the object's centre: it stays on its path
+        out[:, :3, 3] = c_path + np.einsum("tij,tj->ti", Rz, T_rel[:, :3, 3] - c_path)
     out[:, :3, 3] += w * (goal - end)
     if walled:  # lowered in, straight down, a centimetre a frame
         depth_m = goal[2] - (ref.bottom_z_m + cfg.place_lower_m + below_m)
@@ -406,7 +405,8 @@ def _walled_floor_xy(ref: ObjectGeometry, floor: np.ndarray, radius_m: float, cf
     from scipy.spatial import ConvexHull, QhullError, cKDTree
 
     pts = ref.points_base_m
-    links = cKDTree(pts[:, :2]).sparse_distance_matrix(cKDTree(pts[:, :2]), 0.02)
+    tree = cKDTree(pts[:, :2])
+    links = tree.sparse_distance_matrix(tree, 0.02)
     _, part = connected_components(links, directed=False)
     body = pts[part == np.bincount(part).argmax()]
     walls = pts[pts[:, 2] > ref.bottom_z_m + cfg.place_floor_m]
