@@ -105,6 +105,11 @@ class PlannerConfig:
             (:attr:`~sadiff_core.language.scope.Fit.knn_probs`) joined with the learned
             classifier's: log p = log p_classifier + w · log p_words (0: the classifier
             alone). Chosen on the language benchmark's TUNE split.
+        classifier_floor: added to the classifier's probabilities before they are joined with
+            the words' (:func:`join_skill_evidence`), so that the classifier cannot veto a
+            skill alone. 0: measured on TUNE and the development seeds' variants, 0.02 helped
+            the classifier that read the whole image only (6 of 375 readings) and the one
+            that reads the target's box not at all, at 0.1 points of TUNE (docs/language.md).
         lift: :class:`LiftSettings` (λ, prior on/off). actions: :class:`ActionConfig`.
         keypoints: the keypoint grid. return_intermediates: keep every DDIM step's flow.
     """
@@ -116,6 +121,7 @@ class PlannerConfig:
     check_fit: bool = True
     seed: int = 0
     knn_weight: float = 2.0
+    classifier_floor: float = 0.0
     guidance_scale: float = 1.0
     lift: LiftSettings = LiftSettings()
     actions: ActionConfig = ActionConfig()
@@ -290,9 +296,10 @@ class Planner:
         if not skill:
             t = time.perf_counter()
             probs = join_skill_evidence(
-                self.generator.classify(observation.rgb, mended),
+                self.generator.classify(observation.rgb, mended, target),
                 fit.knn_probs if fit is not None else {},
                 cfg.knn_weight,
+                cfg.classifier_floor,
             )
             skill = max(probs, key=probs.get)
             timings["skill"] = time.perf_counter() - t
@@ -554,13 +561,20 @@ class Proposal:
     fit: Fit | None = None
 
 
-def join_skill_evidence(classifier: dict[str, float], words: dict[str, float], weight: float) -> dict[str, float]:
+def join_skill_evidence(
+    classifier: dict[str, float], words: dict[str, float], weight: float, floor: float = 0.0
+) -> dict[str, float]:
     """The classifier's skill probabilities joined with the words' (a product of experts):
-    p ∝ p_classifier · (p_words + ε)^weight; the classifier alone when ``words`` is empty."""
+    p ∝ (p_classifier + floor) · (p_words + ε)^weight, ε = 0.02; the classifier alone when
+    ``words`` is empty.
+
+    A floor > 0 keeps the classifier from vetoing a skill on its own, where the image can make
+    it certain of the wrong skill (p ≈ 1) against an explicit verb ("push the coaster to …" on
+    a scene unlike the training scenes)."""
     if not words or weight <= 0:
         return dict(classifier)
     eps = 0.02
-    logp = {s: np.log(max(p, 1e-9)) + weight * np.log(words.get(s, 0.0) + eps) for s, p in classifier.items()}
+    logp = {s: np.log(max(p + floor, 1e-12)) + weight * np.log(words.get(s, 0.0) + eps) for s, p in classifier.items()}
     m = max(logp.values())
     z = sum(np.exp(v - m) for v in logp.values())
     return {s: float(np.exp(v - m) / z) for s, v in logp.items()}

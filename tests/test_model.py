@@ -337,3 +337,33 @@ def test_an_interrupted_run_resumes_to_the_same_weights(store, tmp_path, monkeyp
         if json.loads(line)["stage"] == "diffusion"
     ]
     assert steps[-1] == 30
+
+
+def test_the_classifier_retrained_to_read_the_target_box(trained, tmp_path, store):
+    """sadiff-train-classifier with --box: the head is made anew, only it changes, and the
+    generator's classify then needs the target's box and agrees with generate's reading."""
+    import shutil
+
+    from sadiff_core.model.classifier_training import ClassifierTrainConfig, train_classifier
+
+    ckpt = shutil.copytree(trained, tmp_path / "ckpt")
+    before, _ = load_checkpoint(ckpt)
+    cfg = ClassifierTrainConfig(scenes_per_task=1, own=2, counterfactual=1, steps=30, batch_size=16, looks=1)
+    rec = train_classifier(ckpt, cfg, progress=False)
+    assert rec["images"] == 2 * rec["scenes"] and rec["config"]["box"] is True
+    after, record = load_checkpoint(ckpt)
+    assert after.cfg.encoder.classifier_reads_box and "classifier" in record
+    assert after.encoder.classifier[0].in_features == 2 * after.cfg.encoder.dim + after.cfg.encoder.text_dim
+    kept = {k: v for k, v in before.state_dict().items() if not k.startswith("encoder.classifier.")}
+    assert all(torch.equal(v, after.state_dict()[k]) for k, v in kept.items())  # the rest is frozen
+    gen = FlowGenerator(after)
+    d = _data(store)
+    img, box = d.rgb[0], d.boxes_xyxy_px[0, 0]
+    with pytest.raises(GenerationError, match="target_box"):
+        gen.classify(img, d.instructions[0])
+    with pytest.raises(GenerationError, match="4 finite numbers"):
+        gen.classify(img, d.instructions[0], [1, 2, 3])
+    probs = gen.classify(img, d.instructions[0], Box("t", tuple(float(v) for v in box)))
+    assert sum(probs.values()) == pytest.approx(1.0, abs=1e-5)
+    sampled = gen.generate(img, d.instructions[0], [box], steps=2, seed=0).skill_probs
+    assert all(probs[s] == pytest.approx(sampled[s], abs=1e-5) for s in probs)

@@ -363,6 +363,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--knn-weight", type=float, default=None, help="weight of the words' skill evidence (default: the planner's)"
     )
+    p.add_argument(
+        "--classifier-floor",
+        type=float,
+        default=None,
+        help="the floor under the classifier's probabilities when joined with the words' (default: the planner's)",
+    )
     p.add_argument("--json", type=Path, default=None, help="write every record and the summaries here")
     p.add_argument("--markdown", type=Path, default=None)
     p.add_argument(
@@ -377,7 +383,8 @@ def main(argv: list[str] | None = None) -> int:
     if not (Path(args.checkpoint) / "config.json").is_file():
         p.error(f"--checkpoint {args.checkpoint}: no checkpoint there (config.json missing)")
     planner = Planner.from_checkpoint(args.checkpoint)
-    cfg = PlannerConfig() if args.knn_weight is None else PlannerConfig(knn_weight=args.knn_weight)
+    overrides = {"knn_weight": args.knn_weight, "classifier_floor": args.classifier_floor}
+    cfg = PlannerConfig(**{k: v for k, v in overrides.items() if v is not None})
     splits = ("tune", "test") if args.split == "both" else (args.split,)
     out, summaries = {}, {}
     t = time.perf_counter()

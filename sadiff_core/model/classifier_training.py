@@ -2,14 +2,17 @@
 
     sadiff-train-classifier --checkpoint checkpoints/sadiff_flow [--scenes-per-task 40] [--steps 3000]
 
-The classifier reads [mean image token, MiniLM's pooled instruction]. Trained with the
+The classifier reads [mean image token, MiniLM's pooled instruction] (and with ``--box``, the
+default, the image tokens under the target's box too). Trained with the
 diffusion model on the suite's four or five templates per task, it learned the templates:
 "lift the block and lower it into the basket" read as pushing. This stage keeps everything
 else of the checkpoint frozen (the image encoder the denoiser also reads, the denoiser, the
 autoencoder) and fits the classifier's MLP again on:
 
-- the first camera frame of training scenes (seeds below the evaluation ranges), encoded once
-  by the frozen image encoder;
+- the first camera frame of training scenes (seeds below the evaluation ranges), and
+  ``looks`` copies of it on random tables under random light
+  (:mod:`sadiff_core.model.look_augment`), each encoded once by the frozen image encoder;
+  each example reads one of its scene's copies at random;
 - per scene, requests of its own skill written by the paraphrase generator
   (:mod:`sadiff_core.language.paraphrase`) with the scene's own object phrases (sometimes
   colour-less), and its task's templates, with the typos mended as at inference;
@@ -19,8 +22,9 @@ autoencoder) and fits the classifier's MLP again on:
   neutral "open the cabinet's door" keeps the scene's skill);
 - the image hidden with the model's ``classifier_image_dropout``.
 
-Only the classifier's weights change; the checkpoint is rewritten with them and its
-config.json records this stage under ``record.classifier``.
+Only the classifier's weights change (with ``--box`` on a checkpoint whose classifier did not
+read the box, its first layer is made anew, wider by the box's token); the checkpoint is
+rewritten with them and its config.json records this stage under ``record.classifier``.
 """
 
 from __future__ import annotations
@@ -49,6 +53,8 @@ class ClassifierTrainConfig:
     own, counterfactual: generated requests per scene of its own skill / of other skills.
     steps, batch_size, lr, weight_decay: the optimiser's. seed: everything random.
     colourless_p: how often a phrase drops its colour.
+    looks: randomised copies of each scene's image (0: the render alone).
+    box: the classifier reads the target box's image tokens (``EncoderConfig.classifier_reads_box``).
     """
 
     scenes_per_task: int = 40
@@ -60,14 +66,18 @@ class ClassifierTrainConfig:
     weight_decay: float = 1e-4
     seed: int = 0
     colourless_p: float = 0.25
+    looks: int = 4
+    box: bool = True
 
     def __post_init__(self) -> None:
         if (
             min(self.scenes_per_task, self.own, self.steps, self.batch_size) < 1
-            or self.counterfactual < 0
+            or min(self.counterfactual, self.looks) < 0
             or self.lr <= 0
         ):
-            raise ValueError("scenes_per_task, own, steps, batch_size must be ≥ 1, counterfactual ≥ 0, lr > 0")
+            raise ValueError(
+                "scenes_per_task, own, steps, batch_size must be ≥ 1, counterfactual and looks ≥ 0, lr > 0"
+            )
 
 
 def _phrases(ep, skill: str, rng: np.random.Generator, colourless_p: float) -> dict[str, str]:
@@ -84,20 +94,39 @@ def _phrases(ep, skill: str, rng: np.random.Generator, colourless_p: float) -> d
     return {"O": say(objs[names[keys[0]]]), "D": say(objs[names[others[0]]])}
 
 
-def build_examples(cfg: ClassifierTrainConfig, skills: tuple[str, ...], progress: bool = True):
-    """(rgb images (n, 128, 128, 3) uint8, per example: scene index, text, label index)."""
+def _target_name(ep, skill: str) -> str:
+    names = ep.task.placeholders(ep.layout)
+    key = "part" if skill in OPENING else next(k for k in ("src", "obj", "tool") if k in names)
+    return names[key]
+
+
+def build_examples(
+    cfg: ClassifierTrainConfig,
+    skills: tuple[str, ...],
+    progress: bool = True,
+    image_size: tuple[int, int] = (128, 128),
+):
+    """Per scene: images (n, 1 + looks, H, W, 3) uint8 at ``image_size`` (H, W) (the render, then its randomised
+    copies) and the target's box (n, 4) px; per example: scene index, text, label index."""
     from sadiff_core.language.normalize import normalise, scene_vocabulary
     from sadiff_core.language.paraphrase import FRAMES, generate
+    from sadiff_core.model.look_augment import randomise_look, table_mask
+    from sadiff_core.perception.boxes import boxes_from_segmentation
     from scenes.registry import make_episode, tasks_for_skill
     from scenes.render import RenderConfig
 
     rng = np.random.default_rng(cfg.seed)
-    images, scene_of, texts, labels = [], [], [], []
+    look_rng = np.random.default_rng([cfg.seed, 1])
+    images, target_boxes, scene_of, texts, labels = [], [], [], [], []
     jobs = [(t.name, s, seed) for s in skills for t in tasks_for_skill(s) for seed in range(cfg.scenes_per_task)]
     for task, skill, seed in tqdm(jobs, desc="scenes", disable=not progress):
         ep = make_episode(task, seed, "train")
-        with ep.renderer(RenderConfig(width_px=128, height_px=128)) as r:
-            images.append(r.observe(ep.data).rgb)
+        with ep.renderer(RenderConfig(width_px=image_size[1], height_px=image_size[0])) as r:
+            obs = r.observe(ep.data)
+        table = table_mask(obs) if cfg.looks else None
+        images.append(np.stack([obs.rgb] + [randomise_look(obs, look_rng, table=table) for _ in range(cfg.looks)]))
+        target = _target_name(ep, skill)
+        target_boxes.append(boxes_from_segmentation(obs, [target])[target].xyxy_px)
         k = len(images) - 1
         vocab = scene_vocabulary(ep.layout.objects)
         ph = _phrases(ep, skill, rng, cfg.colourless_p)
@@ -115,7 +144,7 @@ def build_examples(cfg: ClassifierTrainConfig, skills: tuple[str, ...], progress
             other = pool[j % len(pool)]
             for text, explicit in generate(other, ph, rng, 1):
                 add(text, other if explicit else skill)
-    return np.stack(images), np.array(scene_of), texts, np.array(labels)
+    return np.stack(images), np.array(target_boxes, np.float32), np.array(scene_of), texts, np.array(labels)
 
 
 def train_classifier(checkpoint: Path, cfg: ClassifierTrainConfig, progress: bool = True) -> dict:
@@ -130,11 +159,17 @@ def train_classifier(checkpoint: Path, cfg: ClassifierTrainConfig, progress: boo
     enc = model.encoder
     if not model.cfg.uses_skill_tokens:
         raise ValueError(f"{checkpoint} has no skill classifier (the no-skill-tokens ablation)")
+    if cfg.box != enc.cfg.classifier_reads_box:
+        _rebuild_head(model, cfg.box)
     t0 = time.perf_counter()
-    images, scene_of, texts, labels = build_examples(cfg, skills, progress)
+    images, target_boxes, scene_of, texts, labels = build_examples(cfg, skills, progress, tuple(model.cfg.image_size))
+    n_scenes, n_looks = images.shape[:2]
     with torch.no_grad():
-        rgb = torch.from_numpy(images).permute(0, 3, 1, 2).float() / 255.0
-        img = torch.cat([enc.image(rgb[i : i + 64]).mean(1) for i in range(0, len(rgb), 64)])
+        rgb = torch.from_numpy(images.reshape(-1, *images.shape[2:])).permute(0, 3, 1, 2).float() / 255.0
+        boxes = torch.from_numpy(np.repeat(target_boxes, n_looks, axis=0))[:, None]  # (n·looks, 1, 4)
+        img = torch.cat(
+            [enc.classifier_image(enc.image(rgb[i : i + 64]), boxes[i : i + 64]) for i in range(0, len(rgb), 64)]
+        ).view(n_scenes, n_looks, -1)
         text = get_text_encoder(model.cfg.encoder.max_text_tokens)
         uniq = sorted(set(texts))
         pooled = torch.cat([text.encode(uniq[i : i + 1024]).pooled for i in range(0, len(uniq), 1024)])
@@ -155,24 +190,26 @@ def train_classifier(checkpoint: Path, cfg: ClassifierTrainConfig, progress: boo
     losses = []
     for step in tqdm(range(cfg.steps), desc="classifier", disable=not progress):
         b = torch.randint(len(y), (cfg.batch_size,), generator=gen)
-        im = img[si[b]] * (torch.rand(cfg.batch_size, 1, generator=gen) >= drop).float()
+        look = torch.randint(n_looks, (cfg.batch_size,), generator=gen)
+        im = img[si[b], look] * (torch.rand(cfg.batch_size, 1, generator=gen) >= drop).float()
         loss = torch.nn.functional.cross_entropy(enc.classify(im, txt[b]), y[b])
         opt.zero_grad()
         loss.backward()
         opt.step()
         for g in opt.param_groups:
             g["lr"] = cfg.lr * 0.5 * (1 + np.cos(np.pi * (step + 1) / cfg.steps))
-        losses.append(float(loss))
+        losses.append(loss.item())
     head.eval()
     with torch.no_grad():
-        acc = float((enc.classify(img[si], txt).argmax(-1) == y).float().mean())
+        acc = float((enc.classify(img[si, 0], txt).argmax(-1) == y).float().mean())
     rec = {
         **meta.get("record", {}),
         "classifier": {
             "config": asdict(cfg),
             "examples": int(len(y)),
             "distinct_texts": len(uniq),
-            "scenes": int(len(images)),
+            "scenes": int(n_scenes),
+            "images": int(n_scenes * n_looks),
             "final_loss": float(np.mean(losses[-100:])),
             "train_accuracy": acc,
             "data_s": round(t_data, 1),
@@ -184,13 +221,30 @@ def train_classifier(checkpoint: Path, cfg: ClassifierTrainConfig, progress: boo
     return rec["classifier"]
 
 
+def _rebuild_head(model, reads_box: bool) -> None:
+    """Switch the classifier to read (or not) the target's box: the config changes and the
+    classifier's MLP is made anew for its new input width (the rest of the model is kept)."""
+    import dataclasses
+
+    from sadiff_core.model.skill_encoder import SkillAwareEncoder
+
+    enc_cfg = dataclasses.replace(model.cfg.encoder, classifier_reads_box=reads_box)
+    model.cfg = dataclasses.replace(model.cfg, encoder=enc_cfg)
+    model.encoder.cfg = enc_cfg
+    fresh = SkillAwareEncoder(enc_cfg, len(model.cfg.skills), image_encoder=torch.nn.Identity())
+    model.encoder.classifier = fresh.classifier
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="sadiff-train-classifier", description=__doc__.split("\n\n")[0])
     p.add_argument(
         "--checkpoint", type=Path, required=True, help="the checkpoint whose classifier is retrained (in place)"
     )
     for name, default in asdict(ClassifierTrainConfig()).items():
-        p.add_argument("--" + name.replace("_", "-"), type=type(default), default=default, dest=name)
+        if isinstance(default, bool):
+            p.add_argument("--" + name.replace("_", "-"), action=argparse.BooleanOptionalAction, default=default)
+        else:
+            p.add_argument("--" + name.replace("_", "-"), type=type(default), default=default, dest=name)
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)

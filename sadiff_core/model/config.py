@@ -62,6 +62,9 @@ class EncoderConfig:
         classifier_image_dropout: probability of hiding the image features from the skill
             classifier during training, so it learns to follow the instruction where scene and
             instruction disagree (instruction-guided adaptation).
+        classifier_reads_box: the classifier also reads the image tokens under the target's
+            box (slot 0), pooled by overlap, beside the mean token: the object's own look
+            rather than the whole scene's, so a new table or light moves it less.
         image_encoder: ``conv`` (trained from scratch, the default) or ``open_clip`` (CLIP's
             frozen image tower from a local file: ``clip_arch`` such as ``ViT-B-32`` and
             ``clip_weights`` the checkpoint path; needs the open_clip_torch package).
@@ -77,6 +80,7 @@ class EncoderConfig:
     box_freqs: int = 16
     classifier_hidden: int = 128
     classifier_image_dropout: float = 0.3
+    classifier_reads_box: bool = False
     image_encoder: str = "conv"
     clip_arch: str = ""
     clip_weights: str = ""

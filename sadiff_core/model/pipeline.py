@@ -95,16 +95,27 @@ class FlowGenerator:
         return bool(self.model.cfg.uses_skill_tokens)
 
     @torch.no_grad()
-    def classify(self, image, instruction: str) -> dict[str, float]:
+    def classify(self, image, instruction: str, target_box=None) -> dict[str, float]:
         """The skill classifier alone: skill → probability for ``image`` (as :meth:`generate`
-        takes it) and ``instruction``; {} for a model without skill tokens."""
+        takes it), ``instruction`` and the target's box (a :class:`Box`, a dict with
+        ``xyxy_px`` or 4 numbers in the image's pixels; needed by a classifier that reads it);
+        {} for a model without skill tokens."""
         if not self.classifies:
             return {}
         if not isinstance(instruction, str) or not instruction.strip():
             raise GenerationError("instruction must be a non-empty string")
         enc = self.model.encoder
+        if enc.cfg.classifier_reads_box and target_box is None:
+            raise GenerationError("this checkpoint's skill classifier reads the target's box: give target_box")
+        boxes = None
+        if target_box is not None:
+            xyxy = _box_xyxy(target_box)
+            if xyxy.shape != (4,) or not np.all(np.isfinite(xyxy)):
+                raise GenerationError(f"target_box must be 4 finite numbers (x0, y0, x1, y1) px, got {target_box!r}")
+            boxes = torch.as_tensor(xyxy, dtype=torch.float32).view(1, 1, 4).to(self.device)
         v_i = enc.image(self._check_image(image).to(self.device))
-        logits = enc.classify(v_i.mean(1), self.text.encode([instruction]).pooled.to(self.device))
+        image_feature = enc.classifier_image(v_i, boxes)
+        logits = enc.classify(image_feature, self.text.encode([instruction]).pooled.to(self.device))
         return {s: float(p) for s, p in zip(self.skills, torch.softmax(logits, -1)[0].cpu().numpy())}
 
     # ----------------------------------------------------------------- checks

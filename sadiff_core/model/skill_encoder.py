@@ -39,7 +39,35 @@ from sadiff_core.model.image_encoder import ConvImageEncoder, OpenClipImageEncod
 from sadiff_core.model.layers import Attention, FeedForward
 from sadiff_core.model.text import TextEmbedding
 
-__all__ = ["SkillAwareEncoder", "EncodedInputs"]
+__all__ = ["SkillAwareEncoder", "EncodedInputs", "box_pool"]
+
+
+def box_pool(tokens: torch.Tensor, box_xyxy_px: torch.Tensor, image_size: tuple[int, int]) -> torch.Tensor:
+    """The mean of image tokens weighted by how much of each cell the box covers.
+
+    tokens (B, h·w, D) in row-major cell order over an image of ``image_size`` (H, W) px;
+    box_xyxy_px (B, 4). A box smaller than a cell still weighs the cells it touches; one outside
+    the image (or empty) is moved to the nearest pixel inside it. Returns (B, D).
+    """
+    B, L, _ = tokens.shape
+    H, W = image_size
+    h = int(round((L * H / W) ** 0.5))
+    w = L // h
+    if h * w != L:
+        raise ValueError(f"{L} image tokens do not form a grid of the image's aspect {H}x{W}")
+    ch, cw = H / h, W / w
+    edges_y = torch.arange(h + 1, device=tokens.device, dtype=tokens.dtype) * ch
+    edges_x = torch.arange(w + 1, device=tokens.device, dtype=tokens.dtype) * cw
+    b = box_xyxy_px.to(tokens.dtype)
+    x0 = b[:, 0].clamp(0, W - 1)
+    y0 = b[:, 1].clamp(0, H - 1)
+    x1 = torch.maximum(b[:, 2].clamp(0, W), x0 + 1.0)  # at least a pixel wide
+    y1 = torch.maximum(b[:, 3].clamp(0, H), y0 + 1.0)
+    ov_x = (torch.minimum(edges_x[None, 1:], x1[:, None]) - torch.maximum(edges_x[None, :-1], x0[:, None])).clamp(min=0)
+    ov_y = (torch.minimum(edges_y[None, 1:], y1[:, None]) - torch.maximum(edges_y[None, :-1], y0[:, None])).clamp(min=0)
+    wgt = (ov_y[:, :, None] * ov_x[:, None, :]).reshape(B, L)  # (B, L) px² of each cell inside the box
+    wgt = wgt / wgt.sum(1, keepdim=True).clamp(min=1e-6)
+    return torch.einsum("bl,bld->bd", wgt, tokens)
 
 
 @dataclass
@@ -50,7 +78,8 @@ class EncodedInputs:
         h: {"I", "L", "B"} → (B, L_x, D) self-attended tokens.
         masks: {"I", "L", "B"} → (B, L_x) bool, True on real tokens.
         skill_logits: (B, Ns) classifier logits (None without skill tokens).
-        image_pooled: (B, D) the mean image token the classifier reads (before its dropout).
+        image_pooled: (B, D) the mean image token the classifier reads (before its dropout);
+            (B, 2D) with the target box's pooled token after it (``classifier_reads_box``).
     """
 
     h: dict[str, torch.Tensor]
@@ -114,8 +143,9 @@ class SkillAwareEncoder(nn.Module):
         if use_skill_tokens:
             self.skill_tokens = nn.Parameter(torch.randn(n_skills, D) * 0.02)  # S ∈ R^{Ns×D}
             self.skill_fc = nn.Linear(D, D)
+            image_in = 2 * D if cfg.classifier_reads_box else D
             self.classifier = nn.Sequential(
-                nn.Linear(D + cfg.text_dim, cfg.classifier_hidden),
+                nn.Linear(image_in + cfg.text_dim, cfg.classifier_hidden),
                 nn.GELU(),
                 nn.Linear(cfg.classifier_hidden, cfg.classifier_hidden),
                 nn.GELU(),
@@ -139,7 +169,7 @@ class SkillAwareEncoder(nn.Module):
         }
         h = {m: self.self_attn[m](v, masks[m]) for m, v in zip(self.MODALITIES, (v_i, v_l, v_b))}
         logits = None
-        img_pooled = v_i.mean(1)
+        img_pooled = self.classifier_image(v_i, boxes_xyxy_px)
         if self.use_skill_tokens:
             img_feat = img_pooled
             if self.training and self.cfg.classifier_image_dropout > 0:
@@ -150,8 +180,18 @@ class SkillAwareEncoder(nn.Module):
             logits = self.classify(img_feat, text.pooled)
         return EncodedInputs(h, masks, logits, img_pooled)
 
+    def classifier_image(self, v_i: torch.Tensor, boxes_xyxy_px: torch.Tensor | None) -> torch.Tensor:
+        """What the classifier reads of the image tokens v_i (B, L, D): their mean (B, D), and with
+        ``classifier_reads_box`` the target box's (boxes (B, K, 4) px, slot 0) pooled token after it (B, 2D)."""
+        mean = v_i.mean(1)
+        if not self.cfg.classifier_reads_box:
+            return mean
+        if boxes_xyxy_px is None:
+            raise ValueError("this classifier reads the target's box: give boxes_xyxy_px (B, K, 4), slot 0 the target")
+        return torch.cat([mean, box_pool(v_i, boxes_xyxy_px[:, 0], self.cfg.image_size)], dim=-1)
+
     def classify(self, image_pooled: torch.Tensor, text_pooled: torch.Tensor) -> torch.Tensor:
-        """The skill classifier: mean image token (B, D) and pooled MiniLM embedding (B, 384) → logits (B, Ns)."""
+        """The skill classifier: :meth:`classifier_image`'s (B, D or 2D) and pooled MiniLM embedding (B, 384) → logits (B, Ns)."""
         return self.classifier(torch.cat([image_pooled, text_pooled], dim=-1))
 
     def condition(self, enc: EncodedInputs, skill: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
