@@ -8,7 +8,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from sadiff_core.actions import ActionConfig, ObjectGeometry
-from sadiff_core.actions.primitives import _about_approach_axis, _mouth_over, _push_backs, _tilt_rad
+from sadiff_core.actions.primitives import _about_approach_axis, _mouth_over, _push_backs, _push_end, _tilt_rad
 
 
 def _box_points(centre, half_x, half_y, height, yaw_rad=0.0, n=400, seed=0) -> np.ndarray:
@@ -44,6 +44,23 @@ def test_a_box_turned_toward_the_push_is_pushed_on_until_its_side_lies_flush():
     assert puck.footprint_fill < cfg.box_min_fill < corner_first.footprint_fill
     b0, b1 = _push_backs(puck, u, cfg)
     assert b0 == b1
+
+
+def test_a_push_ends_where_the_object_meets_a_standing_reference_and_runs_on_over_a_flat_one():
+    cfg = ActionConfig()
+    cup = ObjectGeometry.from_points(_disc_points([0.40, 0.0, 0.0], 0.03, 0.10))
+    c_path = np.c_[np.linspace(0.40, 0.60, 41), np.zeros(41), np.full(41, 0.05)]  # into the bowl's middle
+    u = np.array([1.0, 0.0, 0.0])
+    bowl = ObjectGeometry.from_points(_disc_points([0.60, 0.0, 0.0], 0.08, 0.06))
+    end = _push_end(c_path, 0, 40, cup, bowl, u, cfg)
+    # The cup's front (3 cm ahead of its centre) stops at the bowl's wall (x = 0.52), not in it.
+    front = c_path[end, 0] + 0.03
+    assert 0.52 - 0.015 <= front <= 0.52 + 0.005 and end < 40
+    marker = ObjectGeometry.from_points(_disc_points([0.60, 0.0, 0.0], 0.04, 0.002))
+    assert _push_end(c_path, 0, 40, cup, marker, u, cfg) == 40  # a marker is pushed onto
+    assert _push_end(c_path, 0, 40, cup, None, u, cfg) == 40
+    touching = ObjectGeometry.from_points(_disc_points([0.50, 0.0, 0.0], 0.07, 0.06))
+    assert _push_end(c_path, 0, 40, cup, touching, u, cfg) == 1  # already against it: the shortest push
 
 
 def test_the_tipped_mouth_is_aimed_short_of_the_destinations_middle():

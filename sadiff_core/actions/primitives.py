@@ -78,6 +78,11 @@ class ActionConfig:
             returns to its ready pose (so a following step starts clear of the opened part).
         push_settle_frac: the share of a push's stroke over which the face gains what a box's
             back loses as it turns flush with the face (:func:`_push_backs`).
+        push_wall_m, push_stop_m: a reference whose seen top stands at least ``push_wall_m``
+            over the table (a plate's rim, a bowl, a box; not a marker lying flat) is met, not
+            slid onto: the push ends where the object's front comes within ``push_stop_m`` of
+            its seen points (:func:`_push_end`). A pushed cup driven on into a bowl's wall
+            climbs it or tips.
         ball_fit_rms: points within this fraction of the radius (rms) of their least-squares
             sphere are a ball: picked at the sphere's centre
             (:meth:`~sadiff_core.actions.geometry.ObjectGeometry.sphere_fit`).
@@ -128,6 +133,8 @@ class ActionConfig:
     ik_substeps: int = 1
     home_after_opening: bool = True
     push_settle_frac: float = 0.5
+    push_wall_m: float = 0.008
+    push_stop_m: float = 0.005
     ball_fit_rms: float = 0.08
     box_min_fill: float = 0.83
     regular_openings: bool = True
@@ -563,6 +570,7 @@ def _pushing(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
         problems.append("the lifted path does not move the object: nothing to push")
         return
     u = np.r_[disp / np.linalg.norm(disp), 0.0]
+    b = _push_end(c_path, a, b, geom, ref, u, cfg)
     gap = 0.03
     back0, back1 = _push_backs(geom, u, cfg)
     start = c0[:2] - u[:2] * (back0 + FACE_HALF_M + gap)
@@ -612,6 +620,24 @@ def _pushing(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
     T2 = T1.copy()
     T2[2, 3] += 0.07
     _follow(rec, _linear(rec, T2, 0.6), "lifting off", problems, cfg, transit=True)
+
+
+def _push_end(
+    c_path: np.ndarray, a: int, b: int, geom: ObjectGeometry, ref: ObjectGeometry | None, u: np.ndarray, cfg
+) -> int:
+    """The frame the push ends at: ``b``, or earlier where the object's front meets a reference
+    that stands up from the table (``cfg.push_wall_m``). c_path (T, 3) the object's centre; u (3,)
+    the push's direction. The front is the object's reach along u from its centre; the
+    reference's points above the table's first centimetre are what it meets."""
+    if ref is None or ref.top_z_m < cfg.push_wall_m:
+        return b
+    wall = ref.points_base_m[ref.points_base_m[:, 2] > min(0.01, 0.5 * ref.top_z_m), :2]
+    if not len(wall):
+        return b
+    reach = geom.reach_m(u)
+    d = np.linalg.norm(c_path[a + 1 : b + 1, None, :2] - wall[None], axis=2).min(1) - reach  # (b − a,)
+    hit = np.flatnonzero(d <= cfg.push_stop_m)
+    return b if not len(hit) else max(a + 1, a + 1 + int(hit[0]))
 
 
 def _push_backs(geom: ObjectGeometry, u: np.ndarray, cfg: ActionConfig) -> tuple[float, float]:
