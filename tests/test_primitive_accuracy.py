@@ -8,7 +8,14 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from sadiff_core.actions import ActionConfig, ObjectGeometry
-from sadiff_core.actions.primitives import _about_approach_axis, _mouth_over, _push_backs, _push_end, _tilt_rad
+from sadiff_core.actions.primitives import (
+    _about_approach_axis,
+    _mouth_over,
+    _push_backs,
+    _push_end,
+    _push_height,
+    _tilt_rad,
+)
 
 
 def _box_points(centre, half_x, half_y, height, yaw_rad=0.0, n=400, seed=0) -> np.ndarray:
@@ -61,6 +68,10 @@ def test_a_push_ends_where_the_object_meets_a_standing_reference_and_runs_on_ove
     assert _push_end(c_path, 0, 40, cup, None, u, cfg) == 40
     touching = ObjectGeometry.from_points(_disc_points([0.50, 0.0, 0.0], 0.07, 0.06))
     assert _push_end(c_path, 0, 40, cup, touching, u, cfg) == 1  # already against it: the shortest push
+    # A tall cup is pushed at its wall, 2 cm up; a puck just over the table.
+    assert _push_height(cup, cfg) == pytest.approx(0.2 * cup.height_m) and 0.015 < _push_height(cup, cfg) <= 0.025
+    puck = ObjectGeometry.from_points(_disc_points([0.40, 0.0, 0.0], 0.035, 0.025))
+    assert _push_height(puck, cfg) == pytest.approx(0.003)
 
 
 def test_the_tipped_mouth_is_aimed_short_of_the_destinations_middle():

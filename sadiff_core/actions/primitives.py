@@ -83,6 +83,8 @@ class ActionConfig:
             slid onto: the push ends where the object's front comes within ``push_stop_m`` of
             its seen points (:func:`_push_end`). A pushed cup driven on into a bowl's wall
             climbs it or tips.
+        push_tall_m: an object at least this tall is pushed higher than the table's
+            clearance (:func:`_push_height`; every pushing task's object is under 4.5 cm).
         ball_fit_rms: points within this fraction of the radius (rms) of their least-squares
             sphere are a ball: picked at the sphere's centre
             (:meth:`~sadiff_core.actions.geometry.ObjectGeometry.sphere_fit`).
@@ -135,6 +137,7 @@ class ActionConfig:
     push_settle_frac: float = 0.5
     push_wall_m: float = 0.008
     push_stop_m: float = 0.005
+    push_tall_m: float = 0.06
     ball_fit_rms: float = 0.08
     box_min_fill: float = 0.83
     regular_openings: bool = True
@@ -574,7 +577,7 @@ def _pushing(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
     gap = 0.03
     back0, back1 = _push_backs(geom, u, cfg)
     start = c0[:2] - u[:2] * (back0 + FACE_HALF_M + gap)
-    z_push = TIP_BELOW_TCP_M + TIP_CLEARANCE_M
+    z_push = TIP_BELOW_TCP_M + _push_height(geom, cfg)
     z_above = max(geom.top_z_m + TIP_BELOW_TCP_M + 0.04, 0.08)
     heading = float(np.arctan2(u[1], u[0]))
     rec.grip_cmd = 0.0  # the fingertips, closed, are the pushing face
@@ -638,6 +641,15 @@ def _push_end(
     d = np.linalg.norm(c_path[a + 1 : b + 1, None, :2] - wall[None], axis=2).min(1) - reach  # (b − a,)
     hit = np.flatnonzero(d <= cfg.push_stop_m)
     return b if not len(hit) else max(a + 1, a + 1 + int(hit[0]))
+
+
+def _push_height(geom: ObjectGeometry, cfg) -> float:
+    """How high over the table the fingertips push: just over it (``TIP_CLEARANCE_M``), but a
+    tall object (``cfg.push_tall_m``) a fifth of its height up, at most 2.5 cm, so that the tips
+    meet its wall rather than wedge under its base."""
+    if geom.height_m < cfg.push_tall_m:
+        return TIP_CLEARANCE_M
+    return float(min(0.2 * geom.height_m, 0.025))
 
 
 def _push_backs(geom: ObjectGeometry, u: np.ndarray, cfg: ActionConfig) -> tuple[float, float]:
