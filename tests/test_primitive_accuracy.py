@@ -14,6 +14,7 @@ from sadiff_core.actions.primitives import (
     _push_backs,
     _push_end,
     _push_height,
+    _solid_top,
     _tilt_rad,
 )
 
@@ -72,6 +73,20 @@ def test_a_push_ends_where_the_object_meets_a_standing_reference_and_runs_on_ove
     assert _push_height(cup, cfg) == pytest.approx(0.2 * cup.height_m) and 0.015 < _push_height(cup, cfg) <= 0.025
     puck = ObjectGeometry.from_points(_disc_points([0.40, 0.0, 0.0], 0.035, 0.025))
     assert _push_height(puck, cfg) == pytest.approx(0.003)
+
+
+def test_a_block_to_stack_on_is_solid_and_a_basket_or_drawer_is_walled():
+    cfg = ActionConfig()
+    rng = np.random.default_rng(0)
+    block = _box_points([0.5, 0.0, 0.0], 0.025, 0.025, 0.05)
+    block[:, 2] = np.where(rng.random(len(block)) < 0.6, 0.05, block[:, 2])  # its top face seen, and a side
+    assert _solid_top(ObjectGeometry.from_points(block), cfg)
+    a = rng.uniform(0, 2 * np.pi, 600)
+    rim = np.c_[0.5 + 0.08 * np.cos(a), 0.07 * np.sin(a), rng.uniform(0.0, 0.06, 600)]  # walls and their tops
+    floor = np.c_[rng.uniform(0.45, 0.55, 200), rng.uniform(-0.04, 0.04, 200), np.zeros(200)]
+    assert not _solid_top(ObjectGeometry.from_points(np.r_[rim, floor]), cfg)
+    plate = _disc_points([0.5, 0.0, 0.0], 0.08, 0.012)
+    assert not _solid_top(ObjectGeometry.from_points(plate), cfg)  # too low to stand up: a floor anyway
 
 
 def test_the_tipped_mouth_is_aimed_short_of_the_destinations_middle():

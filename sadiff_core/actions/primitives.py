@@ -115,6 +115,9 @@ class ActionConfig:
             ``place_wall_m`` over its floor has walls: the object goes where it keeps
             ``place_clear_m`` from them (:func:`_walled_floor_xy`) and is lowered in, released with
             its bottom ``place_lower_m`` over the floor (the oracle's 2 cm).
+        place_solid_share, place_solid_fill: a destination standing ``place_wall_m`` or more
+            whose top covers these shares of its seen footprint's cells and of its rectangle is
+            solid (a block to stack on): its top is its floor (:func:`_solid_top`).
         pour_hold_s: the pour holds its most tipped pose this long (the oracle's 1.2 s).
         pour_aim_short: at the most tipped pose the mouth is this fraction of the destination's
             radius short of its middle (the oracle's 0.4: the contents leave moving onward).
@@ -155,6 +158,8 @@ class ActionConfig:
     place_floor_m: float = 0.015
     place_drop_m: float = 0.015
     place_wall_m: float = 0.03
+    place_solid_share: float = 0.5
+    place_solid_fill: float = 0.2
     place_clear_m: float = 0.01
     place_lower_m: float = 0.02
     pour_hold_s: float = 1.2
@@ -354,7 +359,9 @@ def _release_over(
     c_path = np.einsum("tij,j->ti", T_rel[:, :3, :3], c0) + T_rel[:, :3, 3]
     end = c_path[-1]
     below_m = c0[2] - geom.bottom_z_m
-    floor = ref.points_base_m[ref.points_base_m[:, 2] <= ref.bottom_z_m + cfg.place_floor_m]
+    solid = _solid_top(ref, cfg)
+    support_z = ref.top_z_m - cfg.place_floor_m if solid else ref.bottom_z_m + cfg.place_floor_m
+    floor = ref.points_base_m[ref.points_base_m[:, 2] >= support_z if solid else ref.points_base_m[:, 2] <= support_z]
     if len(floor) < 3:  # nothing to aim at
         return T_rel
     try:
@@ -362,10 +369,10 @@ def _release_over(
         inside_m = float(-np.max(hull.equations[:, :2] @ end[:2] + hull.equations[:, 2]))  # > 0 inside
     except QhullError:  # the feet of one wall, in a line: nothing to be inside of
         inside_m = -np.inf
-    low = end[2] - below_m < ref.bottom_z_m - 0.02
+    low = end[2] - below_m < (ref.top_z_m if solid else ref.bottom_z_m) - 0.02
     if inside_m >= cfg.place_margin_m and not low:
         return T_rel
-    walled = ref.top_z_m - ref.bottom_z_m >= cfg.place_wall_m
+    walled = not solid and ref.top_z_m - ref.bottom_z_m >= cfg.place_wall_m
     goal = end.copy()
     if inside_m < cfg.place_margin_m:
         round_ = geom.footprint_fill < cfg.box_min_fill  # a disc or ball turns in no way that widens it
@@ -392,6 +399,27 @@ def _release_over(
         down[:, 2, 3] -= depth_m * np.arange(1, n + 1) / max(n, 1)
         out = np.concatenate([out, down])
     return out
+
+
+def _solid_top(ref: ObjectGeometry, cfg: ActionConfig) -> bool:
+    """Whether a destination standing up from the table (``place_wall_m``) is solid, with its top
+    as the floor (a block to stack on, a closed box), rather than open with walls (a basket, an
+    open drawer). Its points within ``place_floor_m`` of its top must cover at least
+    ``place_solid_share`` of the 5 mm cells all its points cover seen from above, and at least
+    ``place_solid_fill`` of its footprint's rectangle: a solid top fills its footprint (the
+    sides seen add thin edges), walls' tops are thin rims round a floor or an inside seen lower
+    down. On the development seeds: blocks 0.87–0.95 and 0.31–0.51; baskets, boxes and bowls
+    0.25–0.35 and 0.08–0.13; open drawers 0.50–0.60 and 0.09–0.10."""
+    pts = ref.points_base_m
+    if ref.top_z_m - ref.bottom_z_m < cfg.place_wall_m or len(pts) < 8:
+        return False
+
+    def cells(p: np.ndarray) -> int:
+        return len(set(map(tuple, np.floor(p[:, :2] / 0.005).astype(int))))
+
+    top = cells(pts[pts[:, 2] >= ref.top_z_m - cfg.place_floor_m])
+    fill = top * 0.005**2 / max(4.0 * ref.half_major_m * ref.half_minor_m, 1e-9)
+    return top >= cfg.place_solid_share * cells(pts) and fill >= cfg.place_solid_fill
 
 
 def _walled_floor_xy(ref: ObjectGeometry, floor: np.ndarray, radius_m: float, cfg: ActionConfig) -> np.ndarray:
