@@ -154,6 +154,18 @@ def test_the_oracles_own_flows_now_succeed_where_the_primitive_failed(task, seed
     assert r["success"], r.get("progress")
 
 
+def test_a_block_is_stacked_on_the_lower_blocks_top():
+    """The model's own flow on a development seed where the walled placement had lowered the
+    block into the lower one (stacking read as pick-and-place, as the paper explains it)."""
+    from sadiff_core.eval.rollout import RolloutSpec, run_rollout
+
+    r = run_rollout(
+        RolloutSpec(task="stack_blocks", seed=500002, variant="train", checkpoint="checkpoints/sadiff_flow")
+    )
+    assert r["error"] == "", r.get("traceback")
+    assert r["skill"] == "pick_place" and r["success"], r.get("progress")
+
+
 def _drawer_points(front_x=0.40, half_depth=0.075, half_width=0.065, wall=0.07, front=0.10, seed=0) -> np.ndarray:
     """(n, 3) what the camera sees of an open drawer from behind its cabinet: the inside of its
     front (x = ``front_x``) down to the floor's edge, its side walls' tops reaching back toward
