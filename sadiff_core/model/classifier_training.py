@@ -231,8 +231,7 @@ def _rebuild_head(model, reads_box: bool) -> None:
     enc_cfg = dataclasses.replace(model.cfg.encoder, classifier_reads_box=reads_box)
     model.cfg = dataclasses.replace(model.cfg, encoder=enc_cfg)
     model.encoder.cfg = enc_cfg
-    fresh = SkillAwareEncoder(enc_cfg, len(model.cfg.skills), image_encoder=torch.nn.Identity())
-    model.encoder.classifier = fresh.classifier
+    model.encoder.classifier = SkillAwareEncoder.make_classifier(enc_cfg, len(model.cfg.skills))
 
 
 def main(argv: list[str] | None = None) -> int:

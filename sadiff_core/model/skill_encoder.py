@@ -143,16 +143,21 @@ class SkillAwareEncoder(nn.Module):
         if use_skill_tokens:
             self.skill_tokens = nn.Parameter(torch.randn(n_skills, D) * 0.02)  # S ∈ R^{Ns×D}
             self.skill_fc = nn.Linear(D, D)
-            image_in = 2 * D if cfg.classifier_reads_box else D
-            self.classifier = nn.Sequential(
-                nn.Linear(image_in + cfg.text_dim, cfg.classifier_hidden),
-                nn.GELU(),
-                nn.Linear(cfg.classifier_hidden, cfg.classifier_hidden),
-                nn.GELU(),
-                nn.Linear(cfg.classifier_hidden, n_skills),
-            )
+            self.classifier = self.make_classifier(cfg, n_skills)
             self.query = nn.ModuleDict({m: _SkillQuery(D, cfg.heads) for m in self.MODALITIES})
         self.out_norm = nn.LayerNorm(D)
+
+    @staticmethod
+    def make_classifier(cfg: EncoderConfig, n_skills: int) -> nn.Sequential:
+        """The skill classifier's MLP: [:meth:`classifier_image` (D, or 2D reading the box), pooled text] → N_s logits."""
+        image_in = 2 * cfg.dim if cfg.classifier_reads_box else cfg.dim
+        return nn.Sequential(
+            nn.Linear(image_in + cfg.text_dim, cfg.classifier_hidden),
+            nn.GELU(),
+            nn.Linear(cfg.classifier_hidden, cfg.classifier_hidden),
+            nn.GELU(),
+            nn.Linear(cfg.classifier_hidden, n_skills),
+        )
 
     def encode(
         self, rgb: torch.Tensor, text: TextEmbedding, boxes_xyxy_px: torch.Tensor, box_mask: torch.Tensor
