@@ -359,9 +359,11 @@ def _release_over(
     c_path = np.einsum("tij,j->ti", T_rel[:, :3, :3], c0) + T_rel[:, :3, 3]
     end = c_path[-1]
     below_m = c0[2] - geom.bottom_z_m
-    solid = _solid_top(ref, cfg)
-    support_z = ref.top_z_m - cfg.place_floor_m if solid else ref.bottom_z_m + cfg.place_floor_m
-    floor = ref.points_base_m[ref.points_base_m[:, 2] >= support_z if solid else ref.points_base_m[:, 2] <= support_z]
+    solid = _solid_top(ref, cfg)  # a block to stack on: its top is the floor
+    z = ref.points_base_m[:, 2]
+    floor = ref.points_base_m[
+        z >= ref.top_z_m - cfg.place_floor_m if solid else z <= ref.bottom_z_m + cfg.place_floor_m
+    ]
     if len(floor) < 3:  # nothing to aim at
         return T_rel
     try:

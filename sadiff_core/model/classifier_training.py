@@ -80,24 +80,24 @@ class ClassifierTrainConfig:
             )
 
 
+def _target_name(ep, skill: str) -> str:
+    """The scene object the skill moves: the part to open, or the source, object or tool."""
+    names = ep.task.placeholders(ep.layout)
+    return names["part" if skill in OPENING else next(k for k in ("src", "obj", "tool") if k in names)]
+
+
 def _phrases(ep, skill: str, rng: np.random.Generator, colourless_p: float) -> dict[str, str]:
     objs = {o.name: o for o in ep.layout.objects}
     names = ep.task.placeholders(ep.layout)
+    target = objs[_target_name(ep, skill)]
 
     def say(o):
         return o.category if rng.random() < colourless_p else o.phrase
 
     if skill in OPENING:
-        return {"P": objs[names["part"]].category, "F": say(objs[names["fixture"]])}
-    keys = [k for k in ("src", "obj", "tool") if k in names]
-    others = [k for k in ("dest", "goal", "area") if k in names]
-    return {"O": say(objs[names[keys[0]]]), "D": say(objs[names[others[0]]])}
-
-
-def _target_name(ep, skill: str) -> str:
-    names = ep.task.placeholders(ep.layout)
-    key = "part" if skill in OPENING else next(k for k in ("src", "obj", "tool") if k in names)
-    return names[key]
+        return {"P": target.category, "F": say(objs[names["fixture"]])}
+    other = next(k for k in ("dest", "goal", "area") if k in names)
+    return {"O": say(target), "D": say(objs[names[other]])}
 
 
 def build_examples(
