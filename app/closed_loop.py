@@ -24,7 +24,7 @@ from app.planning import Planning
 from app.replanning import Attempting, replan
 from app.scene_source import SceneSource
 from sadiff_core.lifting.lift import LiftedFlows
-from sadiff_core.outcome import Outcome, judge_attempt
+from sadiff_core.outcome import Outcome, judge_attempt, replan_skill
 from sadiff_core.plan import Plan
 from sadiff_core.planner import PlannerConfig, PlanningError, Proposal
 
@@ -120,6 +120,7 @@ class ClosedLoop:
         attempts = [Attempt(1, plan, proposal, lifted)]
         start = before = proposal.observation
         results = []
+        skill = plan.skill  # the re-plans' skill: the first plan's, or the other opening kind (replan_skill)
         for k in range(1 + replans):
             att = attempts[-1]
             first_frame = sum(len(r.body_poses) for r in results)
@@ -130,6 +131,7 @@ class ClosedLoop:
             att.outcome = judge_attempt(start, before, after, plan, att.plan)
             if att.outcome.met or not att.outcome.judged or k == replans:
                 break
+            skill = replan_skill([a.plan for a in attempts], att.outcome, skill_given=proposal.skill_given) or skill
             nxt = Attempt(k + 2)
             attempts.append(nxt)
             previous = [{"plan_id": a.plan.id, "met": a.met, "reason": a.outcome.reason} for a in attempts[:-1]]
@@ -145,7 +147,7 @@ class ClosedLoop:
                     att.outcome,
                     config,
                     plan.instruction,
-                    plan.skill,
+                    skill,
                     names,
                     Attempting(nxt.index, 1 + replans, previous),
                 )

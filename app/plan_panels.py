@@ -43,6 +43,7 @@ from app.scene_view import SceneView
 from app.session import Session
 from robot.names import SKILLS
 from sadiff_core.lifting.lift import LiftSettings
+from sadiff_core.model.config import SKILL_PROMPTS
 from sadiff_core.plan import Plan
 from sadiff_core.planner import PlanningError
 
@@ -681,7 +682,10 @@ def attempts_markdown(attempts: list[Attempt]) -> str:
             if a.met:
                 then = "goal seen met"
             elif k + 1 < len(attempts):
+                nxt = attempts[k + 1].plan
                 then = "re-planned from this view"
+                if nxt is not None and a.plan is not None and nxt.skill != a.plan.skill:
+                    then += f": the part did not give, so tried {SKILL_PROMPTS.get(nxt.skill, nxt.skill)}"
             elif not a.outcome.judged:
                 then = "cannot be judged: stopped"
             else:

@@ -48,6 +48,7 @@ __all__ = [
     "seen_turn",
     "continuation",
     "replan_actions",
+    "replan_skill",
     "REPLAN_SEED_STRIDE",
 ]
 
@@ -278,6 +279,31 @@ def undoes(previous: Outcome, plan: Plan) -> bool:
         return False
     intended = np.asarray(plan.centroid_base_m[-1] - plan.centroid_base_m[0], float)
     return float(intended[:2] @ np.asarray(previous.observed_disp_m)[:2]) < 0.0
+
+
+def replan_skill(
+    plans: list[Plan], outcome: Outcome, *, skill_given: bool, config: OutcomeConfig | None = None
+) -> str | None:
+    """The skill a closed loop's re-plan uses after ``plans`` (the executed ones, in order) left
+    ``outcome``: the other opening skill where the last one opened its part by a skill read
+    from the instruction and the image (not ``skill_given``), and the part was seen not to
+    move at all (less than ``moved_m``); None (as before) otherwise.
+
+    Whether a cabinet's door slides or swings often cannot be seen: the camera faces the
+    fixture's back, and a neutral wording ("open the cabinet's door") leaves it to the image.
+    A part pulled the wrong way does not give (on the development seeds 500000–500004, doors
+    and lids pulled the wrong way moved 0–5 mm, a drawer swung by its handle still came out),
+    so a part that did not move is the other kind. Each opening skill is tried at most once
+    this way; a skill the operator gave is kept.
+    """
+    cfg = config or OutcomeConfig()
+    last = plans[-1]
+    if skill_given or last.skill not in OPENING or not outcome.judged:
+        return None
+    if outcome.observed_disp_m is None or float(np.linalg.norm(outcome.observed_disp_m)) >= cfg.moved_m:
+        return None  # not seen, or it gave: the same kind, read again
+    other = next(s for s in OPENING if s != last.skill)
+    return None if any(p.skill == other for p in plans) else other
 
 
 def seen_turn(before: Observation, after: Observation, plan: Plan, min_points: int = 5) -> tuple | None:

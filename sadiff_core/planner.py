@@ -391,6 +391,7 @@ class Planner:
             ref_pts,
             timings,
             fit=reading.fit,
+            skill_given=skill is not None,
         )
 
     def lift(self, proposal: "Proposal", settings: LiftSettings | None = None) -> LiftedFlows:
@@ -541,6 +542,7 @@ class Proposal:
             (filled by :meth:`Planner.lift`).
         fit: the scope model's verdict (None when it did not run: the skill was
             given, the flows were, or the check is off).
+        skill_given: the skill was given, not read (a closed loop keeps a given skill: :func:`~sadiff_core.outcome.replan_skill`).
     """
 
     observation: Observation
@@ -558,6 +560,7 @@ class Proposal:
     timings_s: dict[str, float] = field(default_factory=dict)
     rough: object = None
     rough_solver: object = None
+    skill_given: bool = False
     fit: Fit | None = None
 
 

@@ -154,3 +154,29 @@ def test_an_observed_frame_has_depth_masks_inside_noisy_boxes():
             continue
         overlap = (m & t).sum() / max(1, t.sum())
         assert overlap > 0.5, f"{name}: the depth mask covers {overlap:.0%} of the object"
+
+
+def test_a_part_that_does_not_give_is_tried_as_the_other_kind(planner):
+    """A sliding door read as hinged (a neutral "open the cabinet's door" leaves it to the
+    image, which sees the fixture's back) does not move when swung: the re-plan slides it."""
+    import dataclasses
+
+    from sadiff_core.outcome import replan_skill
+
+    ep = make_episode("open_sliding_door", 500000)
+    with ep.renderer(RenderConfig()) as r:
+        before = r.observe(ep.data)
+        swung = _plan(planner, ep, before, skill="hinge_opening")
+        execute(ep, swung.q_rad, swung.gripper_per_tick(ep.robot.finger_open_m))
+        after = r.observe(ep.data)
+        stuck = observe_outcome(before, after, swung)
+        assert not stuck.met and np.linalg.norm(stuck.observed_disp_m) < OutcomeConfig().moved_m
+        assert replan_skill([swung], stuck, skill_given=True) is None  # a skill the operator gave is kept
+        assert replan_skill([swung], stuck, skill_given=False) == "slide_opening"
+        slid = _plan(planner, ep, after, skill="slide_opening")
+        res = execute(ep, slid.q_rad, slid.gripper_per_tick(ep.robot.finger_open_m))
+        seen = observe_outcome(after, r.observe(ep.data), slid)
+    assert res.success and seen.met, seen.reason
+    assert replan_skill([swung, slid], stuck, skill_given=False) is None  # each kind is tried once
+    moved = dataclasses.replace(stuck, observed_disp_m=np.array([0.05, 0.0, 0.0]))
+    assert replan_skill([swung], moved, skill_given=False) is None  # a part that gave is read again

@@ -120,7 +120,7 @@ def run_rollout(spec: RolloutSpec) -> dict:
     """
     from sadiff_core.actions import ActionConfig
     from sadiff_core.lifting.lift import LiftSettings
-    from sadiff_core.outcome import REPLAN_SEED_STRIDE, judge_attempt, replan_actions, undoes
+    from sadiff_core.outcome import REPLAN_SEED_STRIDE, judge_attempt, replan_actions, replan_skill, undoes
     from sadiff_core.perception.detect import DetectionError
     from sadiff_core.planner import PlannerConfig, PlanningError
     from scenes.execute import execute
@@ -164,6 +164,8 @@ def run_rollout(spec: RolloutSpec) -> dict:
         view = _perceiver(spec, ep)
         outcome = None  # the last executed plan's observed verdict
         first_run_plan, actions = None, ActionConfig()  # the first executed plan; the next plan's motion settings
+        executed: list = []  # the executed plans, in order
+        switched = ""  # the other opening skill, where a part did not give to the one read
         with ep.renderer(RenderConfig(width_px=128, height_px=128)) as r:
             obs = start = view(r.observe(ep.data))
             for attempt in range(1 + spec.replans):
@@ -189,7 +191,7 @@ def run_rollout(spec: RolloutSpec) -> dict:
                         scene={"task": spec.task, "seed": spec.seed, "variant": spec.variant},
                         config=cfg,
                         flows_px=flows if attempt == 0 else None,
-                        skill=skill or spec.skill or None,
+                        skill=skill or spec.skill or switched or None,
                     )
                 except (PlanningError, DetectionError) as e:
                     if attempt == 0:
@@ -201,6 +203,7 @@ def run_rollout(spec: RolloutSpec) -> dict:
                     "skill": plan.skill,
                     "feasible": plan.feasible,
                     "planning_s": time.perf_counter() - t_plan,
+                    **({"switched_from": executed[-1].skill} if switched and plan.skill == switched else {}),
                 }
                 if outcome is not None and undoes(outcome, plan):
                     rec["attempts"].append({**step, "refused": "the new plan would move the opened part back"})
@@ -249,6 +252,7 @@ def run_rollout(spec: RolloutSpec) -> dict:
                     first_run = (res, obs)
                 before, obs = obs, view(r.observe(ep.data))
                 first_run_plan = first_run_plan or plan
+                executed.append(plan)
                 outcome = judge_attempt(start, before, obs, first_run_plan, plan)
                 rec["attempts"].append(
                     {
@@ -261,6 +265,7 @@ def run_rollout(spec: RolloutSpec) -> dict:
                 if outcome.met or not outcome.judged:
                     break
                 actions = replan_actions(start, obs, first_run_plan, outcome, ActionConfig())
+                switched = replan_skill(executed, outcome, skill_given=bool(skill or spec.skill)) or switched
         rec.setdefault("success_single_shot", False)
         if spec.diagnose and not rec["success_single_shot"]:
             _report_failure(rec, spec, ep, first_plan, first_run)
