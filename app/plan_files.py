@@ -108,5 +108,6 @@ class PlanFiles:
             detection_points_base(obs, target),
             ref_pts,
             {},
+            skill_given=True,  # the file's skill: a closed loop keeps it
         )
         return self.planning.adopt(proposal, plan_config(plan), plan)

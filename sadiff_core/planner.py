@@ -110,6 +110,10 @@ class PlannerConfig:
             skill alone. 0: measured on TUNE and the development seeds' variants, 0.02 helped
             the classifier that read the whole image only (6 of 375 readings) and the one
             that reads the target's box not at all, at 0.1 points of TUNE (docs/language.md).
+        destination_odds: how much more likely pushing is than picking-and-placing where the
+            destination lies flat on the table, and the reverse where it stands up from it
+            (:func:`destination_evidence`); 1: no such evidence. Chosen on TUNE (1 / 3 / 9 / 30:
+            575 / 579 / 581 / 581 of 596 readings with the classifier retrained on neutral moves).
         lift: :class:`LiftSettings` (λ, prior on/off). actions: :class:`ActionConfig`.
         keypoints: the keypoint grid. return_intermediates: keep every DDIM step's flow.
     """
@@ -122,6 +126,7 @@ class PlannerConfig:
     seed: int = 0
     knn_weight: float = 2.0
     classifier_floor: float = 0.0
+    destination_odds: float = 9.0
     guidance_scale: float = 1.0
     lift: LiftSettings = LiftSettings()
     actions: ActionConfig = ActionConfig()
@@ -295,11 +300,13 @@ class Planner:
             )
         if not skill:
             t = time.perf_counter()
+            ref_pts = detection_points_base(observation, reference) if reference is not None else None
             probs = join_skill_evidence(
                 self.generator.classify(observation.rgb, mended, target),
                 fit.knn_probs if fit is not None else {},
                 cfg.knn_weight,
                 cfg.classifier_floor,
+                scene=destination_evidence(ref_pts, cfg.destination_odds),
             )
             skill = max(probs, key=probs.get)
             timings["skill"] = time.perf_counter() - t
@@ -564,16 +571,49 @@ class Proposal:
     fit: Fit | None = None
 
 
+FLAT_DESTINATION_M = 0.005
+"""A destination whose observed top (the 90th percentile of its points' heights) is lower than
+this over the table lies flat on it: a marker, a stain (0.8 mm); a plate stands 10–16 mm."""
+
+
+def destination_evidence(reference_points_base_m: np.ndarray | None, odds: float) -> dict[str, float]:
+    """What the destination says of a move: skill → odds multiplier ({} where there is none).
+
+    "Move the puck to the target" and "put the block on the plate" say where an object goes,
+    not how. A destination that lies flat on the table (:data:`FLAT_DESTINATION_M`) is slid
+    onto, which is pushing; one that stands up from it (a plate, a basket, a block) is placed
+    on or in. The multiplier ``odds`` goes to that skill; an explicit verb ("pick up the puck
+    and drop it on the target") still outweighs it through the words (:func:`join_skill_evidence`).
+
+    Args:
+        reference_points_base_m: (n, 3) the destination's observed points, base frame (z up
+            from the table), or None.
+    """
+    if reference_points_base_m is None or len(reference_points_base_m) == 0 or odds <= 1.0:
+        return {}
+    flat = float(np.percentile(reference_points_base_m[:, 2], 90)) < FLAT_DESTINATION_M
+    return {"pushing": odds} if flat else {"pick_place": odds}
+
+
 def join_skill_evidence(
-    classifier: dict[str, float], words: dict[str, float], weight: float, floor: float = 0.0
+    classifier: dict[str, float],
+    words: dict[str, float],
+    weight: float,
+    floor: float = 0.0,
+    scene: dict[str, float] | None = None,
 ) -> dict[str, float]:
     """The classifier's skill probabilities joined with the words' (a product of experts):
-    p ∝ (p_classifier + floor) · (p_words + ε)^weight, ε = 0.02; the classifier alone when
-    ``words`` is empty.
+    p ∝ (p_classifier + floor) · m_scene · (p_words + ε)^weight, ε = 0.02; the classifier
+    alone when ``words`` is empty. ``scene``: skill → multiplier from what the scene shows
+    (:func:`destination_evidence`; absent skills 1).
 
     A floor > 0 keeps the classifier from vetoing a skill on its own, where the image can make
     it certain of the wrong skill (p ≈ 1) against an explicit verb ("push the coaster to …" on
     a scene unlike the training scenes)."""
+    if scene:
+        shown = {s: p * scene.get(s, 1.0) for s, p in classifier.items()}
+        z = sum(shown.values())
+        classifier = {s: p / z for s, p in shown.items()} if z > 0 else dict(classifier)
     if not words or weight <= 0:
         return dict(classifier)
     eps = 0.02

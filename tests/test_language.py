@@ -121,6 +121,18 @@ def test_the_scope_model_refuses_what_no_skill_does(planner):
     assert fit.score("pull out it", []).fits  # "pull out the cabinet's drawer", masked
 
 
+@pytest.mark.parametrize(
+    "polite",
+    ["Is it possible to open the door?", "would you mind opening the door", "Are you able to open the door?"],
+)
+def test_a_request_worded_as_a_question_is_a_request(polite):
+    from sadiff_core.language.scope import _QUESTION, action_text
+
+    action = action_text(polite, ["door"])
+    assert action.startswith(("open", "opening")) and not _QUESTION.match(action)
+    assert _QUESTION.match(action_text("is the door open?", ["door"]))  # asks to be told
+
+
 def test_read_understands_an_operator_wording_and_refuses_with_the_objects(planner):
     from sadiff_core.planner import InstructionFitError, PlanningError
     from scenes.render import RenderConfig

@@ -348,7 +348,7 @@ def test_the_classifier_retrained_to_read_the_target_box(trained, tmp_path, stor
 
     ckpt = shutil.copytree(trained, tmp_path / "ckpt")
     before, _ = load_checkpoint(ckpt)
-    cfg = ClassifierTrainConfig(scenes_per_task=1, own=2, counterfactual=1, steps=30, batch_size=16, looks=1)
+    cfg = ClassifierTrainConfig(scenes_per_task=1, own=2, counterfactual=1, steps=30, batch_size=16, looks=1, members=1)
     rec = train_classifier(ckpt, cfg, progress=False)
     assert rec["images"] == 2 * rec["scenes"] and rec["config"]["box"] is True
     after, record = load_checkpoint(ckpt)
@@ -367,3 +367,30 @@ def test_the_classifier_retrained_to_read_the_target_box(trained, tmp_path, stor
     assert sum(probs.values()) == pytest.approx(1.0, abs=1e-5)
     sampled = gen.generate(img, d.instructions[0], [box], steps=2, seed=0).skill_probs
     assert all(probs[s] == pytest.approx(sampled[s], abs=1e-5) for s in probs)
+
+
+def test_the_classifier_retrained_as_an_ensemble(trained, tmp_path, store):
+    """--members 3: three MLPs, each fitted from its own start, their probabilities averaged;
+    the checkpoint reloads as one, and its reading sums to one."""
+    import shutil
+
+    from sadiff_core.model.classifier_training import ClassifierTrainConfig, train_classifier
+    from sadiff_core.model.skill_encoder import ClassifierEnsemble
+
+    ckpt = shutil.copytree(trained, tmp_path / "ckpt")
+    cfg = ClassifierTrainConfig(scenes_per_task=1, own=2, counterfactual=1, steps=20, batch_size=16, looks=1, members=3)
+    train_classifier(ckpt, cfg, progress=False)
+    model, _ = load_checkpoint(ckpt)
+    head = model.encoder.classifier
+    assert isinstance(head, ClassifierEnsemble) and len(head.members) == 3
+    assert model.cfg.encoder.classifier_members == 3
+    x = torch.randn(5, head.members[0][0].in_features)
+    each = torch.stack([torch.softmax(m(x), -1) for m in head.members])
+    assert not torch.allclose(each[0], each[1])  # fitted apart
+    assert torch.allclose(torch.softmax(head(x), -1), each.mean(0), atol=1e-5)
+    d = _data(store)
+    box = d.boxes_xyxy_px[0, 0]
+    probs = FlowGenerator(model).classify(d.rgb[0], d.instructions[0], Box("t", tuple(float(v) for v in box)))
+    assert sum(probs.values()) == pytest.approx(1.0, abs=1e-5)
+    with pytest.raises(ValueError, match="members"):
+        ClassifierTrainConfig(members=0)

@@ -83,3 +83,43 @@ def test_a_floor_lets_an_explicit_verb_beat_a_classifier_certain_of_another_skil
     assert max(joined, key=joined.get) == "pick_place"  # words that do not decide leave it to the classifier
     assert join_skill_evidence(leaning, {}, 2.0) == leaning
     assert sum(join_skill_evidence(leaning, words_push, 2.0).values()) == pytest.approx(1.0)
+
+
+def test_a_move_that_says_where_but_not_how_is_labelled_by_the_scene():
+    from sadiff_core.language.paraphrase import FRAMES, generate, label_for
+
+    # "move the puck to the target": pushing on a pushing scene, pick-and-place on a placing one,
+    # and a move (not a pour) on a pouring scene; an explicit verb keeps its own skill anywhere.
+    assert label_for("pick_place", False, "pushing") == "pushing"
+    assert label_for("pushing", False, "pick_place") == "pick_place"
+    assert label_for("pushing", False, "pouring") == "pick_place"
+    assert label_for("pick_place", True, "pushing") == "pick_place"
+    assert label_for("slide_opening", False, "hinge_opening") == "hinge_opening"
+    assert label_for("pouring", False, "pushing") == "pouring"
+    # Both moving skills list the same neutral frames, so the words alone stay even.
+    neutral = {s: {f for f, e in FRAMES[s] if not e} for s in ("pick_place", "pushing")}
+    assert neutral["pick_place"] and neutral["pick_place"] == neutral["pushing"]
+    explicit_push = {f for f, e in FRAMES["pushing"] if e}
+    assert not any(f.startswith("[push|shove|nudge|slide|scoot|drag|move]") for f in explicit_push)
+    rng = np.random.default_rng(0)
+    texts = [t for t, _ in generate("pushing", {"O": "red puck", "D": "blue target"}, rng, 1000)]
+    assert any("without picking it up" in t.lower() for t in texts)  # the pronoun where English puts it
+
+
+def test_a_flat_destination_is_slid_onto_and_a_standing_one_placed_on():
+    from sadiff_core.planner import FLAT_DESTINATION_M, destination_evidence
+
+    marker = np.c_[np.random.default_rng(0).uniform(-0.03, 0.03, (50, 2)), np.full(50, 0.001)]
+    plate = marker + [0.0, 0.0, 0.012]
+    assert destination_evidence(marker, 9.0) == {"pushing": 9.0}
+    assert destination_evidence(plate, 9.0) == {"pick_place": 9.0}
+    assert destination_evidence(None, 9.0) == {} and destination_evidence(marker, 1.0) == {}
+    assert plate[:, 2].min() > FLAT_DESTINATION_M > marker[:, 2].max()
+    unsure = {"pick_place": 0.6, "pushing": 0.4, "pouring": 0.0}
+    neutral = {"pick_place": 0.5, "pushing": 0.5, "pouring": 0.0}  # "move the puck to the target"
+    joined = join_skill_evidence(unsure, neutral, 2.0, scene=destination_evidence(marker, 9.0))
+    assert max(joined, key=joined.get) == "pushing"
+    lifting = {"pick_place": 0.97, "pushing": 0.03, "pouring": 0.0}  # "pick up the puck and drop it on…"
+    joined = join_skill_evidence(unsure, lifting, 2.0, scene=destination_evidence(marker, 9.0))
+    assert max(joined, key=joined.get) == "pick_place"
+    assert sum(joined.values()) == pytest.approx(1.0)

@@ -21,32 +21,60 @@ from collections.abc import Iterator
 
 import numpy as np
 
-__all__ = ["FRAMES", "generate", "out_of_scope", "surface"]
+__all__ = ["FRAMES", "NEUTRAL_AMONG", "generate", "label_for", "out_of_scope", "surface"]
+
+# Moves that say where an object goes but not how ("move the puck to the target", "put the block
+# on the plate"): they may mean picking-and-placing or pushing, and the scene decides (a flat
+# marker is pushed onto; a plate, a basket, a box is placed on or in). Both skills list them as
+# not explicit, so the words alone stay even between the two.
+_NEUTRAL_MOVES = [
+    "[move|bring|relocate|shift|get|take] the {O} [over to|to|onto|over onto|on to] the {D}",
+    "[put|place|set|get|leave] the {O} [on|onto|on top of] the {D}",
+    "[i want|i need|i'd like] the {O} on the {D}",
+    "the {O} [should go|goes|belongs|needs to go|has to go] [on|onto|to] the {D}",
+    "[onto|on|to] the {D}, [put|place|set|move|get] the {O}",
+    "{O} [to|onto|->] {D}",
+    "[get|send|take] the {O} over to the {D}",
+    "[reposition|relocate|move] the {O} so that it [is on|sits on|ends up on] the {D}",
+]
+NEUTRAL_AMONG = {
+    "pick_place": ("pick_place", "pushing"),
+    "pushing": ("pick_place", "pushing"),
+    "slide_opening": ("slide_opening", "hinge_opening"),
+    "hinge_opening": ("slide_opening", "hinge_opening"),
+}
+"""A frame that is not explicit may mean any skill of its group: the scene's, where the scene's
+skill is one of them (see :func:`label_for`)."""
 
 # Frames: {O} the moving object, {D} its destination, {P} a part, {F} its fixture; [a|b] picks one.
 FRAMES: dict[str, list[tuple[str, bool]]] = {
     "pick_place": [
         (f, True)
         for f in [
-            "[put|place|set|lay|drop|deposit|leave|stick|plonk] the {O} [on|onto|in|into|inside|on top of] the {D}",
+            "[put|place|set|lay|drop|deposit|leave|stick|plonk] the {O} [in|into|inside] the {D}",
+            "[drop|deposit|stick|plonk|lay|lower] the {O} [on|onto|on top of] the {D}",
             "[pick up|grab|grasp|take|lift|get|seize] the {O} and [put|place|set|drop|lay|leave] it [on|onto|in|into] the {D}",
             "[lift|raise|pick up] the {O} and [carry|move|bring|take] it [over to|to|across to] the {D}",
-            "[move|transfer|bring|carry|relocate|take] the {O} [over to|to|into|onto] the {D}",
+            "[transfer|carry] the {O} [over to|to|into|onto] the {D}",
+            "[move|bring|take] the {O} into the {D}",
             "[grab|take|pick up] the {O}, then [drop|put|place|set] it [in|on|into|onto] the {D}",
-            "[i want|i need|i'd like] the {O} [on|in|inside] the {D}",
-            "the {O} [should go|goes|belongs|needs to go] [on|in|into|onto] the {D}",
-            "[on|in|into|onto] the {D}, [put|place|drop|set] the {O}",
-            "[load|pack|stow] the {O} [into|in|onto] the {D}",
+            "[i want|i need|i'd like] the {O} [in|inside] the {D}",
+            "the {O} [should go|goes|belongs|needs to go] [in|into|inside] the {D}",
+            "[in|into] the {D}, [put|place|drop|set] the {O}",
+            "[onto|on] the {D}, [drop|lower|lift] the {O}",
+            "[load|pack|stow|stash|tuck|store|put away] the {O} [into|in|inside] the {D}",
             "pick the {O} up and [set|put] it down [on|in] the {D}",
-            "get the {O} [into|onto|in|on] the {D}",
+            "get the {O} [into|in|inside] the {D}",
             "[hand|deliver|give] the {O} to the {D}",
             "lift the {O} off the table and [place|drop|put] it [in|on] the {D}",
-            "{O} [to|into|onto|->] {D}",
+            "{O} into {D}",
             "[stack|pile|perch|balance] the {O} [on|onto|on top of] the {D}",
             "[pop|stick|chuck|plop] the {O} [in|into|on|onto] the {D}",
             "[lift|raise] the {O} and [lower|set] it [into|onto|on|in] the {D}",
+            "[carry|lift] the {O} over [to|onto] the {D} and [set|put] it down",
         ]
-    ],
+    ]
+    + [(f, False) for f in _NEUTRAL_MOVES],
     "pouring": [
         (f, True)
         for f in [
@@ -56,6 +84,8 @@ FRAMES: dict[str, list[tuple[str, bool]]] = {
             "[empty|pour out|tip out|dump out] the {O}'s [beads|contents] into the {D}",
             "[fill|load] the {D} with the [beads|contents] [of|from] the {O}",
             "[transfer|move|get] the beads [from|in] the {O} [into|to] the {D}",
+            "[transfer|move|empty|tip|get] the contents of the {O} [into|to|over to|onto] the {D}",
+            "[transfer|move|tip] [what is|what's|everything] in the {O} [into|to|over to] the {D}",
             "pour [what is|what's|everything] in the {O} into the {D}",
             "[pour|empty] the {O} out [into|over] the {D}",
             "[i want|i need] the beads [from|in] the {O} [in|inside] the {D}",
@@ -67,10 +97,12 @@ FRAMES: dict[str, list[tuple[str, bool]]] = {
     "pushing": [
         (f, True)
         for f in [
-            "[push|shove|nudge|slide|scoot|drag|move] the {O} [to|onto|over to|towards|toward|across to|on to] the {D}",
+            "[push|shove|nudge|slide|scoot|drag] the {O} [to|onto|over to|towards|toward|across to|on to] the {D}",
             "[push|slide|nudge|shove] the {O} along the table [to|onto|until it reaches] the {D}",
             "[push|slide|shove] the {O} until it [is on|covers|sits on|reaches|rests on] the {D}",
             "[slide|push|move|shift] the {O} [onto|to] the {D} without [lifting|picking up|raising] it",
+            "[move|get|bring|shift|put] the {O} [onto|to] the {D} without [lifting it|picking it up|raising it|taking it off the table]",
+            "[move|get|shift] the {O} [onto|to] the {D} by [pushing|nudging|shoving] it",
             "[give|use] the {O} a [push|shove|nudge] [onto|towards|to] the {D}",
             "[push|slide] the {O} [so that|so] it [ends up|lands|sits|stops] on the {D}",
             "keep the {O} on the table and [push|slide] it to the {D}",
@@ -78,15 +110,18 @@ FRAMES: dict[str, list[tuple[str, bool]]] = {
             "[i want|i need] the {O} [pushed|slid|shoved] onto the {D}",
             "[onto|to] the {D}, [push|slide|nudge] the {O}",
             "[sweep|scoot|skid] the {O} [over|across] to the {D}",
+            "[translate|glide|skate|scoot] the {O} along the [table|tabletop|surface] [to|onto|until it is on] the {D}",
             "{O} push [to|onto] {D}",
             # Sliding a thing along the surface in contact: also how a sponge is rubbed over a mark.
             "[rub|scrub|wipe|sweep|mop|scour] the {D} with the {O}",
             "use the {O} to [rub|scrub|wipe|sweep|mop] [over|across|up] the {D}",
             "[rub|drag|sweep|scrub] the {O} [over|across|along] the {D}",
             "[clean|wipe|scrub|rub] the {D} [off the table|off|up|away] [with|using] the {O}",
+            "[clean up|wipe up|mop up|scrub off|wipe off|clean off] the {D} [with|using] the {O}",
             "[take|grab] the {O} and [wipe|rub|scrub|clean] [up|off|away|over] the {D}",
         ]
-    ],
+    ]
+    + [(f, False) for f in _NEUTRAL_MOVES],
     "slide_opening": [
         (f, True)
         for f in [
@@ -100,6 +135,9 @@ FRAMES: dict[str, list[tuple[str, bool]]] = {
             "[i want|i need] the {P} of the {F} [pulled out|slid open|slid aside]",
             "the {F}'s {P} [needs to be|should be] [pulled out|slid open]",
             "slide the {P} [open|aside] [along its rail|on its track|on its runners]",
+            "[glide|roll|run|ease|draw] the {P} [open|out|back|aside]",
+            "[extend|pull out|draw out] the {F}'s {P}",
+            "[slide|shift|push|move] the {F}'s {P} [across|over|to one side|sideways|along]",
         ]
     ]
     + [
@@ -122,6 +160,8 @@ FRAMES: dict[str, list[tuple[str, bool]]] = {
             "[swing|pull] the {P} of the {F} open on its [hinge|hinges]",
             "[swing|rotate|turn] the {F}'s {P} [open|outwards|out] on its hinge",
             "open the hinged {P} of the {F}",
+            "[pivot|tip|fold|hinge|crack|prise] the {P} [open|back|up]",
+            "[pivot|swivel|swing] the {F}'s {P} [open|round|around|outwards]",
             "[i want|i need] the {F}'s {P} [swung open|lifted|flipped open]",
             "the {P} of the {F} should [swing|be swung|be lifted] open",
         ]
@@ -202,6 +242,8 @@ _CLAUSES = [
     ", the one in front of you",
     " using your gripper",
     " with the robot arm",
+    " so the table looks [tidy|neat|organised|organized]",
+    ", it is in the way",
 ]
 _POLITE_PRE = [
     "",
@@ -220,6 +262,8 @@ _POLITE_PRE = [
     "kindly ",
     "could you please ",
     "please can you ",
+    "is it possible to ",
+    "are you able to ",
 ]
 _POLITE_POST = [
     "",
@@ -269,10 +313,10 @@ def surface(text: str, rng: np.random.Generator, *, typo_p: float = 0.15, articl
     """Operator surface on a request: politeness, a question form, a dropped article, a typo."""
     pre = _POLITE_PRE[int(rng.integers(len(_POLITE_PRE)))]
     post = _POLITE_POST[int(rng.integers(len(_POLITE_POST)))]
-    if pre.startswith(("can", "could", "would")) and rng.random() < 0.6:
+    if pre.startswith(("can", "could", "would", "is it", "are you")) and rng.random() < 0.6:
         post = "?"
     if rng.random() < 0.25:
-        text += _CLAUSES[int(rng.integers(len(_CLAUSES)))]
+        text += _expand(_CLAUSES[int(rng.integers(len(_CLAUSES)))], rng)
     words = text.split()
     if rng.random() < article_p:
         words = [w for w in words if w != "the" or rng.random() < 0.5]
@@ -297,6 +341,17 @@ def generate(skill: str, phrases: dict[str, str], rng: np.random.Generator, n: i
     for _ in range(n):
         frame, explicit = frames[int(rng.integers(len(frames)))]
         yield surface(_expand(frame, rng).format(**phrases), rng), explicit
+
+
+def label_for(frame_skill: str, explicit: bool, scene_skill: str) -> str:
+    """The skill a request of ``frame_skill``'s frames asks for on a scene of ``scene_skill``:
+    its own where the frame is explicit; else the scene's where that is one the frame may mean
+    (:data:`NEUTRAL_AMONG`), and otherwise the first of those ("move the cup to the bowl" on a
+    pouring scene is a pick-and-place, whichever skill's frames wrote it)."""
+    if explicit or frame_skill not in NEUTRAL_AMONG:
+        return frame_skill
+    among = NEUTRAL_AMONG[frame_skill]
+    return scene_skill if scene_skill in among else among[0]
 
 
 def out_of_scope(phrases: dict[str, str], rng: np.random.Generator, n: int) -> Iterator[str]:

@@ -57,7 +57,9 @@ _ARTICLE = r"(?:\b(?:the|a|an|this|that|these|those)\s+)?"
 # Politeness around a request asks for nothing: "could you put it on it, please" is "put it on it".
 _POLITE_START = re.compile(
     r"^(?:(?:please|pls|kindly|robot|now|ok|okay|hey|hi|so|right|alright)\s*,?\s+"
-    r"|(?:could|can|would|will) (?:you|u)\s+(?:please\s+)?|(?:i'?d like|i want|i need) you to\s+|go ahead and\s+)+"
+    r"|(?:would|do) you mind\s+|(?:could|can|would|will) (?:you|u)\s+(?:please\s+)?(?:just\s+)?"
+    r"|(?:i'?d like|i would like|i want|i need) you to\s+|go ahead and\s+|are you able to\s+"
+    r"|(?:is it|is|would it be|will it be) possible (?:for you )?to\s+|(?:can|could|may) i (?:ask|get) you to\s+)+"
 )
 # A question asks to be told, not for a motion ("is the drawer open?"); a polite request
 # ("can you open it?") has lost its "can you" to _POLITE_START before this is tried.
@@ -80,7 +82,7 @@ class FitConfig:
     seed: the generator's seed (the bank is the same in every process).
     """
 
-    weights: tuple[float, float, float] = (22.69, -20.51, -0.87)
+    weights: tuple[float, float, float] = (26.3, -23.76, -1.06)
     min_in_scope: float = 0.5
     k: int = 12
     temperature: float = 0.05
@@ -246,7 +248,7 @@ class InstructionFit:
             self._bank.append((label, action))
 
     def _add_generated(self) -> None:
-        from sadiff_core.language.paraphrase import FRAMES, generate, out_of_scope
+        from sadiff_core.language.paraphrase import FRAMES, NEUTRAL_AMONG, generate, out_of_scope
 
         rng = np.random.default_rng(self.config.seed)
         stand_in = {"O": "red block", "D": "blue plate", "P": "door", "F": "black cabinet"}
@@ -255,8 +257,11 @@ class InstructionFit:
             if skill not in FRAMES:
                 continue
             phrases = {k: v for k, v in stand_in.items() if ("P" in k or "F" in k) == skill.endswith("opening")}
-            for text, _ in generate(skill, phrases, rng, self.config.paraphrases_per_skill):
-                self._add(skill, action_text(text, mask))
+            for text, explicit in generate(skill, phrases, rng, self.config.paraphrases_per_skill):
+                # A request that says where but not how is known as each skill it may mean, so
+                # that the words alone stay even between them and the scene decides.
+                for label in (skill,) if explicit else NEUTRAL_AMONG.get(skill, (skill,)):
+                    self._add(label, action_text(text, mask))
         for text in out_of_scope(stand_in, rng, self.config.out_of_scope):
             self._add(NONE, action_text(text, mask))
 

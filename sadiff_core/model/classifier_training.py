@@ -18,8 +18,9 @@ autoencoder) and fits the classifier's MLP again on:
   colour-less), and its task's templates, with the typos mended as at inference;
 - counterfactual pairs, so that an explicit verb beats the scene's image: the scene's objects
   with a request of another skill, labelled with that skill (pick-and-place, pushing and
-  pouring among themselves; the two opening skills with each other's explicit verbs — a
-  neutral "open the cabinet's door" keeps the scene's skill);
+  pouring among themselves; the two opening skills with each other's verbs). A request that
+  says where but not how ("open the cabinet's door", "move the puck to the target") keeps the
+  scene's skill (:func:`~sadiff_core.language.paraphrase.label_for`);
 - the image hidden with the model's ``classifier_image_dropout``.
 
 Only the classifier's weights change (with ``--box`` on a checkpoint whose classifier did not
@@ -55,6 +56,8 @@ class ClassifierTrainConfig:
     colourless_p: how often a phrase drops its colour.
     looks: randomised copies of each scene's image (0: the render alone).
     box: the classifier reads the target box's image tokens (``EncoderConfig.classifier_reads_box``).
+    members: MLPs in the classifier's ensemble (``EncoderConfig.classifier_members``), each
+        fitted from its own initialisation and batches (seed + its index).
     """
 
     scenes_per_task: int = 40
@@ -68,15 +71,18 @@ class ClassifierTrainConfig:
     colourless_p: float = 0.25
     looks: int = 4
     box: bool = True
+    members: int = 4
 
     def __post_init__(self) -> None:
         if (
             min(self.scenes_per_task, self.own, self.steps, self.batch_size) < 1
             or min(self.counterfactual, self.looks) < 0
             or self.lr <= 0
+            or not 1 <= self.members <= 16
         ):
             raise ValueError(
-                "scenes_per_task, own, steps, batch_size must be ≥ 1, counterfactual and looks ≥ 0, lr > 0"
+                "scenes_per_task, own, steps, batch_size must be ≥ 1, counterfactual and looks ≥ 0, lr > 0, "
+                "members in 1…16"
             )
 
 
@@ -87,17 +93,46 @@ def _target_name(ep, skill: str) -> str:
 
 
 def _phrases(ep, skill: str, rng: np.random.Generator, colourless_p: float) -> dict[str, str]:
+    """The scene's object phrases for the generator's frames: a goal marker or a stain by any of
+    its nouns (as the suite's own instructions name them), anything else by its category or,
+    now and then, a synonym ("cupboard", "trunk"); sometimes without the colour."""
     objs = {o.name: o for o in ep.layout.objects}
     names = ep.task.placeholders(ep.layout)
     target = objs[_target_name(ep, skill)]
 
-    def say(o):
-        return o.category if rng.random() < colourless_p else o.phrase
+    def noun(o, drawn: bool) -> str:
+        nouns = (o.category, *getattr(o, "synonyms", ()))
+        if drawn or rng.random() < 0.3:
+            return nouns[int(rng.integers(len(nouns)))]
+        return o.category
+
+    def say(o, drawn: bool = False) -> str:
+        n = noun(o, drawn)
+        return n if rng.random() < colourless_p or not o.colour else f"{o.colour} {n}"
 
     if skill in OPENING:
-        return {"P": target.category, "F": say(objs[names["fixture"]])}
+        return {"P": noun(target, False), "F": say(objs[names["fixture"]])}
     other = next(k for k in ("dest", "goal", "area") if k in names)
-    return {"O": say(target), "D": say(objs[names[other]])}
+    return {"O": say(target), "D": say(objs[names[other]], drawn=other in ("goal", "area"))}
+
+
+def scene_requests(
+    ep, skill: str, skills: tuple[str, ...], cfg: ClassifierTrainConfig, rng: np.random.Generator
+) -> list[tuple[str, str]]:
+    """A training scene's requests, (text, skill it asks for), typos mended as at inference:
+    its task's template, ``cfg.own`` of its own skill, ``cfg.counterfactual`` of the others
+    (:func:`~sadiff_core.language.paraphrase.label_for` labels those that say where, not how)."""
+    from sadiff_core.language.normalize import normalise, scene_vocabulary
+    from sadiff_core.language.paraphrase import FRAMES, generate, label_for
+
+    vocab = scene_vocabulary(ep.layout.objects)
+    ph = _phrases(ep, skill, rng, cfg.colourless_p)
+    out = [(ep.instruction, skill)] + [(text, skill) for text, _ in generate(skill, ph, rng, cfg.own)]
+    pool = [s for s in (MOVING if skill in MOVING else OPENING) if s != skill and s in skills and s in FRAMES]
+    for j in range(cfg.counterfactual if pool else 0):
+        other = pool[j % len(pool)]
+        out += [(text, label_for(other, explicit, skill)) for text, explicit in generate(other, ph, rng, 1)]
+    return [(normalise(text, vocab), label) for text, label in out]
 
 
 def build_examples(
@@ -108,8 +143,6 @@ def build_examples(
 ):
     """Per scene: images (n, 1 + looks, H, W, 3) uint8 at ``image_size`` (H, W) (the render, then its randomised
     copies) and the target's box (n, 4) px; per example: scene index, text, label index."""
-    from sadiff_core.language.normalize import normalise, scene_vocabulary
-    from sadiff_core.language.paraphrase import FRAMES, generate
     from sadiff_core.model.look_augment import randomise_look, table_mask
     from sadiff_core.perception.boxes import boxes_from_segmentation
     from scenes.registry import make_episode, tasks_for_skill
@@ -128,28 +161,17 @@ def build_examples(
         target = _target_name(ep, skill)
         target_boxes.append(boxes_from_segmentation(obs, [target])[target].xyxy_px)
         k = len(images) - 1
-        vocab = scene_vocabulary(ep.layout.objects)
-        ph = _phrases(ep, skill, rng, cfg.colourless_p)
-
-        def add(text: str, label: str) -> None:
+        for text, label in scene_requests(ep, skill, skills, cfg, rng):
             scene_of.append(k)
-            texts.append(normalise(text, vocab))
+            texts.append(text)
             labels.append(skills.index(label))
-
-        add(ep.instruction, skill)
-        for text, _ in generate(skill, ph, rng, cfg.own):
-            add(text, skill)
-        pool = [s for s in (MOVING if skill in MOVING else OPENING) if s != skill and s in skills and s in FRAMES]
-        for j in range(cfg.counterfactual if pool else 0):
-            other = pool[j % len(pool)]
-            for text, explicit in generate(other, ph, rng, 1):
-                add(text, other if explicit else skill)
     return np.stack(images), np.array(target_boxes, np.float32), np.array(scene_of), texts, np.array(labels)
 
 
 def train_classifier(checkpoint: Path, cfg: ClassifierTrainConfig, progress: bool = True) -> dict:
     """Retrain the classifier of ``checkpoint`` in place; returns the record written."""
     from sadiff_core.model.checkpoint import load_checkpoint, read_checkpoint_config, save_checkpoint
+    from sadiff_core.model.skill_encoder import ClassifierEnsemble
     from sadiff_core.model.text import get_text_encoder
 
     torch.manual_seed(cfg.seed)
@@ -159,8 +181,8 @@ def train_classifier(checkpoint: Path, cfg: ClassifierTrainConfig, progress: boo
     enc = model.encoder
     if not model.cfg.uses_skill_tokens:
         raise ValueError(f"{checkpoint} has no skill classifier (the no-skill-tokens ablation)")
-    if cfg.box != enc.cfg.classifier_reads_box:
-        _rebuild_head(model, cfg.box)
+    if cfg.box != enc.cfg.classifier_reads_box or cfg.members != enc.cfg.classifier_members:
+        _rebuild_head(model, cfg.box, cfg.members)
     t0 = time.perf_counter()
     images, target_boxes, scene_of, texts, labels = build_examples(cfg, skills, progress, tuple(model.cfg.image_size))
     n_scenes, n_looks = images.shape[:2]
@@ -181,24 +203,10 @@ def train_classifier(checkpoint: Path, cfg: ClassifierTrainConfig, progress: boo
     head = enc.classifier
     for p in model.parameters():
         p.requires_grad_(False)
-    for p in head.parameters():
-        p.requires_grad_(True)
-    opt = torch.optim.AdamW(head.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    gen = torch.Generator().manual_seed(cfg.seed)
-    drop = enc.cfg.classifier_image_dropout
-    head.train()
+    members = list(head.members) if isinstance(head, ClassifierEnsemble) else [head]
     losses = []
-    for step in tqdm(range(cfg.steps), desc="classifier", disable=not progress):
-        b = torch.randint(len(y), (cfg.batch_size,), generator=gen)
-        look = torch.randint(n_looks, (cfg.batch_size,), generator=gen)
-        im = img[si[b], look] * (torch.rand(cfg.batch_size, 1, generator=gen) >= drop).float()
-        loss = torch.nn.functional.cross_entropy(enc.classify(im, txt[b]), y[b])
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        for g in opt.param_groups:
-            g["lr"] = cfg.lr * 0.5 * (1 + np.cos(np.pi * (step + 1) / cfg.steps))
-        losses.append(loss.item())
+    for m, member in enumerate(members):
+        losses = _fit(member, img, si, txt, y, cfg, cfg.seed + m, enc.cfg.classifier_image_dropout, progress)
     head.eval()
     with torch.no_grad():
         acc = float((enc.classify(img[si, 0], txt).argmax(-1) == y).float().mean())
@@ -221,14 +229,43 @@ def train_classifier(checkpoint: Path, cfg: ClassifierTrainConfig, progress: boo
     return rec["classifier"]
 
 
-def _rebuild_head(model, reads_box: bool) -> None:
-    """Switch the classifier to read (or not) the target's box: the config changes and the
-    classifier's MLP is made anew for its new input width (the rest of the model is kept)."""
+def _fit(member, img, si, txt, y, cfg: ClassifierTrainConfig, seed: int, drop: float, progress: bool) -> list:
+    """Fit one MLP of the classifier (in place) on the examples; returns its losses.
+
+    img (n_scenes, looks, F) the scenes' image features; si (E,) each example's scene; txt (E, 384)
+    its pooled text; y (E,) its label. Each batch reads one random look of each example's scene,
+    the image hidden with probability ``drop``; the learning rate follows a cosine to zero."""
+    torch.manual_seed(seed)
+    for p in member.parameters():
+        p.requires_grad_(True)
+    opt = torch.optim.AdamW(member.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    gen = torch.Generator().manual_seed(seed)
+    n_looks = img.shape[1]
+    member.train()
+    losses = []
+    for step in tqdm(range(cfg.steps), desc="classifier", disable=not progress):
+        b = torch.randint(len(y), (cfg.batch_size,), generator=gen)
+        look = torch.randint(n_looks, (cfg.batch_size,), generator=gen)
+        im = img[si[b], look] * (torch.rand(cfg.batch_size, 1, generator=gen) >= drop).float()
+        loss = torch.nn.functional.cross_entropy(member(torch.cat([im, txt[b]], dim=-1)), y[b])
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        for g in opt.param_groups:
+            g["lr"] = cfg.lr * 0.5 * (1 + np.cos(np.pi * (step + 1) / cfg.steps))
+        losses.append(loss.item())
+    member.eval()
+    return losses
+
+
+def _rebuild_head(model, reads_box: bool, members: int = 1) -> None:
+    """Switch the classifier to read (or not) the target's box, or to another ensemble size: the
+    config changes and the classifier is made anew for it (the rest of the model is kept)."""
     import dataclasses
 
     from sadiff_core.model.skill_encoder import SkillAwareEncoder
 
-    enc_cfg = dataclasses.replace(model.cfg.encoder, classifier_reads_box=reads_box)
+    enc_cfg = dataclasses.replace(model.cfg.encoder, classifier_reads_box=reads_box, classifier_members=members)
     model.cfg = dataclasses.replace(model.cfg, encoder=enc_cfg)
     model.encoder.cfg = enc_cfg
     model.encoder.classifier = SkillAwareEncoder.make_classifier(enc_cfg, len(model.cfg.skills))

@@ -65,6 +65,8 @@ class EncoderConfig:
         classifier_reads_box: the classifier also reads the image tokens under the target's
             box (slot 0), pooled by overlap, beside the mean token: the object's own look
             rather than the whole scene's, so a new table or light moves it less.
+        classifier_members: the classifier is an ensemble of this many MLPs, each fitted from
+            its own initialisation and batches, whose probabilities are averaged (1: one MLP).
         image_encoder: ``conv`` (trained from scratch, the default) or ``open_clip`` (CLIP's
             frozen image tower from a local file: ``clip_arch`` such as ``ViT-B-32`` and
             ``clip_weights`` the checkpoint path; needs the open_clip_torch package).
@@ -81,6 +83,7 @@ class EncoderConfig:
     classifier_hidden: int = 128
     classifier_image_dropout: float = 0.3
     classifier_reads_box: bool = False
+    classifier_members: int = 1
     image_encoder: str = "conv"
     clip_arch: str = ""
     clip_weights: str = ""
@@ -116,6 +119,7 @@ class EncoderConfig:
             "max_text_tokens ≥ 2, max_boxes ≥ 1, box_freqs ≥ 1",
         )
         _check(0.0 <= self.classifier_image_dropout < 1.0, "classifier_image_dropout must lie in [0, 1)")
+        _check(1 <= self.classifier_members <= 16, "classifier_members must lie in 1…16")
 
 
 @dataclass(frozen=True)

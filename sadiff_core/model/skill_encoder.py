@@ -39,7 +39,7 @@ from sadiff_core.model.image_encoder import ConvImageEncoder, OpenClipImageEncod
 from sadiff_core.model.layers import Attention, FeedForward
 from sadiff_core.model.text import TextEmbedding
 
-__all__ = ["SkillAwareEncoder", "EncodedInputs", "box_pool"]
+__all__ = ["SkillAwareEncoder", "ClassifierEnsemble", "EncodedInputs", "box_pool"]
 
 
 def box_pool(tokens: torch.Tensor, box_xyxy_px: torch.Tensor, image_size: tuple[int, int]) -> torch.Tensor:
@@ -114,6 +114,23 @@ class _SkillQuery(nn.Module):
         return a + self.ffn(a)
 
 
+class ClassifierEnsemble(nn.Module):
+    """MLPs whose skill probabilities are averaged: logits = log(mean_m softmax(MLP_m(x))).
+
+    Each member is fitted on its own (:mod:`sadiff_core.model.classifier_training`); where one
+    member is certain of a skill no other sees, the mean is not (a deep ensemble).
+    """
+
+    def __init__(self, members: list[nn.Module]) -> None:
+        super().__init__()
+        self.members = nn.ModuleList(members)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """x (B, F) → (B, Ns) log of the members' mean probabilities (logits up to a constant)."""
+        p = torch.stack([torch.softmax(m(x), dim=-1) for m in self.members]).mean(0)
+        return torch.log(p.clamp_min(1e-12))
+
+
 class SkillAwareEncoder(nn.Module):
     """Image, instruction and boxes → condition tokens for the denoiser.
 
@@ -148,16 +165,23 @@ class SkillAwareEncoder(nn.Module):
         self.out_norm = nn.LayerNorm(D)
 
     @staticmethod
-    def make_classifier(cfg: EncoderConfig, n_skills: int) -> nn.Sequential:
-        """The skill classifier's MLP: [:meth:`classifier_image` (D, or 2D reading the box), pooled text] → N_s logits."""
+    def make_classifier(cfg: EncoderConfig, n_skills: int) -> nn.Module:
+        """The skill classifier: [:meth:`classifier_image` (D, or 2D reading the box), pooled text] →
+        N_s logits; an MLP, or ``cfg.classifier_members`` of them (:class:`ClassifierEnsemble`)."""
         image_in = 2 * cfg.dim if cfg.classifier_reads_box else cfg.dim
-        return nn.Sequential(
-            nn.Linear(image_in + cfg.text_dim, cfg.classifier_hidden),
-            nn.GELU(),
-            nn.Linear(cfg.classifier_hidden, cfg.classifier_hidden),
-            nn.GELU(),
-            nn.Linear(cfg.classifier_hidden, n_skills),
-        )
+
+        def mlp() -> nn.Sequential:
+            return nn.Sequential(
+                nn.Linear(image_in + cfg.text_dim, cfg.classifier_hidden),
+                nn.GELU(),
+                nn.Linear(cfg.classifier_hidden, cfg.classifier_hidden),
+                nn.GELU(),
+                nn.Linear(cfg.classifier_hidden, n_skills),
+            )
+
+        if cfg.classifier_members == 1:
+            return mlp()
+        return ClassifierEnsemble([mlp() for _ in range(cfg.classifier_members)])
 
     def encode(
         self, rgb: torch.Tensor, text: TextEmbedding, boxes_xyxy_px: torch.Tensor, box_mask: torch.Tensor
