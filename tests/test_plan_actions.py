@@ -205,7 +205,11 @@ def test_eval_cli_rejects_bad_requests_with_what_is_accepted(tmp_path, capsys):
         "pouring→pick_place",
         "pouring→pushing",
     }
-    assert all(s.judge_skill and s.instruction for s in specs)
+    assert all(s.judge_skill and s.instruction and not s.template for s in specs)
+    explicit = {"push_book": "pick up the {obj} and put it on the {goal}"}
+    specs = build_specs(EvalConfig(setting="adaptation", checkpoint="x", rollouts=3, instructions=explicit))
+    worded = [s for s in specs if s.template]
+    assert [(s.task, s.label) for s in worded] == [("push_book", "pushing→pick_place")]  # only that task's scenes
     within = build_specs(EvalConfig(setting="embodiment", checkpoint="x", rollouts=3, skills=("pushing",)))
     assert [s.task for s in within] == ["push_puck", "push_book", "push_brick"] and {s.variant for s in within} == {
         "embodiment"

@@ -54,7 +54,8 @@ class EvalConfig:
         checkpoint: the full model; ablation_checkpoints: {"w/o skill tokens": path, …}.
         instructions: task id → an instruction template, or a list of them cycled over the
             task's rollouts, replacing the episode's own (placeholders:
-            :mod:`sadiff_core.language.placeholders`).
+            :mod:`sadiff_core.language.placeholders`); for ``adaptation``, replacing the
+            instructed skill's wording on that task's scenes.
         wordings: "template" (the episode's own), "paraphrase" (the language benchmark's TEST
             wordings of each task, cycled) or "paraphrase-tune" (its TUNE wordings: for development).
         flows: "model" or "ground_truth". lam, use_prior: the prior. n_samples, steps: sampling.
@@ -195,6 +196,8 @@ def build_specs(cfg: EvalConfig) -> list[RolloutSpec]:
                         label=f"{src}→{dst}",
                         judge_skill=dst,
                         instruction=adaptation_instruction(task, seed, "train", dst),
+                        # An instruction file's wording of the instructed skill on this task's scenes.
+                        template=_template(cfg, task, j, j // len(tasks)) if task in cfg.instructions else "",
                         **base,
                     )
                 )

@@ -42,7 +42,8 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="JSON file {task id: template or [templates]} replacing the episodes' own wordings; templates "
         "name the episode's objects as {src} {dest} {obj} {goal} {part} {fixture} {tool} {area} {item} "
-        "{cabinet} {pos} {prep}, {x:noun} without the colour, {x:colour} the colour alone; several are cycled",
+        "{cabinet} {pos} {prep}, {x:noun} without the colour, {x:colour} the colour alone; several are cycled "
+        "(adaptation: the instructed skill's wording on that task's scenes)",
     )
     p.add_argument(
         "--wordings",
