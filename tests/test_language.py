@@ -26,6 +26,9 @@ def test_typos_and_spelling_are_mended_but_real_words_are_not():
     )
     assert normalise("open the cabinet’s drawr", scene) == "open the cabinet's drawer"
     assert normalise("put the ball in the bowl", scene) == "put the ball in the bowl"  # "ball" is a word
+    # Three letters: only a dropped letter is mended ("pul" is "pull"); "lid" and "box" are words.
+    assert normalise("pul the drawer out", scene) == "pull the drawer out"
+    assert normalise("the grey lid of the box", scene) == "the grey lid of the box"
     assert tokens("apple -> box w/ care") == ["apple", "to", "box", "with", "care"]
 
 

@@ -5,7 +5,8 @@ word is mended only when it is not an English word at all (not in MiniLM's word-
 vocabulary, which holds about 22,000 whole English words) and one known word — of the scene's
 descriptors or of the skills' verbs (:data:`~sadiff_core.language.lexicon.ACTION_WORDS`) — lies
 within a small Damerau–Levenshtein distance (rapidfuzz): 1 edit for words of 4–6 letters, 2
-for longer ones. Real words ("ball" beside "bowl") are never changed.
+for longer ones, and for three letters only a dropped one ("pul" is "pull", "dor" "door").
+Real words ("ball" beside "bowl") are never changed.
 """
 
 from __future__ import annotations
@@ -59,7 +60,7 @@ def english_words() -> frozenset[str]:
 
 
 def _max_edits(word: str) -> int:
-    return 0 if len(word) < 4 else 1 if len(word) <= 6 else 2
+    return 0 if len(word) < 3 else 1 if len(word) <= 6 else 2
 
 
 def _mend(word: str, scene: frozenset[str]) -> str:
@@ -77,6 +78,8 @@ def _mend(word: str, scene: frozenset[str]) -> str:
     for cand in scene | ACTION_WORDS:
         if abs(len(cand) - len(word)) > k:
             continue
+        if len(word) == 3 and (len(cand) != 4 or Indel.distance(word, cand) != 1):
+            continue  # three letters: a dropped letter only, too little to tell other edits apart
         d = DamerauLevenshtein.distance(word, cand, score_cutoff=k)
         if d <= k:
             ranked.append((d, Indel.distance(word, cand), cand not in scene, cand))
