@@ -112,8 +112,9 @@ class PlannerConfig:
             that reads the target's box not at all, at 0.1 points of TUNE (docs/language.md).
         destination_odds: how much more likely pushing is than picking-and-placing where the
             destination lies flat on the table, and the reverse where it stands up from it
-            (:func:`destination_evidence`); 1: no such evidence. Chosen on TUNE (1 / 3 / 9 / 30:
-            575 / 579 / 581 / 581 of 596 readings with the classifier retrained on neutral moves).
+            (:func:`destination_evidence`); 1: no such evidence. Chosen on TUNE with development
+            heads (9 and 30 tied); with the shipped classifier 1 / 3 / 9 / 30 give 96.7 / 96.9 /
+            97.0 / 97.2 % TUNE skill (``sadiff-eval language --split tune --destination-odds X``).
         lift: :class:`LiftSettings` (λ, prior on/off). actions: :class:`ActionConfig`.
         keypoints: the keypoint grid. return_intermediates: keep every DDIM step's flow.
     """
@@ -274,6 +275,7 @@ class Planner:
         t = time.perf_counter()
         boxes = list(boxes) if boxes is not None else self.detector.detect(observation, instruction, objects)
         target, reference = choose_target(boxes, objects)
+        ref_pts = detection_points_base(observation, reference) if reference is not None else np.zeros((0, 3))
         timings["detection"] = time.perf_counter() - t
         fit = None
         mended = _normalised(instruction, objects)  # typos and spelling variants mended
@@ -300,7 +302,6 @@ class Planner:
             )
         if not skill:
             t = time.perf_counter()
-            ref_pts = detection_points_base(observation, reference) if reference is not None else None
             probs = join_skill_evidence(
                 self.generator.classify(observation.rgb, mended, target),
                 fit.knn_probs if fit is not None else {},
@@ -334,7 +335,7 @@ class Planner:
                 raise SkillMisfitError(
                     f"the instruction reads as {skill}, which does not fit its object: {misfit}", skill, probs
                 )
-        return Reading(instruction, boxes, target, reference, skill, probs, fit, timings)
+        return Reading(instruction, boxes, target, reference, skill, probs, fit, ref_pts, timings)
 
     def propose(
         self,
@@ -382,7 +383,7 @@ class Planner:
         else:
             flows = np.asarray(flows_px, np.float32)
             keypoints, probs, inter = flows[0, 0], {}, None
-        ref_pts = detection_points_base(observation, reference) if reference is not None else np.zeros((0, 3))
+        ref_pts = reading.reference_points_base_m
         return Proposal(
             observation,
             instruction,
@@ -520,6 +521,7 @@ class Reading:
         skill: the skill read (or given). skill_probs: the joined evidence, skill →
             probability ({} when the skill was given).
         fit: the scope model's verdict (None when it did not run).
+        reference_points_base_m: (n, 3) the reference's observed depth points, base frame ((0, 3): none).
         timings_s: stage → seconds.
     """
 
@@ -530,6 +532,7 @@ class Reading:
     skill: str
     skill_probs: dict[str, float]
     fit: Fit | None
+    reference_points_base_m: np.ndarray
     timings_s: dict[str, float] = field(default_factory=dict)
 
 

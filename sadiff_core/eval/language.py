@@ -369,6 +369,12 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="the floor under the classifier's probabilities when joined with the words' (default: the planner's)",
     )
+    p.add_argument(
+        "--destination-odds",
+        type=float,
+        default=None,
+        help="the odds a flat or a standing destination gives pushing or picking (default: the planner's; 1: none)",
+    )
     p.add_argument("--json", type=Path, default=None, help="write every record and the summaries here")
     p.add_argument("--markdown", type=Path, default=None)
     p.add_argument(
@@ -383,7 +389,11 @@ def main(argv: list[str] | None = None) -> int:
     if not (Path(args.checkpoint) / "config.json").is_file():
         p.error(f"--checkpoint {args.checkpoint}: no checkpoint there (config.json missing)")
     planner = Planner.from_checkpoint(args.checkpoint)
-    overrides = {"knn_weight": args.knn_weight, "classifier_floor": args.classifier_floor}
+    overrides = {
+        "knn_weight": args.knn_weight,
+        "classifier_floor": args.classifier_floor,
+        "destination_odds": args.destination_odds,
+    }
     cfg = PlannerConfig(**{k: v for k, v in overrides.items() if v is not None})
     splits = ("tune", "test") if args.split == "both" else (args.split,)
     out, summaries = {}, {}

@@ -101,7 +101,7 @@ def _phrases(ep, skill: str, rng: np.random.Generator, colourless_p: float) -> d
     target = objs[_target_name(ep, skill)]
 
     def noun(o, drawn: bool) -> str:
-        nouns = (o.category, *getattr(o, "synonyms", ()))
+        nouns = (o.category, *o.synonyms)
         if drawn or rng.random() < 0.3:
             return nouns[int(rng.integers(len(nouns)))]
         return o.category
