@@ -19,7 +19,8 @@ centroid cancels. Per skill:
 | slide_opening, hinge_opening | moved ``open_progress`` of the intended way (median; slide: or trailing edge; hinge: or angle) |
 | pouring | the source moved at all (``moved_m``): a pour that ran cannot be poured again |
 
-Where the reference is not seen (hidden, or none is named), the target must instead end within
+After a sweep (``Plan.sweeps_area``: a wipe) the target need only be over the reference's footprint seen
+before. Where the reference is not seen (hidden, or none is named), the target must instead end within
 ``place_tol_m`` / ``push_tol_m`` of the plan's intended end.
 
 Nothing here reads the simulator's state or the task's success predicate. The thresholds were
@@ -232,6 +233,11 @@ def observe_outcome(
                 f"the {plan.target} ended {100 * err:.1f} cm from where the plan put it (accepted: "
                 f"{100 * cfg.place_tol_m:.0f} cm)"
             )
+    elif skill in PUSHING and plan.sweeps_area and refs and _points(before, refs[0], cfg.min_points) is not None:
+        # A sweep leaves the tool wherever its last stroke ended on the area, not at its middle;
+        # the camera cannot see what was wiped off, only that the tool is still on it.
+        met = _over_footprint(c1[:2], _points(before, refs[0], cfg.min_points))
+        reason = f"the {plan.target} swept the {refs[0]} and is {'' if met else 'not '}on it"
     elif skill in PUSHING:
         ref_before = _points(before, refs[0], cfg.min_points) if refs else None
         ref_after = _points(after, refs[0], cfg.min_points) if refs else None

@@ -22,6 +22,7 @@ Schema (``format`` = "sadiff-plan", ``version`` = 1):
 | intermediates_px | (steps, T, N, 2) or null | the best sample after each DDIM step |
 | lam, use_prior | float, bool | the prior weight λ and whether the prior was used |
 | prior_base_m | (T, 3) or null | the aligned prior φ of the best sample |
+| sweeps_area | bool | the push goes on sweeping its flat destination (a wipe: `sadiff_core.planner.sweeps_reference`) |
 | T_base_obj_rel | (T, 4, 4) | lifted T_{1→t} of the target, base frame |
 | centroid_base_m | (T, 3) | the target's lifted centroid per frame |
 | residual_px | (T,) | RMS reprojection error per frame; converged (T,) bool |
@@ -111,6 +112,7 @@ class Plan:
     attempt: dict = field(default_factory=dict)
     intermediates_px: np.ndarray | None = None
     prior_base_m: np.ndarray | None = None
+    sweeps_area: bool = False
     id: str = field(default_factory=lambda: uuid.uuid4().hex)
     created_utc: str = field(default_factory=lambda: datetime.now(timezone.utc).isoformat(timespec="seconds"))
 

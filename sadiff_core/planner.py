@@ -24,6 +24,9 @@ import numpy as np
 
 from robot.camera import Observation
 from sadiff_core.actions import ActionConfig, MotionRecorder, ObjectGeometry, plan_motion
+from sadiff_core.actions.primitives import SKILL_PRIMITIVES
+from sadiff_core.actions.sweep import SweepConfig
+from sadiff_core.language.lexicon import asks_to_cover
 from sadiff_core.language.scope import INSTRUCTIONS_FILE, Fit, InstructionFit, load_instruction_bank
 from sadiff_core.lifting.lift import LiftedFlows, LiftSettings, lift_flows
 from sadiff_core.lifting.templates import SkillTemplates
@@ -116,6 +119,8 @@ class PlannerConfig:
             heads (9 and 30 tied); with the shipped classifier 1 / 3 / 9 / 30 give 96.7 / 96.9 /
             97.0 / 97.2 % TUNE skill (``sadiff-eval language --split tune --destination-odds X``).
         lift: :class:`LiftSettings` (λ, prior on/off). actions: :class:`ActionConfig`.
+        sweep: how a push sweeps a flat destination the instruction asks to have wiped
+            (:func:`sweeps_reference`); None: a wipe is a push onto its middle only.
         keypoints: the keypoint grid. return_intermediates: keep every DDIM step's flow.
     """
 
@@ -131,6 +136,7 @@ class PlannerConfig:
     guidance_scale: float = 1.0
     lift: LiftSettings = LiftSettings()
     actions: ActionConfig = ActionConfig()
+    sweep: SweepConfig | None = SweepConfig()
     keypoints: KeypointConfig = KeypointConfig()
     return_intermediates: bool = False
 
@@ -459,6 +465,7 @@ class Planner:
         else:
             order = [int(i) for i in np.argsort(lifted.score, kind="stable")] if cfg.fallback else [lifted.best]
             order = [i for i in order if np.isfinite(lifted.score[i]) or i == lifted.best]
+        sweep = cfg.sweep if cfg.sweep is not None and ref_geom is not None and sweeps_reference(proposal) else None
         first = None
         for b in order:
             motion = plan_motion(
@@ -468,6 +475,7 @@ class Planner:
                 lifted.T_base_rel[b],
                 ref_geom,
                 cfg.actions,
+                sweep=sweep,
             )
             first = first or (b, motion)
             if motion.feasible:
@@ -508,6 +516,7 @@ class Planner:
             timings_s=timings,
             intermediates_px=None if proposal.intermediates_px is None else proposal.intermediates_px[:, b],
             prior_base_m=prior,
+            sweeps_area=sweep is not None,
         )
 
 
@@ -579,6 +588,28 @@ FLAT_DESTINATION_M = 0.005
 this over the table lies flat on it: a marker, a stain (0.8 mm); a plate stands 10–16 mm."""
 
 
+def lies_flat(reference_points_base_m: np.ndarray | None) -> bool:
+    """Whether observed points (n, 3), base frame, lie flat on the table (:data:`FLAT_DESTINATION_M`)."""
+    if reference_points_base_m is None or len(reference_points_base_m) == 0:
+        return False
+    return float(np.percentile(reference_points_base_m[:, 2], 90)) < FLAT_DESTINATION_M
+
+
+def sweeps_reference(proposal: "Proposal") -> bool:
+    """Whether the proposal's push goes on sweeping its destination: the instruction asks for a
+    surface to be gone over ("wipe the stain with the sponge": :func:`~sadiff_core.language.lexicon.asks_to_cover`),
+    the skill pushes, and the destination lies flat on the table (:func:`lies_flat`).
+
+    The flow model has no wiping skill: it reads a wipe as a push (the paper's explanation) and
+    pushes the sponge onto the stain's middle, covering a third to a half of it. The sweep's
+    strokes (:mod:`sadiff_core.actions.sweep`) cover the rest."""
+    return (
+        SKILL_PRIMITIVES.get(proposal.skill) is SKILL_PRIMITIVES["pushing"]
+        and asks_to_cover(proposal.instruction)
+        and lies_flat(proposal.reference_points_base_m)
+    )
+
+
 def destination_evidence(reference_points_base_m: np.ndarray | None, odds: float) -> dict[str, float]:
     """What the destination says of a move: skill → odds multiplier ({} where there is none).
 
@@ -594,8 +625,7 @@ def destination_evidence(reference_points_base_m: np.ndarray | None, odds: float
     """
     if reference_points_base_m is None or len(reference_points_base_m) == 0 or odds <= 1.0:
         return {}
-    flat = float(np.percentile(reference_points_base_m[:, 2], 90)) < FLAT_DESTINATION_M
-    return {"pushing": odds} if flat else {"pick_place": odds}
+    return {"pushing": odds} if lies_flat(reference_points_base_m) else {"pick_place": odds}
 
 
 def join_skill_evidence(

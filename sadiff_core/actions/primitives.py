@@ -23,6 +23,7 @@ and not executed.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import partial
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -45,6 +46,7 @@ from sadiff_core.actions.geometry import ObjectGeometry
 from sadiff_core.actions.recorder import MotionRecorder
 from sadiff_core.actions.retime import RetimeConfig, moving_span, retime
 from sadiff_core.actions.smoothing import SmoothingConfig, smooth_to_limits
+from sadiff_core.actions.sweep import Stroke, SweepConfig, plan_strokes
 
 __all__ = ["ActionConfig", "MotionPlan", "plan_motion", "SKILL_PRIMITIVES"]
 
@@ -594,7 +596,9 @@ def _mouth_over(T_pour: np.ndarray, mouth_base_m: np.ndarray, ref: ObjectGeometr
     return out
 
 
-def _pushing(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
+def _pushing(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems, sweep: SweepConfig | None = None) -> None:
+    """Push the object along the lifted path; with ``sweep``, go on sweeping the flat reference
+    area with it in straight strokes (:mod:`sadiff_core.actions.sweep`)."""
     c0 = geom.centre_base_m
     c_path = np.einsum("tij,j->ti", T_rel[:, :3, :3], c0) + T_rel[:, :3, 3]
     a, b = moving_span(T_rel, cfg.retime)
@@ -603,6 +607,13 @@ def _pushing(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
         problems.append("the lifted path does not move the object: nothing to push")
         return
     u = np.r_[disp / np.linalg.norm(disp), 0.0]
+    if sweep is not None:
+        # A push the strokes go on from is made straight (the lifted path's chord): the face
+        # keeps its heading, so a lifted path's sideways drift moves the face, not the object,
+        # and the strokes would start from where the object is not (2–4 cm off on the
+        # development seeds).
+        s = np.clip((c_path - c_path[a]) @ u / float(np.linalg.norm(disp)), 0.0, 1.0)
+        c_path = c_path[a] + s[:, None] * (c_path[b] - c_path[a])
     b = _push_end(c_path, a, b, geom, ref, u, cfg)
     gap = 0.03
     back0, back1 = _push_backs(geom, u, cfg)
@@ -644,15 +655,83 @@ def _pushing(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
     rec.mark("follow")
     # Tracked once: the push path is timed at the push speed already (retries would repeat it).
     _follow_path(rec, lambda f: path, "pushing along the lifted path", problems, cfg, slowdowns=(1.0,))
+    last = u
+    if sweep is not None and ref is not None:
+        along, across = _settled_extents(geom, u, cfg)
+        strokes, _, _ = plan_strokes(ref, c_path[a : b + 1, :2], u[:2], along, across, sweep)
+        last = _sweep_strokes(
+            rec, strokes, u, (along, across), (z_push, z_above), gap, sweep.stroke_speed_m_s, cfg, problems
+        )
     rec.mark("release")
     rec.wait(0.2)
     T = rec.commanded_tcp()
     T1 = T.copy()
-    T1[:3, 3] -= 0.02 * u
+    T1[:3, 3] -= 0.02 * last
     _follow(rec, _linear(rec, T1, 0.4), "backing off", problems, cfg, transit=True)
     T2 = T1.copy()
     T2[2, 3] += 0.07
     _follow(rec, _linear(rec, T2, 0.6), "lifting off", problems, cfg, transit=True)
+
+
+def _settled_extents(geom: ObjectGeometry, u: np.ndarray, cfg: ActionConfig) -> tuple[float, float]:
+    """(along, across): a pushed object's half extents along the push ``u`` (3,) and across it
+    once it lies flush with the face (:func:`_push_backs`); a round one keeps its reaches."""
+    side = np.array([-u[1], u[0], 0.0])
+    if geom.footprint_fill < cfg.box_min_fill:
+        return geom.reach_m(-u), geom.reach_m(side)
+    if abs(float(geom.major_axis @ u)) >= abs(float(geom.minor_axis @ u)):
+        return geom.half_major_m, geom.half_minor_m
+    return geom.half_minor_m, geom.half_major_m
+
+
+def _sweep_strokes(
+    rec,
+    strokes: list[Stroke],
+    u: np.ndarray,
+    halves: tuple[float, float],
+    heights,
+    gap: float,
+    speed_m_s: float,
+    cfg,
+    problems,
+) -> np.ndarray:
+    """Push the tool along ``strokes`` (after the flow's push along ``u`` (3,)); ``halves`` its
+    half extents (along u, across u), ``heights`` (pushing, above) the TCP's. A stroke in a new
+    direction backs off, rises, comes down behind the tool and pushes; one straight on goes on
+    pushing. Returns the last stroke's direction (3,)."""
+    z_push, z_above = heights
+    last = u
+    for k, s in enumerate(strokes):
+        d = np.r_[s.direction, 0.0]
+        behind = (halves[0] if abs(float(d @ u)) > 0.5 else halves[1]) + FACE_HALF_M
+        face_end = s.end_xy - s.direction * behind
+        if s.approach:
+            T = rec.commanded_tcp()
+            T[:3, 3] -= 0.02 * last
+            T[2, 3] = z_above
+            _follow(rec, _linear(rec, T, 0.5), f"backing off before stroke {k + 1}", problems, cfg, transit=True)
+            face_start = s.start_xy - s.direction * (behind + gap)
+            best = None
+            yaw0 = wrap_grasp_yaw(float(np.arctan2(d[1], d[0])))
+            for yaw in (yaw0, yaw0 - np.pi if yaw0 > 0 else yaw0 + np.pi):
+                Rf = top_down(yaw)
+                above, down = pose(Rf, [*face_start, z_above]), pose(Rf, [*face_start, z_push])
+                end = pose(Rf, [*face_end, z_push])
+                q, _ = rec.ik.solve(rec.q_cmd, above)
+                _, err = rec.ik.track(q, np.stack([down, end]), stride=1, substeps=cfg.ik_substeps)
+                if best is None or err.max() < best[0]:
+                    best = (float(err.max()), above, down)
+            _, above, down = best
+            if not rec.move_to_joint(above):
+                problems.append(f"the pose above stroke {k + 1} of the sweep is unreachable")
+            _follow(rec, _linear(rec, down, 0.6), f"descent before stroke {k + 1}", problems, cfg)
+        T = rec.commanded_tcp()
+        T[:2, 3] = face_end
+        T[2, 3] = z_push
+        dist = float(np.linalg.norm(T[:3, 3] - rec.commanded_tcp()[:3, 3]))
+        _follow(rec, _linear(rec, T, max(dist / speed_m_s, 0.3)), f"sweeping stroke {k + 1}", problems, cfg)
+        last = d
+    return last
 
 
 def _push_end(
@@ -954,20 +1033,27 @@ def plan_motion(
     T_base_rel: np.ndarray,
     reference: ObjectGeometry | None = None,
     cfg: ActionConfig | None = None,
+    sweep: SweepConfig | None = None,
 ) -> MotionPlan:
     """Record the whole motion of ``skill`` for a target lifted along ``T_base_rel`` (T, 4, 4).
 
     Args:
         rec: a recorder at the robot's current commanded state.
         target, reference: the target's and the task's other object's measured geometry.
+        sweep: a push goes on sweeping the (flat) reference with the target (a wipe); None: not.
     """
     if skill not in SKILL_PRIMITIVES:
         raise ValueError(f"no motion primitive for skill {skill!r}; known: {', '.join(SKILL_PRIMITIVES)}")
+    primitive = SKILL_PRIMITIVES[skill]
+    if sweep is not None:
+        if primitive is not _pushing:
+            raise ValueError(f"only a push sweeps an area; {skill!r} does not")
+        primitive = partial(_pushing, sweep=sweep)
     cfg = cfg or ActionConfig()
     problems: list[str] = []
     start = rec.n_ticks
     q_before, grip_before = rec.q_cmd.copy(), rec.grip_cmd
-    SKILL_PRIMITIVES[skill](rec, target, np.asarray(T_base_rel, np.float64), reference, cfg, problems)
+    primitive(rec, target, np.asarray(T_base_rel, np.float64), reference, cfg, problems)
     q, g = rec.trajectory()
     q, g = q[start:], g[start:]
     marks = {k: v - start for k, v in rec.marks.items() if v >= start}

@@ -8,7 +8,17 @@ filler words that ask for nothing.
 
 from __future__ import annotations
 
-__all__ = ["OBJECT_NOUNS", "SPELLING", "FILLER_WORDS", "POSSESSIVE_DETERMINERS", "is_object_noun"]
+import re
+
+__all__ = [
+    "OBJECT_NOUNS",
+    "SPELLING",
+    "FILLER_WORDS",
+    "POSSESSIVE_DETERMINERS",
+    "COVER_VERBS",
+    "is_object_noun",
+    "asks_to_cover",
+]
 
 OBJECT_NOUNS = frozenset(
     """
@@ -58,6 +68,22 @@ hey hi hello ok okay robot robo buddy mate sir for me you could can would will g
 """Words that ask for nothing (politeness, manner, address)."""
 
 POSSESSIVE_DETERMINERS = ("its", "his", "her", "their", "my", "your", "our")
+
+COVER_VERBS = frozenset(
+    """
+wipe wipes wiped wiping clean cleans cleaned cleaning scrub scrubs scrubbed scrubbing rub rubs rubbed rubbing
+mop mops mopped mopping scour scours scoured scouring polish polishes polished polishing swab swabs swabbed
+swabbing buff buffs buffed buffing dab dabs dabbed dabbing
+""".split()
+)
+"""Verbs that ask for a surface to be gone over, not an object to be moved somewhere: "wipe the
+stain with the sponge" wants the stain covered. ("Sweep" is left out: "sweep the puck onto the
+marker" is a push.)"""
+
+
+def asks_to_cover(text: str) -> bool:
+    """Whether ``text`` (an instruction) asks for a surface to be gone over (:data:`COVER_VERBS`)."""
+    return any(w in COVER_VERBS for w in re.findall(r"[a-z]+", text.lower()))
 
 
 def is_object_noun(word: str) -> bool:
