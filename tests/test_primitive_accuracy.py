@@ -7,10 +7,14 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from robot.motion import top_down
 from sadiff_core.actions import ActionConfig, ObjectGeometry
 from sadiff_core.actions.primitives import (
     _about_approach_axis,
+    _leaning,
     _mouth_over,
+    _open_top,
+    _over_the_top,
     _push_backs,
     _push_end,
     _push_height,
@@ -250,3 +254,72 @@ def test_a_door_seen_by_its_top_edge_is_pinched_there_at_the_end_away_from_its_h
     assert other[0][1] == pytest.approx(-0.10 + cfg.edge_inset_m, abs=0.01)
     # A door seen whole (20 cm of it high) keeps the handle grasp.
     assert _edge_pinch(ObjectGeometry.from_points(_door_edge_points(height=0.20)), _turn_about(R, hinge), cfg) is None
+
+
+def _vessel_points(centre, radius, height, lid: bool, n=600, seed=0) -> np.ndarray:
+    """(n, 3) a cylinder's outer wall facing the camera (−x half), and a filled top disc where it
+    has a ``lid`` (a can), only the rim where it is open (a cup)."""
+    rng = np.random.default_rng(seed)
+    a = rng.uniform(np.pi / 2, 3 * np.pi / 2, n)
+    wall = np.c_[radius * np.cos(a), radius * np.sin(a), rng.uniform(0.0, height, n)]
+    b = rng.uniform(0, 2 * np.pi, n // 2)
+    r = radius * (np.sqrt(rng.random(n // 2)) if lid else rng.uniform(0.85, 1.0, n // 2))
+    top = np.c_[r * np.cos(b), r * np.sin(b), np.full(n // 2, height)]
+    return np.concatenate([wall, top]) + np.asarray(centre, float)
+
+
+def test_an_open_vessel_is_told_from_a_can_by_its_seen_middle():
+    cfg = ActionConfig()
+    cup = ObjectGeometry.from_points(_vessel_points([0.5, 0.0, 0.0], 0.028, 0.10, lid=False))
+    can = ObjectGeometry.from_points(_vessel_points([0.5, 0.0, 0.0], 0.03, 0.09, lid=True))
+    short_cup = ObjectGeometry.from_points(_vessel_points([0.5, 0.0, 0.0], 0.03, 0.06, lid=False))
+    assert _open_top(cup, cfg) and not _open_top(can, cfg) and not _open_top(short_cup, cfg)
+
+
+def test_a_vessel_held_from_the_side_ends_over_the_destinations_top_and_the_push_of_a_tall_one_leans():
+    cfg = ActionConfig()
+    cup = ObjectGeometry.from_points(_vessel_points([0.45, 0.1, 0.0], 0.028, 0.10, lid=False))
+    bowl = ObjectGeometry.from_points(_disc_points([0.60, -0.1, 0.0], 0.08, 0.06))
+    T_rel = np.tile(np.eye(4), (21, 1, 1))
+    T_rel[:, :3, 3] = np.linspace([0, 0, 0], [0.15, -0.2, 0.0], 21)  # onto the bowl's middle, down on its floor
+    out = _over_the_top(T_rel, cup, bowl, cfg)
+    bottom_end = out[-1, 2, 3] + cup.bottom_z_m
+    assert bottom_end == pytest.approx(bowl.top_z_m + cfg.place_drop_m, abs=1e-6)
+    assert out[0, 2, 3] == 0.0 and np.allclose(out[:, :2, 3], T_rel[:, :2, 3]), "it rises on the way, not sideways"
+    lifted = T_rel.copy()
+    lifted[:, 2, 3] += 0.2
+    assert np.allclose(_over_the_top(lifted, cup, bowl, cfg), lifted), "an end high enough stands"
+
+    u = np.array([np.cos(0.7), np.sin(0.7), 0.0])
+    for R in (top_down(0.7), top_down(0.7 - np.pi)):  # either way the face is turned
+        Rl = _leaning(R, u, cfg.push_lean_rad)
+        assert float(Rl[:, 2] @ u) == pytest.approx(np.sin(cfg.push_lean_rad)), "the fingertips lead the push"
+        assert np.allclose(Rl[:, 1], R[:, 1]), "the lean is about the fingers' closing axis"
+    assert np.allclose(_leaning(top_down(0.7), u, 0.0), top_down(0.7))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "task, seed, skill",
+    [
+        ("pour_glass_tray", 500005, "pick_place"),  # grasped from above, the glass swung over in the hand
+        ("pour_mug_pot", 500004, "pushing"),  # pushed upright, the mug tipped over
+    ],
+)
+def test_a_pouring_scene_instructed_to_place_or_push_its_vessel_succeeds(task, seed, skill):
+    from sadiff_core.eval.rollout import RolloutSpec, run_rollout
+    from sadiff_core.model.counterfactual import adaptation_instruction
+
+    r = run_rollout(
+        RolloutSpec(
+            task=task,
+            seed=seed,
+            variant="train",
+            checkpoint="checkpoints/sadiff_flow",
+            judge_skill=skill,
+            instruction=adaptation_instruction(task, seed, "train", skill),
+        )
+    )
+    assert r["error"] == "", r.get("traceback")
+    assert r["skill"] == skill and r["feasible"], r["problems"]
+    assert r["success"], r.get("progress")

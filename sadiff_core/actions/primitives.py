@@ -85,6 +85,10 @@ class ActionConfig:
             slid onto: the push ends where the object's front comes within ``push_stop_m`` of
             its seen points (:func:`_push_end`). A pushed cup driven on into a bowl's wall
             climbs it or tips.
+        push_lean_rad: an object ``push_tall_m`` tall or more is pushed with the fingers leaning
+            back this far from the push (:func:`_leaning`): upright, the whole finger meets a
+            cup's wall up to 7 cm high, over its centre of mass, and 8 of 25 cups and mugs
+            pushed to a bowl or pot tipped over (pouring scenes instructed to push, development seeds).
         push_tall_m: an object at least this tall is pushed higher than the table's
             clearance (:func:`_push_height`; every pushing task's object is under 4.5 cm).
         ball_fit_rms: points within this fraction of the radius (rms) of their least-squares
@@ -120,6 +124,8 @@ class ActionConfig:
         place_solid_share, place_solid_fill: a destination standing ``place_wall_m`` or more
             whose top covers these shares of its seen footprint's cells and of its rectangle is
             solid (a block to stack on): its top is its floor (:func:`_solid_top`).
+        vessel_min_height_m: a round object at least this tall whose middle the camera does
+            not see filled at its top is an open vessel, picked from the side (:func:`_side_pick`).
         pour_hold_s: the pour holds its most tipped pose this long (the oracle's 1.2 s).
         pour_aim_short: at the most tipped pose the mouth is this fraction of the destination's
             radius short of its middle (the oracle's 0.4: the contents leave moving onward).
@@ -143,6 +149,7 @@ class ActionConfig:
     push_wall_m: float = 0.008
     push_stop_m: float = 0.005
     push_tall_m: float = 0.06
+    push_lean_rad: float = 0.35
     ball_fit_rms: float = 0.08
     box_min_fill: float = 0.83
     regular_openings: bool = True
@@ -164,6 +171,7 @@ class ActionConfig:
     place_solid_fill: float = 0.2
     place_clear_m: float = 0.01
     place_lower_m: float = 0.02
+    vessel_min_height_m: float = 0.08
     pour_hold_s: float = 1.2
     pour_aim_short: float = 0.4
     pour_mouth_clearance_m: float = 0.03
@@ -299,6 +307,13 @@ def _pick_place(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
     ball_c, ball_r, ball_rms = geom.sphere_fit()
     ball = ball_rms <= cfg.ball_fit_rms * ball_r and ball_r <= 1.5 * geom.half_major_m
     round_ = ball or geom.half_major_m < 1.15 * geom.half_minor_m
+    if round_ and not ball and _open_top(geom, cfg):
+        trial, trial_problems = rec.fork(), []
+        _side_pick(trial, geom, T_rel, ref, cfg, trial_problems)
+        if not trial_problems:
+            rec.absorb(trial)
+            return
+        # Where the arm cannot carry it held from the side, it is picked from above after all.
     yaw = (
         0.0 if round_ else float(np.arctan2(-geom.minor_axis[0], geom.minor_axis[1]))
     )  # fingers close along the minor axis
@@ -329,8 +344,83 @@ def _pick_place(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
     _follow(rec, _linear(rec, up, 0.7), "retreat", problems, cfg, transit=True)
 
 
+def _open_top(geom: ObjectGeometry, cfg: ActionConfig) -> bool:
+    """Whether a round object is an open vessel (a cup, a glass): few of its points near its
+    middle (within half its minor half extent, from above) lie at its top. A can's or a jar's
+    lid fills its middle (all of them at the top on the development seeds); the camera sees a
+    cup's rim and outer wall, and none of its middle."""
+    pts = geom.points_base_m
+    inner = np.linalg.norm(pts[:, :2] - geom.centre_base_m[:2], axis=1) <= 0.5 * geom.half_minor_m
+    if not inner.any():
+        return geom.height_m >= cfg.vessel_min_height_m
+    return float(np.mean(pts[inner, 2] >= geom.top_z_m - 0.01)) < 0.5 and geom.height_m >= cfg.vessel_min_height_m
+
+
+def _side_pick(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
+    """Pick an open vessel from the side at mid-height, carry it upright and set it down.
+
+    From above, the fingers would close across its middle with the palm's underside (3.7 cm
+    over the fingertips' pads) below the rim of a glass 10–11 cm tall: the palm presses the
+    rim as it comes down and the glass swings over in the hand (pouring scenes instructed to
+    pick and place, development seeds); held 3 cm under the rim instead, it slipped out. The
+    pour's side grasp holds it (:func:`~robot.grasps.side_grasp_plan`)."""
+    c = geom.centre_base_m
+    grasp_z = geom.bottom_z_m + 0.5 * geom.height_m
+    try:
+        R, d, q_pre = side_grasp_plan(rec, np.array([c[0], c[1], grasp_z]))
+    except RuntimeError:
+        problems.append("no reachable side grasp of the vessel")
+        return
+    T_grasp = pose(R, [c[0], c[1], grasp_z])
+    pre, pre2 = pre_grasps(T_grasp, d)
+    if not rec.move_to_joint(pre, q_seed=q_pre):
+        problems.append("the pre-grasp above the vessel is unreachable")
+    _follow(rec, _linear(rec, pre2, 0.8), "descent beside the vessel", problems, cfg, transit=True)
+    _follow(rec, _linear(rec, T_grasp, 0.8), "approach to the side grasp", problems, cfg)
+    rec.mark("grasp")
+    rec.grip(close=True, duration_s=0.6, squeeze_to_m=max(0.0, _vessel_radius_m(geom) - 0.012))
+    rec.mark("follow")
+    if ref is not None and cfg.place_on_seen_floor:
+        T_rel = _release_over(T_rel, T_grasp, geom, ref, cfg, turn_palm=False)
+    if ref is not None:
+        T_rel = _over_the_top(T_rel, geom, ref, cfg)
+    _follow_path(rec, lambda f: _carried(T_rel, T_grasp, cfg, f), "carrying along the lifted path", problems, cfg)
+    rec.mark("release")
+    rec.grip(close=False, duration_s=0.5)
+    T = rec.commanded_tcp()
+    back = T.copy()
+    back[:3, 3] -= 0.06 * T[:3, 2]  # out along the approach, clear of the rim
+    _follow(rec, _linear(rec, back, 0.6), "backing off the vessel", problems, cfg, transit=True)
+    up = back.copy()
+    up[2, 3] += 0.1
+    _follow(rec, _linear(rec, up, 0.6), "retreat", problems, cfg, transit=True)
+
+
+def _over_the_top(T_rel: np.ndarray, geom: ObjectGeometry, ref: ObjectGeometry, cfg: ActionConfig) -> np.ndarray:
+    """T_rel (T, 4, 4), raised so that the object's bottom ends ``place_drop_m`` over the
+    destination's seen top, where it ends lower: a hand holding it from the side cannot follow
+    it down into a bowl (the arm cannot reach a level hand that low over the bowl's middle: 6
+    of 25 pouring scenes instructed to pick and place, development seeds). The rise grows over
+    the first half of the path, as in :func:`_release_over`."""
+    c0 = geom.centre_base_m
+    c_path = np.einsum("tij,j->ti", T_rel[:, :3, :3], c0) + T_rel[:, :3, 3]
+    rise = ref.top_z_m + cfg.place_drop_m - (c_path[-1, 2] - (c0[2] - geom.bottom_z_m))
+    if rise <= 0:
+        return T_rel
+    travelled = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(c_path, axis=0), axis=1))]
+    w = np.clip(2.0 * travelled / max(travelled[-1], 1e-9), 0.0, 1.0)
+    out = T_rel.copy()
+    out[:, 2, 3] += rise * w
+    return out
+
+
 def _release_over(
-    T_rel: np.ndarray, T_grasp: np.ndarray, geom: ObjectGeometry, ref: ObjectGeometry, cfg: ActionConfig
+    T_rel: np.ndarray,
+    T_grasp: np.ndarray,
+    geom: ObjectGeometry,
+    ref: ObjectGeometry,
+    cfg: ActionConfig,
+    turn_palm: bool = True,
 ) -> np.ndarray:
     """T_rel (T, 4, 4), its end moved where the destination is seen to take things, if the lifted end misses it.
 
@@ -350,7 +440,8 @@ def _release_over(
     the floor: dropped from over a drawer's front, an apple rolls onto the wall or out. On the
     way the hand (held at ``T_grasp`` (4, 4) in the object's first pose) turns its palm, which
     spans 20 cm along the fingers, along the destination's longer side: turned across a
-    drawer, it strikes the front or the section beside.
+    drawer, it strikes the front or the section beside. (``turn_palm`` False: a hand holding
+    from the side, whose palm is beside the object, does not turn.)
 
     A destination the model never saw as one (an open drawer, up to 18 cm up in the cabinet)
     leaves the flow ending on the table in front of it.
@@ -388,7 +479,7 @@ def _release_over(
     s_ = travelled / max(travelled[-1], 1e-9)
     w = np.c_[s_, s_, np.clip(2.0 * s_, 0.0, 1.0)]
     out = T_rel.copy()
-    if walled:
+    if walled and turn_palm:
         finger = (T_rel[-1] @ T_grasp)[:3, 1]
         turn = float(np.arctan2(ref.major_axis[1], ref.major_axis[0]) - np.arctan2(finger[1], finger[0]))
         turn = (turn + np.pi / 2) % np.pi - np.pi / 2  # the palm is the same turned half a turn
@@ -630,24 +721,31 @@ def _pushing(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems, sweep: SweepC
     behind = back0 + FACE_HALF_M + settle * (back1 - back0)
     face_path = c_path[a : b + 1, :2] - u[:2] * behind[:, None]
     follow_pts = np.r_[[[*start, z_push]], np.c_[face_path, np.full(b - a + 1, z_push)]]
-    best = None
     yaw0 = wrap_grasp_yaw(heading)
-    for yaw in (yaw0, yaw0 - np.pi if yaw0 > 0 else yaw0 + np.pi):
-        Rf = top_down(yaw)
-        frames = np.tile(np.eye(4), (len(follow_pts), 1, 1))
-        frames[:, :3, :3], frames[:, :3, 3] = Rf, follow_pts
-        cfg_push = RetimeConfig(
-            speed_m_s=cfg.push_speed_m_s, turn_rad_s=cfg.retime.turn_rad_s, dt_s=cfg.retime.dt_s, smooth_window=0
-        )
-        path = retime(frames, cfg_push)
-        above, down = pose(Rf, [*start, z_above]), pose(Rf, [*start, z_push])
-        q, ok = rec.ik.solve(rec.q_cmd, above)
-        _, err = rec.ik.track(
-            q, np.concatenate([_linear_from(above, down, 0.8), path]), stride=cfg.ik_stride, substeps=cfg.ik_substeps
-        )
-        if best is None or err.max() < best[0]:
-            best = (float(err.max()), above, down, path)
-    _, above, down, path = best
+    lean = cfg.push_lean_rad if geom.height_m >= cfg.push_tall_m else 0.0
+    tried = []  # (error, leaning, above, down, path)
+    for ln in (lean, 0.0) if lean else (0.0,):  # upright where the arm cannot lean
+        for yaw in (yaw0, yaw0 - np.pi if yaw0 > 0 else yaw0 + np.pi):
+            Rf = _leaning(top_down(yaw), u, ln)
+            # The fingertips stay where an upright hand's would be; the TCP moves with the lean.
+            shift = TIP_BELOW_TCP_M * (np.array([0.0, 0.0, -1.0]) - Rf[:, 2])
+            frames = np.tile(np.eye(4), (len(follow_pts), 1, 1))
+            frames[:, :3, :3], frames[:, :3, 3] = Rf, follow_pts + shift
+            cfg_push = RetimeConfig(
+                speed_m_s=cfg.push_speed_m_s, turn_rad_s=cfg.retime.turn_rad_s, dt_s=cfg.retime.dt_s, smooth_window=0
+            )
+            path = retime(frames, cfg_push)
+            above, down = pose(Rf, np.r_[start, z_above] + shift), pose(Rf, np.r_[start, z_push] + shift)
+            q, ok = rec.ik.solve(rec.q_cmd, above)
+            _, err = rec.ik.track(
+                q,
+                np.concatenate([_linear_from(above, down, 0.8), path]),
+                stride=cfg.ik_stride,
+                substeps=cfg.ik_substeps,
+            )
+            tried.append((float(err.max()), bool(ln), above, down, path))
+    leaning = [t for t in tried if t[1] and t[0] <= cfg.max_track_error_m]
+    _, _, above, down, path = min(leaning or tried, key=lambda t: t[0])
     if not rec.move_to_joint(above):
         problems.append("the pose above the push start is unreachable")
     _follow(rec, _linear(rec, down, 0.8), "descent behind the object", problems, cfg)
@@ -671,6 +769,17 @@ def _pushing(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems, sweep: SweepC
     T2 = T1.copy()
     T2[2, 3] += 0.07
     _follow(rec, _linear(rec, T2, 0.6), "lifting off", problems, cfg, transit=True)
+
+
+def _leaning(R_down: np.ndarray, u: np.ndarray, lean_rad: float) -> np.ndarray:
+    """(3, 3) a downward TCP orientation ``R_down`` pitched about its y axis so that the fingers
+    lean back from the push ``u`` (3,) by ``lean_rad``: their tips lead, and only the tips meet a
+    tall object's wall."""
+    if not lean_rad:
+        return R_down
+    sign = 1.0 if float(R_down[:, 0] @ u) >= 0.0 else -1.0
+    c, s_ = np.cos(sign * lean_rad), np.sin(sign * lean_rad)
+    return R_down @ np.array([[c, 0.0, s_], [0.0, 1.0, 0.0], [-s_, 0.0, c]])
 
 
 def _settled_extents(geom: ObjectGeometry, u: np.ndarray, cfg: ActionConfig) -> tuple[float, float]:

@@ -40,6 +40,20 @@ class MotionRecorder(ArmCommander):
         """A recorder starting from another commander's commanded state (e.g. an episode's)."""
         return cls(arm.robot, arm.ik, arm.q_cmd, arm.grip_cmd)
 
+    def fork(self) -> "MotionRecorder":
+        """A recorder from this one's commanded state, with nothing recorded: a motion tried on it
+        is kept with :meth:`absorb` or dropped."""
+        return MotionRecorder(self.robot, self.ik, self.q_cmd, self.grip_cmd)
+
+    def absorb(self, other: "MotionRecorder") -> None:
+        """Append what ``other`` (a :meth:`fork` of this recorder) recorded, marks included, and
+        take on its commanded state."""
+        n = len(self.q)
+        self.q.extend(other.q)
+        self.gripper_m.extend(other.gripper_m)
+        self.marks.update({k: v + n for k, v in other.marks.items()})
+        self.q_cmd, self.grip_cmd = other.q_cmd.copy(), other.grip_cmd
+
     def tick(self) -> None:
         self.q.append(self.q_cmd.copy())
         self.gripper_m.append(self.grip_cmd)
