@@ -323,3 +323,18 @@ def test_a_pouring_scene_instructed_to_place_or_push_its_vessel_succeeds(task, s
     assert r["error"] == "", r.get("traceback")
     assert r["skill"] == skill and r["feasible"], r["problems"]
     assert r["success"], r.get("progress")
+
+
+def test_a_box_wider_than_the_open_hand_is_not_picked_and_the_plan_says_why():
+    from robot.robots import robot_config
+    from sadiff_core.actions import MotionRecorder, plan_motion
+
+    class _NoIK:  # the check comes before any motion: nothing may be solved
+        def __getattr__(self, name):
+            raise AssertionError(f"the IK was asked to {name}")
+
+    book = ObjectGeometry.from_points(_box_points([0.5, 0.0, 0.0], 0.09, 0.06, 0.03))
+    panda = robot_config("panda")
+    rec = MotionRecorder(panda, _NoIK(), np.zeros(len(panda.arm_joints)), 0.04)
+    motion = plan_motion(rec, "pick_place", book, np.tile(np.eye(4), (5, 1, 1)), cfg=ActionConfig(smoothing=None))
+    assert not motion.feasible and "cannot be picked up" in motion.problems[0] and "11." in motion.problems[0]

@@ -124,6 +124,10 @@ class ActionConfig:
         place_solid_share, place_solid_fill: a destination standing ``place_wall_m`` or more
             whose top covers these shares of its seen footprint's cells and of its rectangle is
             solid (a block to stack on): its top is its floor (:func:`_solid_top`).
+        grasp_span_margin_m: a box seen wider at its narrowest than the open hand's span by more
+            than this cannot be picked (the pushing scenes' books, 11–13 cm); the plan says so
+            instead of closing on nothing. (A round object's seen width is its front half's:
+            not judged.)
         vessel_min_height_m: a round object at least this tall whose middle the camera does
             not see filled at its top is an open vessel, picked from the side (:func:`_side_pick`).
         pour_hold_s: the pour holds its most tipped pose this long (the oracle's 1.2 s).
@@ -172,6 +176,7 @@ class ActionConfig:
     place_clear_m: float = 0.01
     place_lower_m: float = 0.02
     vessel_min_height_m: float = 0.08
+    grasp_span_margin_m: float = 0.005
     pour_hold_s: float = 1.2
     pour_aim_short: float = 0.4
     pour_mouth_clearance_m: float = 0.03
@@ -314,6 +319,13 @@ def _pick_place(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
             rec.absorb(trial)
             return
         # Where the arm cannot carry it held from the side, it is picked from above after all.
+    span_m = 2 * rec.robot.finger_open_m
+    if not round_ and 2 * geom.half_minor_m > span_m + cfg.grasp_span_margin_m:
+        problems.append(
+            f"the object is {100 * 2 * geom.half_minor_m:.1f} cm across at its narrowest and the open hand "
+            f"spans {100 * span_m:.0f} cm: it cannot be picked up (push it instead)"
+        )
+        return
     yaw = (
         0.0 if round_ else float(np.arctan2(-geom.minor_axis[0], geom.minor_axis[1]))
     )  # fingers close along the minor axis
