@@ -376,22 +376,9 @@ def _side_pick(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
     rim as it comes down and the glass swings over in the hand (pouring scenes instructed to
     pick and place, development seeds); held 3 cm under the rim instead, it slipped out. The
     pour's side grasp holds it (:func:`~robot.grasps.side_grasp_plan`)."""
-    c = geom.centre_base_m
-    grasp_z = geom.bottom_z_m + 0.5 * geom.height_m
-    try:
-        R, d, q_pre = side_grasp_plan(rec, np.array([c[0], c[1], grasp_z]))
-    except RuntimeError:
-        problems.append("no reachable side grasp of the vessel")
+    T_grasp = _side_grasp(rec, geom, 0.5, "vessel", cfg, problems)
+    if T_grasp is None:
         return
-    T_grasp = pose(R, [c[0], c[1], grasp_z])
-    pre, pre2 = pre_grasps(T_grasp, d)
-    if not rec.move_to_joint(pre, q_seed=q_pre):
-        problems.append("the pre-grasp above the vessel is unreachable")
-    _follow(rec, _linear(rec, pre2, 0.8), "descent beside the vessel", problems, cfg, transit=True)
-    _follow(rec, _linear(rec, T_grasp, 0.8), "approach to the side grasp", problems, cfg)
-    rec.mark("grasp")
-    rec.grip(close=True, duration_s=0.6, squeeze_to_m=max(0.0, _vessel_radius_m(geom) - 0.012))
-    rec.mark("follow")
     if ref is not None and cfg.place_on_seen_floor:
         T_rel = _release_over(T_rel, T_grasp, geom, ref, cfg, turn_palm=False)
     if ref is not None:
@@ -574,21 +561,9 @@ def _walled_floor_xy(ref: ObjectGeometry, floor: np.ndarray, radius_m: float, cf
 
 def _pouring(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
     c = geom.centre_base_m
-    grasp_z = geom.bottom_z_m + 0.6 * geom.height_m  # fingers clear of the beads' way out over the rim
-    try:
-        R, d, q_pre = side_grasp_plan(rec, np.array([c[0], c[1], grasp_z]))
-    except RuntimeError:
-        problems.append("no reachable side grasp of the container")
+    T_grasp = _side_grasp(rec, geom, 0.6, "container", cfg, problems)  # fingers clear of the beads' way out
+    if T_grasp is None:
         return
-    T_grasp = pose(R, [c[0], c[1], grasp_z])
-    pre, pre2 = pre_grasps(T_grasp, d)
-    if not rec.move_to_joint(pre, q_seed=q_pre):
-        problems.append("the pre-grasp above the container is unreachable")
-    _follow(rec, _linear(rec, pre2, 0.8), "descent beside the container", problems, cfg, transit=True)
-    _follow(rec, _linear(rec, T_grasp, 0.8), "approach to the side grasp", problems, cfg)
-    rec.mark("grasp")
-    rec.grip(close=True, duration_s=0.6, squeeze_to_m=max(0.0, _vessel_radius_m(geom) - 0.012))
-    rec.mark("follow")
     mouth_base_m = np.array([c[0], c[1], geom.top_z_m])
     preferred = _tilt_sign(T_rel, T_grasp, None if ref is None else ref.centre_base_m - c)
     # Either way of turning pours once the mouth is aimed (below); the way toward the
@@ -616,6 +591,29 @@ def _pouring(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
     _follow_path(rec, lambda f: _carried(T_pour[peak:], T_grasp, cfg, f), "turning back upright", problems, cfg)
     rec.mark("release")
     rec.wait(0.5)
+
+
+def _side_grasp(rec, geom: ObjectGeometry, height_share: float, what: str, cfg, problems) -> np.ndarray | None:
+    """Come down beside a vessel and close on it from the side, ``height_share`` of its height
+    up (:func:`~robot.grasps.side_grasp_plan`); returns the grasp's TCP pose (4, 4), or None
+    where there is no side grasp (the problem is recorded)."""
+    c = geom.centre_base_m
+    grasp_z = geom.bottom_z_m + height_share * geom.height_m
+    try:
+        R, d, q_pre = side_grasp_plan(rec, np.array([c[0], c[1], grasp_z]))
+    except RuntimeError:
+        problems.append(f"no reachable side grasp of the {what}")
+        return None
+    T_grasp = pose(R, [c[0], c[1], grasp_z])
+    pre, pre2 = pre_grasps(T_grasp, d)
+    if not rec.move_to_joint(pre, q_seed=q_pre):
+        problems.append(f"the pre-grasp above the {what} is unreachable")
+    _follow(rec, _linear(rec, pre2, 0.8), f"descent beside the {what}", problems, cfg, transit=True)
+    _follow(rec, _linear(rec, T_grasp, 0.8), "approach to the side grasp", problems, cfg)
+    rec.mark("grasp")
+    rec.grip(close=True, duration_s=0.6, squeeze_to_m=max(0.0, _vessel_radius_m(geom) - 0.012))
+    rec.mark("follow")
+    return T_grasp
 
 
 def _vessel_radius_m(geom: ObjectGeometry) -> float:
