@@ -24,7 +24,7 @@ import numpy as np
 
 from robot.camera import Observation
 from sadiff_core.actions import ActionConfig, MotionRecorder, ObjectGeometry, plan_motion
-from sadiff_core.actions.primitives import SKILL_PRIMITIVES
+from sadiff_core.actions.primitives import SKILL_PRIMITIVES, turn_fits_part
 from sadiff_core.actions.sweep import SweepConfig
 from sadiff_core.language.lexicon import asks_to_cover
 from sadiff_core.language.scope import INSTRUCTIONS_FILE, Fit, InstructionFit, load_instruction_bank
@@ -465,6 +465,9 @@ class Planner:
         else:
             order = [int(i) for i in np.argsort(lifted.score, kind="stable")] if cfg.fallback else [lifted.best]
             order = [i for i in order if np.isfinite(lifted.score[i]) or i == lifted.best]
+            if proposal.skill == "hinge_opening":  # samples whose turn the part can make come first
+                fits = {i: turn_fits_part(lifted.T_base_rel[i], target_geom, cfg.actions) for i in order}
+                order = [i for i in order if fits[i]] + [i for i in order if not fits[i]]
         sweep = cfg.sweep if cfg.sweep is not None and ref_geom is not None and sweeps_reference(proposal) else None
         first = None
         for b in order:

@@ -338,3 +338,25 @@ def test_a_box_wider_than_the_open_hand_is_not_picked_and_the_plan_says_why():
     rec = MotionRecorder(panda, _NoIK(), np.zeros(len(panda.arm_joints)), 0.04)
     motion = plan_motion(rec, "pick_place", book, np.tile(np.eye(4), (5, 1, 1)), cfg=ActionConfig(smoothing=None))
     assert not motion.feasible and "cannot be picked up" in motion.problems[0] and "11." in motion.problems[0]
+
+
+def test_a_door_seen_by_its_top_edge_turns_about_an_upright_line_not_a_lids_level_one():
+    from sadiff_core.actions.primitives import turn_fits_part
+
+    rng = np.random.default_rng(0)
+    strip = np.c_[rng.uniform(0.51, 0.524, 300), rng.uniform(-0.11, 0.11, 300), rng.uniform(0.225, 0.245, 300)]
+    door = ObjectGeometry.from_points(strip)
+    lid = ObjectGeometry.from_points(_box_points([0.5, 0.0, 0.12], 0.08, 0.16, 0.01))
+
+    def turn(axis, point, angle=1.4, T=20):
+        out = np.tile(np.eye(4), (T, 1, 1))
+        for k, a in enumerate(np.linspace(0.0, angle, T)):
+            R = Rotation.from_rotvec(a * np.asarray(axis, float)).as_matrix()
+            out[k, :3, :3], out[k, :3, 3] = R, np.asarray(point) - R @ np.asarray(point)
+        return out
+
+    upright = turn([0, 0, 1], [0.517, 0.11, 0.0])
+    level = turn([0, 1, 0], [0.61, 0.0, 0.235])  # a lid's, about a line behind the door at its top
+    assert turn_fits_part(upright, door) and not turn_fits_part(level, door)
+    assert turn_fits_part(level, lid), "a lid, seen whole from above, may turn about a level line"
+    assert turn_fits_part(np.tile(np.eye(4), (5, 1, 1)), door), "no turn: nothing to rule out"

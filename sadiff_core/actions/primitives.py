@@ -48,7 +48,7 @@ from sadiff_core.actions.retime import RetimeConfig, moving_span, retime
 from sadiff_core.actions.smoothing import SmoothingConfig, smooth_to_limits
 from sadiff_core.actions.sweep import Stroke, SweepConfig, plan_strokes
 
-__all__ = ["ActionConfig", "MotionPlan", "plan_motion", "SKILL_PRIMITIVES"]
+__all__ = ["ActionConfig", "MotionPlan", "plan_motion", "SKILL_PRIMITIVES", "turn_fits_part"]
 
 
 @dataclass(frozen=True)
@@ -112,6 +112,8 @@ class ActionConfig:
             edge only: no handle seen; 0.96–1 on the development seeds' doors) is pinched across
             its top edge, ``edge_inset_m`` in from its free end and ``edge_depth_m`` under its top
             (:func:`_edge_pinch`); False: grasped by what stands out, as a handle.
+        door_strip_m: a part seen by its top edge alone, thinner than this, is a door
+            (:func:`turn_fits_part`).
         place_on_seen_floor: a placement whose lifted end misses the destination goes over it
             (:func:`_release_over`); False: the lifted end stands.
         place_margin_m, place_drop_m, place_floor_m: a placement whose lifted end is not this
@@ -162,6 +164,7 @@ class ActionConfig:
     hinge_min_rad: float = 0.1
     hinge_side_min_m: float = 0.03
     edge_pinch: bool = True
+    door_strip_m: float = 0.03
     edge_only_share: float = 0.8
     edge_band_m: float = 0.03
     edge_inset_m: float = 0.03
@@ -1077,6 +1080,20 @@ def _edge_only(geom: ObjectGeometry, cfg: ActionConfig) -> bool:
     cabinet made one door of 17 look 18 cm high.)"""
     pts = geom.points_base_m
     return bool(np.mean(pts[:, 2] >= geom.top_z_m - cfg.edge_band_m) >= cfg.edge_only_share)
+
+
+def turn_fits_part(T_rel: np.ndarray, geom: ObjectGeometry, cfg: ActionConfig | None = None) -> bool:
+    """Whether a lifted hinged turn T_rel (T, 4, 4) can be the part's: a part seen by its top
+    edge alone as a thin strip (:func:`_edge_only`, under ``door_strip_m`` thick) is a door
+    standing at its fixture's front, and turns about an upright line; a turn about a level one
+    is a lid's. On the development seeds the flow turned a safe's door (an unseen category) like
+    a chest's lid in 6 of 8 scenes, about a line 9 cm behind the door at its top: the hand then
+    sought a handle on the edge and the door did not move."""
+    cfg = cfg or ActionConfig()
+    line = _turn_line(T_rel, cfg.hinge_min_rad)
+    if line is None or 2 * geom.half_minor_m > cfg.door_strip_m or not _edge_only(geom, cfg):
+        return True
+    return abs(float(line[1][2])) >= np.cos(cfg.hinge_snap_rad)
 
 
 def _turn_line(T_rel: np.ndarray, min_rad: float) -> tuple[np.ndarray, np.ndarray] | None:
