@@ -707,6 +707,8 @@ def _motion_verdict(plan: Plan, simulated: bool) -> str:
     text = f"Plan ready: {len(plan.q_rad)} ticks ({len(plan.q_rad) * plan.dt_s:.1f} s) on {plan.robot}."
     if plan.sweeps_area:
         text += " The instruction asks for its destination to be wiped: after the push, strokes sweep it."
+    if plan.notes:
+        text += " " + " ".join(n[0].upper() + n[1:] + "." for n in plan.notes)
     if not simulated:
         text += (
             " Planned on your own observation: there is no simulated scene to run it in; "

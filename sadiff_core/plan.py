@@ -23,6 +23,7 @@ Schema (``format`` = "sadiff-plan", ``version`` = 1):
 | lam, use_prior | float, bool | the prior weight λ and whether the prior was used |
 | prior_base_m | (T, 3) or null | the aligned prior φ of the best sample |
 | sweeps_area | bool | the push goes on sweeping its flat destination (a wipe: `sadiff_core.planner.sweeps_reference`) |
+| notes | [str] | what the motion left out and runs without (a sweep's strokes the arm cannot make) |
 | T_base_obj_rel | (T, 4, 4) | lifted T_{1→t} of the target, base frame |
 | centroid_base_m | (T, 3) | the target's lifted centroid per frame |
 | residual_px | (T,) | RMS reprojection error per frame; converged (T,) bool |
@@ -113,6 +114,7 @@ class Plan:
     intermediates_px: np.ndarray | None = None
     prior_base_m: np.ndarray | None = None
     sweeps_area: bool = False
+    notes: list[str] = field(default_factory=list)
     id: str = field(default_factory=lambda: uuid.uuid4().hex)
     created_utc: str = field(default_factory=lambda: datetime.now(timezone.utc).isoformat(timespec="seconds"))
 

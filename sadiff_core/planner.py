@@ -98,7 +98,9 @@ class PlannerConfig:
         n_samples: flow samples K (the best-lifting one is executed). steps: DDIM steps.
         fallback: when the best-lifting sample's motion is infeasible (the arm cannot follow
             it), plan the next-best sample's, in score order, up to all K; the plan records the
-            sample it executes in ``best``. False: only the best is tried.
+            sample it executes in ``best``. A motion that runs but leaves something out (its
+            ``notes``: a sweep's stroke the arm cannot make) is taken only where no later sample's
+            is whole. False: only the best is tried.
         check_skill: refuse a skill that cannot move the target (:func:`skill_misfit`).
         check_fit: refuse, before sampling, an instruction that asks for nothing the skills
             do (:class:`~sadiff_core.language.scope.InstructionFit`; not when the skill is
@@ -469,7 +471,7 @@ class Planner:
                 fits = {i: turn_fits_part(lifted.T_base_rel[i], target_geom, cfg.actions) for i in order}
                 order = [i for i in order if fits[i]] + [i for i in order if not fits[i]]
         sweep = cfg.sweep if cfg.sweep is not None and ref_geom is not None and sweeps_reference(proposal) else None
-        first = None
+        first = degraded = None
         for b in order:
             motion = plan_motion(
                 MotionRecorder(robot, ik, q0, grip0),
@@ -481,10 +483,12 @@ class Planner:
                 sweep=sweep,
             )
             first = first or (b, motion)
-            if motion.feasible:
+            if motion.feasible and not motion.notes:
                 break
-        else:  # nothing feasible: report the first tried (best-lifting) sample and why it cannot run
-            b, motion = first
+            if motion.feasible and degraded is None:
+                degraded = (b, motion)  # runs, but leaves something out: a later sample may not
+        else:  # nothing whole: the first that runs, else the first tried (best-lifting) and why it cannot run
+            b, motion = degraded or first
         timings["ik"] = time.perf_counter() - t
         q = motion.q_rad
         qd = np.gradient(q, motion.dt_s, axis=0) if len(q) > 1 else np.zeros_like(q)
@@ -520,6 +524,7 @@ class Planner:
             intermediates_px=None if proposal.intermediates_px is None else proposal.intermediates_px[:, b],
             prior_base_m=prior,
             sweeps_area=sweep is not None,
+            notes=motion.notes,
         )
 
 

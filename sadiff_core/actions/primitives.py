@@ -198,6 +198,8 @@ class MotionPlan:
         q_rad: (K, n) commanded joints per tick. gripper_m: (K,) commanded finger opening.
         T_base_tcp: (K, 4, 4) forward kinematics of ``q_rad``. dt_s: the tick.
         marks: named tick indices ("grasp", "follow", "release"). problems: what is unreachable.
+        notes: what the motion left out and still runs without (a sweep's strokes the arm
+            cannot make).
     """
 
     q_rad: np.ndarray
@@ -206,6 +208,7 @@ class MotionPlan:
     dt_s: float
     marks: dict[str, int]
     problems: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
 
     @property
     def feasible(self) -> bool:
@@ -700,9 +703,13 @@ def _mouth_over(T_pour: np.ndarray, mouth_base_m: np.ndarray, ref: ObjectGeometr
     return out
 
 
-def _pushing(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems, sweep: SweepConfig | None = None) -> None:
+def _pushing(
+    rec, geom: ObjectGeometry, T_rel, ref, cfg, problems, sweep: SweepConfig | None = None, notes: list | None = None
+) -> None:
     """Push the object along the lifted path; with ``sweep``, go on sweeping the flat reference
-    area with it in straight strokes (:mod:`sadiff_core.actions.sweep`)."""
+    area with it in straight strokes (:mod:`sadiff_core.actions.sweep`; ``notes`` says where the
+    sweep stops short)."""
+    notes = [] if notes is None else notes
     c0 = geom.centre_base_m
     c_path = np.einsum("tij,j->ti", T_rel[:, :3, :3], c0) + T_rel[:, :3, 3]
     a, b = moving_span(T_rel, cfg.retime)
@@ -771,7 +778,7 @@ def _pushing(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems, sweep: SweepC
         along, across = _settled_extents(geom, u, cfg)
         strokes, _, _ = plan_strokes(ref, c_path[a : b + 1, :2], u[:2], along, across, sweep)
         last = _sweep_strokes(
-            rec, strokes, u, (along, across), (z_push, z_above), gap, sweep.stroke_speed_m_s, cfg, problems
+            rec, strokes, u, (along, across), (z_push, z_above), gap, sweep.stroke_speed_m_s, cfg, notes
         )
     rec.mark("release")
     rec.wait(0.2)
@@ -815,23 +822,26 @@ def _sweep_strokes(
     gap: float,
     speed_m_s: float,
     cfg,
-    problems,
+    notes: list[str],
 ) -> np.ndarray:
     """Push the tool along ``strokes`` (after the flow's push along ``u`` (3,)); ``halves`` its
     half extents (along u, across u), ``heights`` (pushing, above) the TCP's. A stroke in a new
     direction backs off, rises, comes down behind the tool and pushes; one straight on goes on
-    pushing. Returns the last stroke's direction (3,)."""
+    pushing. A stroke the arm cannot make ends the sweep there (the push and the strokes before
+    it stand: each later stroke starts where it would have left the tool). Returns the last
+    made stroke's direction (3,); where the sweep stops short, ``notes`` says why."""
     z_push, z_above = heights
-    last = u
-    for k, s in enumerate(strokes):
+    last, done = u, 0
+    for s in strokes:
+        trial, trial_problems = rec.fork(), []
         d = np.r_[s.direction, 0.0]
         behind = (halves[0] if abs(float(d @ u)) > 0.5 else halves[1]) + FACE_HALF_M
         face_end = s.end_xy - s.direction * behind
         if s.approach:
-            T = rec.commanded_tcp()
+            T = trial.commanded_tcp()
             T[:3, 3] -= 0.02 * last
             T[2, 3] = z_above
-            _follow(rec, _linear(rec, T, 0.5), f"backing off before stroke {k + 1}", problems, cfg, transit=True)
+            _follow(trial, _linear(trial, T, 0.5), "backing off", trial_problems, cfg, transit=True)
             face_start = s.start_xy - s.direction * (behind + gap)
             best = None
             yaw0 = wrap_grasp_yaw(float(np.arctan2(d[1], d[0])))
@@ -839,19 +849,26 @@ def _sweep_strokes(
                 Rf = top_down(yaw)
                 above, down = pose(Rf, [*face_start, z_above]), pose(Rf, [*face_start, z_push])
                 end = pose(Rf, [*face_end, z_push])
-                q, _ = rec.ik.solve(rec.q_cmd, above)
-                _, err = rec.ik.track(q, np.stack([down, end]), stride=1, substeps=cfg.ik_substeps)
+                q, _ = trial.ik.solve(trial.q_cmd, above)
+                _, err = trial.ik.track(q, np.stack([down, end]), stride=1, substeps=cfg.ik_substeps)
                 if best is None or err.max() < best[0]:
                     best = (float(err.max()), above, down)
             _, above, down = best
-            if not rec.move_to_joint(above):
-                problems.append(f"the pose above stroke {k + 1} of the sweep is unreachable")
-            _follow(rec, _linear(rec, down, 0.6), f"descent before stroke {k + 1}", problems, cfg)
-        T = rec.commanded_tcp()
+            if not trial.move_to_joint(above):
+                trial_problems.append("the pose above the stroke is unreachable")
+            _follow(trial, _linear(trial, down, 0.6), "descent", trial_problems, cfg)
+        T = trial.commanded_tcp()
         T[:2, 3] = face_end
         T[2, 3] = z_push
-        dist = float(np.linalg.norm(T[:3, 3] - rec.commanded_tcp()[:3, 3]))
-        _follow(rec, _linear(rec, T, max(dist / speed_m_s, 0.3)), f"sweeping stroke {k + 1}", problems, cfg)
+        dist = float(np.linalg.norm(T[:3, 3] - trial.commanded_tcp()[:3, 3]))
+        _follow(trial, _linear(trial, T, max(dist / speed_m_s, 0.3)), "stroke", trial_problems, cfg)
+        if trial_problems:
+            notes.append(
+                f"the sweep stops after {done} of its {len(strokes)} strokes: the next one's {trial_problems[0]}"
+            )
+            break
+        rec.absorb(trial)
+        done += 1
         last = d
     return last
 
@@ -1181,10 +1198,11 @@ def plan_motion(
     if skill not in SKILL_PRIMITIVES:
         raise ValueError(f"no motion primitive for skill {skill!r}; known: {', '.join(SKILL_PRIMITIVES)}")
     primitive = SKILL_PRIMITIVES[skill]
+    notes: list[str] = []
     if sweep is not None:
         if primitive is not _pushing:
             raise ValueError(f"only a push sweeps an area; {skill!r} does not")
-        primitive = partial(_pushing, sweep=sweep)
+        primitive = partial(_pushing, sweep=sweep, notes=notes)
     cfg = cfg or ActionConfig()
     problems: list[str] = []
     start = rec.n_ticks
@@ -1204,4 +1222,4 @@ def plan_motion(
         q, g = sm.q_rad, np.concatenate([np.full(P, grip_before), g, np.full(P, g[-1])])
         marks = {k: v + P for k, v in marks.items()}
     T = np.stack([rec.ik.fk(qk) for qk in q]) if len(q) else np.zeros((0, 4, 4))
-    return MotionPlan(q, g, T, CONTROL_DT_S, marks, problems)
+    return MotionPlan(q, g, T, CONTROL_DT_S, marks, problems, notes)
