@@ -360,3 +360,26 @@ def test_a_door_seen_by_its_top_edge_turns_about_an_upright_line_not_a_lids_leve
     assert turn_fits_part(upright, door) and not turn_fits_part(level, door)
     assert turn_fits_part(level, lid), "a lid, seen whole from above, may turn about a level line"
     assert turn_fits_part(np.tile(np.eye(4), (5, 1, 1)), door), "no turn: nothing to rule out"
+
+
+def test_a_lid_the_flow_turns_like_a_door_is_turned_about_its_far_side_front_up():
+    from sadiff_core.actions.primitives import _lid_turn, turn_fits_part
+
+    cfg = ActionConfig()
+    rng = np.random.default_rng(1)
+    # A toolbox lid seen from above: 12 cm deep toward the robot (−x), 32 cm wide, at 12 cm.
+    lid_pts = np.c_[rng.uniform(0.44, 0.56, 900), rng.uniform(-0.16, 0.16, 900), rng.uniform(0.12, 0.128, 900)]
+    lid = ObjectGeometry.from_points(lid_pts)
+    door_like = np.tile(np.eye(4), (20, 1, 1))
+    for k, a in enumerate(np.linspace(0.0, 1.3, 20)):
+        R = Rotation.from_rotvec([0.0, 0.0, a]).as_matrix()
+        p = np.array([0.44, 0.16, 0.0])
+        door_like[k, :3, :3], door_like[k, :3, 3] = R, p - R @ p
+    assert not turn_fits_part(door_like, lid, cfg)
+    T = _lid_turn(door_like, lid, cfg)
+    assert turn_fits_part(T, lid, cfg)
+    front = np.array([0.44, 0.0, 0.124, 1.0])
+    back = np.array([0.56, 0.0, 0.128, 1.0])
+    assert (T[-1] @ front)[2] > 0.124 + 0.08, "the front rises"
+    assert np.allclose((T[-1] @ back)[:3], back[:3], atol=0.01), "the far side is the hinge"
+    assert Rotation.from_matrix(T[-1, :3, :3]).magnitude() == pytest.approx(1.3, abs=0.01)

@@ -112,8 +112,10 @@ class ActionConfig:
             edge only: no handle seen; 0.96–1 on the development seeds' doors) is pinched across
             its top edge, ``edge_inset_m`` in from its free end and ``edge_depth_m`` under its top
             (:func:`_edge_pinch`); False: grasped by what stands out, as a handle.
-        door_strip_m: a part seen by its top edge alone, thinner than this, is a door
-            (:func:`turn_fits_part`).
+        door_strip_m, lid_min_m: a part seen by its top edge alone, thinner than
+            ``door_strip_m``, is a door; seen whole from above, at least ``lid_min_m`` across, a
+            lid (:func:`turn_fits_part`); a lid's lifted turn about an upright line is replaced
+            by one about its far side (:func:`_lid_turn`).
         place_on_seen_floor: a placement whose lifted end misses the destination goes over it
             (:func:`_release_over`); False: the lifted end stands.
         place_margin_m, place_drop_m, place_floor_m: a placement whose lifted end is not this
@@ -165,6 +167,7 @@ class ActionConfig:
     hinge_side_min_m: float = 0.03
     edge_pinch: bool = True
     door_strip_m: float = 0.03
+    lid_min_m: float = 0.06
     edge_only_share: float = 0.8
     edge_band_m: float = 0.03
     edge_inset_m: float = 0.03
@@ -1087,6 +1090,8 @@ def _hinge_opening(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None
         T_rel = _continued_turn(len(T_rel), cfg.hinge_turn)
     elif cfg.regular_openings:
         T_rel = _hinge_arc(T_rel, cfg, geom)
+        if _seen_as_lid(geom, cfg) and not turn_fits_part(T_rel, geom, cfg):
+            T_rel = _lid_turn(T_rel, geom, cfg)
     _opening(rec, geom, T_rel, ref, cfg, problems, pinch=_edge_pinch(geom, T_rel, cfg) if cfg.edge_pinch else None)
 
 
@@ -1100,17 +1105,46 @@ def _edge_only(geom: ObjectGeometry, cfg: ActionConfig) -> bool:
 
 
 def turn_fits_part(T_rel: np.ndarray, geom: ObjectGeometry, cfg: ActionConfig | None = None) -> bool:
-    """Whether a lifted hinged turn T_rel (T, 4, 4) can be the part's: a part seen by its top
-    edge alone as a thin strip (:func:`_edge_only`, under ``door_strip_m`` thick) is a door
-    standing at its fixture's front, and turns about an upright line; a turn about a level one
-    is a lid's. On the development seeds the flow turned a safe's door (an unseen category) like
-    a chest's lid in 6 of 8 scenes, about a line 9 cm behind the door at its top: the hand then
-    sought a handle on the edge and the door did not move."""
+    """Whether a lifted hinged turn T_rel (T, 4, 4) can be the part's.
+
+    A part seen by its top edge alone as a thin strip (:func:`_edge_only`, under
+    ``door_strip_m`` thick) is a door standing at its fixture's front, and turns about an
+    upright line; a turn about a level one is a lid's. On the development seeds the flow turned
+    a safe's door (an unseen category) like a chest's lid in 6 of 8 scenes, about a line 9 cm
+    behind the door at its top: the hand then sought a handle on the edge and the door did not
+    move. The other way round, a part seen whole from above as a flat plate at least
+    ``lid_min_m`` across (:func:`_seen_as_lid`) is a lid, and turns about a level line: the
+    flow turned 2 of 8 toolbox lids (another unseen category) like doors, in every sample.
+    """
     cfg = cfg or ActionConfig()
     line = _turn_line(T_rel, cfg.hinge_min_rad)
-    if line is None or 2 * geom.half_minor_m > cfg.door_strip_m or not _edge_only(geom, cfg):
+    if line is None or not _edge_only(geom, cfg):
         return True
-    return abs(float(line[1][2])) >= np.cos(cfg.hinge_snap_rad)
+    upright = abs(float(line[1][2])) >= np.cos(cfg.hinge_snap_rad)
+    if 2 * geom.half_minor_m <= cfg.door_strip_m:
+        return upright
+    return not upright if _seen_as_lid(geom, cfg) else True
+
+
+def _seen_as_lid(geom: ObjectGeometry, cfg: ActionConfig) -> bool:
+    """Whether a part is seen whole from above as a flat plate at least ``lid_min_m`` across."""
+    return 2 * geom.half_minor_m >= cfg.lid_min_m and _edge_only(geom, cfg)
+
+
+def _lid_turn(T_rel: np.ndarray, geom: ObjectGeometry, cfg: ActionConfig) -> np.ndarray:
+    """(T, 4, 4) a lid's turn in place of a lifted turn it cannot make (:func:`turn_fits_part`):
+    about its long side away from the robot, at its top, by the lifted angle, its front rising.
+    The fixtures face the robot with their handles (:func:`_robot_side`), and a lid's hinge lies
+    at its edge away from the handle."""
+    toward = geom.minor_axis if float(geom.minor_axis @ _robot_side(geom)) >= 0.0 else -geom.minor_axis
+    axis = geom.major_axis / np.linalg.norm(geom.major_axis)
+    point = geom.centre_base_m - toward * geom.half_minor_m
+    point[2] = geom.top_z_m
+    front = 2 * geom.half_minor_m * toward
+    if float(np.cross(axis, front)[2]) < 0.0:  # turning by + about the axis must raise the front
+        axis = -axis
+    angle = float(np.max(Rotation.from_matrix(T_rel[:, :3, :3]).magnitude()))
+    return _continued_turn(len(T_rel), (point, axis, angle))
 
 
 def _turn_line(T_rel: np.ndarray, min_rad: float) -> tuple[np.ndarray, np.ndarray] | None:
