@@ -84,8 +84,28 @@ def test_the_models_wipe_read_as_a_push_sweeps_the_stain():
     suite's 70 %; with the sweep's strokes it is wiped."""
     from sadiff_core.eval.rollout import RolloutSpec, run_rollout
 
-    r = run_rollout(RolloutSpec(task="wipe_stain", seed=500001, variant="train", checkpoint="checkpoints/sadiff_flow"))
+    r = run_rollout(RolloutSpec(task="wipe_stain", seed=5, variant="train", checkpoint="checkpoints/sadiff_flow"))
     assert r["error"] == "", r.get("traceback")
     assert r["skill"] == "pushing"
     assert r["feasible"], r["problems"]
     assert r["success"] and r["progress"]["coverage"] >= 0.7, r["progress"]
+
+
+@pytest.mark.slow
+def test_the_studio_says_a_wipe_sweeps_its_stain():
+    from remote_helpers import free_port
+
+    from app.config import StudioConfig
+    from app.studio import StudioApp
+
+    with StudioApp(StudioConfig(port=free_port(), task="wipe_stain", seed=5)) as app:
+        tab = app.new_tab(app.server.gui, app.server.scene)
+        assert tab.plan("please wipe the stain off the table with the sponge"), tab.error_md.content
+        plan = tab.session.plan
+        assert plan.skill == "pushing" and plan.sweeps_area and plan.feasible, plan.problems
+        assert "strokes sweep it" in tab.planning.verdict_md.content, tab.planning.verdict_md.content
+        objects = tab.session.episode.objects
+        tool, area = objects["tool"], objects["area"]
+        assert tab.plan(f"push the {tool.phrase} onto the {area.colour} {area.category}"), tab.error_md.content
+        assert not tab.session.plan.sweeps_area, "a push onto the stain, not a wipe of it"
+        assert "strokes sweep it" not in tab.planning.verdict_md.content
