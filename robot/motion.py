@@ -83,6 +83,13 @@ def wrap_grasp_yaw(yaw_rad: float, period: float = np.pi) -> float:
     return float((yaw_rad + period / 2) % period - period / 2)
 
 
+def face_yaws(heading_rad: float) -> tuple[float, float]:
+    """The two top-down yaws (:func:`top_down`) whose closed fingertips face ``heading_rad``: the
+    wrist-centred one (:func:`wrap_grasp_yaw`) first, then the same half a turn round."""
+    yaw0 = wrap_grasp_yaw(heading_rad)
+    return yaw0, yaw0 - np.pi if yaw0 > 0 else yaw0 + np.pi
+
+
 def top_down(yaw_rad: float) -> np.ndarray:
     """(3, 3) TCP orientation pointing straight down, fingers closing along (−sin yaw, cos yaw, 0)."""
     return rot_z(yaw_rad) @ np.diag([1.0, -1.0, -1.0])

@@ -233,10 +233,15 @@ def observe_outcome(
                 f"the {plan.target} ended {100 * err:.1f} cm from where the plan put it (accepted: "
                 f"{100 * cfg.place_tol_m:.0f} cm)"
             )
-    elif skill in PUSHING and plan.sweeps_area and refs and _points(before, refs[0], cfg.min_points) is not None:
+    elif (
+        skill in PUSHING
+        and plan.sweeps_area
+        and refs
+        and (area := _points(before, refs[0], cfg.min_points)) is not None
+    ):
         # A sweep leaves the tool wherever its last stroke ended on the area, not at its middle;
         # the camera cannot see what was wiped off, only that the tool is still on it.
-        met = _over_footprint(c1[:2], _points(before, refs[0], cfg.min_points))
+        met = _over_footprint(c1[:2], area)
         reason = f"the {plan.target} swept the {refs[0]} and is {'' if met else 'not '}on it"
     elif skill in PUSHING:
         ref_before = _points(before, refs[0], cfg.min_points) if refs else None

@@ -470,7 +470,7 @@ class Planner:
             if proposal.skill == "hinge_opening":  # samples whose turn the part can make come first
                 fits = {i: turn_fits_part(lifted.T_base_rel[i], target_geom, cfg.actions) for i in order}
                 order = [i for i in order if fits[i]] + [i for i in order if not fits[i]]
-        sweep = cfg.sweep if cfg.sweep is not None and ref_geom is not None and sweeps_reference(proposal) else None
+        sweep = cfg.sweep if ref_geom is not None and sweeps_reference(proposal) else None
         first = degraded = None
         for b in order:
             motion = plan_motion(

@@ -41,7 +41,7 @@ from robot.grasps import (
     side_grasp_plan,
     tilted_approach,
 )
-from robot.motion import linear_path, min_jerk, pose, squared_to_table, top_down, wrap_grasp_yaw
+from robot.motion import face_yaws, linear_path, min_jerk, pose, squared_to_table, top_down, wrap_grasp_yaw
 from sadiff_core.actions.geometry import ObjectGeometry
 from sadiff_core.actions.recorder import MotionRecorder
 from sadiff_core.actions.retime import RetimeConfig, moving_span, retime
@@ -370,11 +370,11 @@ def _open_top(geom: ObjectGeometry, cfg: ActionConfig) -> bool:
     middle (within half its minor half extent, from above) lie at its top. A can's or a jar's
     lid fills its middle (all of them at the top on the development seeds); the camera sees a
     cup's rim and outer wall, and none of its middle."""
+    if geom.height_m < cfg.vessel_min_height_m:
+        return False
     pts = geom.points_base_m
     inner = np.linalg.norm(pts[:, :2] - geom.centre_base_m[:2], axis=1) <= 0.5 * geom.half_minor_m
-    if not inner.any():
-        return geom.height_m >= cfg.vessel_min_height_m
-    return float(np.mean(pts[inner, 2] >= geom.top_z_m - 0.01)) < 0.5 and geom.height_m >= cfg.vessel_min_height_m
+    return not inner.any() or float(np.mean(pts[inner, 2] >= geom.top_z_m - 0.01)) < 0.5
 
 
 def _side_pick(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
@@ -744,11 +744,10 @@ def _pushing(
     behind = back0 + FACE_HALF_M + settle * (back1 - back0)
     face_path = c_path[a : b + 1, :2] - u[:2] * behind[:, None]
     follow_pts = np.r_[[[*start, z_push]], np.c_[face_path, np.full(b - a + 1, z_push)]]
-    yaw0 = wrap_grasp_yaw(heading)
     lean = cfg.push_lean_rad if geom.height_m >= cfg.push_tall_m else 0.0
     tried = []  # (error, leaning, above, down, path)
     for ln in (lean, 0.0) if lean else (0.0,):  # upright where the arm cannot lean
-        for yaw in (yaw0, yaw0 - np.pi if yaw0 > 0 else yaw0 + np.pi):
+        for yaw in face_yaws(heading):
             Rf = _leaning(top_down(yaw), u, ln)
             # The fingertips stay where an upright hand's would be; the TCP moves with the lean.
             shift = TIP_BELOW_TCP_M * (np.array([0.0, 0.0, -1.0]) - Rf[:, 2])
@@ -847,8 +846,7 @@ def _sweep_strokes(
             _follow(trial, _linear(trial, T, 0.5), "backing off", trial_problems, cfg, transit=True)
             face_start = s.start_xy - s.direction * (behind + gap)
             best = None
-            yaw0 = wrap_grasp_yaw(float(np.arctan2(d[1], d[0])))
-            for yaw in (yaw0, yaw0 - np.pi if yaw0 > 0 else yaw0 + np.pi):
+            for yaw in face_yaws(float(np.arctan2(d[1], d[0]))):
                 Rf = top_down(yaw)
                 above, down = pose(Rf, [*face_start, z_above]), pose(Rf, [*face_start, z_push])
                 end = pose(Rf, [*face_end, z_push])
@@ -916,12 +914,7 @@ def _push_backs(geom: ObjectGeometry, u: np.ndarray, cfg: ActionConfig) -> tuple
     Returns (start, settled), metres from the centre to the face's contact, both ≥ 0.
     """
     start = geom.reach_m(-u)
-    if geom.footprint_fill < cfg.box_min_fill:
-        return start, start
-    along_major = abs(float(geom.major_axis @ u))
-    along_minor = abs(float(geom.minor_axis @ u))
-    settled = geom.half_major_m if along_major >= along_minor else geom.half_minor_m
-    return start, min(start, settled)
+    return start, min(start, _settled_extents(geom, u, cfg)[0])
 
 
 def _robot_side(geom: ObjectGeometry) -> np.ndarray:
@@ -1118,12 +1111,11 @@ def turn_fits_part(T_rel: np.ndarray, geom: ObjectGeometry, cfg: ActionConfig | 
     """
     cfg = cfg or ActionConfig()
     line = _turn_line(T_rel, cfg.hinge_min_rad)
-    if line is None or not _edge_only(geom, cfg):
+    width_m = 2 * geom.half_minor_m
+    if line is None or cfg.door_strip_m < width_m < cfg.lid_min_m or not _edge_only(geom, cfg):
         return True
     upright = abs(float(line[1][2])) >= np.cos(cfg.hinge_snap_rad)
-    if 2 * geom.half_minor_m <= cfg.door_strip_m:
-        return upright
-    return not upright if _seen_as_lid(geom, cfg) else True
+    return upright if width_m <= cfg.door_strip_m else not upright
 
 
 def _seen_as_lid(geom: ObjectGeometry, cfg: ActionConfig) -> bool:

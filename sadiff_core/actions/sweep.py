@@ -87,10 +87,6 @@ class Stroke:
     direction: np.ndarray
     approach: bool
 
-    @property
-    def length_m(self) -> float:
-        return float(np.linalg.norm(self.end_xy - self.start_xy))
-
 
 @dataclass
 class AreaCells:
@@ -163,10 +159,8 @@ def plan_strokes(
     half = np.maximum(np.array([half_along_m, half_across_m], float) - cfg.margin_m, 0.005)
     path = np.asarray(path_xy, float)[:, :2]
     covered = np.zeros(len(cells.centres_xy), bool)
-    for p, q in zip(path[:-1], path[1:]):
+    for p, q in zip(path, path[1:] if len(path) > 1 else path):  # a path of one point: the footprint there
         covered |= cells.swept(p, q, frame, half, cfg.sample_m)
-    if len(path) == 1:
-        covered |= cells.swept(path[0], path[0], frame, half, cfg.sample_m)
     after_push = float(covered.mean())
     here, last = path[-1].copy(), u
     strokes: list[Stroke] = []
@@ -182,14 +176,15 @@ def plan_strokes(
                 end = here + d * length
                 if not cells.contains(end):
                     continue
-                gain = int((cells.swept(here, end, frame, half, cfg.sample_m) & ~covered).sum())
+                swept = cells.swept(here, end, frame, half, cfg.sample_m)
+                gain = int((swept & ~covered).sum())
                 score = gain / (length + (cfg.approach_cost_m if approach else 0.0))
                 if gain and (best is None or score > best[0]):
-                    best = (score, Stroke(here.copy(), end, d.copy(), approach))
+                    best = (score, Stroke(here.copy(), end, d.copy(), approach), swept)
         if best is None:
             break
-        stroke = best[1]
-        covered |= cells.swept(stroke.start_xy, stroke.end_xy, frame, half, cfg.sample_m)
+        _, stroke, swept = best
+        covered |= swept
         if strokes and not stroke.approach:  # straight on from the last stroke: one longer stroke
             prev = strokes.pop()
             stroke = Stroke(prev.start_xy, stroke.end_xy, stroke.direction, prev.approach)

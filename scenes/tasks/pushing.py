@@ -34,7 +34,7 @@ import numpy as np
 
 from robot.commander import CONTROL_DT_S
 from robot.grasps import FACE_HALF_M, FACE_HALF_WIDTH_M, HAND_ABOVE_TCP_M, TIP_BELOW_TCP_M, TIP_CLEARANCE_M
-from robot.motion import pose, top_down, wrap_grasp_yaw
+from robot.motion import face_yaws, pose, top_down
 from scenes import objects as O
 from scenes.objects import SceneObject
 from scenes.task import Episode, Layout, Placer, Task, quat_to_mat
@@ -333,9 +333,8 @@ class PushingTask(Task):
         z_push = self.push_height_m()
         T_now = ep.commanded_tcp()
         travel = float(np.linalg.norm(T_now[:2, 3] - start)) + abs(T_now[2, 3] - z_above)
-        yaw0 = wrap_grasp_yaw(heading)
         plans = []
-        for yaw in (yaw0, yaw0 - np.pi if yaw0 > 0 else yaw0 + np.pi):
+        for yaw in face_yaws(heading):
             R = top_down(yaw)
             T_above, T_down = pose(R, [*start, z_above]), pose(R, [*start, z_push])
             # The dry run: converged IK (cheaper than tracking every tick) at the pre-push pose,
