@@ -16,7 +16,7 @@ read here.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Sequence
 
@@ -31,7 +31,7 @@ from sadiff_core.language.scope import INSTRUCTIONS_FILE, Fit, InstructionFit, l
 from sadiff_core.lifting.lift import LiftedFlows, LiftSettings, lift_flows
 from sadiff_core.lifting.templates import SkillTemplates
 from sadiff_core.model.config import SKILL_PROMPTS
-from sadiff_core.perception.boxes import Box
+from sadiff_core.perception.boxes import Box, box_from_mask
 from sadiff_core.perception.detect import (
     DescribedObject,
     Detector,
@@ -146,7 +146,8 @@ class PlannerConfig:
 OPENING_SKILLS = ("slide_opening", "hinge_opening")
 WORDS_OVERRULE = 0.6
 """Share of the nearest known requests at which the words' skill, when it disagrees with the
-classifier on whether a part opens or an object moves, refuses the plan instead."""
+classifier on whether a part opens or an object moves and the classifier's skill does not fit
+the target, refuses the plan instead."""
 
 
 def skill_misfit(skill: str, target: DescribedObject, objects: Sequence[DescribedObject]) -> str:
@@ -166,6 +167,37 @@ def skill_misfit(skill: str, target: DescribedObject, objects: Sequence[Describe
     if skill not in OPENING_SKILLS and jointed:
         return f"{skill} moves a free object, but the {what} is part of a fixture (open it instead)"
     return ""
+
+
+def _is_fixture(target: DescribedObject, objects: Sequence[DescribedObject]) -> bool:
+    """Whether ``target`` is a fixture with a moving part (not the part itself)."""
+    obj = next((o for o in objects if o.name == target.name), None)
+    return (
+        obj is not None
+        and not getattr(obj, "joint", "")
+        and any(getattr(o, "joint", "") and is_part_of(o, obj) for o in objects)
+    )
+
+
+WIPING_TOOLS = ("sponge", "cloth", "rag", "towel", "wipe", "duster", "scrubber")
+"""Nouns of the things a surface is gone over with."""
+
+
+def implicit_tool(observation: Observation, area: Box, objects: Sequence[DescribedObject]) -> Box | None:
+    """The box of the scene's one wiping tool (:data:`WIPING_TOOLS`) other than ``area``, seen
+    in ``observation``: what "wipe the stain" is done with when it names no tool. None when the
+    scene has none, or several (then the instruction must say which)."""
+    tools = [
+        o
+        for o in objects
+        if o.name != area.name and any(d.split()[-1] in WIPING_TOOLS for d in o.descriptors if d.split())
+    ]
+    if len(tools) != 1 or observation.seg is None or tools[0].name not in observation.object_names:
+        return None
+    xyxy = box_from_mask(observation.mask(tools[0].name))
+    if xyxy is None:
+        return None
+    return Box(tools[0].name, xyxy, getattr(tools[0], "phrase", "") or tools[0].descriptors[0], "target")
 
 
 def choose_target(boxes: Sequence[Box], objects: Sequence[DescribedObject]) -> tuple[Box, Box | None]:
@@ -283,6 +315,11 @@ class Planner:
         t = time.perf_counter()
         boxes = list(boxes) if boxes is not None else self.detector.detect(observation, instruction, objects)
         target, reference = choose_target(boxes, objects)
+        if reference is None and asks_to_cover(instruction):
+            tool = implicit_tool(observation, target, objects)
+            if tool is not None:  # "wipe the stain": with the scene's one sponge
+                target, reference = tool, replace(target, role="reference")
+                boxes = [tool, reference] + [b for b in boxes if b.name != reference.name]
         ref_pts = detection_points_base(observation, reference) if reference is not None else np.zeros((0, 3))
         timings["detection"] = time.perf_counter() - t
         fit = None
@@ -326,6 +363,15 @@ class Planner:
                 and words
                 and (words in OPENING_SKILLS) != (skill in OPENING_SKILLS)
                 and fit.knn_probs[words] >= WORDS_OVERRULE
+                # Only one side of the divide can move the target: "lift up the chest's lid" is
+                # said like a pick but opens a part; "push the book across" like a sliding door.
+                # The reading that fits its object stands; the words refuse only a misfit, a
+                # fixture itself moved ("lift the whole cabinet"), or a part poured.
+                and (
+                    skill_misfit(skill, target, objects)
+                    or words == "pouring"
+                    or (words not in OPENING_SKILLS and _is_fixture(target, objects))
+                )
             ):
                 raise SkillMisfitError(
                     f'the words ask for {words} ("{fit.nearest}"), but the scene and instruction read as {skill}: '
@@ -665,9 +711,12 @@ def join_skill_evidence(
 
 
 def _normalised(instruction: str, objects: Sequence[DescribedObject]) -> str:
+    """``instruction`` with typos and spelling mended, and without its opening asides."""
+    from sadiff_core.language.asides import drop_asides, drop_polite_frames
     from sadiff_core.language.normalize import normalise, scene_vocabulary
 
-    return normalise(instruction, scene_vocabulary(objects))
+    vocab = scene_vocabulary(objects)
+    return drop_asides(drop_polite_frames(normalise(instruction, vocab)), vocab)
 
 
 def _box_mask(obs: Observation, box: Box) -> np.ndarray:

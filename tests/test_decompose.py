@@ -153,6 +153,28 @@ def test_two_drawers_told_apart_by_height():
         RuleDecomposer().decompose("put the apple in the cabinet", objs, facts)
     with pytest.raises(DetectionError, match="could mean any of"):
         RuleDecomposer().decompose("open the drawer", objs, facts)
+    # As operators say it: a drawer called a compartment, a section or "one"; the fixture named
+    # before its part; an aside before the request; a step said after the one it must precede.
+    for text in (
+        "put the apple in the bottom compartment of the cabinet",
+        "um put the apple away in the brown cabinet, the lower section",
+        "to tidy up, stow the apple in the lower one",
+        "if it's no bother, put the apple in the lower drawer - you'll need to open it first",
+    ):
+        steps = RuleDecomposer().decompose(text, objs, facts)
+        assert [(s.skill, s.target, s.reference) for s in steps] == [
+            ("slide_opening", "low", "chest"),
+            ("pick_place", "apple", "low"),
+        ], text
+
+
+def test_a_step_said_after_the_one_it_must_precede_comes_first():
+    for text in (
+        "put the red block on the green plate, but open the door before that",
+        "before doing anything else open the door, then the red block goes on the green plate",
+        "when you have a moment, i'd appreciate it if you opened the door and then put the red block on the plate",
+    ):
+        assert [(s, t) for s, t, _ in _steps(text)] == [("hinge_opening", "door"), ("pick_place", "b1")], text
 
 
 def test_bad_compound_instructions_say_what_is_wrong():

@@ -30,6 +30,32 @@ def test_typos_and_spelling_are_mended_but_real_words_are_not():
     assert normalise("pul the drawer out", scene) == "pull the drawer out"
     assert normalise("the grey lid of the box", scene) == "the grey lid of the box"
     assert tokens("apple -> box w/ care") == ["apple", "to", "box", "with", "care"]
+    # Dictated: hesitations dropped, a word or two said twice read once.
+    assert normalise("push the push the uh green block to the plate", scene) == "push the green block to the plate"
+    assert normalise("wipe wipe the plate", scene) == "wipe the plate"
+
+
+def test_asides_that_ask_for_nothing_are_dropped_and_requests_kept():
+    from sadiff_core.language.asides import drop_asides, drop_polite_frames
+
+    scene = {"blue", "spill", "red", "can", "basket", "block", "plate", "door", "puck", "target"}
+    assert drop_asides("guests are coming, so wipe the blue spill", scene) == "wipe the blue spill"
+    assert drop_asides("to tidy up, put the red can in the basket", scene) == "put the red can in the basket"
+    assert drop_asides("it's too heavy to carry, so push the block", scene) == "push the block"
+    assert drop_asides("place the red can in the basket so it doesn't roll away", scene) == (
+        "place the red can in the basket"
+    )
+    assert drop_asides("open the door so we can look inside", scene) == "open the door"
+    # Kept: a piece naming an object, a question, a purpose that says where the object ends up.
+    for text in (
+        "before you put the block on the plate, open the door",
+        "onto the plate, put the block",
+        "which is heavier, the red can or the basket?",
+        "push the puck so that it sits on the target",
+    ):
+        assert drop_asides(text, scene) == text
+    assert drop_polite_frames("would you be so kind as to open the door") == "open the door"
+    assert drop_polite_frames("if it's no bother, open the door") == "open the door"
 
 
 @pytest.mark.parametrize(
@@ -134,6 +160,18 @@ def test_a_request_worded_as_a_question_is_a_request(polite):
     action = action_text(polite, ["door"])
     assert action.startswith(("open", "opening")) and not _QUESTION.match(action)
     assert _QUESTION.match(action_text("is the door open?", ["door"]))  # asks to be told
+    assert _QUESTION.match(action_text("How far does the door open?", ["door"]))
+    assert _QUESTION.match(action_text("has the door been opened?", ["door"]))
+    # Non-native and causative requests are requests.
+    for text in ("Is possible you open the door?", "Is need to open the door", "Have the door opened, please"):
+        action = action_text(text, ["door"])
+        assert not _QUESTION.match(action), action
+
+
+def test_a_request_not_to_do_something_is_refused(planner):
+    fit = planner.fit.score("don't stack it on it", [])
+    assert not fit.fits and fit.skill == "" and "not to be done" in fit.describe()
+    assert planner.fit.score("don't lift it, just slide it onto it", []).skill  # a request after all
 
 
 def test_read_understands_an_operator_wording_and_refuses_with_the_objects(planner):
@@ -162,3 +200,13 @@ def test_the_language_benchmark_reads_cases(planner):
     s = summarise(recs)
     assert s["n_in_scope"] + s["n_out_of_scope"] == len(items)
     assert 0 <= s["accepted"] <= 1 and np.isfinite(s["grounding"])
+
+
+def test_a_wipe_that_names_no_tool_is_done_with_the_scene_s_sponge(planner):
+    from scenes.render import RenderConfig
+
+    ep = make_episode("wipe_stain", 700001)
+    with ep.renderer(RenderConfig(width_px=128, height_px=128)) as r:
+        obs = r.observe(ep.data)
+    reading = planner.read(obs, f"um wipe wipe the {ep.objects['area'].phrase} thanks", ep.layout.objects)
+    assert (reading.skill, reading.target.name, reading.reference.name) == ("pushing", "tool", "area")

@@ -9,15 +9,19 @@ OpenAI-compatible endpoint instead (off by default).
 Grammar of compound instructions (lower-case words; ``|`` = or, ``[ ]`` = optional)::
 
     instruction := clause (separator clause)*
-    separator   := "then" | "and then" | ", then" | "after that" | "afterwards" | "next" | ";" | "."
+    separator   := "then" | "and then" | ", then" | "after that" | "afterwards" | "next" | ";" | "." | " - "
                  | "," | "and"        -- these two only where a verb (below) follows
     clause      := ["first" | "finally" | "next"] verb noun-phrase [preposition noun-phrase]
     verb        := open | pull | slide | swing | lift            -- opening
                  | put | place | store | drop | set | lay | stack | insert | move | transfer | bring
-                 | pick | take | grab | carry                    -- pick and place
+                 | pick | take | grab | carry | stow | return | tuck | file | stick  -- pick and place
                  | pour | push | shove | nudge                   -- pouring, pushing
-    noun-phrase := [the] [selector] [colour] noun | it | them
+    noun-phrase := [the] [selector] [colour] noun | it | them   -- "top compartment|section|one": a drawer
     selector    := upper | top | higher | lower | bottom | left | right | front | near | back | far | rear
+
+Asides that ask for nothing are dropped first (:mod:`~sadiff_core.language.asides`); a step
+said after the one it must precede ("…, but open the door before that") and "before doing
+anything else" are read in execution order.
 
 Rules:
 
@@ -47,6 +51,7 @@ from typing import Protocol
 
 import numpy as np
 
+from sadiff_core.language.asides import drop_asides, drop_polite_frames
 from sadiff_core.language.normalize import normalise, scene_vocabulary
 from sadiff_core.perception.detect import ARTICLES, DescribedObject, DetectorConfig, ground, is_part_of
 
@@ -82,6 +87,9 @@ PLACING_VERBS = (
     "carry",
     "stow",
     "return",
+    "tuck",
+    "file",
+    "stick",
 )
 POURING_VERBS = ("pour", "empty", "tip")
 PUSHING_VERBS = ("push", "shove", "nudge")
@@ -106,8 +114,9 @@ _SPLIT_ALWAYS = re.compile(
     r"\s*(?:;|[.?!](?:\s|$)|,?\s*\band then\b|,?\s*\bthen\b|,?\s*\bafter that\b,?|"
     r",?\s*\bafterwards\b,?"
     # "…, and once it's open, place …": a condition that only orders the steps
-    r"|,?\s*(?:and\s+)?(?:once|when|after)\s+(?:it|that|the \w+)\s*(?:'\s*s|is|has been)\s+"
-    r"(?:open|opened|done)\b\s*,?)\s*"
+    r"|,?\s*(?:and\s+)?(?:once|when|after)\s+(?:it|that|the \w+)\s*(?:'\s*s|is|has been)"
+    r"(?:\s+(?:open|opened|done)\b\s*,?|\s*,)"
+    r"|\s-+\s)\s*"  # "stow the can in the top drawer - you'll need to open it first"
 )
 _TOKEN = re.compile(r"[a-z0-9]+(?:-[a-z0-9]+)*|'s\b|[^\sa-z0-9]")
 
@@ -194,18 +203,25 @@ def _tokens(text: str) -> list[str]:
     return _TOKEN.findall(text.lower().replace("\u2019", "'"))
 
 
-_POLITE = frozenset("please can could would you u kindly also now ' ll will have need needs to must should".split())
+_POLITE = frozenset(
+    "please can could would you u kindly also now ' ll will have need needs to must should thank thanks cheers".split()
+)
 _PURPOSE = re.compile(r"\s+(?:so that|so|because|since|as|in order to|otherwise)\s+(?!far\b).*$")
 _ARROW_STEP = re.compile(r"\s*(?:->|=>|→)\s*(?=(?:" + "|".join(VERBS) + r")\b)")  # "open the door -> place the block …"
 _NUMBERED = re.compile(r"(?<=\s)\(?\d+\s*[).:]\s*")  # "1) open the drawer 2) …"
 _BEFORE = re.compile(r"^(?:before|prior to)\s+(?:you\s+)?")
+_FIRST = re.compile(r"\b(?:before|prior to) (?:doing |you do )?anything(?: else)?\b,?")  # "first"
+_BEFORE_THAT = re.compile(r"^(?:but\s+)?(?P<step>.+?),?\s+(?:before that|beforehand|before doing (?:that|so|it))$")
+# "the top compartment", "the lower one": the word for a drawer where the scene has several
+_DRAWER_WORDS = re.compile(r"\b(?P<sel>" + "|".join(SELECTORS) + r")\s+(?:compartment|section|shelf|one)s?\b")
 
 
 def _lemma(word: str) -> str:
-    """A verb's base form for the grammar's verbs ("putting" → "put", "placing" → "place")."""
-    if word in VERBS or not word.endswith("ing") or len(word) < 5:
+    """A verb's base form for the grammar's verbs ("putting" → "put", "placing" → "place",
+    "opened" → "open", "placed" → "place")."""
+    if word in VERBS or len(word) < 5 or not word.endswith(("ing", "ed")):
         return word
-    stem = word[:-3]
+    stem = word[:-3] if word.endswith("ing") else word[:-2]
     for cand in (stem, stem + "e", stem[:-1]):
         if cand in VERBS:
             return cand
@@ -233,6 +249,11 @@ def _before_last(clauses: list[str]) -> list[str]:
             i += 2
         else:
             i += 1
+    # "put the block on the plate, but open the door before that": the step goes first
+    for i in range(1, len(out)):
+        m = _BEFORE_THAT.match(out[i])
+        if m:
+            out[i - 1], out[i] = m["step"], out[i - 1]
     return out
 
 
@@ -247,7 +268,7 @@ def split_clauses(instruction: str, scene_words: frozenset[str] = frozenset()) -
         start = 0
         for i, tok in enumerate(toks):
             if tok in ("and", ",") and i + 1 < len(toks):
-                nxt = next((t for t in toks[i + 1 :] if t not in ORDER_WORDS and t not in _POLITE), "")
+                nxt = next((t for t in toks[i + 1 :] if t not in ORDER_WORDS and t not in _POLITE and t != "but"), "")
                 rest = toks[i + 1 :]
                 rest = rest[: rest.index(",")] if "," in rest else rest
                 placement = (
@@ -301,7 +322,14 @@ class RuleDecomposer:
         objects = list(objects)
         by_name = {o.name: o for o in objects}
         vocab = scene_vocabulary(objects)
-        text = _NUMBERED.sub(" then ", " " + normalise(_ARROW_STEP.sub(" then ", instruction.lower()), vocab) + " ")
+        text = normalise(_ARROW_STEP.sub(" then ", instruction.lower()), vocab)
+        text = _FIRST.sub("first", drop_asides(drop_polite_frames(text), vocab))
+        drawers = [
+            n for n in facts.joint_kinds if n in by_name and "drawer" in _tokens(" ".join(by_name[n].descriptors))
+        ]
+        if len(drawers) > 1:
+            text = _DRAWER_WORDS.sub(r"\g<sel> drawer", text)
+        text = _NUMBERED.sub(" then ", " " + text + " ")
         clauses = [
             c
             for c in _before_last(split_clauses(text, vocab))
@@ -423,8 +451,15 @@ class RuleDecomposer:
                     break
         if not dest and len(named) > 1:
             dest = next(g.name for g in named if g.name != target)
-        if not dest and toks and toks[-1] in ("in", "inside", "into", "on", "onto") and last_opened:
-            dest = last_opened  # "open the top drawer, the apple in"
+        if (
+            not dest
+            and toks
+            and (toks[-1] in ("in", "inside", "into", "on", "onto") or "there" in toks)
+            and last_opened
+        ):
+            dest = last_opened  # "open the top drawer, the apple in", "… and stick the apple in there"
+        # "in the black cabinet, top drawer": the part named of the fixture named is where it goes
+        dest = next((g.name for g in named if dest and is_part_of(by_name[g.name], by_name[dest])), dest)
         prep = next((w for w in toks if w in ("in", "into", "inside", "on", "onto")), "in")
         prep = {"into": "in", "inside": "in", "onto": "on"}.get(prep, prep)
         skill = (

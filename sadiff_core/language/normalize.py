@@ -7,6 +7,9 @@ descriptors or of the skills' verbs (:data:`~sadiff_core.language.lexicon.ACTION
 within a small Damerau–Levenshtein distance (rapidfuzz): 1 edit for words of 4–6 letters, 2
 for longer ones, and for three letters only a dropped one ("pul" is "pull", "dor" "door").
 Real words ("ball" beside "bowl") are never changed.
+
+Speech comes typed too: a dictated instruction's hesitations ("um", "uh", "erm") are dropped and
+a word or two said twice over ("push the push the puck", "wipe wipe") is read once.
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ from rapidfuzz.distance import DamerauLevenshtein, Indel
 
 from sadiff_core.language.lexicon import ACTION_WORDS, SPELLING
 
-__all__ = ["tokens", "normalise_tokens", "normalise", "english_words", "scene_vocabulary"]
+__all__ = ["tokens", "normalise_tokens", "normalise", "english_words", "scene_vocabulary", "drop_disfluencies"]
 
 _TOKEN_RE = re.compile(r"[a-z0-9]+(?:-[a-z0-9]+)*|'s\b|[^\sa-z0-9]")
 _QUOTES = str.maketrans({"\u2019": "'", "\u2018": "'", "\u201c": '"', "\u201d": '"', "\u2013": "-", "\u2014": "-"})
@@ -91,11 +94,31 @@ def _mend(word: str, scene: frozenset[str]) -> str:
     return ranked[0][3]
 
 
+HESITATIONS = frozenset("um umm uh uhh uhm erm er hmm mm".split())
+"""Sounds of a dictated instruction that are no words."""
+
+
+def drop_disfluencies(toks: Iterable[str]) -> list[str]:
+    """``toks`` without hesitations (:data:`HESITATIONS`) and without a run of one to three
+    words said again at once ("push the push the puck" → "push the puck")."""
+    out: list[str] = []
+    for t in toks:
+        if t in HESITATIONS:
+            continue
+        out.append(t)
+        for n in (1, 2, 3):
+            if len(out) >= 2 * n and out[-n:] == out[-2 * n : -n] and any(w.isalpha() for w in out[-n:]):
+                del out[-n:]
+                break
+    return out
+
+
 def normalise_tokens(toks: Iterable[str], vocabulary: Iterable[str] = ()) -> list[str]:
-    """``toks`` with spelling variants replaced (:data:`~sadiff_core.language.lexicon.SPELLING`)
-    and typos mended towards ``vocabulary`` (the scene's words) and the skills' verbs."""
+    """``toks`` without disfluencies (:func:`drop_disfluencies`), with spelling variants replaced
+    (:data:`~sadiff_core.language.lexicon.SPELLING`) and typos mended towards ``vocabulary``
+    (the scene's words) and the skills' verbs."""
     scene = frozenset(vocabulary)
-    return [_mend(SPELLING.get(t, t), scene) for t in toks]
+    return [_mend(SPELLING.get(t, t), scene) for t in drop_disfluencies(toks)]
 
 
 def normalise(text: str, vocabulary: Iterable[str] = ()) -> str:

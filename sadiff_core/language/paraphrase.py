@@ -220,6 +220,13 @@ _OUT_OF_SCOPE = [
     "[fill|drown] the {D} with water",
     "[reverse|undo] what you just did",
     "[move|go] to the [left|right|corner|home position]",
+    "[wrench|yank|snap|break|pull] the {P} off [its hinges|its track|the {F}]",
+    "[push|pull|slide|swing|bang] the {P} [closed|shut]",
+    "make sure the {P} [is|stays] [shut|closed]",
+    "[shrink|enlarge|stretch|inflate|flatten] the {O}",
+    "[take care of|deal with|see to|fix|have a go at|sort out] the {O}",
+    "sort out the {O} and the {D}",
+    "which is [heavier|bigger|older|nicer], the {O} or the {D}",
 ]
 
 # Purpose and manner clauses that say nothing about the skill (so the words do not decide it).

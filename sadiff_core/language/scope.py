@@ -59,14 +59,24 @@ _POLITE_START = re.compile(
     r"^(?:(?:please|pls|kindly|robot|now|ok|okay|hey|hi|so|right|alright)\s*,?\s+"
     r"|(?:would|do) you mind\s+|(?:could|can|would|will) (?:you|u)\s+(?:please\s+)?(?:just\s+)?"
     r"|(?:i'?d like|i would like|i want|i need) you to\s+|go ahead and\s+|are you able to\s+"
-    r"|(?:is it|is|would it be|will it be) possible (?:for you )?to\s+|(?:can|could|may) i (?:ask|get) you to\s+)+"
+    r"|(?:is it|is|would it be|will it be) possible (?:for you )?to\s+|(?:can|could|may) i (?:ask|get) you to\s+"
+    r"|(?:would|could|will) you be (?:so kind as|kind enough) to\s+|be (?:so kind as|kind enough) to\s+"
+    r"|i'?d appreciate (?:it )?if you (?:could\s+)?|i would appreciate (?:it )?if you (?:could\s+)?"
+    # non-native phrasings of the same: "is possible you open it", "is need to pour it", "i need that you …"
+    r"|(?:it'?s|it is|is) possible (?:for )?(?:you|u)\s+(?:to\s+)?|(?:it )?is need(?:ed)? (?:to|that you)\s+"
+    r"|i need that you\s+)+"
 )
 # A question asks to be told, not for a motion ("is the drawer open?"); a polite request
 # ("can you open it?") has lost its "can you" to _POLITE_START before this is tried.
 _QUESTION = re.compile(
-    r"^(?:(?:is|are|was|were|am|has|have)\b|(?:do|does|did)\s+(?:you|u|i|we|it|they|the|this|that)\b"
+    # "have the door opened" is a request (a causative), "has the door been opened" a question
+    r"^(?:(?:is|are|was|were|am)\b|(?:has|have)\b(?!\s+(?:the|a|an|this|that|it)\b(?!.*\bbeen\b))"
+    r"|(?:do|does|did)\s+(?:you|u|i|we|it|they|the|this|that)\b"
+    r"|how (?:far|long|big|heavy|wide|high|tall|much|many|full|deep)\b"
     r"|(?:what|where|which|who|whose|why|how|when)\b(?=.*\?\s*$|\s+(?:is|are|was|were|does|did|do|has|'s|colour|color|many|much)\b))"
 )
+# "don't stack it on it" asks for nothing to be done ("don't lift it, just slide it" does).
+_NEGATED = re.compile(r"^(?:don\s*'\s*t|do not|never|no need to)\b(?!.*\b(?:but|just|instead|only|rather)\b)")
 _POLITE_END = re.compile(r"(?:[\s,]*(?:please|pls|thanks|thank you|cheers|for me|if you can|now))*[\s.!?]*$")
 
 
@@ -131,11 +141,11 @@ class Fit:
 
     def describe(self) -> str:
         if not self.skill:
-            return (
-                f'"{self.action}" is a question, not a request for a motion'
-                if _QUESTION.match(self.action)
-                else f'"{self.action}" asks for no action'
-            )
+            if _QUESTION.match(self.action):
+                return f'"{self.action}" is a question, not a request for a motion'
+            if _NEGATED.match(self.action):
+                return f'"{self.action}" asks for something not to be done'
+            return f'"{self.action}" asks for no action'
         verdict = (
             f'"{self.action}" reads as {self.skill} ("{self.nearest}", similarity {self.similarity:.2f})'
             if self.fits
@@ -295,7 +305,7 @@ class InstructionFit:
                 self._emb = self._sentences([a for _, a in self._bank])
         cfg = self.config
         action = action_text(instruction, phrases)
-        if not action.strip(" it") or _QUESTION.match(action):  # it asks for nothing, or asks to be told
+        if not action.strip(" it") or _QUESTION.match(action) or _NEGATED.match(action):  # nothing to do
             return Fit(action, -1.0, "", "", cfg.min_in_scope, False)
         sims = self._emb @ self._sentences([action])[0]
         inside = self._inside

@@ -1,0 +1,80 @@
+"""Asides that open an instruction and ask for nothing.
+
+Operators often say why before they say what: "guests are coming, so wipe the spill", "to
+tidy up, put the can away", "if it's no bother, open the door first", "when you have a
+moment, …". Such an opening piece, up to its comma or dash, names no object of the scene and
+no word of the skills; read with the request it would pull the reading toward "no skill does
+this" (the scope model's nearest requests) or give a pronoun ("if it's …") nothing to refer to.
+:func:`drop_asides` removes it before the instruction is read.
+
+A piece that does name an object or a skill's word stays ("before you put the block on the
+plate, open the door", "first, open the drawer"), except a reason that ends in "so" and names
+no object ("it's too heavy to carry, so push it": the request is what follows "so"). A closing
+purpose of people or a harm avoided ("… so we can look inside", "… so it doesn't roll away")
+goes too; one that says where the object ends up ("… so that it sits on the target") stays.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Collection
+
+from sadiff_core.language.lexicon import ACTION_WORDS, is_object_noun
+
+__all__ = ["drop_asides", "drop_polite_frames"]
+
+_PIECE = re.compile(r"^\s*(?P<piece>[^,;:]+?)\s*(?:,|\s-+\s)\s*(?P<so>so\s+(?:then\s+)?)?(?P<rest>\S.*)$")
+_NOT_ACTS = frozenset(
+    "then after first finally next before once up onto into inside over across towards toward until without "
+    "aside beads contents".split()
+)
+"""Words of :data:`ACTION_WORDS` that an aside may hold ("before we eat", "to tidy up")."""
+_ASKS = re.compile(r"^(?:what|which|where|who|whose|why|how|is|are|was|were|do|does|did|has|have)\b")
+"""A piece that asks something is a question, not an aside."""
+# "… so it doesn't roll away", "… so we can check inside": a purpose of people, or a harm
+# avoided, says nothing of the motion ("so that it sits on the target" does, and stays).
+_TRAILING_PURPOSE = re.compile(
+    r",?\s+(?:so|so that|in order that)\s+(?:(?:we|i|you|they|nobody|no one|people|guests)\b"
+    r"|(?:it|they|nothing|the \w+)\s+(?:(?:doesn|don|won|can|isn|aren|wouldn)\s*'\s*t|does not|do not|will not|"
+    r"cannot|can not|never|wo n't)\b).*$"
+)
+
+
+def drop_asides(text: str, scene_words: Collection[str], max_asides: int = 2) -> str:
+    """``text`` (lower-case) without up to ``max_asides`` opening asides (module docstring).
+
+    Args:
+        scene_words: the words of the scene's object phrases.
+
+    >>> drop_asides("guests are coming, so wipe the blue spill", {"blue", "spill"})
+    'wipe the blue spill'
+    >>> drop_asides("before you put the block on the plate, open the door", {"block", "plate", "door"})
+    'before you put the block on the plate, open the door'
+    """
+    for _ in range(max_asides):
+        m = _PIECE.match(text)
+        if m is None:
+            break
+        words = re.findall(r"[a-z]+", m["piece"])
+        names = any(w in scene_words or is_object_noun(w) for w in words)
+        acts = any(w in ACTION_WORDS and w not in _NOT_ACTS for w in words)
+        if not words or names or (acts and not m["so"]) or _ASKS.match(m["piece"]):
+            break
+        text = m["rest"]
+    return _TRAILING_PURPOSE.sub("", text)
+
+
+_POLITE_FRAMES = re.compile(
+    r"\b(?:(?:would|could|will) you be |be )(?:so kind as|kind enough) to\b"
+    r"|\bi(?:\s*'\s*d| would) (?:really )?appreciate (?:it )?if you(?: could)?\b"
+    r"|\bif (?:it\s*'\s*s|it is) (?:no bother|not too much trouble|ok|okay)\b,?"
+    r"|\bif you (?:don\s*'\s*t|do not) mind\b,?"
+    r"|\bwhen(?:ever)? you (?:have|get) (?:a )?(?:moment|minute|second|sec|chance)\b,?"
+)
+
+
+def drop_polite_frames(text: str) -> str:
+    """``text`` (lower-case) without the politeness that frames a request anywhere in it
+    ("would you be so kind as to", "i'd appreciate it if you", "if it's no bother", "when you
+    have a moment"): words that ask for nothing, and whose "it" refers to nothing."""
+    return " ".join(_POLITE_FRAMES.sub(" ", text).split())
