@@ -29,6 +29,8 @@ _NOT_ACTS = frozenset(
     "aside beads contents".split()
 )
 """Words of :data:`ACTION_WORDS` that an aside may hold ("before we eat", "to tidy up")."""
+_ADDRESS = re.compile(r"^(?:(?:can|could|would|will) (?:you|u)(?: please)?|please|robot)\s*,\s*")
+"""A request's opening address set off by a comma ("can you, before you put …, open …")."""
 _ASKS = re.compile(r"^(?:what|which|where|who|whose|why|how|is|are|was|were|do|does|did|has|have)\b")
 """A piece that asks something is a question, not an aside."""
 # "… so it doesn't roll away", "… so we can check inside": a purpose of people, or a harm
@@ -51,6 +53,7 @@ def drop_asides(text: str, scene_words: Collection[str], max_asides: int = 2) ->
     >>> drop_asides("before you put the block on the plate, open the door", {"block", "plate", "door"})
     'before you put the block on the plate, open the door'
     """
+    text = _ADDRESS.sub("", text)
     for _ in range(max_asides):
         m = _PIECE.match(text)
         if m is None:

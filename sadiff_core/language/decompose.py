@@ -424,7 +424,9 @@ class RuleDecomposer:
         return extra
 
     def _clause_subtask(self, clause, text, verb, groundings, named, by_name, facts, said, last_opened="") -> Subtask:
-        moving = [g.name for g in groundings if g.name in facts.joint_kinds]
+        # the part named first: "the cabinet's top drawer" implies both drawers, names the top one
+        ranked = sorted(groundings, key=lambda g: (g.implicit, g.role != "target"))
+        moving = [g.name for g in ranked if g.name in facts.joint_kinds]
         toks = _tokens(text)
         if verb in OPENING_VERBS and (moving or "open" in toks or "out" in toks):
             if not moving:

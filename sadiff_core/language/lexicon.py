@@ -104,7 +104,7 @@ insert store stow pour pours pouring empty emptying tip tipping dump dumping til
 shove shoving nudge nudging slide slides sliding scoot drag glide roll open opens opening pull pulls pulling
 swing swings swinging flip draw yank wipe wipes wiping clean cleaning scrub scrubbing rub mop dab polish sweep
 onto into inside over across towards toward until without beads contents lid door drawer hinge aside
-then after first finally next before once stash tuck plop
+then after first finally next before once stash tuck plop compartment section
 """.split()
 )
 """Words of the skills' instructions that typos are mended towards (besides the scene's own words)."""
