@@ -177,6 +177,17 @@ def test_a_step_said_after_the_one_it_must_precede_comes_first():
         assert [(s, t) for s, t, _ in _steps(text)] == [("hinge_opening", "door"), ("pick_place", "b1")], text
 
 
+def test_steps_numbered_as_operators_number_them():
+    for text in (
+        "step 1) open the door, step 2) put the red block on the green plate",
+        "first job, open the door; second job, put the red block on the green plate. off you go!",
+        "good. now open the door and after that put the red block on the green plate",
+    ):
+        assert [(s, t) for s, t, _ in _steps(text)] == [("hinge_opening", "door"), ("pick_place", "b1")], text
+    # One move said in two parts, the destination first, is one step (the studio plans it as one).
+    assert len(_steps("onto the green plate, could you lift the red block and set it down? thanks")) == 1
+
+
 def test_bad_compound_instructions_say_what_is_wrong():
     with pytest.raises(DecompositionError, match="empty"):
         RuleDecomposer().decompose("  ", OBJECTS, FACTS)

@@ -33,6 +33,7 @@ def test_typos_and_spelling_are_mended_but_real_words_are_not():
     # Dictated: hesitations dropped, a word or two said twice read once.
     assert normalise("push the push the uh green block to the plate", scene) == "push the green block to the plate"
     assert normalise("wipe wipe the plate", scene) == "wipe the plate"
+    assert normalise("open the drawer n put the block in", scene) == "open the drawer and put the block in"
 
 
 def test_asides_that_ask_for_nothing_are_dropped_and_requests_kept():
@@ -56,6 +57,19 @@ def test_asides_that_ask_for_nothing_are_dropped_and_requests_kept():
         assert drop_asides(text, scene) == text
     assert drop_polite_frames("would you be so kind as to open the door") == "open the door"
     assert drop_polite_frames("if it's no bother, open the door") == "open the door"
+    assert drop_polite_frames("it would probably be best to open the door, i reckon") == "open the door"
+    assert drop_asides("ok robot. step 3: open the door", scene) == "open the door"
+
+
+def test_a_self_correction_is_read_as_meant():
+    from sadiff_core.language.asides import drop_self_corrections
+
+    assert drop_self_corrections("put the can in the... no, the bottom drawer") == "put the can in the bottom drawer"
+    assert drop_self_corrections("put the apple on the cabinet... no, sorry, inside its top drawer") == (
+        "put the apple inside its top drawer"
+    )
+    assert drop_self_corrections("open the other... no wait, open the top drawer") == "open the top drawer"
+    assert drop_self_corrections("put the block on the plate") == "put the block on the plate"
 
 
 @pytest.mark.parametrize(

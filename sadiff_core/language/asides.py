@@ -21,7 +21,7 @@ from collections.abc import Collection
 
 from sadiff_core.language.lexicon import ACTION_WORDS, is_object_noun
 
-__all__ = ["drop_asides", "drop_polite_frames"]
+__all__ = ["drop_asides", "drop_polite_frames", "drop_self_corrections"]
 
 _PIECE = re.compile(r"^\s*(?P<piece>[^,;:]+?)\s*(?:,|\s-+\s)\s*(?P<so>so\s+(?:then\s+)?)?(?P<rest>\S.*)$")
 _NOT_ACTS = frozenset(
@@ -29,7 +29,10 @@ _NOT_ACTS = frozenset(
     "aside beads contents".split()
 )
 """Words of :data:`ACTION_WORDS` that an aside may hold ("before we eat", "to tidy up")."""
-_ADDRESS = re.compile(r"^(?:(?:can|could|would|will) (?:you|u)(?: please)?|please|robot)\s*,\s*")
+_ADDRESS = re.compile(
+    r"^(?:(?:(?:can|could|would|will) (?:you|u)(?: please)?|please|robot|(?:hey|ok|okay) robot)\s*[,.!]\s*"
+    r"|(?:step|stage) \d+\s*[:.)]\s*)"
+)
 """A request's opening address set off by a comma ("can you, before you put …, open …")."""
 _ASKS = re.compile(r"^(?:what|which|where|who|whose|why|how|is|are|was|were|do|does|did|has|have)\b")
 """A piece that asks something is a question, not an aside."""
@@ -73,6 +76,10 @@ _POLITE_FRAMES = re.compile(
     r"|\bif (?:it\s*'\s*s|it is) (?:no bother|not too much trouble|ok|okay)\b,?"
     r"|\bif you (?:don\s*'\s*t|do not) mind\b,?"
     r"|\bwhen(?:ever)? you (?:have|get) (?:a )?(?:moment|minute|second|sec|chance)\b,?"
+    # hedges: "it would be best to", "maybe try to", "i think you should", "…, i reckon"
+    r"|\bit(?:\s*'\s*d| would) (?:probably |really )?be (?:best|good|great|nice|better|ideal) (?:to|if you)\b"
+    r"|\b(?:maybe|perhaps) (?:you could |try to |just )?|\bi (?:think|reckon|guess) (?:you should|you could)?\b,?"
+    r"|\bdo the needful and\b"
 )
 
 
@@ -81,3 +88,26 @@ def drop_polite_frames(text: str) -> str:
     ("would you be so kind as to", "i'd appreciate it if you", "if it's no bother", "when you
     have a moment"): words that ask for nothing, and whose "it" refers to nothing."""
     return " ".join(_POLITE_FRAMES.sub(" ", text).split())
+
+
+_PREPOSITION = r"(?:in|into|on|onto|to|inside)"
+_CORRECTION = re.compile(r"(?:\.{2,}|\s-+)\s*(?:(?:no|sorry|wait|i mean|rather)\b[,!]?\s*)+")
+
+
+def drop_self_corrections(text: str) -> str:
+    """``text`` (lower-case) with a self-correction read as meant: "put the can in the... no, the
+    bottom drawer" is "put the can in the bottom drawer"; "open the other... no wait, open the
+    top drawer" is "open the top drawer" (what is said again from its verb replaces all before)."""
+    for _ in range(3):
+        m = _CORRECTION.search(text)
+        if m is None:
+            return text
+        before, after = text[: m.start()], text[m.end() :]
+        prep = list(re.finditer(rf"\b{_PREPOSITION}\b", before))
+        if re.match(rf"{_PREPOSITION}\b", after) and prep:
+            text = before[: prep[-1].start()] + after  # "… on the cabinet… no, inside its drawer"
+        elif prep and not re.match(r"(?:open|put|place|pick|take|push|pour|slide|move|stow|set)\b", after):
+            text = before[: prep[-1].end()] + " " + after  # "… in the… no, the bottom drawer"
+        else:
+            text = after  # "open the other… no wait, open the top drawer"
+    return text

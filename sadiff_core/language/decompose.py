@@ -19,9 +19,13 @@ Grammar of compound instructions (lower-case words; ``|`` = or, ``[ ]`` = option
     noun-phrase := [the] [selector] [colour] noun | it | them   -- "top compartment|section|one": a drawer
     selector    := upper | top | higher | lower | bottom | left | right | front | near | back | far | rear
 
-Asides that ask for nothing are dropped first (:mod:`~sadiff_core.language.asides`); a step
-said after the one it must precede ("…, but open the door before that") and "before doing
-anything else" are read in execution order.
+Asides that ask for nothing and self-corrections are dropped first
+(:mod:`~sadiff_core.language.asides`); a step said after the one it must precede ("…, but open
+the door before that") and "before doing anything else" are read in execution order; steps
+may be numbered ("step 1) …", "first job, …"); a clause with no verb of the grammar and no
+object ("good.", "off you go!") is no step; "," and "and" split only after a step ("onto the
+plate, could you lift the block" is one), and a pick said again without a destination ("… and
+set it down") completes the one before.
 
 Rules:
 
@@ -51,7 +55,8 @@ from typing import Protocol
 
 import numpy as np
 
-from sadiff_core.language.asides import drop_asides, drop_polite_frames
+from sadiff_core.language.asides import drop_asides, drop_polite_frames, drop_self_corrections
+from sadiff_core.language.lexicon import is_object_noun
 from sadiff_core.language.normalize import normalise, scene_vocabulary
 from sadiff_core.perception.detect import ARTICLES, DescribedObject, DetectorConfig, ground, is_part_of
 
@@ -116,7 +121,7 @@ _SPLIT_ALWAYS = re.compile(
     # "…, and once it's open, place …": a condition that only orders the steps
     r"|,?\s*(?:and\s+)?(?:once|when|after)\s+(?:it|that|the \w+)\s*(?:'\s*s|is|has been)"
     r"(?:\s+(?:open|opened|done)\b\s*,?|\s*,)"
-    r"|\s-+\s)\s*"  # "stow the can in the top drawer - you'll need to open it first"
+    r"|\s-+\s|:\s)\s*"  # "stow the can in the top drawer - you'll need to open it first"
 )
 _TOKEN = re.compile(r"[a-z0-9]+(?:-[a-z0-9]+)*|'s\b|[^\sa-z0-9]")
 
@@ -208,7 +213,10 @@ _POLITE = frozenset(
 )
 _PURPOSE = re.compile(r"\s+(?:so that|so|because|since|as|in order to|otherwise)\s+(?!far\b).*$")
 _ARROW_STEP = re.compile(r"\s*(?:->|=>|→)\s*(?=(?:" + "|".join(VERBS) + r")\b)")  # "open the door -> place the block …"
-_NUMBERED = re.compile(r"(?<=\s)\(?\d+\s*[).:]\s*")  # "1) open the drawer 2) …"
+_NUMBERED = re.compile(
+    r"(?<=\s)(?:(?:step|stage|task|job)\s*)?\(?\d+\s*[).:]\s*"  # "1) open the drawer 2) …", "step 1: …"
+    r"|(?<=\s)(?:first|second|third|next|last|final) (?:job|step|task|thing)\s*[,:]\s*"  # "first job, …"
+)
 _BEFORE = re.compile(r"^(?:before|prior to)\s+(?:you\s+)?")
 _FIRST = re.compile(r"\b(?:before|prior to) (?:doing |you do )?anything(?: else)?\b,?")  # "first"
 _BEFORE_THAT = re.compile(r"^(?:but\s+)?(?P<step>.+?),?\s+(?:before that|beforehand|before doing (?:that|so|it))$")
@@ -276,7 +284,9 @@ def split_clauses(instruction: str, scene_words: frozenset[str] = frozenset()) -
                     and not any(_lemma(t) in VERBS for t in rest)
                     and any(t in DEST_PREPOSITIONS for t in rest)
                 )
-                if (_lemma(nxt) in VERBS or placement) and i > start:
+                # not after a destination said first: "onto the plate, could you lift the block" is one step
+                fronted = toks[start] in DEST_PREPOSITIONS and not any(_lemma(t) in VERBS for t in toks[start:i])
+                if (_lemma(nxt) in VERBS or placement) and i > start and not fronted:
                     out.append(" ".join(toks[start:i]))
                     start = i + 1
         out.append(" ".join(toks[start:]))
@@ -323,7 +333,7 @@ class RuleDecomposer:
         by_name = {o.name: o for o in objects}
         vocab = scene_vocabulary(objects)
         text = normalise(_ARROW_STEP.sub(" then ", instruction.lower()), vocab)
-        text = _FIRST.sub("first", drop_asides(drop_polite_frames(text), vocab))
+        text = _FIRST.sub("first", drop_asides(drop_polite_frames(drop_self_corrections(text)), vocab))
         drawers = [
             n for n in facts.joint_kinds if n in by_name and "drawer" in _tokens(" ".join(by_name[n].descriptors))
         ]
@@ -336,6 +346,8 @@ class RuleDecomposer:
             if any(t not in ORDER_WORDS and t not in _POLITE and t.isalpha() for t in _tokens(c))
         ]
         clauses = [_PURPOSE.sub("", c) for c in clauses]  # "…, so it is out of the way": no step
+        # "good.", "off you go!", "let's do it in order:": no verb of the grammar and no object
+        clauses = [c for c in clauses if any(_lemma(t) in VERBS or t in vocab or is_object_noun(t) for t in _tokens(c))]
         subtasks: list[Subtask] = []
         opened: set[str] = set()
         previous: str = ""
@@ -362,6 +374,15 @@ class RuleDecomposer:
             step = self._clause_subtask(clause, text, verb, groundings, named, by_name, facts, said, last_opened)
             if step.skill == "pick_place" and not step.reference and verb in ("pick", "take", "grab"):
                 pending_pick = clause
+            if (
+                subtasks
+                and step.target == subtasks[-1].target
+                and step.skill == "pick_place"
+                and not step.reference
+                and subtasks[-1].skill in ("pick_place", None)
+                and subtasks[-1].target not in facts.joint_kinds
+            ):
+                continue  # "lift the block onto the plate and set it down": one move said in two parts
             for pre in self._prerequisites(step, objects, by_name, facts, opened, said):
                 subtasks.append(pre)
                 opened.add(pre.target)
@@ -473,6 +494,8 @@ class RuleDecomposer:
             if verb in PLACING_VERBS or (not verb and dest)
             else None
         )
+        if skill == "pushing" and dest in facts.joint_kinds:
+            skill = "pick_place"  # "shove the apple in the top drawer": nothing slides into a drawer
         if skill is not None:
             return Subtask(
                 skill, target, dest, subtask_sentence(skill, target, dest, by_name.values(), said, prep), clause

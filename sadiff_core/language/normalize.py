@@ -32,6 +32,7 @@ _SHORTHAND = (
     (re.compile(r"\s*(?:->|=>|→)\s*"), " to "),
     (re.compile(r"\bw/\s*"), "with "),
     (re.compile(r"\s[&+]\s"), " and "),
+    (re.compile(r"(?<=[a-z]) n (?=[a-z])"), " and "),  # texting: "open the drawer n drop it in"
 )
 
 

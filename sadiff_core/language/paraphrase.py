@@ -223,6 +223,7 @@ _OUT_OF_SCOPE = [
     "[wrench|yank|snap|break|pull] the {P} off [its hinges|its track|the {F}]",
     "[push|pull|slide|swing|bang] the {P} [closed|shut]",
     "make sure the {P} [is|stays] [shut|closed]",
+    "[keep|leave] the {P} [shut|closed]",
     "[shrink|enlarge|stretch|inflate|flatten] the {O}",
     "[take care of|deal with|see to|fix|have a go at|sort out] the {O}",
     "sort out the {O} and the {D}",

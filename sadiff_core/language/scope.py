@@ -72,7 +72,8 @@ _QUESTION = re.compile(
     # "have the door opened" is a request (a causative), "has the door been opened" a question
     r"^(?:(?:is|are|was|were|am)\b|(?:has|have)\b(?!\s+(?:the|a|an|this|that|it)\b(?!.*\bbeen\b))"
     r"|(?:do|does|did)\s+(?:you|u|i|we|it|they|the|this|that)\b"
-    r"|how (?:far|long|big|heavy|wide|high|tall|much|many|full|deep)\b"
+    r"|how (?:far|long|big|heavy|wide|high|tall|much|many|full|deep|would|could|do|does|can|should)\b"
+    r"|(?:explain|describe) (?:how|why|what)\b|tell me (?:how|why|what|where|which|if|whether)\b"
     r"|(?:what|where|which|who|whose|why|how|when)\b(?=.*\?\s*$|\s+(?:is|are|was|were|does|did|do|has|'s|colour|color|many|much)\b))"
 )
 # "don't stack it on it" asks for nothing to be done ("don't lift it, just slide it" does).
