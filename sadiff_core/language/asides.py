@@ -56,7 +56,8 @@ def drop_asides(text: str, scene_words: Collection[str], max_asides: int = 2) ->
     >>> drop_asides("before you put the block on the plate, open the door", {"block", "plate", "door"})
     'before you put the block on the plate, open the door'
     """
-    text = _ADDRESS.sub("", text)
+    for _ in range(2):  # "ok robot. step 3: …"
+        text = _ADDRESS.sub("", text)
     for _ in range(max_asides):
         m = _PIECE.match(text)
         if m is None:
@@ -78,7 +79,7 @@ _POLITE_FRAMES = re.compile(
     r"|\bwhen(?:ever)? you (?:have|get) (?:a )?(?:moment|minute|second|sec|chance)\b,?"
     # hedges: "it would be best to", "maybe try to", "i think you should", "…, i reckon"
     r"|\bit(?:\s*'\s*d| would) (?:probably |really )?be (?:best|good|great|nice|better|ideal) (?:to|if you)\b"
-    r"|\b(?:maybe|perhaps) (?:you could |try to |just )?|\bi (?:think|reckon|guess) (?:you should|you could)?\b,?"
+    r"|\b(?:maybe|perhaps) (?:you could |try to |just )?|,?\s*\bi (?:think|reckon|guess)(?: (?:you|we) (?:should|could))?\b,?"
     r"|\bdo the needful and\b"
 )
 

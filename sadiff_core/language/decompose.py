@@ -348,6 +348,10 @@ class RuleDecomposer:
         clauses = [_PURPOSE.sub("", c) for c in clauses]  # "…, so it is out of the way": no step
         # "good.", "off you go!", "let's do it in order:": no verb of the grammar and no object
         clauses = [c for c in clauses if any(_lemma(t) in VERBS or t in vocab or is_object_noun(t) for t in _tokens(c))]
+        if not clauses:
+            raise DecompositionError(
+                f'"{instruction.strip()}" names no step: no verb the grammar knows and no object of the scene'
+            )
         subtasks: list[Subtask] = []
         opened: set[str] = set()
         previous: str = ""
