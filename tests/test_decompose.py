@@ -168,23 +168,25 @@ def test_two_drawers_told_apart_by_height():
         ], text
 
 
-def test_a_step_said_after_the_one_it_must_precede_comes_first():
-    for text in (
+@pytest.mark.parametrize(
+    "text",
+    [
+        # a step said after the one it must precede comes first
         "put the red block on the green plate, but open the door before that",
         "before doing anything else open the door, then the red block goes on the green plate",
         "when you have a moment, i'd appreciate it if you opened the door and then put the red block on the plate",
-    ):
-        assert [(s, t) for s, t, _ in _steps(text)] == [("hinge_opening", "door"), ("pick_place", "b1")], text
-
-
-def test_steps_numbered_as_operators_number_them():
-    for text in (
+        # steps numbered as operators number them; interjections are no steps
         "step 1) open the door, step 2) put the red block on the green plate",
         "first job, open the door; second job, put the red block on the green plate. off you go!",
         "good. now open the door and after that put the red block on the green plate",
-    ):
-        assert [(s, t) for s, t, _ in _steps(text)] == [("hinge_opening", "door"), ("pick_place", "b1")], text
-    # One move said in two parts, the destination first, is one step (the studio plans it as one).
+    ],
+)
+def test_steps_as_operators_order_and_number_them(text):
+    assert [(s, t) for s, t, _ in _steps(text)] == [("hinge_opening", "door"), ("pick_place", "b1")]
+
+
+def test_one_move_said_in_two_parts_is_one_step():
+    # The destination first, then "… and set it down": the studio plans it as one pick-and-place.
     assert len(_steps("onto the green plate, could you lift the red block and set it down? thanks")) == 1
 
 
