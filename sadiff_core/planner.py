@@ -158,9 +158,7 @@ def skill_misfit(skill: str, target: DescribedObject, objects: Sequence[Describe
     obj = by_name.get(target.name)
     if obj is None or not skill:
         return ""
-    jointed = bool(getattr(obj, "joint", "")) or any(
-        getattr(o, "joint", "") and is_part_of(o, obj) for o in objects
-    )  # a part, or a fixture with one
+    jointed = bool(getattr(obj, "joint", "")) or _has_moving_part(obj, objects)  # a part, or a fixture with one
     what = getattr(obj, "phrase", None) or target.name
     if skill in OPENING_SKILLS and not jointed:
         return f"{skill} opens a drawer, door or lid, but the {what} has no moving part"
@@ -169,14 +167,15 @@ def skill_misfit(skill: str, target: DescribedObject, objects: Sequence[Describe
     return ""
 
 
+def _has_moving_part(obj: DescribedObject, objects: Sequence[DescribedObject]) -> bool:
+    """Whether one of ``objects`` is a moving part (an object with a joint) of ``obj``."""
+    return any(getattr(o, "joint", "") and is_part_of(o, obj) for o in objects)
+
+
 def _is_fixture(target: DescribedObject, objects: Sequence[DescribedObject]) -> bool:
     """Whether ``target`` is a fixture with a moving part (not the part itself)."""
     obj = next((o for o in objects if o.name == target.name), None)
-    return (
-        obj is not None
-        and not getattr(obj, "joint", "")
-        and any(getattr(o, "joint", "") and is_part_of(o, obj) for o in objects)
-    )
+    return obj is not None and not getattr(obj, "joint", "") and _has_moving_part(obj, objects)
 
 
 WIPING_TOOLS = ("sponge", "cloth", "rag", "towel", "wipe", "duster", "scrubber")

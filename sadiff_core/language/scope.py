@@ -60,8 +60,6 @@ _POLITE_START = re.compile(
     r"|(?:would|do) you mind\s+|(?:could|can|would|will) (?:you|u)\s+(?:please\s+)?(?:just\s+)?"
     r"|(?:i'?d like|i would like|i want|i need) you to\s+|go ahead and\s+|are you able to\s+"
     r"|(?:is it|is|would it be|will it be) possible (?:for you )?to\s+|(?:can|could|may) i (?:ask|get) you to\s+"
-    r"|(?:would|could|will) you be (?:so kind as|kind enough) to\s+|be (?:so kind as|kind enough) to\s+"
-    r"|i'?d appreciate (?:it )?if you (?:could\s+)?|i would appreciate (?:it )?if you (?:could\s+)?"
     # non-native phrasings of the same: "is possible you open it", "is need to pour it", "i need that you …"
     r"|(?:it'?s|it is|is) possible (?:for )?(?:you|u)\s+(?:to\s+)?|(?:it )?is need(?:ed)? (?:to|that you)\s+"
     r"|i need that you\s+)+"
