@@ -81,9 +81,10 @@ def skill_markdown(probs: dict[str, float], chosen: str, min_prob: float, forced
     return "\n".join(lines)
 
 
-def understanding_markdown(boxes, skill: str, fit=None) -> str:
+def understanding_markdown(boxes, skill: str, fit=None, p_sliding: float | None = None) -> str:
     """What the instruction was understood as: the objects and their roles, the skill, and
-    the deciding words (the scope model's nearest known requests)."""
+    why: the deciding words (the scope model's nearest known requests) and, for a part, how
+    it looks (``p_sliding``: :attr:`sadiff_core.planner.Reading.p_sliding`)."""
     if not boxes:
         return ""
 
@@ -101,6 +102,9 @@ def understanding_markdown(boxes, skill: str, fit=None) -> str:
     if fit is not None and fit.knn_probs:
         best = max(fit.knn_probs, key=fit.knn_probs.get)
         text += f". The words say {best} ({100 * fit.knn_probs[best]:.0f} % of the nearest known requests)"
+    if p_sliding is not None:
+        looks = "slides" if p_sliding >= 0.5 else "swings on a hinge"
+        text += f". The {md_escape(target.phrase or target.name)} looks as if it {looks} ({100 * max(p_sliding, 1 - p_sliding):.0f} %)"
     return text + "."
 
 
@@ -320,7 +324,7 @@ class PlanPanels:
             return
         self.clear(keep_playback=s.playback is not None)  # another step of a run: its playback stays
         self.skill_md.content = (
-            understanding_markdown(prop.boxes, prop.skill, prop.fit)
+            understanding_markdown(prop.boxes, prop.skill, prop.fit, prop.p_sliding)
             + "\n\n"
             + skill_markdown(prop.skill_probs, prop.skill, s.config.min_skill_prob, forced, prop.fit)
         )

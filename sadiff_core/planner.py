@@ -31,6 +31,8 @@ from sadiff_core.language.scope import INSTRUCTIONS_FILE, Fit, InstructionFit, l
 from sadiff_core.lifting.lift import LiftedFlows, LiftSettings, lift_flows
 from sadiff_core.lifting.templates import SkillTemplates
 from sadiff_core.model.config import SKILL_PROMPTS
+from sadiff_core.perception.articulation import DEFAULT_DIR as ARTICULATION_DIR
+from sadiff_core.perception.articulation import ArticulationReader
 from sadiff_core.perception.boxes import Box, box_from_mask
 from sadiff_core.perception.detect import (
     DescribedObject,
@@ -53,6 +55,8 @@ __all__ = [
     "SkillMisfitError",
     "InstructionFitError",
     "join_skill_evidence",
+    "split_opening",
+    "moves_as_part",
     "Reading",
 ]
 
@@ -120,6 +124,9 @@ class PlannerConfig:
             (:func:`destination_evidence`); 1: no such evidence. Chosen on TUNE with development
             heads (9 and 30 tied); with the shipped classifier 1 / 3 / 9 / 30 give 96.7 / 96.9 /
             97.0 / 97.2 % TUNE skill (``sadiff-eval language --split tune --destination-odds X``).
+        read_articulation: where the target is a part (or a fixture with one), let its look
+            (:attr:`Planner.articulation`) split the classifier's opening mass between sliding
+            and hinged (:func:`split_opening`); False: the classifier's own split.
         lift: :class:`LiftSettings` (λ, prior on/off). actions: :class:`ActionConfig`.
         sweep: how a push sweeps a flat destination the instruction asks to have wiped
             (:func:`sweeps_reference`); None: a wipe is a push onto its middle only.
@@ -135,6 +142,7 @@ class PlannerConfig:
     knn_weight: float = 2.0
     classifier_floor: float = 0.0
     destination_odds: float = 9.0
+    read_articulation: bool = True
     guidance_scale: float = 1.0
     lift: LiftSettings = LiftSettings()
     actions: ActionConfig = ActionConfig()
@@ -158,13 +166,32 @@ def skill_misfit(skill: str, target: DescribedObject, objects: Sequence[Describe
     obj = by_name.get(target.name)
     if obj is None or not skill:
         return ""
-    jointed = bool(getattr(obj, "joint", "")) or _has_moving_part(obj, objects)  # a part, or a fixture with one
+    jointed = moves_as_part(target, objects)
     what = getattr(obj, "phrase", None) or target.name
     if skill in OPENING_SKILLS and not jointed:
         return f"{skill} opens a drawer, door or lid, but the {what} has no moving part"
     if skill not in OPENING_SKILLS and jointed:
         return f"{skill} moves a free object, but the {what} is part of a fixture (open it instead)"
     return ""
+
+
+def moves_as_part(target: Box | DescribedObject, objects: Sequence[DescribedObject]) -> bool:
+    """Whether ``target`` (by name) is opened rather than moved: a part with a joint, or a
+    fixture with such a part ("open the cabinet")."""
+    obj = next((o for o in objects if o.name == target.name), None)
+    return obj is not None and (bool(getattr(obj, "joint", "")) or _has_moving_part(obj, objects))
+
+
+def split_opening(classifier: dict[str, float], p_sliding: float, floor: float = 0.02) -> dict[str, float]:
+    """The classifier's probabilities with its opening mass, p(slide_opening) + p(hinge_opening),
+    split as the part looks: p_sliding (clipped to [floor, 1 − floor]) to sliding, the rest
+    to hinged. The clip leaves the words able to overrule the look ("swing the door open"
+    with weight 2 outweighs odds of 49: :func:`join_skill_evidence`)."""
+    if "slide_opening" not in classifier or "hinge_opening" not in classifier:
+        return dict(classifier)
+    a = min(max(float(p_sliding), floor), 1.0 - floor)
+    mass = classifier["slide_opening"] + classifier["hinge_opening"]
+    return {**classifier, "slide_opening": mass * a, "hinge_opening": mass * (1.0 - a)}
 
 
 def _has_moving_part(obj: DescribedObject, objects: Sequence[DescribedObject]) -> bool:
@@ -232,6 +259,9 @@ class Planner:
         checkpoint: {path, weights_sha256} recorded in plans.
         fit: the scope model, :class:`~sadiff_core.language.scope.InstructionFit` (:meth:`from_checkpoint` builds it for the model's
             skills); None: no check.
+        articulation: reads whether a part slides or swings from its look
+            (:class:`~sadiff_core.perception.articulation.ArticulationReader`); None: the
+            classifier alone splits the opening skills.
     """
 
     generator: object
@@ -239,12 +269,19 @@ class Planner:
     detector: Detector = field(default_factory=GroundingDetector)
     checkpoint: dict = field(default_factory=dict)
     fit: InstructionFit | None = None
+    articulation: ArticulationReader | None = None
 
     @classmethod
-    def from_checkpoint(cls, path: str | Path, templates: str | Path | None = None) -> "Planner":
+    def from_checkpoint(
+        cls,
+        path: str | Path,
+        templates: str | Path | None = None,
+        articulation: str | Path | None = ARTICULATION_DIR,
+    ) -> "Planner":
         """Load the model at ``path``, the templates beside it (``templates.json``) or at ``templates``,
-        and the instruction bank of the scope model beside it (``instructions.json``; a model
-        with skill tokens needs one)."""
+        the instruction bank of the scope model beside it (``instructions.json``; a model
+        with skill tokens needs one), and the part-kind reader at ``articulation`` (None, or
+        a directory without one: none)."""
         from sadiff_core.model.checkpoint import read_checkpoint_config
         from sadiff_core.model.pipeline import FlowGenerator
 
@@ -254,7 +291,14 @@ class Planner:
         meta = read_checkpoint_config(path)
         skills = meta.get("model", {}).get("skills", [])
         fit = InstructionFit(load_instruction_bank(Path(path) / INSTRUCTIONS_FILE)) if skills else None
-        return cls(gen, tpl, checkpoint={"path": str(path), "weights_sha256": meta.get("weights_sha256", "")}, fit=fit)
+        parts = ArticulationReader.load(articulation) if articulation and Path(articulation).is_dir() else None
+        return cls(
+            gen,
+            tpl,
+            checkpoint={"path": str(path), "weights_sha256": meta.get("weights_sha256", "")},
+            fit=fit,
+            articulation=parts,
+        )
 
     def plan(
         self,
@@ -344,10 +388,15 @@ class Planner:
                 "this flow model has no skill classifier (the no-skill-tokens ablation): "
                 "give the skill for the prior and the motion"
             )
+        p_sliding = None
         if not skill:
             t = time.perf_counter()
+            classified = self.generator.classify(observation.rgb, mended, target)
+            if self.articulation is not None and cfg.read_articulation and moves_as_part(target, objects):
+                p_sliding = self.articulation.p_sliding(observation.rgb, observation.depth_m, target.xyxy_px)
+                classified = split_opening(classified, p_sliding)
             probs = join_skill_evidence(
-                self.generator.classify(observation.rgb, mended, target),
+                classified,
                 fit.knn_probs if fit is not None else {},
                 cfg.knn_weight,
                 cfg.classifier_floor,
@@ -388,7 +437,7 @@ class Planner:
                 raise SkillMisfitError(
                     f"the instruction reads as {skill}, which does not fit its object: {misfit}", skill, probs
                 )
-        return Reading(instruction, boxes, target, reference, skill, probs, fit, ref_pts, timings)
+        return Reading(instruction, boxes, target, reference, skill, probs, fit, ref_pts, timings, p_sliding)
 
     def propose(
         self,
@@ -453,6 +502,7 @@ class Planner:
             timings,
             fit=reading.fit,
             skill_given=skill is not None,
+            p_sliding=reading.p_sliding,
         )
 
     def lift(self, proposal: "Proposal", settings: LiftSettings | None = None) -> LiftedFlows:
@@ -585,6 +635,8 @@ class Reading:
         fit: the scope model's verdict (None when it did not run).
         reference_points_base_m: (n, 3) the reference's observed depth points, base frame ((0, 3): none).
         timings_s: stage → seconds.
+        p_sliding: how sliding the target part looks (:attr:`Planner.articulation`; None
+            when not read: no part, no reader, or the skill given).
     """
 
     instruction: str
@@ -596,6 +648,7 @@ class Reading:
     fit: Fit | None
     reference_points_base_m: np.ndarray
     timings_s: dict[str, float] = field(default_factory=dict)
+    p_sliding: float | None = None
 
 
 @dataclass
@@ -615,6 +668,7 @@ class Proposal:
         fit: the scope model's verdict (None when it did not run: the skill was
             given, the flows were, or the check is off).
         skill_given: the skill was given, not read (a closed loop keeps a given skill: :func:`~sadiff_core.outcome.replan_skill`).
+        p_sliding: as :attr:`Reading.p_sliding`.
     """
 
     observation: Observation
@@ -634,6 +688,7 @@ class Proposal:
     rough_solver: object = None
     skill_given: bool = False
     fit: Fit | None = None
+    p_sliding: float | None = None
 
 
 FLAT_DESTINATION_M = 0.005
