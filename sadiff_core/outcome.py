@@ -74,6 +74,9 @@ class OutcomeConfig:
             along the intended way, its trailing edge (the larger of the two counts).
         moved_m: below this displacement an object counts as not moved, metres.
         min_points: fewer observed depth points of the target than this: not seen.
+        trusted_look: a part that looked its kind at least this surely (the plan's
+            ``p_sliding``, or 1 − it for a hinged part) and did not give was not pulled the
+            wrong way but missed: it is read again as the same kind (:func:`replan_skill`).
     """
 
     place_tol_m: float = 0.03
@@ -82,6 +85,7 @@ class OutcomeConfig:
     edge_pct: float = 5.0
     moved_m: float = 0.02
     min_points: int = 5
+    trusted_look: float = 0.9
 
     def __post_init__(self) -> None:
         for name in ("place_tol_m", "push_tol_m", "moved_m"):
@@ -304,8 +308,9 @@ def replan_skill(
     fixture's back, and a neutral wording ("open the cabinet's door") leaves it to the image.
     A part pulled the wrong way does not give (on the development seeds 500000–500004, doors
     and lids pulled the wrong way moved 0–5 mm, a drawer swung by its handle still came out),
-    so a part that did not move is the other kind. Each opening skill is tried at most once
-    this way; a skill the operator gave is kept.
+    so a part that did not move is the other kind, unless it looked the kind it was opened as
+    (the plan's ``p_sliding`` at least ``trusted_look`` that way: the grasp missed, read again).
+    Each opening skill is tried at most once this way; a skill the operator gave is kept.
     """
     cfg = config or OutcomeConfig()
     last = plans[-1]
@@ -313,6 +318,10 @@ def replan_skill(
         return None
     if outcome.observed_disp_m is None or float(np.linalg.norm(outcome.observed_disp_m)) >= cfg.moved_m:
         return None  # not seen, or it gave: the same kind, read again
+    if last.p_sliding is not None:
+        looked = last.p_sliding if last.skill == "slide_opening" else 1.0 - last.p_sliding
+        if looked >= cfg.trusted_look:
+            return None  # it looked that kind: missed, not the wrong way
     other = next(s for s in OPENING if s != last.skill)
     return None if any(p.skill == other for p in plans) else other
 

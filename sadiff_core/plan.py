@@ -17,6 +17,7 @@ Schema (``format`` = "sadiff-plan", ``version`` = 1):
 | checkpoint | {path, weights_sha256} | the flow model used |
 | boxes | [{name, xyxy_px, phrase}] | the detector's named boxes; target | str: the moved object's name |
 | skill | str; skill_probs {skill: p} | the predicted (or forced) skill and the classifier's probabilities |
+| p_sliding | float or null | how sliding the target part looked (`sadiff_core.perception.articulation`; null: not read) |
 | keypoints_px | (N, 2) | first-frame keypoints on the target |
 | flows_px | (S, T, N, 2) | every flow sample; best: int, the sample executed |
 | intermediates_px | (steps, T, N, 2) or null | the best sample after each DDIM step |
@@ -115,6 +116,7 @@ class Plan:
     prior_base_m: np.ndarray | None = None
     sweeps_area: bool = False
     notes: list[str] = field(default_factory=list)
+    p_sliding: float | None = None
     id: str = field(default_factory=lambda: uuid.uuid4().hex)
     created_utc: str = field(default_factory=lambda: datetime.now(timezone.utc).isoformat(timespec="seconds"))
 
@@ -153,6 +155,10 @@ class Plan:
                         f"(shape {_pattern(pattern)}, got {a.shape})"
                     )
             setattr(self, name, a)
+        if self.p_sliding is not None and not (
+            isinstance(self.p_sliding, (int, float)) and 0.0 <= float(self.p_sliding) <= 1.0
+        ):
+            raise PlanError(f"plan field 'p_sliding' must be a probability in [0, 1] or null, got {self.p_sliding!r}")
         if not isinstance(self.instruction, str) or not self.instruction.strip():
             raise PlanError("plan field 'instruction' must be a non-empty string")
         if not 0 <= int(self.best) < sizes["S"]:

@@ -15,6 +15,7 @@ read here.
 
 from __future__ import annotations
 
+import re
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -432,6 +433,11 @@ class Planner:
                     f"The instruction reads as {skill}, which moves the {target.phrase or target.name} "
                     f"to another object, but it names none the scene has. {scene_listing(objects)}"
                 )
+            if skill == "pick_place" and reference is not None:
+                too_big = too_big_to_fit_inside(mended, detection_points_base(observation, target), ref_pts)
+                if too_big:
+                    names = (target.phrase or target.name, reference.phrase or reference.name)
+                    raise SkillMisfitError(f"the {names[0]} cannot go inside the {names[1]}: {too_big}", skill, probs)
             misfit = skill_misfit(skill, target, objects)
             if misfit:
                 raise SkillMisfitError(
@@ -620,6 +626,7 @@ class Planner:
             prior_base_m=prior,
             sweeps_area=sweep is not None,
             notes=motion.notes,
+            p_sliding=proposal.p_sliding,
         )
 
 
@@ -694,6 +701,34 @@ class Proposal:
 FLAT_DESTINATION_M = 0.005
 """A destination whose observed top (the 90th percentile of its points' heights) is lower than
 this over the table lies flat on it: a marker, a stain (0.8 mm); a plate stands 10–16 mm."""
+
+
+_INSIDE = re.compile(r"\b(?:in|into|inside|within)\b(?!\s+front\b)")
+
+
+def footprint_m(points_base_m: np.ndarray) -> tuple[float, float]:
+    """(shorter, longer) side in metres of the footprint of observed points (n, 3), base
+    frame: the 5th–95th percentile range along x and y."""
+    if len(points_base_m) == 0:
+        return 0.0, 0.0
+    lo, hi = np.percentile(points_base_m[:, :2], [5, 95], axis=0)
+    sides = sorted(float(v) for v in hi - lo)
+    return sides[0], sides[1]
+
+
+def too_big_to_fit_inside(
+    instruction: str, target_points_base_m: np.ndarray, reference_points_base_m: np.ndarray
+) -> str:
+    """Why the target cannot be put inside the reference ("" when it can, or when the
+    instruction does not ask for inside): its footprint's shorter side is longer than the
+    reference's longer side ("put the plate inside the block"). Points: (n, 3), base frame."""
+    if not _INSIDE.search(instruction) or len(target_points_base_m) < 10 or len(reference_points_base_m) < 10:
+        return ""
+    t_short, _ = footprint_m(target_points_base_m)
+    _, r_long = footprint_m(reference_points_base_m)
+    if t_short <= r_long:
+        return ""
+    return f"it is at least {100 * t_short:.0f} cm across, and the other at most {100 * r_long:.0f} cm"
 
 
 def lies_flat(reference_points_base_m: np.ndarray | None) -> bool:

@@ -82,6 +82,16 @@ def test_a_self_correction_is_read_as_meant():
         ("use the yellow sponge to wipe the black stain", "sponge", "stain"),
         ("wipe the black stain with the yellow sponge", "sponge", "stain"),
         ("stack the red block on top of the blue plate", "block", "plate"),
+        # A pronoun's "on it" is not a goal state of the mention before it.
+        ("push the red puck toward the blue marker until it sits on it", "puck", "marker"),
+        ("so that it lines up with the blue marker, slide the red brick over", "brick", "marker"),
+        # A destination said first, then taken up again ("in it") or by "where".
+        ("blue basket: drop the red can in it", "can", "basket"),
+        ("the blue marker, that's where the red puck has to go", "puck", "marker"),
+        ("push the red puck to where the blue marker is", "puck", "marker"),
+        # Where the beads should be, against where they are.
+        ("i want the beads in the blue bowl; they're in the red cup now", "cup", "bowl"),
+        ("goal: beads in the blue bowl. source: the red cup", "cup", "bowl"),
     ],
 )
 def test_roles_come_from_the_prepositions(text, target, reference):
@@ -162,6 +172,15 @@ def test_the_scope_model_refuses_what_no_skill_does(planner):
     good = fit.score("grab it and drop it onto it", [])
     assert good.fits and good.skill == "pick_place" and max(good.knn_probs, key=good.knn_probs.get) == "pick_place"
     assert fit.score("pull out it", []).fits  # "pull out the cabinet's drawer", masked
+    # No skill closes, changes an object or defies physics; said as a manner or negated, a request.
+    for undone in ("push it shut", "close it gently", "make it float over it", "tear it off it"):
+        assert not fit.score(undone, []).fits, undone
+    assert "no skill closes" in fit.score("push it shut", []).describe()
+    from sadiff_core.language.scope import asks_to_close
+
+    assert not asks_to_close("slide it until it is no longer shut") and not asks_to_close("it is shut; open it")
+    assert asks_to_close("shut it so it doesn't slide open") and not asks_to_close("put it close to it")
+    assert fit.score("put it in it without breaking it", []).fits
 
 
 @pytest.mark.parametrize(
@@ -186,6 +205,18 @@ def test_a_request_not_to_do_something_is_refused(planner):
     fit = planner.fit.score("don't stack it on it", [])
     assert not fit.fits and fit.skill == "" and "not to be done" in fit.describe()
     assert planner.fit.score("don't lift it, just slide it onto it", []).skill  # a request after all
+
+
+def test_an_object_bigger_than_its_destination_is_not_put_inside_it(planner):
+    from sadiff_core.planner import SkillMisfitError
+    from scenes.render import RenderConfig
+
+    ep = make_episode("pick_can_basket", 500003, "train")
+    with ep.renderer(RenderConfig(width_px=128, height_px=128)) as r:
+        obs = r.observe(ep.data)
+    assert planner.read(obs, "put the can inside the basket", ep.layout.objects).skill == "pick_place"
+    with pytest.raises(SkillMisfitError, match="cannot go inside"):
+        planner.read(obs, "put the basket inside the can", ep.layout.objects)
 
 
 def test_read_understands_an_operator_wording_and_refuses_with_the_objects(planner):

@@ -11,6 +11,7 @@ import pytest
 
 from sadiff_core.data.demo import record_demo
 from sadiff_core.outcome import OutcomeConfig, observe_outcome
+from sadiff_core.plan import PlanError
 from sadiff_core.planner import Planner, PlannerConfig
 from scenes.execute import execute
 from scenes.registry import make_episode
@@ -180,3 +181,8 @@ def test_a_part_that_does_not_give_is_tried_as_the_other_kind(planner):
     assert replan_skill([swung, slid], stuck, skill_given=False) is None  # each kind is tried once
     moved = dataclasses.replace(stuck, observed_disp_m=np.array([0.05, 0.0, 0.0]))
     assert replan_skill([swung], moved, skill_given=False) is None  # a part that gave is read again
+    # Swung where it looked sliding: the other kind. Swung where it looked hinged: a miss, swung again.
+    assert replan_skill([dataclasses.replace(swung, p_sliding=0.97)], stuck, skill_given=False) == "slide_opening"
+    assert replan_skill([dataclasses.replace(swung, p_sliding=0.03)], stuck, skill_given=False) is None
+    with pytest.raises(PlanError, match="p_sliding"):
+        dataclasses.replace(swung, p_sliding=1.5)

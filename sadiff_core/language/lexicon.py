@@ -108,3 +108,6 @@ then after first finally next before once stash tuck plop compartment section
 """.split()
 )
 """Words of the skills' instructions that typos are mended towards (besides the scene's own words)."""
+
+WORKSPACE_WORDS = frozenset("table surface counter desk bench worktop tabletop".split())
+"""Nouns of where everything stands, mended towards too ("tabel" is "table"); no skill's word."""

@@ -3,7 +3,8 @@
 Operators type "gray" for the scene's "grey", "blcok" for "block" and "pikc" for "pick". A
 word is mended only when it is not an English word at all (not in MiniLM's word-piece
 vocabulary, which holds about 22,000 whole English words) and one known word — of the scene's
-descriptors or of the skills' verbs (:data:`~sadiff_core.language.lexicon.ACTION_WORDS`) — lies
+descriptors, of the skills' verbs (:data:`~sadiff_core.language.lexicon.ACTION_WORDS`) or of the
+workspace ("table": :data:`~sadiff_core.language.lexicon.WORKSPACE_WORDS`) — lies
 within a small Damerau–Levenshtein distance (rapidfuzz): 1 edit for words of 4–6 letters, 2
 for longer ones, and for three letters only a dropped one ("pul" is "pull", "dor" "door").
 Real words ("ball" beside "bowl") are never changed.
@@ -20,7 +21,7 @@ from collections.abc import Iterable
 
 from rapidfuzz.distance import DamerauLevenshtein, Indel
 
-from sadiff_core.language.lexicon import ACTION_WORDS, SPELLING
+from sadiff_core.language.lexicon import ACTION_WORDS, SPELLING, WORKSPACE_WORDS
 
 __all__ = ["tokens", "normalise_tokens", "normalise", "english_words", "scene_vocabulary", "drop_disfluencies"]
 
@@ -67,11 +68,15 @@ def _max_edits(word: str) -> int:
     return 0 if len(word) < 3 else 1 if len(word) <= 6 else 2
 
 
+_KNOWN = ACTION_WORDS | WORKSPACE_WORDS
+
+
 def _mend(word: str, scene: frozenset[str]) -> str:
-    if word in scene or word in ACTION_WORDS or not word.isalpha() or word in english_words():
+    known = _KNOWN
+    if word in scene or word in known or not word.isalpha() or word in english_words():
         return word
     stem = word[:-1] if word.endswith("s") else word
-    if stem in scene or stem in ACTION_WORDS or stem in english_words():
+    if stem in scene or stem in known or stem in english_words():
         return word
     k = _max_edits(word)
     if k == 0:
@@ -79,7 +84,7 @@ def _mend(word: str, scene: frozenset[str]) -> str:
     # Closest by edits; ties by insertions/deletions only (a dropped letter is likelier than a
     # changed one: "gren" is "green", not "grey"), then the scene's words before the verbs.
     ranked = []
-    for cand in scene | ACTION_WORDS:
+    for cand in scene | known:
         if abs(len(cand) - len(word)) > k:
             continue
         if len(word) == 3 and (len(cand) != 4 or Indel.distance(word, cand) != 1):

@@ -45,6 +45,16 @@ _MULTI = {
     ("down", "onto"): DESTINATION,
     ("down", "in"): DESTINATION,
     ("down", "into"): DESTINATION,
+    ("lines", "up", "with"): DESTINATION,  # "so it lines up with the goal"
+    ("line", "up", "with"): DESTINATION,
+    ("lined", "up", "with"): DESTINATION,
+    ("line", "with"): DESTINATION,
+    ("level", "with"): DESTINATION,
+    ("aligned", "with"): DESTINATION,
+    ("flush", "with"): DESTINATION,
+    ("source", ":"): SOURCE,  # "Goal: beads in the pot. Source: the mug."
+    ("goal", ":"): DESTINATION,
+    ("destination", ":"): DESTINATION,
 }
 _SINGLE = {
     "into": DESTINATION,
@@ -108,7 +118,12 @@ def preposition_class(toks: Sequence[str], start: int, spans: Sequence[tuple[int
     before = toks[j - 1] if j >= 1 else ""
     if before == "'s" and j >= 2:
         before = toks[j - 2] + "'s"  # "what's" is two tokens
-    if toks[j] in ("in", "inside", "of") and before in _CONTENTS:
+    if toks[j] in ("in", "inside", "of") and before in _STATE:
+        if _HELD.intersection(toks[max(0, j - 5) : j - 1]):
+            return SOURCE  # where they are now: "they're currently sitting in the cup", "the beads that are in it"
+    elif toks[j] in ("in", "inside", "of") and before in _CONTENTS:
+        if before in _HELD and _WANTED.intersection(toks[max(0, j - 5) : j - 1]):
+            return DESTINATION  # a goal state: "I want the beads in the tray", "goal: beads in the pot"
         return SOURCE  # "pour what's in the cup", "the beads in the cup", "the contents of the mug"
     return _SINGLE.get(toks[j], "")
 
@@ -117,6 +132,14 @@ def preposition_class(toks: Sequence[str], start: int, spans: Sequence[tuple[int
 _CONTENTS = frozenset(
     "what's whats is everything beads bead contents content stuff all marbles balls pellets grains".split()
 )
+# What is held (a contents noun, or a word standing for one) …
+_HELD = frozenset("beads bead contents content stuff marbles balls pellets grains they them that which".split())
+# … and where it is now: "in" after these names the container poured from only when a held
+# word comes shortly before ("they're currently in the cup"; "the can is sitting in the
+# basket" is a goal). "re" is the token "they're" leaves.
+_STATE = frozenset("are re sit sits sitting currently now".split())
+# Words of a wish or a goal before "the beads in …": what follows is where they should end up.
+_WANTED = frozenset("want wants need needs like goal get should".split())
 
 # Adjectives that may stand before a noun besides its colour ("the small cup", "the left plate").
 _ADJECTIVES = frozenset(
@@ -127,6 +150,10 @@ small big large little tiny empty full left right upper lower top bottom front b
 
 
 _GOES = frozenset("goes go belongs belong".split())
+_PRONOUNS = frozenset("it they them that this".split())
+# After a fronted mention, a destination said again as a pronoun ("the yellow box: put the apple
+# in it") or a place word ("the black spot, that's where I want the book") names it as the goal.
+_RESUMED = frozenset({("in", "it"), ("into", "it"), ("on", "it"), ("onto", "it"), ("in", "there"), ("on", "there")})
 _TOP = (("on", "top"), ("on", "the", "top"), ("at", "the", "top"), ("on", "it"), ("on", "top", "of", "it"))
 _BOTTOM = (
     ("at", "the", "bottom"),
@@ -153,8 +180,26 @@ def _placed(toks: Sequence[str], order: Sequence[Mention]) -> dict[str, str]:
                 continue
             if where == "top" and window[at + n : at + n + 1] == ("of",) and k + 1 < len(order):
                 continue  # "on top of the blue block": the next mention is the destination
+            if _PRONOUNS.intersection(window[:at]):
+                continue  # "push the brick to the marker until it's on it": its subject is another
             out.setdefault(m.name, where)
     return out
+
+
+def _fronted_destination(toks: Sequence[str], first: Mention, second: Mention) -> bool:
+    """Whether ``first``, said before the clause that moves ``second``, is where it goes: set
+    off by ":", ",", "-", "?" or "." and taken up again later as a pronoun after a destination
+    preposition ("yellow box: deposit the red apple in it"), or followed by "where" ("the black
+    spot, that's where I want the yellow book"; "the marker marks where it goes"). "See the
+    black marker? Push the puck until it's on it" ends the first sentence there."""
+    if first.start > 2 or first.end >= len(toks):
+        return False  # not said first: "push the puck to where the marker is"
+    if toks[first.end] in (",", ":", "-", "marks", "shows", "is") and "where" in toks[first.end : first.end + 4]:
+        return True
+    if toks[first.end] not in (":", ",", "-", "?", "."):
+        return False
+    later = toks[second.end :]
+    return any(tuple(later[i : i + 2]) in _RESUMED for i in range(len(later) - 1))
 
 
 def assign_roles(toks: Sequence[str], mentions: Sequence[Mention]) -> dict[str, str]:
@@ -177,6 +222,9 @@ def assign_roles(toks: Sequence[str], mentions: Sequence[Mention]) -> dict[str, 
         mentions, key=lambda m: m.start
     )
     cls = {m.name: preposition_class(toks, m.start, spans) for m in order}
+    first = order[0]
+    if len(order) > 1 and cls[first.name] == "" and _fronted_destination(toks, first, order[1]):
+        cls[first.name] = DESTINATION
     placed = _placed(toks, order)
     # "the basket: that's where the can goes": the subject of "goes" is what moves.
     goes = [m for m in order if m.end < len(toks) and toks[m.end] in _GOES]

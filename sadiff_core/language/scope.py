@@ -76,6 +76,35 @@ _QUESTION = re.compile(
 )
 # "don't stack it on it" asks for nothing to be done ("don't lift it, just slide it" does).
 _NEGATED = re.compile(r"^(?:don\s*'\s*t|do not|never|no need to)\b(?!.*\b(?:but|just|instead|only|rather)\b)")
+# Verbs no skill does, said as the request's own verb: destroying or changing an object, or
+# defying physics ("tear it off", "make it float above it"); "without breaking it" is a manner.
+_UNDOABLE = re.compile(
+    r"^(?:\w+ly\s+)?(?:(?:make|have|let|get)\s+it\s+(?:to\s+)?)?"
+    r"(?:smash|break|crush|destroy|wreck|shatter|dent|tear|rip|cut|slice|shrink|enlarge|stretch|inflate|flatten"
+    r"|melt|burn|paint|cook|heat|float|levitate|hover|explode)\b"
+)
+_CLOSE_WORDS = frozenset("close closes closing closed shut shuts shutting".split())
+_OPEN_WORDS = frozenset("open opens opening opened ajar".split())
+_NEGATION = frozenset("not no never dont don't doesnt doesn't without t n't longer".split())
+_NEAR = frozenset("to by enough together".split())  # "close to the plate" says where
+
+
+def asks_to_close(action: str) -> bool:
+    """Whether ``action`` asks for something to be closed, which no skill does: a word of
+    closing ("shut", "close") that no negation precedes ("no longer shut"), and no word of
+    opening unless that one is negated ("keep it shut, don't open it"; "shut it so it
+    doesn't slide open"). "close to" and "close by" say where, not what is done."""
+    toks = re.findall(r"[a-z']+", action.lower())
+
+    def plain(i: int) -> bool:
+        return not _NEGATION.intersection(toks[max(0, i - 4) : i])
+
+    closes = any(
+        t in _CLOSE_WORDS and plain(i) and not (i + 1 < len(toks) and toks[i + 1] in _NEAR) for i, t in enumerate(toks)
+    )
+    return closes and not any(t in _OPEN_WORDS and plain(i) for i, t in enumerate(toks))
+
+
 _POLITE_END = re.compile(r"(?:[\s,]*(?:please|pls|thanks|thank you|cheers|for me|if you can|now))*[\s.!?]*$")
 
 
@@ -144,6 +173,10 @@ class Fit:
                 return f'"{self.action}" is a question, not a request for a motion'
             if _NEGATED.match(self.action):
                 return f'"{self.action}" asks for something not to be done'
+            if _UNDOABLE.match(self.action):
+                return f'"{self.action}" asks to change or break an object, or to defy physics'
+            if asks_to_close(self.action):
+                return f'"{self.action}" asks to close something, and no skill closes (they open)'
             return f'"{self.action}" asks for no action'
         verdict = (
             f'"{self.action}" reads as {self.skill} ("{self.nearest}", similarity {self.similarity:.2f})'
@@ -304,7 +337,13 @@ class InstructionFit:
                 self._emb = self._sentences([a for _, a in self._bank])
         cfg = self.config
         action = action_text(instruction, phrases)
-        if not action.strip(" it") or _QUESTION.match(action) or _NEGATED.match(action):  # nothing to do
+        if (
+            not action.strip(" it")
+            or _QUESTION.match(action)
+            or _NEGATED.match(action)
+            or _UNDOABLE.match(action)
+            or asks_to_close(action)
+        ):  # nothing a skill does
             return Fit(action, -1.0, "", "", cfg.min_in_scope, False)
         sims = self._emb @ self._sentences([action])[0]
         inside = self._inside
