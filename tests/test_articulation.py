@@ -80,6 +80,9 @@ def test_the_shipped_reader_tells_sliding_from_hinged_parts(variant):
             assert (p > 0.5) == s["slides"], (task, seed, p)
             p_fixture = reader.p_sliding(s["rgb"], s["depth_m"], s["fixture_box"])  # "open the cabinet"
             assert (p_fixture > 0.5) == s["slides"], (task, seed, "fixture", p_fixture)
+        ajar = render_scene((task, 500002, variant, 0.4))  # a closed loop looks again at a part half opened
+        p_ajar = reader.p_sliding(ajar["rgb"], ajar["depth_m"], ajar["part_box"])
+        assert (p_ajar > 0.5) == ajar["slides"], (task, "opened 40 %", p_ajar)
 
 
 def test_the_look_splits_the_opening_mass_and_explicit_words_still_win():
@@ -123,5 +126,5 @@ def test_training_writes_a_checkpoint_that_loads(tmp_path):
         == 0
     )
     reader = ArticulationReader.load(out)
-    assert reader.record["scenes"] == 6 and reader.record["sliding"] == 3
+    assert reader.record["scenes"] == 12 and reader.record["sliding"] == 6  # each closed and opened part-way
     assert len(reader.record["epoch_losses"]) == 1

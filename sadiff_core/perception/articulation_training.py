@@ -11,7 +11,9 @@ once, most of them on a random table under a random light (the classifier's
 the whole fixture instead of its part ("open the cabinet"). ``--report-seeds`` then counts
 the parts read right on other seeds in every variant; those seeds choose nothing.
 
-One training run (2,400 scenes, 25 epochs) takes about 6 minutes on 2 CPU cores.
+Each scene is rendered closed and once more with its part opened part of the way
+(``--open-copies``), labelled the same. One training run (4,800 renders, 25 epochs) takes
+about 15 minutes on 2 CPU cores.
 """
 
 from __future__ import annotations
@@ -51,6 +53,9 @@ class ArticulationTrainConfig:
     epochs, batch, lr_max, weight_decay: AdamW under a one-cycle schedule peaking at lr_max.
     look_p: the share of crops shown on a random table under a random light.
     fixture_box_p: the share of crops boxed by the part's whole fixture.
+    open_copies: each scene is also rendered this many times with its part opened part of the
+        way (uniform in ``open_range`` of the joint's range): a closed loop looks again at a
+        door it has half opened, and a hinged door ajar must not look like a sliding one.
     seed: the initialisation's and the batches' seed.
     workers: processes rendering the scenes.
     """
@@ -63,6 +68,8 @@ class ArticulationTrainConfig:
     weight_decay: float = 1e-4
     look_p: float = 0.8
     fixture_box_p: float = 0.25
+    open_copies: int = 1
+    open_range: tuple[float, float] = (0.05, 0.85)
     seed: int = 0
     workers: int = 2
 
@@ -74,10 +81,13 @@ def opening_tasks() -> list[str]:
     return [t.name for s in OPENING_SKILLS for t in tasks_for_skill(s)]
 
 
-def render_scene(job: tuple[str, int, str]) -> dict:
-    """One opening scene ``(task, seed, variant)``'s first frame at the model's 128 × 128:
-    rgb, depth_m, the part's box and its fixture's (the part's when it has none), whether it
-    slides, and the table's pixels."""
+def render_scene(job: tuple) -> dict:
+    """One opening scene ``(task, seed, variant[, open_frac])`` at the model's 128 × 128, its
+    part opened ``open_frac`` of the way (default 0: the first frame): rgb, depth_m, the part's
+    box and its fixture's (the part's when it has none), whether it slides, and the table's
+    pixels."""
+    import mujoco
+
     from sadiff_core.model.look_augment import table_mask
     from sadiff_core.perception.boxes import box_from_mask
     from sadiff_core.perception.detect import detect, is_part_of
@@ -85,8 +95,15 @@ def render_scene(job: tuple[str, int, str]) -> dict:
     from scenes.registry import make_episode
     from scenes.render import RenderConfig
 
-    task, seed, variant = job
+    task, seed, variant = job[:3]
+    open_frac = float(job[3]) if len(job) > 3 else 0.0
     ep = make_episode(task, seed, variant)
+    if open_frac > 0:
+        for o in ep.layout.objects:
+            if o.joint:
+                lo, hi = ep.joint_range(o.joint)  # closed, open
+                ep.data.qpos[ep.model.joint(o.joint).qposadr[0]] = lo + open_frac * (hi - lo)
+        mujoco.mj_forward(ep.model, ep.data)
     with ep.renderer(RenderConfig(width_px=128, height_px=128)) as r:
         obs = r.observe(ep.data)
     part, _ = choose_target(detect(obs, ep.instruction, ep.layout.objects), ep.layout.objects)
@@ -106,7 +123,19 @@ def render_scene(job: tuple[str, int, str]) -> dict:
         "slides": ep.joint_kinds()[part.name] == "slide",
         "table": table_mask(obs),
         "task": task,
+        "open_frac": open_frac,
     }
+
+
+def opened_jobs(jobs: list[tuple[str, int, str]], copies: int, cfg: ArticulationTrainConfig) -> list[tuple]:
+    """``jobs`` closed, each followed by ``copies`` copies opened a random fraction of the way
+    (drawn from the job's seed, so the same in every run)."""
+    out = []
+    for task, seed, variant in jobs:
+        out.append((task, seed, variant, 0.0))
+        rng = np.random.default_rng(seed)
+        out += [(task, seed, variant, float(rng.uniform(*cfg.open_range))) for _ in range(copies)]
+    return out
 
 
 def render_scenes(jobs: list[tuple[str, int, str]], workers: int, progress: bool = True) -> list[dict]:
@@ -152,7 +181,9 @@ def train_articulation(
     acfg = acfg or ArticulationConfig()
     t0 = time.time()
     tasks = opening_tasks()
-    jobs = [(t, cfg.seed_start + j, "train") for t in tasks for j in range(cfg.scenes_per_task)]
+    jobs = opened_jobs(
+        [(t, cfg.seed_start + j, "train") for t in tasks for j in range(cfg.scenes_per_task)], cfg.open_copies, cfg
+    )
     scenes = render_scenes(jobs, cfg.workers, progress)
     t_render = time.time() - t0
     torch.manual_seed(cfg.seed)
@@ -215,16 +246,26 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="sadiff-train-articulation", description=__doc__.split("\n\n")[0])
     p.add_argument("--out", default=str(DEFAULT_DIR), help="checkpoint directory (written in place)")
     for name, default in asdict(ArticulationTrainConfig()).items():
-        p.add_argument("--" + name.replace("_", "-"), type=type(default), default=default, dest=name)
+        if isinstance(default, tuple):
+            p.add_argument("--" + name.replace("_", "-"), type=float, nargs=2, default=default, dest=name)
+        else:
+            p.add_argument("--" + name.replace("_", "-"), type=type(default), default=default, dest=name)
     p.add_argument(
         "--report-seeds", type=_seed_range, default=None, help="count parts read right on these seeds, every variant"
     )
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
-    cfg = ArticulationTrainConfig(**{k: getattr(args, k) for k in asdict(ArticulationTrainConfig())})
-    if cfg.scenes_per_task < 1 or cfg.epochs < 1 or cfg.batch < 2 or cfg.workers < 1:
-        p.error("--scenes-per-task and --epochs must be ≥ 1, --batch ≥ 2, --workers ≥ 1")
+    cfg = ArticulationTrainConfig(
+        **{
+            k: tuple(v) if isinstance(v, list) else v
+            for k, v in ((k, getattr(args, k)) for k in asdict(ArticulationTrainConfig()))
+        }
+    )
+    if cfg.scenes_per_task < 1 or cfg.epochs < 1 or cfg.batch < 2 or cfg.workers < 1 or cfg.open_copies < 0:
+        p.error("--scenes-per-task and --epochs must be ≥ 1, --batch ≥ 2, --workers ≥ 1, --open-copies ≥ 0")
+    if not 0.0 < cfg.open_range[0] <= cfg.open_range[1] <= 1.0:
+        p.error(f"--open-range must be two fractions 0 < a ≤ b ≤ 1, got {cfg.open_range}")
     torch.set_num_threads(args.threads)
     net, record = train_articulation(cfg, progress=not args.no_progress)
     if args.report_seeds:
@@ -232,13 +273,13 @@ def main(argv: list[str] | None = None) -> int:
 
         reader = ArticulationReader(net)
         variants = [v for v in VARIANTS if v != "embodiment"]
-        jobs = [(t, s, v) for v in variants for t in opening_tasks() for s in args.report_seeds]
+        jobs = opened_jobs([(t, s, v) for v in variants for t in opening_tasks() for s in args.report_seeds], 1, cfg)
         scenes = render_scenes(jobs, cfg.workers, not args.no_progress)
-        per_variant = len(scenes) // len(variants)
-        record["report"] = {
-            "seeds": f"{args.report_seeds[0]}-{args.report_seeds[-1]}",
-            **{v: accuracy(reader, scenes[i * per_variant : (i + 1) * per_variant]) for i, v in enumerate(variants)},
-        }
+        report: dict = {"seeds": f"{args.report_seeds[0]}-{args.report_seeds[-1]}", "closed": {}, "opened": {}}
+        for v in variants:
+            report["closed"][v] = accuracy(reader, [s for s, j in zip(scenes, jobs) if j[2] == v and j[3] == 0])
+            report["opened"][v] = accuracy(reader, [s for s, j in zip(scenes, jobs) if j[2] == v and j[3] > 0])
+        record["report"] = report
     save_articulation(args.out, net, record)
     print(json.dumps(record, indent=1))
     return 0
