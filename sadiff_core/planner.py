@@ -210,15 +210,18 @@ WIPING_TOOLS = ("sponge", "cloth", "rag", "towel", "wipe", "duster", "scrubber")
 """Nouns of the things a surface is gone over with."""
 
 
+def is_wiping_tool(box: Box, objects: Sequence[DescribedObject]) -> bool:
+    """Whether the object boxed by ``box`` is a wiping tool (:data:`WIPING_TOOLS`): a sponge
+    wipes a stain, never the other way round."""
+    obj = next((o for o in objects if o.name == box.name), None)
+    return obj is not None and any(d.split() and d.split()[-1] in WIPING_TOOLS for d in obj.descriptors)
+
+
 def implicit_tool(observation: Observation, area: Box, objects: Sequence[DescribedObject]) -> Box | None:
     """The box of the scene's one wiping tool (:data:`WIPING_TOOLS`) other than ``area``, seen
     in ``observation``: what "wipe the stain" is done with when it names no tool. None when the
     scene has none, or several (then the instruction must say which)."""
-    tools = [
-        o
-        for o in objects
-        if o.name != area.name and any(d.split()[-1] in WIPING_TOOLS for d in o.descriptors if d.split())
-    ]
+    tools = [o for o in objects if o.name != area.name and is_wiping_tool(Box(o.name, (0, 0, 1, 1)), objects)]
     if len(tools) != 1 or observation.seg is None or tools[0].name not in observation.object_names:
         return None
     xyxy = box_from_mask(observation.mask(tools[0].name))
@@ -359,6 +362,10 @@ class Planner:
         t = time.perf_counter()
         boxes = list(boxes) if boxes is not None else self.detector.detect(observation, instruction, objects)
         target, reference = choose_target(boxes, objects)
+        if reference is not None and asks_to_cover(instruction) and is_wiping_tool(reference, objects):
+            if not is_wiping_tool(target, objects):  # "I want the mark gone, so grab the sponge and rub it"
+                target, reference = replace(reference, role="target"), replace(target, role="reference")
+                boxes = [target, reference] + [b for b in boxes if b.name not in (target.name, reference.name)]
         if reference is None and asks_to_cover(instruction):
             tool = implicit_tool(observation, target, objects)
             if tool is not None:  # "wipe the stain": with the scene's one sponge

@@ -30,6 +30,8 @@ def test_typos_and_spelling_are_mended_but_real_words_are_not():
     assert normalise("pul the drawer out", scene) == "pull the drawer out"
     assert normalise("the grey lid of the box", scene) == "the grey lid of the box"
     assert tokens("apple -> box w/ care") == ["apple", "to", "box", "with", "care"]
+    assert tokens("wipe it w the sponge") == ["wipe", "it", "with", "the", "sponge"]
+    assert normalise("clean the mark off the tabel", ["mark"]) == "clean the mark off the table"
     # Dictated: hesitations dropped, a word or two said twice read once.
     assert normalise("push the push the uh green block to the plate", scene) == "push the green block to the plate"
     assert normalise("wipe wipe the plate", scene) == "wipe the plate"
@@ -92,11 +94,18 @@ def test_a_self_correction_is_read_as_meant():
         # Where the beads should be, against where they are.
         ("i want the beads in the blue bowl; they're in the red cup now", "cup", "bowl"),
         ("goal: beads in the blue bowl. source: the red cup", "cup", "bowl"),
+        # Stacking orders said as states (the mentions are "red block" and "blue block").
+        ("the blue block is the base, so put the red block onto it", "red", "blue"),
+        ("bottom: the blue block. top: the red block.", "red", "blue"),
+        ("a tower please, blue block underneath and red block above", "red", "blue"),
     ],
 )
 def test_roles_come_from_the_prepositions(text, target, reference):
     toks = tokens(text)
-    mentions = [Mention(n, toks.index(n) - 1, toks.index(n) + 1) for n in (target, reference)]
+    if target in ("red", "blue"):  # a colour and its noun
+        mentions = [Mention(n, toks.index(n), toks.index(n) + 2) for n in (target, reference)]
+    else:  # a noun and its colour
+        mentions = [Mention(n, toks.index(n) - 1, toks.index(n) + 1) for n in (target, reference)]
     assert assign_roles(toks, mentions) == {target: "target", reference: "reference"}
 
 
@@ -255,3 +264,7 @@ def test_a_wipe_that_names_no_tool_is_done_with_the_scene_s_sponge(planner):
         obs = r.observe(ep.data)
     reading = planner.read(obs, f"um wipe wipe the {ep.objects['area'].phrase} thanks", ep.layout.objects)
     assert (reading.skill, reading.target.name, reading.reference.name) == ("pushing", "tool", "area")
+    # The stain named first as what is wanted gone: the sponge still wipes it.
+    said = f"the {ep.objects['area'].phrase} has to go, so take the {ep.objects['tool'].phrase} and rub"
+    reading = planner.read(obs, said, ep.layout.objects)
+    assert (reading.target.name, reading.reference.name) == ("tool", "area"), said

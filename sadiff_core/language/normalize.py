@@ -32,6 +32,7 @@ _QUOTES = str.maketrans({"\u2019": "'", "\u2018": "'", "\u201c": '"', "\u201d": 
 _SHORTHAND = (
     (re.compile(r"\s*(?:->|=>|→)\s*"), " to "),
     (re.compile(r"\bw/\s*"), "with "),
+    (re.compile(r"\bw (?=(?:the|a|an|my|this|that|your|its|some)\b)"), "with "),  # "wipe it w the sponge"
     (re.compile(r"\s[&+]\s"), " and "),
     (re.compile(r"(?<=[a-z]) n (?=[a-z])"), " and "),  # texting: "open the drawer n drop it in"
 )
@@ -40,7 +41,7 @@ _SHORTHAND = (
 def tokens(text: str) -> list[str]:
     """Lower-cased word tokens; a possessive "'s" is its own token ("the cabinet's door" →
     the, cabinet, 's, door); punctuation marks are single tokens. Operator shorthand is read
-    as words: "->" as "to", "w/" as "with", "&" and "+" as "and"."""
+    as words: "->" as "to", "w/" (and "w" before an article) as "with", "&" and "+" as "and"."""
     text = text.lower().translate(_QUOTES)
     for pattern, words in _SHORTHAND:
         text = pattern.sub(words, text)

@@ -154,8 +154,11 @@ _PRONOUNS = frozenset("it they them that this".split())
 # After a fronted mention, a destination said again as a pronoun ("the yellow box: put the apple
 # in it") or a place word ("the black spot, that's where I want the book") names it as the goal.
 _RESUMED = frozenset({("in", "it"), ("into", "it"), ("on", "it"), ("onto", "it"), ("in", "there"), ("on", "there")})
-_TOP = (("on", "top"), ("on", "the", "top"), ("at", "the", "top"), ("on", "it"), ("on", "top", "of", "it"))
+_TOP = (("on", "top"), ("on", "the", "top"), ("at", "the", "top"), ("on", "it"), ("on", "top", "of", "it"), ("above",))
 _BOTTOM = (
+    ("is", "the", "base"),
+    ("as", "the", "base"),
+    ("at", "the", "base"),
     ("at", "the", "bottom"),
     ("on", "the", "bottom"),
     ("underneath",),
@@ -171,6 +174,10 @@ def _placed(toks: Sequence[str], order: Sequence[Mention]) -> dict[str, str]:
     "on top of the blue block" is a destination, not a goal state: it names the next mention."""
     out = {}
     for k, m in enumerate(order):
+        label = tuple(toks[max(0, m.start - 3) : m.start])
+        for where in ("top", "bottom"):  # "Bottom: green block. Top: white block."
+            if (where, ":") in {label[i : i + 2] for i in range(len(label) - 1)}:
+                out.setdefault(m.name, where)
         nxt = order[k + 1].start if k + 1 < len(order) else len(toks)
         window = tuple(toks[m.end : min(nxt, m.end + 8)])
         for words, where in [(w, "top") for w in _TOP] + [(w, "bottom") for w in _BOTTOM]:
@@ -228,13 +235,14 @@ def assign_roles(toks: Sequence[str], mentions: Sequence[Mention]) -> dict[str, 
     placed = _placed(toks, order)
     # "the basket: that's where the can goes": the subject of "goes" is what moves.
     goes = [m for m in order if m.end < len(toks) and toks[m.end] in _GOES]
+    movable = [m for m in order if placed.get(m.name) != "bottom"] or order  # "the black block is the base"
     target = (
         next((m for m in order if placed.get(m.name) == "top"), None)
         or (goes[0] if goes and len(order) > 1 else None)
-        or next((m for m in order if cls[m.name] == TOOL), None)
-        or next((m for m in order if cls[m.name] == SOURCE), None)
-        or next((m for m in order if cls[m.name] == ""), None)
-        or order[0]
+        or next((m for m in movable if cls[m.name] == TOOL), None)
+        or next((m for m in movable if cls[m.name] == SOURCE), None)
+        or next((m for m in movable if cls[m.name] == ""), None)
+        or movable[0]
     )
     rest = [m for m in order if m.name != target.name]
     reference = (
