@@ -440,8 +440,8 @@ class Planner:
                     f"The instruction reads as {skill}, which moves the {target.phrase or target.name} "
                     f"to another object, but it names none the scene has. {scene_listing(objects)}"
                 )
-            if skill == "pick_place" and reference is not None:
-                too_big = too_big_to_fit_inside(mended, detection_points_base(observation, target), ref_pts)
+            if skill == "pick_place" and reference is not None and asks_inside(mended, reference):
+                too_big = too_big_to_fit_inside(detection_points_base(observation, target), ref_pts)
                 if too_big:
                     names = (target.phrase or target.name, reference.phrase or reference.name)
                     raise SkillMisfitError(f"the {names[0]} cannot go inside the {names[1]}: {too_big}", skill, probs)
@@ -710,7 +710,12 @@ FLAT_DESTINATION_M = 0.005
 this over the table lies flat on it: a marker, a stain (0.8 mm); a plate stands 10–16 mm."""
 
 
-_INSIDE = re.compile(r"\b(?:in|into|inside|within)\b(?!\s+front\b)")
+def asks_inside(instruction: str, reference: Box) -> bool:
+    """Whether ``instruction`` (mended) asks for something to go inside ``reference``: "in",
+    "into", "inside (of)" or "within" right before its phrase ("… inside the blue can")."""
+    phrase = re.escape((reference.phrase or reference.name).lower())
+    pattern = rf"\b(?:in|into|inside|within)(?:\s+of)?\s+(?:the\s+|a\s+|an\s+)?{phrase}\b"
+    return re.search(pattern, instruction.lower()) is not None
 
 
 def footprint_m(points_base_m: np.ndarray) -> tuple[float, float]:
@@ -723,13 +728,12 @@ def footprint_m(points_base_m: np.ndarray) -> tuple[float, float]:
     return sides[0], sides[1]
 
 
-def too_big_to_fit_inside(
-    instruction: str, target_points_base_m: np.ndarray, reference_points_base_m: np.ndarray
-) -> str:
-    """Why the target cannot be put inside the reference ("" when it can, or when the
-    instruction does not ask for inside): its footprint's shorter side is longer than the
-    reference's longer side ("put the plate inside the block"). Points: (n, 3), base frame."""
-    if not _INSIDE.search(instruction) or len(target_points_base_m) < 10 or len(reference_points_base_m) < 10:
+def too_big_to_fit_inside(target_points_base_m: np.ndarray, reference_points_base_m: np.ndarray) -> str:
+    """Why the target cannot be put inside the reference ("" when it can): its footprint's
+    shorter side is longer than the reference's longer side ("put the plate inside the block").
+    Asked only where the words put it inside the reference (:func:`asks_inside`), so that a
+    misread of which object moves is not taken for an impossible request. Points: (n, 3), base frame."""
+    if len(target_points_base_m) < 10 or len(reference_points_base_m) < 10:
         return ""
     t_short, _ = footprint_m(target_points_base_m)
     _, r_long = footprint_m(reference_points_base_m)
