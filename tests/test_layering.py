@@ -30,9 +30,10 @@ SIMULATOR_USERS = (
     "sadiff_core.remote",
     "sadiff_core.model.classifier_training",
     "sadiff_core.model.counterfactual",
+    "sadiff_core.perception.articulation_training",
 )
 """The parts of ``sadiff_core`` that build episodes (data, evaluation, remote execution, the
-classifier's training scenes) and so may import ``scenes``."""
+classifier's and the part-kind reader's training scenes) and so may import ``scenes``."""
 
 
 def _modules():
