@@ -210,10 +210,10 @@ WIPING_TOOLS = ("sponge", "cloth", "rag", "towel", "wipe", "duster", "scrubber")
 """Nouns of the things a surface is gone over with."""
 
 
-def is_wiping_tool(box: Box, objects: Sequence[DescribedObject]) -> bool:
-    """Whether the object boxed by ``box`` is a wiping tool (:data:`WIPING_TOOLS`): a sponge
+def is_wiping_tool(name: str, objects: Sequence[DescribedObject]) -> bool:
+    """Whether the object called ``name`` is a wiping tool (:data:`WIPING_TOOLS`): a sponge
     wipes a stain, never the other way round."""
-    obj = next((o for o in objects if o.name == box.name), None)
+    obj = next((o for o in objects if o.name == name), None)
     return obj is not None and any(d.split() and d.split()[-1] in WIPING_TOOLS for d in obj.descriptors)
 
 
@@ -221,7 +221,7 @@ def implicit_tool(observation: Observation, area: Box, objects: Sequence[Describ
     """The box of the scene's one wiping tool (:data:`WIPING_TOOLS`) other than ``area``, seen
     in ``observation``: what "wipe the stain" is done with when it names no tool. None when the
     scene has none, or several (then the instruction must say which)."""
-    tools = [o for o in objects if o.name != area.name and is_wiping_tool(Box(o.name, (0, 0, 1, 1)), objects)]
+    tools = [o for o in objects if o.name != area.name and is_wiping_tool(o.name, objects)]
     if len(tools) != 1 or observation.seg is None or tools[0].name not in observation.object_names:
         return None
     xyxy = box_from_mask(observation.mask(tools[0].name))
@@ -362,8 +362,8 @@ class Planner:
         t = time.perf_counter()
         boxes = list(boxes) if boxes is not None else self.detector.detect(observation, instruction, objects)
         target, reference = choose_target(boxes, objects)
-        if reference is not None and asks_to_cover(instruction) and is_wiping_tool(reference, objects):
-            if not is_wiping_tool(target, objects):  # "I want the mark gone, so grab the sponge and rub it"
+        if reference is not None and asks_to_cover(instruction) and is_wiping_tool(reference.name, objects):
+            if not is_wiping_tool(target.name, objects):  # "I want the mark gone, so grab the sponge and rub it"
                 target, reference = replace(reference, role="target"), replace(target, role="reference")
                 boxes = [target, reference] + [b for b in boxes if b.name not in (target.name, reference.name)]
         if reference is None and asks_to_cover(instruction):

@@ -20,7 +20,16 @@ from safetensors.torch import load_file, save_file
 from sadiff_core.model.config import ConfigError, ModelConfig
 from sadiff_core.model.sadiff import SADiffModel
 
-__all__ = ["CheckpointError", "save_checkpoint", "load_checkpoint", "read_checkpoint_config", "FORMAT", "VERSION"]
+__all__ = [
+    "CheckpointError",
+    "save_checkpoint",
+    "write_weights_and_config",
+    "sha256_file",
+    "load_checkpoint",
+    "read_checkpoint_config",
+    "FORMAT",
+    "VERSION",
+]
 
 FORMAT = "sadiff-flow-model"
 VERSION = 1
@@ -37,29 +46,47 @@ def save_checkpoint(path: str | os.PathLike, model: SADiffModel, record: dict | 
     Args:
         record: how the model was made (command, data, time, machine, losses), kept in config.json.
     """
-    path = Path(path)
-    path.mkdir(parents=True, exist_ok=True)
-    tmp_w, tmp_c = path / f".{WEIGHTS}.tmp", path / f".{CONFIG}.tmp"
-    try:
-        state = {k: v.detach().contiguous().cpu() for k, v in model.state_dict().items()}
-        save_file(state, str(tmp_w), metadata={"format": FORMAT, "version": str(VERSION)})
-        meta = {
+    state = {k: v.detach().contiguous().cpu() for k, v in model.state_dict().items()}
+    return write_weights_and_config(
+        path,
+        state,
+        lambda sha: {
             "format": FORMAT,
             "version": VERSION,
-            "weights_sha256": _sha256(tmp_w),
+            "weights_sha256": sha,
             "model": model.cfg.to_dict(),
             "record": record or {},
-        }
-        tmp_c.write_text(json.dumps(meta, indent=2) + "\n")
-        os.replace(tmp_w, path / WEIGHTS)
-        os.replace(tmp_c, path / CONFIG)
+        },
+        metadata={"format": FORMAT, "version": str(VERSION)},
+    )
+
+
+def write_weights_and_config(
+    path: str | os.PathLike,
+    state: dict[str, torch.Tensor],
+    config_of,
+    weights_name: str = WEIGHTS,
+    config_name: str = CONFIG,
+    metadata: dict[str, str] | None = None,
+) -> Path:
+    """Write ``state`` as safetensors and ``config_of(weights_sha256)`` as JSON beside it in the
+    directory ``path`` (created if needed): each under a temporary name, renamed into place
+    config last, so a crash leaves the old pair or none."""
+    path = Path(path)
+    path.mkdir(parents=True, exist_ok=True)
+    tmp_w, tmp_c = path / f".{weights_name}.tmp", path / f".{config_name}.tmp"
+    try:
+        save_file(state, str(tmp_w), metadata=metadata)
+        tmp_c.write_text(json.dumps(config_of(sha256_file(tmp_w)), indent=2) + "\n")
+        os.replace(tmp_w, path / weights_name)
+        os.replace(tmp_c, path / config_name)
     finally:
         tmp_w.unlink(missing_ok=True)
         tmp_c.unlink(missing_ok=True)
     return path
 
 
-def _sha256(file: Path) -> str:
+def sha256_file(file: Path) -> str:
     h = hashlib.sha256()
     with open(file, "rb") as f:
         for chunk in iter(lambda: f.read(1 << 20), b""):
@@ -87,7 +114,7 @@ def read_checkpoint_config(path: str | os.PathLike) -> dict:
 def load_checkpoint(path: str | os.PathLike, device: str | torch.device = "cpu") -> tuple[SADiffModel, dict]:
     """Rebuild the model from a checkpoint directory; returns (model in eval mode, record)."""
     meta = read_checkpoint_config(path)
-    if meta.get("weights_sha256") != _sha256(Path(path) / WEIGHTS):
+    if meta.get("weights_sha256") != sha256_file(Path(path) / WEIGHTS):
         raise CheckpointError(
             f"{path}: {WEIGHTS} does not match {CONFIG} (SHA-256 differs); the checkpoint is incomplete or mixed"
         )

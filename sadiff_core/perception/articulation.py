@@ -5,8 +5,9 @@ does not read it there: on the development seeds 500000–500024 (the suite's op
 training scenes) it read "open it" as hinged for all 75 hinged parts and for 74 of the 75 sliding ones,
 and "open the door" as hinged for every door. What it knows of the kind is in the words
 ("slide", "drawer"). A sliding door shows its rails, a sliding lid its runners, a hinged lid
-its handle, so a small network on the part's crop tells them apart (same seeds and the
-background, instance and category variants: 300 / 300, 150 / 150, 148 / 150, 146 / 150).
+its handle, so a small network on the part's crop tells them apart (the shipped reader, same
+seeds, train / background / instance / category variants: 149, 149, 150 and 144 of 150 closed
+parts, 148, 150, 149 and 148 of 150 opened part of the way; docs/language.md).
 
 :class:`ArticulationReader` reads p(sliding) from an observation and the part's box; the
 planner lets it decide the split between ``slide_opening`` and ``hinge_opening`` that the
@@ -21,7 +22,6 @@ Checkpoint: a directory with ``articulation.safetensors`` (weights) and ``articu
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 from dataclasses import asdict, dataclass, fields
@@ -147,6 +147,8 @@ class ArticulationReader:
         """The reader saved at directory ``path`` (:func:`save_articulation`)."""
         from safetensors.torch import load_file
 
+        from sadiff_core.model.checkpoint import sha256_file
+
         path = Path(path)
         cfg_file, weights = path / CONFIG, path / WEIGHTS
         if not cfg_file.is_file() or not weights.is_file():
@@ -154,7 +156,7 @@ class ArticulationReader:
         meta = json.loads(cfg_file.read_text())
         if meta.get("format") != FORMAT:
             raise ArticulationError(f"{cfg_file} is not an articulation checkpoint (format {meta.get('format')!r})")
-        if meta.get("weights_sha256") != _sha256(weights):
+        if meta.get("weights_sha256") != sha256_file(weights):
             raise ArticulationError(f"{weights} does not belong to {cfg_file} (SHA-256 differs)")
         net = ArticulationNet(ArticulationConfig.from_dict(meta["config"]))
         net.load_state_dict(load_file(str(weights)))
@@ -168,24 +170,15 @@ class ArticulationReader:
 
 
 def save_articulation(path: str | os.PathLike, net: ArticulationNet, record: dict | None = None) -> Path:
-    """Write ``net`` into directory ``path``: weights, then the config naming their SHA-256,
-    each under a temporary name renamed into place (a crash leaves the old pair or none)."""
-    from safetensors.torch import save_file
+    """Write ``net`` into directory ``path``: weights, then the config naming their SHA-256
+    (:func:`~sadiff_core.model.checkpoint.write_weights_and_config`: a crash leaves the old pair or none)."""
+    from sadiff_core.model.checkpoint import write_weights_and_config
 
-    path = Path(path)
-    path.mkdir(parents=True, exist_ok=True)
-    tmp_w, tmp_c = path / f".{WEIGHTS}.tmp", path / f".{CONFIG}.tmp"
-    try:
-        save_file({k: v.detach().contiguous().cpu() for k, v in net.state_dict().items()}, str(tmp_w))
-        meta = {"format": FORMAT, "weights_sha256": _sha256(tmp_w), "config": asdict(net.cfg), "record": record or {}}
-        tmp_c.write_text(json.dumps(meta, indent=2) + "\n")
-        os.replace(tmp_w, path / WEIGHTS)
-        os.replace(tmp_c, path / CONFIG)
-    finally:
-        tmp_w.unlink(missing_ok=True)
-        tmp_c.unlink(missing_ok=True)
-    return path
-
-
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+    state = {k: v.detach().contiguous().cpu() for k, v in net.state_dict().items()}
+    return write_weights_and_config(
+        path,
+        state,
+        lambda sha: {"format": FORMAT, "weights_sha256": sha, "config": asdict(net.cfg), "record": record or {}},
+        WEIGHTS,
+        CONFIG,
+    )

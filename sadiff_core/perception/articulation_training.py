@@ -12,8 +12,8 @@ the whole fixture instead of its part ("open the cabinet"). ``--report-seeds`` t
 the parts read right on other seeds in every variant; those seeds choose nothing.
 
 Each scene is rendered closed and once more with its part opened part of the way
-(``--open-copies``), labelled the same. One training run (4,800 renders, 25 epochs) takes
-about 15 minutes on 2 CPU cores.
+(``--open-copies``), labelled the same. One training run (4,800 renders, 25 epochs) took
+23 minutes on 2 CPU cores shared with other jobs, 18 of them rendering.
 """
 
 from __future__ import annotations
