@@ -811,12 +811,14 @@ def join_skill_evidence(
 
 
 def _normalised(instruction: str, objects: Sequence[DescribedObject]) -> str:
-    """``instruction`` with typos and spelling mended, and without its opening asides."""
-    from sadiff_core.language.asides import drop_asides, drop_polite_frames
+    """``instruction`` with typos and spelling mended, self-corrections read as meant, and
+    without its asides and descriptions (:mod:`sadiff_core.language.asides`)."""
+    from sadiff_core.language.asides import drop_asides, drop_descriptions, drop_polite_frames, drop_self_corrections
     from sadiff_core.language.normalize import normalise, scene_vocabulary
 
     vocab = scene_vocabulary(objects)
-    return drop_asides(drop_polite_frames(normalise(instruction, vocab)), vocab)
+    text = drop_self_corrections(normalise(instruction, vocab))
+    return drop_asides(drop_descriptions(drop_polite_frames(text)), vocab)
 
 
 def _box_mask(obs: Observation, box: Box) -> np.ndarray:

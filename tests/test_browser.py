@@ -163,11 +163,10 @@ def test_plan_tune_and_play_in_the_browser(page, studio_url, tmp_path):
     expect(page.get_by_text("Plan ready", exact=False)).to_be_visible()  # the motion
     before = page.get_by_text("reprojection RMS", exact=False).inner_text()
 
-    # λ: the slider's thumb takes the arrow keys (one step, 0.1, each).
+    # λ: the slider's thumb takes the keyboard (End: its largest weight, one re-tune).
     thumb = page.locator(".mantine-Flex-root:has(label:text-is('λ (prior weight)')) .mantine-Slider-thumb").first
     thumb.focus()
-    for _ in range(30):
-        thumb.press("ArrowRight")
+    thumb.press("End")
     expect(page.get_by_text("reprojection RMS", exact=False)).not_to_have_text(before)
     expect(page.get_by_text("Plan ready", exact=False)).to_be_visible()
 

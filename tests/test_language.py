@@ -36,6 +36,11 @@ def test_typos_and_spelling_are_mended_but_real_words_are_not():
     assert normalise("push the push the uh green block to the plate", scene) == "push the green block to the plate"
     assert normalise("wipe wipe the plate", scene) == "wipe the plate"
     assert normalise("open the drawer n put the block in", scene) == "open the drawer and put the block in"
+    # Little words typed fast are mended to themselves, not to the scene's nearest noun.
+    assert normalise("plase put teh green block on the plate", scene) == "please put the green block on the plate"
+    assert normalise("wipe it wiht the block", scene) == "wipe it with the block"
+    assert tokens("grey plate <- green block") == ["green", "block", "to", "grey", "plate"]
+    assert tokens("use the grey block as the bottom block") == ["use", "the", "grey", "block", "as", "the", "base"]
 
 
 def test_asides_that_ask_for_nothing_are_dropped_and_requests_kept():
@@ -72,6 +77,32 @@ def test_a_self_correction_is_read_as_meant():
     )
     assert drop_self_corrections("open the other... no wait, open the top drawer") == "open the top drawer"
     assert drop_self_corrections("put the block on the plate") == "put the block on the plate"
+    assert drop_self_corrections("put the can on the table - no, sorry, in the basket") == "put the can in the basket"
+    assert drop_self_corrections("put the can next to the basket. actually no, in the basket.") == (
+        "put the can in the basket."
+    )
+    assert drop_self_corrections("its home is the box - the apple, i mean.") == "its home is the box - the apple."
+    assert drop_self_corrections("place it beside the black block... actually no, on top of it") == (
+        "place it on top of the black block"
+    )
+    assert (
+        drop_self_corrections("put it on the block, wait, yes, that's right, on top") == "put it on the block, on top"
+    )
+    assert drop_self_corrections("slide the puck over - no lifting") == "slide the puck over - no lifting"  # a manner
+
+
+def test_descriptions_that_ask_for_nothing_are_dropped():
+    from sadiff_core.language.asides import drop_asides, drop_descriptions
+
+    assert drop_descriptions("that lid of the red chest is still closed; swing it open.") == "swing it open."
+    assert drop_descriptions("the blue basket is still empty. put the can in it.") == "put the can in it."
+    assert drop_descriptions("the can, which you can see right in front of you, goes in the basket.") == (
+        "the can goes in the basket."
+    )
+    assert drop_descriptions("you see the block? put it on the plate") == "see the block? put it on the plate"
+    assert drop_descriptions("the lid is open") == "the lid is open"  # nothing else is left: kept
+    assert drop_descriptions("slide it until it's no longer shut") == "slide it until it's open"
+    assert drop_asides("put the can in the basket because i need the table clear", set()) == "put the can in the basket"
 
 
 @pytest.mark.parametrize(
@@ -98,6 +129,15 @@ def test_a_self_correction_is_read_as_meant():
         ("the blue block is the base, so put the red block onto it", "red", "blue"),
         ("bottom: the blue block. top: the red block.", "red", "blue"),
         ("a tower please, blue block underneath and red block above", "red", "blue"),
+        ("in the end the blue block should be under the red block", "red", "blue"),
+        # Inverted and stated goals; a destination described first and taken up again.
+        ("into the blue basket goes the red can", "can", "basket"),
+        ("its home is in the blue box - the red apple, i mean", "apple", "box"),
+        ("the blue basket is still empty. put the red can in it.", "can", "basket"),
+        ("since the blue basket is right there, just set the red can down in it", "can", "basket"),
+        ("goal: red puck at the blue marker (push)", "puck", "marker"),
+        ("the blue basket is the spot for the red can; go deposit it in there", "can", "basket"),
+        ("end state: no blue mark. tool: red sponge", "sponge", "mark"),
     ],
 )
 def test_roles_come_from_the_prepositions(text, target, reference):
@@ -132,6 +172,11 @@ def test_the_detector_refuses_only_object_references():
     can, basket = ep.objects["obj"].phrase, ep.objects["dest"].phrase
     g = ground(f"can you put the {can} in the {basket} so that I can see it?", ep.layout.objects)
     assert [x.name for x in g] == ["obj", "dest"]  # the modal "can" is no can
+    # The operator's own things in a closing reason are not the scene's.
+    g = ground(f"put the {can} in the {basket} so I can put my keys on the table", ep.layout.objects)
+    assert [x.name for x in g] == ["obj", "dest"]
+    g = ground(f"put the {can} on the table - no, sorry, in the {basket}", ep.layout.objects)
+    assert [(x.name, x.role) for x in g] == [("obj", "target"), ("dest", "reference")]
 
 
 def test_one_stands_for_the_noun_before_it():
@@ -161,9 +206,12 @@ def test_the_benchmark_sets_are_big_and_split_by_family():
         "wiping",
         "compound",
     } <= set(counts)
-    for r in every:  # every template fills on the tasks it names
+    episodes = {}  # every template fills on the tasks it names
+    for r in every:
         for task in r["tasks"] if r["tasks"] != ["*"] else ["pick_block_plate"]:
-            fill(r["text"], make_episode(task, 0))
+            if task not in episodes:
+                episodes[task] = make_episode(task, 0)
+            fill(r["text"], episodes[task])
 
 
 @pytest.fixture(scope="module")
@@ -189,6 +237,9 @@ def test_the_scope_model_refuses_what_no_skill_does(planner):
 
     assert not asks_to_close("slide it until it is no longer shut") and not asks_to_close("it is shut; open it")
     assert asks_to_close("shut it so it doesn't slide open") and not asks_to_close("put it close to it")
+    # How it is now is no request: "the lid is open - close it" closes; "make sure it is shut" too.
+    assert asks_to_close("the lid is open - close it") and asks_to_close("make sure the door is shut")
+    assert not asks_to_close("it is still closed; swing it open")
     assert fit.score("put it in it without breaking it", []).fits
 
 

@@ -21,7 +21,7 @@ from collections.abc import Collection
 
 from sadiff_core.language.lexicon import ACTION_WORDS, is_object_noun
 
-__all__ = ["drop_asides", "drop_polite_frames", "drop_self_corrections"]
+__all__ = ["drop_asides", "drop_polite_frames", "drop_self_corrections", "drop_descriptions"]
 
 _PIECE = re.compile(r"^\s*(?P<piece>[^,;:]+?)\s*(?:,|\s-+\s)\s*(?P<so>so\s+(?:then\s+)?)?(?P<rest>\S.*)$")
 _NOT_ACTS = frozenset(
@@ -39,9 +39,9 @@ _ASKS = re.compile(r"^(?:what|which|where|who|whose|why|how|is|are|was|were|do|d
 # "… so it doesn't roll away", "… so we can check inside": a purpose of people, or a harm
 # avoided, says nothing of the motion ("so that it sits on the target" does, and stays).
 _TRAILING_PURPOSE = re.compile(
-    r",?\s+(?:so|so that|in order that)\s+(?:(?:we|i|you|they|nobody|no one|people|guests)\b"
+    r",?\s+(?:(?:so|so that|in order that)\s+(?:(?:we|i|you|they|nobody|no one|people|guests)\b"
     r"|(?:it|they|nothing|the \w+)\s+(?:(?:doesn|don|won|can|isn|aren|wouldn)\s*'\s*t|does not|do not|will not|"
-    r"cannot|can not|never|wo n't)\b).*$"
+    r"cannot|can not|never|wo n't)\b).*|(?:because|cause|cuz|coz)\b[^,;]*)$"
 )
 
 
@@ -91,8 +91,16 @@ def drop_polite_frames(text: str) -> str:
     return " ".join(_POLITE_FRAMES.sub(" ", text).split())
 
 
-_PREPOSITION = r"(?:in|into|on|onto|to|inside)"
-_CORRECTION = re.compile(r"(?:\.{2,}|\s-+)\s*(?:(?:no|sorry|wait|i mean|rather)\b[,!]?\s*)+")
+_PREPOSITION = r"(?:next to|on top of|in front of|in|into|on|onto|to|inside|beside|under|below|beneath|behind|over)"
+_CORRECTION = re.compile(
+    r"(?:\.{2,}|\s-+|[.,;]\s*(?=(?:actually|sorry|wait|i mean|i meant)\b))"
+    # a bare "no" corrects only as "no," or "no wait": "- no lifting" is a manner
+    r"\s*(?:(?:no(?=\s*[,!.]|\s+(?:sorry|wait|i mean|actually|rather))|sorry|wait|i mean|i meant|rather|actually"
+    r"|scratch that)\b[,!]?\s*)+"
+)
+_CONFIRMED = re.compile(
+    r"^(?:yes|yeah|yep|right|correct)\b[,!.]?\s*(?:(?:that\s*'?s|that is) (?:right|correct)\b[,!.]?\s*)?"
+)
 
 
 def drop_self_corrections(text: str) -> str:
@@ -105,10 +113,51 @@ def drop_self_corrections(text: str) -> str:
             return text
         before, after = text[: m.start()], text[m.end() :]
         prep = list(re.finditer(rf"\b{_PREPOSITION}\b", before))
-        if re.match(rf"{_PREPOSITION}\b", after) and prep:
+        confirmed = _CONFIRMED.match(after)
+        if not re.match(r"\s*[a-z]", after):
+            text = before + after  # "… the green apple, i mean.": a clarification, nothing replaced
+        elif confirmed:
+            text = before + ", " + after[confirmed.end() :]  # "…, wait, yes, that's right, …"
+        elif re.match(rf"{_PREPOSITION}\b", after) and prep:
+            said = before[prep[-1].end() :].strip()  # "beside the black block… actually no, on top of it"
+            if said:
+                after = re.sub(rf"^({_PREPOSITION}(?: the)?)\s+(?:it|that one|that)\b", rf"\1 {said}", after)
+                after = after.replace(" the the ", " the ")
             text = before[: prep[-1].start()] + after  # "… on the cabinet… no, inside its drawer"
         elif prep and not re.match(r"(?:open|put|place|pick|take|push|pour|slide|move|stow|set)\b", after):
             text = before[: prep[-1].end()] + " " + after  # "… in the… no, the bottom drawer"
         else:
             text = after  # "open the other… no wait, open the top drawer"
     return text
+
+
+# A clause that only says how things are ("the lid is still closed", "right now it's shut", "the
+# basket is right there") asks for nothing; read with the request it pulls the reading toward
+# "close it" or "look at it". It goes where another clause remains.
+_STATE_CLAUSE = re.compile(
+    r"(?:^|(?<=[.;,!?-]))\s*(?:since |as |because )?(?:(?:right )?now,? |currently |at the moment,? )?"
+    r"(?:(?:the|that|this) [a-z' ]{1,30}?|it|they)\s*(?:is|are|'s|s)\s+(?:still |already |currently |now |fully |all )*"
+    r"(?:closed|shut|open|empty|full|ajar|right there|over there|there|in the way)\s*(?:[.;,!?]|\s-+\s|$)"
+)
+# A comma-set relative clause of what one can see or where it stands ("the can, which you can
+# see right in front of you, goes …") describes, and asks nothing.
+_RELATIVE_ASIDE = re.compile(r",\s*(?:which|that|who)\s+(?:you|i|is|are|was|we)\b[^,;.]*,\s*")
+_YOU_SEE = re.compile(r"^(?:do |can |d'?)?(?:you|u) see\b")
+_NO_LONGER_SHUT = re.compile(r"\b(?:no longer|not) (?:shut|closed)(?: any ?more)?\b")
+
+
+def drop_descriptions(text: str) -> str:
+    """``text`` (lower-case) without clauses that only describe: a state ("the lid is still
+    closed; swing it open" → "swing it open"), a comma-set relative clause of what one sees ("the
+    can, which you can see right in front of you, goes in the basket"), and "you see the block?"
+    as "see the block?"; "no longer shut" is "open". A clause is dropped only where something
+    else is left.
+
+    >>> drop_descriptions("that lid of the red chest is still closed; swing it open.")
+    'swing it open.'
+    """
+    text = _YOU_SEE.sub("see", text)
+    text = _NO_LONGER_SHUT.sub("open", text)  # "slide it until it's no longer shut"
+    text = _RELATIVE_ASIDE.sub(" ", text)
+    kept = _STATE_CLAUSE.sub(" ", text).strip(" ,;-")
+    return " ".join(kept.split()) if re.search(r"[a-z]", kept) else text

@@ -30,18 +30,23 @@ _QUOTES = str.maketrans({"\u2019": "'", "\u2018": "'", "\u201c": '"', "\u201d": 
 
 
 _SHORTHAND = (
+    (re.compile(r"^(?P<dest>[^<←]+?)\s*(?:<-|<=|←)\s*(?P<what>[^<←]+)$"), r"\g<what> to \g<dest>"),  # "tray <- glass"
     (re.compile(r"\s*(?:->|=>|→)\s*"), " to "),
     (re.compile(r"\bw/\s*"), "with "),
     (re.compile(r"\bw (?=(?:the|a|an|my|this|that|your|its|some)\b)"), "with "),  # "wipe it w the sponge"
     (re.compile(r"\s[&+]\s"), " and "),
     (re.compile(r"(?<=[a-z]) n (?=[a-z])"), " and "),  # texting: "open the drawer n drop it in"
+    # a stack's role said with the objects' own noun: "use the black block as the bottom block"
+    (re.compile(r"\bas the (?:bottom|base|lower|lowest) (?:block|one|piece|cube)\b"), "as the base"),
+    (re.compile(r"\bas the (?:top|upper) (?:block|one|piece|cube)\b"), "on top"),
 )
 
 
 def tokens(text: str) -> list[str]:
     """Lower-cased word tokens; a possessive "'s" is its own token ("the cabinet's door" →
     the, cabinet, 's, door); punctuation marks are single tokens. Operator shorthand is read
-    as words: "->" as "to", "w/" (and "w" before an article) as "with", "&" and "+" as "and"."""
+    as words: "->" as "to" ("tray <- glass" as "glass to tray"), "w/" (and "w" before an article)
+    as "with", "&" and "+" as "and", "as the bottom block" as "as the base"."""
     text = text.lower().translate(_QUOTES)
     for pattern, words in _SHORTHAND:
         text = pattern.sub(words, text)
@@ -69,7 +74,10 @@ def _max_edits(word: str) -> int:
     return 0 if len(word) < 3 else 1 if len(word) <= 6 else 2
 
 
-_KNOWN = ACTION_WORDS | WORKSPACE_WORDS
+_FUNCTION_WORDS = frozenset("the with please into onto from and then".split())
+"""Little words typed fast ("teh", "wiht", "plase"): mended towards too, so that a typo of one is
+not taken for the scene's nearest noun ("plase" is "please", not "plate")."""
+_KNOWN = ACTION_WORDS | WORKSPACE_WORDS | _FUNCTION_WORDS
 
 
 def _mend(word: str, scene: frozenset[str]) -> str:
@@ -88,8 +96,9 @@ def _mend(word: str, scene: frozenset[str]) -> str:
     for cand in scene | known:
         if abs(len(cand) - len(word)) > k:
             continue
-        if len(word) == 3 and (len(cand) != 4 or Indel.distance(word, cand) != 1):
-            continue  # three letters: a dropped letter only, too little to tell other edits apart
+        swapped = cand in _FUNCTION_WORDS and sorted(cand) == sorted(word)  # "teh"
+        if len(word) == 3 and not swapped and (len(cand) != 4 or Indel.distance(word, cand) != 1):
+            continue  # three letters: a dropped letter only (or "teh"), too little to tell other edits apart
         d = DamerauLevenshtein.distance(word, cand, score_cutoff=k)
         if d <= k:
             ranked.append((d, Indel.distance(word, cand), cand not in scene, cand))

@@ -20,6 +20,7 @@ manipulation requests are few, and no parser model can be downloaded here.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -53,8 +54,8 @@ _MULTI = {
     ("aligned", "with"): DESTINATION,
     ("flush", "with"): DESTINATION,
     ("source", ":"): SOURCE,  # "Goal: beads in the pot. Source: the mug."
-    ("goal", ":"): DESTINATION,
     ("destination", ":"): DESTINATION,
+    ("tool", ":"): TOOL,  # "end state: no green mark. tool: red sponge"
 }
 _SINGLE = {
     "into": DESTINATION,
@@ -118,6 +119,8 @@ def preposition_class(toks: Sequence[str], start: int, spans: Sequence[tuple[int
     before = toks[j - 1] if j >= 1 else ""
     if before == "'s" and j >= 2:
         before = toks[j - 2] + "'s"  # "what's" is two tokens
+    if before == "is" and (j < 2 or toks[j - 2] not in _WHAT):
+        before = ""  # "its home is in the box" says where it goes; "what is in the cup" what is poured
     if toks[j] in ("in", "inside", "of") and before in _STATE:
         if _HELD.intersection(toks[max(0, j - 5) : j - 1]):
             return SOURCE  # where they are now: "they're currently sitting in the cup", "the beads that are in it"
@@ -138,6 +141,8 @@ _HELD = frozenset("beads bead contents content stuff marbles balls pellets grain
 # word comes shortly before ("they're currently in the cup"; "the can is sitting in the
 # basket" is a goal). "re" is the token "they're" leaves.
 _STATE = frozenset("are re sit sits sitting currently now".split())
+# "is" before "in" names what a container holds only after these ("what is in the cup").
+_WHAT = frozenset("what whatever that everything all".split())
 # Words of a wish or a goal before "the beads in …": what follows is where they should end up.
 _WANTED = frozenset("want wants need needs like goal get should".split())
 
@@ -150,6 +155,8 @@ small big large little tiny empty full left right upper lower top bottom front b
 
 
 _GOES = frozenset("goes go belongs belong".split())
+_BOUNDARIES = frozenset(": , - ? . ;".split())
+_PLACE_FOR = re.compile(r"^(?:is|'s) (?:the|its|a) (?:right |proper |usual )?(?:spot|place|home|destination) for\b")
 _PRONOUNS = frozenset("it they them that this".split())
 # After a fronted mention, a destination said again as a pronoun ("the yellow box: put the apple
 # in it") or a place word ("the black spot, that's where I want the book") names it as the goal.
@@ -162,6 +169,7 @@ _BOTTOM = (
     ("at", "the", "bottom"),
     ("on", "the", "bottom"),
     ("underneath",),
+    ("under",),  # "the green block should be under the white block"
     ("below",),
     ("beneath",),
     ("at", "bottom"),
@@ -198,13 +206,16 @@ def _fronted_destination(toks: Sequence[str], first: Mention, second: Mention) -
     off by ":", ",", "-", "?" or "." and taken up again later as a pronoun after a destination
     preposition ("yellow box: deposit the red apple in it"), or followed by "where" ("the black
     spot, that's where I want the yellow book"; "the marker marks where it goes"). "See the
-    black marker? Push the puck until it's on it" ends the first sentence there."""
+    black marker? Push the puck until it's on it" ends the first sentence there; so does "the
+    blue basket is still empty. Put the red can in it"."""
     if first.start > 2 or first.end >= len(toks):
         return False  # not said first: "push the puck to where the marker is"
     if toks[first.end] in (",", ":", "-", "marks", "shows", "is") and "where" in toks[first.end : first.end + 4]:
         return True
-    if toks[first.end] not in (":", ",", "-", "?", "."):
-        return False
+    if _PLACE_FOR.search(" ".join(toks[first.end : second.start])):
+        return True  # "the basket is the spot for the can"
+    if not _BOUNDARIES.intersection(toks[first.end : second.start]):
+        return False  # one clause: "put the can in it" needs what "it" is said before
     later = toks[second.end :]
     return any(tuple(later[i : i + 2]) in _RESUMED for i in range(len(later) - 1))
 
@@ -234,7 +245,8 @@ def assign_roles(toks: Sequence[str], mentions: Sequence[Mention]) -> dict[str, 
         cls[first.name] = DESTINATION
     placed = _placed(toks, order)
     # "the basket: that's where the can goes": the subject of "goes" is what moves.
-    goes = [m for m in order if m.end < len(toks) and toks[m.end] in _GOES]
+    # "into the basket goes the can": a mention with its own preposition is not the subject.
+    goes = [m for m in order if m.end < len(toks) and toks[m.end] in _GOES and cls[m.name] != DESTINATION]
     movable = [m for m in order if placed.get(m.name) != "bottom"] or order  # "the black block is the base"
     target = (
         next((m for m in order if placed.get(m.name) == "top"), None)

@@ -87,22 +87,33 @@ _CLOSE_WORDS = frozenset("close closes closing closed shut shuts shutting".split
 _OPEN_WORDS = frozenset("open opens opening opened ajar".split())
 _NEGATION = frozenset("not no never dont don't doesnt doesn't without t n't longer".split())
 _NEAR = frozenset("to by enough together".split())  # "close to the plate" says where
+_IS = frozenset("is are was were it's its that's".split())  # "it's still closed"
+_STILL = frozenset("still already currently now fully all wide".split())
+_WISH = frozenset("should must want need needs make get have sure ensure".split())  # "it should be open" is a goal
 
 
 def asks_to_close(action: str) -> bool:
     """Whether ``action`` asks for something to be closed, which no skill does: a word of
     closing ("shut", "close") that no negation precedes ("no longer shut"), and no word of
     opening unless that one is negated ("keep it shut, don't open it"; "shut it so it
-    doesn't slide open"). "close to" and "close by" say where, not what is done."""
+    doesn't slide open"). "close to" and "close by" say where, not what is done; "it is open"
+    and "it's still shut" say how it is now ("the lid is open - close it")."""
     toks = re.findall(r"[a-z']+", action.lower())
 
     def plain(i: int) -> bool:
         return not _NEGATION.intersection(toks[max(0, i - 4) : i])
 
+    def state(i: int) -> bool:  # "the lid is open - close it": how it is now, not what is asked
+        j = i - 1
+        while j >= 0 and toks[j] in _STILL:
+            j -= 1
+        return j >= 0 and toks[j] in _IS and not _WISH.intersection(toks[max(0, j - 3) : j])
+
     closes = any(
-        t in _CLOSE_WORDS and plain(i) and not (i + 1 < len(toks) and toks[i + 1] in _NEAR) for i, t in enumerate(toks)
+        t in _CLOSE_WORDS and plain(i) and not state(i) and not (i + 1 < len(toks) and toks[i + 1] in _NEAR)
+        for i, t in enumerate(toks)
     )
-    return closes and not any(t in _OPEN_WORDS and plain(i) for i, t in enumerate(toks))
+    return closes and not any(t in _OPEN_WORDS and plain(i) and not state(i) for i, t in enumerate(toks))
 
 
 _POLITE_END = re.compile(r"(?:[\s,]*(?:please|pls|thanks|thank you|cheers|for me|if you can|now))*[\s.!?]*$")

@@ -43,6 +43,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from robot.camera import Observation
+from sadiff_core.language.asides import drop_self_corrections
 from sadiff_core.language.lexicon import POSSESSIVE_DETERMINERS, is_object_noun
 from sadiff_core.language.normalize import normalise_tokens, tokens
 from sadiff_core.language.roles import Mention, assign_roles
@@ -246,6 +247,26 @@ def is_part_of(part: DescribedObject, owner: DescribedObject) -> bool:
     ) or part_body == f"{owner_body}_part"
 
 
+_PEOPLE = frozenset("i we you u they nobody people guests someone".split())
+
+
+def _reason_start(toks: Sequence[str]) -> int:
+    """Where a closing reason or purpose of people begins ("… so I can put my keys away", "…
+    because I need the table clear"), else ``len(toks)``: the things it names are the operator's,
+    not the scene's, and need not be in it."""
+    for k in range(2, len(toks)):
+        after = toks[k + 1 : k + 3]
+        if toks[k] in ("because", "cause", "cuz", "coz") and not {",", ";"}.intersection(toks[k:]):
+            return k  # a closing reason; "because …, please open it" opens the request
+        if (
+            toks[k] == "so"
+            and after
+            and (after[0] in _PEOPLE or (after[0] == "that" and after[1:] and after[1] in _PEOPLE))
+        ):
+            return k
+    return len(toks)
+
+
 def ground(
     instruction: str, objects: Sequence[DescribedObject], config: DetectorConfig | None = None
 ) -> list[Grounding]:
@@ -275,7 +296,8 @@ def ground(
         raise fail("The instruction is empty: type what the robot should do, naming the objects.")
     descs = [[_tokens(d) for d in o.descriptors if _tokens(d)] for o in objects]
     scene_words = {w for ds in descs for d in ds for w in d}
-    toks = normalise_tokens(_tokens(instruction), scene_words)
+    # "put it on the table - no, sorry, in the basket": the correction is what is meant
+    toks = normalise_tokens(_tokens(drop_self_corrections(instruction.lower())), scene_words)
     toks = _read_anaphora(toks, descs)
 
     # Every descriptor at every position: (start, end) → objects, plural flag.
@@ -364,7 +386,7 @@ def ground(
     # A noun phrase headed by the name of a physical thing must ground something; other words
     # ("so that its beads fall", "the way you did", "carefully") are no object references.
     non_object = set(cfg.non_object_words)
-    for k, tok in enumerate(toks):
+    for k, tok in enumerate(toks[: _reason_start(toks)]):
         if tok not in ARTICLES and tok not in POSSESSIVE_DETERMINERS:
             continue
         j = k + 1
