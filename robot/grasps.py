@@ -35,6 +35,9 @@ __all__ = [
     "SIDE_GRASP_PITCH_RAD",
     "SIDE_GRASP_PITCHES_RAD",
     "MIN_WRIST_CLEARANCE_M",
+    "HAND_BODY_TCP_M",
+    "HAND_CLEARANCE_M",
+    "hand_clears",
     "tilted_approach",
     "grasp_rotations_from",
     "approach_paths",
@@ -260,10 +263,43 @@ MIN_WRIST_CLEARANCE_M = 0.08
 """How high above the table a side grasp keeps the joints from the elbow on (their origins)."""
 
 
-def side_grasp_plan(arm: ArmCommander, p_grasp: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _side_grasp_groups() -> list[tuple[float, tuple[float, ...]]]:
+    """(pitch, approach yaws off the radial direction) in the order :func:`side_grasp_plan` tries
+    them: each pitch from the base outward, then each pitch from beyond the object toward the
+    base (yaw π: a long arm reaching an object near its base folds its elbow under the table
+    from the near side, and stands clear from the far one)."""
+    outward = tuple((p, (0.0, -0.25, 0.25, -0.5, 0.5)) for p in SIDE_GRASP_PITCHES_RAD)
+    inward = tuple((p, (np.pi, np.pi - 0.25, np.pi + 0.25, 0.5 * np.pi, -0.5 * np.pi)) for p in SIDE_GRASP_PITCHES_RAD)
+    return [*outward, *inward]
+
+
+HAND_BODY_TCP_M = np.array(
+    [[-0.03 * i, 0.05 * j, -0.03 * k] for i in (-1, 0, 1) for j in (-2, -1, 0, 1, 2) for k in (1, 2, 3, 4)], float
+)
+"""(60, 3) points sampling the Panda hand's body in the TCP frame (z out of the fingers, y the
+way they close): 3 to 12 cm behind the fingertips, 20 cm across, 6 cm thick; what must not
+touch another object on the way to a side grasp."""
+HAND_CLEARANCE_M = 0.015
+"""How near the hand's body (:data:`HAND_BODY_TCP_M`) may come to a point kept clear."""
+
+
+def hand_clears(T_tcp: np.ndarray, keep_clear_base_m: np.ndarray) -> bool:
+    """Whether the hand's body at TCP pose ``T_tcp`` (4, 4) stays :data:`HAND_CLEARANCE_M` from
+    every point of ``keep_clear_base_m`` (N, 3)."""
+    if len(keep_clear_base_m) == 0:
+        return True
+    body = HAND_BODY_TCP_M @ T_tcp[:3, :3].T + T_tcp[:3, 3]
+    d2 = ((body[:, None, :] - keep_clear_base_m[None, :, :]) ** 2).sum(-1)
+    return bool(d2.min() > HAND_CLEARANCE_M**2)
+
+
+def side_grasp_plan(
+    arm: ArmCommander, p_grasp: np.ndarray, keep_clear_base_m: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Near-level side grasp at ``p_grasp`` and its approach.
 
-    Candidates: approach directions within ±30° of the radial direction from the base,
+    Candidates (:func:`_side_grasp_groups`): approach directions within ±30° of the radial
+    direction from the base (and, failing those, within ±15° of the way back toward it),
     each with the hand rolled either way, pitched down by each of
     :data:`SIDE_GRASP_PITCHES_RAD` in turn. A candidate is feasible when IK reaches the
     grasp, the pre-grasp above it (on the same branch) and the straight approach between
@@ -272,25 +308,35 @@ def side_grasp_plan(arm: ArmCommander, p_grasp: np.ndarray) -> tuple[np.ndarray,
     keeps every joint from the third on (the elbow on) :data:`MIN_WRIST_CLEARANCE_M` above the table is
     taken: the Panda's 15° always does (11 cm and more on the development seeds), while the
     UR10's wrist, level with a grasp 6 cm up, lies on the table (1–2 cm) and needs 30–45°.
-    Where none does, the clearest candidate of all.
+    Where no outward pitch does, the same pitches from beyond the object, toward the base: a
+    UR10 reaching a cup 42 cm from its base from the near side folds its elbow 10 cm under the
+    table top (and stops on the table 20 cm above the grasp), from the far side its elbow
+    stands 71 cm up. Where none does, the clearest candidate of all. A candidate whose hand
+    would touch one of ``keep_clear_base_m`` (N, 3: other objects' observed points, such as the
+    pot a mug is poured into) at the grasp or beside it is not feasible.
 
     Returns:
         R: (3, 3) TCP orientation; d: (3,) horizontal approach direction;
         q_pre: (n,) joint positions at the pre-grasp.
     """
     radial = np.arctan2(p_grasp[1], p_grasp[0])
+    keep_clear = np.zeros((0, 3)) if keep_clear_base_m is None else np.asarray(keep_clear_base_m, float).reshape(-1, 3)
     best = None
-    for pitch in SIDE_GRASP_PITCHES_RAD:
-        for dyaw in (0.0, -0.25, 0.25, -0.5, 0.5):
+    for pitch, dyaws in _side_grasp_groups():
+        if best is not None and best[0] >= MIN_WRIST_CLEARANCE_M:
+            break  # the group before kept the joints clear
+        for dyaw in dyaws:
             d = np.array([np.cos(radial + dyaw), np.sin(radial + dyaw), 0.0])
             for roll in (1.0, -1.0):
                 close = roll * np.cross([0.0, 0.0, 1.0], d)
                 R = facing(d * np.cos(pitch) - np.array([0.0, 0.0, np.sin(pitch)]), close)
                 T_grasp = pose(R, p_grasp)
+                pre, pre2 = pre_grasps(T_grasp, d)
+                if not (hand_clears(T_grasp, keep_clear) and hand_clears(pre2, keep_clear)):
+                    continue
                 q_grasp, ok = arm.ik.solve_multi(arm.q_cmd, T_grasp, n_random=4)
                 if not ok:
                     continue
-                pre, pre2 = pre_grasps(T_grasp, d)
                 q_pre, ok = arm.ik.solve(q_grasp, pre)
                 if not ok:
                     continue
@@ -302,8 +348,6 @@ def side_grasp_plan(arm: ArmCommander, p_grasp: np.ndarray) -> tuple[np.ndarray,
                 clearance = float(min(arm.ik.joint_positions(q)[2:, 2].min() for q in q_path[::10]))
                 if best is None or clearance > best[0] + 0.01:
                     best = (clearance, R, d, q_pre)
-        if best is not None and best[0] >= MIN_WRIST_CLEARANCE_M:
-            break
     if best is None:
         raise RuntimeError("no reachable side grasp")
     return best[1], best[2], best[3]

@@ -11,6 +11,7 @@ from robot.grasps import (
     MIN_WRIST_CLEARANCE_M,
     SIDE_GRASP_PITCH_RAD,
     grasp_rotations_from,
+    hand_clears,
     plan_grasp,
     pre_grasps,
     side_grasp_plan,
@@ -99,6 +100,35 @@ def test_the_ur10s_side_grasp_pitches_down_until_its_wrist_clears_the_table():
     assert np.arcsin(-R[2, 2]) > SIDE_GRASP_PITCH_RAD + 1e-6
     q, ok = ep.ik.solve_multi(q_pre, pose(R, p), n_random=4)
     assert ok and ep.ik.joint_positions(q)[2:, 2].min() >= MIN_WRIST_CLEARANCE_M
+
+
+def _pour_grasp(ep, keep_clear=None):
+    cup = ep.objects["src"]
+    p = ep.body_pose(cup.body)[:3, 3] + [0.0, 0.0, 0.6 * 2 * cup.size_m[2]]
+    return p, side_grasp_plan(MotionRecorder.of(ep), p, keep_clear)
+
+
+def test_the_ur10_reaches_a_cup_near_its_base_from_beyond_it():
+    """A cup 42 cm from the UR10's base (development seed 500000): from the near side every grasp
+    folds the elbow under the table top; from beyond the cup it stands well clear of it."""
+    ep = make_episode("pour_cup_bowl", 500000, "embodiment")
+    p, (R, d, q_pre) = _pour_grasp(ep)
+    assert d[:2] @ p[:2] < 0  # the approach heads back toward the base
+    assert ep.ik.joint_positions(q_pre)[2:, 2].min() >= MIN_WRIST_CLEARANCE_M
+
+
+def test_a_side_grasp_keeps_the_hand_off_the_points_it_is_told_to():
+    """The mug of development seed 500007 is best reached from beyond it, where its pot stands:
+    told to keep clear of the pot's points, the hand comes from the side instead."""
+    ep = make_episode("pour_mug_pot", 500007, "embodiment")
+    pot = ep.objects["dest"]
+    c = ep.body_pose(pot.body)[:3, 3]
+    r = min(pot.size_m[:2])  # half extents
+    ang = np.linspace(0, 2 * np.pi, 24, endpoint=False)
+    ring = np.concatenate([np.c_[c[0] + r * np.cos(ang), c[1] + r * np.sin(ang), np.full(24, z)] for z in (0.02, 0.06)])
+    _, (R_free, _, _) = _pour_grasp(ep)
+    p, (R, d, _) = _pour_grasp(ep, ring)
+    assert hand_clears(pose(R, p), ring) and not hand_clears(pose(R_free, p), ring)
 
 
 @pytest.mark.parametrize("task", ["open_drawer", "open_cabinet_door"])

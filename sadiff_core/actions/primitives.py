@@ -570,7 +570,7 @@ def _walled_floor_xy(ref: ObjectGeometry, floor: np.ndarray, radius_m: float, cf
 
 def _pouring(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
     c = geom.centre_base_m
-    T_grasp = _side_grasp(rec, geom, 0.6, "container", cfg, problems)  # fingers clear of the beads' way out
+    T_grasp = _side_grasp(rec, geom, 0.6, "container", cfg, problems, ref)  # fingers clear of the beads' way out
     if T_grasp is None:
         return
     mouth_base_m = np.array([c[0], c[1], geom.top_z_m])
@@ -602,14 +602,18 @@ def _pouring(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
     rec.wait(0.5)
 
 
-def _side_grasp(rec, geom: ObjectGeometry, height_share: float, what: str, cfg, problems) -> np.ndarray | None:
+def _side_grasp(
+    rec, geom: ObjectGeometry, height_share: float, what: str, cfg, problems, ref: ObjectGeometry | None = None
+) -> np.ndarray | None:
     """Come down beside a vessel and close on it from the side, ``height_share`` of its height
-    up (:func:`~robot.grasps.side_grasp_plan`); returns the grasp's TCP pose (4, 4), or None
-    where there is no side grasp (the problem is recorded)."""
+    up (:func:`~robot.grasps.side_grasp_plan`), the hand clear of ``ref``'s observed points;
+    returns the grasp's TCP pose (4, 4), or None where there is no side grasp (the problem is
+    recorded)."""
     c = geom.centre_base_m
     grasp_z = geom.bottom_z_m + height_share * geom.height_m
+    keep_clear = None if ref is None else ref.points_base_m
     try:
-        R, d, q_pre = side_grasp_plan(rec, np.array([c[0], c[1], grasp_z]))
+        R, d, q_pre = side_grasp_plan(rec, np.array([c[0], c[1], grasp_z]), keep_clear)
     except RuntimeError:
         problems.append(f"no reachable side grasp of the {what}")
         return None
