@@ -34,6 +34,7 @@ __all__ = [
     "HAND_ABOVE_TCP_M",
     "SIDE_GRASP_PITCH_RAD",
     "SIDE_GRASP_PITCHES_RAD",
+    "SIDE_GRASP_GROUPS",
     "MIN_WRIST_CLEARANCE_M",
     "HAND_BODY_TCP_M",
     "HAND_CLEARANCE_M",
@@ -263,14 +264,15 @@ MIN_WRIST_CLEARANCE_M = 0.08
 """How high above the table a side grasp keeps the joints from the elbow on (their origins)."""
 
 
-def _side_grasp_groups() -> list[tuple[float, tuple[float, ...]]]:
-    """(pitch, approach yaws off the radial direction) in the order :func:`side_grasp_plan` tries
-    them: each pitch from the base outward, then each pitch from beyond the object toward the
-    base (yaw π: a long arm reaching an object near its base folds its elbow under the table
-    from the near side, and stands clear from the far one)."""
-    outward = tuple((p, (0.0, -0.25, 0.25, -0.5, 0.5)) for p in SIDE_GRASP_PITCHES_RAD)
-    inward = tuple((p, (np.pi, np.pi - 0.25, np.pi + 0.25, 0.5 * np.pi, -0.5 * np.pi)) for p in SIDE_GRASP_PITCHES_RAD)
-    return [*outward, *inward]
+SIDE_GRASP_GROUPS: tuple[tuple[float, tuple[float, ...]], ...] = (
+    *((p, (0.0, -0.25, 0.25, -0.5, 0.5)) for p in SIDE_GRASP_PITCHES_RAD),
+    *((p, (np.pi, np.pi - 0.25, np.pi + 0.25, 0.5 * np.pi, -0.5 * np.pi)) for p in SIDE_GRASP_PITCHES_RAD),
+)
+"""(pitch, approach yaws off the radial direction from the base) in the order
+:func:`side_grasp_plan` tries them: each pitch outward (within ±30° of the radial direction),
+then each pitch from beyond the object back toward the base (within ±15°) or from either side.
+A long arm reaching an object near its base from the near side folds its elbow under the table;
+from the far side or beside it the elbow stands clear."""
 
 
 HAND_BODY_TCP_M = np.array(
@@ -298,8 +300,9 @@ def side_grasp_plan(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Near-level side grasp at ``p_grasp`` and its approach.
 
-    Candidates (:func:`_side_grasp_groups`): approach directions within ±30° of the radial
-    direction from the base (and, failing those, within ±15° of the way back toward it),
+    Candidates (:data:`SIDE_GRASP_GROUPS`): approach directions within ±30° of the radial
+    direction from the base (and, failing those, within ±15° of the way back toward it or
+    from either side),
     each with the hand rolled either way, pitched down by each of
     :data:`SIDE_GRASP_PITCHES_RAD` in turn. A candidate is feasible when IK reaches the
     grasp, the pre-grasp above it (on the same branch) and the straight approach between
@@ -308,7 +311,7 @@ def side_grasp_plan(
     keeps every joint from the third on (the elbow on) :data:`MIN_WRIST_CLEARANCE_M` above the table is
     taken: the Panda's 15° always does (11 cm and more on the development seeds), while the
     UR10's wrist, level with a grasp 6 cm up, lies on the table (1–2 cm) and needs 30–45°.
-    Where no outward pitch does, the same pitches from beyond the object, toward the base: a
+    Where no outward pitch does, the same pitches from beyond the object or beside it: a
     UR10 reaching a cup 42 cm from its base from the near side folds its elbow 10 cm under the
     table top (and stops on the table 20 cm above the grasp), from the far side its elbow
     stands 71 cm up. Where none does, the clearest candidate of all. A candidate whose hand
@@ -322,7 +325,7 @@ def side_grasp_plan(
     radial = np.arctan2(p_grasp[1], p_grasp[0])
     keep_clear = np.zeros((0, 3)) if keep_clear_base_m is None else np.asarray(keep_clear_base_m, float).reshape(-1, 3)
     best = None
-    for pitch, dyaws in _side_grasp_groups():
+    for pitch, dyaws in SIDE_GRASP_GROUPS:
         if best is not None and best[0] >= MIN_WRIST_CLEARANCE_M:
             break  # the group before kept the joints clear
         for dyaw in dyaws:

@@ -121,8 +121,7 @@ def drop_self_corrections(text: str) -> str:
         elif re.match(rf"{_PREPOSITION}\b", after) and prep:
             said = before[prep[-1].end() :].strip()  # "beside the black block… actually no, on top of it"
             if said:
-                after = re.sub(rf"^({_PREPOSITION}(?: the)?)\s+(?:it|that one|that)\b", rf"\1 {said}", after)
-                after = after.replace(" the the ", " the ")
+                after = re.sub(rf"^({_PREPOSITION})\s+(?:it|that one|that)\b", rf"\1 {said}", after)
             text = before[: prep[-1].start()] + after  # "… on the cabinet… no, inside its drawer"
         elif prep and not re.match(r"(?:open|put|place|pick|take|push|pour|slide|move|stow|set)\b", after):
             text = before[: prep[-1].end()] + " " + after  # "… in the… no, the bottom drawer"
