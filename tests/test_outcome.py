@@ -82,6 +82,22 @@ def test_a_closed_loop_rollout_reports_each_attempt():
     assert isinstance(rec["success_single_shot"], bool) and isinstance(rec["success"], bool)
 
 
+def test_a_first_frame_that_misses_the_target_fails_single_shot_and_the_loop_looks_again():
+    from sadiff_core.eval.rollout import RolloutSpec, run_rollout
+
+    # On this development seed the observed detector misses the drawer in the first frame.
+    spec = dict(task="open_drawer", seed=500000, variant="train", checkpoint=str(CKPT), n_samples=2, steps=4)
+    single = run_rollout(RolloutSpec(**spec, perception="observed"))
+    assert "not among the observation's segmentation labels" in single["problems"][0], single["problems"]
+    assert not single["success"] and not single["attempts"]
+    closed = run_rollout(RolloutSpec(**spec, perception="observed", replans=2, diagnose=True))
+    assert not closed["error"], closed.get("traceback")
+    first, second = closed["attempts"][:2]
+    assert "refused" in first and not first["feasible"] and second["skill"] == "slide_opening"
+    assert closed["success_single_shot"] is False and closed["failure"]["stage"] == "detection"
+    assert closed["skill"] == "slide_opening"  # the record's skill is the first plan made
+
+
 def test_a_failed_rollout_is_assigned_its_stage_with_a_camera_strip(tmp_path):
     from sadiff_core.eval.failures import STAGES, failure_table
     from sadiff_core.eval.rollout import RolloutSpec, run_rollout

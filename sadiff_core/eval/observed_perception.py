@@ -10,8 +10,10 @@ real box detector and a depth camera would give:
    IoU of 0.85 with the true box (10 % of boxes under 0.76; ``tests/test_outcome.py`` checks
    it). With probability ``miss_rate`` an object is not detected at all.
 2. **Masks from depth inside the boxes** (:func:`sadiff_core.perception.depth_mask.segmentation_from_boxes`),
-   exactly as for one's own RGB-D observation. Objects lying flat on the table (goal markers,
-   the wiping area) keep every valid pixel of their box.
+   as for one's own RGB-D observation. Objects lying flat on the table (goal markers, the
+   wiping area) keep every valid pixel of their box. A fixture's moving part and its fixture
+   share their pixels by height: the part is the fixture's top where they meet (the suite's
+   camera looks down on every fixture; :mod:`sadiff_core.perception.depth_mask`).
 
 The planner then sees only this observation. Every later frame of the closed loop is made
 the same way, with fresh noise.
@@ -26,6 +28,7 @@ import numpy as np
 from robot.camera import Observation
 from sadiff_core.perception.boxes import Box, boxes_from_segmentation
 from sadiff_core.perception.depth_mask import segmentation_from_boxes
+from sadiff_core.perception.detect import is_part_of
 
 __all__ = ["PERCEPTIONS", "ObservedPerceptionConfig", "noisy_box", "observed_view"]
 
@@ -71,7 +74,8 @@ def observed_view(
 
     Args:
         obs: the rendered frame with its segmentation (the detector's truth).
-        objects: the scene's object descriptors (``extra["shape"] == "marker"`` lies flat).
+        objects: the scene's object descriptors (``extra["shape"] == "marker"`` lies flat;
+            :func:`~sadiff_core.perception.detect.is_part_of` links parts to fixtures).
     """
     cfg = config or ObservedPerceptionConfig()
     h, w = obs.depth_m.shape
@@ -79,4 +83,7 @@ def observed_view(
     boxes = [noisy_box(b, rng, cfg.box_sigma, w, h) for b in truth.values() if rng.random() >= cfg.miss_rate]
     boxes = [b for b in boxes if b.xyxy_px[2] - b.xyxy_px[0] >= 1 and b.xyxy_px[3] - b.xyxy_px[1] >= 1]
     flat = {o.name for o in objects if getattr(o, "extra", {}).get("shape") == "marker"}
-    return segmentation_from_boxes(Observation(obs.rgb, obs.depth_m, obs.K, obs.T_base_cam), boxes, flat=flat)
+    parts = {p.name: o.name for p in objects for o in objects if is_part_of(p, o)}
+    return segmentation_from_boxes(
+        Observation(obs.rgb, obs.depth_m, obs.K, obs.T_base_cam), boxes, flat=flat, parts=parts
+    )

@@ -116,7 +116,9 @@ def run_rollout(spec: RolloutSpec) -> dict:
     whether the goal is met; where it is not, the planner plans again from the new frame (a new
     sampling seed), up to ``replans`` times. ``success`` is the task's verdict at the end;
     ``success_single_shot`` the verdict after the first plan (the paper's protocol), read
-    for the record only; ``attempts`` holds each plan's observed verdict.
+    for the record only; ``attempts`` holds each plan's observed verdict. A first frame in
+    which a named object is not detected counts as a failed single shot; the closed loop then
+    looks again, with a fresh frame, as one of its attempts.
     """
     from sadiff_core.actions import ActionConfig
     from sadiff_core.lifting.lift import LiftSettings
@@ -194,9 +196,13 @@ def run_rollout(spec: RolloutSpec) -> dict:
                         skill=skill or spec.skill or switched or None,
                     )
                 except (PlanningError, DetectionError) as e:
-                    if attempt == 0:
+                    if attempt == 0 and not (isinstance(e, DetectionError) and attempt < spec.replans):
                         raise
                     rec["attempts"].append({"attempt": attempt, "feasible": False, "refused": str(e)})
+                    if attempt == 0:  # a named object not detected: the loop looks again (a fresh frame)
+                        _refused(rec, spec, ep, e)
+                        obs = start = view(r.observe(ep.data))
+                        continue
                     break  # a re-plan the new frame does not allow: the last plan's outcome stands
                 step = {
                     "attempt": attempt,
@@ -208,7 +214,7 @@ def run_rollout(spec: RolloutSpec) -> dict:
                 if outcome is not None and undoes(outcome, plan):
                     rec["attempts"].append({**step, "refused": "the new plan would move the opened part back"})
                     break  # the last plan's outcome stands
-                if attempt == 0:
+                if first_plan is None:  # the first plan made (after a frame that missed an object, the second)
                     first_plan = plan
                     rec.update(
                         skill=plan.skill,
@@ -267,22 +273,28 @@ def run_rollout(spec: RolloutSpec) -> dict:
                 actions = replan_actions(start, obs, first_run_plan, outcome, ActionConfig())
                 switched = replan_skill(executed, outcome, skill_given=bool(skill or spec.skill)) or switched
         rec.setdefault("success_single_shot", False)
-        if spec.diagnose and not rec["success_single_shot"]:
+        if spec.diagnose and not rec["success_single_shot"] and "failure" not in rec:
             _report_failure(rec, spec, ep, first_plan, first_run)
     except (PlanningError, DetectionError) as e:  # refused (a skill that cannot move it, an object not seen)
-        rec.update(problems=[str(e)], skill=getattr(e, "skill", ""), skill_probs=getattr(e, "skill_probs", {}))
-        rec["success_single_shot"] = False
-        if spec.diagnose:
-            want = spec.judge_skill or ep.task.skill
-            stage = "skill" if rec["skill"] and rec["skill"] != want else "detection"
-            rec["failure"] = {"stage": stage, "why": str(e)}
-            rec["expected_skill"] = want
+        _refused(rec, spec, ep, e)
     except Exception as e:  # a failed rollout is a data point, not a crash of the benchmark
         rec["error"] = f"{type(e).__name__}: {e}"
         rec["traceback"] = traceback.format_exc(limit=4)
         rec["success_single_shot"] = False
     rec["wall_s"] = time.perf_counter() - t_all
     return rec
+
+
+def _refused(rec: dict, spec: RolloutSpec, ep, e: Exception) -> None:
+    """Record a first plan refused (a skill that cannot move it, an object not seen): its
+    problem, the skill read, and with ``spec.diagnose`` its failure stage."""
+    rec.update(problems=[str(e)], skill=getattr(e, "skill", ""), skill_probs=getattr(e, "skill_probs", {}))
+    rec["success_single_shot"] = False
+    if spec.diagnose:
+        want = spec.judge_skill or ep.task.skill
+        stage = "skill" if rec["skill"] and rec["skill"] != want else "detection"
+        rec["failure"] = {"stage": stage, "why": str(e)}
+        rec["expected_skill"] = want
 
 
 def _perceiver(spec: RolloutSpec, ep):
