@@ -383,3 +383,27 @@ def test_a_lid_the_flow_turns_like_a_door_is_turned_about_its_far_side_front_up(
     assert (T[-1] @ front)[2] > 0.124 + 0.08, "the front rises"
     assert np.allclose((T[-1] @ back)[:3], back[:3], atol=0.01), "the far side is the hinge"
     assert Rotation.from_matrix(T[-1, :3, :3]).magnitude() == pytest.approx(1.3, abs=0.01)
+
+
+def test_a_hinged_parts_handle_is_the_middle_of_its_bar_even_askew_to_the_robot():
+    """A chest turned to the robot: its lid's handle, a bar along the lid's front, is found at
+    the bar's middle, not at the end of it that stands out most toward the robot (development
+    seed 500023, whose lid the oracle's own flow then never moved)."""
+    from sadiff_core.actions.primitives import _handle
+    from scenes.registry import make_episode
+    from scenes.render import RenderConfig
+
+    ep = make_episode("open_chest_lid", 500023)
+    with ep.renderer(RenderConfig(width_px=128, height_px=128)) as r:
+        obs = r.observe(ep.data)
+    xyz, _ = obs.pixel_points_base()
+    geom = ObjectGeometry.from_points(xyz.reshape(*obs.depth_m.shape, 3)[obs.mask(ep.layout.target)])
+    bar = ep.data.geom_xpos[ep.model.geom(ep.objects[ep.layout.target].extra["handle_geom"]).id]
+    cfg = ActionConfig()
+    seen, axis = _handle(geom, cfg, hinged=True)
+
+    def off_along_bar_m(p: np.ndarray) -> float:
+        return abs(float((p - bar)[:2] @ axis[:2]))
+
+    assert off_along_bar_m(seen) < 0.015
+    assert off_along_bar_m(_handle(geom, cfg)[0]) > 0.03  # measured toward the robot: the bar's near end

@@ -929,14 +929,36 @@ def _robot_side(geom: ObjectGeometry) -> np.ndarray:
     return n / max(np.linalg.norm(n), 1e-9)
 
 
-def _handle(geom: ObjectGeometry, cfg: ActionConfig) -> tuple[np.ndarray, np.ndarray]:
+def _front(geom: ObjectGeometry) -> np.ndarray:
+    """(3,) horizontal unit normal of the part's footprint side that faces the robot: of the
+    sides of the points' minimum-area rectangle (OpenCV's), the one nearest :func:`_robot_side`.
+
+    A fixture stands turned to the robot by up to 45°; a handle along its front then lies
+    askew to the direction of the robot, and only its end stands out most that way.
+    """
+    import cv2
+
+    (_, _), (_, _), angle_deg = cv2.minAreaRect(geom.points_base_m[:, :2].astype(np.float32))
+    a = np.deg2rad(angle_deg)
+    robot = _robot_side(geom)
+    sides = (np.array([np.cos(a), np.sin(a), 0.0]), np.array([-np.sin(a), np.cos(a), 0.0]))
+    best = max(sides, key=lambda v: abs(float(v @ robot)))
+    return best if float(best @ robot) >= 0.0 else -best
+
+
+def _handle(geom: ObjectGeometry, cfg: ActionConfig, hinged: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """The handle seen in a part's points: (its bar's centre (3,), the bar's axis (3,)), base frame.
 
     The handle is what stands out most toward the robot (the points within ``handle_depth_m``
-    of the most protruding one); its bar's axis their principal direction.
+    of the most protruding one); its bar's axis their principal direction. A ``hinged`` part's
+    handle is a bar along its front, and stands out most from the front (:func:`_front`):
+    measured toward the robot, a chest's handle askew to that direction gave its nearer end
+    alone, 1.4 cm from a post (development seed 500023, with the oracle's flow). A sliding
+    lid's knob is no bar along its front, and its footprint takes in the runners: measured
+    from that front, 1 of 25 development lids (category variant) was sought 8 cm off its knob.
     """
     centre = geom.centre_base_m
-    outward = _robot_side(geom)
+    outward = _front(geom) if hinged else _robot_side(geom)
     s = (geom.points_base_m - centre) @ outward
     handle = geom.points_base_m[s >= s.max() - cfg.handle_depth_m]
     if len(handle) < 3:
@@ -946,12 +968,15 @@ def _handle(geom: ObjectGeometry, cfg: ActionConfig) -> tuple[np.ndarray, np.nda
     return h_centre, evecs[:, -1]
 
 
-def _opening(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems, pinch: tuple | None = None) -> None:
+def _opening(
+    rec, geom: ObjectGeometry, T_rel, ref, cfg, problems, pinch: tuple | None = None, hinged: bool = False
+) -> None:
     """Grasp the part's handle (or ``pinch`` = (point (3,), approach (3,), closing direction (3,))
-    where no handle is seen: :func:`_edge_pinch`), carry it along T_rel, let go and clear up."""
+    where no handle is seen: :func:`_edge_pinch`), carry it along T_rel, let go and clear up
+    (``hinged``: the part swings, :func:`_handle`)."""
     outward = _robot_side(geom)
     if pinch is None:
-        h_centre, bar = _handle(geom, cfg)
+        h_centre, bar = _handle(geom, cfg, hinged)
         approach = tilted_approach(-outward, cfg.handle_tilt_rad)
         close = np.cross(bar, approach)
         if np.linalg.norm(close) < 1e-6:
@@ -1062,7 +1087,7 @@ def _seen_hinge(geom: ObjectGeometry, axis: np.ndarray, cfg: ActionConfig) -> tu
     Returns (a point on the line (3,), the signed axis (3,) that swings the handle out toward
     the robot and up, the unit lever (3,) from the hinge toward the part's middle).
     """
-    h_centre, _ = _handle(geom, cfg)
+    h_centre, _ = _handle(geom, cfg, hinged=True)
     lever = _across(h_centre - geom.centre_base_m, axis)
     if np.linalg.norm(lever) < cfg.hinge_side_min_m:
         return None
@@ -1089,7 +1114,8 @@ def _hinge_opening(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None
         T_rel = _hinge_arc(T_rel, cfg, geom)
         if _seen_as_lid(geom, cfg) and not turn_fits_part(T_rel, geom, cfg):
             T_rel = _lid_turn(T_rel, geom, cfg)
-    _opening(rec, geom, T_rel, ref, cfg, problems, pinch=_edge_pinch(geom, T_rel, cfg) if cfg.edge_pinch else None)
+    pinch = _edge_pinch(geom, T_rel, cfg) if cfg.edge_pinch else None
+    _opening(rec, geom, T_rel, ref, cfg, problems, pinch=pinch, hinged=True)
 
 
 def _edge_only(geom: ObjectGeometry, cfg: ActionConfig) -> bool:
