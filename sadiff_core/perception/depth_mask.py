@@ -254,15 +254,15 @@ def _split_parts(
     for part, fixture in parts.items():
         if part not in index:
             continue
-        ip, jf = index[part], index.get(fixture)  # a missed fixture: the part is still its top layer
-        in_fixture = _box_region(boxes[jf], h, w) if jf is not None else np.zeros((h, w), bool)
-        shared = _box_region(boxes[ip], h, w) & above & ((owner == ip) | (owner == (jf if jf is not None else ip)))
+        ip, jf = index[part], index.get(fixture, -1)  # a missed fixture (-1): the part is still its top layer
+        in_fixture = _box_region(boxes[jf], h, w) if jf >= 0 else np.zeros((h, w), bool)
+        shared = _box_region(boxes[ip], h, w) & above & ((owner == ip) | ((owner == jf) & (jf >= 0)))
         if not shared.any():
             continue
         floors[ip] = _part_top_m(shared, height_m, boxes[ip], cfg) - cfg.part_band_m
         mine = shared & (height_m >= floors[ip])
         rest = shared & ~mine
-        owner[rest] = np.where(in_fixture[rest], jf if jf is not None else -1, -1)
+        owner[rest] = np.where(in_fixture[rest], jf, -1)
         owner[mine] = ip
     return floors
 
