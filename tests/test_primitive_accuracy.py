@@ -407,3 +407,15 @@ def test_a_hinged_parts_handle_is_the_middle_of_its_bar_even_askew_to_the_robot(
 
     assert off_along_bar_m(seen) < 0.015
     assert off_along_bar_m(_handle(geom, cfg)[0]) > 0.03  # measured toward the robot: the bar's near end
+
+
+def test_a_tall_bottle_the_arm_cannot_tip_the_lifted_way_is_poured_shallower():
+    """An unseen category (development seed 500012): a bottle held 60 % up and tipped the lifted
+    140° swings the hand out of reach either way, so the plan was refused; tipped at most 120° it
+    pours every bead."""
+    from sadiff_core.eval.rollout import RolloutSpec, run_rollout
+
+    spec = dict(task="pour_cup_bowl", seed=500012, variant="category", checkpoint="checkpoints/sadiff_flow")
+    rec = run_rollout(RolloutSpec(**spec))
+    assert not rec["error"], rec.get("traceback")
+    assert rec["feasible"] and rec["success"], rec["problems"]

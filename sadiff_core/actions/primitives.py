@@ -135,6 +135,9 @@ class ActionConfig:
         vessel_min_height_m: a round object at least this tall whose middle the camera does
             not see filled at its top is an open vessel, picked from the side (:func:`_side_pick`).
         pour_hold_s: the pour holds its most tipped pose this long (the oracle's 1.2 s).
+        pour_fallback_tilts_rad: where the arm cannot follow the lifted pour's tilt either way,
+            the pour is tried again tipped at most this far, in turn (rad; beads leave a mouth
+            turned past about 90°).
         pour_aim_short: at the most tipped pose the mouth is this fraction of the destination's
             radius short of its middle (the oracle's 0.4: the contents leave moving onward).
         pour_mouth_clearance_m: the mouth stays at least this far above the destination's top.
@@ -184,6 +187,7 @@ class ActionConfig:
     vessel_min_height_m: float = 0.08
     grasp_span_margin_m: float = 0.005
     pour_hold_s: float = 1.2
+    pour_fallback_tilts_rad: tuple[float, ...] = (np.deg2rad(120.0), np.deg2rad(105.0))
     pour_aim_short: float = 0.4
     pour_mouth_clearance_m: float = 0.03
     smoothing: SmoothingConfig | None = SmoothingConfig()
@@ -578,26 +582,45 @@ def _pouring(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
     # Either way of turning pours once the mouth is aimed (below); the way toward the
     # destination is tried first, the other where the wrist cannot follow it (its last joint's
     # travel decides, as for the oracle).
-    best = None
-    for sign in (preferred, -preferred):
-        T_pour = _about_approach_axis(T_rel, T_grasp, sign)
-        if ref is not None:
-            T_pour = _mouth_over(T_pour, mouth_base_m, ref, cfg)
-        peak = int(np.argmax(_tilt_rad(T_pour)))
-        tilt, back = _carried(T_pour[: peak + 1], T_grasp, cfg), _carried(T_pour[peak:], T_grasp, cfg)
-        _, err = rec.ik.track(rec.q_cmd, np.concatenate([tilt, back]), stride=cfg.ik_stride, substeps=cfg.ik_substeps)
-        if best is None or err.max() < best[0] - 1e-9:
-            best = (float(err.max()), T_pour, peak)
-        if err.max() <= cfg.max_follow_error_m:
+
+    def aimed(max_tilt_rad: float | None) -> tuple[np.ndarray, int]:
+        """The pour (T, 4, 4) the arm follows best at full speed, either way, and its peak frame."""
+        best = None
+        for sign in (preferred, -preferred):
+            T_pour = _about_approach_axis(T_rel, T_grasp, sign, max_tilt_rad)
+            if ref is not None:
+                T_pour = _mouth_over(T_pour, mouth_base_m, ref, cfg)
+            peak = int(np.argmax(_tilt_rad(T_pour)))
+            tilt, back = _carried(T_pour[: peak + 1], T_grasp, cfg), _carried(T_pour[peak:], T_grasp, cfg)
+            path = np.concatenate([tilt, back])
+            _, err = rec.ik.track(rec.q_cmd, path, stride=cfg.ik_stride, substeps=cfg.ik_substeps)
+            if best is None or err.max() < best[0] - 1e-9:
+                best = (float(err.max()), T_pour, peak)
+            if err.max() <= cfg.max_follow_error_m:
+                break
+        return best[1], best[2]
+
+    def poured(T_pour: np.ndarray, peak: int) -> tuple[MotionRecorder, list[str]]:
+        """Tip, hold while the contents run out, then turn back, on a fork of ``rec``: the
+        lifted path passes its peak in one flow frame, far too short for beads to leave."""
+        trial, trial_problems = rec.fork(), []
+        tip = partial(_carried, T_pour[: peak + 1], T_grasp, cfg)  # slowdown → path
+        _follow_path(trial, tip, "pouring along the lifted path", trial_problems, cfg)
+        trial.wait(cfg.pour_hold_s)
+        _follow_path(trial, partial(_carried, T_pour[peak:], T_grasp, cfg), "turning back upright", trial_problems, cfg)
+        return trial, trial_problems
+
+    trial, trial_problems = poured(*aimed(None))
+    # Where the arm cannot follow the lifted tilt even slowly, a shallower pour is tried: a tall
+    # bottle held 60 % up and tipped the lifted 140° swung the hand out of reach (5 of 25
+    # cross-category pours on the development seeds were not executed, the path 5–9 cm off).
+    for max_tilt in cfg.pour_fallback_tilts_rad if trial_problems else ():
+        shallower, shallower_problems = poured(*aimed(max_tilt))
+        if not shallower_problems:
+            trial, trial_problems = shallower, shallower_problems
             break
-    _, T_pour, peak = best
-    # Tip, hold while the contents run out, then turn back: the lifted path passes its peak in
-    # one flow frame, far too short for beads to leave the mouth.
-    _follow_path(
-        rec, lambda f: _carried(T_pour[: peak + 1], T_grasp, cfg, f), "pouring along the lifted path", problems, cfg
-    )
-    rec.wait(cfg.pour_hold_s)
-    _follow_path(rec, lambda f: _carried(T_pour[peak:], T_grasp, cfg, f), "turning back upright", problems, cfg)
+    rec.absorb(trial)
+    problems.extend(trial_problems)
     rec.mark("release")
     rec.wait(0.5)
 
@@ -664,16 +687,19 @@ def _tilt_sign(T_rel: np.ndarray, T_grasp: np.ndarray, toward_base: np.ndarray |
     return sign
 
 
-def _about_approach_axis(T_rel: np.ndarray, T_grasp: np.ndarray, sign: float) -> np.ndarray:
-    """T_rel (T, 4, 4) with each frame's rotation replaced by the same angle about the grasp's
-    approach axis (TCP z), turning by ``sign``, and the grasp point moving along its lifted path.
+def _about_approach_axis(
+    T_rel: np.ndarray, T_grasp: np.ndarray, sign: float, max_tilt_rad: float | None = None
+) -> np.ndarray:
+    """T_rel (T, 4, 4) with each frame's rotation replaced by the same angle (at most
+    ``max_tilt_rad``) about the grasp's approach axis (TCP z), turning by ``sign``, and the
+    grasp point moving along its lifted path.
 
     The hand pours by turning its last joint, which turns the TCP about its z axis; a lifted
     rotation about a slightly different axis (the flow of a small cup pins it down poorly)
     would ask the whole arm to swing the cup around instead.
     """
     z = T_grasp[:3, 2]
-    ang = _tilt_rad(T_rel)
+    ang = _tilt_rad(T_rel) if max_tilt_rad is None else np.minimum(_tilt_rad(T_rel), max_tilt_rad)
     p_grasp = T_rel[:, :3, :3] @ T_grasp[:3, 3] + T_rel[:, :3, 3]  # where the lifted motion takes the grasp point
     out = np.tile(np.eye(4), (len(T_rel), 1, 1))
     out[:, :3, :3] = Rotation.from_rotvec(sign * ang[:, None] * z).as_matrix()
