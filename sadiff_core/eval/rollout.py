@@ -196,10 +196,11 @@ def run_rollout(spec: RolloutSpec) -> dict:
                         skill=skill or spec.skill or switched or None,
                     )
                 except (PlanningError, DetectionError) as e:
-                    if attempt == 0 and not (isinstance(e, DetectionError) and attempt < spec.replans):
+                    missed = attempt == 0 and spec.replans > 0 and isinstance(e, DetectionError)
+                    if attempt == 0 and not missed:
                         raise
                     rec["attempts"].append({"attempt": attempt, "feasible": False, "refused": str(e)})
-                    if attempt == 0:  # a named object not detected: the loop looks again (a fresh frame)
+                    if missed:  # a named object not detected: the loop looks again (a fresh frame)
                         _refused(rec, spec, ep, e)
                         obs = start = view(r.observe(ep.data))
                         continue

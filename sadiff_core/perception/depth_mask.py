@@ -174,10 +174,11 @@ def masks_from_depth(
     """
     cfg = config or DepthMaskConfig()
     h, w = obs.depth_m.shape
-    xyz, valid = obs.pixel_points_base()
-    plane = plane if plane is not None else _fit_plane(xyz[valid], obs.T_base_cam[:3, 3], cfg)
-    above = valid if plane is None else valid & (plane.height_m(xyz) >= cfg.min_height_m)
-    above = above.reshape(h, w)
+    xyz, valid_flat = obs.pixel_points_base()
+    plane = plane if plane is not None else _fit_plane(xyz[valid_flat], obs.T_base_cam[:3, 3], cfg)
+    valid = valid_flat.reshape(h, w)
+    height_m = None if plane is None else plane.height_m(xyz).reshape(h, w)
+    above = valid if height_m is None else valid & (height_m >= cfg.min_height_m)
     owner = np.full((h, w), -1, np.int32)
     area = np.full((h, w), np.inf)
     for i, b in enumerate(boxes):
@@ -190,21 +191,18 @@ def masks_from_depth(
         owner[y0:y1, x0:x1][smaller] = i
         sub[smaller] = b.area_px
     floors: dict[int, float] = {}
-    if plane is not None and parts:
-        floors = _split_parts(owner, boxes, parts, plane.height_m(xyz).reshape(h, w), above, cfg)
-    valid = valid.reshape(h, w)
+    if height_m is not None and parts:
+        floors = _split_parts(owner, boxes, parts, height_m, above, cfg)
     masks = [(owner == i) & (valid if b.name in flat else above) for i, b in enumerate(boxes)]
-    if plane is not None and cfg.grow_frac > 0:
-        depth = obs.depth_m
-        height = plane.height_m(xyz).reshape(h, w)
+    if height_m is not None and cfg.grow_frac > 0:
         free = above & (owner == -1)
         for i in sorted(range(len(boxes)), key=lambda i: boxes[i].area_px):  # small objects first
             if boxes[i].name in flat or not masks[i].any():
                 continue
             room = free & _box_region(_grown_box(boxes[i], cfg.grow_frac), h, w)
             if i in floors:
-                room &= height >= floors[i]
-            added = _grow(masks[i], room, depth, cfg.grow_depth_m)
+                room &= height_m >= floors[i]
+            added = _grow(masks[i], room, obs.depth_m, cfg.grow_depth_m)
             masks[i] |= added
             free &= ~added
     return {b.name: masks[i] for i, b in enumerate(boxes)}
