@@ -104,8 +104,8 @@ class PlannerConfig:
         fallback: when the best-lifting sample's motion is infeasible (the arm cannot follow
             it), plan the next-best sample's, in score order, up to all K; the plan records the
             sample it executes in ``best``. A motion that runs but leaves something out (its
-            ``notes``: a sweep's stroke the arm cannot make) is taken only where no later sample's
-            is whole. False: only the best is tried.
+            ``notes``: a sweep's stroke the arm cannot make, a pour shallower than the lifted one)
+            is taken only where no later sample's is whole. False: only the best is tried.
         check_skill: refuse a skill that cannot move the target (:func:`skill_misfit`).
         check_fit: refuse, before sampling, an instruction that asks for nothing the skills
             do (:class:`~sadiff_core.language.scope.InstructionFit`; not when the skill is

@@ -206,7 +206,7 @@ class MotionPlan:
         T_base_tcp: (K, 4, 4) forward kinematics of ``q_rad``. dt_s: the tick.
         marks: named tick indices ("grasp", "follow", "release"). problems: what is unreachable.
         notes: what the motion left out and still runs without (a sweep's strokes the arm
-            cannot make).
+            cannot make, a pour shallower than the lifted one).
     """
 
     q_rad: np.ndarray
@@ -572,7 +572,11 @@ def _walled_floor_xy(ref: ObjectGeometry, floor: np.ndarray, radius_m: float, cf
     return cand[np.argmax(clear)]
 
 
-def _pouring(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
+def _pouring(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems, notes: list | None = None) -> None:
+    """Grasp the container from the side, tip it along the lifted path over the destination,
+    hold, turn it back. A shallower pour than the lifted one is a ``notes`` entry: the planner
+    then takes another sample's whole pour where one can be followed."""
+    notes = [] if notes is None else notes
     c = geom.centre_base_m
     T_grasp = _side_grasp(rec, geom, 0.6, "container", cfg, problems, ref)  # fingers clear of the beads' way out
     if T_grasp is None:
@@ -618,6 +622,11 @@ def _pouring(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
         shallower, shallower_problems = poured(*aimed(max_tilt))
         if not shallower_problems:
             trial, trial_problems = shallower, shallower_problems
+            lifted_deg = float(np.degrees(_tilt_rad(T_rel).max()))
+            notes.append(
+                f"the pour tips {np.degrees(max_tilt):.0f}°, not the lifted {lifted_deg:.0f}°: "
+                "the arm cannot follow the lifted tilt"
+            )
             break
     rec.absorb(trial)
     problems.extend(trial_problems)
@@ -1285,6 +1294,8 @@ def plan_motion(
         if primitive is not _pushing:
             raise ValueError(f"only a push sweeps an area; {skill!r} does not")
         primitive = partial(_pushing, sweep=sweep, notes=notes)
+    elif primitive is _pouring:
+        primitive = partial(_pouring, notes=notes)
     cfg = cfg or ActionConfig()
     problems: list[str] = []
     start = rec.n_ticks
