@@ -385,6 +385,36 @@ def test_a_lid_the_flow_turns_like_a_door_is_turned_about_its_far_side_front_up(
     assert Rotation.from_matrix(T[-1, :3, :3]).magnitude() == pytest.approx(1.3, abs=0.01)
 
 
+def test_a_door_the_flow_turns_like_a_lid_is_swung_out_about_its_left_end():
+    """A safe's door seen by its top edge, which the flow turned like a lid in every sample
+    (development seeds 500007, 500010, 500013): it is swung out toward the robot about an
+    upright line at its left end as seen from the robot (or its right, as configured)."""
+    from dataclasses import replace
+
+    from sadiff_core.actions.primitives import _door_turn, turn_fits_part
+
+    cfg = ActionConfig()
+    rng = np.random.default_rng(2)
+    # The robot at the origin looks along +x; the door's top edge at x ≈ 0.52, 22 cm wide.
+    strip = np.c_[rng.uniform(0.51, 0.524, 300), rng.uniform(-0.11, 0.11, 300), rng.uniform(0.225, 0.245, 300)]
+    door = ObjectGeometry.from_points(strip)
+    lid_like = np.tile(np.eye(4), (20, 1, 1))
+    for k, a in enumerate(np.linspace(0.0, 1.5, 20)):
+        R = Rotation.from_rotvec([0.0, -a, 0.0]).as_matrix()
+        p = np.array([0.61, 0.0, 0.235])
+        lid_like[k, :3, :3], lid_like[k, :3, 3] = R, p - R @ p
+    assert not turn_fits_part(lid_like, door, cfg)
+    for left in (True, False):
+        T = _door_turn(lid_like, door, replace(cfg, door_hinge_left=left))
+        assert turn_fits_part(T, door, cfg)
+        hinge_y, free_y = (0.11, -0.11) if left else (-0.11, 0.11)  # the robot's left is +y
+        hinge = np.array([0.51, hinge_y, 0.235, 1.0])
+        free = np.array([0.51, free_y, 0.235, 1.0])
+        assert np.allclose((T[-1] @ hinge)[:3], hinge[:3], atol=0.01), "the hinge end stays"
+        assert (T[-1] @ free)[0] < 0.51 - 0.15, "the free end swings out toward the robot"
+        assert Rotation.from_matrix(T[-1, :3, :3]).magnitude() == pytest.approx(1.5, abs=0.01)
+
+
 def test_a_hinged_parts_handle_is_the_middle_of_its_bar_even_askew_to_the_robot():
     """A chest turned to the robot: its lid's handle, a bar along the lid's front, is found at
     the bar's middle, not at the end of it that stands out most toward the robot (development

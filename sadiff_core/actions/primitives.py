@@ -115,7 +115,13 @@ class ActionConfig:
         door_strip_m, lid_min_m: a part seen by its top edge alone, thinner than
             ``door_strip_m``, is a door; seen whole from above, at least ``lid_min_m`` across, a
             lid (:func:`turn_fits_part`); a lid's lifted turn about an upright line is replaced
-            by one about its far side (:func:`_lid_turn`).
+            by one about its far side (:func:`_lid_turn`), a door's about a level line by one
+            about an upright line at one of its ends (:func:`_door_turn`).
+        door_hinge_left: that end is the door's left as seen from the robot: neither the lifted
+            turn about a level line nor the door's top edge (all the camera sees of it) tells
+            the side, and most of the training demos' doors hinge there (every microwave's,
+            about half the cabinets': 152 of 200 counted on every fourth training seed).
+            False: its right.
         place_on_seen_floor: a placement whose lifted end misses the destination goes over it
             (:func:`_release_over`); False: the lifted end stands.
         place_margin_m, place_drop_m, place_floor_m: a placement whose lifted end is not this
@@ -171,6 +177,7 @@ class ActionConfig:
     edge_pinch: bool = True
     door_strip_m: float = 0.03
     lid_min_m: float = 0.06
+    door_hinge_left: bool = True
     edge_only_share: float = 0.8
     edge_band_m: float = 0.03
     edge_inset_m: float = 0.03
@@ -1147,8 +1154,8 @@ def _hinge_opening(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None
         T_rel = _continued_turn(len(T_rel), cfg.hinge_turn)
     elif cfg.regular_openings:
         T_rel = _hinge_arc(T_rel, cfg, geom)
-        if _seen_as_lid(geom, cfg) and not turn_fits_part(T_rel, geom, cfg):
-            T_rel = _lid_turn(T_rel, geom, cfg)
+        if not turn_fits_part(T_rel, geom, cfg):
+            T_rel = _lid_turn(T_rel, geom, cfg) if _seen_as_lid(geom, cfg) else _door_turn(T_rel, geom, cfg)
     pinch = _edge_pinch(geom, T_rel, cfg) if cfg.edge_pinch else None
     _opening(rec, geom, T_rel, ref, cfg, problems, pinch=pinch, hinged=True)
 
@@ -1199,6 +1206,29 @@ def _lid_turn(T_rel: np.ndarray, geom: ObjectGeometry, cfg: ActionConfig) -> np.
     point[2] = geom.top_z_m
     front = 2 * geom.half_minor_m * toward
     if float(np.cross(axis, front)[2]) < 0.0:  # turning by + about the axis must raise the front
+        axis = -axis
+    angle = float(np.max(Rotation.from_matrix(T_rel[:, :3, :3]).magnitude()))
+    return _continued_turn(len(T_rel), (point, axis, angle))
+
+
+def _door_turn(T_rel: np.ndarray, geom: ObjectGeometry, cfg: ActionConfig) -> np.ndarray:
+    """(T, 4, 4) a door's turn in place of a lifted turn it cannot make (:func:`turn_fits_part`):
+    about an upright line at its front, at the end ``cfg.door_hinge_left`` names, by the lifted
+    angle, its free end swinging out toward the robot.
+
+    On the development seeds the flow turned a safe's door (an unseen category) like a lid in
+    every one of 12 samples of 3 of 9 scenes, so no sample's turn could be the door's.
+    """
+    robot = _robot_side(geom)
+    left = np.cross([0.0, 0.0, 1.0], -robot)  # the robot's left, facing the part
+    along = geom.major_axis / np.linalg.norm(geom.major_axis)
+    if float(along @ left) < 0.0:
+        along = -along
+    toward = geom.minor_axis if float(geom.minor_axis @ robot) >= 0.0 else -geom.minor_axis
+    hinge_end = along if cfg.door_hinge_left else -along
+    point = geom.centre_base_m + hinge_end * geom.half_major_m + toward * geom.half_minor_m
+    axis = np.array([0.0, 0.0, 1.0])
+    if float(np.cross(axis, -hinge_end) @ robot) < 0.0:  # turning by + about the axis must swing the free end out
         axis = -axis
     angle = float(np.max(Rotation.from_matrix(T_rel[:, :3, :3]).magnitude()))
     return _continued_turn(len(T_rel), (point, axis, angle))
