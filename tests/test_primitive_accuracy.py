@@ -415,6 +415,45 @@ def test_a_door_the_flow_turns_like_a_lid_is_swung_out_about_its_left_end():
         assert Rotation.from_matrix(T[-1, :3, :3]).magnitude() == pytest.approx(1.5, abs=0.01)
 
 
+def test_a_knobbed_lid_slides_along_its_runners_however_askew_the_lifted_slide():
+    """A lid turned 30° with a knob on top and runners reaching 11 cm past it on one side:
+    the knob is found, and a lifted slide 45° off the runners (toward the robot, as the flow
+    gave unseen lids) is turned onto them, as far as the lifted path went, sinking included."""
+    from sadiff_core.actions.primitives import _knob, _squared_slide
+
+    cfg = ActionConfig()
+    yaw = np.deg2rad(30.0)
+    along = np.array([np.cos(yaw), np.sin(yaw), 0.0])  # the runners' direction, the lid's long side
+    across = np.array([-np.sin(yaw), np.cos(yaw), 0.0])
+    rng = np.random.default_rng(3)
+    u, v = rng.uniform(-0.11, 0.11, 1500), rng.uniform(-0.08, 0.08, 1500)
+    centre = np.array([0.45, 0.05, 0.06])
+    lid_pts = centre + u[:, None] * along + v[:, None] * across
+    knob_at = centre - 0.06 * along + np.array([0.0, 0.0, 0.026])
+    ku, kv = rng.uniform(-0.012, 0.012, 60), rng.uniform(-0.012, 0.012, 60)
+    knob_pts = knob_at + ku[:, None] * along + kv[:, None] * across
+    lid = ObjectGeometry.from_points(np.r_[lid_pts, knob_pts])
+    # The box under the lid and its runners, 1 cm wide at the lid's sides, on 11 cm past it along +along.
+    ru = rng.uniform(-0.11, 0.22, 600)
+    rails = [centre + ru[:, None] * along + s * 0.085 * across - [0, 0, 0.001] for s in (-1, 1)]
+    box = ObjectGeometry.from_points(np.r_[lid_pts - [0, 0, 0.03], *rails])
+
+    k = _knob(lid, cfg)
+    assert k is not None and np.linalg.norm(k[:2] - knob_at[:2]) < 0.01
+    assert _knob(ObjectGeometry.from_points(lid_pts), cfg) is None, "no knob: none is made up"
+    lifted = np.tile(np.eye(4), (20, 1, 1))
+    skew = (along + np.array([-1.0, 0.0, 0.0])) / np.linalg.norm(along + np.array([-1.0, 0.0, 0.0]))
+    lifted[:, :3, 3] = np.linspace(0.0, 0.08, 20)[:, None] * skew + np.linspace(0.0, -0.06, 20)[:, None] * [0, 0, 1]
+    T = _squared_slide(lifted, lid, box, cfg)
+    end = T[-1, :3, 3]
+    assert np.allclose(end / np.linalg.norm(end), along, atol=0.02), "along the runners, on the side they reach past"
+    assert np.linalg.norm(end) == pytest.approx(0.1, abs=0.002), "as far as the lifted path went (8 cm along, 6 down)"
+    assert np.allclose(T[:, :3, :3], np.eye(3)) and np.allclose(T[:, 2, 3], 0.0)
+    flipped = lifted.copy()
+    flipped[:, :3, 3] *= -1.0  # the flow slid it the other way: the runners still decide
+    assert float(_squared_slide(flipped, lid, box, cfg)[-1, :3, 3] @ along) > 0.09
+
+
 def test_a_hinged_parts_handle_is_the_middle_of_its_bar_even_askew_to_the_robot():
     """A chest turned to the robot: its lid's handle, a bar along the lid's front, is found at
     the bar's middle, not at the end of it that stands out most toward the robot (development

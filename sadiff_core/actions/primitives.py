@@ -12,6 +12,7 @@ hand takes hold is decided from the target's observed depth points
 | pouring | near-level side grasp at 60 % of the height | centre, height, radius |
 | pushing | closed fingertips behind the object, 3 mm over the table | centre, reach against the push |
 | slide_opening, hinge_opening | the handle: the points that stand out most from the part, toward the robot | handle centre and bar axis |
+| slide_opening, a lid with a knob | the knob, from above, along the runners | the knob's middle, the side the fixture reaches past |
 
 The motion helpers are the oracles' own (approach paths, the IK wrist-branch choice, the
 side-grasp search), run on a :class:`~sadiff_core.actions.recorder.MotionRecorder`, so the
@@ -117,6 +118,14 @@ class ActionConfig:
             lid (:func:`turn_fits_part`); a lid's lifted turn about an upright line is replaced
             by one about its far side (:func:`_lid_turn`), a door's about a level line by one
             about an upright line at one of its ends (:func:`_door_turn`).
+        knob_grasp, knob_min_m, knob_max_m, knob_min_slide_m: a sliding part seen as a lid
+            with a knob (points at least ``knob_min_m`` over its surface, at most ``knob_max_m``
+            across) is taken by the knob from above, the fingers closing along a lifted slide
+            of at least ``knob_min_slide_m`` (:func:`_knob`); False: by what stands out of it
+            toward the robot, as any sliding part.
+        square_lid_slides, lid_runner_min_m: a knobbed lid's lifted slide is turned onto the side of
+            its footprint its fixture reaches at least ``lid_runner_min_m`` past (its runners),
+            or else the side nearest it (:func:`_squared_slide`); False: followed as lifted.
         door_hinge_left: that end is the door's left as seen from the robot: neither the lifted
             turn about a level line nor the door's top edge (all the camera sees of it) tells
             the side, and most of the training demos' doors hinge there (every microwave's,
@@ -178,6 +187,12 @@ class ActionConfig:
     door_strip_m: float = 0.03
     lid_min_m: float = 0.06
     door_hinge_left: bool = True
+    knob_grasp: bool = True
+    square_lid_slides: bool = True
+    lid_runner_min_m: float = 0.03
+    knob_min_m: float = 0.012
+    knob_max_m: float = 0.05
+    knob_min_slide_m: float = 0.02
     edge_only_share: float = 0.8
     edge_band_m: float = 0.03
     edge_inset_m: float = 0.03
@@ -1076,6 +1091,96 @@ def _opening(
     rec.wait(0.5)
 
 
+def _slide_opening(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
+    """Slide a part open along T_rel: where it is a lid with a knob (:func:`_knob`), along its
+    runners (:func:`_squared_slide`) and by the knob, from above; otherwise as lifted, by what
+    stands out of it toward the robot (:func:`_opening`)."""
+    knob = _knob(geom, cfg)
+    if cfg.square_lid_slides and knob is not None:  # a lid with a knob on top (a drawer's lip is no knob)
+        T_rel = _squared_slide(T_rel, geom, ref, cfg)
+    if not cfg.knob_grasp:
+        knob = None
+    slide = T_rel[-1, :3, 3].copy()
+    slide[2] = 0.0
+    if knob is None or np.linalg.norm(slide) < cfg.knob_min_slide_m:
+        _opening(rec, geom, T_rel, ref, cfg, problems)
+        return
+    # The fingers close along the slide, as the oracle's: the pull then presses a pad on the knob.
+    _opening(
+        rec, geom, T_rel, ref, cfg, problems, pinch=(knob, np.array([0.0, 0.0, -1.0]), slide / np.linalg.norm(slide))
+    )
+
+
+def _squared_slide(
+    T_rel: np.ndarray, geom: ObjectGeometry, ref: ObjectGeometry | None, cfg: ActionConfig
+) -> np.ndarray:
+    """(T, 4, 4) a lid's lifted slide T_rel turned onto one side of its footprint (of the sides
+    of its points' minimum-area rectangle, OpenCV's), each frame as far along it as the lifted
+    path has gone, without turning or rising. A lid can neither rise nor sink, so what the
+    lifting put into height (the camera's depth, its least certain direction) is slide too:
+    with the oracle's own flow one lid's lifted path sank 6.2 cm and slid 4.3 (development
+    seed 500023).
+
+    A lid slides along its runners, which run along its sides and on past it on the side it
+    slides to. So where its fixture (``ref``) reaches at least ``lid_runner_min_m`` farther than
+    the lid along a side, that side is the slide's; otherwise the one nearest the lifted
+    direction.
+
+    On the development seeds the flow slid the lids of an unseen category (cross-category
+    variant) about 35° off their runners, toward the robot, in 6 of 25 scenes: the hand dragged
+    them askew and they jammed at 36–57 % of the intended way. The side nearest the lifted
+    direction was the wrong one in 3 of 6 lids seen through masks from depth (45–50° off).
+    """
+    import cv2
+
+    t = T_rel[:, :3, 3].copy()
+    length = np.maximum.accumulate(np.linalg.norm(t, axis=1))  # what the lifting put into height is slide too
+    t[:, 2] = 0.0
+    k = int(np.argmax(np.linalg.norm(t, axis=1)))
+    if np.linalg.norm(t[k]) < 1e-6:
+        return T_rel
+    (_, _), (_, _), angle_deg = cv2.minAreaRect(geom.points_base_m[:, :2].astype(np.float32))
+    a = np.deg2rad(angle_deg)
+    u = np.array([np.cos(a), np.sin(a), 0.0])
+    sides = (u, -u, np.array([-u[1], u[0], 0.0]), np.array([u[1], -u[0], 0.0]))
+    side = max(sides, key=lambda v: float(v @ t[k]))
+    if ref is not None:
+        c = geom.centre_base_m
+
+        def reach(pts: np.ndarray, v: np.ndarray) -> float:
+            return float(np.percentile((pts - c) @ v, 98))
+
+        overhang = {i: reach(ref.points_base_m, v) - reach(geom.points_base_m, v) for i, v in enumerate(sides)}
+        best = max(overhang, key=overhang.get)
+        if overhang[best] >= cfg.lid_runner_min_m:
+            side = sides[best]
+    out = np.tile(np.eye(4), (len(T_rel), 1, 1))
+    out[:, :3, 3] = length[:, None] * side
+    return out
+
+
+def _knob(geom: ObjectGeometry, cfg: ActionConfig) -> np.ndarray | None:
+    """(3,) the middle of a knob on a part seen whole from above as a lid (:func:`_seen_as_lid`),
+    or None where none is seen: the points standing ``knob_min_m`` or more over the lid's
+    surface (their median height), at most ``knob_max_m`` across.
+
+    What stands out of a lid toward the robot is its near edge, which a box's error moves or
+    cuts: on the development seeds (instance variant) the edge found in masks from depth
+    (``--perception observed``) lay over 2 cm from the one in the segmentation's masks in 12
+    of 25 lids, up to 8.6 cm, while the knob, 2.6 cm over the lid, keeps its pixels.
+    """
+    if not _seen_as_lid(geom, cfg):
+        return None
+    pts = geom.points_base_m
+    surface = float(np.median(pts[:, 2]))
+    knob = pts[pts[:, 2] >= surface + cfg.knob_min_m]
+    if len(knob) < 3 or float(np.ptp(knob[:, :2], axis=0).max()) > cfg.knob_max_m:
+        return None
+    centre = knob.mean(0)
+    centre[2] = 0.5 * (float(knob[:, 2].max()) + surface)  # halfway up the knob
+    return centre
+
+
 def _hinge_arc(T_rel: np.ndarray, cfg: ActionConfig, geom: ObjectGeometry | None = None) -> np.ndarray:
     """T_rel (T, 4, 4) of a hinged part made a turn about one fixed line, the hinge.
 
@@ -1287,7 +1392,7 @@ SKILL_PRIMITIVES = {
     "pouring": _pouring,
     "pushing": _pushing,
     "wiping": _pushing,
-    "slide_opening": _opening,
+    "slide_opening": _slide_opening,
     "hinge_opening": _hinge_opening,
 }
 
