@@ -1322,7 +1322,7 @@ def _door_turn(T_rel: np.ndarray, geom: ObjectGeometry, cfg: ActionConfig) -> np
     angle, its free end swinging out toward the robot.
 
     On the development seeds the flow turned a safe's door (an unseen category) like a lid in
-    every one of 12 samples of 3 of 9 scenes, so no sample's turn could be the door's.
+    every one of 12 samples of 3 of its 8 scenes, so no sample's turn could be the door's.
     """
     robot = _robot_side(geom)
     left = np.cross([0.0, 0.0, 1.0], -robot)  # the robot's left, facing the part
