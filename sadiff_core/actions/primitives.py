@@ -993,14 +993,20 @@ def _front(geom: ObjectGeometry) -> np.ndarray:
     A fixture stands turned to the robot by up to 45°; a handle along its front then lies
     askew to the direction of the robot, and only its end stands out most that way.
     """
+    robot = _robot_side(geom)
+    best = max(_footprint_sides(geom)[:2], key=lambda v: abs(float(v @ robot)))
+    return best if float(best @ robot) >= 0.0 else -best
+
+
+def _footprint_sides(geom: ObjectGeometry) -> tuple[np.ndarray, ...]:
+    """The four horizontal unit normals (3,) of the sides of the points' minimum-area rectangle
+    (OpenCV's): u, its perpendicular, −u, and the perpendicular's opposite."""
     import cv2
 
     (_, _), (_, _), angle_deg = cv2.minAreaRect(geom.points_base_m[:, :2].astype(np.float32))
     a = np.deg2rad(angle_deg)
-    robot = _robot_side(geom)
-    sides = (np.array([np.cos(a), np.sin(a), 0.0]), np.array([-np.sin(a), np.cos(a), 0.0]))
-    best = max(sides, key=lambda v: abs(float(v @ robot)))
-    return best if float(best @ robot) >= 0.0 else -best
+    u, v = np.array([np.cos(a), np.sin(a), 0.0]), np.array([-np.sin(a), np.cos(a), 0.0])
+    return u, v, -u, -v
 
 
 def _handle(geom: ObjectGeometry, cfg: ActionConfig, hinged: bool = False) -> tuple[np.ndarray, np.ndarray]:
@@ -1131,18 +1137,13 @@ def _squared_slide(
     them askew and they jammed at 36–57 % of the intended way. The side nearest the lifted
     direction was the wrong one in 3 of 6 lids seen through masks from depth (45–50° off).
     """
-    import cv2
-
     t = T_rel[:, :3, 3].copy()
     length = np.maximum.accumulate(np.linalg.norm(t, axis=1))  # what the lifting put into height is slide too
     t[:, 2] = 0.0
     k = int(np.argmax(np.linalg.norm(t, axis=1)))
     if np.linalg.norm(t[k]) < 1e-6:
         return T_rel
-    (_, _), (_, _), angle_deg = cv2.minAreaRect(geom.points_base_m[:, :2].astype(np.float32))
-    a = np.deg2rad(angle_deg)
-    u = np.array([np.cos(a), np.sin(a), 0.0])
-    sides = (u, -u, np.array([-u[1], u[0], 0.0]), np.array([u[1], -u[0], 0.0]))
+    sides = _footprint_sides(geom)
     side = max(sides, key=lambda v: float(v @ t[k]))
     if ref is not None:
         c = geom.centre_base_m
