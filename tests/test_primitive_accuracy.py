@@ -37,6 +37,16 @@ def _disc_points(centre, radius, height, n=400, seed=0) -> np.ndarray:
     return np.c_[r * np.cos(a), r * np.sin(a), rng.uniform(0.0, height, n)] + np.asarray(centre, float)
 
 
+def _turn_about_line(axis, point, angle: float, T: int = 20) -> np.ndarray:
+    """(T, 4, 4) a turn from 0 to ``angle`` (rad, evenly stepped) about the line through
+    ``point`` (3,) along the unit ``axis`` (3,): the point stays put."""
+    out = np.tile(np.eye(4), (T, 1, 1))
+    for k, a in enumerate(np.linspace(0.0, angle, T)):
+        R = Rotation.from_rotvec(a * np.asarray(axis, float)).as_matrix()
+        out[k, :3, :3], out[k, :3, 3] = R, np.asarray(point, float) - R @ np.asarray(point, float)
+    return out
+
+
 def test_a_box_turned_toward_the_push_is_pushed_on_until_its_side_lies_flush():
     cfg = ActionConfig()
     u = np.array([1.0, 0.0, 0.0])
@@ -348,15 +358,8 @@ def test_a_door_seen_by_its_top_edge_turns_about_an_upright_line_not_a_lids_leve
     door = ObjectGeometry.from_points(strip)
     lid = ObjectGeometry.from_points(_box_points([0.5, 0.0, 0.12], 0.08, 0.16, 0.01))
 
-    def turn(axis, point, angle=1.4, T=20):
-        out = np.tile(np.eye(4), (T, 1, 1))
-        for k, a in enumerate(np.linspace(0.0, angle, T)):
-            R = Rotation.from_rotvec(a * np.asarray(axis, float)).as_matrix()
-            out[k, :3, :3], out[k, :3, 3] = R, np.asarray(point) - R @ np.asarray(point)
-        return out
-
-    upright = turn([0, 0, 1], [0.517, 0.11, 0.0])
-    level = turn([0, 1, 0], [0.61, 0.0, 0.235])  # a lid's, about a line behind the door at its top
+    upright = _turn_about_line([0, 0, 1], [0.517, 0.11, 0.0], 1.4)
+    level = _turn_about_line([0, 1, 0], [0.61, 0.0, 0.235], 1.4)  # a lid's, about a line behind the door at its top
     assert turn_fits_part(upright, door) and not turn_fits_part(level, door)
     assert turn_fits_part(level, lid), "a lid, seen whole from above, may turn about a level line"
     assert turn_fits_part(np.tile(np.eye(4), (5, 1, 1)), door), "no turn: nothing to rule out"
@@ -370,11 +373,7 @@ def test_a_lid_the_flow_turns_like_a_door_is_turned_about_its_far_side_front_up(
     # A toolbox lid seen from above: 12 cm deep toward the robot (−x), 32 cm wide, at 12 cm.
     lid_pts = np.c_[rng.uniform(0.44, 0.56, 900), rng.uniform(-0.16, 0.16, 900), rng.uniform(0.12, 0.128, 900)]
     lid = ObjectGeometry.from_points(lid_pts)
-    door_like = np.tile(np.eye(4), (20, 1, 1))
-    for k, a in enumerate(np.linspace(0.0, 1.3, 20)):
-        R = Rotation.from_rotvec([0.0, 0.0, a]).as_matrix()
-        p = np.array([0.44, 0.16, 0.0])
-        door_like[k, :3, :3], door_like[k, :3, 3] = R, p - R @ p
+    door_like = _turn_about_line([0.0, 0.0, 1.0], [0.44, 0.16, 0.0], 1.3)
     assert not turn_fits_part(door_like, lid, cfg)
     T = _lid_turn(door_like, lid, cfg)
     assert turn_fits_part(T, lid, cfg)
@@ -398,11 +397,7 @@ def test_a_door_the_flow_turns_like_a_lid_is_swung_out_about_its_left_end():
     # The robot at the origin looks along +x; the door's top edge at x ≈ 0.52, 22 cm wide.
     strip = np.c_[rng.uniform(0.51, 0.524, 300), rng.uniform(-0.11, 0.11, 300), rng.uniform(0.225, 0.245, 300)]
     door = ObjectGeometry.from_points(strip)
-    lid_like = np.tile(np.eye(4), (20, 1, 1))
-    for k, a in enumerate(np.linspace(0.0, 1.5, 20)):
-        R = Rotation.from_rotvec([0.0, -a, 0.0]).as_matrix()
-        p = np.array([0.61, 0.0, 0.235])
-        lid_like[k, :3, :3], lid_like[k, :3, 3] = R, p - R @ p
+    lid_like = _turn_about_line([0.0, -1.0, 0.0], [0.61, 0.0, 0.235], 1.5)
     assert not turn_fits_part(lid_like, door, cfg)
     for left in (True, False):
         T = _door_turn(lid_like, door, replace(cfg, door_hinge_left=left))

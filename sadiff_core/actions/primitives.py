@@ -1104,11 +1104,9 @@ def _slide_opening(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None
     knob = _knob(geom, cfg)
     if cfg.square_lid_slides and knob is not None:  # a lid with a knob on top (a drawer's lip is no knob)
         T_rel = _squared_slide(T_rel, geom, ref, cfg)
-    if not cfg.knob_grasp:
-        knob = None
     slide = T_rel[-1, :3, 3].copy()
     slide[2] = 0.0
-    if knob is None or np.linalg.norm(slide) < cfg.knob_min_slide_m:
+    if not cfg.knob_grasp or knob is None or np.linalg.norm(slide) < cfg.knob_min_slide_m:
         _opening(rec, geom, T_rel, ref, cfg, problems)
         return
     # The fingers close along the slide, as the oracle's: the pull then presses a pad on the knob.
@@ -1133,9 +1131,10 @@ def _squared_slide(
     direction.
 
     On the development seeds the flow slid the lids of an unseen category (cross-category
-    variant) about 35° off their runners, toward the robot, in 6 of 25 scenes: the hand dragged
-    them askew and they jammed at 36–57 % of the intended way. The side nearest the lifted
-    direction was the wrong one in 3 of 6 lids seen through masks from depth (45–50° off).
+    variant) off their runners, toward the robot (50–59° off in the three measured): the hand
+    dragged them askew and 5 of 8 lids seen through masks from depth jammed at 36–57 % of the
+    intended way. Of six failing lids measured (three of them instance lids, 8–48° off), the
+    side nearest the lifted direction was another side in four.
     """
     t = T_rel[:, :3, 3].copy()
     length = np.maximum.accumulate(np.linalg.norm(t, axis=1))  # what the lifting put into height is slide too
