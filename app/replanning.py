@@ -18,6 +18,8 @@ from robot.camera import Observation
 from sadiff_core.lifting.lift import LiftedFlows
 from sadiff_core.outcome import REPLAN_SEED_STRIDE, Outcome, replan_actions, undoes
 from sadiff_core.perception.boxes import Box
+from sadiff_core.perception.detect import DetectionError
+from sadiff_core.perception.remembered import name_boxes_remembering
 from sadiff_core.plan import Plan
 from sadiff_core.planner import PlannerConfig, PlanningError, Proposal
 from scenes.task import Episode
@@ -34,23 +36,23 @@ def plan_named(
     names: list[str],
     cfg: PlannerConfig,
     ep: Episode | None,
+    earlier: Observation | None = None,
 ) -> tuple[Proposal, LiftedFlows, Plan]:
     """Plan ``instruction`` on ``obs`` with its objects boxed by name from the frame's
     segmentation (``names``: target first, then the reference) and ``skill`` given (None: the
     classifier's), the arm starting where ``ep`` stands. A step of a sequence, or a closed
-    loop's re-plan, on the frame the previous motion left.
+    loop's re-plan, on the frame the previous motion left; a reference it hides (a goal marker
+    under the pushed book) is remembered from ``earlier`` (:mod:`sadiff_core.perception.remembered`).
 
     Raises:
         PlanningError: a named object is not visible in ``obs``; what the planner raises.
     """
-    from sadiff_core.perception.boxes import boxes_from_segmentation
-
-    found = boxes_from_segmentation(obs, [n for n in names if n in obs.object_names])
-    missing = [n for n in names if n not in found]
-    if missing:
-        raise PlanningError(f"the {missing[0]} is not visible in the camera image at this step")
-    boxes = [Box(n, found[n].xyxy_px, n) for n in names]
-    prop = planner.propose(obs, instruction, source.objects, config=cfg, skill=skill, boxes=boxes)
+    try:
+        found = name_boxes_remembering(obs, earlier, names)
+    except DetectionError as e:
+        raise PlanningError(str(e)) from None
+    boxes = [Box(b.name, b.xyxy_px, b.name) for b in found]
+    prop = planner.propose(obs, instruction, source.objects, config=cfg, skill=skill, boxes=boxes, earlier=earlier)
     lifted = planner.lift(prop, cfg.lift)
     robot, ik, q0, grip0, scene = source.arm_start(ep)
     plan = planner.solve(prop, robot=robot, ik=ik, q0=q0, grip0=grip0, scene=scene, config=cfg, lifted=lifted)
@@ -106,7 +108,7 @@ def replan(
         seed=config.seed + REPLAN_SEED_STRIDE * (attempting.index - 1),
         actions=replan_actions(start, after, first, outcome, config.actions),
     )
-    prop, lifted, plan = plan_named(planner, source, after, instruction, skill, names, cfg, ep)
+    prop, lifted, plan = plan_named(planner, source, after, instruction, skill, names, cfg, ep, earlier=start)
     plan.attempt = {"index": attempting.index, "max": attempting.max, "previous": attempting.previous}
     refused = ""
     if not plan.feasible:

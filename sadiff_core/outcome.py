@@ -15,7 +15,7 @@ centroid cancels. Per skill:
 | skill | met when |
 |---|---|
 | pick_place, stacking | the target is over the reference's footprint (the hull of its points from above) |
-| pushing, wiping | the target is within ``push_tol_m`` (horizontally) of the reference's centre seen before, or hides it |
+| pushing, wiping | the target's footprint centre is within ``push_tol_m`` (horizontally) of the reference's centre seen before |
 | slide_opening, hinge_opening | moved ``open_progress`` of the intended way (median; slide: or trailing edge; hinge: or angle) |
 | pouring | the source moved at all (``moved_m``): a pour that ran cannot be poured again |
 
@@ -47,6 +47,7 @@ __all__ = [
     "judge_attempt",
     "undoes",
     "seen_turn",
+    "footprint_centre",
     "continuation",
     "replan_actions",
     "replan_skill",
@@ -147,6 +148,20 @@ def _over_footprint(xy: np.ndarray, ref_pts: np.ndarray) -> bool:
     return bool(Polygon(ref_pts[hull.vertices, :2]).contains_point(xy))
 
 
+def footprint_centre(pts: np.ndarray) -> np.ndarray:
+    """(2,) the centre of the smallest rectangle around the points' xy (n, 3), base frame, metres.
+
+    An object's seen points, its top and the sides the camera faces, all lie over its
+    footprint from above; the rectangle around them is that footprint (OpenCV's
+    ``minAreaRect``) and its centre is the object's, where the points' median is pulled
+    towards the faces in view.
+    """
+    import cv2
+
+    (cx, cy), _, _ = cv2.minAreaRect(np.ascontiguousarray(pts[:, :2], dtype=np.float32))
+    return np.array([cx, cy], float)
+
+
 def _trailing_edge_progress(p0: np.ndarray, p1: np.ndarray, intended: np.ndarray, pct: float) -> float:
     """How far a sliding part's trailing edge (the ``pct`` percentile of its points along the
     intended way) moved, as a fraction of the intended displacement.
@@ -187,6 +202,7 @@ def observe_outcome(
     after: Observation,
     plan: Plan,
     config: OutcomeConfig | None = None,
+    earlier: Observation | None = None,
 ) -> Outcome:
     """Judge ``plan`` from the frames ``before`` and ``after`` it ran (module docstring).
 
@@ -194,6 +210,9 @@ def observe_outcome(
         before, after: the camera's frames the plan was made from and after it ran (with object
             masks; a frame without them cannot be judged: ``judged`` is False).
         plan: the executed plan (its skill, target, boxes and lifted centroid path).
+        earlier: a frame before ``before`` (a closed loop's first): a push's goal that
+            ``before`` does not show, hidden under the object pushed onto it, is where it was
+            seen there.
     """
     cfg = config or OutcomeConfig()
     intended = np.asarray(plan.centroid_base_m[-1] - plan.centroid_base_m[0], float)
@@ -248,15 +267,14 @@ def observe_outcome(
         met = _over_footprint(c1[:2], area)
         reason = f"the {plan.target} swept the {refs[0]} and is {'' if met else 'not '}on it"
     elif skill in PUSHING:
+        # Where the pushed object is, by its footprint's centre (a median leans towards the
+        # faces the camera sees: 0.8 cm off on the development seeds, 2 cm at the 90th
+        # percentile, against 0.2 and 0.7 cm). A goal marker it hides is where it was seen before.
         ref_before = _points(before, refs[0], cfg.min_points) if refs else None
-        ref_after = _points(after, refs[0], cfg.min_points) if refs else None
-        if ref_before is not None and ref_after is None:  # a flat goal marker hidden: the target covers it
-            # (Dropping this reading was tried on the development seeds: the pushed object's
-            # visible points lie centimetres off its centre, and the agreement fell from 20 to
-            # 18 of 25.)
-            return Outcome(True, f"the {plan.target} covers the {refs[0]}", observed, intended, err, progress)
+        if ref_before is None and refs and earlier is not None:
+            ref_before = _points(earlier, refs[0], cfg.min_points)
         if ref_before is not None:
-            dist = float(np.linalg.norm(c1[:2] - np.median(ref_before, axis=0)[:2]))
+            dist = float(np.linalg.norm(footprint_centre(p1) - np.median(ref_before, axis=0)[:2]))
             what = f"the {refs[0]}"
         else:
             dist, what = err, "where the plan put it"
@@ -394,7 +412,7 @@ def judge_attempt(start: Observation, before: Observation, after: Observation, f
     """
     if plan.skill in OPENING and first.skill == plan.skill:
         return observe_outcome(start, after, first)
-    return observe_outcome(before, after, plan)
+    return observe_outcome(before, after, plan, earlier=start)
 
 
 def replan_actions(start: Observation, after: Observation, first: Plan, outcome: Outcome, base):

@@ -44,6 +44,7 @@ from sadiff_core.perception.detect import (
     scene_listing,
 )
 from sadiff_core.perception.keypoints import KeypointConfig, grid_keypoints
+from sadiff_core.perception.remembered import detect_remembering, reference_points
 from sadiff_core.plan import Plan
 
 __all__ = [
@@ -318,6 +319,7 @@ class Planner:
         config: PlannerConfig | None = None,
         skill: str | None = None,
         flows_px: np.ndarray | None = None,
+        earlier: Observation | None = None,
     ) -> Plan:
         """Plan ``instruction`` in ``observation``: :meth:`propose`, then :meth:`solve`.
 
@@ -328,9 +330,14 @@ class Planner:
             skill: force a skill (None: the classifier's).
             flows_px: (S, T, N, 2) flows to use instead of the model's (e.g. ground truth, as an
                 upper-bound reference); their frame 0 must be the keypoints.
+            earlier: an earlier frame of the same scene (a closed loop's first): a reference
+                ``observation`` does not show, hidden under what was moved onto it, is boxed
+                and its points taken from it (:mod:`sadiff_core.perception.remembered`).
         """
         cfg = config or PlannerConfig()
-        proposal = self.propose(observation, instruction, objects, config=cfg, skill=skill, flows_px=flows_px)
+        proposal = self.propose(
+            observation, instruction, objects, config=cfg, skill=skill, flows_px=flows_px, earlier=earlier
+        )
         return self.solve(proposal, robot=robot, ik=ik, q0=q0, grip0=grip0, scene=scene, config=cfg)
 
     def read(
@@ -343,6 +350,7 @@ class Planner:
         skill: str | None = None,
         boxes: Sequence[Box] | None = None,
         given_flows: bool = False,
+        earlier: Observation | None = None,
     ) -> "Reading":
         """What the instruction asks, before any flow is sampled: the objects and their roles,
         whether a skill does it, and which skill (arguments as :meth:`propose`).
@@ -360,7 +368,9 @@ class Planner:
             )
         timings: dict[str, float] = {}
         t = time.perf_counter()
-        boxes = list(boxes) if boxes is not None else self.detector.detect(observation, instruction, objects)
+        if boxes is None:
+            boxes = detect_remembering(self.detector, observation, earlier, instruction, objects)
+        boxes = list(boxes)
         target, reference = choose_target(boxes, objects)
         if reference is not None and asks_to_cover(instruction) and is_wiping_tool(reference.name, objects):
             if not is_wiping_tool(target.name, objects):  # "I want the mark gone, so grab the sponge and rub it"
@@ -371,7 +381,7 @@ class Planner:
             if tool is not None:  # "wipe the stain": with the scene's one sponge
                 target, reference = tool, replace(target, role="reference")
                 boxes = [tool, reference] + [b for b in boxes if b.name != reference.name]
-        ref_pts = detection_points_base(observation, reference) if reference is not None else np.zeros((0, 3))
+        ref_pts = reference_points(observation, earlier, reference) if reference is not None else np.zeros((0, 3))
         timings["detection"] = time.perf_counter() - t
         fit = None
         mended = _normalised(instruction, objects)  # typos and spelling variants mended
@@ -462,6 +472,7 @@ class Planner:
         skill: str | None = None,
         flows_px: np.ndarray | None = None,
         boxes: Sequence[Box] | None = None,
+        earlier: Observation | None = None,
     ) -> "Proposal":
         """:meth:`read`, then the flow samples: the stages :meth:`solve` re-uses when only the
         lifting or the motion settings change (arguments as :meth:`plan`).
@@ -469,10 +480,18 @@ class Planner:
         Args:
             boxes: the objects' boxes, already grounded (a decomposer's subtask names its
                 objects); None: the detector grounds ``instruction``.
+            earlier: as :meth:`plan`: a frame a hidden reference is remembered from.
         """
         cfg = config or PlannerConfig()
         reading = self.read(
-            observation, instruction, objects, config=cfg, skill=skill, boxes=boxes, given_flows=flows_px is not None
+            observation,
+            instruction,
+            objects,
+            config=cfg,
+            skill=skill,
+            boxes=boxes,
+            given_flows=flows_px is not None,
+            earlier=earlier,
         )
         target, reference, timings = reading.target, reading.reference, dict(reading.timings_s)
         if flows_px is None:

@@ -79,6 +79,9 @@ class ActionConfig:
         ik_substeps: IK steps per solved tick (with a stride, one reaches the same error as two).
         home_after_opening: after opening, the hand rises clear of the fixture and the arm
             returns to its ready pose (so a following step starts clear of the opened part).
+        home_after_push: after a push, the hand lifted off, the arm returns to its ready pose:
+            left over the pushed object, it hides a third to two thirds of it from the camera
+            that judges where it ended (development seeds).
         push_settle_frac: the share of a push's stroke over which the face gains what a box's
             back loses as it turns flush with the face (:func:`_push_backs`).
         push_wall_m, push_stop_m: a reference whose seen top stands at least ``push_wall_m``
@@ -171,6 +174,7 @@ class ActionConfig:
     ik_stride: int = 3
     ik_substeps: int = 1
     home_after_opening: bool = True
+    home_after_push: bool = True
     push_settle_frac: float = 0.5
     push_wall_m: float = 0.008
     push_stop_m: float = 0.005
@@ -852,6 +856,8 @@ def _pushing(
     T2 = T1.copy()
     T2[2, 3] += 0.07
     _follow(rec, _linear(rec, T2, 0.6), "lifting off", problems, cfg, transit=True)
+    if cfg.home_after_push:
+        joint_move(rec, rec.ik.q_rest)
 
 
 def _leaning(R_down: np.ndarray, u: np.ndarray, lean_rad: float) -> np.ndarray:

@@ -194,6 +194,7 @@ def run_rollout(spec: RolloutSpec) -> dict:
                         config=cfg,
                         flows_px=flows if attempt == 0 else None,
                         skill=skill or spec.skill or switched or None,
+                        earlier=start if attempt > 0 else None,
                     )
                 except (PlanningError, DetectionError) as e:
                     missed = attempt == 0 and spec.replans > 0 and isinstance(e, DetectionError)
