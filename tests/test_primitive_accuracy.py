@@ -483,3 +483,25 @@ def test_a_tall_bottle_the_arm_cannot_tip_the_lifted_way_is_poured_shallower():
     rec = run_rollout(RolloutSpec(**spec))
     assert not rec["error"], rec.get("traceback")
     assert rec["feasible"] and rec["success"], rec["problems"]
+
+
+def test_an_opening_whose_end_is_out_of_reach_is_followed_as_far_as_the_arm_reaches():
+    from sadiff_core.actions import MotionRecorder
+    from sadiff_core.actions.primitives import _follow_path
+    from scenes.registry import make_episode
+
+    ep = make_episode("open_chest_lid", 0)
+    T0 = ep.ik.fk(ep.q_cmd)
+    path = np.tile(T0, (200, 1, 1))
+    path[:, 0, 3] += np.linspace(0.0, 0.9, 200)  # the last stretch runs far past the Panda's reach
+    cfg = ActionConfig(smoothing=None)
+    for min_share, followed in [(1.0, False), (0.2, True)]:
+        rec, problems, notes = MotionRecorder(ep.robot, ep.ik, ep.q_cmd, 0.04), [], []
+        _follow_path(rec, lambda f: path, "opening", problems, cfg, slowdowns=(1.0,), min_share=min_share, notes=notes)
+        if followed:
+            assert not problems and len(notes) == 1 and "as far as the arm reaches" in notes[0]
+            reached = rec.ik.fk(rec.q_cmd)[0, 3] - T0[0, 3]
+            # stopped where it left the path (within the tracking tolerance), past the share asked
+            assert 0.2 * 0.9 - cfg.max_follow_error_m <= reached < 0.9 - 0.1
+        else:
+            assert not notes and "cannot follow" in problems[0]

@@ -79,6 +79,10 @@ class ActionConfig:
         ik_substeps: IK steps per solved tick (with a stride, one reaches the same error as two).
         home_after_opening: after opening, the hand rises clear of the fixture and the arm
             returns to its ready pose (so a following step starts clear of the opened part).
+        opening_min_reach_share: an opening's path whose end the arm cannot reach is followed
+            as far as it reaches, if that is at least this share of the way (a part opened most
+            of the way, not left shut: the oracle's own chest-lid paths ended 1–3 cm beyond the
+            Panda's reach on 3 of 50 development seeds); below it the plan is infeasible.
         home_after_push: after a push, the hand lifted off, the arm returns to its ready pose:
             left over the pushed object, it hides a third to two thirds of it from the camera
             that judges where it ended (development seeds).
@@ -175,6 +179,7 @@ class ActionConfig:
     ik_substeps: int = 1
     home_after_opening: bool = True
     home_after_push: bool = True
+    opening_min_reach_share: float = 0.75
     push_settle_frac: float = 0.5
     push_wall_m: float = 0.008
     push_stop_m: float = 0.005
@@ -321,9 +326,16 @@ def _follow_path(
     ik=None,
     tol_m: float | None = None,
     slowdowns: tuple[float, ...] = SLOWDOWNS,
+    min_share: float = 1.0,
+    notes: list[str] | None = None,
 ) -> None:
     """Follow ``make_path(slow)`` (K, 4, 4) at the first speed in :data:`SLOWDOWNS` the IK (``ik``,
-    default the recorder's) tracks within tolerance."""
+    default the recorder's) tracks within tolerance.
+
+    With ``min_share`` < 1, a path the arm cannot follow to its end is followed as far as it
+    tracks within tolerance, if that is at least ``min_share`` of the path's length (of the
+    hand's travel), and ``notes`` says so; otherwise it is a problem.
+    """
     ik = ik or rec.ik
     tol = cfg.max_follow_error_m if tol_m is None else tol_m
     best = None
@@ -333,10 +345,22 @@ def _follow_path(
             return
         q_path, err = ik.track(rec.q_cmd, path, stride=cfg.ik_stride, substeps=cfg.ik_substeps)
         if best is None or err.max() < best[1].max():
-            best = (q_path, err)
+            best = (q_path, err, path)
         if err.max() <= tol:
             break
-    q_path, err = best
+    q_path, err, path = best
+    if err.max() > tol and min_share < 1.0:
+        k = int(np.argmax(err > tol))  # the first frame off the path
+        travel = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(path[:, :3, 3], axis=0), axis=1))]
+        share = float(travel[max(k - 1, 0)] / travel[-1]) if travel[-1] > 0 else 0.0
+        if k > 0 and share >= min_share:
+            rec.follow_joints(q_path[:k])
+            if notes is not None:
+                notes.append(
+                    f"{what}: followed {100 * share:.0f} % of the way, as far as the arm reaches "
+                    f"(the end is {100 * err.max():.1f} cm out of reach)"
+                )
+            return
     rec.follow_joints(q_path)
     if err.max() > tol:
         problems.append(
@@ -1038,7 +1062,15 @@ def _handle(geom: ObjectGeometry, cfg: ActionConfig, hinged: bool = False) -> tu
 
 
 def _opening(
-    rec, geom: ObjectGeometry, T_rel, ref, cfg, problems, pinch: tuple | None = None, hinged: bool = False
+    rec,
+    geom: ObjectGeometry,
+    T_rel,
+    ref,
+    cfg,
+    problems,
+    pinch: tuple | None = None,
+    hinged: bool = False,
+    notes: list | None = None,
 ) -> None:
     """Grasp the part's handle (or ``pinch`` = (point (3,), approach (3,), closing direction (3,))
     where no handle is seen: :func:`_edge_pinch`), carry it along T_rel, let go and clear up
@@ -1083,7 +1115,14 @@ def _opening(
     rec.mark("follow")
     T_held = rec.commanded_tcp()
     _follow_path(
-        rec, lambda f: opening_path(T_held, f, turn), "opening along the lifted path", problems, cfg, ik=plan.ik
+        rec,
+        lambda f: opening_path(T_held, f, turn),
+        "opening along the lifted path",
+        problems,
+        cfg,
+        ik=plan.ik,
+        min_share=cfg.opening_min_reach_share,
+        notes=notes,
     )
     rec.wait(0.2)
     rec.mark("release")
@@ -1103,7 +1142,7 @@ def _opening(
     rec.wait(0.5)
 
 
-def _slide_opening(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
+def _slide_opening(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems, notes: list | None = None) -> None:
     """Slide a part open along T_rel: where it is a lid with a knob (:func:`_knob`), along its
     runners (:func:`_squared_slide`) and by the knob, from above; otherwise as lifted, by what
     stands out of it toward the robot (:func:`_opening`)."""
@@ -1113,12 +1152,11 @@ def _slide_opening(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None
     slide = T_rel[-1, :3, 3].copy()
     slide[2] = 0.0
     if not cfg.knob_grasp or knob is None or np.linalg.norm(slide) < cfg.knob_min_slide_m:
-        _opening(rec, geom, T_rel, ref, cfg, problems)
+        _opening(rec, geom, T_rel, ref, cfg, problems, notes=notes)
         return
     # The fingers close along the slide, as the oracle's: the pull then presses a pad on the knob.
-    _opening(
-        rec, geom, T_rel, ref, cfg, problems, pinch=(knob, np.array([0.0, 0.0, -1.0]), slide / np.linalg.norm(slide))
-    )
+    pinch = (knob, np.array([0.0, 0.0, -1.0]), slide / np.linalg.norm(slide))
+    _opening(rec, geom, T_rel, ref, cfg, problems, pinch=pinch, notes=notes)
 
 
 def _squared_slide(
@@ -1260,7 +1298,7 @@ def _continued_turn(n_frames: int, turn: tuple) -> np.ndarray:
     return _turn_about(R, p)
 
 
-def _hinge_opening(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None:
+def _hinge_opening(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems, notes: list | None = None) -> None:
     if cfg.hinge_turn is not None:  # a closed loop's continuation: the rest of the turn, about the hinge seen
         T_rel = _continued_turn(len(T_rel), cfg.hinge_turn)
     elif cfg.regular_openings:
@@ -1268,7 +1306,7 @@ def _hinge_opening(rec, geom: ObjectGeometry, T_rel, ref, cfg, problems) -> None
         if not turn_fits_part(T_rel, geom, cfg):
             T_rel = _lid_turn(T_rel, geom, cfg) if _seen_as_lid(geom, cfg) else _door_turn(T_rel, geom, cfg)
     pinch = _edge_pinch(geom, T_rel, cfg) if cfg.edge_pinch else None
-    _opening(rec, geom, T_rel, ref, cfg, problems, pinch=pinch, hinged=True)
+    _opening(rec, geom, T_rel, ref, cfg, problems, pinch=pinch, hinged=True, notes=notes)
 
 
 def _edge_only(geom: ObjectGeometry, cfg: ActionConfig) -> bool:
@@ -1435,8 +1473,8 @@ def plan_motion(
         if primitive is not _pushing:
             raise ValueError(f"only a push sweeps an area; {skill!r} does not")
         primitive = partial(_pushing, sweep=sweep, notes=notes)
-    elif primitive is _pouring:
-        primitive = partial(_pouring, notes=notes)
+    elif primitive in (_pouring, _slide_opening, _hinge_opening):
+        primitive = partial(primitive, notes=notes)
     cfg = cfg or ActionConfig()
     problems: list[str] = []
     start = rec.n_ticks
