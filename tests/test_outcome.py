@@ -87,15 +87,25 @@ def test_a_first_frame_that_misses_the_target_fails_single_shot_and_the_loop_loo
 
     # On this development seed the observed detector misses the drawer in the first frame.
     spec = dict(task="open_drawer", seed=500000, variant="train", checkpoint=str(CKPT), n_samples=2, steps=4)
-    single = run_rollout(RolloutSpec(**spec, perception="observed"))
+    single = run_rollout(RolloutSpec(**spec, perception="observed", looks=1))
     assert "not among the observation's segmentation labels" in single["problems"][0], single["problems"]
     assert not single["success"] and not single["attempts"]
-    closed = run_rollout(RolloutSpec(**spec, perception="observed", replans=2, diagnose=True))
+    closed = run_rollout(RolloutSpec(**spec, perception="observed", replans=2, diagnose=True, looks=1))
     assert not closed["error"], closed.get("traceback")
     first, second = closed["attempts"][:2]
     assert "refused" in first and not first["feasible"] and second["skill"] == "slide_opening"
     assert closed["success_single_shot"] is False and closed["failure"]["stage"] == "detection"
     assert closed["skill"] == "slide_opening"  # the record's skill is the first plan made
+
+
+def test_where_the_first_frame_misses_the_target_the_robot_looks_again_before_its_first_plan():
+    from sadiff_core.eval.rollout import RolloutSpec, run_rollout
+
+    spec = dict(task="open_drawer", seed=500000, variant="train", checkpoint=str(CKPT), n_samples=2, steps=4)
+    looked = run_rollout(RolloutSpec(**spec, perception="observed", looks=3))
+    assert not looked["error"], looked.get("traceback")
+    assert looked["looks"] == 2 and looked["skill"] == "slide_opening" and looked["executed"]
+    assert [a["attempt"] for a in looked["attempts"]] == [0]  # one plan: still single shot
 
 
 def test_a_failed_rollout_is_assigned_its_stage_with_a_camera_strip(tmp_path):

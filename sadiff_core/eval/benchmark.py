@@ -66,6 +66,9 @@ class EvalConfig:
         diagnose: assign each failed rollout its stage (:mod:`sadiff_core.eval.failures`);
             strips_dir: save each failure's camera strip there ("" = none).
         perception: "privileged" or "observed" (:mod:`sadiff_core.eval.observed_perception`).
+        looks: frames the robot takes before its first plan where a named object is not
+            detected in one (1: plan from the first frame or fail; see
+            :class:`~sadiff_core.eval.rollout.RolloutSpec`).
     """
 
     setting: str
@@ -87,6 +90,7 @@ class EvalConfig:
     diagnose: bool = False
     strips_dir: str = ""
     perception: str = "privileged"
+    looks: int = 3
 
     def __post_init__(self) -> None:
         if self.setting not in SETTINGS:
@@ -105,6 +109,8 @@ class EvalConfig:
             raise EvalError(f"replans must lie in 0…10, got {self.replans}")
         if self.perception not in ("privileged", "observed"):
             raise EvalError(f"perception must be 'privileged' or 'observed', got {self.perception!r}")
+        if not 1 <= self.looks <= 10:
+            raise EvalError(f"looks must lie in 1…10, got {self.looks}")
         if self.replans and self.flows == "ground_truth":
             raise EvalError("--replans needs the model's flows: the ground-truth flow exists for the first frame only")
 
@@ -158,6 +164,7 @@ def build_specs(cfg: EvalConfig) -> list[RolloutSpec]:
         diagnose=cfg.diagnose,
         strips_dir=cfg.strips_dir,
         perception=cfg.perception,
+        looks=cfg.looks,
     )
     specs: list[RolloutSpec] = []
 
@@ -315,6 +322,7 @@ def summarise(cfg: EvalConfig, records: list[dict], wall_s: float) -> dict:
         "average_single_shot": single,
         "replans": cfg.replans,
         "perception": cfg.perception,
+        "looks": cfg.looks,
         **({"failures": _failures(records)} if cfg.diagnose else {}),
         "rollouts_per_row": cfg.rollouts,
         "seeds": seeds,

@@ -70,6 +70,13 @@ def build_parser() -> argparse.ArgumentParser:
         "boxes (median IoU 0.85, 2 %% missed) and masks from depth inside them, as a real robot perceives",
     )
     p.add_argument(
+        "--looks",
+        type=int,
+        default=3,
+        help="frames the robot takes before its first plan where a named object is not detected in one "
+        "(a detector's misses flicker from frame to frame); 1: the first frame only (default 3)",
+    )
+    p.add_argument(
         "--failures",
         type=Path,
         default=None,
@@ -190,6 +197,7 @@ def main(argv: list[str] | None = None) -> int:
             skills=tuple(args.skills) if args.skills else None,
             replans=args.replans,
             perception=args.perception,
+            looks=args.looks,
             diagnose=args.failures is not None,
             strips_dir="" if args.failures is None else str(args.failures.with_name(args.failures.stem + "_strips")),
         )

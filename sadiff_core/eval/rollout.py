@@ -42,6 +42,11 @@ class RolloutSpec:
         template: an instruction template over the episode's object phrases
             (:mod:`sadiff_core.language.placeholders`), filled for the episode; overrides
             ``instruction``.
+        looks: where a named object is not detected in the first frame, the robot takes
+            another, up to this many frames in all, before its first plan. A detector's misses
+            flicker from frame to frame (``--perception observed`` draws them afresh in each
+            frame); an object hidden from the camera stays hidden, and its plan is refused as
+            before. Nothing has moved, so the first plan is still single shot.
     """
 
     task: str
@@ -62,6 +67,7 @@ class RolloutSpec:
     diagnose: bool = False
     strips_dir: str = ""
     perception: str = "privileged"
+    looks: int = 3
 
 
 _PLANNERS: dict[str, object] = {}
@@ -116,9 +122,10 @@ def run_rollout(spec: RolloutSpec) -> dict:
     whether the goal is met; where it is not, the planner plans again from the new frame (a new
     sampling seed), up to ``replans`` times. ``success`` is the task's verdict at the end;
     ``success_single_shot`` the verdict after the first plan (the paper's protocol), read
-    for the record only; ``attempts`` holds each plan's observed verdict. A first frame in
-    which a named object is not detected counts as a failed single shot; the closed loop then
-    looks again, with a fresh frame, as one of its attempts.
+    for the record only; ``attempts`` holds each plan's observed verdict. Where a named object
+    is not detected in the first frame, the robot looks again before it plans, up to
+    ``spec.looks`` frames (``looks``: how many it took); a first plan refused after them counts
+    as a failed single shot, and the closed loop then looks again as one of its attempts.
     """
     from sadiff_core.actions import ActionConfig
     from sadiff_core.lifting.lift import LiftSettings
@@ -141,6 +148,7 @@ def run_rollout(spec: RolloutSpec) -> dict:
         "exec_wall_s": 0.0,
         "exec_sim_s": 0.0,
         "attempts": [],
+        "looks": 1,
     }
     t_all = time.perf_counter()
     try:
@@ -182,20 +190,28 @@ def run_rollout(spec: RolloutSpec) -> dict:
                 )
                 t_plan = time.perf_counter()
                 try:
-                    plan = planner.plan(
-                        obs,
-                        instruction,
-                        ep.layout.objects,
-                        robot=ep.robot,
-                        ik=ep.ik,
-                        q0=ep.q_cmd,
-                        grip0=ep.grip_cmd,
-                        scene={"task": spec.task, "seed": spec.seed, "variant": spec.variant},
-                        config=cfg,
-                        flows_px=flows if attempt == 0 else None,
-                        skill=skill or spec.skill or switched or None,
-                        earlier=start if attempt > 0 else None,
-                    )
+                    for look in range(spec.looks if attempt == 0 else 1):
+                        try:
+                            plan = planner.plan(
+                                obs,
+                                instruction,
+                                ep.layout.objects,
+                                robot=ep.robot,
+                                ik=ep.ik,
+                                q0=ep.q_cmd,
+                                grip0=ep.grip_cmd,
+                                scene={"task": spec.task, "seed": spec.seed, "variant": spec.variant},
+                                config=cfg,
+                                flows_px=flows if attempt == 0 else None,
+                                skill=skill or spec.skill or switched or None,
+                                earlier=start if attempt > 0 else None,
+                            )
+                            break
+                        except DetectionError:
+                            if attempt > 0 or look + 1 >= spec.looks:
+                                raise
+                            obs = start = view(r.observe(ep.data))  # nothing has moved: look again
+                            rec["looks"] = look + 2
                 except (PlanningError, DetectionError) as e:
                     missed = attempt == 0 and spec.replans > 0 and isinstance(e, DetectionError)
                     if attempt == 0 and not missed:
