@@ -210,9 +210,9 @@ def observe_outcome(
         before, after: the camera's frames the plan was made from and after it ran (with object
             masks; a frame without them cannot be judged: ``judged`` is False).
         plan: the executed plan (its skill, target, boxes and lifted centroid path).
-        earlier: a frame before ``before`` (a closed loop's first): a push's goal that
-            ``before`` does not show, hidden under the object pushed onto it, is where it was
-            seen there.
+        earlier: a frame before ``before`` (a closed loop's first): a push's goal is where
+            it was seen there (before anything was pushed partly or wholly over it), else where
+            ``before`` shows it.
     """
     cfg = config or OutcomeConfig()
     intended = np.asarray(plan.centroid_base_m[-1] - plan.centroid_base_m[0], float)
@@ -269,10 +269,13 @@ def observe_outcome(
     elif skill in PUSHING:
         # Where the pushed object is, by its footprint's centre (a median leans towards the
         # faces the camera sees: 0.8 cm off on the development seeds, 2 cm at the 90th
-        # percentile, against 0.2 and 0.7 cm). A goal marker it hides is where it was seen before.
-        ref_before = _points(before, refs[0], cfg.min_points) if refs else None
-        if ref_before is None and refs and earlier is not None:
-            ref_before = _points(earlier, refs[0], cfg.min_points)
+        # percentile, against 0.2 and 0.7 cm).
+        # The goal does not move: it is seen whole in the loop's first frame, before anything
+        # was pushed partly over it (a marker half under the object has its median pulled away).
+        ref_before = None
+        for frame in (earlier, before) if refs else ():
+            if frame is not None and ref_before is None:
+                ref_before = _points(frame, refs[0], cfg.min_points)
         if ref_before is not None:
             dist = float(np.linalg.norm(footprint_centre(p1) - np.median(ref_before, axis=0)[:2]))
             what = f"the {refs[0]}"
