@@ -1,0 +1,121 @@
+"""``sadiff-metaworld``: Meta-World on AVDC's protocol (:mod:`scenes.metaworld.protocol`).
+
+    sadiff-metaworld experts [--tasks T …] [--seeds 0-24] [--workers 2] [--json FILE]
+
+``experts``: the scripted experts' ceiling on the protocol's episodes, in Meta-World's own
+environment (``.venv-mw``): per task, success within 500 steps over the seeds, with 95 % Wilson
+intervals, and the overall mean over tasks. The experts read the simulator's state, so the
+camera does not change their episodes: one run per task and seed stands for its 3 cameras.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+from sadiff_core.data.cli import parse_seeds
+from scenes.metaworld.client import MetaWorldEnv, MetaWorldError
+from scenes.metaworld.protocol import CAMERAS, EVAL_SEEDS, MAX_STEPS, TASKS, wilson_interval
+
+__all__ = ["main", "run_experts"]
+
+
+def run_experts(tasks, seeds, workers: int = 2) -> dict:
+    """The scripted experts on ``tasks`` × ``seeds`` (one worker process per thread).
+
+    Returns:
+        {"tasks": {task: {"successes", "n", "rate", "wilson95", "steps_median"}}, "overall",
+        "episodes": [{task, seed, success, steps, error}], "wall_s"}.
+    """
+    jobs = [(t, s) for t in tasks for s in seeds]
+    t0 = time.perf_counter()
+
+    def run_share(share: list) -> list[dict]:
+        out = []
+        with MetaWorldEnv() as env:
+            for task, seed in share:
+                try:
+                    env.reset(task, seed, CAMERAS[0])
+                    r = env.expert(MAX_STEPS)
+                    out.append({"task": task, "seed": seed, "success": r["success"], "steps": r["steps"], "error": ""})
+                except MetaWorldError as e:  # a crash is a failure, as in AVDC's protocol
+                    out.append({"task": task, "seed": seed, "success": False, "steps": 0, "error": str(e)})
+        return out
+
+    n = max(1, min(workers, len(jobs)))
+    with ThreadPoolExecutor(n) as pool:
+        episodes = [e for part in pool.map(run_share, [jobs[i::n] for i in range(n)]) for e in part]
+    episodes.sort(key=lambda e: (tasks.index(e["task"]), e["seed"]))
+    table = {}
+    for task in tasks:
+        eps = [e for e in episodes if e["task"] == task]
+        k = sum(e["success"] for e in eps)
+        steps = sorted(e["steps"] for e in eps if e["success"])
+        table[task] = {
+            "successes": k,
+            "n": len(eps),
+            "rate": k / len(eps),
+            "wilson95": wilson_interval(k, len(eps)),
+            "steps_median": steps[len(steps) // 2] if steps else None,
+        }
+    overall = sum(v["rate"] for v in table.values()) / len(table)
+    total = sum(v["successes"] for v in table.values())
+    return {
+        "tasks": table,
+        "overall": overall,
+        "overall_wilson95": wilson_interval(total, len(episodes)),
+        "episodes": episodes,
+        "wall_s": time.perf_counter() - t0,
+    }
+
+
+def _markdown(result: dict) -> str:
+    lines = ["| task | expert success | 95 % Wilson | median steps to success |", "|---|---|---|---|"]
+    for task, v in result["tasks"].items():
+        lo, hi = v["wilson95"]
+        lines.append(
+            f"| {task} | {v['successes']}/{v['n']} ({100 * v['rate']:.1f} %) | {100 * lo:.1f}–{100 * hi:.1f} | "
+            f"{v['steps_median']} |"
+        )
+    lo, hi = result["overall_wilson95"]
+    lines.append(f"| **overall** | **{100 * result['overall']:.1f} %** | {100 * lo:.1f}–{100 * hi:.1f} | |")
+    return "\n".join(lines)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="sadiff-metaworld", description=__doc__.split("\n\n")[0])
+    sub = p.add_subparsers(dest="command", required=True)
+    e = sub.add_parser("experts", help="the scripted experts' ceiling on the protocol's episodes")
+    e.add_argument("--tasks", nargs="+", default=list(TASKS), choices=TASKS, metavar="TASK", help="default: all 11")
+    e.add_argument("--seeds", type=parse_seeds, default=list(EVAL_SEEDS), help="e.g. 0-24 (default, the evaluation's)")
+    e.add_argument("--workers", type=int, default=2, help="Meta-World processes (default 2)")
+    e.add_argument("--json", type=Path, default=None, help="write the results here")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.workers < 1:
+        parser.error(f"--workers must be ≥ 1, got {args.workers}")
+    try:
+        result = run_experts(list(args.tasks), list(args.seeds), args.workers)
+    except MetaWorldError as e:
+        print(f"sadiff-metaworld: {e}", file=sys.stderr)
+        return 2
+    print(_markdown(result))
+    print(f"\n{len(result['episodes'])} episodes, wall time {result['wall_s']:.0f} s on {args.workers} worker(s)")
+    if args.json is not None:
+        tmp = args.json.with_suffix(args.json.suffix + ".tmp")
+        tmp.write_text(json.dumps(result, indent=1))
+        tmp.replace(args.json)
+        print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,215 @@
+"""The Meta-World side: one environment, its camera frames and its scripted experts, served
+over a pipe to :class:`scenes.metaworld.client.MetaWorldEnv`.
+
+Runs in ``.venv-mw`` (``metaworld==3.1.1`` on its pinned MuJoCo 3.3.0) as
+``python -m scenes.metaworld.worker``. Requests and replies are pickled dicts, one after the
+other on stdin and stdout (pickle frames itself); anything the libraries print goes to stderr.
+
+Requests (``op``):
+
+| op | arguments | reply |
+|---|---|---|
+| ``reset`` | task, seed, camera | the first :func:`frame` and ``{"steps": 0}`` |
+| ``step`` | action (4,), want_frame | ``{success, steps, reward, truncated[, frame]}`` |
+| ``frame`` | | :func:`frame` of the current state |
+| ``expert`` | max_steps, frame_every | the scripted expert run on from here: ``{success, steps, frames, tracks}`` (poses (n, 4, 4) per body) |
+| ``close`` | | ``{}``, and the worker exits |
+
+A frame (:func:`frame`), images rotated a half turn (the corner cameras' up is the scene's
+down; a half turn keeps the camera a rigid one, where a mirror flip would not):
+``rgb`` (H, W, 3) uint8; ``depth_m`` (H, W) float32, metres along the optical axis; ``seg``
+(H, W) int16 into ``object_names`` (the body each pixel's geom belongs to; −1 none);
+``K`` (3, 3) pinhole intrinsics (pixel centres at integer + 0.5); ``T_world_cam`` (4, 4) the
+camera in Meta-World's world frame, OpenCV axes (x right, y down, z forward); ``hand_world_m``
+(3,) the end effector; ``body_world_m`` {name: (3,)} every body's position.
+
+A request that cannot be served is answered ``{"error": message}`` and the worker goes on.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import sys
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import numpy as np  # noqa: E402
+
+from scenes.metaworld.protocol import FRAME_HEIGHT_PX, FRAME_WIDTH_PX, MAX_STEPS, env_name, policy_name  # noqa: E402
+
+
+class Worker:
+    """One Meta-World episode at a time, and its renderer."""
+
+    def __init__(self) -> None:
+        self.env = None
+        self.task = ""
+        self.camera = ""
+        self.renderer = None
+        self.obs = None
+        self.steps = 0
+        self.success = False
+
+    # ------------------------------------------------------------ requests
+    def reset(self, task: str, seed: int, camera: str) -> dict:
+        import mujoco
+        from metaworld.env_dict import ALL_V3_ENVIRONMENTS_GOAL_OBSERVABLE
+
+        self.close_env()
+        env = ALL_V3_ENVIRONMENTS_GOAL_OBSERVABLE[env_name(task)](seed=int(seed))
+        cams = [env.model.camera(i).name for i in range(env.model.ncam)]
+        if camera not in cams:
+            raise ValueError(f"unknown camera {camera!r}; the scene's: {', '.join(cams)}")
+        self.obs, _ = env.reset()
+        self.env, self.task, self.camera = env, task, camera
+        self.renderer = mujoco.Renderer(env.model, FRAME_HEIGHT_PX, FRAME_WIDTH_PX)
+        self.steps, self.success = 0, False
+        return {"frame": self.frame(), "steps": 0}
+
+    def step(self, action, want_frame: bool = False) -> dict:
+        env = self._env()
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.shape != (4,) or not np.all(np.isfinite(a)):
+            raise ValueError(f"an action is 4 finite numbers (hand dx, dy, dz, grip), got {a.tolist()}")
+        self.obs, reward, _, truncated, info = env.step(np.clip(a, -1.0, 1.0))
+        self.steps += 1
+        self.success = self.success or bool(info["success"])
+        out = {"success": self.success, "steps": self.steps, "reward": float(reward), "truncated": bool(truncated)}
+        if want_frame:
+            out["frame"] = self.frame()
+        return out
+
+    def expert(self, max_steps: int = MAX_STEPS, frame_every: int = 0) -> dict:
+        """Run the scripted expert on from the current state until success or ``max_steps``
+        steps in all; with ``frame_every`` > 0, a frame every that many steps (and the last),
+        and every body's pose at every step (``tracks``: {name: (n, 4, 4)} T_world_body)."""
+        import metaworld.policies as policies
+
+        env = self._env()
+        policy = getattr(policies, policy_name(self.task))()
+        frames, tracks = [], {n: [] for n in self._body_names()}
+        if frame_every:
+            frames.append(self.frame())
+            self._track(tracks)
+        while self.steps < max_steps and not self.success:
+            self.step(policy.get_action(self.obs))
+            if frame_every:
+                self._track(tracks)
+                if self.steps % frame_every == 0:
+                    frames.append(self.frame())
+        if frame_every and (not frames or frames[-1]["steps"] != self.steps):
+            frames.append(self.frame())
+        return {
+            "success": self.success,
+            "steps": self.steps,
+            "frames": frames,
+            "tracks": {n: np.asarray(v, np.float32) for n, v in tracks.items()} if frame_every else {},
+        }
+
+    def frame(self) -> dict:
+        import mujoco
+
+        env, r = self._env(), self.renderer
+        m, d = env.model, env.data
+        r.update_scene(d, camera=self.camera)
+        rgb = r.render()
+        r.enable_depth_rendering()
+        r.update_scene(d, camera=self.camera)
+        depth = r.render()
+        r.disable_depth_rendering()
+        r.enable_segmentation_rendering()
+        r.update_scene(d, camera=self.camera)
+        seg = r.render()
+        r.disable_segmentation_rendering()
+        geom_ids = np.where(seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM), seg[..., 0], -1)
+        body_of_geom = np.r_[m.geom_bodyid, -1]  # index −1 → −1
+        bodies = np.where(geom_ids >= 0, body_of_geom[geom_ids], -1)
+        visible = sorted({int(b) for b in np.unique(bodies) if b > 0})  # 0 is the world: the floor
+        names = [m.body(b).name or f"body{b}" for b in visible]
+        lut = np.full(m.nbody + 1, -1, np.int16)
+        lut[visible] = np.arange(len(visible), dtype=np.int16)
+        seg_idx = lut[bodies]
+        cam = m.camera(self.camera).id
+        fovy = float(m.cam_fovy[cam])
+        h, w = FRAME_HEIGHT_PX, FRAME_WIDTH_PX
+        f_px = 0.5 * h / np.tan(np.deg2rad(fovy) / 2.0)
+        K = np.array([[f_px, 0.0, w / 2.0], [0.0, f_px, h / 2.0], [0.0, 0.0, 1.0]])
+        T = np.eye(4)
+        # MuJoCo's camera: x right, y up, looking along −z; OpenCV's: y down, z forward; the
+        # half turn about the optical axis then negates x and y: together diag(−1, 1, −1).
+        T[:3, :3] = d.cam_xmat[cam].reshape(3, 3) @ np.diag([-1.0, 1.0, -1.0])
+        T[:3, 3] = d.cam_xpos[cam]
+        return {
+            "rgb": np.ascontiguousarray(rgb[::-1, ::-1]),
+            "depth_m": np.ascontiguousarray(depth[::-1, ::-1], dtype=np.float32),
+            "seg": np.ascontiguousarray(seg_idx[::-1, ::-1]),
+            "object_names": names,
+            "K": K,
+            "T_world_cam": T,
+            "hand_world_m": np.asarray(self.obs[:3], float).copy(),
+            "body_world_m": {n: d.xpos[m.body(n).id].copy() for n in self._body_names()},
+            "steps": self.steps,
+            "success": self.success,
+        }
+
+    # ------------------------------------------------------------ internals
+    def _env(self):
+        if self.env is None:
+            raise RuntimeError("no episode: send a reset first")
+        return self.env
+
+    def _body_names(self) -> list[str]:
+        m = self._env().model
+        return [m.body(i).name for i in range(1, m.nbody) if m.body(i).name]
+
+    def _track(self, tracks: dict) -> None:
+        m, d = self.env.model, self.env.data
+        for n in tracks:
+            b = m.body(n).id
+            T = np.eye(4)
+            T[:3, :3], T[:3, 3] = d.xmat[b].reshape(3, 3), d.xpos[b]
+            tracks[n].append(T)
+
+    def close_env(self) -> None:
+        if self.renderer is not None:
+            self.renderer.close()
+        if self.env is not None:
+            self.env.close()
+        self.env = self.renderer = None
+
+
+def serve(inp, out) -> None:
+    """Answer pickled requests from ``inp`` on ``out`` until ``close`` or the end of ``inp``."""
+    worker = Worker()
+    ops = {"reset": worker.reset, "step": worker.step, "frame": worker.frame, "expert": worker.expert}
+    while True:
+        try:
+            req = pickle.load(inp)
+        except EOFError:
+            break
+        op = req.pop("op", None)
+        if op == "close":
+            pickle.dump({}, out)
+            out.flush()
+            break
+        try:
+            if op not in ops:
+                raise ValueError(f"unknown request {op!r}; accepted: {', '.join([*ops, 'close'])}")
+            reply = ops[op](**req)
+        except Exception as e:  # the client raises it; the worker serves the next request
+            reply = {"error": f"{type(e).__name__}: {e}"}
+        pickle.dump(reply, out, protocol=pickle.HIGHEST_PROTOCOL)
+        out.flush()
+    worker.close_env()
+
+
+def main() -> None:
+    out = os.fdopen(os.dup(sys.stdout.fileno()), "wb")
+    os.dup2(sys.stderr.fileno(), sys.stdout.fileno())  # what the libraries print must not reach the pipe
+    sys.stdout = sys.stderr
+    serve(sys.stdin.buffer, out)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,82 @@
+"""Meta-World on AVDC's protocol (scenes/metaworld/): the protocol's constants and scoring, and
+the environment adapter, a real Meta-World process in .venv-mw (`./run tests` creates it)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sadiff_core.perception.boxes import boxes_from_segmentation
+from sadiff_core.perception.detect import detection_points_base
+from scenes.metaworld.client import MetaWorldEnv, MetaWorldError
+from scenes.metaworld.protocol import CAMERAS, TASKS, env_name, policy_name, wilson_interval
+
+
+def test_the_protocol_names_every_task_and_its_expert():
+    assert len(TASKS) == 11 and CAMERAS == ("corner", "corner2", "corner3")
+    assert env_name("button-press-topdown") == "button-press-topdown-v3-goal-observable"
+    assert policy_name("door-open") == "SawyerDoorOpenV3Policy"
+    with pytest.raises(ValueError, match="unknown Meta-World task 'door-opne'.*door-open"):
+        env_name("door-opne")
+
+
+def test_wilson_intervals_are_the_textbook_ones():
+    lo, hi = wilson_interval(5, 10)
+    assert lo == pytest.approx(0.2366, abs=1e-3) and hi == pytest.approx(0.7634, abs=1e-3)
+    assert wilson_interval(0, 0) == (0.0, 1.0)
+    lo, hi = wilson_interval(75, 75)
+    assert hi == 1.0 and 0.95 < lo < 0.96
+
+
+@pytest.fixture(scope="module")
+def env():
+    with MetaWorldEnv() as e:
+        yield e
+
+
+def test_each_protocol_camera_sees_the_same_world(env):
+    """The frames are a rigid, calibrated camera's: the table's depth points lie on z = 0 and
+    the hand's where the hand is, from each of the three cameras."""
+    poses = []
+    for cam in CAMERAS:
+        f = env.reset("door-open", 0, cam)
+        o = f.observation
+        assert o.rgb.shape == (240, 320, 3) and o.depth_m.shape == (240, 320)
+        assert {"hand", "door_link", "tablelink"} <= set(o.object_names)
+        boxes = boxes_from_segmentation(o, ["tablelink", "hand"])
+        table = detection_points_base(o, boxes["tablelink"])
+        assert abs(float(np.median(table[:, 2]))) < 0.002
+        hand = detection_points_base(o, boxes["hand"])
+        assert np.linalg.norm(np.median(hand, 0) - f.hand_world_m) < 0.1  # the hand body sits over the TCP
+        assert np.allclose(o.T_base_cam[:3, :3].T @ o.T_base_cam[:3, :3], np.eye(3), atol=1e-6)
+        assert np.linalg.det(o.T_base_cam[:3, :3]) > 0  # a half turn, not a mirror flip
+        # The image is upright: the table (below the camera) fills the lower half more than the upper.
+        rows = np.nonzero(o.seg == o.object_names.index("tablelink"))[0]
+        assert np.mean(rows > 120) > 0.5
+        poses.append(o.T_base_cam)
+    assert not np.allclose(poses[0], poses[1]) and not np.allclose(poses[1], poses[2])
+
+
+def test_an_action_moves_the_hand_that_way_and_a_bad_one_is_refused(env):
+    f0 = env.reset("button-press", 3, "corner")
+    for _ in range(10):
+        out = env.step([1.0, 0.0, 0.0, -1.0])
+    moved = env.frame().hand_world_m - f0.hand_world_m
+    assert out["steps"] == 10 and moved[0] > 0.03 and abs(moved[1]) < 0.01
+    with pytest.raises(MetaWorldError, match="4 finite numbers"):
+        env.step([1.0, 0.0, 0.0])
+    with pytest.raises(MetaWorldError, match="unknown camera 'top'.*corner2"):
+        env.reset("door-open", 0, "top")
+    with pytest.raises(MetaWorldError, match="unknown Meta-World task"):
+        env.reset("door-opne", 0, "corner")
+
+
+def test_the_scripted_expert_opens_the_door_with_frames_and_tracks(env):
+    env.reset("door-open", 1000, "corner")
+    r = env.expert(max_steps=500, frame_every=25)
+    assert r["success"] and r["steps"] < 500
+    assert len(r["frames"]) >= 2 and r["frames"][-1].steps == r["steps"]
+    door = r["tracks"]["door_link"]
+    assert door.shape == (r["steps"] + 1, 4, 4)
+    turned = np.arccos(np.clip((np.trace(door[0, :3, :3].T @ door[-1, :3, :3]) - 1) / 2, -1, 1))
+    assert turned > 0.3  # the door swung open about its hinge, radians
