@@ -12,7 +12,7 @@ Requests (``op``):
 | ``reset`` | task, seed, camera | the first :func:`frame` and ``{"steps": 0}`` |
 | ``step`` | action (4,), want_frame | ``{success, steps, reward, truncated[, frame]}`` |
 | ``frame`` | | :func:`frame` of the current state |
-| ``expert`` | max_steps, frame_every | the scripted expert run on from here: ``{success, steps, frames, tracks}`` (poses (n, 4, 4) per body) |
+| ``expert`` | max_steps, frame_every | the expert run on from here: {success, steps, frames, tracks} |
 | ``close`` | | ``{}``, and the worker exits |
 
 A frame (:func:`frame`), images rotated a half turn (the corner cameras' up is the scene's
@@ -86,7 +86,7 @@ class Worker:
         and every body's pose at every step (``tracks``: {name: (n, 4, 4)} T_world_body)."""
         import metaworld.policies as policies
 
-        env = self._env()
+        self._env()  # an episode must be running
         policy = getattr(policies, policy_name(self.task))()
         frames, tracks = [], {n: [] for n in self._body_names()}
         if frame_every:
