@@ -80,3 +80,17 @@ def test_the_scripted_expert_opens_the_door_with_frames_and_tracks(env):
     assert door.shape == (r["steps"] + 1, 4, 4)
     turned = np.arccos(np.clip((np.trace(door[0, :3, :3].T @ door[-1, :3, :3]) - 1) / 2, -1, 1))
     assert turned > 0.3  # the door swung open about its hinge, radians
+
+
+def test_every_task_names_a_target_and_reference_the_first_frame_shows(env):
+    from scenes.metaworld.tasks import MW_SKILLS, task_spec
+
+    for i, task in enumerate(TASKS):
+        spec = task_spec(task)
+        assert spec.skill in MW_SKILLS and spec.instruction
+        o = env.reset(task, 0, CAMERAS[i % 3]).observation  # each camera for some of the tasks
+        for body in filter(None, (spec.target, spec.reference)):
+            assert body in o.object_names, (task, body, o.object_names)
+            assert int((o.seg == o.object_names.index(body)).sum()) >= 20, (task, body)
+    with pytest.raises(ValueError, match="unknown Meta-World task"):
+        task_spec("door-slam")
