@@ -94,3 +94,19 @@ def test_every_task_names_a_target_and_reference_the_first_frame_shows(env):
             assert int((o.seg == o.object_names.index(body)).sum()) >= 20, (task, body)
     with pytest.raises(ValueError, match="unknown Meta-World task"):
         task_spec("door-slam")
+
+
+def test_the_experts_command_scores_episodes_with_wilson_intervals(tmp_path, capsys):
+    import json
+
+    from sadiff_core.eval.metaworld import main
+
+    out = tmp_path / "experts.json"
+    assert main(["experts", "--tasks", "handle-press", "--seeds", "0-1", "--workers", "1", "--json", str(out)]) == 0
+    result = json.loads(out.read_text())
+    cell = result["tasks"]["handle-press"]
+    assert cell["n"] == 2 and cell["successes"] == 2 and cell["wilson95"][0] == pytest.approx(0.342, abs=1e-3)
+    assert [e["seed"] for e in result["episodes"]] == [0, 1]
+    assert "| handle-press | 2/2 (100.0 %)" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        main(["experts", "--tasks", "door-opne"])

@@ -9,5 +9,5 @@ starts and talks to over a pipe. Nothing of Meta-World is imported into the proj
 - :mod:`scenes.metaworld.protocol`: AVDC's tasks, cameras, seeds, step budget and scoring.
 - :mod:`scenes.metaworld.worker`: the environment, its camera frames and its scripted experts.
 - :mod:`scenes.metaworld.client`: the project's side.
-- :mod:`scenes.metaworld.cli`: ``sadiff-metaworld``.
+- :mod:`sadiff_core.eval.metaworld`: ``sadiff-metaworld``, the benchmark.
 """

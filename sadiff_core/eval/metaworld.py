@@ -1,4 +1,5 @@
-"""``sadiff-metaworld``: Meta-World on AVDC's protocol (:mod:`scenes.metaworld.protocol`).
+"""``sadiff-metaworld``: Meta-World on AVDC's protocol (:mod:`scenes.metaworld.protocol`),
+the benchmark nobody here wrote.
 
     sadiff-metaworld experts [--tasks T …] [--seeds 0-24] [--workers 2] [--json FILE]
 
