@@ -110,3 +110,18 @@ def test_the_experts_command_scores_episodes_with_wilson_intervals(tmp_path, cap
     assert "| handle-press | 2/2 (100.0 %)" in capsys.readouterr().out
     with pytest.raises(SystemExit):
         main(["experts", "--tasks", "door-opne"])
+
+
+def test_a_demo_is_the_experts_episode_with_its_targets_flow(env):
+    from sadiff_core.data.demo import DemoConfig
+    from sadiff_core.data.metaworld_demo import record_metaworld_demo
+
+    d = record_metaworld_demo(env, "handle-press", 1000, "corner", DemoConfig(n_frames=8))
+    assert d.robot == "sawyer" and d.skill == "pressing" and d.variant == "corner" and d.target == "handle_link"
+    assert d.flow_px.shape == (8, d.n_points, 2) and np.allclose(d.flow_px[0], d.keypoints_px, atol=0.5)
+    assert d.visible[0].all()
+    drop_m = d.T_base_obj[0, 2, 3] - d.T_base_obj[-1, 2, 3]
+    assert 0.05 < drop_m < 0.12  # the handle was pressed down
+    moved = np.linalg.norm(d.flow_px[-1] - d.flow_px[0], axis=1)
+    assert np.median(moved[d.visible[-1]]) > 2.0  # and the camera saw it move
+    assert d.ticks[0] == 0 and d.ticks[-1] == d.n_ticks - 1

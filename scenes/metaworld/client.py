@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from robot.camera import Observation
-from scenes.metaworld.protocol import MAX_STEPS
+from scenes.metaworld.protocol import FRAME_HEIGHT_PX, FRAME_WIDTH_PX, MAX_STEPS
 
 __all__ = ["MetaWorldEnv", "MetaWorldError", "MetaWorldUnavailable", "Frame", "metaworld_python"]
 
@@ -97,9 +97,13 @@ class MetaWorldEnv:
             raise MetaWorldError(reply["error"])
         return reply
 
-    def reset(self, task: str, seed: int, camera: str) -> Frame:
-        """Start ``task`` (a :data:`~scenes.metaworld.protocol.TASKS` name) on ``seed``, seen from ``camera``."""
-        return Frame.from_reply(self._ask("reset", task=task, seed=int(seed), camera=camera)["frame"])
+    def reset(
+        self, task: str, seed: int, camera: str, width_px: int = FRAME_WIDTH_PX, height_px: int = FRAME_HEIGHT_PX
+    ) -> Frame:
+        """Start ``task`` (a :data:`~scenes.metaworld.protocol.TASKS` name) on ``seed``, seen from
+        ``camera`` in frames of ``width_px`` × ``height_px`` (default the protocol's 320 × 240)."""
+        reply = self._ask("reset", task=task, seed=int(seed), camera=camera, width_px=width_px, height_px=height_px)
+        return Frame.from_reply(reply["frame"])
 
     def step(self, action, want_frame: bool = False) -> dict:
         """One environment step with ``action`` (4,): hand displacement (x, y, z) and grip, each
@@ -112,10 +116,12 @@ class MetaWorldEnv:
     def frame(self) -> Frame:
         return Frame.from_reply(self._ask("frame"))
 
-    def expert(self, max_steps: int = MAX_STEPS, frame_every: int = 0) -> dict:
+    def expert(self, max_steps: int = MAX_STEPS, frame_every: int = 0, frame_steps=None) -> dict:
         """The scripted expert run on from here: {success, steps, frames: [Frame], tracks: {body:
-        (n, 4, 4) T_world_body at each step}} (frames and tracks with ``frame_every`` > 0 only)."""
-        out = self._ask("expert", max_steps=int(max_steps), frame_every=int(frame_every))
+        (n, 4, 4) T_world_body at each step}}; frames every ``frame_every`` steps, or at the step
+        counts ``frame_steps`` (0 = now); tracks with either."""
+        steps = None if frame_steps is None else [int(k) for k in frame_steps]
+        out = self._ask("expert", max_steps=int(max_steps), frame_every=int(frame_every), frame_steps=steps)
         out["frames"] = [Frame.from_reply(f) for f in out["frames"]]
         return out
 

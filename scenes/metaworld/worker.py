@@ -9,10 +9,10 @@ Requests (``op``):
 
 | op | arguments | reply |
 |---|---|---|
-| ``reset`` | task, seed, camera | the first :func:`frame` and ``{"steps": 0}`` |
+| ``reset`` | task, seed, camera[, width_px, height_px] | the first :func:`frame` and ``{"steps": 0}`` |
 | ``step`` | action (4,), want_frame | ``{success, steps, reward, truncated[, frame]}`` |
 | ``frame`` | | :func:`frame` of the current state |
-| ``expert`` | max_steps, frame_every | the expert run on from here: {success, steps, frames, tracks} |
+| ``expert`` | max_steps, frame_every, frame_steps | the expert run on from here: {success, steps, frames, tracks} |
 | ``close`` | | ``{}``, and the worker exits |
 
 A frame (:func:`frame`), images rotated a half turn (the corner cameras' up is the scene's
@@ -50,9 +50,12 @@ class Worker:
         self.obs = None
         self.steps = 0
         self.success = False
+        self.size = (FRAME_WIDTH_PX, FRAME_HEIGHT_PX)
 
     # ------------------------------------------------------------ requests
-    def reset(self, task: str, seed: int, camera: str) -> dict:
+    def reset(
+        self, task: str, seed: int, camera: str, width_px: int = FRAME_WIDTH_PX, height_px: int = FRAME_HEIGHT_PX
+    ) -> dict:
         import mujoco
         from metaworld.env_dict import ALL_V3_ENVIRONMENTS_GOAL_OBSERVABLE
 
@@ -61,9 +64,14 @@ class Worker:
         cams = [env.model.camera(i).name for i in range(env.model.ncam)]
         if camera not in cams:
             raise ValueError(f"unknown camera {camera!r}; the scene's: {', '.join(cams)}")
+        if not (16 <= int(width_px) <= 1280 and 16 <= int(height_px) <= 960):
+            raise ValueError(f"frame size must lie in 16…1280 × 16…960 pixels, got {width_px} × {height_px}")
         self.obs, _ = env.reset()
         self.env, self.task, self.camera = env, task, camera
-        self.renderer = mujoco.Renderer(env.model, FRAME_HEIGHT_PX, FRAME_WIDTH_PX)
+        self.size = (int(width_px), int(height_px))
+        env.model.vis.global_.offwidth = max(env.model.vis.global_.offwidth, self.size[0])
+        env.model.vis.global_.offheight = max(env.model.vis.global_.offheight, self.size[1])
+        self.renderer = mujoco.Renderer(env.model, self.size[1], self.size[0])
         self.steps, self.success = 0, False
         return {"frame": self.frame(), "steps": 0}
 
@@ -80,31 +88,39 @@ class Worker:
             out["frame"] = self.frame()
         return out
 
-    def expert(self, max_steps: int = MAX_STEPS, frame_every: int = 0) -> dict:
+    def expert(self, max_steps: int = MAX_STEPS, frame_every: int = 0, frame_steps=None) -> dict:
         """Run the scripted expert on from the current state until success or ``max_steps``
-        steps in all; with ``frame_every`` > 0, a frame every that many steps (and the last),
-        and every body's pose at every step (``tracks``: {name: (n, 4, 4)} T_world_body)."""
+        steps in all. With ``frame_every`` > 0, a frame every that many steps (and the last);
+        with ``frame_steps``, a frame at those step counts (0 = now) instead. With either, every
+        body's pose at every step (``tracks``: {name: (n, 4, 4)} T_world_body)."""
         import metaworld.policies as policies
 
         self._env()  # an episode must be running
         policy = getattr(policies, policy_name(self.task))()
+        wanted = set(int(k) for k in frame_steps) if frame_steps is not None else None
+        record = bool(frame_every) or wanted is not None
+
+        def due() -> bool:
+            return self.steps in wanted if wanted is not None else self.steps % frame_every == 0
+
         frames, tracks = [], {n: [] for n in self._body_names()}
-        if frame_every:
-            frames.append(self.frame())
+        if record:
             self._track(tracks)
+            if due():
+                frames.append(self.frame())
         while self.steps < max_steps and not self.success:
             self.step(policy.get_action(self.obs))
-            if frame_every:
+            if record:
                 self._track(tracks)
-                if self.steps % frame_every == 0:
+                if due():
                     frames.append(self.frame())
-        if frame_every and (not frames or frames[-1]["steps"] != self.steps):
+        if frame_every and wanted is None and (not frames or frames[-1]["steps"] != self.steps):
             frames.append(self.frame())
         return {
             "success": self.success,
             "steps": self.steps,
             "frames": frames,
-            "tracks": {n: np.asarray(v, np.float32) for n, v in tracks.items()} if frame_every else {},
+            "tracks": {n: np.asarray(v, np.float32) for n, v in tracks.items()} if record else {},
         }
 
     def frame(self) -> dict:
@@ -132,7 +148,7 @@ class Worker:
         seg_idx = lut[bodies]
         cam = m.camera(self.camera).id
         fovy = float(m.cam_fovy[cam])
-        h, w = FRAME_HEIGHT_PX, FRAME_WIDTH_PX
+        w, h = self.size
         f_px = 0.5 * h / np.tan(np.deg2rad(fovy) / 2.0)
         K = np.array([[f_px, 0.0, w / 2.0], [0.0, f_px, h / 2.0], [0.0, 0.0, 1.0]])
         T = np.eye(4)
