@@ -125,3 +125,18 @@ def test_a_demo_is_the_experts_episode_with_its_targets_flow(env):
     moved = np.linalg.norm(d.flow_px[-1] - d.flow_px[0], axis=1)
     assert np.median(moved[d.visible[-1]]) > 2.0  # and the camera saw it move
     assert d.ticks[0] == 0 and d.ticks[-1] == d.n_ticks - 1
+
+
+def test_generate_writes_a_resumable_store_the_training_data_reader_loads(tmp_path):
+    from sadiff_core.data.store import DemoDataset
+    from sadiff_core.eval.metaworld import main
+
+    out = tmp_path / "mw"
+    argv = ["generate", "--out", str(out), "--tasks", "handle-press", "--cameras", "corner2"]
+    argv += ["--demos-per-cell", "1", "--frames", "8", "--workers", "1", "--no-progress"]
+    assert main(argv) == 0
+    data = DemoDataset(out)
+    assert len(data) == 1
+    demo = data[0]
+    assert demo["flow_px"].shape[:1] == (8,) and demo["seed"] >= 1000  # a training seed, never an evaluation one
+    assert main(argv) == 0  # resumed: nothing left to make

@@ -2,11 +2,15 @@
 the benchmark nobody here wrote.
 
     sadiff-metaworld experts [--tasks T …] [--seeds 0-24] [--workers 2] [--json FILE]
+    sadiff-metaworld generate --out DIR [--demos-per-cell 5] [--tasks T …] [--cameras C …] [--size 128] [--workers 2]
 
 ``experts``: the scripted experts' ceiling on the protocol's episodes, in Meta-World's own
 environment (``.venv-mw``): per task, success within 500 steps over the seeds, with 95 % Wilson
 intervals, and the overall mean over tasks. The experts read the simulator's state, so the
 camera does not change their episodes: one run per task and seed stands for its 3 cameras.
+
+``generate``: the training demonstrations, K per task and camera from seeds ≥ 1000
+(:mod:`sadiff_core.data.metaworld_generate`); resumable.
 """
 
 from __future__ import annotations
@@ -87,6 +91,35 @@ def _markdown(result: dict) -> str:
     return "\n".join(lines)
 
 
+def _generate(args, parser) -> int:
+    from sadiff_core.data.demo import DemoConfig
+    from sadiff_core.data.metaworld_generate import MetaWorldGenerateConfig, generate_metaworld
+    from sadiff_core.data.store import StoreError
+
+    try:
+        cfg = MetaWorldGenerateConfig(
+            tasks=tuple(args.tasks),
+            cameras=tuple(args.cameras),
+            demos_per_cell=args.demos_per_cell,
+            workers=args.workers,
+            demo=DemoConfig(width_px=args.size, height_px=args.size, n_frames=args.frames),
+        )
+    except ValueError as e:
+        parser.error(str(e))
+    try:
+        report = generate_metaworld(args.out, cfg, progress=not args.no_progress)
+    except (StoreError, MetaWorldError) as e:
+        print(f"sadiff-metaworld: {e}", file=sys.stderr)
+        return 2
+    print(
+        f"{report['n_done']}/{report['n_demos']} demos in {report['path']} ({report['n_new']} new, "
+        f"{report['wall_time_s']:.0f} s, {report['size_bytes'] / 2**20:.1f} MiB)"
+    )
+    for i, task, camera, errors in report["failed_slots"]:
+        print(f"slot {i} ({task}, {camera}): every seed failed; last: {errors[-1] if errors else '?'}")
+    return 0 if report["n_done"] == report["n_demos"] else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="sadiff-metaworld", description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="command", required=True)
@@ -95,6 +128,15 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--seeds", type=parse_seeds, default=list(EVAL_SEEDS), help="e.g. 0-24 (default, the evaluation's)")
     e.add_argument("--workers", type=int, default=2, help="Meta-World processes (default 2)")
     e.add_argument("--json", type=Path, default=None, help="write the results here")
+    g = sub.add_parser("generate", help="record the experts' training demonstrations into a zarr store")
+    g.add_argument("--out", type=Path, required=True, help="the store's directory (resumed if it exists)")
+    g.add_argument("--demos-per-cell", type=int, default=5, help="demos per task and camera (AVDC's: 5)")
+    g.add_argument("--tasks", nargs="+", default=list(TASKS), choices=TASKS, metavar="TASK", help="default: all 11")
+    g.add_argument("--cameras", nargs="+", default=list(CAMERAS), choices=CAMERAS, help="default: the protocol's 3")
+    g.add_argument("--size", type=int, default=128, help="square frame size, pixels (default 128, the model's)")
+    g.add_argument("--frames", type=int, default=32, help="T, frames per demo (default 32)")
+    g.add_argument("--workers", type=int, default=2, help="Meta-World processes (default 2)")
+    g.add_argument("--no-progress", action="store_true")
     return p
 
 
@@ -103,6 +145,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.workers < 1:
         parser.error(f"--workers must be ≥ 1, got {args.workers}")
+    if args.command == "generate":
+        return _generate(args, parser)
     try:
         result = run_experts(list(args.tasks), list(args.seeds), args.workers)
     except MetaWorldError as e:
