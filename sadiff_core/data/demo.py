@@ -21,7 +21,16 @@ from scenes.registry import make_episode
 from scenes.render import CameraRenderer, RenderConfig
 from scenes.task import Episode, quat_to_mat
 
-__all__ = ["DemoConfig", "Demo", "DemoError", "OracleFailure", "DemoRecorder", "record_demo", "frame_ticks"]
+__all__ = [
+    "DemoConfig",
+    "Demo",
+    "DemoError",
+    "OracleFailure",
+    "DemoRecorder",
+    "record_demo",
+    "frame_ticks",
+    "target_keypoints",
+]
 
 
 class DemoError(RuntimeError):
@@ -133,6 +142,22 @@ def frame_ticks(n_ticks: int, n_frames: int) -> np.ndarray:
     return np.round(np.linspace(0, n_ticks - 1, n_frames)).astype(np.int64)
 
 
+def target_keypoints(mask: np.ndarray, cfg: KeypointConfig, what: str) -> tuple[tuple, np.ndarray]:
+    """(box, (N, 2) keypoints) of the target's first-frame ``mask`` (H, W) bool.
+
+    Raises:
+        DemoError: the mask is empty, or too small for the keypoint grid (``what`` names the
+            episode and its target in the message).
+    """
+    box = box_from_mask(mask)
+    if box is None:
+        raise DemoError(f"{what}: the target is not visible in the first frame")
+    try:
+        return box, grid_keypoints(mask, box, cfg)
+    except KeypointError as e:
+        raise DemoError(f"{what}: {e}") from None
+
+
 def _subtree_geom_map(model: mujoco.MjModel, body: str) -> np.ndarray:
     """(ngeom,) int16: 0 for geoms on ``body`` or its descendants, −1 otherwise."""
     root = model.body(body).id
@@ -227,13 +252,7 @@ class DemoRecorder:
         # The first frame is rendered before the oracle runs: the reset state is tick 0.
         obs0 = self.renderer.observe(ep.data)
         mask = self.target_masks(None)[0]
-        box = box_from_mask(mask)
-        if box is None:
-            raise DemoError(f"{ep.task.name} seed {ep.seed}: the target {target!r} is not visible in the first frame")
-        try:
-            keypoints = grid_keypoints(mask, box, cfg.keypoints)
-        except KeypointError as e:
-            raise DemoError(f"{ep.task.name} seed {ep.seed}: {e}") from None
+        box, keypoints = target_keypoints(mask, cfg.keypoints, f"{ep.task.name} seed {ep.seed} (target {target!r})")
         boxes = boxes_from_segmentation(obs0)
         roles = {o.name: o.role for o in ep.layout.objects}
 

@@ -16,9 +16,8 @@ import time
 
 import numpy as np
 
-from sadiff_core.data.demo import Demo, DemoConfig, DemoError, OracleFailure, frame_ticks
-from sadiff_core.perception.boxes import box_from_mask, boxes_from_segmentation
-from sadiff_core.perception.keypoints import KeypointError, grid_keypoints
+from sadiff_core.data.demo import Demo, DemoConfig, DemoError, OracleFailure, frame_ticks, target_keypoints
+from sadiff_core.perception.boxes import boxes_from_segmentation
 from sadiff_core.perception.tracking import track_ground_truth
 from scenes.metaworld.client import MetaWorldEnv
 from scenes.metaworld.protocol import MAX_STEPS
@@ -42,16 +41,11 @@ def record_metaworld_demo(env: MetaWorldEnv, task: str, seed: int, camera: str, 
     t0 = time.perf_counter()
     first = env.reset(task, seed, camera, cfg.width_px, cfg.height_px)
     obs0 = first.observation
-    if spec.target not in obs0.object_names:
-        raise DemoError(f"{task} seed {seed} ({camera}): the target {spec.target!r} is not seen in the first frame")
-    mask = obs0.seg == obs0.object_names.index(spec.target)
-    box = box_from_mask(mask)
-    if box is None:
-        raise DemoError(f"{task} seed {seed} ({camera}): the target {spec.target!r} is not seen in the first frame")
-    try:
-        keypoints = grid_keypoints(mask, box, cfg.keypoints)
-    except KeypointError as e:
-        raise DemoError(f"{task} seed {seed} ({camera}): {e}") from None
+    if spec.target in obs0.object_names:
+        mask = obs0.seg == obs0.object_names.index(spec.target)
+    else:
+        mask = np.zeros(obs0.depth_m.shape, bool)
+    box, keypoints = target_keypoints(mask, cfg.keypoints, f"{task} seed {seed} ({camera}, target {spec.target!r})")
     # The expert and the physics are deterministic: a first run says how long the episode is,
     # a second from the same reset renders only the T frames kept.
     length = env.expert(MAX_STEPS)
