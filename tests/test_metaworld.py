@@ -3,6 +3,8 @@ the environment adapter, a real Meta-World process in .venv-mw (`./run tests` cr
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -133,10 +135,33 @@ def test_generate_writes_a_resumable_store_the_training_data_reader_loads(tmp_pa
 
     out = tmp_path / "mw"
     argv = ["generate", "--out", str(out), "--tasks", "handle-press", "--cameras", "corner2"]
-    argv += ["--demos-per-cell", "1", "--frames", "8", "--workers", "1", "--no-progress"]
+    argv += ["--demos-per-cell", "2", "--frames", "8", "--workers", "1", "--no-progress"]
     assert main(argv) == 0
     data = DemoDataset(out)
-    assert len(data) == 1
+    assert len(data) == 2
     demo = data[0]
     assert demo["flow_px"].shape[:1] == (8,) and demo["seed"] >= 1000  # a training seed, never an evaluation one
     assert main(argv) == 0  # resumed: nothing left to make
+
+
+def test_the_flow_model_trains_on_metaworld_demonstrations_with_their_skills(tmp_path):
+    import json
+
+    from sadiff_core.data.demo import DemoConfig
+    from sadiff_core.data.metaworld_generate import MetaWorldGenerateConfig, generate_metaworld
+    from sadiff_core.model.train import TrainConfig, train
+    from scenes.metaworld.tasks import MW_SKILLS
+
+    data = tmp_path / "mw"
+    cfg = MetaWorldGenerateConfig(tasks=("button-press",), cameras=("corner",), demos_per_cell=2, workers=1)
+    generate_metaworld(data, dataclasses.replace(cfg, demo=DemoConfig(n_frames=8)), progress=False)
+    out = tmp_path / "ckpt"
+    train(
+        TrainConfig.from_dict(
+            dict(data=str(data), out=str(out), preset="tiny", ae_steps=3, decoder_steps=2, steps=3, batch_size=2)
+        ),
+        progress=False,
+    )
+    model = json.loads((out / "config.json").read_text())["model"]
+    assert tuple(model["skills"]) == MW_SKILLS  # the store's skills, not the suite's
+    assert (out / "model.safetensors").stat().st_size > 0

@@ -31,6 +31,10 @@ SKILL_PROMPTS = {
     "pushing": "pushing",
     "slide_opening": "sliding open",
     "hinge_opening": "opening on a hinge",
+    # Meta-World's skill families (scenes/metaworld/tasks.py), for a model trained on its demos.
+    "hinge_closing": "closing on a hinge",
+    "pressing": "pressing",
+    "hammering": "hammering",
 }
 
 

@@ -309,6 +309,9 @@ class _Run:
         mcfg = dataclasses.replace(
             mcfg, diffusion=dataclasses.replace(mcfg.diffusion, prediction_type=cfg.prediction_type)
         )
+        store_skills = _store_skill_names(cfg.data)
+        if store_skills and tuple(store_skills) != mcfg.skills:  # another suite's skills (Meta-World's)
+            mcfg = dataclasses.replace(mcfg, skills=tuple(store_skills))
         self.data = FlowData.load(cfg.data, mcfg.skills, mcfg.encoder.max_boxes, list(cfg.tasks) if cfg.tasks else None)
         if cfg.max_demos is not None and cfg.max_demos < len(self.data):
             self.data = self.data.subset(
@@ -525,7 +528,9 @@ class _Run:
             cfg.omega_ce, cfg.omega_contrastive, cfg.tau, cfg.contrastive_samples, cfg.instruction_swap
         )
         self.swaps = None
-        if cfg.instruction_swap > 0 and m.cfg.uses_skill_tokens:
+        # The instruction swap rebuilds the suite's scenes to name their objects; another suite's
+        # store (Meta-World's) trains without it.
+        if cfg.instruction_swap > 0 and m.cfg.uses_skill_tokens and _store_suite(cfg.data) is None:
             self.swaps = SwapBank.build(self.data.tasks, self.data.seeds, self.data.skill, m.cfg.skills)
         if self.ema is None:
             self.ema = copy.deepcopy(m)
@@ -562,6 +567,21 @@ def _instruction_templates(store_path) -> dict | None:
     from sadiff_core.data.store import DemoStore
 
     return DemoStore.open(store_path).info.get("instruction_templates")
+
+
+def _store_suite(store_path) -> str | None:
+    """The store's suite where it is not this project's skill suite (``"metaworld"``), else None."""
+    from sadiff_core.data.store import DemoStore
+
+    return DemoStore.open(store_path).info.get("suite")
+
+
+def _store_skill_names(store_path) -> list[str] | None:
+    """The skill names the store was made for (the suite's, or another suite's such as
+    Meta-World's; None: an older store that does not say)."""
+    from sadiff_core.data.store import DemoStore
+
+    return DemoStore.open(store_path).info.get("skill_names")
 
 
 def train(cfg: TrainConfig, progress: bool = True) -> Path:
