@@ -267,9 +267,9 @@ def observe_outcome(
         met = _over_footprint(c1[:2], area)
         reason = f"the {plan.target} swept the {refs[0]} and is {'' if met else 'not '}on it"
     elif skill in PUSHING:
-        # Where the pushed object is, by its footprint's centre (a median leans towards the
-        # faces the camera sees: 0.8 cm off on the development seeds, 2 cm at the 90th
-        # percentile, against 0.2 and 0.7 cm).
+        # Where the pushed object is, by its footprint's centre: a median leans towards the
+        # faces the camera sees (the goal distance read from it was 0.8 cm off on the
+        # development seeds, 2 cm at the 90th percentile; from the footprint, 0.2 and 0.7 cm).
         # The goal does not move: it is seen whole in the loop's first frame, before anything
         # was pushed partly over it (a marker half under the object has its median pulled away).
         ref_before = None
