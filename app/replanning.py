@@ -17,7 +17,6 @@ from app.scene_source import SceneSource
 from robot.camera import Observation
 from sadiff_core.lifting.lift import LiftedFlows
 from sadiff_core.outcome import REPLAN_SEED_STRIDE, Outcome, replan_actions, undoes
-from sadiff_core.perception.boxes import Box
 from sadiff_core.perception.detect import DetectionError
 from sadiff_core.perception.remembered import name_boxes_remembering
 from sadiff_core.plan import Plan
@@ -48,10 +47,9 @@ def plan_named(
         PlanningError: a named object is not visible in ``obs``; what the planner raises.
     """
     try:
-        found = name_boxes_remembering(obs, earlier, names)
+        boxes = name_boxes_remembering(obs, earlier, names)
     except DetectionError as e:
         raise PlanningError(str(e)) from None
-    boxes = [Box(b.name, b.xyxy_px, b.name) for b in found]
     prop = planner.propose(obs, instruction, source.objects, config=cfg, skill=skill, boxes=boxes, earlier=earlier)
     lifted = planner.lift(prop, cfg.lift)
     robot, ik, q0, grip0, scene = source.arm_start(ep)

@@ -272,10 +272,8 @@ def observe_outcome(
         # development seeds, 2 cm at the 90th percentile; from the footprint, 0.2 and 0.7 cm).
         # The goal does not move: it is seen whole in the loop's first frame, before anything
         # was pushed partly over it (a marker half under the object has its median pulled away).
-        ref_before = None
-        for frame in (earlier, before) if refs else ():
-            if frame is not None and ref_before is None:
-                ref_before = _points(frame, refs[0], cfg.min_points)
+        frames = [f for f in (earlier, before) if f is not None] if refs else []
+        ref_before = next((pts for f in frames if (pts := _points(f, refs[0], cfg.min_points)) is not None), None)
         if ref_before is not None:
             dist = float(np.linalg.norm(footprint_centre(p1) - np.median(ref_before, axis=0)[:2]))
             what = f"the {refs[0]}"

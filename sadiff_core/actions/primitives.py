@@ -81,11 +81,11 @@ class ActionConfig:
             returns to its ready pose (so a following step starts clear of the opened part).
         opening_min_reach_share: an opening's path whose end the arm cannot reach is followed
             as far as it reaches, if that is at least this share of the way (a part opened most
-            of the way, not left shut: the oracle's own chest-lid paths ended 1–3 cm beyond the
-            Panda's reach on 3 of 50 development seeds); below it the plan is infeasible.
+            of the way, not left shut: with the oracle's own flows, the IK fell 5.3–6.5 cm behind
+            the last frames of 3 of 50 development chest lids); below it the plan is infeasible.
         home_after_push: after a push, the hand lifted off, the arm returns to its ready pose:
-            left over the pushed object, it hides a third to two thirds of it from the camera
-            that judges where it ended (development seeds).
+            left over the pushed object, it hides it from the camera that judges where it
+            ended (one development book: 369 of its points seen before the push, 126 after).
         push_settle_frac: the share of a push's stroke over which the face gains what a box's
             back loses as it turns flush with the face (:func:`_push_backs`).
         push_wall_m, push_stop_m: a reference whose seen top stands at least ``push_wall_m``

@@ -28,6 +28,13 @@ __all__ = ["record_metaworld_demo", "SAWYER_ARM_JOINTS"]
 SAWYER_ARM_JOINTS = 7
 
 
+def _body_mask(obs, body: str) -> np.ndarray:
+    """(H, W) bool pixels of ``body`` in ``obs`` (all False where it is not seen)."""
+    if body not in obs.object_names:
+        return np.zeros(obs.depth_m.shape, bool)
+    return obs.seg == obs.object_names.index(body)
+
+
 def record_metaworld_demo(env: MetaWorldEnv, task: str, seed: int, camera: str, cfg: DemoConfig | None = None) -> Demo:
     """The expert's episode of ``task`` on ``seed`` seen from ``camera``, as a :class:`Demo`
     (``variant`` is the camera's name).
@@ -41,10 +48,7 @@ def record_metaworld_demo(env: MetaWorldEnv, task: str, seed: int, camera: str, 
     t0 = time.perf_counter()
     first = env.reset(task, seed, camera, cfg.width_px, cfg.height_px)
     obs0 = first.observation
-    if spec.target in obs0.object_names:
-        mask = obs0.seg == obs0.object_names.index(spec.target)
-    else:
-        mask = np.zeros(obs0.depth_m.shape, bool)
+    mask = _body_mask(obs0, spec.target)
     box, keypoints = target_keypoints(mask, cfg.keypoints, f"{task} seed {seed} ({camera}, target {spec.target!r})")
     # The expert and the physics are deterministic: a first run says how long the episode is,
     # a second from the same reset renders only the T frames kept.
@@ -61,12 +65,7 @@ def record_metaworld_demo(env: MetaWorldEnv, task: str, seed: int, camera: str, 
     chosen = [f.observation for f in frames]
     T_base_obj = np.asarray(run["tracks"][spec.target], np.float64)[ticks]
     depths = np.stack([o.depth_m for o in chosen])
-    masks = np.stack(
-        [
-            (o.seg == o.object_names.index(spec.target)) if spec.target in o.object_names else np.zeros_like(mask)
-            for o in chosen
-        ]
-    )
+    masks = np.stack([_body_mask(o, spec.target) for o in chosen])
     gt = track_ground_truth(keypoints, obs0.depth_m, obs0.K, obs0.T_base_cam, T_base_obj, depths, masks, cfg.gt)
     named = [b for b in (spec.target, spec.reference) if b]
     boxes = boxes_from_segmentation(obs0, [n for n in named if n in obs0.object_names])

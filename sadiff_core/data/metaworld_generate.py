@@ -14,7 +14,6 @@ from __future__ import annotations
 import os
 import threading
 import time
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -23,7 +22,7 @@ from tqdm import tqdm
 from sadiff_core.data.demo import DemoConfig, DemoError
 from sadiff_core.data.metaworld_demo import record_metaworld_demo
 from sadiff_core.data.store import DemoStore, StoreShape, dir_size_bytes
-from scenes.metaworld.client import MetaWorldEnv, MetaWorldError
+from scenes.metaworld.client import MetaWorldEnv, MetaWorldError, map_in_workers
 from scenes.metaworld.protocol import CAMERAS, TASKS, TRAIN_SEED_BASE
 from scenes.metaworld.tasks import MW_SKILLS, task_spec
 
@@ -107,32 +106,28 @@ def generate_metaworld(out_dir: str | os.PathLike, cfg: MetaWorldGenerateConfig,
     lock = threading.Lock()
     bar = tqdm(total=shape.n_demos, initial=int(done.sum()), desc="demos", unit="demo", disable=not progress)
 
-    def make(share: list[int]) -> None:
+    def make(env: MetaWorldEnv, i: int) -> None:
         nonlocal new
-        with MetaWorldEnv() as env:
-            for i in share:
-                cell = i // K
-                task, camera = cells[cell]
-                skipped, errors, demo = [], [], None
-                for seed in cell_seeds(cell, i % K, K, len(cells), cfg.max_attempts):
-                    try:
-                        demo = record_metaworld_demo(env, task, seed, camera, dc)
-                        break
-                    except (DemoError, MetaWorldError) as e:
-                        errors.append(str(e))
-                        skipped.append(seed)
-                with lock:
-                    if demo is None:
-                        failed.append((i, task, camera, errors))
-                    else:
-                        store.write(i, demo, skipped)
-                        new += 1
-                    bar.update(1)
+        cell = i // K
+        task, camera = cells[cell]
+        skipped, errors, demo = [], [], None
+        for seed in cell_seeds(cell, i % K, K, len(cells), cfg.max_attempts):
+            try:
+                demo = record_metaworld_demo(env, task, seed, camera, dc)
+                break
+            except (DemoError, MetaWorldError) as e:
+                errors.append(str(e))
+                skipped.append(seed)
+        with lock:
+            if demo is None:
+                failed.append((i, task, camera, errors))
+            else:
+                store.write(i, demo, skipped)
+                new += 1
+            bar.update(1)
 
     try:
-        n = max(1, min(cfg.workers, len(jobs)))
-        with ThreadPoolExecutor(n) as pool:
-            list(pool.map(make, [jobs[k::n] for k in range(n)]))
+        map_in_workers(make, jobs, cfg.workers)
     finally:
         bar.close()
     return {

@@ -19,42 +19,34 @@ import argparse
 import json
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from sadiff_core.data.cli import parse_seeds
-from scenes.metaworld.client import MetaWorldEnv, MetaWorldError
+from scenes.metaworld.client import MetaWorldEnv, MetaWorldError, map_in_workers
 from scenes.metaworld.protocol import CAMERAS, EVAL_SEEDS, MAX_STEPS, TASKS, wilson_interval
 
 __all__ = ["main", "run_experts"]
 
 
 def run_experts(tasks, seeds, workers: int = 2) -> dict:
-    """The scripted experts on ``tasks`` × ``seeds`` (one worker process per thread).
+    """The scripted experts on ``tasks`` × ``seeds`` (:func:`~scenes.metaworld.client.map_in_workers`).
 
     Returns:
         {"tasks": {task: {"successes", "n", "rate", "wilson95", "steps_median"}}, "overall",
         "episodes": [{task, seed, success, steps, error}], "wall_s"}.
     """
-    jobs = [(t, s) for t in tasks for s in seeds]
     t0 = time.perf_counter()
 
-    def run_share(share: list) -> list[dict]:
-        out = []
-        with MetaWorldEnv() as env:
-            for task, seed in share:
-                try:
-                    env.reset(task, seed, CAMERAS[0])
-                    r = env.expert(MAX_STEPS)
-                    out.append({"task": task, "seed": seed, "success": r["success"], "steps": r["steps"], "error": ""})
-                except MetaWorldError as e:  # a crash is a failure, as in AVDC's protocol
-                    out.append({"task": task, "seed": seed, "success": False, "steps": 0, "error": str(e)})
-        return out
+    def run_one(env: MetaWorldEnv, job: tuple) -> dict:
+        task, seed = job
+        try:
+            env.reset(task, seed, CAMERAS[0])
+            r = env.expert(MAX_STEPS)
+            return {"task": task, "seed": seed, "success": r["success"], "steps": r["steps"], "error": ""}
+        except MetaWorldError as e:  # a crash is a failure, as in AVDC's protocol
+            return {"task": task, "seed": seed, "success": False, "steps": 0, "error": str(e)}
 
-    n = max(1, min(workers, len(jobs)))
-    with ThreadPoolExecutor(n) as pool:
-        episodes = [e for part in pool.map(run_share, [jobs[i::n] for i in range(n)]) for e in part]
-    episodes.sort(key=lambda e: (tasks.index(e["task"]), e["seed"]))
+    episodes = map_in_workers(run_one, [(t, s) for t in tasks for s in seeds], workers)
     table = {}
     for task in tasks:
         eps = [e for e in episodes if e["task"] == task]

@@ -309,7 +309,10 @@ class _Run:
         mcfg = dataclasses.replace(
             mcfg, diffusion=dataclasses.replace(mcfg.diffusion, prediction_type=cfg.prediction_type)
         )
-        store_skills = _store_skill_names(cfg.data)
+        from sadiff_core.data.store import DemoStore
+
+        self.store_info = DemoStore.open(cfg.data).info
+        store_skills = self.store_info.get("skill_names")  # None: an older store that does not say
         if store_skills and tuple(store_skills) != mcfg.skills:  # another suite's skills (Meta-World's)
             mcfg = dataclasses.replace(mcfg, skills=tuple(store_skills))
         self.data = FlowData.load(cfg.data, mcfg.skills, mcfg.encoder.max_boxes, list(cfg.tasks) if cfg.tasks else None)
@@ -473,7 +476,7 @@ class _Run:
         from sadiff_core.language.scope import INSTRUCTIONS_FILE, save_instruction_bank
 
         skills = self.ema.cfg.skills
-        templates = _instruction_templates(self.cfg.data)
+        templates = self.store_info.get("instruction_templates")  # None: an older store
         if not skills:
             return
         if templates is None:
@@ -530,7 +533,7 @@ class _Run:
         self.swaps = None
         # The instruction swap rebuilds the suite's scenes to name their objects; another suite's
         # store (Meta-World's) trains without it.
-        if cfg.instruction_swap > 0 and m.cfg.uses_skill_tokens and _store_suite(cfg.data) is None:
+        if cfg.instruction_swap > 0 and m.cfg.uses_skill_tokens and self.store_info.get("suite") is None:
             self.swaps = SwapBank.build(self.data.tasks, self.data.seeds, self.data.skill, m.cfg.skills)
         if self.ema is None:
             self.ema = copy.deepcopy(m)
@@ -560,28 +563,6 @@ class _Run:
         self._write_instruction_bank()
         shutil.rmtree(self.resume_dir, ignore_errors=True)
         return self.out
-
-
-def _instruction_templates(store_path) -> dict | None:
-    """The suite's instruction templates by skill, as the store recorded them (None: an older store)."""
-    from sadiff_core.data.store import DemoStore
-
-    return DemoStore.open(store_path).info.get("instruction_templates")
-
-
-def _store_suite(store_path) -> str | None:
-    """The store's suite where it is not this project's skill suite (``"metaworld"``), else None."""
-    from sadiff_core.data.store import DemoStore
-
-    return DemoStore.open(store_path).info.get("suite")
-
-
-def _store_skill_names(store_path) -> list[str] | None:
-    """The skill names the store was made for (the suite's, or another suite's such as
-    Meta-World's; None: an older store that does not say)."""
-    from sadiff_core.data.store import DemoStore
-
-    return DemoStore.open(store_path).info.get("skill_names")
 
 
 def train(cfg: TrainConfig, progress: bool = True) -> Path:

@@ -57,8 +57,8 @@ def detect_remembering(
 
 
 def name_boxes_remembering(observation: Observation, earlier: Observation | None, names: Sequence[str]) -> list[Box]:
-    """Boxes of ``names`` (the target first, then the reference) from ``observation``'s
-    segmentation, a reference hidden now boxed from ``earlier``.
+    """Boxes of ``names`` (the target first, then the reference; each box's phrase its name)
+    from ``observation``'s segmentation, a reference hidden now boxed from ``earlier``.
 
     Raises:
         DetectionError: the target, or a reference seen in neither frame, is not visible.
@@ -70,7 +70,7 @@ def name_boxes_remembering(observation: Observation, earlier: Observation | None
     missing = [n for n in names if n not in found]
     if missing:
         raise DetectionError(f"the {missing[0]} is not visible in the camera image at this step", [])
-    return [Box(n, found[n].xyxy_px, n, "target" if i == 0 else "reference") for i, n in enumerate(names)]
+    return [Box(n, found[n].xyxy_px, n) for n in names]
 
 
 def reference_points(

@@ -6,9 +6,11 @@ Meta-World's world frame is the observation's base frame (``T_base_cam`` = the c
 
 from __future__ import annotations
 
+import contextlib
 import os
 import pickle
 import subprocess
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -17,7 +19,7 @@ import numpy as np
 from robot.camera import Observation
 from scenes.metaworld.protocol import FRAME_HEIGHT_PX, FRAME_WIDTH_PX, MAX_STEPS
 
-__all__ = ["MetaWorldEnv", "MetaWorldError", "MetaWorldUnavailable", "Frame", "metaworld_python"]
+__all__ = ["MetaWorldEnv", "MetaWorldError", "MetaWorldUnavailable", "Frame", "metaworld_python", "map_in_workers"]
 
 ROOT = Path(__file__).resolve().parents[2]
 PYTHON_ENV = "SADIFF_METAWORLD_PYTHON"
@@ -127,10 +129,8 @@ class MetaWorldEnv:
 
     def close(self) -> None:
         if self._proc.poll() is None:
-            try:
+            with contextlib.suppress(MetaWorldError):  # it died on the way out: nothing left to close
                 self._ask("close")
-            except MetaWorldError:
-                pass
             self._proc.wait(timeout=30)
 
     def __enter__(self) -> "MetaWorldEnv":
@@ -138,3 +138,20 @@ class MetaWorldEnv:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def map_in_workers(work, jobs: list, workers: int) -> list:
+    """``work(env, job)`` for every job, spread over ``workers`` threads, each with a Meta-World
+    process of its own (:class:`MetaWorldEnv`; the work runs there, so threads suffice); the
+    results in the jobs' order."""
+    if not jobs:
+        return []
+    n = max(1, min(workers, len(jobs)))
+
+    def run_share(k: int) -> list:
+        with MetaWorldEnv() as env:
+            return [(i, work(env, jobs[i])) for i in range(k, len(jobs), n)]
+
+    with ThreadPoolExecutor(n) as pool:
+        pairs = [p for part in pool.map(run_share, range(n)) for p in part]
+    return [r for _, r in sorted(pairs, key=lambda p: p[0])]
