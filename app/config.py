@@ -11,6 +11,8 @@ PERCEPTIONS = ("privileged", "observed")
 """How a suite scene's frames may be perceived (:attr:`StudioConfig.perception`)."""
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "sadiff_flow"
 """The shipped flow model."""
+DEFAULT_METAWORLD_CHECKPOINT = DEFAULT_CHECKPOINT.parent / "metaworld_flow"
+"""The shipped Meta-World flow model (``sadiff-metaworld``)."""
 
 __all__ = ["StudioConfig"]
 
@@ -48,6 +50,10 @@ class StudioConfig:
         zenoh_port: the loopback port the studio listens on for executors and planners.
         zenoh_config: a Zenoh JSON5 configuration file instead (TLS, authentication; see
             ``docs/zenoh.md``).
+        metaworld_checkpoint: the Meta-World flow model (its templates beside it) the
+            Meta-World panel plans with.
+        metaworld_frame_every: a camera image of a Meta-World run every this many
+            environment steps (each is rendered in the worker and sent to the browser once).
         perception: how a suite scene's frames are perceived: "privileged" (default: boxes and
             masks from the simulator's segmentation) or "observed" (a detector's noisy boxes and
             masks from depth inside them, as ``sadiff-eval --perception observed``; one's own
@@ -75,6 +81,8 @@ class StudioConfig:
     zenoh_port: int = 7447
     zenoh_config: str = ""
     perception: str = "privileged"
+    metaworld_checkpoint: str = str(DEFAULT_METAWORLD_CHECKPOINT)
+    metaworld_frame_every: int = 5
 
     def __post_init__(self) -> None:
         if self.perception not in PERCEPTIONS:
@@ -98,5 +106,7 @@ class StudioConfig:
             raise ValueError(f"decomposer_url must be an http(s) URL, got {self.decomposer_url!r}")
         if not 1 <= self.zenoh_port <= 65535:
             raise ValueError(f"zenoh_port must lie in 1…65535, got {self.zenoh_port}")
+        if not 1 <= self.metaworld_frame_every <= 100:
+            raise ValueError(f"metaworld_frame_every must lie in 1…100, got {self.metaworld_frame_every}")
         if not 1 <= self.camera_every_frames <= 100:
             raise ValueError(f"camera_every_frames must lie in 1…100, got {self.camera_every_frames}")

@@ -25,6 +25,8 @@ from app.error_display import ErrorDisplay
 from app.heap import release_freed_heap
 from app.image_view import draw_boxes
 from app.markdown import md_escape
+from app.metaworld_panel import MetaWorldPanel
+from app.metaworld_session import MetaWorldSession
 from app.plan_panels import PlanPanels
 from app.plan_view import PlanView
 from app.robots_panel import RobotsPanel
@@ -52,6 +54,7 @@ class Panels:
         config: studio settings.
         notify: shows a notification in the tab (``client.add_notification``); None: panels only.
         send_file: ``client.send_file_download`` (plan download), or None.
+        metaworld: the tab's Meta-World session (default: one planning with ``config.metaworld_checkpoint``).
     """
 
     def __init__(
@@ -64,6 +67,7 @@ class Panels:
         send_file=None,
         executors=None,
         planners=None,
+        metaworld: MetaWorldSession | None = None,
     ) -> None:
         self.gui = gui
         self.session = session
@@ -173,6 +177,16 @@ class Panels:
             gui, session, self.view, self.plan_view, notify, send_file, errors=self.errors, lock=self._lock
         )
         self.robots = RobotsPanel(gui, session, executors, planners) if executors is not None else None
+        self.metaworld = MetaWorldPanel(
+            gui,
+            self.view,
+            self.plan_view,
+            metaworld or MetaWorldSession(config, metaworld_planner(config)),
+            config,
+            self.errors,
+            self._lock,
+            on_open=self._after_metaworld_opened,
+        )
         self.planning.on_plan_opened = self._after_plan_opened
         self.planning.on_playback_frame = self._on_playback_frame
         self._playing_step: int | None = None
@@ -215,9 +229,7 @@ class Panels:
                 return False
             self.planning.clear()
             self._show_steps(None)
-            self.view.show_episode(
-                ep.model, ep.data, *ep.camera(self.config.display_px, self.config.display_px), self.session.display_rgb
-            )
+            self._draw_scene()
             self.image.image = self.session.display_rgb
             self.episode_md.content = _episode_markdown(self.session)
             self.instruction.value = ep.instruction
@@ -261,11 +273,7 @@ class Panels:
                 return False
             self.planning.clear()
             self._show_steps(None)
-            obs = loaded.observation
-            xyz, valid = obs.pixel_points_base()
-            self.view.show_observation(
-                xyz[valid], obs.rgb.reshape(-1, 3)[valid], loaded.display_K, obs.T_base_cam, loaded.display_rgb
-            )
+            self._draw_scene()
             self.image.image = loaded.display_rgb
             names = ", ".join(o.phrase for o in loaded.objects)
             w_px, h_px = loaded.source["size"][:2]
@@ -278,6 +286,42 @@ class Panels:
             self.result_md.content = ""
             self.status_md.content = ""
             return True
+
+    def _draw_scene(self) -> None:
+        """Draw the tab's suite scene in the 3D view: the episode's meshes, or the observation's
+        point cloud (either with the camera); it replaces a Meta-World episode shown there."""
+        self.metaworld.showing = False
+        ep, loaded = self.session.source.snapshot()[:2]
+        if ep is not None:
+            self.view.show_episode(
+                ep.model, ep.data, *ep.camera(self.config.display_px, self.config.display_px), self.session.display_rgb
+            )
+        elif loaded is not None:
+            obs = loaded.observation
+            xyz, valid = obs.pixel_points_base()
+            self.view.show_observation(
+                xyz[valid], obs.rgb.reshape(-1, 3)[valid], loaded.display_K, obs.T_base_cam, loaded.display_rgb
+            )
+
+    def _reclaim_view(self) -> None:
+        """The 3D view shows a Meta-World episode: draw the suite's scene there again (before
+        the suite's detections or plan are drawn on it)."""
+        if self.metaworld.showing:
+            self._draw_scene()
+            self.episode_md.content = _episode_markdown(self.session) if self.session.episode is not None else ""
+
+    def _after_metaworld_opened(self) -> None:
+        """A Meta-World episode took over the 3D view: the suite's plan and boxes leave it."""
+        self.planning.clear()
+        self._show_steps(None)
+        self.episode_md.content = (
+            "*The 3D view shows the Meta-World episode.* Detect or plan here to return to this scene."
+        )
+
+    def close(self) -> None:
+        """The tab closed: stop its players and its Meta-World worker."""
+        self.planning.close()
+        self.metaworld.close()
 
     def _save_observation(self) -> None:
         try:
@@ -293,6 +337,7 @@ class Panels:
         self.detect_button.disabled = True
         try:
             with self._lock:
+                self._reclaim_view()
                 try:
                     dets, subtasks = self.session.detect_steps(instruction)
                 except DetectionError as e:
@@ -325,6 +370,8 @@ class Panels:
         """Plan ``instruction`` with the sampling settings and draw everything; a compound
         instruction is decomposed and its steps planned and run in turn. Returns success."""
         skill = None if self.skill.value == AUTO_SKILL else self.skill.value
+        with self._lock:
+            self._reclaim_view()
         self._show_steps(None)
         if skill is None:
             subtasks = self.session.subtasks(instruction)  # a compound instruction: its steps in turn
@@ -517,10 +564,8 @@ class Panels:
                 self.task.value, self.seed.value, self.variant.value = ep.task.name, ep.seed, ep.variant
             finally:
                 self._quiet = False
-            self.view.show_episode(
-                ep.model, ep.data, *ep.camera(self.config.display_px, self.config.display_px), s.display_rgb
-            )
             self.episode_md.content = _episode_markdown(s)
+        self._draw_scene()
         self.instruction.value = s.instruction
         self.error_md.visible = False
         self.result_md.content = _detections_markdown(s.detections, s.config.model_px)
@@ -565,6 +610,19 @@ class Panels:
         self.view.show_detections(
             [DetectionGlyph(d.label, d.lo_m, d.hi_m, d.points_base) for d in dets if d.lo_m is not None]
         )
+
+
+def metaworld_planner(config: StudioConfig):
+    """The Meta-World flow model's service (loaded on first use), for a tab of its own."""
+    from app.planner_service import PlannerService
+
+    return PlannerService(config.metaworld_checkpoint, get_one=METAWORLD_GET_ONE)
+
+
+METAWORLD_GET_ONE = (
+    "the repository ships checkpoints/metaworld_flow, or train one with `sadiff-metaworld generate` "
+    "and `sadiff-train` (README: Meta-World)"
+)
 
 
 def _episode_markdown(session: Session) -> str:

@@ -26,11 +26,18 @@ class PlannerService:
     Args:
         checkpoint: the flow model's directory (with ``templates.json`` beside its weights).
         threads: torch threads for sampling (None: leave torch's default).
+        get_one: how to get a checkpoint, said when there is none.
     """
 
-    def __init__(self, checkpoint: str | Path, threads: int | None = None) -> None:
+    def __init__(
+        self,
+        checkpoint: str | Path,
+        threads: int | None = None,
+        get_one: str = "the repository ships checkpoints/sadiff_flow, or train one with `sadiff-train`",
+    ) -> None:
         self.checkpoint = Path(checkpoint)
         self.threads = threads
+        self.get_one = get_one
         self._planner: Planner | None = None
         self._load_lock = threading.Lock()
         self.sample_lock = threading.Lock()
@@ -47,8 +54,7 @@ class PlannerService:
             if self._planner is None:
                 if not (self.checkpoint / "config.json").is_file():
                     raise FileNotFoundError(
-                        f"no flow model at {self.checkpoint} (expected its config.json); the repository ships "
-                        "checkpoints/sadiff_flow, or train one with `sadiff-train`"
+                        f"no flow model at {self.checkpoint} (expected its config.json); {self.get_one}"
                     )
                 if self.threads:
                     import torch

@@ -10,7 +10,8 @@ import viser
 
 from app.config import StudioConfig
 from app.gl_thread import GLThread
-from app.panels import Panels
+from app.metaworld_session import MetaWorldSession
+from app.panels import Panels, metaworld_planner
 from app.planner_service import PlannerService
 from app.scene_source import check_episode_choice, episode_tasks
 from app.session import Session
@@ -43,6 +44,7 @@ class StudioApp:
         check_episode_choice(self.config.task or episode_tasks()[0], self.config.variant)
         self.gl = GLThread()
         self.planner = PlannerService(self.config.checkpoint)
+        self.metaworld_planner = metaworld_planner(self.config)  # loaded when a tab first plans Meta-World
         self._lock = threading.Lock()
         self.tabs: dict[int, Panels] = {}
         self._robot_panels: weakref.WeakSet = weakref.WeakSet()  # every tab's, refreshed on Zenoh changes
@@ -109,6 +111,7 @@ class StudioApp:
             send_file,
             executors=self.executors,
             planners=self.planners,
+            metaworld=MetaWorldSession(self.config, self.metaworld_planner),
         )
         panels.load_selected()
         if panels.robots is not None:
@@ -129,7 +132,7 @@ class StudioApp:
         with self._lock:
             panels = self.tabs.pop(client.client_id, None)
         if panels is not None:
-            panels.planning.close()
+            panels.close()
 
     def serve_forever(self) -> None:
         """Block until interrupted (Ctrl-C), then stop."""

@@ -256,3 +256,27 @@ def test_paraphrases_and_out_of_scope_requests_in_the_browser(page, studio_url):
     offer.click()  # the nearest reading, with the skill chosen for it
     expect(page.get_by_text("Planned", exact=False).first).to_be_visible()
     expect(page.get_by_text("Could not plan.", exact=False)).to_have_count(0)
+
+
+def test_a_metaworld_episode_opens_plans_and_plays_in_the_browser(page, studio_url, tmp_path):
+    """The Meta-World folder: open door-open (seed 0, corner), plan it with the shipped
+    Meta-World model and run it with replanning; the Sawyer's playback and its verdict show."""
+    from playwright.sync_api import expect
+
+    _open(page, studio_url, make_episode(TASK, SEED), height_px=1400, expect_timeout_ms=PLAN_TIMEOUT_MS)
+    page.get_by_text("Meta-World (AVDC's protocol)").click()
+    page.get_by_role("button", name="Open Meta-World episode").click()
+    expect(page.get_by_text("Instruction: open the door", exact=False)).to_be_visible()
+    page.get_by_role("button", name="Plan Meta-World episode").click()
+    expect(page.get_by_text("hand subgoals", exact=False)).to_be_visible()
+    expect(page.get_by_role("cell", name="hinge_opening", exact=True)).to_be_visible()
+    page.get_by_role("button", name="Run Meta-World episode").click()
+    expect(page.get_by_text("Success", exact=True)).to_be_visible()
+    expect(page.get_by_text("Could not", exact=False)).to_have_count(0)
+    _close_notifications(page)
+    page.get_by_text("MW frame", exact=True).first.scroll_into_view_if_needed()
+    page.wait_for_timeout(1500)
+    shot = tmp_path / "metaworld.png"
+    page.screenshot(path=str(shot))
+    if os.environ.get("SADIFF_UPDATE_SCREENSHOT") == "1":
+        (REPO / "static" / "metaworld.png").write_bytes(shot.read_bytes())

@@ -196,3 +196,71 @@ def test_the_flow_model_trains_on_metaworld_demonstrations_with_their_skills(tmp
     assert r["overall"] == float(episode["success"]) and r["tasks"]["button-press"]["n"] == 1
     with pytest.raises(SystemExit):  # no model there: refused before any episode runs
         main(["eval", "--checkpoint", str(tmp_path), "--no-progress"])
+
+
+def test_the_studio_opens_plans_and_runs_a_metaworld_episode_as_the_benchmark_does(monkeypatch):
+    """A tab's Meta-World folder on a real viser server: the episode's camera and point cloud,
+    the shipped model's boxes, skill, flow and lifted path, and the Sawyer's run played back,
+    the same episode ``sadiff-metaworld eval`` counts; then the suite's scene comes back."""
+    import socket
+
+    from app.config import StudioConfig
+    from app.studio import StudioApp
+    from sadiff_core.eval.metaworld_rollout import MetaWorldRolloutConfig, run_episode
+    from sadiff_core.planner import Planner
+    from scenes.metaworld.tasks import task_spec
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    notes = []
+    cfg = StudioConfig(port=port, task="pick_block_plate", seed=1, model_px=64, display_px=96)
+    with StudioApp(cfg) as app:
+        p = app.new_tab(app.server.gui, app.server.scene, lambda *a: notes.append(a))
+        mw = p.metaworld
+        assert mw.plan_button.disabled and mw.run_button.disabled  # nothing to plan before an episode
+        mw.task.value, mw.camera.value, mw.seed.value = "button-press", "corner", 0
+        assert mw.open()
+        scene = mw.session.scene
+        assert scene.display_rgb.shape == (96, 96, 3) and scene.frame.observation.rgb.shape == (128, 128, 3)
+        assert mw.showing and "Meta-World" in p.episode_md.content and "press the button" in mw.episode_md.content
+
+        assert mw.plan()
+        plan = mw.session.plan
+        assert plan.proposal.skill == "pressing" and "**pressing**" in mw.skill_md.content
+        assert (plan.boxes[0].name, plan.boxes[0].role) == (task_spec("button-press").target, "target")
+        T = plan.proposal.flows_px.shape[1]
+        assert len(mw._images) == T and p.plan_view.n_frames == T  # the flow's frames, and its lifting in 3D
+
+        mw.replans.value = 0
+        assert mw.execute()
+        run = mw.session.run
+        assert run.success and "Success" in mw.verdict_md.content
+        assert run.frames_rgb.shape[1:] == (96, 96, 3) and len(run.frames_rgb) == len(run.frame_steps) > 3
+        assert run.frame_steps[0] == 0 and run.frame_steps[-1] == run.steps and run.plan_steps == [0]
+        assert len(run.hand_world_m) == run.steps + 1
+        assert len(mw._images) == len(run.frames_rgb)
+        # What was shown is what was run: the first plan's subgoals, and the benchmark's own record.
+        assert [g.label for g in run.plans[0].subgoals] == [g.label for g in plan.subgoals]
+        assert np.allclose([g.position_m for g in run.plans[0].subgoals], [g.position_m for g in plan.subgoals])
+        with MetaWorldEnv() as env:
+            rec = run_episode(
+                env, Planner.from_checkpoint(cfg.metaworld_checkpoint), "button-press", 0, "corner",
+                MetaWorldRolloutConfig(replans=0),
+            )  # fmt: skip
+        assert (rec["success"], rec["steps"]) == (run.success, run.steps)
+
+        # A bad choice is refused with what is accepted, and the episode stays.
+        mw.camera.value = "topview"
+        assert not mw.open()
+        assert "corner2" in mw.error_md.content and mw.session.scene is scene
+        # The suite's scene takes the 3D view back before its detections are drawn.
+        assert p.detect(p.session.instruction)
+        assert not mw.showing and p.view.mesh_count > 0
+
+        # Without Meta-World's environment the folder says how to create it.
+        mw.session.close()
+        monkeypatch.setenv("SADIFF_METAWORLD_PYTHON", "/nonexistent/python")
+        mw.camera.value = "corner"
+        assert not mw.open()
+        assert ".venv-mw" in mw.error_md.content

@@ -18,6 +18,7 @@ model's. Nothing here reads the simulator's state but the frame and the success 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -36,7 +37,17 @@ from scenes.metaworld.control import SawyerControlConfig, follow_subgoals
 from scenes.metaworld.protocol import MAX_STEPS
 from scenes.metaworld.tasks import task_spec
 
-__all__ = ["MW_PERCEPTIONS", "MW_FLOWS", "MetaWorldRolloutConfig", "run_episode", "MW_PLANNER"]
+__all__ = [
+    "MW_PERCEPTIONS",
+    "MW_FLOWS",
+    "MW_PLANNER",
+    "MetaWorldPlan",
+    "MetaWorldRolloutConfig",
+    "episode_rng",
+    "perceive",
+    "plan_from_frame",
+    "run_episode",
+]
 
 MW_PERCEPTIONS = ("ground-truth", "noisy")
 """``ground-truth``: boxes and masks from the segmentation (AVDC's); ``noisy``: the suite's
@@ -113,63 +124,136 @@ def _perceive(
     return obs, [replace(boxes[n], phrase=spec.phrases[n], role=r) for n, r in zip(spec.named, roles)]
 
 
+@dataclass(frozen=True)
+class MetaWorldPlan:
+    """One plan of an episode, from one frame.
+
+    Attributes:
+        observation: the frame as the planner saw it (noisy perception's boxes and masks).
+        boxes: the named objects' boxes, target first (model pixels).
+        proposal: skill, skill probabilities and the flow samples (:class:`~sadiff_core.planner.Proposal`).
+        lifted: every sample lifted (:class:`~sadiff_core.lifting.lift.LiftedFlows`; ``best`` is executed).
+        subgoals: the hand's subgoals (:class:`~sadiff_core.actions.hand_subgoals.Subgoal`), world frame.
+        plan_s: seconds from the frame to the subgoals.
+    """
+
+    observation: Observation
+    boxes: list[Box]
+    proposal: object
+    lifted: object
+    subgoals: list
+    plan_s: float
+
+
+def episode_rng(seed: int, cfg: MetaWorldRolloutConfig) -> np.random.Generator:
+    """The perception noise of episode ``seed``: a plan made with a fresh one from the first
+    frame is the plan :func:`run_episode` makes there (the planner samples from a fixed seed)."""
+    return np.random.default_rng([int(seed), cfg.seed_salt, 7])
+
+
+def perceive(
+    obs: Observation, task: str, cfg: MetaWorldRolloutConfig, rng, first: MetaWorldPlan | None = None
+) -> tuple[Observation, list[Box]]:
+    """The frame as the planner sees it and the named objects' boxes, looking up to
+    ``cfg.looks`` times (noisy perception misses objects; the scene is still).
+
+    Raises:
+        PlanningError: the target was not detected in ``cfg.looks`` looks.
+    """
+    spec = task_spec(task)
+    first_seen = None if first is None else (first.observation, first.boxes)
+    for _ in range(cfg.looks):
+        seen = _perceive(obs, spec, cfg, rng, first_seen)
+        if seen is not None:
+            return seen
+    raise PlanningError(f"the {spec.phrases[spec.target]} ({spec.target}) was not detected in {cfg.looks} looks")
+
+
+def plan_from_frame(
+    planner, frame, task: str, cfg: MetaWorldRolloutConfig, rng, first: MetaWorldPlan | None = None, given=None
+) -> MetaWorldPlan:
+    """Perceive ``frame`` (a :class:`~scenes.metaworld.client.Frame`), propose, lift and turn
+    the best lifting into hand subgoals.
+
+    Args:
+        planner: a :class:`~sadiff_core.planner.Planner`, or anything with its ``propose`` and
+            ``lift`` (the studio's shared service).
+        first: the episode's first plan (a reference hidden now keeps its box from there, and
+            it is the planner's earlier frame). given: ``propose`` keywords fixing the skill
+            and flows (the expert's, for ``flows="ground-truth"``).
+    Raises:
+        PlanningError: the target was not detected, or the planner refused.
+    """
+    spec = task_spec(task)
+    obs, boxes = perceive(frame.observation, task, cfg, rng, first)
+    earlier = obs if first is None else first.observation
+    t0 = time.perf_counter()
+    proposal = planner.propose(
+        obs, spec.instruction, spec.objects(), config=cfg.planner, boxes=boxes, earlier=earlier, **(given or {})
+    )
+    lifted = planner.lift(proposal, cfg.planner.lift)
+    goals = hand_subgoals(
+        proposal.skill,
+        proposal.target_points_base_m,
+        lifted.T_base_rel[lifted.best],
+        cfg.hand,
+        is_free=lambda q: seen_free(obs, q),
+        camera_base_m=obs.T_base_cam[:3, 3],
+    )
+    return MetaWorldPlan(obs, boxes, proposal, lifted, goals, time.perf_counter() - t0)
+
+
 def run_episode(
-    env: MetaWorldEnv, planner: Planner, task: str, seed: int, camera: str, cfg: MetaWorldRolloutConfig | None = None
+    env: MetaWorldEnv,
+    planner: Planner,
+    task: str,
+    seed: int,
+    camera: str,
+    cfg: MetaWorldRolloutConfig | None = None,
+    *,
+    on_plan: Callable[[MetaWorldPlan], None] | None = None,
+    on_step: Callable[[dict], None] | None = None,
 ) -> dict:
     """One protocol episode (module docstring). A crash is a failure (AVDC's protocol).
 
+    Args:
+        on_plan: called with each plan before it is executed. on_step: called with every
+            environment step's reply (:meth:`MetaWorldEnv.step`; the studio records its playback
+            there).
     Returns:
         {task, seed, camera, success, steps, error, attempts: [{skill, skill_probs, plan_s,
         steps, success, subgoals_reached, subgoals}]}.
     """
     cfg = cfg or MetaWorldRolloutConfig()
-    spec = task_spec(task)
-    rng = np.random.default_rng([int(seed), cfg.seed_salt, 7])
+    rng = episode_rng(seed, cfg)
     rec = {"task": task, "seed": int(seed), "camera": camera, "success": False, "steps": 0, "error": "", "attempts": []}
     try:
-        given = {}
+        given = None
         if cfg.flows == "ground-truth":
             demo = record_metaworld_demo(
                 env, task, seed, camera, DemoConfig(width_px=cfg.size_px, height_px=cfg.size_px)
             )
-            given = {"flows_px": demo.flow_px[None], "skill": spec.skill}
+            given = {"flows_px": demo.flow_px[None], "skill": task_spec(task).skill}
         frame = env.reset(task, seed, camera, cfg.size_px, cfg.size_px)
         first = None
         for _ in range(1 + cfg.replans):
-            seen = None
-            for _ in range(cfg.looks):
-                seen = _perceive(frame.observation, spec, cfg, rng, first)
-                if seen is not None:
-                    break
-            if seen is None:
-                rec["error"] = f"the {spec.phrases[spec.target]} ({spec.target}) was not detected in {cfg.looks} looks"
-                break
-            obs, boxes = seen
-            first = first or seen
-            t0 = time.perf_counter()
-            proposal = planner.propose(
-                obs, spec.instruction, spec.objects(), config=cfg.planner, boxes=boxes, earlier=first[0], **given
+            plan = plan_from_frame(planner, frame, task, cfg, rng, first, given)
+            first = first or plan
+            if on_plan is not None:
+                on_plan(plan)
+            out = follow_subgoals(
+                env, plan.subgoals, frame.hand_world_m, max_steps=MAX_STEPS, cfg=cfg.control, on_step=on_step
             )
-            lifted = planner.lift(proposal, cfg.planner.lift)
-            goals = hand_subgoals(
-                proposal.skill,
-                proposal.target_points_base_m,
-                lifted.T_base_rel[lifted.best],
-                cfg.hand,
-                is_free=lambda q, o=obs: seen_free(o, q),
-                camera_base_m=obs.T_base_cam[:3, 3],
-            )
-            plan_s = time.perf_counter() - t0
-            out = follow_subgoals(env, goals, frame.hand_world_m, max_steps=MAX_STEPS, cfg=cfg.control)
+            proposal = plan.proposal
             rec["attempts"].append(
                 {
                     "skill": proposal.skill,
                     "skill_probs": {k: round(float(v), 4) for k, v in proposal.skill_probs.items()},
-                    "plan_s": round(plan_s, 3),
+                    "plan_s": round(plan.plan_s, 3),
                     "steps": int(out["steps"]),
                     "success": bool(out["success"]),
                     "subgoals_reached": int(sum(out["reached"])),
-                    "subgoals": len(goals),
+                    "subgoals": len(plan.subgoals),
                 }
             )
             rec["success"], rec["steps"] = bool(out["success"]), max(rec["steps"], int(out["steps"]))

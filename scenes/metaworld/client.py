@@ -118,6 +118,11 @@ class MetaWorldEnv:
     def frame(self) -> Frame:
         return Frame.from_reply(self._ask("frame"))
 
+    def rgb(self, width_px: int, height_px: int) -> np.ndarray:
+        """(height_px, width_px, 3) uint8: the camera's colour image alone (a playback's frame;
+        cheaper than :meth:`frame`, which renders depth and segmentation too)."""
+        return self._ask("rgb", width_px=int(width_px), height_px=int(height_px))["rgb"]
+
     def expert(self, max_steps: int = MAX_STEPS, frame_every: int = 0, frame_steps=None) -> dict:
         """The scripted expert run on from here: {success, steps, frames: [Frame], tracks: {body:
         (n, 4, 4) T_world_body at each step}}; frames every ``frame_every`` steps, or at the step

@@ -9,6 +9,7 @@ at its stop, a door at its hinge limit), or at its step budget.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,11 +49,13 @@ def follow_subgoals(
     *,
     max_steps: int = MAX_STEPS,
     cfg: SawyerControlConfig | None = None,
+    on_step: Callable[[dict], None] | None = None,
 ) -> dict:
     """Drive the hand through ``subgoals`` from ``hand_world_m`` (3,), stopping at success or
     when the episode has taken ``max_steps`` steps in all. A subgoal is anything with
     ``position_m`` (3,), ``grip``, ``tolerance_m`` and ``hold_steps``
     (:class:`sadiff_core.actions.hand_subgoals.Subgoal`; the simulator does not import the method).
+    ``on_step`` is called with every step's reply (:meth:`MetaWorldEnv.step`).
 
     Returns:
         {success, steps (the episode's), reached: [bool per subgoal tried], hand_world_m (K, 3)
@@ -66,6 +69,8 @@ def follow_subgoals(
         nonlocal hand
         a = np.r_[np.clip(cfg.gain * (goal.position_m - hand), -1.0, 1.0), goal.grip]
         r = env.step(a)
+        if on_step is not None:
+            on_step(r)
         hand = np.asarray(r["hand_world_m"], float)
         out["hand_world_m"].append(hand)
         out["grip"].append(goal.grip)

@@ -12,6 +12,7 @@ Requests (``op``):
 | ``reset`` | task, seed, camera[, width_px, height_px] | the first :func:`frame` and ``{"steps": 0}`` |
 | ``step`` | action (4,), want_frame | ``{success, steps, reward, truncated, hand_world_m[, frame]}`` |
 | ``frame`` | | :func:`frame` of the current state |
+| ``rgb`` | width_px, height_px | ``{"rgb": (H, W, 3) uint8}``: the camera's colour image alone, at any size (a playback's) |
 | ``expert`` | max_steps, frame_every, frame_steps | the expert run on from here: {success, steps, frames, tracks} |
 | ``close`` | | ``{}``, and the worker exits |
 
@@ -48,6 +49,7 @@ class Worker:
         self.task = ""
         self.camera = ""
         self.renderer = None
+        self.view_renderers: dict[tuple[int, int], object] = {}  # (width, height) → renderer of rgb()
         self.obs = None
         self.steps = 0
         self.success = False
@@ -130,6 +132,22 @@ class Worker:
             "tracks": {n: np.asarray(v, np.float32) for n, v in tracks.items()} if record else {},
         }
 
+    def rgb(self, width_px: int, height_px: int) -> dict:
+        """The camera's colour image alone at ``width_px`` × ``height_px`` (rotated as :meth:`frame`'s)."""
+        import mujoco
+
+        env = self._env()
+        size = (int(width_px), int(height_px))
+        if not (16 <= size[0] <= 1280 and 16 <= size[1] <= 960):
+            raise ValueError(f"image size must lie in 16…1280 × 16…960 pixels, got {width_px} × {height_px}")
+        r = self.view_renderers.get(size)
+        if r is None:
+            env.model.vis.global_.offwidth = max(env.model.vis.global_.offwidth, size[0])
+            env.model.vis.global_.offheight = max(env.model.vis.global_.offheight, size[1])
+            r = self.view_renderers[size] = mujoco.Renderer(env.model, size[1], size[0])
+        r.update_scene(env.data, camera=self.camera)
+        return {"rgb": np.ascontiguousarray(r.render()[::-1, ::-1])}
+
     def frame(self) -> dict:
         import mujoco
 
@@ -196,8 +214,10 @@ class Worker:
             tracks[n].append(T)
 
     def close_env(self) -> None:
-        if self.renderer is not None:
-            self.renderer.close()
+        for r in [self.renderer, *self.view_renderers.values()]:
+            if r is not None:
+                r.close()
+        self.view_renderers = {}
         if self.env is not None:
             self.env.close()
         self.env = self.renderer = None
@@ -206,7 +226,13 @@ class Worker:
 def serve(inp, out) -> None:
     """Answer pickled requests from ``inp`` on ``out`` until ``close`` or the end of ``inp``."""
     worker = Worker()
-    ops = {"reset": worker.reset, "step": worker.step, "frame": worker.frame, "expert": worker.expert}
+    ops = {
+        "reset": worker.reset,
+        "step": worker.step,
+        "frame": worker.frame,
+        "rgb": worker.rgb,
+        "expert": worker.expert,
+    }
     while True:
         try:
             req = pickle.load(inp)
