@@ -264,3 +264,11 @@ def test_the_studio_opens_plans_and_runs_a_metaworld_episode_as_the_benchmark_do
         mw.camera.value = "corner"
         assert not mw.open()
         assert ".venv-mw" in mw.error_md.content
+
+
+def test_avdcs_per_task_rows_average_to_its_published_overall_figures():
+    from scenes.metaworld.protocol import AVDC_OVERALL, AVDC_TASKS
+
+    for name, row in AVDC_TASKS.items():
+        assert list(row) == list(TASKS)
+        assert round(float(np.mean(list(row.values()))), 1) == AVDC_OVERALL[name], name

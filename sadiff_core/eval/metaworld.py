@@ -33,7 +33,7 @@ import numpy as np
 from sadiff_core.data.cli import parse_seeds
 from sadiff_core.eval.metaworld_rollout import MW_FLOWS, MW_PERCEPTIONS
 from scenes.metaworld.client import MetaWorldEnv, MetaWorldError, map_in_workers
-from scenes.metaworld.protocol import AVDC_OVERALL, CAMERAS, EVAL_SEEDS, MAX_STEPS, TASKS, wilson_interval
+from scenes.metaworld.protocol import AVDC_OVERALL, AVDC_TASKS, CAMERAS, EVAL_SEEDS, MAX_STEPS, TASKS, wilson_interval
 
 __all__ = ["main", "run_experts"]
 
@@ -137,21 +137,33 @@ def run_eval(checkpoint: Path, tasks, cameras, seeds, cfg, workers: int = 1, pro
 
 
 def _eval_markdown(result: dict, experts: dict | None, replans: int) -> str:
-    head = "| task | success | 95 % Wilson | " + " | ".join(next(iter(result["tasks"].values()))["cameras"]) + " |"
+    """The per-task table beside AVDC's same-protocol row (with replanning or without), and
+    which tasks fall short of AVDC's."""
+    name = "AVDC (full, up to 5 replans)" if replans > 0 else "AVDC, no replanning"
+    avdc = AVDC_TASKS[name]
+    cams = next(iter(result["tasks"].values()))["cameras"]
+    head = "| task | success | 95 % Wilson | " + " | ".join(cams) + f" | {name} |"
     if experts:
         head += " expert |"
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    short = []
     for task, v in result["tasks"].items():
         lo, hi = v["wilson95"]
         row = f"| {task} | {100 * v['rate']:.1f} % | {100 * lo:.1f}–{100 * hi:.1f} | "
-        row += " | ".join(f"{100 * r:.0f} %" for r in v["cameras"].values()) + " |"
+        row += " | ".join(f"{100 * r:.0f} %" for r in v["cameras"].values()) + f" | {avdc[task]:.1f} % |"
+        if 100 * v["rate"] < avdc[task]:
+            short.append(task)
         if experts:
             row += f" {100 * experts['tasks'][task]['rate']:.0f} % |"
         lines.append(row)
     lo, hi = result["overall_wilson95"]
-    lines.append(f"| **overall** | **{100 * result['overall']:.1f} %** | {100 * lo:.1f}–{100 * hi:.1f} | |")
-    name = "AVDC (full, up to 5 replans)" if replans > 0 else "AVDC, no replanning"
-    lines.append(f"\n{name}, as published (overall): {AVDC_OVERALL[name]:.1f} %.")
+    lines.append(
+        f"| **overall** | **{100 * result['overall']:.1f} %** | {100 * lo:.1f}–{100 * hi:.1f} | "
+        + " | " * len(cams)
+        + f"{AVDC_OVERALL[name]:.1f} % |"
+    )
+    verdict = f"below AVDC's on {', '.join(short)}" if short else "every task at or above AVDC's"
+    lines.append(f"\n{name}: AVDC's Table 1, as published. Here: {verdict}.")
     return "\n".join(lines)
 
 

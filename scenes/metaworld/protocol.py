@@ -24,6 +24,7 @@ __all__ = [
     "FRAME_WIDTH_PX",
     "FRAME_HEIGHT_PX",
     "AVDC_OVERALL",
+    "AVDC_TASKS",
     "env_name",
     "policy_name",
     "wilson_interval",
@@ -59,6 +60,15 @@ AVDC_OVERALL = {
     "AVDC, 10-step DDIM": 37.5,
 }
 """Overall success (%) as AVDC reports it (Meta-World v2 on mujoco-py; its table and appendix)."""
+
+AVDC_TASKS = {
+    "AVDC, no replanning": dict(zip(TASKS, (30.7, 28.0, 21.3, 8.0, 34.7, 17.3, 12.0, 17.3, 41.3, 0.0, 5.3))),
+    "AVDC (full, up to 5 replans)": dict(zip(TASKS, (72.0, 89.3, 37.3, 18.7, 60.0, 24.0, 53.3, 24.0, 81.3, 8.0, 6.7))),
+}
+"""Per-task success (%) of AVDC's two rows, from its Table 1 (Ko et al., "Learning to Act from
+Actionless Videos through Dense Correspondences", arXiv:2310.08576), in :data:`TASKS`' order.
+Quoted, not re-read here (the paper cannot be downloaded on these machines); each row's mean
+is its published overall figure in :data:`AVDC_OVERALL` (``test_metaworld`` checks that)."""
 
 
 def env_name(task: str) -> str:
