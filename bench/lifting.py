@@ -1,9 +1,12 @@
 """The lifting benchmark (``sadiff-bench lifting``): speed against the scipy loop, agreement, accuracy.
 
-1. **Speed** on the same inputs: our batched solver (one call for all T frames) against a loop
-   of ``scipy.optimize.least_squares(method="lm")`` per frame, both solving the plain problem
+1. **Speed** on the same inputs: our batched solver (one call for all T frames) against loops
+   of one call per frame of ``cv2.solvePnP(SOLVEPNP_ITERATIVE)`` and of
+   ``scipy.optimize.least_squares(method="lm")`` (tight tolerances, scipy's defaults, and the
+   defaults with an analytic Jacobian: :data:`REFERENCES`), all solving the plain problem
    (λ = 0, no robust loss, from identity): the synthetic T = 32, N = 256 near-planar patch of
-   DESIGN.md, and the ground-truth flows of held-out demos. Median ms of each and the ratio.
+   DESIGN.md, and the ground-truth flows of held-out demos. Median ms of each and the ratios,
+   all measured in the same run.
    Our default settings (Huber loss, prior at λ = 1) are timed too.
 2. **Agreement** on the demos: the largest translation (mm) and rotation (deg) difference of
    any frame from ``cv2.solvePnP(SOLVEPNP_ITERATIVE)`` and from the scipy solution.
@@ -29,6 +32,13 @@ __all__ = ["LiftBenchConfig", "run_lifting_bench", "format_lifting_bench"]
 PLAIN = LiftConfig(huber_px=None, neighbour_passes=0)
 #: The same with our neighbour restarts (which can leave the references' local minima).
 RESTARTS = LiftConfig(huber_px=None)
+#: The per-frame references timed against ours, each one call per frame from identity.
+REFERENCES = {
+    "cv2.solvePnP(ITERATIVE)": fit_solvepnp,
+    "scipy LM, tight tolerances": fit_scipy_lm,
+    "scipy LM, default tolerances": lambda X, f, K: fit_scipy_lm(X, f, K, tight=False),
+    "scipy LM, defaults, analytic Jacobian": lambda X, f, K: fit_scipy_lm(X, f, K, tight=False, analytic=True),
+}
 
 
 @dataclass(frozen=True)
@@ -160,17 +170,21 @@ def run_lifting_bench(cfg: LiftBenchConfig, progress: bool = True) -> dict:
     from sadiff_core.lifting.templates import SkillTemplates
 
     result: dict = {"config": {k: v for k, v in cfg.__dict__.items() if k != "extra"}}
-    # 1. speed, synthetic
+    # 1. speed, synthetic: ours and every reference on the same problem, in this one run
     X, uv, K = synthetic_problem()
     ours = _median_ms(lambda: fit_rigid_motion(X, uv, K, config=PLAIN), cfg.repeats)
-    ref = _median_ms(lambda: [fit_scipy_lm(X, f, K) for f in uv], max(1, cfg.repeats // 2))
+    refs = {
+        name: _median_ms(lambda fit=fit: [fit(X, f, K) for f in uv], cfg.repeats) for name, fit in REFERENCES.items()
+    }
     agree = _pose_diff(fit_rigid_motion(X, uv, K, config=PLAIN).T_cam, np.stack([fit_scipy_lm(X, f, K) for f in uv]))
     result["synthetic"] = {
         "T": 32,
         "N": 256,
         "ours_ms": ours,
-        "scipy_loop_ms": ref,
-        "ratio": ref / ours,
+        "references_ms": refs,
+        "ratios": {name: ms / ours for name, ms in refs.items()},
+        "scipy_loop_ms": refs["scipy LM, tight tolerances"],
+        "ratio": refs["scipy LM, tight tolerances"] / ours,
         "vs_scipy_mm": 1e3 * agree[0],
         "vs_scipy_deg": agree[1],
     }
@@ -184,7 +198,11 @@ def run_lifting_bench(cfg: LiftBenchConfig, progress: bool = True) -> dict:
         w = np.broadcast_to(ok.astype(float), f.shape[:2]).copy()
         t_ours = _median_ms(lambda: fit_rigid_motion(Xp, f, K, weights=w, config=PLAIN), cfg.repeats)
         t_restarts = _median_ms(lambda: fit_rigid_motion(Xp, f, K, weights=w, config=RESTARTS), cfg.repeats)
-        t_ref = _median_ms(lambda: [fit_scipy_lm(Xp[ok], ft[ok], K) for ft in f], 1)
+        t_refs = {
+            name: _median_ms(lambda fit=fit: [fit(Xp[ok], ft[ok], K) for ft in f], 1)
+            for name, fit in REFERENCES.items()
+        }
+        t_ref = t_refs["scipy LM, tight tolerances"]
         t_default = _median_ms(
             lambda: lift_flows(
                 p["obs"],
@@ -213,6 +231,7 @@ def run_lifting_bench(cfg: LiftBenchConfig, progress: bool = True) -> dict:
                 "skill": p["skill"],
                 "ours_ms": t_ours,
                 "scipy_loop_ms": t_ref,
+                "references_ms": t_refs,
                 "default_ms": t_default,
                 "restarts_ms": t_restarts,
                 "frames_moved_by_restarts": int(moved.sum()),
@@ -229,6 +248,10 @@ def run_lifting_bench(cfg: LiftBenchConfig, progress: bool = True) -> dict:
         "ours_ms_median": float(np.median(o)),
         "scipy_loop_ms_median": float(np.median(r)),
         "ratio_median": float(np.median(r / o)),
+        "references_ms_median": {n: float(np.median([x["references_ms"][n] for x in rows])) for n in REFERENCES},
+        "ratios_median": {
+            n: float(np.median([x["references_ms"][n] / x["ours_ms"] for x in rows])) for n in REFERENCES
+        },
         "default_ms_median": float(np.median([x["default_ms"] for x in rows])),
         "restarts_ms_median": float(np.median([x["restarts_ms"] for x in rows])),
         "frames_moved_by_restarts": int(sum(x["frames_moved_by_restarts"] for x in rows)),
@@ -316,11 +339,15 @@ def format_lifting_bench(r: dict) -> str:
     lines = [
         "### Speed (λ = 0, plain least squares, from identity; median ms per T = 32-frame flow)",
         "",
-        "| inputs | ours | scipy LM loop | ratio |",
-        "|---|---|---|---|",
-        f"| synthetic near-planar patch, N = 256 | {s['ours_ms']:.1f} | {s['scipy_loop_ms']:.1f} | {s['ratio']:.1f}× |",
-        f"| ground-truth flows of {d['n']} held-out demos, N = 256 | {d['ours_ms_median']:.1f} | {d['scipy_loop_ms_median']:.1f} | "
-        f"{d['ratio_median']:.1f}× |",
+        "| solver (one call per frame unless ours) | synthetic near-planar patch, N = 256 | ratio | "
+        f"ground-truth flows of {d['n']} held-out demos | ratio (median) |",
+        "|---|---|---|---|---|",
+        f"| ours (batched LM, all frames in one call) | {s['ours_ms']:.1f} | 1× | {d['ours_ms_median']:.1f} | 1× |",
+        *(
+            f"| {n} loop | {s['references_ms'][n]:.1f} | {s['ratios'][n]:.1f}× | {d['references_ms_median'][n]:.1f} | "
+            f"{d['ratios_median'][n]:.1f}× |"
+            for n in REFERENCES
+        ),
         "",
         f"With neighbour restarts: {d['restarts_ms_median']:.1f} ms median; they moved {d['frames_moved_by_restarts']} of "
         f"{d['frames']} frames out of the from-identity minimum (by > 1 mm). Default settings (Huber, restarts, prior at "

@@ -10,7 +10,9 @@ On held-out demos (a store generated from seeds the training set never used):
   distance) and FDE (the same on the last frame) — for every model and for the zero-motion
   baseline (every point stays where it starts). Every flow starts from the demo's keypoints
   (the grid on the target's first-frame mask, as the studio computes them);
-- sampling latency of the full model for DDIM steps 5/10/20/50 at batch 1 and 8.
+- sampling latency of the full model for DDIM steps 5/10/20/50 at batch 1 and 8;
+- the samplers (DDIM, DPM-Solver++) at several step counts, for the full model: ADE, FDE and
+  the latency of one plan's sampling (one scene, K = 4 samples), in the same run.
 """
 
 from __future__ import annotations
@@ -47,7 +49,8 @@ class BenchConfig:
     model, used for latency). steps: DDIM steps for the flow error. seed: sampling seed.
     batch: demos per sampling batch. latency_steps, latency_batches: the latency grid.
     latency_repeats: timed repeats per cell (after one warm-up). adaptation_per_pair: demos per
-    adaptation pair. threads: torch threads (0 = default).
+    adaptation pair. threads: torch threads (0 = default). sampler_grid: (sampler, steps)
+    pairs compared on the full model. plan_samples: K of the sampler rows' plan latency.
     """
 
     data: str
@@ -60,6 +63,8 @@ class BenchConfig:
     latency_repeats: int = 3
     adaptation_per_pair: int = 10
     threads: int = 0
+    sampler_grid: tuple[tuple[str, int], ...] = (("ddim", 10), ("ddim", 20), ("dpm++", 4), ("dpm++", 5), ("dpm++", 6))
+    plan_samples: int = 4
 
 
 def flow_errors(pred_px: np.ndarray, gt_px: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -100,7 +105,6 @@ def _latency(gen: FlowGenerator, data: FlowData, cfg: BenchConfig) -> dict:
 
 def run_model_bench(cfg: BenchConfig, progress: bool = True) -> dict:
     """Run the benchmark; returns the JSON-able result table."""
-    from tqdm import tqdm
 
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
@@ -124,23 +128,7 @@ def run_model_bench(cfg: BenchConfig, progress: bool = True) -> dict:
     result["zero_motion"] = {"ade_px": _summary(ade0, skill_names), "fde_px": _summary(fde0, skill_names)}
 
     for name, gen in gens.items():
-        preds, correct = [], []
-        for lo in tqdm(range(0, len(data), cfg.batch), desc=f"flows {name}", disable=not progress):
-            idx = np.arange(lo, min(lo + cfg.batch, len(data)))
-            b = data.batch(idx, gen.text)
-            out = gen.sample_batch(
-                b.rgb,
-                [data.instructions[i] for i in idx],
-                b.boxes_xyxy_px,
-                b.box_mask,
-                data.flow_px[idx, 0],
-                steps=cfg.steps,
-                seed=cfg.seed + lo,
-            )
-            preds.append(out["flows_px"][:, 0])
-            if out["skill_probs"] is not None:
-                correct += [gen.skills[int(np.argmax(p))] == skill_names[i] for p, i in zip(out["skill_probs"], idx)]
-        ade, fde = flow_errors(np.concatenate(preds), data.flow_px)
+        ade, fde, correct = _flow_errors_of(gen, data, skill_names, cfg, "ddim", cfg.steps, progress, name)
         entry = {
             "ablation": gen.model.cfg.ablation,
             "ade_px": _summary(ade, skill_names),
@@ -152,7 +140,57 @@ def run_model_bench(cfg: BenchConfig, progress: bool = True) -> dict:
         result["models"][name] = entry
     result["latency_ms"] = _latency(first, data, cfg)
     result["latency_ms"]["threads"] = torch.get_num_threads()
+    result["samplers"] = _samplers(first, data, skill_names, cfg, progress)
     return result
+
+
+def _flow_errors_of(gen, data, skill_names, cfg, sampler: str, steps: int, progress: bool, label: str):
+    """Per-demo ADE, FDE (one sample each, the benchmark's seeds) and the skill read right."""
+    from tqdm import tqdm
+
+    preds, correct = [], []
+    for lo in tqdm(range(0, len(data), cfg.batch), desc=f"flows {label}", disable=not progress):
+        idx = np.arange(lo, min(lo + cfg.batch, len(data)))
+        b = data.batch(idx, gen.text)
+        out = gen.sample_batch(
+            b.rgb,
+            [data.instructions[i] for i in idx],
+            b.boxes_xyxy_px,
+            b.box_mask,
+            data.flow_px[idx, 0],
+            steps=steps,
+            seed=cfg.seed + lo,
+            sampler=sampler,
+        )
+        preds.append(out["flows_px"][:, 0])
+        if out["skill_probs"] is not None:
+            correct += [gen.skills[int(np.argmax(p))] == skill_names[i] for p, i in zip(out["skill_probs"], idx)]
+    ade, fde = flow_errors(np.concatenate(preds), data.flow_px)
+    return ade, fde, correct
+
+
+def _samplers(gen, data, skill_names, cfg, progress: bool) -> dict:
+    """Each (sampler, steps) of ``cfg.sampler_grid``: ADE, FDE and one plan's sampling latency."""
+    out = {}
+    b = data.batch(np.arange(1), gen.text)
+    args = (b.rgb, [data.instructions[0]], b.boxes_xyxy_px, b.box_mask, data.flow_px[:1, 0])
+    for sampler, steps in cfg.sampler_grid:
+        ade, fde, _ = _flow_errors_of(gen, data, skill_names, cfg, sampler, steps, progress, f"{sampler} {steps}")
+        gen.sample_batch(*args, n_samples=cfg.plan_samples, steps=steps, sampler=sampler)
+        ts = []
+        for r in range(cfg.latency_repeats):
+            t0 = time.perf_counter()
+            gen.sample_batch(*args, n_samples=cfg.plan_samples, steps=steps, seed=r, sampler=sampler)
+            ts.append(time.perf_counter() - t0)
+        out[f"{sampler} {steps}"] = {
+            "sampler": sampler,
+            "steps": steps,
+            "ade_px": _summary(ade, skill_names),
+            "fde_px": _summary(fde, skill_names),
+            "plan_sampling_ms": round(1000 * float(np.median(ts)), 1),
+            "plan_samples": cfg.plan_samples,
+        }
+    return out
 
 
 def _adaptation(gen: FlowGenerator, data: FlowData, skill_names: list[str], cfg: BenchConfig) -> dict:
@@ -192,6 +230,17 @@ def format_bench(r: dict) -> str:
     lines += ["", "| DDIM steps | " + " | ".join(f"batch {b}" for b in batches) + " |", "|---|" + "---|" * len(batches)]
     for s in steps:
         lines.append(f"| {s} | " + " | ".join(f"{lat[f'steps{s}_batch{b}_ms']:.0f} ms" for b in batches) + " |")
+    if r.get("samplers"):
+        k = next(iter(r["samplers"].values()))["plan_samples"]
+        lines += [
+            "",
+            f"| sampler, steps (full model) | ADE px | FDE px | one plan's sampling (K = {k}) |",
+            "|---|---|---|---|",
+        ]
+        for name, e in r["samplers"].items():
+            lines.append(
+                f"| {name} | {e['ade_px']['mean']:.2f} | {e['fde_px']['mean']:.2f} | {e['plan_sampling_ms']:.0f} ms |"
+            )
     return "\n".join(lines)
 
 

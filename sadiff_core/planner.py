@@ -101,7 +101,8 @@ class PlannerConfig:
     """Settings of one planning call.
 
     Attributes:
-        n_samples: flow samples K (the best-lifting one is executed). steps: DDIM steps.
+        n_samples: flow samples K (the best-lifting one is executed). steps: sampler steps.
+        sampler: the diffusion sampler, one of :data:`~sadiff_core.model.pipeline.SAMPLERS`.
         fallback: when the best-lifting sample's motion is infeasible (the arm cannot follow
             it), plan the next-best sample's, in score order, up to all K; the plan records the
             sample it executes in ``best``. A motion that runs but leaves something out (its
@@ -137,6 +138,7 @@ class PlannerConfig:
 
     n_samples: int = 4
     steps: int = 10
+    sampler: str = "ddim"
     fallback: bool = True
     check_skill: bool = True
     check_fit: bool = True
@@ -505,6 +507,7 @@ class Planner:
                 model_boxes,
                 n_samples=cfg.n_samples,
                 steps=cfg.steps,
+                sampler=cfg.sampler,
                 seed=cfg.seed,
                 return_intermediates=cfg.return_intermediates,
                 guidance_scale=cfg.guidance_scale,

@@ -232,3 +232,42 @@ def test_templates_from_demos_and_lifting_ground_truth_flows_recovers_the_object
     c0 = lifted.centroid_base_m[0, 0]
     truth = np.einsum("tij,j->ti", rel[:, :3, :3], c0) + rel[:, :3, 3]
     assert np.abs(lifted.centroid_base_m[0] - truth).max() < 0.005
+
+
+@pytest.mark.parametrize("huber_px", [None, 2.0])
+def test_the_compiled_normal_equations_match_numpys(huber_px):
+    """The solver's compiled pass gives numpy's cost, JᵀWJ, JᵀWr and sums, with points behind
+    the camera, points of weight 0 and residuals on both sides of the Huber corner."""
+    from scipy.spatial.transform import Rotation
+
+    from sadiff_core.lifting.normal_equations import normal_equations, normal_equations_numpy
+
+    rng = np.random.default_rng(3)
+    B, N = 5, 40
+    d = rng.normal(0, 0.05, (B, N, 3))
+    centre = np.c_[rng.normal(0, 0.1, (B, 2)), rng.uniform(0.5, 1.0, B)]
+    centre[0, 2] = 0.02  # this problem's points straddle the camera plane
+    w = rng.uniform(0, 1, (B, N)) * (rng.random((B, N)) > 0.2)
+    uv = rng.uniform(0, 128, (B, N, 2))
+    R = Rotation.from_rotvec(rng.normal(0, 0.4, (B, 3))).as_matrix()
+    K = np.array([[110.0, 0, 64], [0, 115.0, 60], [0, 0, 1]])
+    args = (d, centre, w, uv, R, K, 1e-3, huber_px, 1e6)
+    fast, ref = normal_equations(*args), normal_equations_numpy(*args)
+    assert np.any(d[0, :, 2] + centre[0, 2] <= 1e-3)  # some points are behind the camera
+    for a, b in zip(fast, ref):
+        np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-8)
+
+
+def test_the_scipy_reference_with_an_analytic_jacobian_finds_the_same_pose():
+    """The analytic-Jacobian loop stops where scipy's finite differences do at the default
+    tolerances, and both within 0.1 mm of the tight-tolerance solution."""
+    from bench.lifting import synthetic_problem
+    from sadiff_core.lifting.reference import fit_scipy_lm
+
+    X, uv, K = synthetic_problem(T=4)
+    for f in uv:
+        tight = fit_scipy_lm(X, f, K)
+        fd = fit_scipy_lm(X, f, K, tight=False)
+        jac = fit_scipy_lm(X, f, K, tight=False, analytic=True)
+        assert np.abs(fd - jac).max() < 1e-6
+        assert np.linalg.norm(tight[:3, 3] - jac[:3, 3]) < 1e-4 and np.abs(tight[:3, :3] - jac[:3, :3]).max() < 1e-4

@@ -58,7 +58,7 @@ class EvalConfig:
             instructed skill's wording on that task's scenes.
         wordings: "template" (the episode's own), "paraphrase" (the language benchmark's TEST
             wordings of each task, cycled) or "paraphrase-tune" (its TUNE wordings: for development).
-        flows: "model" or "ground_truth". lam, use_prior: the prior. n_samples, steps: sampling.
+        flows: "model" or "ground_truth". lam, use_prior: the prior. n_samples, steps, sampler: sampling.
         workers: processes. skills: restrict to these skills.
         replans: closed loop: re-plan from a new observation up to this many times where the
             goal is not seen met (0 = single shot, the paper's protocol; see
@@ -83,6 +83,7 @@ class EvalConfig:
     use_prior: bool = True
     n_samples: int = 4
     steps: int = 10
+    sampler: str = "ddim"
     workers: int = 2
     skills: tuple[str, ...] | None = None
     wordings: str = "template"
@@ -160,6 +161,7 @@ def build_specs(cfg: EvalConfig) -> list[RolloutSpec]:
         use_prior=cfg.use_prior,
         n_samples=cfg.n_samples,
         steps=cfg.steps,
+        sampler=cfg.sampler,
         replans=cfg.replans,
         diagnose=cfg.diagnose,
         strips_dir=cfg.strips_dir,
@@ -331,6 +333,7 @@ def summarise(cfg: EvalConfig, records: list[dict], wall_s: float) -> dict:
         "use_prior": cfg.use_prior,
         "n_samples": cfg.n_samples,
         "steps": cfg.steps,
+        "sampler": cfg.sampler,
         "checkpoints": ckpts,
         "timing": timing,
         "wall_s": wall_s,

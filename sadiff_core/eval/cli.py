@@ -13,6 +13,8 @@ import json
 import sys
 from pathlib import Path
 
+from sadiff_core.model.config import SAMPLERS
+
 __all__ = ["main", "build_parser"]
 
 REPO = Path(__file__).resolve().parents[2]
@@ -96,7 +98,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--samples", type=int, default=4, help="flow samples per plan; the best-lifting one runs (default 4)"
     )
-    p.add_argument("--steps", type=int, default=10, help="DDIM steps (default 10)")
+    p.add_argument("--steps", type=int, default=10, help="sampler steps (default 10)")
+    p.add_argument(
+        "--sampler", choices=SAMPLERS, default="ddim", help="diffusion sampler: DDIM (default) or DPM-Solver++"
+    )
     p.add_argument("--skills", nargs="+", default=None, help="only these skills")
     p.add_argument("--workers", type=int, default=2, help="rollout processes (default 2)")
     p.add_argument("--json", type=Path, default=None, help="write the results (with every rollout) as JSON here")
@@ -192,6 +197,7 @@ def main(argv: list[str] | None = None) -> int:
             use_prior=not args.no_prior,
             n_samples=args.samples,
             steps=args.steps,
+            sampler=args.sampler,
             workers=args.workers,
             wordings=args.wordings,
             skills=tuple(args.skills) if args.skills else None,

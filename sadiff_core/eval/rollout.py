@@ -28,7 +28,7 @@ class RolloutSpec:
             :func:`reached_reference`.
         checkpoint: the flow model. flows: "model" or "ground_truth" (the oracle's flow for this
             seed through the same lifting and execution: an upper bound on the flow stage).
-        lam, use_prior: the prior. n_samples, steps: sampling. label: the row this rollout counts in.
+        lam, use_prior: the prior. n_samples, steps, sampler: sampling. label: the row this rollout counts in.
         skill: force this skill ("" = the classifier's); a model without skill tokens has no
             classifier, and its ablation rollouts are given the task's own skill.
         replans: after a plan whose goal is not seen met, plan again from the new observation,
@@ -60,6 +60,7 @@ class RolloutSpec:
     use_prior: bool = True
     n_samples: int = 4
     steps: int = 10
+    sampler: str = "ddim"
     label: str = ""
     skill: str = ""
     template: str = ""
@@ -183,6 +184,7 @@ def run_rollout(spec: RolloutSpec) -> dict:
                 cfg = PlannerConfig(
                     n_samples=spec.n_samples,
                     steps=spec.steps,
+                    sampler=spec.sampler,
                     seed=spec.seed + REPLAN_SEED_STRIDE * attempt,
                     check_fit=False,
                     lift=LiftSettings(lam=spec.lam, use_prior=spec.use_prior),

@@ -25,8 +25,8 @@ Jacobian of SO(3).
 Why our own solver rather than a library's: ``scipy.optimize.least_squares`` and OpenCV's
 ``solvePnP`` solve one frame per call (a Python loop over T × samples, ~100 ms per plan),
 neither takes the prior term, and ``solvePnP`` has no robust loss. Here all frames and samples
-are one batch: each iteration is a handful of vectorised numpy operations over (B, N) and a
-batched 6 × 6 solve. The tests check it against both references at λ = 0.
+are one batch: each iteration is one compiled pass over the (B, N) points for the normal
+equations (:mod:`sadiff_core.lifting.normal_equations`) and a batched 6 × 6 solve. The tests check it against both references at λ = 0.
 
 Pose parameterisation: q = R (p − c) + c + u, rotation about the first-frame centroid c (so
 rotation and translation are not coupled through the camera's far-away origin); updates are
@@ -40,6 +40,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial.transform import Rotation
+
+from sadiff_core.lifting.normal_equations import normal_equations
 
 __all__ = ["LiftConfig", "LiftResult", "fit_rigid_motion", "LiftError"]
 
@@ -143,6 +145,7 @@ class _Problem:
         lam_R: np.ndarray | None = None,
     ) -> None:
         self.X, self.uv, self.w, self.cfg = X, uv, w, cfg
+        self.K = K
         self.fx, self.fy, self.cx, self.cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
         wsum = np.maximum(w.sum(1), 1e-12)
         self.c = (X * w[..., None]).sum(1) / wsum[:, None]  # (B, 3) weighted first-frame centroid
@@ -177,41 +180,11 @@ class _Problem:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Cost, JᵀWJ (B, 6, 6), JᵀWr (B, 6), sum of squared reprojection residuals, weight sum at (R, u)."""
         cfg = self.cfg
-        rd = self.d @ R.transpose(0, 2, 1)  # R (p − c), (B, N, 3)
-        q = rd + (self.c + u)[:, None]  # (B, N, 3)
-        x, y, z = q[..., 0], q[..., 1], q[..., 2]
-        front = z > cfg.min_depth_m
-        zi = 1.0 / np.where(front, z, 1.0)
-        ru = self.fx * x * zi + self.cx - self.uv[..., 0]
-        rv = self.fy * y * zi + self.cy - self.uv[..., 1]
-        w = np.where(front, self.w, 0.0)
-        e2 = ru * ru + rv * rv
-        if cfg.huber_px is None:
-            rho, irls = e2, w
-        else:
-            e = np.sqrt(e2)
-            big = e > cfg.huber_px
-            rho = np.where(big, 2.0 * cfg.huber_px * e - cfg.huber_px**2, e2)
-            irls = w * np.where(big, cfg.huber_px / np.maximum(e, 1e-12), 1.0)
         # A point pushed behind the camera costs as if it were _BEHIND_PX off; without that,
         # moving the whole object behind the camera would "fit" every point at zero cost.
-        behind = np.where(front, 0.0, self.w)
-        cost = (w * rho).sum(1) + behind.sum(1) * _penalty(cfg.huber_px)
-        # d(u, v)/dq, then dq/dξ = [−[q − c']× | I] for ξ = (ω, v); rows written out (−[d]× has
-        # rows (0, dz, −dy), (−dz, 0, dx), (dy, −dx, 0) for d = q − c').
-        a, cu = self.fx * zi, -self.fx * x * zi * zi
-        b, dv = self.fy * zi, -self.fy * y * zi * zi
-        dx, dy, dz = rd[..., 0], rd[..., 1], rd[..., 2]
-        J = np.empty((*x.shape, 2, 6))
-        J[..., 0, 0], J[..., 0, 1], J[..., 0, 2] = cu * dy, a * dz - cu * dx, -a * dy
-        J[..., 0, 3], J[..., 0, 4], J[..., 0, 5] = a, 0.0, cu
-        J[..., 1, 0], J[..., 1, 1], J[..., 1, 2] = dv * dy - b * dz, -dv * dx, b * dx
-        J[..., 1, 3], J[..., 1, 4], J[..., 1, 5] = 0.0, b, dv
-        J = J.reshape(J.shape[0], -1, 6)  # (B, 2N, 6)
-        r = np.stack([ru, rv], -1).reshape(J.shape[0], -1)  # (B, 2N)
-        JwT = (J.reshape(*x.shape, 2, 6) * irls[..., None, None]).reshape(J.shape).transpose(0, 2, 1)
-        H = JwT @ J
-        g = (JwT @ r[..., None])[..., 0]
+        cost, H, g, sq, wsum = normal_equations(
+            self.d, self.c + u, self.w, self.uv, R, self.K, cfg.min_depth_m, cfg.huber_px, _penalty(cfg.huber_px)
+        )
         if self.prior is not None:
             s = self.prior_scale
             rp = s[:, None] * (self.c + u - self.prior)  # (B, 3); the centroid does not move under ω
@@ -226,7 +199,7 @@ class _Problem:
             Jr = sr[:, None, None] * _so3_left_jacobian_inv(phi)  # d log(Exp(ω) E) / dω at ω = 0
             H[:, :3, :3] += Jr.transpose(0, 2, 1) @ Jr
             g[:, :3] += (Jr.transpose(0, 2, 1) @ rr[..., None])[..., 0]
-        return cost, H, g, (w * e2).sum(1), w.sum(1)
+        return cost, H, g, sq, wsum
 
 
 def fit_rigid_motion(
@@ -461,7 +434,7 @@ class _Subset(_Problem):
     """The problems ``idx`` of a :class:`_Problem` (the active ones of an iteration)."""
 
     def __init__(self, p: _Problem, idx: np.ndarray) -> None:  # noqa: D107 — shares p's arrays
-        self.cfg, self.fx, self.fy, self.cx, self.cy = p.cfg, p.fx, p.fy, p.cx, p.cy
+        self.cfg, self.K, self.fx, self.fy, self.cx, self.cy = p.cfg, p.K, p.fx, p.fy, p.cx, p.cy
         self.X, self.uv, self.w, self.c, self.d = p.X[idx], p.uv[idx], p.w[idx], p.c[idx], p.d[idx]
         self.prior = None if p.prior is None else p.prior[idx]
         if p.prior is not None:

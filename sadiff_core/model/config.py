@@ -10,7 +10,12 @@ from dataclasses import asdict, dataclass, field, fields
 
 from robot.names import SKILLS
 
+SAMPLERS = ("ddim", "dpm++")
+"""The diffusion samplers generation runs (:func:`sadiff_core.model.pipeline.make_sampler`):
+DDIM (η = 0), or DPM-Solver++ (second order)."""
+
 __all__ = [
+    "SAMPLERS",
     "ConfigError",
     "EncoderConfig",
     "FlowAEConfig",

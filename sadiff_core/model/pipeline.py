@@ -1,7 +1,8 @@
 """Inference: ``generate(image, instruction, boxes, …)`` → sampled flows and skill probabilities.
 
 Sampling runs diffusers' DDIMScheduler (η = 0, so a seed fixes the result) over the trained
-DDPM schedule, with optional classifier-free guidance, and decodes the final latents through
+DDPM schedule, or its DPMSolverMultistepScheduler (DPM-Solver++, second order: as good in
+fewer steps; :data:`SAMPLERS`), with optional classifier-free guidance, and decodes the final latents through
 the flow autoencoder. With ``return_intermediates`` every step's current latent is decoded
 too, so a viewer can play the denoising from noise to flow.
 """
@@ -15,9 +16,10 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from diffusers import DDIMScheduler
+from diffusers import DDIMScheduler, DPMSolverMultistepScheduler
 
 from sadiff_core.model.checkpoint import load_checkpoint
+from sadiff_core.model.config import SAMPLERS
 from sadiff_core.model.dataset import boxes_tensor
 from sadiff_core.model.flow_ae import denormalise_flow, normalise_flow
 from sadiff_core.model.sadiff import SADiffModel
@@ -25,7 +27,25 @@ from sadiff_core.model.text import TextEncoder, get_text_encoder
 from sadiff_core.perception.boxes import Box
 from sadiff_core.perception.keypoints import KeypointConfig, KeypointError, grid_keypoints
 
-__all__ = ["GenerationError", "GenerationResult", "FlowGenerator", "DEFAULT_CHECKPOINT"]
+__all__ = ["GenerationError", "GenerationResult", "FlowGenerator", "DEFAULT_CHECKPOINT", "SAMPLERS", "make_sampler"]
+
+
+def make_sampler(name: str, ddpm_config):
+    """A fresh diffusers scheduler ``name`` (one of :data:`SAMPLERS`) over the trained DDPM
+    schedule, with "trailing" timesteps (the first step at pure noise, Lin et al. 2024;
+    diffusers' default "leading" skips the noisiest steps).
+
+    Raises:
+        GenerationError: an unknown sampler.
+    """
+    if name == "ddim":
+        return DDIMScheduler.from_config(ddpm_config, timestep_spacing="trailing")
+    if name == "dpm++":
+        return DPMSolverMultistepScheduler.from_config(
+            ddpm_config, algorithm_type="dpmsolver++", solver_order=2, timestep_spacing="trailing"
+        )
+    raise GenerationError(f"unknown sampler {name!r}; accepted: {', '.join(SAMPLERS)}")
+
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[2] / "checkpoints" / "sadiff_flow"
 
@@ -76,9 +96,6 @@ class FlowGenerator:
         self.model = model.to(device).eval()
         self.text = text or get_text_encoder(model.cfg.encoder.max_text_tokens)
         self.device = torch.device(device)
-        # "trailing" spacing starts at the last training step (pure noise), as it should
-        # (Lin et al. 2024); diffusers' default "leading" skips the noisiest steps.
-        self.scheduler = DDIMScheduler.from_config(model.ddpm.config, timestep_spacing="trailing")
 
     @classmethod
     def from_checkpoint(cls, path: str | Path = DEFAULT_CHECKPOINT, device: str = "cpu") -> "FlowGenerator":
@@ -200,6 +217,7 @@ class FlowGenerator:
         return_intermediates: bool = False,
         guidance_scale: float = 1.0,
         skill: str | None = None,
+        sampler: str = "ddim",
         target: int = 0,
         keypoints_px=None,
         target_mask=None,
@@ -216,6 +234,7 @@ class FlowGenerator:
             return_intermediates: also return every step's decoded sample.
             guidance_scale: classifier-free guidance weight (1 = none).
             skill: force this skill's token instead of the classifier's choice.
+            sampler: one of :data:`SAMPLERS` ("ddim", "dpm++").
             target: index of the target box.
             keypoints_px: (N, 2) first-frame points to track (the flows start exactly there);
                 default: the keypoint grid inside the target box, kept on ``target_mask``
@@ -238,6 +257,8 @@ class FlowGenerator:
             raise GenerationError(f"guidance_scale must be a finite number ≥ 0, got {guidance_scale}")
         if skill is not None and skill not in self.skills:
             raise GenerationError(f"unknown skill {skill!r}; accepted: {', '.join(self.skills)}")
+        if sampler not in SAMPLERS:
+            raise GenerationError(f"unknown sampler {sampler!r}; accepted: {', '.join(SAMPLERS)}")
         if skill is not None and not self.model.cfg.uses_skill_tokens:
             raise GenerationError("this model has no skill tokens (ablation no-skill-tokens): it cannot force a skill")
         rgb = self._check_image(image)
@@ -257,6 +278,7 @@ class FlowGenerator:
             return_intermediates=return_intermediates,
             guidance_scale=guidance_scale,
             skill=None if skill is None else [skill],
+            sampler=sampler,
         )
         probs = (
             {s: float(v) for s, v in zip(self.skills, out["skill_probs"][0])} if out["skill_probs"] is not None else {}
@@ -283,6 +305,7 @@ class FlowGenerator:
         return_intermediates: bool = False,
         guidance_scale: float = 1.0,
         skill: list[str] | None = None,
+        sampler: str = "ddim",
     ) -> dict:
         """Unchecked batched sampling (the benchmark's; :meth:`generate` checks its inputs first).
 
@@ -320,7 +343,7 @@ class FlowGenerator:
 
         gen = torch.Generator(device="cpu").manual_seed(int(seed))
         z = torch.randn((B * n_samples, *m.cfg.flow_ae.latent_shape), generator=gen).to(dev)
-        sched = DDIMScheduler.from_config(self.scheduler.config)
+        sched = make_sampler(sampler, self.model.ddpm.config)
         sched.set_timesteps(steps)
         inter = []
         for t in sched.timesteps:
@@ -330,7 +353,7 @@ class FlowGenerator:
             if guided:
                 e_u, e_c = eps.chunk(2)
                 eps = e_u + guidance_scale * (e_c - e_u)
-            z = sched.step(eps, t, z, eta=0.0).prev_sample
+            z = sched.step(eps, t, z).prev_sample  # DDIM's η defaults to 0
             if return_intermediates:
                 inter.append(m.decode(z, p1))
         t2 = time.perf_counter()
