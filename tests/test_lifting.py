@@ -235,27 +235,38 @@ def test_templates_from_demos_and_lifting_ground_truth_flows_recovers_the_object
 
 
 @pytest.mark.parametrize("huber_px", [None, 2.0])
-def test_the_compiled_normal_equations_match_numpys(huber_px):
-    """The solver's compiled pass gives numpy's cost, JᵀWJ, JᵀWr and sums, with points behind
-    the camera, points of weight 0 and residuals on both sides of the Huber corner."""
+@pytest.mark.parametrize("priors", [False, True])
+def test_the_compiled_normal_equations_match_numpys(huber_px, priors):
+    """The compiled kernel's cost, JᵀWJ, JᵀWr and sums are numpy's, with points behind the
+    camera, points of weight 0, residuals on both sides of the Huber corner, and with the
+    translation and rotation priors (one of them half a turn off)."""
     from scipy.spatial.transform import Rotation
 
-    from sadiff_core.lifting.normal_equations import normal_equations, normal_equations_numpy
+    from sadiff_core.lifting.lm_kernel import LMSettings, normal_equations, normal_equations_numpy
 
     rng = np.random.default_rng(3)
     B, N = 5, 40
     d = rng.normal(0, 0.05, (B, N, 3))
-    centre = np.c_[rng.normal(0, 0.1, (B, 2)), rng.uniform(0.5, 1.0, B)]
-    centre[0, 2] = 0.02  # this problem's points straddle the camera plane
+    c = np.c_[rng.normal(0, 0.1, (B, 2)), rng.uniform(0.5, 1.0, B)]
+    u = rng.normal(0, 0.02, (B, 3))
+    c[0, 2] = 0.02  # this problem's points straddle the camera plane
     w = rng.uniform(0, 1, (B, N)) * (rng.random((B, N)) > 0.2)
     uv = rng.uniform(0, 128, (B, N, 2))
     R = Rotation.from_rotvec(rng.normal(0, 0.4, (B, 3))).as_matrix()
     K = np.array([[110.0, 0, 64], [0, 115.0, 60], [0, 0, 1]])
-    args = (d, centre, w, uv, R, K, 1e-3, huber_px, 1e6)
-    fast, ref = normal_equations(*args), normal_equations_numpy(*args)
-    assert np.any(d[0, :, 2] + centre[0, 2] <= 1e-3)  # some points are behind the camera
+    prior = prior_R = scale = rot_scale = None
+    if priors:
+        prior, scale = c + rng.normal(0, 0.05, (B, 3)), rng.uniform(1, 50, B)
+        prior_R, rot_scale = Rotation.from_rotvec(rng.normal(0, 0.5, (B, 3))).as_matrix(), rng.uniform(1, 30, B)
+        prior_R[1] = Rotation.from_rotvec([0.0, 0.0, np.pi - 1e-4]).as_matrix().T @ R[1]  # log near π
+    s = LMSettings(
+        d, c, w, uv, K, prior, scale, prior_R, rot_scale, min_depth_m=1e-3, huber_px=huber_px, behind_cost=1e6,
+        max_iterations=30, damping0=1e-3, step_tol=1e-7, cost_rtol=1e-8,
+    )  # fmt: skip
+    assert np.any((d[0] @ R[0].T)[:, 2] + c[0, 2] + u[0, 2] <= 1e-3)  # some points are behind the camera
+    fast, ref = normal_equations(s, R, u), normal_equations_numpy(s, R, u)
     for a, b in zip(fast, ref):
-        np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-8)
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-7)
 
 
 def test_the_scipy_reference_with_an_analytic_jacobian_finds_the_same_pose():

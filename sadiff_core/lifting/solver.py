@@ -25,8 +25,8 @@ Jacobian of SO(3).
 Why our own solver rather than a library's: ``scipy.optimize.least_squares`` and OpenCV's
 ``solvePnP`` solve one frame per call (a Python loop over T × samples, ~100 ms per plan),
 neither takes the prior term, and ``solvePnP`` has no robust loss. Here all frames and samples
-are one batch: each iteration is one compiled pass over the (B, N) points for the normal
-equations (:mod:`sadiff_core.lifting.normal_equations`) and a batched 6 × 6 solve. The tests check it against both references at λ = 0.
+are one batch, solved by one compiled call (:mod:`sadiff_core.lifting.lm_kernel`) in which each
+problem iterates and stops on its own. The tests check it against both references at λ = 0.
 
 Pose parameterisation: q = R (p − c) + c + u, rotation about the first-frame centroid c (so
 rotation and translation are not coupled through the camera's far-away origin); updates are
@@ -39,9 +39,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
-from sadiff_core.lifting.normal_equations import normal_equations
+from sadiff_core.lifting.lm_kernel import LMSettings, lm_solve
 
 __all__ = ["LiftConfig", "LiftResult", "fit_rigid_motion", "LiftError"]
 
@@ -112,18 +111,6 @@ class LiftResult:
 _BEHIND_PX = 1e3
 
 
-def _so3_left_jacobian_inv(phi: np.ndarray) -> np.ndarray:
-    """J_l⁻¹(φ) (B, 3, 3) = I − ½[φ]× + (1/θ² − (1 + cos θ)/(2θ sin θ)) [φ]×², θ = ‖φ‖ (→ 1/12 as θ → 0)."""
-    th = np.linalg.norm(phi, axis=1)
-    x, y, z = phi[:, 0], phi[:, 1], phi[:, 2]
-    o = np.zeros_like(x)
-    P = np.stack([np.stack([o, -z, y], -1), np.stack([z, o, -x], -1), np.stack([-y, x, o], -1)], -2)
-    small = th < 1e-4
-    ths = np.where(small, 1.0, np.minimum(th, np.pi - 1e-3))
-    coef = np.where(small, 1.0 / 12.0, 1.0 / ths**2 - (1.0 + np.cos(ths)) / (2.0 * ths * np.sin(ths)))
-    return np.eye(3) - 0.5 * P + coef[:, None, None] * (P @ P)
-
-
 def _penalty(huber_px: float | None) -> float:
     e = _BEHIND_PX
     return e * e if huber_px is None else 2.0 * huber_px * e - huber_px**2
@@ -174,32 +161,6 @@ class _Problem:
         T[:, :3, :3] = R
         T[:, :3, 3] = self.c + u - np.einsum("bij,bj->bi", R, self.c)
         return T
-
-    def evaluate(
-        self, R: np.ndarray, u: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Cost, JᵀWJ (B, 6, 6), JᵀWr (B, 6), sum of squared reprojection residuals, weight sum at (R, u)."""
-        cfg = self.cfg
-        # A point pushed behind the camera costs as if it were _BEHIND_PX off; without that,
-        # moving the whole object behind the camera would "fit" every point at zero cost.
-        cost, H, g, sq, wsum = normal_equations(
-            self.d, self.c + u, self.w, self.uv, R, self.K, cfg.min_depth_m, cfg.huber_px, _penalty(cfg.huber_px)
-        )
-        if self.prior is not None:
-            s = self.prior_scale
-            rp = s[:, None] * (self.c + u - self.prior)  # (B, 3); the centroid does not move under ω
-            cost = cost + (rp * rp).sum(1)
-            H[:, 3:, 3:] += (s * s)[:, None, None] * np.eye(3)
-            g[:, 3:] += s[:, None] * rp
-        if self.prior_R is not None:
-            sr = self.rot_scale
-            phi = Rotation.from_matrix(R @ self.prior_R.transpose(0, 2, 1)).as_rotvec()  # (B, 3)
-            rr = sr[:, None] * phi
-            cost = cost + (rr * rr).sum(1)
-            Jr = sr[:, None, None] * _so3_left_jacobian_inv(phi)  # d log(Exp(ω) E) / dω at ω = 0
-            H[:, :3, :3] += Jr.transpose(0, 2, 1) @ Jr
-            g[:, :3] += (Jr.transpose(0, 2, 1) @ rr[..., None])[..., 0]
-        return cost, H, g, sq, wsum
 
 
 def fit_rigid_motion(
@@ -300,8 +261,18 @@ def fit_rigid_motion(
         R, u = prob.from_T(np.asarray(init_T_cam, np.float64).reshape(B, 4, 4))
     n_pts = np.count_nonzero(prob.w > 0, axis=1)
     enough = n_pts >= cfg.min_points
-    st = _State(R, u, *prob.evaluate(R, u), iters=np.zeros(B, int), converged=np.zeros(B, bool))
-    _lm(prob, st, np.nonzero(enough)[0], cfg)
+    kernel = LMSettings(
+        prob.d, prob.c, prob.w, prob.uv, K, prob.prior, getattr(prob, "prior_scale", None),
+        prob.prior_R, getattr(prob, "rot_scale", None),
+        min_depth_m=cfg.min_depth_m, huber_px=cfg.huber_px, behind_cost=_penalty(cfg.huber_px),
+        max_iterations=cfg.max_iterations, damping0=cfg.damping0, step_tol=cfg.step_tol, cost_rtol=cfg.cost_rtol,
+    )  # fmt: skip
+    cost, sq, wsum = np.full(B, np.inf), np.zeros(B), np.zeros(B)
+    iters, conv = np.zeros(B, int), np.zeros(B, bool)
+    rows = np.nonzero(enough)[0]
+    R[rows], u[rows], cost[rows], sq[rows], wsum[rows], iters[rows], conv[rows] = lm_solve(
+        kernel, rows, R[rows], u[rows]
+    )
     # Restarts from a neighbouring frame's solution: a large motion (a door swinging open, a
     # cup tilting to pour) can leave a frame solved from identity in a wrong local minimum
     # while the frame next to it, nearer identity, solved correctly. A frame whose neighbour
@@ -312,8 +283,8 @@ def fit_rigid_motion(
     frame = np.tile(np.arange(T), S)
     changed = enough.copy()
     for _ in range(cfg.neighbour_passes):
-        rms_now = np.where(enough, np.sqrt(st.sq / np.maximum(st.wsum, 1e-12)), np.inf)
-        Tsol = prob.to_T(st.R, st.u)
+        rms_now = np.where(enough, np.sqrt(sq / np.maximum(wsum, 1e-12)), np.inf)
+        Tsol = prob.to_T(R, u)
         improved = np.zeros(B, bool)
         for shift in (1, -1):
             src = np.arange(B) - shift
@@ -322,33 +293,18 @@ def fit_rigid_motion(
             idx = idx[changed[src[idx]] & (rms_now[src[idx]] < cfg.restart_ratio * rms_now[idx])]
             if idx.size == 0:
                 continue
-            sub = _Subset(prob, idx)
-            Rc, uc = prob.from_T(Tsol[src[idx]], idx)
-            trial = _State(
-                Rc, uc, *sub.evaluate(Rc, uc), iters=np.zeros(idx.size, int), converged=np.zeros(idx.size, bool)
-            )
-            _lm(sub, trial, np.arange(idx.size), cfg)
-            win = trial.cost < st.cost[idx]
+            Rt, ut, ct, sqt, wt, it, cv = lm_solve(kernel, idx, *prob.from_T(Tsol[src[idx]], idx))
+            win = ct < cost[idx]
             j = idx[win]
-            st.take(
-                j,
-                trial.R[win],
-                trial.u[win],
-                trial.cost[win],
-                trial.H[win],
-                trial.g[win],
-                trial.sq[win],
-                trial.wsum[win],
-            )
-            st.converged[j] = trial.converged[win]
-            st.iters[idx] += trial.iters
+            R[j], u[j], cost[j], sq[j], wsum[j], conv[j] = Rt[win], ut[win], ct[win], sqt[win], wt[win], cv[win]
+            iters[idx] += it
             improved[j] = True
         if not improved.any():
             break
         changed = improved
-    converged = st.converged & enough
+    converged = conv & enough
 
-    T_out = prob.to_T(st.R, st.u)
+    T_out = prob.to_T(R, u)
     # Frames with too few points (occluded, out of view) hold the nearest solved frame's pose.
     for s_ in range(S):
         rows = np.arange(s_ * T, (s_ + 1) * T)
@@ -357,7 +313,7 @@ def fit_rigid_motion(
             bad = rows[~enough[rows]]
             nearest = good[np.abs(good[None, :] - bad[:, None]).argmin(1)]
             T_out[bad] = T_out[nearest]
-    rms = np.sqrt(st.sq / np.maximum(st.wsum, 1e-12))
+    rms = np.sqrt(sq / np.maximum(wsum, 1e-12))
     rms = np.where(enough, rms, np.nan)
     pd = (
         np.full(B, np.nan)
@@ -370,75 +326,6 @@ def fit_rigid_motion(
         rms.reshape(shape),
         pd.reshape(shape),
         converged.reshape(shape),
-        st.iters.reshape(shape),
+        iters.reshape(shape),
         n_pts.reshape(shape),
     )
-
-
-@dataclass
-class _State:
-    """The LM iterate of every problem, with its cost and normal equations."""
-
-    R: np.ndarray
-    u: np.ndarray
-    cost: np.ndarray
-    H: np.ndarray
-    g: np.ndarray
-    sq: np.ndarray
-    wsum: np.ndarray
-    iters: np.ndarray
-    converged: np.ndarray
-
-    def take(self, idx, R, u, cost, H, g, sq, wsum) -> None:
-        self.R[idx], self.u[idx], self.cost[idx], self.H[idx], self.g[idx], self.sq[idx], self.wsum[idx] = (
-            R,
-            u,
-            cost,
-            H,
-            g,
-            sq,
-            wsum,
-        )
-
-
-def _lm(prob: _Problem, st: _State, idx: np.ndarray, cfg: LiftConfig) -> None:
-    """Levenberg–Marquardt (Marquardt's diagonal scaling) on problems ``idx``, in place."""
-    mu = np.full(len(st.cost), cfg.damping0)
-    done = np.ones(len(st.cost), bool)
-    done[idx] = False
-    eye = np.eye(6)
-    B = len(st.cost)
-    for _ in range(cfg.max_iterations):
-        act = np.nonzero(~done)[0]
-        if act.size == 0:
-            break
-        st.iters[act] += 1
-        Ha = st.H[act]
-        A = Ha + mu[act, None, None] * (Ha * eye) + 1e-12 * eye
-        step = -np.linalg.solve(A, st.g[act][..., None])[..., 0]  # (b, 6): (ω, v)
-        Rn = Rotation.from_rotvec(step[:, :3]).as_matrix() @ st.R[act]
-        un = st.u[act] + step[:, 3:]  # the centroid c' = c + u moves by v; rotation is about c'
-        sub = prob if act.size == B else _Subset(prob, act)
-        new = sub.evaluate(Rn, un)
-        better = new[0] < st.cost[act]
-        small = np.linalg.norm(step, axis=1) < cfg.step_tol
-        flat = better & (st.cost[act] - new[0] <= cfg.cost_rtol * np.maximum(st.cost[act], 1e-300))
-        st.take(act[better], Rn[better], un[better], *(v[better] for v in new))
-        mu[act] = np.where(better, mu[act] / 3.0, mu[act] * 4.0)
-        stop = small | flat | (mu[act] > 1e12)
-        st.converged[act[stop & (small | flat)]] = True
-        done[act[stop]] = True
-
-
-class _Subset(_Problem):
-    """The problems ``idx`` of a :class:`_Problem` (the active ones of an iteration)."""
-
-    def __init__(self, p: _Problem, idx: np.ndarray) -> None:  # noqa: D107 — shares p's arrays
-        self.cfg, self.K, self.fx, self.fy, self.cx, self.cy = p.cfg, p.K, p.fx, p.fy, p.cx, p.cy
-        self.X, self.uv, self.w, self.c, self.d = p.X[idx], p.uv[idx], p.w[idx], p.c[idx], p.d[idx]
-        self.prior = None if p.prior is None else p.prior[idx]
-        if p.prior is not None:
-            self.prior_scale = p.prior_scale[idx]
-        self.prior_R = None if p.prior_R is None else p.prior_R[idx]
-        if p.prior_R is not None:
-            self.rot_scale = p.rot_scale[idx]
