@@ -34,6 +34,7 @@ from app.scene_source import check_episode_choice, episode_tasks
 from app.scene_view import DetectionGlyph, SceneView
 from app.session import Detection, LowConfidenceError, Session
 from robot.names import SKILLS, VARIANTS
+from sadiff_core.model.config import PLAN_SAMPLER, PLAN_STEPS, SAMPLERS
 from sadiff_core.perception.detect import DetectionError
 from sadiff_core.planner import OPENING_SKILLS, PlannerConfig, PlanningError
 
@@ -143,7 +144,10 @@ class Panels:
                     initial_value=4,
                     hint="Flows sampled; the best-lifting one is executed",
                 )
-                self.steps = gui.add_slider("DDIM steps", min=2, max=50, step=1, initial_value=10)
+                self.sampler = gui.add_dropdown(
+                    "Sampler", SAMPLERS, initial_value=PLAN_SAMPLER, hint="DPM-Solver++ (fast) or DDIM"
+                )
+                self.steps = gui.add_slider("Sampler steps", min=2, max=50, step=1, initial_value=PLAN_STEPS)
                 self.sample_seed = gui.add_number("Sampling seed", 0, min=0, max=2**31 - 1, step=1)
             self.plan_button = gui.add_button(
                 "Plan", icon=viser.Icon.ROUTE, hint="Detect, sample the flow, lift it and plan the motion"
@@ -361,6 +365,7 @@ class Panels:
         return PlannerConfig(
             n_samples=int(self.samples.value),
             steps=int(self.steps.value),
+            sampler=str(self.sampler.value),
             seed=int(self.sample_seed.value),
             return_intermediates=True,
             lift=self.session.plan_config.lift,

@@ -382,7 +382,7 @@ class PlanPanels:
         self.samples_image.image = draw_samples(rgb, prop.flows_px, px, sample)  # once per plan or pick
         self.samples_image.visible = S > 1
         self.flow_md.content = (
-            f"{S} sample{'s' * (S > 1)}, showing #{sample} · {T} frames · {len(steps)} DDIM steps drawn"
+            f"{S} sample{'s' * (S > 1)}, showing #{sample} · {T} frames · {len(steps)} denoising steps drawn"
         )
         self._shown_sample = sample
 

@@ -177,7 +177,7 @@ class Planning:
     def worker_request(self, instruction: str, config: PlannerConfig, skill: str | None = None):
         """The request that has a Zenoh planning worker plan ``instruction`` on this scene: the
         episode's record (the worker rebuilds it from its seed), or the observation of one's own
-        as its files. ``config`` gives the sampling (samples, DDIM steps, seed).
+        as its files. ``config`` gives the sampling (samples, sampler and steps, seed).
 
         Returns: a :class:`sadiff_core.remote.planner_worker.PlanRequest`.
         Raises:
@@ -186,7 +186,9 @@ class Planning:
         from sadiff_core.remote.planner_worker import PlanRequest
 
         ep, loaded = self.source.snapshot()[:2]
-        settings = dict(n_samples=config.n_samples, steps=config.steps, seed=config.seed, skill=skill or "")
+        settings = dict(
+            n_samples=config.n_samples, steps=config.steps, sampler=config.sampler, seed=config.seed, skill=skill or ""
+        )
         if ep is not None:
             return PlanRequest(instruction, scene=episode_record(ep), **settings)
         if loaded is not None:  # one's own observation travels with the request

@@ -5,6 +5,7 @@ sadiff-bench compound [--seeds 0-9] [--replans N] [--json FILE]   the long-horiz
 sadiff-bench zenoh [...]                                 forwarding plans over Zenoh (bench/zenoh_link.py)
 sadiff-bench model [--data DIR] [--checkpoint DIR] [--json FILE]     the flow model (bench/model.py)
 sadiff-bench lifting [--data DIR] [--json FILE]         the batched lifting (bench/lifting.py)
+sadiff-bench all [--plans 20] [--json FILE]              studio, lifting and model in one run, one table (bench/all.py)
 """
 
 from __future__ import annotations
@@ -25,6 +26,8 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] == "compound":
         return compound_main(argv[1:])
+    if argv and argv[0] == "all":
+        return all_main(argv[1:])
     if argv and argv[0] == "zenoh":
         from bench.zenoh_link import main as zenoh_main
 
@@ -55,6 +58,39 @@ def _report_text(text: str, r: dict, path: Path | None) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(r, indent=1))
         print(f"wrote {path}")
+
+
+def all_main(argv: list[str]) -> int:
+    from bench import all as bench_all
+
+    ap = argparse.ArgumentParser(prog="sadiff-bench all", description=bench_all.__doc__.split("\n\n")[0])
+    ap.add_argument("--plans", type=int, default=20, help="instructions the studio benchmark plans (default 20)")
+    ap.add_argument(
+        "--data", default=str(REPO / "data" / "sadiff-test"), help="held-out store (default data/sadiff-test)"
+    )
+    ap.add_argument(
+        "--checkpoint", default=str(CKPT / "sadiff_flow"), help="the flow model (default checkpoints/sadiff_flow)"
+    )
+    ap.add_argument("--lifting-demos", type=int, default=20, help="held-out demos the lifting is timed on (default 20)")
+    ap.add_argument("--json", type=Path, default=None, help="write every benchmark's result and the table here")
+    ap.add_argument("--no-progress", action="store_true")
+    args = ap.parse_args(argv)
+    if args.plans < 1 or args.lifting_demos < 1:
+        ap.error(f"--plans and --lifting-demos must be ≥ 1, got {args.plans}, {args.lifting_demos}")
+    if not _have_data(args.data):
+        return 2
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    templates = Path(args.checkpoint) / "templates.json"
+    r = bench_all.run_all(
+        args.plans,
+        args.data,
+        args.checkpoint,
+        str(templates) if templates.is_file() else None,
+        lifting_demos=args.lifting_demos,
+        progress=not args.no_progress,
+    )
+    _report_text(bench_all.format_all(r), r, args.json)
+    return 0
 
 
 def compound_main(argv: list[str]) -> int:
@@ -101,7 +137,7 @@ def _seeds(text: str) -> list[int]:
 
 def _model_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="sadiff-bench", description="Benchmarks of SADiff Studio.")
-    sub = p.add_subparsers(dest="what", required=True, metavar="{model,lifting,studio,compound,zenoh}")
+    sub = p.add_subparsers(dest="what", required=True, metavar="{model,lifting,studio,compound,zenoh,all}")
     sub.add_parser(
         "studio", help="the studio's planning latencies and memory (bench/studio.py; `sadiff-bench studio --help`)"
     )

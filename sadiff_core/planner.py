@@ -31,7 +31,7 @@ from sadiff_core.language.lexicon import asks_to_cover
 from sadiff_core.language.scope import INSTRUCTIONS_FILE, Fit, InstructionFit, load_instruction_bank
 from sadiff_core.lifting.lift import LiftedFlows, LiftSettings, lift_flows
 from sadiff_core.lifting.templates import SkillTemplates
-from sadiff_core.model.config import SKILL_PROMPTS
+from sadiff_core.model.config import PLAN_SAMPLER, PLAN_STEPS, SKILL_PROMPTS
 from sadiff_core.perception.articulation import DEFAULT_DIR as ARTICULATION_DIR
 from sadiff_core.perception.articulation import ArticulationReader
 from sadiff_core.perception.boxes import Box, box_from_mask
@@ -102,7 +102,8 @@ class PlannerConfig:
 
     Attributes:
         n_samples: flow samples K (the best-lifting one is executed). steps: sampler steps.
-        sampler: the diffusion sampler, one of :data:`~sadiff_core.model.pipeline.SAMPLERS`.
+        sampler: the diffusion sampler, one of :data:`~sadiff_core.model.config.SAMPLERS`
+            (default and why: :data:`~sadiff_core.model.config.PLAN_SAMPLER`).
         fallback: when the best-lifting sample's motion is infeasible (the arm cannot follow
             it), plan the next-best sample's, in score order, up to all K; the plan records the
             sample it executes in ``best``. A motion that runs but leaves something out (its
@@ -137,8 +138,8 @@ class PlannerConfig:
     """
 
     n_samples: int = 4
-    steps: int = 10
-    sampler: str = "ddim"
+    steps: int = PLAN_STEPS
+    sampler: str = PLAN_SAMPLER
     fallback: bool = True
     check_skill: bool = True
     check_fit: bool = True

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from sadiff_core.eval.rollout import RolloutSpec, run_rollout
+from sadiff_core.model.config import PLAN_SAMPLER, PLAN_STEPS
 
 __all__ = ["EvalConfig", "SETTINGS", "build_specs", "run_benchmark", "summarise", "to_markdown", "EvalError"]
 
@@ -82,8 +83,8 @@ class EvalConfig:
     lam: float = 1.0
     use_prior: bool = True
     n_samples: int = 4
-    steps: int = 10
-    sampler: str = "ddim"
+    steps: int = PLAN_STEPS
+    sampler: str = PLAN_SAMPLER
     workers: int = 2
     skills: tuple[str, ...] | None = None
     wordings: str = "template"

@@ -13,7 +13,7 @@ import json
 import sys
 from pathlib import Path
 
-from sadiff_core.model.config import SAMPLERS
+from sadiff_core.model.config import PLAN_SAMPLER, PLAN_STEPS, SAMPLERS
 
 __all__ = ["main", "build_parser"]
 
@@ -98,9 +98,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--samples", type=int, default=4, help="flow samples per plan; the best-lifting one runs (default 4)"
     )
-    p.add_argument("--steps", type=int, default=10, help="sampler steps (default 10)")
+    p.add_argument("--steps", type=int, default=PLAN_STEPS, help=f"sampler steps (default {PLAN_STEPS}, the planner's)")
     p.add_argument(
-        "--sampler", choices=SAMPLERS, default="ddim", help="diffusion sampler: DDIM (default) or DPM-Solver++"
+        "--sampler",
+        choices=SAMPLERS,
+        default=PLAN_SAMPLER,
+        help=f"diffusion sampler: DDIM or DPM-Solver++ (default {PLAN_SAMPLER}, the planner's)",
     )
     p.add_argument("--skills", nargs="+", default=None, help="only these skills")
     p.add_argument("--workers", type=int, default=2, help="rollout processes (default 2)")

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from sadiff_core.model.config import PLAN_SAMPLER, PLAN_STEPS
+
 __all__ = ["RolloutSpec", "run_rollout", "reached_reference", "cached_planner"]
 
 
@@ -59,8 +61,8 @@ class RolloutSpec:
     lam: float = 1.0
     use_prior: bool = True
     n_samples: int = 4
-    steps: int = 10
-    sampler: str = "ddim"
+    steps: int = PLAN_STEPS
+    sampler: str = PLAN_SAMPLER
     label: str = ""
     skill: str = ""
     template: str = ""

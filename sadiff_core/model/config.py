@@ -13,9 +13,18 @@ from robot.names import SKILLS
 SAMPLERS = ("ddim", "dpm++")
 """The diffusion samplers generation runs (:func:`sadiff_core.model.pipeline.make_sampler`):
 DDIM (η = 0), or DPM-Solver++ (second order)."""
+PLAN_SAMPLER, PLAN_STEPS = "dpm++", 4
+"""How a plan samples its flows (:class:`~sadiff_core.planner.PlannerConfig`, the benchmarks,
+the studio, the planning workers): DPM-Solver++ at 4 steps. On the development seeds
+500000–500024 (within, 125 rollouts) DDIM 10 gave 92.8 %, DPM-Solver++ 4 92.8 % and DDIM 5
+93.6 %; on the development demos (seeds 500000+) their ADE was 3.78, 3.75 and 3.68 px, and one
+plan's sampling (K = 4, two threads) took 241, 105 and 115 ms. The faster of the two that
+matched DDIM 10 was taken."""
 
 __all__ = [
     "SAMPLERS",
+    "PLAN_SAMPLER",
+    "PLAN_STEPS",
     "ConfigError",
     "EncoderConfig",
     "FlowAEConfig",

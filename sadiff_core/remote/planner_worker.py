@@ -27,6 +27,7 @@ from pathlib import Path
 
 import zenoh
 
+from sadiff_core.model.config import PLAN_SAMPLER, PLAN_STEPS, SAMPLERS
 from sadiff_core.plan import Plan, PlanError
 from sadiff_core.planner import MAX_INSTRUCTION_CHARS
 from sadiff_core.remote.keys import ROOT, check_name, planner_key
@@ -51,14 +52,15 @@ class PlanRequest:
         instruction: what the robot should do.
         scene: {task, seed, variant} of a simulated scene, or None.
         observation_zip: an observation of one's own (zip bytes), or None; exactly one of the two.
-        n_samples, steps, seed: the diffusion's. lam, use_prior: the lifting's. skill: forced, or "".
+        n_samples, steps, sampler, seed: the diffusion's. lam, use_prior: the lifting's. skill: forced, or "".
     """
 
     instruction: str
     scene: dict | None = None
     observation_zip: bytes | None = None
     n_samples: int = 4
-    steps: int = 10
+    steps: int = PLAN_STEPS
+    sampler: str = PLAN_SAMPLER
     seed: int = 0
     lam: float = 1.0
     use_prior: bool = True
@@ -83,6 +85,8 @@ class PlanRequest:
             raise ValueError(f"scene must hold task and seed (and variant), got {self.scene!r}")
         if not (1 <= int(self.n_samples) <= 16 and 1 <= int(self.steps) <= 100):
             raise ValueError(f"n_samples must lie in 1…16 and steps in 1…100, got {self.n_samples}, {self.steps}")
+        if self.sampler not in SAMPLERS:
+            raise ValueError(f"unknown sampler {self.sampler!r}; accepted: {', '.join(SAMPLERS)}")
 
     def to_json(self) -> str:
         d = asdict(self)
@@ -167,6 +171,7 @@ class PlannerWorker:
         cfg = PlannerConfig(
             n_samples=int(req.n_samples),
             steps=int(req.steps),
+            sampler=str(req.sampler),
             seed=int(req.seed),
             lift=LiftSettings(lam=float(req.lam), use_prior=bool(req.use_prior)),
             return_intermediates=False,
