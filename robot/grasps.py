@@ -306,15 +306,17 @@ def side_grasp_plan(
     each with the hand rolled either way, pitched down by each of
     :data:`SIDE_GRASP_PITCHES_RAD` in turn. A candidate is feasible when IK reaches the
     grasp, the pre-grasp above it (on the same branch) and the straight approach between
-    them; among those the one whose wrist stays highest above the table wins (a level
-    hand this low can drag the forearm over the table). The first pitch whose best candidate
-    keeps every joint from the third on (the elbow on) :data:`MIN_WRIST_CLEARANCE_M` above the table is
-    taken: the Panda's 15° always does (11 cm and more on the development seeds), while the
-    UR10's wrist, level with a grasp 6 cm up, lies on the table (1–2 cm) and needs 30–45°.
+    them. The first feasible candidate that keeps every joint from the third on (the elbow on)
+    :data:`MIN_WRIST_CLEARANCE_M` above the table is taken, and the search stops there (a level
+    hand this low can drag the forearm over the table): the Panda's 15° always has one (11 cm
+    and more on the development seeds), while the UR10's wrist, level with a grasp 6 cm up,
+    lies on the table (1–2 cm) and needs 30–45°.
     Where no outward pitch does, the same pitches from beyond the object or beside it: a
     UR10 reaching a cup 42 cm from its base from the near side folds its elbow 10 cm under the
     table top (and stops on the table 20 cm above the grasp), from the far side its elbow
-    stands 71 cm up. Where none does, the clearest candidate of all. A candidate whose hand
+    stands 71 cm up. Where none does, the clearest candidate of all. (Until issue 19 the search
+    tried every candidate of a pitch and took the clearest; stopping at the first that clears
+    cut a pour's plan by about a third.) A candidate whose hand
     would touch one of ``keep_clear_base_m`` (N, 3: other objects' observed points, such as the
     pot a mug is poured into) at the grasp or beside it is not feasible.
 
@@ -326,8 +328,6 @@ def side_grasp_plan(
     keep_clear = np.zeros((0, 3)) if keep_clear_base_m is None else np.asarray(keep_clear_base_m, float).reshape(-1, 3)
     best = None
     for pitch, dyaws in SIDE_GRASP_GROUPS:
-        if best is not None and best[0] >= MIN_WRIST_CLEARANCE_M:
-            break  # the group before kept the joints clear
         for dyaw in dyaws:
             d = np.array([np.cos(radial + dyaw), np.sin(radial + dyaw), 0.0])
             for roll in (1.0, -1.0):
@@ -349,6 +349,8 @@ def side_grasp_plan(
                 if err.max() > 0.004:
                     continue
                 clearance = float(min(arm.ik.joint_positions(q)[2:, 2].min() for q in q_path[::10]))
+                if clearance >= MIN_WRIST_CLEARANCE_M:
+                    return R, d, q_pre  # the first candidate that keeps the joints clear
                 if best is None or clearance > best[0] + 0.01:
                     best = (clearance, R, d, q_pre)
     if best is None:

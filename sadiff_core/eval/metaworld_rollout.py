@@ -63,10 +63,18 @@ TABLE_PLANE = SupportPlane(np.array([0.0, 0.0, 1.0]), 0.0, 1.0)
 the floor under the table from corner2, whose view shows more floor than table)."""
 
 MW_PLANNER = PlannerConfig(
-    check_fit=False, check_skill=False, knn_weight=0.0, destination_odds=1.0, read_articulation=False
+    steps=10,
+    sampler="ddim",
+    check_fit=False,
+    check_skill=False,
+    knn_weight=0.0,
+    destination_odds=1.0,
+    read_articulation=False,
 )
 """The planner's settings here: the suite's checks of wording and scene (its instruction bank,
-its articulation reader, flat destinations) are the suite's; the classifier reads the skill."""
+its articulation reader, flat destinations) are the suite's; the classifier reads the skill.
+DDIM at 10 steps, as every Meta-World figure was measured (the suite's plans moved to
+DPM-Solver++ at 4 steps afterwards, chosen on the suite's development seeds only)."""
 
 
 @dataclass(frozen=True)
