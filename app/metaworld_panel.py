@@ -119,13 +119,14 @@ class MetaWorldPanel:
         """Open the picked episode and show its camera and point cloud. Returns success."""
         perception = next(p for p, label in PERCEPTION_LABELS.items() if label == self.perception.value)
         with self._lock:
-            self.error_md.visible = False
-            self.episode_md.content = "Opening… (the first episode starts the Meta-World worker: seconds)"
-            try:
-                scene = self.session.open(self.task.value, self.camera.value, self.seed.value, perception)
-            except Exception as e:
-                self.episode_md.content = ""
-                return self._error("Could not open the Meta-World episode", e)
+            scene = self._attempt(
+                self.episode_md,
+                "Opening… (the first episode starts the Meta-World worker: seconds)",
+                lambda: self.session.open(self.task.value, self.camera.value, self.seed.value, perception),
+                "Could not open the Meta-World episode",
+            )
+            if scene is None:
+                return False
             if self.on_open is not None:
                 self.on_open()
             self.showing = True
@@ -149,13 +150,11 @@ class MetaWorldPanel:
     def plan(self) -> bool:
         """Plan the first frame and show the boxes, skill, flow and lifted path. Returns success."""
         with self._lock:
-            self.error_md.visible = False
-            self.skill_md.content = "Planning…"
-            try:
-                plan = self.session.plan_first_frame()
-            except Exception as e:
-                self.skill_md.content = ""
-                return self._error("Could not plan the Meta-World episode", e)
+            plan = self._attempt(
+                self.skill_md, "Planning…", self.session.plan_first_frame, "Could not plan the Meta-World episode"
+            )
+            if plan is None:
+                return False
             scene, prop, lifted = self.session.scene, plan.proposal, plan.lifted
             px = self.session.rollout.size_px
             labels = [f"{b.role}: {b.phrase}" for b in plan.boxes]
@@ -185,13 +184,14 @@ class MetaWorldPanel:
     def execute(self) -> bool:
         """Run the episode from its seed with the chosen replans and play it back. Returns success."""
         with self._lock:
-            self.error_md.visible = False
-            self.verdict_md.content = "Running… (the camera is rendered every few steps)"
-            try:
-                run = self.session.execute(int(self.replans.value))
-            except Exception as e:
-                self.verdict_md.content = ""
-                return self._error("Could not run the Meta-World episode", e)
+            run = self._attempt(
+                self.verdict_md,
+                "Running… (the camera is rendered every few steps)",
+                lambda: self.session.execute(int(self.replans.value)),
+                "Could not run the Meta-World episode",
+            )
+            if run is None:
+                return False
             labels = [f"step {k}" + (" · plan" if k in run.plan_steps else "") for k in run.frame_steps]
             self._animate("run", self._run_pool.fill(run.frames_rgb, labels))
             self.plan_view.show_tcp_path(_poses(run.hand_world_m))
@@ -244,6 +244,18 @@ class MetaWorldPanel:
         k = int(self.frame_slider.value)
         if self._images and (self.player.frame != k or not self.player.playing):
             self.player.seek(k)
+
+    def _attempt(self, md: viser.GuiMarkdownHandle, busy: str, action, title: str):
+        """``action()`` with ``md`` saying ``busy`` meanwhile; on a failure ``md`` is cleared,
+        the error shown under ``title``, and None returned."""
+        self.error_md.visible = False
+        md.content = busy
+        try:
+            return action()
+        except Exception as e:
+            md.content = ""
+            self._error(title, e)
+            return None
 
     def _error(self, title: str, e: Exception) -> bool:
         expected = isinstance(e, (ValueError, PlanningError, OSError, MetaWorldError))

@@ -171,28 +171,13 @@ def _evaluate(b, R, u, d, c, w, uv, K, prior, prior_scale, prior_R, rot_scale, m
         h44 += iw * (v4 * v4)
         h45 += iw * (v4 * v5)
         h55 += iw * (u5 * u5 + v5 * v5)
+    upper = (h00, h01, h02, h03, h04, h05, h11, h12, h13, h14, h15, h22, h23, h24, h25, h33, h34, h35, h44, h45, h55)  # fmt: skip
     H = np.empty((6, 6))
-    H[0, 0] = h00
-    H[0, 1] = H[1, 0] = h01
-    H[0, 2] = H[2, 0] = h02
-    H[0, 3] = H[3, 0] = h03
-    H[0, 4] = H[4, 0] = h04
-    H[0, 5] = H[5, 0] = h05
-    H[1, 1] = h11
-    H[1, 2] = H[2, 1] = h12
-    H[1, 3] = H[3, 1] = h13
-    H[1, 4] = H[4, 1] = h14
-    H[1, 5] = H[5, 1] = h15
-    H[2, 2] = h22
-    H[2, 3] = H[3, 2] = h23
-    H[2, 4] = H[4, 2] = h24
-    H[2, 5] = H[5, 2] = h25
-    H[3, 3] = h33
-    H[3, 4] = H[4, 3] = h34
-    H[3, 5] = H[5, 3] = h35
-    H[4, 4] = h44
-    H[4, 5] = H[5, 4] = h45
-    H[5, 5] = h55
+    k = 0
+    for i in range(6):
+        for j in range(i, 6):
+            H[i, j] = H[j, i] = upper[k]
+            k += 1
     g = np.array([g0, g1, g2, g3, g4, g5])
     if prior.shape[0]:  # the translation prior: √(λN)·s·(c + u − φ); the centroid does not move under ω
         s = prior_scale[b]
