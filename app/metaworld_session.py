@@ -33,7 +33,7 @@ from sadiff_core.eval.metaworld_rollout import (
 )
 from sadiff_core.planner import PlanningError
 from scenes.metaworld.client import Frame, MetaWorldEnv
-from scenes.metaworld.protocol import CAMERAS, MAX_STEPS, TASKS
+from scenes.metaworld.protocol import CAMERAS, TASKS
 from scenes.metaworld.tasks import task_spec
 
 __all__ = ["MetaWorldScene", "MetaWorldRun", "MetaWorldSession", "MAX_REPLANS", "check_metaworld_choice"]
@@ -93,22 +93,33 @@ class MetaWorldRun:
             plan and at the end. frame_steps: (F,) the episode step of each frame.
         plan_steps: the step at which each plan (the first, then the replans) began.
         hand_world_m: (K + 1, 3) the hand after every step (the first row: at reset).
-        success: ``info["success"]`` at any step. steps: steps taken. error: why it stopped
-            early ("" if it did not). plans: every plan executed. record: the benchmark's
-            record of the episode (:func:`~sadiff_core.eval.metaworld_rollout.run_episode`).
-        wall_s: seconds the run took.
+        plans: every plan executed. record: the benchmark's record of the episode
+            (:func:`~sadiff_core.eval.metaworld_rollout.run_episode`; :attr:`success`,
+            :attr:`steps` and :attr:`error` read it). wall_s: seconds the run took.
     """
 
     frames_rgb: np.ndarray
     frame_steps: np.ndarray
     plan_steps: list[int]
     hand_world_m: np.ndarray
-    success: bool
-    steps: int
-    error: str
     plans: list[MetaWorldPlan]
     record: dict
     wall_s: float
+
+    @property
+    def success(self) -> bool:
+        """``info["success"]`` at any step."""
+        return bool(self.record["success"])
+
+    @property
+    def steps(self) -> int:
+        """Environment steps taken."""
+        return int(self.record["steps"])
+
+    @property
+    def error(self) -> str:
+        """Why the run stopped early ("" if it did not)."""
+        return self.record["error"]
 
 
 class MetaWorldSession:
@@ -237,27 +248,11 @@ class MetaWorldSession:
                 np.asarray(frame_steps, int),
                 plan_steps,
                 np.asarray(hand, float),
-                bool(rec["success"]),
-                int(rec["steps"]),
-                rec["error"],
                 plans,
                 rec,
                 time.perf_counter() - t0,
             )
             return self.run
-
-    def describe(self) -> dict:
-        """Plain data: the episode, the plan's skill and the run's verdict."""
-        with self.lock:
-            s, p, r = self.scene, self.plan, self.run
-            return {
-                "episode": None if s is None else {"task": s.task, "seed": s.seed, "camera": s.camera,
-                                                   "perception": s.perception, "instruction": s.instruction},
-                "skill": None if p is None else p.proposal.skill,
-                "subgoals": None if p is None else len(p.subgoals),
-                "run": None if r is None else {"success": r.success, "steps": r.steps, "plans": len(r.plans),
-                                               "error": r.error, "max_steps": MAX_STEPS},
-            }  # fmt: skip
 
     def close(self) -> None:
         """Stop the tab's worker (the tab closed)."""

@@ -24,6 +24,11 @@ GOALS = {
     "vs_scipy_default": 50.0,
 }
 """Issue 19's goals: ms ceilings for the studio, ratio floors for the lifting."""
+RATIO_GOALS = {
+    "cv2.solvePnP(ITERATIVE)": GOALS["vs_solvepnp"],
+    "scipy LM, default tolerances": GOALS["vs_scipy_default"],
+}
+"""The lifting's ratio floor against each reference loop that has one."""
 
 
 def run_all(
@@ -78,12 +83,8 @@ def _rows(r: dict) -> list[dict]:
         part = li[key]
         ours = part["ours_ms"] if key == "synthetic" else part["ours_ms_median"]
         for name, ms in part[refs_key].items():
-            goal = {
-                "cv2.solvePnP(ITERATIVE)": GOALS["vs_solvepnp"],
-                "scipy LM, default tolerances": GOALS["vs_scipy_default"],
-            }
             ratio = part[ratios_key][name]
-            g = goal.get(name)
+            g = RATIO_GOALS.get(name)
             rows.append(
                 {
                     "figure": f"lifting, {inputs}: ours {ours:.1f} ms against the {name} loop",

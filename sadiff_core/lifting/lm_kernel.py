@@ -271,7 +271,6 @@ class LMSettings:
         min_depth_m, huber_px, behind_cost, max_iterations, damping0, step_tol, cost_rtol,
     ) -> None:  # fmt: skip
         f = lambda a: np.ascontiguousarray(a, np.float64)  # noqa: E731
-        B = len(w)
         self.arrays = (
             f(d), f(c), f(w), f(uv),
             np.array([K[0, 0], K[1, 1], K[0, 2], K[1, 2]], np.float64),
@@ -282,7 +281,6 @@ class LMSettings:
         )  # fmt: skip
         self.cost_settings = (float(min_depth_m), -1.0 if huber_px is None else float(huber_px), float(behind_cost))
         self.settings = np.array([*self.cost_settings, max_iterations, damping0, step_tol, cost_rtol], np.float64)
-        self.B = B
 
 
 def lm_solve(s: LMSettings, rows: np.ndarray, R: np.ndarray, u: np.ndarray):

@@ -131,22 +131,21 @@ class _Problem:
         prior_R: np.ndarray | None = None,
         lam_R: np.ndarray | None = None,
     ) -> None:
-        self.X, self.uv, self.w, self.cfg = X, uv, w, cfg
-        self.K = K
-        self.fx, self.fy, self.cx, self.cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+        self.uv, self.w = uv, w
+        f_px = 0.5 * (K[0, 0] + K[1, 1])
         wsum = np.maximum(w.sum(1), 1e-12)
         self.c = (X * w[..., None]).sum(1) / wsum[:, None]  # (B, 3) weighted first-frame centroid
         self.d = X - self.c[:, None]  # (B, N, 3)
-        self.prior = prior
+        self.prior, self.prior_scale = prior, None
         if prior is not None:
             n_eff = np.count_nonzero(w > 0, axis=1)
-            s = 0.5 * (self.fx + self.fy) / np.maximum(self.c[:, 2], cfg.min_depth_m)
+            s = f_px / np.maximum(self.c[:, 2], cfg.min_depth_m)
             self.prior_scale = np.sqrt(lam * n_eff) * s  # (B,); lam (B,) per problem
-        self.prior_R = prior_R
+        self.prior_R, self.rot_scale = prior_R, None
         if prior_R is not None:
             n_eff = np.count_nonzero(w > 0, axis=1)
             rho = np.sqrt((w * np.sum(self.d**2, -1)).sum(1) / wsum)
-            s = 0.5 * (self.fx + self.fy) * rho / np.maximum(self.c[:, 2], cfg.min_depth_m)
+            s = f_px * rho / np.maximum(self.c[:, 2], cfg.min_depth_m)
             self.rot_scale = np.sqrt(lam_R * n_eff) * s
 
     def from_T(self, T: np.ndarray, idx: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -262,8 +261,7 @@ def fit_rigid_motion(
     n_pts = np.count_nonzero(prob.w > 0, axis=1)
     enough = n_pts >= cfg.min_points
     kernel = LMSettings(
-        prob.d, prob.c, prob.w, prob.uv, K, prob.prior, getattr(prob, "prior_scale", None),
-        prob.prior_R, getattr(prob, "rot_scale", None),
+        prob.d, prob.c, prob.w, prob.uv, K, prob.prior, prob.prior_scale, prob.prior_R, prob.rot_scale,
         min_depth_m=cfg.min_depth_m, huber_px=cfg.huber_px, behind_cost=_penalty(cfg.huber_px),
         max_iterations=cfg.max_iterations, damping0=cfg.damping0, step_tol=cfg.step_tol, cost_rtol=cfg.cost_rtol,
     )  # fmt: skip

@@ -59,7 +59,6 @@ class Worker:
     def reset(
         self, task: str, seed: int, camera: str, width_px: int = FRAME_WIDTH_PX, height_px: int = FRAME_HEIGHT_PX
     ) -> dict:
-        import mujoco
         from metaworld.env_dict import ALL_V3_ENVIRONMENTS_GOAL_OBSERVABLE
 
         self.close_env()
@@ -67,14 +66,11 @@ class Worker:
         cams = [env.model.camera(i).name for i in range(env.model.ncam)]
         if camera not in cams:
             raise ValueError(f"unknown camera {camera!r}; the scene's: {', '.join(cams)}")
-        if not (16 <= int(width_px) <= 1280 and 16 <= int(height_px) <= 960):
-            raise ValueError(f"frame size must lie in 16…1280 × 16…960 pixels, got {width_px} × {height_px}")
+        size = _check_size(width_px, height_px)
         self.obs, _ = env.reset()
         self.env, self.task, self.camera = env, task, camera
-        self.size = (int(width_px), int(height_px))
-        env.model.vis.global_.offwidth = max(env.model.vis.global_.offwidth, self.size[0])
-        env.model.vis.global_.offheight = max(env.model.vis.global_.offheight, self.size[1])
-        self.renderer = mujoco.Renderer(env.model, self.size[1], self.size[0])
+        self.size = size
+        self.renderer = _renderer(env.model, size)
         self.steps, self.success = 0, False
         return {"frame": self.frame(), "steps": 0}
 
@@ -134,17 +130,11 @@ class Worker:
 
     def rgb(self, width_px: int, height_px: int) -> dict:
         """The camera's colour image alone at ``width_px`` × ``height_px`` (rotated as :meth:`frame`'s)."""
-        import mujoco
-
         env = self._env()
-        size = (int(width_px), int(height_px))
-        if not (16 <= size[0] <= 1280 and 16 <= size[1] <= 960):
-            raise ValueError(f"image size must lie in 16…1280 × 16…960 pixels, got {width_px} × {height_px}")
+        size = _check_size(width_px, height_px)
         r = self.view_renderers.get(size)
         if r is None:
-            env.model.vis.global_.offwidth = max(env.model.vis.global_.offwidth, size[0])
-            env.model.vis.global_.offheight = max(env.model.vis.global_.offheight, size[1])
-            r = self.view_renderers[size] = mujoco.Renderer(env.model, size[1], size[0])
+            r = self.view_renderers[size] = _renderer(env.model, size)
         r.update_scene(env.data, camera=self.camera)
         return {"rgb": np.ascontiguousarray(r.render()[::-1, ::-1])}
 
@@ -221,6 +211,26 @@ class Worker:
         if self.env is not None:
             self.env.close()
         self.env = self.renderer = None
+
+
+def _check_size(width_px, height_px) -> tuple[int, int]:
+    """(width, height) of an image the worker renders.
+
+    Raises:
+        ValueError: outside 16…1280 × 16…960 pixels.
+    """
+    if not (16 <= int(width_px) <= 1280 and 16 <= int(height_px) <= 960):
+        raise ValueError(f"image size must lie in 16…1280 × 16…960 pixels, got {width_px} × {height_px}")
+    return int(width_px), int(height_px)
+
+
+def _renderer(model, size: tuple[int, int]):
+    """An offscreen MuJoCo renderer of ``size`` (width, height), the model's framebuffer grown to fit."""
+    import mujoco
+
+    model.vis.global_.offwidth = max(model.vis.global_.offwidth, size[0])
+    model.vis.global_.offheight = max(model.vis.global_.offheight, size[1])
+    return mujoco.Renderer(model, size[1], size[0])
 
 
 def serve(inp, out) -> None:
