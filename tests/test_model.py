@@ -29,7 +29,7 @@ from sadiff_core.model import (
 from sadiff_core.model.cli import train_main
 from sadiff_core.model.dataset import FlowData, boxes_tensor
 from sadiff_core.model.losses import skill_contrastive_loss
-from sadiff_core.model.text import get_text_encoder
+from sadiff_core.model.text import TextEncoder, get_text_encoder
 from sadiff_core.model.train import TrainConfig, model_preset, train
 from sadiff_core.perception.boxes import Box
 from sadiff_core.perception.keypoints import KeypointConfig
@@ -118,6 +118,35 @@ def test_text_encoder_is_offline_minilm_with_a_cache():
     assert float(sim[0] @ sim[1]) > float(sim[0] @ sim[2])
     with pytest.raises(ValueError):
         te.encode([""])
+
+
+def test_one_pass_encoding_matches_minilm_sentence_embeddings_and_warm_keeps_a_set_cached():
+    te = get_text_encoder()
+    texts = ["tip the red cup over the bowl", "slide the lid of the box open"]
+    ours = te.encode(texts).pooled
+    theirs = torch.from_numpy(te._model.encode(texts, convert_to_numpy=True, normalize_embeddings=True))
+    assert torch.allclose(ours, theirs, atol=1e-6)
+    small = TextEncoder(cache_size=4)
+    many = [f"move the block number {i} over to the plate" for i in range(10)]
+    assert small.warm(many + [""]) == len(many)  # blank strings are no instruction and are skipped
+    assert all(t in small._cache for t in many)  # the cache grew to hold the set
+    assert small.warm(many[:5]) == 0
+
+
+def test_swap_bank_lists_every_counterfactual_it_can_draw():
+    from sadiff_core.model.counterfactual import SwapBank
+
+    skills = ("pouring", "pick_place", "pushing", "slide_opening", "hinge_opening")
+    bank = SwapBank.build(
+        ["push_puck", "pour_cup_bowl", "open_drawer"], np.array([3, 4, 5]), np.array([2, 0, 3]), skills
+    )
+    texts = set(bank.texts())
+    rng = np.random.default_rng(0)
+    drawn = set()
+    for _ in range(200):
+        t, _, valid = bank.sample(np.arange(3), rng)
+        drawn.update(x for x, ok in zip(t, valid) if ok)
+    assert drawn == texts and not valid[2]  # every listed text is drawn; the drawer takes no swap
 
 
 def test_loss_terms_and_ablation_switches(store):

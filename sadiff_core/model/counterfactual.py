@@ -99,6 +99,17 @@ class SwapBank:
         ]
         return cls(tuple(skills), np.asarray(skill), phrases)
 
+    def texts(self) -> list[str]:
+        """Every counterfactual instruction :meth:`sample` can draw (distinct, sorted)."""
+        out = set()
+        for k, ph in zip(self.skill, self.phrases):
+            if ph is None:
+                continue
+            for new in self.targets:
+                if new != self.skills[k]:
+                    out.update(t.format(obj=ph[0], dest=ph[1]) for t in TRAIN_TEMPLATES[new])
+        return sorted(out)
+
     @property
     def targets(self) -> list[str]:
         """The skills a swap can instruct: those of :data:`SWAP_SKILLS` the model knows."""

@@ -60,10 +60,16 @@ class TextEncoder:
         self._lock = threading.Lock()
 
     def _encode_new(self, texts: list[str]) -> list[tuple[np.ndarray, np.ndarray]]:
+        # One transformer pass gives both outputs (``output_value=None``: every feature per
+        # text); asking for the token and the sentence embeddings apart ran MiniLM twice.
         with torch.inference_mode():
-            toks = self._model.encode(texts, output_value="token_embeddings", convert_to_numpy=False, batch_size=64)
-            pooled = self._model.encode(texts, convert_to_numpy=True, normalize_embeddings=True, batch_size=64)
-        return [(t[: self.max_tokens].float().cpu().numpy(), p.astype(np.float32)) for t, p in zip(toks, pooled)]
+            feats = self._model.encode(texts, output_value=None, convert_to_numpy=False, batch_size=64)
+        out = []
+        for f in feats:
+            tokens = f["token_embeddings"][f["attention_mask"].bool()]
+            pooled = torch.nn.functional.normalize(f["sentence_embedding"].float(), dim=0)
+            out.append((tokens[: self.max_tokens].float().cpu().numpy(), pooled.cpu().numpy().astype(np.float32)))
+        return out
 
     def encode(self, texts: Sequence[str]) -> TextEmbedding:
         """Encode instructions (each a non-empty string)."""
@@ -90,6 +96,21 @@ class TextEncoder:
             mask[i, : len(tok)] = True
         pooled = np.stack([p for _, p in outs]) if outs else np.zeros((0, TEXT_DIM), np.float32)
         return TextEmbedding(torch.from_numpy(tokens), torch.from_numpy(mask), torch.from_numpy(pooled))
+
+    def warm(self, texts: Sequence[str]) -> int:
+        """Encode ``texts`` in bulk and keep them all cached (the cache grows to hold them).
+
+        Training draws its instructions and counterfactuals from a fixed set larger than the
+        default cache; cycled through an LRU cache of the default size they were encoded again
+        and again. Returns the number newly encoded.
+        """
+        wanted = sorted({t for t in texts if isinstance(t, str) and t.strip()})
+        with self._lock:
+            missing = [t for t in wanted if t not in self._cache]
+            self._cache_size = max(self._cache_size, len(self._cache) + len(missing))
+        for i in range(0, len(missing), 512):
+            self.encode(missing[i : i + 512])
+        return len(missing)
 
     def sentence(self, texts: Sequence[str]) -> torch.Tensor:
         """(B, 384) unit-norm sentence embeddings (the skill prompt bank uses these)."""

@@ -535,6 +535,8 @@ class _Run:
         # store (Meta-World's) trains without it.
         if cfg.instruction_swap > 0 and m.cfg.uses_skill_tokens and self.store_info.get("suite") is None:
             self.swaps = SwapBank.build(self.data.tasks, self.data.seeds, self.data.skill, m.cfg.skills)
+        # The text encoder is frozen: every instruction the stage can draw, encoded once up front.
+        self.text.warm(list(self.data.instructions) + (self.swaps.texts() if self.swaps is not None else []))
         if self.ema is None:
             self.ema = copy.deepcopy(m)
         self.ema.cfg = m.cfg

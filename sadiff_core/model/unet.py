@@ -58,10 +58,11 @@ class _SpatialTransformer(nn.Module):
     def forward(self, x: torch.Tensor, cond: torch.Tensor, cond_mask: torch.Tensor) -> torch.Tensor:
         B, C, T, M = x.shape
         h = x.permute(0, 2, 3, 1).reshape(B * T, M, C)
-        ctx = cond.repeat_interleave(T, dim=0)
-        cmask = cond_mask.repeat_interleave(T, dim=0)
         h = h + self.self_attn(self.n1(h))
-        h = h + self.cross(self.n2(h), ctx, key_mask=cmask)
+        # Every frame's slots attend to the same condition, and attention is per query: all
+        # T·M queries of a sample attend at once, so the keys and values are projected once
+        # per sample rather than once per frame (the same result, a T-th of the projections).
+        h = h + self.cross(self.n2(h).view(B, T * M, C), cond, key_mask=cond_mask).view(B * T, M, C)
         h = h + self.ffn(h)
         return h.view(B, T, M, C).permute(0, 3, 1, 2)
 
