@@ -377,7 +377,9 @@ def test_the_classifier_retrained_to_read_the_target_box(trained, tmp_path, stor
 
     ckpt = shutil.copytree(trained, tmp_path / "ckpt")
     before, _ = load_checkpoint(ckpt)
-    cfg = ClassifierTrainConfig(scenes_per_task=1, own=2, counterfactual=1, steps=30, batch_size=16, looks=1, members=1)
+    cfg = ClassifierTrainConfig(
+        scenes_per_task=1, own=2, counterfactual=1, steps=30, batch_size=16, looks=1, members=1, workers=1
+    )
     rec = train_classifier(ckpt, cfg, progress=False)
     assert rec["images"] == 2 * rec["scenes"] and rec["config"]["box"] is True
     after, record = load_checkpoint(ckpt)
@@ -407,7 +409,9 @@ def test_the_classifier_retrained_as_an_ensemble(trained, tmp_path, store):
     from sadiff_core.model.skill_encoder import ClassifierEnsemble
 
     ckpt = shutil.copytree(trained, tmp_path / "ckpt")
-    cfg = ClassifierTrainConfig(scenes_per_task=1, own=2, counterfactual=1, steps=20, batch_size=16, looks=1, members=3)
+    cfg = ClassifierTrainConfig(
+        scenes_per_task=1, own=2, counterfactual=1, steps=20, batch_size=16, looks=1, members=3, workers=1
+    )
     train_classifier(ckpt, cfg, progress=False)
     model, _ = load_checkpoint(ckpt)
     head = model.encoder.classifier
@@ -423,3 +427,23 @@ def test_the_classifier_retrained_as_an_ensemble(trained, tmp_path, store):
     assert sum(probs.values()) == pytest.approx(1.0, abs=1e-5)
     with pytest.raises(ValueError, match="members"):
         ClassifierTrainConfig(members=0)
+    with pytest.raises(ValueError, match="workers"):
+        ClassifierTrainConfig(workers=0)
+
+
+def test_the_classifier_examples_do_not_depend_on_the_render_workers():
+    """The scenes rendered in two worker processes give the same examples, in the same order,
+    as rendered here: every random draw stays in the main process."""
+    from sadiff_core.model.classifier_training import ClassifierTrainConfig, build_examples
+
+    skills = ("pushing", "slide_opening")
+    made = [
+        build_examples(
+            ClassifierTrainConfig(scenes_per_task=2, own=1, counterfactual=1, looks=1, workers=w), skills, False
+        )
+        for w in (1, 2)
+    ]
+    (img1, box1, scene1, text1, lab1), (img2, box2, scene2, text2, lab2) = made
+    assert img1.shape[0] >= 4 and img1.shape[1] == 2  # the render and one look per scene
+    assert np.array_equal(img1, img2) and np.array_equal(box1, box2)
+    assert np.array_equal(scene1, scene2) and text1 == text2 and np.array_equal(lab1, lab2)

@@ -58,6 +58,7 @@ class ClassifierTrainConfig:
     box: the classifier reads the target box's image tokens (``EncoderConfig.classifier_reads_box``).
     members: MLPs in the classifier's ensemble (``EncoderConfig.classifier_members``), each
         fitted from its own initialisation and batches (seed + its index).
+    workers: processes rendering the scenes (1: in this process); the examples do not depend on it.
     """
 
     scenes_per_task: int = 40
@@ -72,6 +73,7 @@ class ClassifierTrainConfig:
     looks: int = 4
     box: bool = True
     members: int = 4
+    workers: int = 2
 
     def __post_init__(self) -> None:
         if (
@@ -79,10 +81,11 @@ class ClassifierTrainConfig:
             or min(self.counterfactual, self.looks) < 0
             or self.lr <= 0
             or not 1 <= self.members <= 16
+            or self.workers < 1
         ):
             raise ValueError(
-                "scenes_per_task, own, steps, batch_size must be ≥ 1, counterfactual and looks ≥ 0, lr > 0, "
-                "members in 1…16"
+                "scenes_per_task, own, steps, batch_size, workers must be ≥ 1, counterfactual and looks ≥ 0, "
+                "lr > 0, members in 1…16"
             )
 
 
@@ -143,29 +146,47 @@ def build_examples(
 ):
     """Per scene: images (n, 1 + looks, H, W, 3) uint8 at ``image_size`` (H, W) (the render, then its randomised
     copies) and the target's box (n, 4) px; per example: scene index, text, label index."""
+    from sadiff_core.data.generate import spawn_pool
     from sadiff_core.model.look_augment import randomise_look, table_mask
     from sadiff_core.perception.boxes import boxes_from_segmentation
     from scenes.registry import make_episode, tasks_for_skill
-    from scenes.render import RenderConfig
 
     rng = np.random.default_rng(cfg.seed)
     look_rng = np.random.default_rng([cfg.seed, 1])
     images, target_boxes, scene_of, texts, labels = [], [], [], [], []
     jobs = [(t.name, s, seed) for s in skills for t in tasks_for_skill(s) for seed in range(cfg.scenes_per_task)]
-    for task, skill, seed in tqdm(jobs, desc="scenes", disable=not progress):
-        ep = make_episode(task, seed, "train")
-        with ep.renderer(RenderConfig(width_px=image_size[1], height_px=image_size[0])) as r:
-            obs = r.observe(ep.data)
-        table = table_mask(obs) if cfg.looks else None
-        images.append(np.stack([obs.rgb] + [randomise_look(obs, look_rng, table=table) for _ in range(cfg.looks)]))
-        target = _target_name(ep, skill)
-        target_boxes.append(boxes_from_segmentation(obs, [target])[target].xyxy_px)
-        k = len(images) - 1
-        for text, label in scene_requests(ep, skill, skills, cfg, rng):
-            scene_of.append(k)
-            texts.append(text)
-            labels.append(skills.index(label))
+    renders = [(task, seed, image_size) for task, _, seed in jobs]
+    # The renders (most of the time) come from worker processes, in order; every random draw
+    # stays here, in the same order, so the examples do not depend on the number of workers.
+    pool = spawn_pool(cfg.workers) if cfg.workers > 1 else None
+    observed = pool.imap(_render_scene, renders, chunksize=4) if pool else map(_render_scene, renders)
+    try:
+        for (task, skill, seed), obs in tqdm(zip(jobs, observed), total=len(jobs), desc="scenes", disable=not progress):
+            ep = make_episode(task, seed, "train")
+            table = table_mask(obs) if cfg.looks else None
+            images.append(np.stack([obs.rgb] + [randomise_look(obs, look_rng, table=table) for _ in range(cfg.looks)]))
+            target = _target_name(ep, skill)
+            target_boxes.append(boxes_from_segmentation(obs, [target])[target].xyxy_px)
+            k = len(images) - 1
+            for text, label in scene_requests(ep, skill, skills, cfg, rng):
+                scene_of.append(k)
+                texts.append(text)
+                labels.append(skills.index(label))
+    finally:
+        if pool is not None:
+            pool.terminate()
     return np.stack(images), np.array(target_boxes, np.float32), np.array(scene_of), texts, np.array(labels)
+
+
+def _render_scene(job: tuple[str, int, tuple[int, int]]):
+    """The first camera frame of a training scene: (task, seed, (H, W)) → its observation."""
+    from scenes.registry import make_episode
+    from scenes.render import RenderConfig
+
+    task, seed, (h, w) = job
+    ep = make_episode(task, seed, "train")
+    with ep.renderer(RenderConfig(width_px=w, height_px=h)) as r:
+        return r.observe(ep.data)
 
 
 def train_classifier(checkpoint: Path, cfg: ClassifierTrainConfig, progress: bool = True) -> dict:
@@ -238,7 +259,7 @@ def _fit(member, img, si, txt, y, cfg: ClassifierTrainConfig, seed: int, drop: f
     torch.manual_seed(seed)
     for p in member.parameters():
         p.requires_grad_(True)
-    opt = torch.optim.AdamW(member.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    opt = torch.optim.AdamW(member.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, fused=True)
     gen = torch.Generator().manual_seed(seed)
     n_looks = img.shape[1]
     member.train()

@@ -189,7 +189,7 @@ def train_articulation(
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     net = ArticulationNet(acfg)
-    opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr_max / 3, weight_decay=cfg.weight_decay)
+    opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr_max / 3, weight_decay=cfg.weight_decay, fused=True)
     steps = cfg.epochs * -(-len(scenes) // cfg.batch)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, cfg.lr_max, total_steps=steps)
     losses = []
