@@ -49,6 +49,12 @@ def main(argv: list[str] | None = None) -> None:
         help="suite scenes' boxes and masks: from the simulator's segmentation (default), or observed "
         "(a detector's noisy boxes, masks from depth inside them: what a real robot perceives)",
     )
+    p.add_argument(
+        "--no-warm-up",
+        action="store_true",
+        help="listen at once and load the flow model at the first plan (default: load it and plan the "
+        "first scene once before listening, so the first plan is as fast as any)",
+    )
     args = p.parse_args(argv)
     try:
         config = StudioConfig(
@@ -64,6 +70,7 @@ def main(argv: list[str] | None = None) -> None:
             zenoh_port=args.zenoh_port,
             zenoh_config=args.zenoh_config,
             perception=args.perception,
+            warm_up=not args.no_warm_up,
         )
     except ValueError as e:
         p.error(str(e))

@@ -58,6 +58,9 @@ class StudioConfig:
             masks from the simulator's segmentation) or "observed" (a detector's noisy boxes and
             masks from depth inside them, as ``sadiff-eval --perception observed``; one's own
             observations always are).
+        warm_up: before the server listens, load the flow model, the text encoder and the
+            templates and plan the first tab's scene once (progress in the terminal), so a
+            tab's first plan costs what any plan costs. Off: they load at the first plan.
     """
 
     host: str = "127.0.0.1"
@@ -83,6 +86,7 @@ class StudioConfig:
     perception: str = "privileged"
     metaworld_checkpoint: str = str(DEFAULT_METAWORLD_CHECKPOINT)
     metaworld_frame_every: int = 5
+    warm_up: bool = True
 
     def __post_init__(self) -> None:
         if self.perception not in PERCEPTIONS:

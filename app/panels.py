@@ -39,6 +39,7 @@ from sadiff_core.perception.detect import DetectionError
 from sadiff_core.planner import OPENING_SKILLS, PlannerConfig, PlanningError
 
 AUTO_SKILL = "auto (classifier)"
+NO_PLAN = "*No plan: see the message above. Change the instruction or the scene and plan again.*"
 
 __all__ = ["Panels", "Notify"]
 
@@ -403,7 +404,9 @@ class Panels:
                 self.offer_button.visible = False
                 self.planning.show_plan(forced=skill is not None)
                 total = sum(v for k, v in plan.timings_s.items() if k != "flow_total_s")
-                self.status_md.content = f"Planned **{plan.skill}** for *{md_escape(plan.target)}* in {total:.2f} s."
+                self.status_md.content = (
+                    f"Planned **{plan.skill}** for the *{md_escape(plan.target_phrase)}* in {total:.2f} s."
+                )
                 return True
 
     @contextlib.contextmanager
@@ -419,6 +422,11 @@ class Panels:
         try:
             yield
         finally:
+            # A plan that failed or was refused leaves no "Planning…" behind in any folder.
+            if self.planning.skill_md.content == placeholder:
+                self.planning.skill_md.content = NO_PLAN
+            if self.status_md.content == status:
+                self.status_md.content = ""
             self.progress.visible = False
             self.plan_button.disabled = self.detect_button.disabled = False
             if self.robots is not None:
@@ -440,7 +448,7 @@ class Panels:
                 self.error_md.content = ""
                 self.error_md.visible = False
                 self.status_md.content = (
-                    f"Planned **{plan.skill}** for *{md_escape(plan.target)}* "
+                    f"Planned **{plan.skill}** for the *{md_escape(plan.target_phrase)}* "
                     f"on worker `{worker}` "
                     f"in {time.perf_counter() - t:.2f} s."
                 )
@@ -661,7 +669,7 @@ def steps_markdown(
         if k < len(stages):
             g = stages[k]
             if g.error:
-                status = f"✗ {md_escape(g.error[:120])}"
+                status = f"failed: {md_escape(g.error[:120])}"
             elif g.executed:
                 status = "ran" + {True: " · goal met", False: " · goal not met", None: ""}[g.goal_met]
                 if len(g.attempts) > 1:
@@ -672,7 +680,7 @@ def steps_markdown(
                 status = "—"
         else:
             status = "…"
-        mark = " ▶" if k == playing else ""
+        mark = " (playing)" if k == playing else ""
         num = f"**{k + 1}**" if k == shown else str(k + 1)
         why = "" if st.why == "as written" else f" *({md_escape(st.why)})*"
         lines.append(

@@ -47,6 +47,9 @@ from sadiff_core.model.config import SKILL_PROMPTS
 from sadiff_core.plan import Plan
 from sadiff_core.planner import PlanningError
 
+# Words, not glyphs: a symbol such as ▶ or ❚❚ needs a font the operator may not have.
+PLAY_FLOW, PLAY_DENOISING, PAUSE = "Play flow", "Play denoising", "Pause"
+
 __all__ = ["PlanPanels", "skill_markdown"]
 
 AUTO = "predicted"
@@ -61,7 +64,7 @@ def skill_markdown(probs: dict[str, float], chosen: str, min_prob: float, forced
         return f"skill **{chosen}** (given with the flows)" if chosen else ""
     lines = ["| skill | probability | |", "|---|---|---|"]
     for s, p in sorted(probs.items(), key=lambda kv: -kv[1]):
-        bar = "█" * int(round(20 * p)) or "▏"
+        bar = "█" * int(round(20 * p)) or "·"
         name = f"**{s}**" if s == chosen else s
         lines.append(f"| {name} | `{bar}` | {100 * p:.1f} % |")
     best = max(probs.values())
@@ -170,7 +173,7 @@ class PlanPanels:
                 disabled=True,
                 hint="Frame of the final flow (and of its 3D lifting)",
             )
-            self.play_buttons = gui.add_button_group("Play", ["▶ flow", "▶ denoising", "❚❚"])
+            self.play_buttons = gui.add_button_group("Play", [PLAY_FLOW, PLAY_DENOISING, PAUSE])
             self.flow_md = gui.add_markdown("")
         with gui.add_folder("Tuning"):
             self.lam = gui.add_slider(
@@ -506,14 +509,14 @@ class PlanPanels:
 
     def _on_play_button(self, event) -> None:
         v = self.play_buttons.value
-        if v == "❚❚":
+        if v == PAUSE:
             for p in (self.flow_player, self.step_player, self.playback_player):
                 p.pause()
-        elif v == "▶ flow":
+        elif v == PLAY_FLOW:
             self.step_player.pause()
             self._on_step(self.step_player.n_frames - 1)
             self.flow_player.play()
-        elif v == "▶ denoising":
+        elif v == PLAY_DENOISING:
             self.flow_player.pause()
             self.step_player.seek(0)
             self.step_player.play()

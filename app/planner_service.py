@@ -63,6 +63,10 @@ class PlannerService:
                 self._planner = Planner.from_checkpoint(self.checkpoint)
             return self._planner
 
+    def load(self) -> Planner:
+        """Load the planner now rather than at the first plan (the studio's warm-up)."""
+        return self.planner
+
     @property
     def skills(self) -> list[str]:
         """Skills the templates cover (what the prior picker offers)."""

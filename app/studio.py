@@ -44,6 +44,11 @@ class StudioApp:
         check_episode_choice(self.config.task or episode_tasks()[0], self.config.variant)
         self.gl = GLThread()
         self.planner = PlannerService(self.config.checkpoint)
+        self.warm_up_s: dict[str, float] = {}
+        """Seconds the warm-up took: "load" (model, text encoder, templates), "plan" (the first
+        tab's scene planned once); empty without one."""
+        if self.config.warm_up:
+            self.warm_up_s = self._warm_up()
         self.metaworld_planner = metaworld_planner(self.config)  # loaded when a tab first plans Meta-World
         self._lock = threading.Lock()
         self.tabs: dict[int, Panels] = {}
@@ -64,6 +69,36 @@ class StudioApp:
             self._open_zenoh()
         self.server.on_client_connect(self._on_connect)
         self.server.on_client_disconnect(self._on_disconnect)
+
+    def _warm_up(self, log=None) -> dict[str, float]:
+        """Load the planner and plan the first tab's scene once, before the server listens.
+
+        Best effort: a failure (no checkpoint, a scene that cannot be planned) is said in the
+        terminal and the studio starts anyway; the tabs then report it at their first plan."""
+        log = log or (lambda msg: print(f"SADiff Studio: {msg}", flush=True))
+        cfg = self.config
+        task = cfg.task or episode_tasks()[0]
+        times: dict[str, float] = {}
+        t = time.perf_counter()
+        log(f"loading the flow model, the text encoder and the templates ({self.planner.checkpoint}) …")
+        try:
+            self.planner.load()
+        except Exception as e:
+            log(f"the flow model did not load, the tabs will say why at their first plan: {e}")
+            return times
+        times["load"] = time.perf_counter() - t
+        log(f"loaded in {times['load']:.1f} s; planning {task} seed {cfg.seed} once to warm up …")
+        t = time.perf_counter()
+        session = Session(cfg, self.gl, self.detector, self.planner)
+        try:
+            ep = session.load(task, cfg.seed, cfg.variant)
+            steps = session.subtasks(ep.instruction)  # a compound scene: its first step
+            session.plan_instruction(steps[0].instruction if steps else ep.instruction)
+        except Exception as e:
+            log(f"the warm-up plan failed ({type(e).__name__}: {e}); starting anyway")
+        times["plan"] = time.perf_counter() - t
+        log(f"warm in {times['load'] + times['plan']:.1f} s")
+        return times
 
     def _open_zenoh(self) -> None:
         """Join Zenoh (loopback listener, or the configured file) and follow the executors."""

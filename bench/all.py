@@ -22,8 +22,9 @@ GOALS = {
     "resolve_median_ms": 50.0,
     "vs_solvepnp": 5.0,
     "vs_scipy_default": 50.0,
+    "first_plan_ms": 3000.0,
 }
-"""Issue 19's goals: ms ceilings for the studio, ratio floors for the lifting."""
+"""Issues 19 and 20's goals: ms ceilings for the studio, ratio floors for the lifting."""
 RATIO_GOALS = {
     "cv2.solvePnP(ITERATIVE)": GOALS["vs_solvepnp"],
     "scipy LM, default tolerances": GOALS["vs_scipy_default"],
@@ -70,6 +71,19 @@ def _rows(r: dict) -> list[dict]:
         {
             "figure": "studio: … p95",
             "value": f"{b['p95_ms']:.0f} ms",
+            "against": "",
+            "ratio": "",
+            "goal": "",
+            "met": "",
+        },
+        _ceiling(
+            "studio: warm studio, new tab → first plan drawn",
+            1000 * s["cold_start"]["first_plan_drawn_s"],
+            GOALS["first_plan_ms"],
+        ),
+        {
+            "figure": "studio: start → serving (model loaded, first scene planned once)",
+            "value": f"{s['cold_start']['serving_s']:.1f} s",
             "against": "",
             "ratio": "",
             "goal": "",

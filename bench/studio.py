@@ -9,6 +9,8 @@ no browser — and reports, over ``--plans`` instructions on varied scenes:
   sent): median and p95 ms, and its stages;
 - the λ re-solve (lifting from the same flows, redrawn) and the motion re-plan after it: median
   and p95 ms;
+- the cold start: the studio's construction with its warm-up (until it listens), then a new
+  tab's first plan drawn;
 - the process's resident memory after the warm-up plan and after the last, to show it does not grow.
 """
 
@@ -52,9 +54,15 @@ def run_studio_bench(
         torch.set_num_threads(threads)
     kw = {} if checkpoint is None else {"checkpoint": checkpoint}
     plan_ms, relift_ms, motion_ms, stage_s = [], [], [], []
+    t_start = time.perf_counter()
     with StudioApp(StudioConfig(port=free_port(), task=TASKS[0], seed=0, **kw)) as app:
+        # The cold start as an operator meets it: the studio warms up (model, text encoder,
+        # templates, one plan of the first scene) before it listens; then a tab opens and plans.
+        serving_s = time.perf_counter() - t_start
+        t = time.perf_counter()
         p = app.new_tab(app.server.gui, app.server.scene)
-        p.plan(p.session.episode.instruction)  # warm-up: loads the model, first-call costs
+        p.plan(p.session.episode.instruction)
+        cold = {"serving_s": serving_s, **app.warm_up_s, "first_plan_drawn_s": time.perf_counter() - t}
         rss_warm = _rss_mib()
         rss_trace = []  # (plans done, MiB) every 10 plans: a leak grows without bound, a cache levels off
         for i in tqdm(range(plans), desc="studio plans", disable=not progress):
@@ -82,6 +90,7 @@ def run_studio_bench(
         "plans": plans,
         "planned": len(stage_s),
         "threads": torch.get_num_threads(),
+        "cold_start": cold,
         "instruction_to_plan_drawn": _stats(plan_ms),
         "stage_median_ms": stages,
         "relift_redrawn": _stats(relift_ms),
@@ -97,6 +106,7 @@ def run_studio_bench(
 
 def format_studio_bench(r: dict) -> str:
     a, b, c = r["instruction_to_plan_drawn"], r["relift_redrawn"], r["motion_replan"]
+    cold = r["cold_start"]
     lines = [
         f"### studio ({r['planned']} of {r['plans']} plans made, torch threads {r['threads']})",
         "",
@@ -105,6 +115,11 @@ def format_studio_bench(r: dict) -> str:
         f"| instruction → plan drawn | {a['median_ms']:.0f} | {a['p95_ms']:.0f} |",
         f"| λ change → lifting re-solved and drawn | {b['median_ms']:.0f} | {b['p95_ms']:.0f} |",
         f"| … then the motion re-planned | {c['median_ms']:.0f} | {c['p95_ms']:.0f} |",
+        "",
+        f"Cold start: the studio serves {cold['serving_s']:.1f} s after it is started (the model, "
+        f"text encoder and templates loaded in {cold.get('load', float('nan')):.1f} s, the first scene "
+        f"planned once in {cold.get('plan', float('nan')):.1f} s); a new tab's first plan is drawn "
+        f"{cold['first_plan_drawn_s']:.2f} s after it opens.",
         "",
         "Stages (median ms): " + ", ".join(f"{k} {v:.0f}" for k, v in r["stage_median_ms"].items()),
         "",

@@ -204,6 +204,13 @@ class Plan:
         """ "attempt 2 of up to 4" for a closed loop's re-plan, "" for a plan made once."""
         return f"attempt {self.attempt['index']} of up to {self.attempt['max']}" if self.attempt else ""
 
+    @property
+    def target_phrase(self) -> str:
+        """How people name the moved object: its box's phrase ("the white cup" reads better
+        than the scene's internal name "src"); the name where no box has a phrase."""
+        box = next((b for b in self.boxes if b["name"] == self.target), None)
+        return (box or {}).get("phrase") or self.target
+
     def gripper_per_tick(self, open_m: float) -> np.ndarray:
         """(K,) commanded finger opening per tick from the events (open before the first event)."""
         g = np.full(len(self.q_rad), float(open_m))

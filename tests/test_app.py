@@ -87,7 +87,7 @@ def test_session_rejects_bad_episode_choices(gl):
 def test_panels_on_a_real_viser_server():
     """The panels' callbacks driven through viser's own handles (assigning a value fires them)."""
     notes: list[tuple[str, str, str]] = []
-    with StudioApp(StudioConfig(port=_free_port(), task="pick_block_plate", seed=1, **SMALL)) as app:
+    with StudioApp(StudioConfig(port=_free_port(), task="pick_block_plate", seed=1, warm_up=False, **SMALL)) as app:
         p = app.new_tab(app.server.gui, app.server.scene, lambda *a: notes.append(a))
         ep = p.session.episode
         assert p.instruction.value == ep.instruction
@@ -155,12 +155,15 @@ def test_draw_boxes_marks_scaled_rectangles():
 def test_planning_panels_plan_tune_play_and_download():
     """Plan → skill chart, flow frames, lifting; λ re-solves from the same flows; MuJoCo
     playback with a verdict; the plan downloads as a record that loads back; a vague
-    instruction is refused with a warning and the next good one still plans."""
+    instruction is refused with a warning and the next good one still plans. The studio warmed
+    up before it listened; the page names objects by their phrases, never by internal names; a
+    refusal leaves no folder saying "Planning…"."""
     from sadiff_core.plan import Plan
 
     notes, files = [], []
     cfg = StudioConfig(port=_free_port(), task="pick_block_plate", seed=3, display_px=96)
     with StudioApp(cfg) as app:
+        assert set(app.warm_up_s) == {"load", "plan"} and app.planner._planner is not None
         p = app.new_tab(
             app.server.gui,
             app.server.scene,
@@ -173,6 +176,8 @@ def test_planning_panels_plan_tune_play_and_download():
         p.plan_button.value = True  # a click
         s = p.session
         assert s.plan is not None and not p.error_md.visible, p.error_md.content
+        obj = s.episode.objects["obj"]
+        assert f"for the *{obj.phrase}*" in p.status_md.content and "obj" not in p.status_md.content.split()
         assert "**pick_place**" in pp.skill_md.content and "%" in pp.skill_md.content
         assert s.proposal.fit.fits and "the closest known instructions" in pp.skill_md.content  # the fit check
         assert len(pp._flow_images) == 32 and len(pp._step_images) == 3  # 4 steps: 3 intermediate + the final flow
@@ -243,6 +248,7 @@ def test_planning_panels_plan_tune_play_and_download():
         p.instruction.value = "put the purple banana in the box"
         p.form.submit()
         assert p.error_md.visible and "purple banana" in p.error_md.content
+        assert "Planning" not in pp.skill_md.content + p.status_md.content and "No plan" in pp.skill_md.content
 
         p.instruction.value = "open the black block"  # reads as an opening skill: no moving part to open
         p.form.submit()
@@ -286,3 +292,34 @@ def test_a_suite_scene_perceived_as_a_real_robot_would(gl):
     assert any(not np.array_equal(a.mask(n), b.mask(n)) for n in b.object_names)  # masks from depth, not the render
     plan = seen.plan_instruction(ep.instruction)
     assert plan.skill == "pushing" and plan.target == "obj"
+
+
+def test_every_symbol_the_page_shows_has_a_glyph_in_the_installed_font():
+    """Every non-ASCII character in the studio's strings (docstrings aside) is in DejaVu Sans,
+    the font the set-up installs (fonts-dejavu-core): none renders as an empty box."""
+    import ast
+    import pathlib
+
+    from fontTools.ttLib import TTFont
+
+    font = pathlib.Path("/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf")
+    if not font.is_file():
+        pytest.skip("fonts-dejavu-core is not installed (./run installs it)")
+    cmap = TTFont(font).getBestCmap()
+    missing = {}
+    for src in sorted(pathlib.Path(__file__).resolve().parents[1].joinpath("app").glob("*.py")):
+        tree = ast.parse(src.read_text())
+        docstrings = {
+            id(n.body[0].value)
+            for n in ast.walk(tree)
+            if isinstance(n, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef))
+            and n.body
+            and isinstance(n.body[0], ast.Expr)
+            and isinstance(n.body[0].value, ast.Constant)
+        }
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in docstrings:
+                for ch in node.value:
+                    if ord(ch) > 127 and ord(ch) not in cmap:
+                        missing.setdefault(ch, src.name)
+    assert not missing, f"characters without a glyph in DejaVu Sans: {missing}"

@@ -14,7 +14,7 @@ from app.studio import StudioApp
 
 @pytest.fixture(scope="module")
 def tab():
-    with StudioApp(StudioConfig(port=free_port(), task="pick_block_plate", seed=2)) as app:
+    with StudioApp(StudioConfig(port=free_port(), task="pick_block_plate", seed=2, warm_up=False)) as app:
         yield app.new_tab(app.server.gui, app.server.scene)
 
 

@@ -281,7 +281,7 @@ def test_the_studio_plans_and_runs_a_compound_instruction_step_by_step():
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    with StudioApp(StudioConfig(port=port, task="pick_block_plate", seed=3, display_px=96)) as app:
+    with StudioApp(StudioConfig(port=port, task="pick_block_plate", seed=3, display_px=96, warm_up=False)) as app:
         p = app.new_tab(app.server.gui, app.server.scene)
         p.steps.value, p.samples.value = 4, 2
         s = p.session

@@ -319,3 +319,29 @@ def test_a_wipe_that_names_no_tool_is_done_with_the_scene_s_sponge(planner):
     said = f"the {ep.objects['area'].phrase} has to go, so take the {ep.objects['tool'].phrase} and rub"
     reading = planner.read(obs, said, ep.layout.objects)
     assert (reading.target.name, reading.reference.name) == ("tool", "area"), said
+
+
+def test_sentence_embeddings_kept_on_disk_between_processes(tmp_path, monkeypatch):
+    """The scope bank's embeddings: computed once, then read back exactly; another encoder,
+    other texts or a damaged file compute them anew."""
+    from sadiff_core.model.sentence_cache import cached_sentences
+
+    cache = tmp_path / "cache"
+    monkeypatch.setenv("SADIFF_CACHE_DIR", str(cache))
+    calls = []
+
+    def compute(texts):
+        calls.append(list(texts))
+        return np.random.default_rng(len(calls)).normal(size=(len(texts), 4))
+
+    texts = ["pick it up", "open it"]
+    first = cached_sentences(texts, compute, "enc 1")
+    (stored,) = cache.iterdir()
+    again = cached_sentences(texts, compute, "enc 1")
+    assert len(calls) == 1 and np.array_equal(first, again) and again.dtype == np.float64
+    cached_sentences(texts, compute, "enc 2")
+    cached_sentences(texts[::-1], compute, "enc 1")
+    assert len(calls) == 3 and len(list(cache.iterdir())) == 3
+    stored.write_bytes(b"not an array")
+    mended = cached_sentences(texts, compute, "enc 1")
+    assert len(calls) == 4 and np.array_equal(mended, np.load(stored))

@@ -214,7 +214,7 @@ def test_the_studio_opens_plans_and_runs_a_metaworld_episode_as_the_benchmark_do
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     notes = []
-    cfg = StudioConfig(port=port, task="pick_block_plate", seed=1, model_px=64, display_px=96)
+    cfg = StudioConfig(port=port, task="pick_block_plate", seed=1, model_px=64, display_px=96, warm_up=False)
     with StudioApp(cfg) as app:
         p = app.new_tab(app.server.gui, app.server.scene, lambda *a: notes.append(a))
         mw = p.metaworld

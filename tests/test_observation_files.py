@@ -175,7 +175,7 @@ def test_the_studio_plans_on_an_opened_observation_but_does_not_run_it():
     from app.studio import StudioApp
 
     notes, files = [], []
-    cfg = StudioConfig(port=_free_port(), task="pick_block_plate", seed=3, display_px=96)
+    cfg = StudioConfig(port=_free_port(), task="pick_block_plate", seed=3, display_px=96, warm_up=False)
     with StudioApp(cfg) as app:
         p = app.new_tab(
             app.server.gui,

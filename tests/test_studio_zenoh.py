@@ -12,7 +12,7 @@ from app.studio import StudioApp
 def test_studio_forwards_a_plan_to_an_executor_and_shows_its_fate(tmp_path):
     zport = free_port()
     with StudioApp(
-        StudioConfig(port=free_port(), task="pick_block_plate", seed=3, zenoh=True, zenoh_port=zport)
+        StudioConfig(port=free_port(), task="pick_block_plate", seed=3, zenoh=True, zenoh_port=zport, warm_up=False)
     ) as app:
         p = app.new_tab(app.server.gui, app.server.scene)
         robots = p.robots
@@ -39,7 +39,7 @@ def test_studio_forwards_a_plan_to_an_executor_and_shows_its_fate(tmp_path):
 
 
 def test_the_studio_without_zenoh_has_no_robots_panel():
-    with StudioApp(StudioConfig(port=free_port(), task="pick_block_plate", seed=3)) as app:
+    with StudioApp(StudioConfig(port=free_port(), task="pick_block_plate", seed=3, warm_up=False)) as app:
         p = app.new_tab(app.server.gui, app.server.scene)
         assert p.robots is None and app.zenoh is None
 
@@ -48,7 +48,9 @@ def test_the_studio_plans_on_a_worker_and_tunes_its_plan(tmp_path):
     from remote_helpers import start_planner
 
     zport = free_port()
-    with StudioApp(StudioConfig(port=free_port(), task="push_puck", seed=5, zenoh=True, zenoh_port=zport)) as app:
+    with StudioApp(
+        StudioConfig(port=free_port(), task="push_puck", seed=5, zenoh=True, zenoh_port=zport, warm_up=False)
+    ) as app:
         p = app.new_tab(app.server.gui, app.server.scene)
         r = p.robots
         r.plan_on.value = "Zenoh planning workers"

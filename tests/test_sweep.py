@@ -98,7 +98,7 @@ def test_the_studio_says_a_wipe_sweeps_its_stain():
     from app.config import StudioConfig
     from app.studio import StudioApp
 
-    with StudioApp(StudioConfig(port=free_port(), task="wipe_stain", seed=5)) as app:
+    with StudioApp(StudioConfig(port=free_port(), task="wipe_stain", seed=5, warm_up=False)) as app:
         tab = app.new_tab(app.server.gui, app.server.scene)
         assert tab.plan("please wipe the stain off the table with the sponge"), tab.error_md.content
         plan = tab.session.plan

@@ -336,6 +336,19 @@ class InstructionFit:
         v = self._encoder.sentence(texts).detach().cpu().numpy().astype(np.float64)
         return v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-12)
 
+    def _bank_embeddings(self) -> np.ndarray:
+        """(N, 384) unit rows of the bank; with the default encoder, kept on disk between
+        processes (:mod:`sadiff_core.model.sentence_cache`): embedding it takes seconds."""
+        from sadiff_core.model.sentence_cache import cached_sentences
+        from sadiff_core.model.text import TextEncoder, get_text_encoder
+
+        texts = [a for _, a in self._bank]
+        if self._encoder is None:
+            self._encoder = get_text_encoder()
+        if not isinstance(self._encoder, TextEncoder):  # one's own encoder: nothing to key it by
+            return self._sentences(texts)
+        return cached_sentences(texts, self._sentences, self._encoder.identity)
+
     def in_scope_probability(self, s_in: float, s_out: float) -> float:
         """σ(w_in · s_in + w_out · s_out + bias) (:attr:`FitConfig.weights`)."""
         w_in, w_out, b = self.config.weights
@@ -345,7 +358,7 @@ class InstructionFit:
         """The fit of ``instruction`` whose grounded object phrases are ``phrases``."""
         with self._lock:
             if self._emb is None:
-                self._emb = self._sentences([a for _, a in self._bank])
+                self._emb = self._bank_embeddings()
         cfg = self.config
         action = action_text(instruction, phrases)
         if (
