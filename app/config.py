@@ -69,7 +69,7 @@ class StudioConfig:
     seed: int = 0
     variant: str = "train"
     model_px: int = 128
-    display_px: int = 256
+    display_px: int = 384
     max_seed: int = 100_000
     detector: DetectorConfig = field(default_factory=DetectorConfig)
     shadows: bool = True

@@ -11,7 +11,17 @@ import numpy as np
 from sadiff_core.perception.boxes import Box
 from sadiff_core.perception.drawing import draw_track_frames, draw_tracks, track_colours
 
-__all__ = ["PALETTE", "colour_of", "draw_boxes", "draw_samples", "draw_track_frames", "draw_tracks", "track_colours"]
+__all__ = [
+    "PALETTE",
+    "colour_of",
+    "draw_boxes",
+    "draw_samples",
+    "draw_track_frames",
+    "draw_tracks",
+    "sample_grid",
+    "sample_tiles",
+    "track_colours",
+]
 
 PALETTE: tuple[tuple[int, int, int], ...] = (
     (255, 64, 64),
@@ -117,4 +127,47 @@ def draw_samples(rgb: np.ndarray, flows_px: np.ndarray, flow_image_px: int, chos
             1,
             cv2.LINE_AA,
         )
+    return out
+
+
+def sample_tiles(rgb: np.ndarray, flows_px: np.ndarray, flow_image_px: int, tile_px: int = 384) -> list[np.ndarray]:
+    """One (tile_px, tile_px, 3) uint8 image per flow sample: its tracks over the whole flow on
+    the camera image (resized to ``tile_px`` when it is another size).
+
+    Args:
+        flows_px: (S, T, N, 2) samples in pixels of a ``flow_image_px`` square image.
+    """
+    flows = np.asarray(flows_px, np.float64)
+    if flows.ndim != 4 or flows.shape[-1] != 2:
+        raise ValueError(f"flows_px must be (S, T, N, 2), got {flows.shape}")
+    base = rgb if rgb.shape[:2] == (tile_px, tile_px) else cv2.resize(rgb, (tile_px, tile_px), cv2.INTER_AREA)
+    return [draw_tracks(base, f, flows.shape[1] - 1, flow_image_px) for f in flows]
+
+
+def sample_grid(tiles: Sequence[np.ndarray], scores: Sequence[float], chosen: int, cols: int = 2) -> np.ndarray:
+    """The tiles of :func:`sample_tiles` in a grid, each captioned "#k  score s" (lower is
+    better), the chosen sample's framed in its colour. Captions change with λ, the tracks do
+    not: the tiles are drawn once per plan and only this runs on a re-solve.
+
+    Returns:
+        (rows·tile, min(S, cols)·tile, 3) uint8.
+    """
+    S = len(tiles)
+    if len(scores) != S or S == 0:
+        raise ValueError(f"need one score per tile and at least one tile, got {len(scores)} for {S}")
+    t = tiles[0].shape[0]
+    cols = min(S, cols)
+    out = np.full((-(-S // cols) * t, cols * t, 3), 235, np.uint8)
+    font = max(0.45, t / 640)
+    for k, tile in enumerate(tiles):
+        r, c = divmod(k, cols)
+        cell = out[r * t : (r + 1) * t, c * t : (c + 1) * t]
+        cell[:] = tile
+        # OpenCV's Hershey fonts are ASCII only.
+        caption = f"#{k}  score {scores[k]:.2f}" + ("  (executed)" if k == chosen else "")
+        (tw, th), _ = cv2.getTextSize(caption, cv2.FONT_HERSHEY_SIMPLEX, font, 1)
+        cv2.rectangle(cell, (0, 0), (tw + 10, th + 12), (255, 255, 255), -1)
+        cv2.putText(cell, caption, (5, th + 6), cv2.FONT_HERSHEY_SIMPLEX, font, (20, 20, 20), 1, cv2.LINE_AA)
+        if k == chosen:
+            cv2.rectangle(cell, (2, 2), (t - 3, t - 3), colour_of(k), 5)
     return out

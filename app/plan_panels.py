@@ -35,7 +35,7 @@ import viser
 from app.closed_loop import MAX_REPLANS, Attempt
 from app.error_display import ErrorDisplay
 from app.image_pool import ImagePool
-from app.image_view import draw_samples, draw_track_frames, draw_tracks
+from app.image_view import draw_samples, draw_track_frames, draw_tracks, sample_grid, sample_tiles
 from app.markdown import md_escape
 from app.plan_view import PATH_COLOURS, LiftGlyphs, PlanView
 from app.player import Player
@@ -144,6 +144,7 @@ class PlanPanels:
         self.send_file = send_file
         self._tuning_quiet = False
         self._flow_images: list[viser.GuiImageHandle] = []
+        self._sample_tiles: list[np.ndarray] = []  # (D, D, 3) per flow sample, drawn once per plan
         self._step_images: list[viser.GuiImageHandle] = []
         self._shown_image: viser.GuiImageHandle | None = None
         self._shown_sample: int | None = None
@@ -213,6 +214,12 @@ class PlanPanels:
             )
             self.samples_image = gui.add_image(
                 np.full((8, 8, 3), 235, np.uint8), label="all flow samples (#k)", format="jpeg", visible=False
+            )
+            self.sample_grid_image = gui.add_image(
+                np.full((8, 8, 3), 235, np.uint8),
+                label="each flow sample, with its lifting score",
+                format="jpeg",
+                visible=False,
             )
             self.tuning_md = gui.add_markdown("")
         with gui.add_folder("Playback") as self.playback_folder:
@@ -289,7 +296,8 @@ class PlanPanels:
         self._flow_images, self._step_images, self._shown_image = [], [], None
         self._shown_sample = None
         self.plan_view.clear()
-        self.samples_image.visible = False
+        self.samples_image.visible = self.sample_grid_image.visible = False
+        self._sample_tiles = []
         self.skill_md.content = message or "*Plan an instruction to see its skill.*"
         for c in (
             self.step_slider,
@@ -366,11 +374,13 @@ class PlanPanels:
         T = flow.shape[0]
         steps = [] if prop.intermediates_px is None else list(prop.intermediates_px[:, sample])
         self._shown_image = None
+        # Drawn now (incrementally, cheap), each sent to the browser when first shown.
+        frames = draw_track_frames(rgb, flow, px)
         self._flow_images = self._frame_pool.fill(
-            draw_track_frames(rgb, flow, px), (f"flow · frame {t}" for t in range(T))
+            (T, frames.__getitem__), (f"flow · frame {t + 1} of {T}" for t in range(T))
         )
         self._step_images = self._step_pool.fill(
-            (draw_tracks(rgb, f, T - 1, px) for f in steps[:-1]),
+            (len(steps) - 1, lambda k: draw_tracks(rgb, steps[k], T - 1, px)) if steps else [],
             (f"denoising · step {k + 1} of {len(steps)}" for k in range(len(steps) - 1)),
         )
         self.frame_slider.max = T - 1
@@ -384,6 +394,8 @@ class PlanPanels:
         S = prop.flows_px.shape[0]
         self.samples_image.image = draw_samples(rgb, prop.flows_px, px, sample)  # once per plan or pick
         self.samples_image.visible = S > 1
+        if not self._sample_tiles:  # once per plan: the tracks do not change with λ
+            self._sample_tiles = sample_tiles(rgb, prop.flows_px, px, tile_px=rgb.shape[0])
         self.flow_md.content = (
             f"{S} sample{'s' * (S > 1)}, showing #{sample} · {T} frames · {len(steps)} denoising steps drawn"
         )
@@ -392,6 +404,9 @@ class PlanPanels:
     def _show_image(self, handle: viser.GuiImageHandle | None) -> None:
         if handle is self._shown_image:
             return
+        if handle is not None:
+            self._frame_pool.ready(handle)
+            self._step_pool.ready(handle)
         if self._shown_image is not None:
             self._shown_image.visible = False
         if handle is not None:
@@ -419,6 +434,9 @@ class PlanPanels:
             lifted.points_base_m, lifted.T_base_rel[b], lifted.centroid_base_m[b], lifted.prior_base_m[b]
         )
         self.plan_view.show_lifting(g, frame=self.frame_slider.value)
+        if len(self._sample_tiles) > 1:
+            self.sample_grid_image.image = sample_grid(self._sample_tiles, lifted.score, b)
+            self.sample_grid_image.visible = True
         res = lifted.residual_px[b]
         prior = (
             "off"

@@ -15,7 +15,12 @@ import viser
 
 from app.image_view import track_colours
 
-__all__ = ["PlanView", "LiftGlyphs", "PATH_COLOURS"]
+__all__ = ["PlanView", "LiftGlyphs", "PATH_COLOURS", "PATH_LABELS", "PATH_WIDTH_PX"]
+
+PATH_WIDTH_PX = {"lifted": 9.0, "prior": 7.0, "tcp": 6.0}
+"""Screen-space width of each path: thick enough to read against the robot in software WebGL."""
+PATH_LABELS = {"lifted": "lifted path", "prior": "prior φ", "tcp": "end-effector"}
+"""The 3D view's legend: each path's name, at its end."""
 
 PATH_COLOURS = {
     "lifted": (255, 120, 30),  # the object's lifted centroid path
@@ -69,6 +74,7 @@ class PlanView:
         self._lift_root: viser.FrameHandle | None = None
         self._frames: list[viser.PointCloudHandle] = []
         self._tcp: viser.LineSegmentsHandle | None = None
+        self._tcp_label: viser.LabelHandle | None = None
         self._frame = 0
 
     @property
@@ -105,17 +111,19 @@ class PlanView:
                 f"{self.root}/lift/centroid",
                 _polyline(g.centroid_base_m),
                 PATH_COLOURS["lifted"],
-                thickness=5.0,
+                thickness=PATH_WIDTH_PX["lifted"],
                 thickness_units="screen",
             )
+            self._label("lift/centroid_label", "lifted", g.centroid_base_m[-1])
             if g.prior_base_m is not None:
                 self.scene.add_line_segments(
                     f"{self.root}/lift/prior",
                     _polyline(g.prior_base_m),
                     PATH_COLOURS["prior"],
-                    thickness=4.0,
+                    thickness=PATH_WIDTH_PX["prior"],
                     thickness_units="screen",
                 )
+                self._label("lift/prior_label", "prior", g.prior_base_m[-1])
                 self.scene.add_point_cloud(
                     f"{self.root}/lift/prior_end",
                     g.prior_base_m[-1:].astype(np.float32),
@@ -138,13 +146,29 @@ class PlanView:
         """Replace the end-effector path ((K, 4, 4) TCP poses per tick; None: remove it)."""
         if self._tcp is not None:
             self._tcp.remove()
-            self._tcp = None
+            self._tcp_label.remove()
+            self._tcp = self._tcp_label = None
         if T_base_tcp is None or len(T_base_tcp) < 2:
             return
         p = np.asarray(T_base_tcp)[::every, :3, 3]
         p = np.concatenate([p, np.asarray(T_base_tcp)[-1:, :3, 3]])
         self._tcp = self.scene.add_line_segments(
-            f"{self.root}/tcp", _polyline(p), PATH_COLOURS["tcp"], thickness=3.0, thickness_units="screen"
+            f"{self.root}/tcp",
+            _polyline(p),
+            PATH_COLOURS["tcp"],
+            thickness=PATH_WIDTH_PX["tcp"],
+            thickness_units="screen",
+        )
+        self._tcp_label = self._label("tcp_label", "tcp", p[-1])
+
+    def _label(self, name: str, path: str, at_base_m: np.ndarray) -> viser.LabelHandle:
+        """The legend of ``path``: its name at ``at_base_m`` (3,), drawn over the robot."""
+        return self.scene.add_label(
+            f"{self.root}/{name}",
+            PATH_LABELS[path],
+            position=tuple(float(v) for v in at_base_m),
+            depth_test=False,
+            anchor="bottom-left",
         )
 
     def clear(self) -> None:

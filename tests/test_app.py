@@ -185,16 +185,21 @@ def test_planning_panels_plan_tune_play_and_download():
         assert p.plan_view.n_frames == 32 and not pp.lam.disabled and pp.samples_image.visible
         flows = s.proposal.flows_px.copy()
 
+        assert pp.sample_grid_image.visible and pp.sample_grid_image.image.shape == (96, 192, 3)  # a tile a sample
+        assert pp._flow_images[30].image.shape == (1, 1, 3)  # a frame is sent when first shown
         pp.frame_slider.value = 20  # scrubbing shows that frame's image and 3D points
         assert pp._shown_image is pp._flow_images[20] and p.plan_view._frame == 20
+        assert pp._flow_images[20].image.shape == (96, 96, 3) and pp._flow_images[20].label == "flow · frame 21 of 32"
         pp.step_slider.value = 1  # the first denoising step
         assert pp._shown_image is pp._step_images[0]
 
         before = s.lifted.centroid_base_m[s.plan.best].copy()
+        grid = pp.sample_grid_image.image.copy()
         pp.lam.value = 8.0  # fires the re-solve
         assert s.plan_config.lift.lam == 8.0 and np.array_equal(s.proposal.flows_px, flows)  # not re-sampled
         assert np.abs(s.lifted.centroid_base_m[s.plan.best] - before).max() > 1e-4
         assert pp.last_resolve_ms["lifting"] > 0 and "reprojection RMS" in pp.tuning_md.content
+        assert not np.array_equal(grid, pp.sample_grid_image.image)  # the scores re-captioned
         pp.use_prior.value = False
         assert not np.all(np.isfinite(s.lifted.prior_base_m)) and "prior off" in pp.tuning_md.content
         pp.use_prior.value = True
