@@ -13,6 +13,7 @@ and a notification), never a dead page.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import threading
 import time
 from collections.abc import Callable
@@ -27,12 +28,14 @@ from app.image_view import draw_boxes
 from app.markdown import md_escape
 from app.metaworld_panel import MetaWorldPanel
 from app.metaworld_session import MetaWorldSession
+from app.plan_panels import AUTO as AUTO_TEMPLATE
 from app.plan_panels import PlanPanels
 from app.plan_view import PlanView
 from app.robots_panel import RobotsPanel
 from app.scene_source import check_episode_choice, episode_tasks
 from app.scene_view import DetectionGlyph, SceneView
 from app.session import Detection, LowConfidenceError, Session
+from app.share_link import LinkError, TabState, link_for
 from robot.names import SKILLS, VARIANTS
 from sadiff_core.model.config import PLAN_SAMPLER, PLAN_STEPS, SAMPLERS
 from sadiff_core.perception.detect import DetectionError
@@ -57,6 +60,8 @@ class Panels:
         notify: shows a notification in the tab (``client.add_notification``); None: panels only.
         send_file: ``client.send_file_download`` (plan download), or None.
         metaworld: the tab's Meta-World session (default: one planning with ``config.metaworld_checkpoint``).
+        link_host: the address the tab's browser reached the studio at ("127.0.0.1:8080"), for
+            its "Link to this tab" line ("": no link shown).
     """
 
     def __init__(
@@ -70,8 +75,10 @@ class Panels:
         executors=None,
         planners=None,
         metaworld: MetaWorldSession | None = None,
+        link_host: str = "",
     ) -> None:
         self.gui = gui
+        self.link_host = link_host
         self.session = session
         self.config = config
         self.notify = notify
@@ -104,6 +111,7 @@ class Panels:
                 hint="Evaluation setting (train = training distribution)",
             )
             self.episode_md = gui.add_markdown("")
+            self.link_md = gui.add_markdown("", visible=bool(link_host))
             with gui.add_folder("Your own observation", expand_by_default=False):
                 gui.add_markdown(
                     "An RGB-D frame of your own: a colour image, its registered depth and a "
@@ -213,6 +221,91 @@ class Panels:
         self.plan_button.on_click(lambda _: self.plan(self.instruction.value))
         self.form.on_submit(lambda _: self.plan(self.instruction.value))
         self.step_pick.on_update(lambda _: self._quiet or self.show_step(int(self.step_pick.value) - 1))
+        for control in (self.instruction, self.samples, self.sampler, self.steps, self.sample_seed):
+            control.on_update(lambda _: self.update_link())
+        self.planning.on_retuned = self.update_link
+
+    # ------------------------------------------------------------ links
+    def tab_state(self) -> TabState:
+        """What a link to this tab restores: its episode, instruction and sampling settings, and
+        the tuning once a plan exists."""
+        pp, tuned = self.planning, self.session.plan is not None
+        return TabState(
+            task=str(self.task.value),
+            seed=int(self.seed.value),
+            variant=str(self.variant.value),
+            instruction=str(self.instruction.value),
+            samples=int(self.samples.value),
+            sampler=str(self.sampler.value),
+            steps=int(self.steps.value),
+            sample_seed=int(self.sample_seed.value),
+            lam=float(pp.lam.value) if tuned else None,
+            use_prior=bool(pp.use_prior.value) if tuned else None,
+            template=("" if pp.template.value == AUTO_TEMPLATE else str(pp.template.value)) if tuned else None,
+            prior_scale=float(pp.scale.value) if tuned else None,
+        )
+
+    def update_link(self) -> None:
+        """Rewrite the "Link to this tab" line from the tab's state."""
+        if self.link_host:
+            url = link_for(self.link_host, self.tab_state())
+            self.link_md.content = f"[Link to this tab]({url}): this scene, instruction and plan settings"
+
+    def restore(self, state: TabState) -> bool:
+        """Open ``state`` (a link's): its episode, instruction, sampling settings and tuning; Plan
+        then makes the link's plan. Returns whether its scene was built and its instruction detected.
+
+        Raises:
+            LinkError: a state this studio cannot open (the tab is left as it was).
+        """
+        try:
+            check_episode_choice(state.task, state.variant)
+            if not 0 <= state.seed <= self.config.max_seed:
+                raise LinkError(f"the link's seed must lie in 0…{self.config.max_seed}, got {state.seed}")
+            if state.sampler is not None and state.sampler not in SAMPLERS:
+                raise LinkError(f"the link's sampler must be one of {', '.join(SAMPLERS)}, got {state.sampler!r}")
+            if state.template and state.template not in self.planning.template.options:
+                raise LinkError(
+                    f"the link's template must be one of {', '.join(self.planning.template.options[1:])}, "
+                    f"got {state.template!r}"
+                )
+            for name, control in (("samples", self.samples), ("steps", self.steps)):
+                v = getattr(state, name)
+                if v is not None and not control.min <= v <= control.max:
+                    raise LinkError(f"the link's {name} must lie in {control.min}…{control.max}, got {v}")
+        except ValueError as e:
+            raise LinkError(str(e)) from None
+        self._quiet = True
+        try:
+            self.task.value, self.seed.value, self.variant.value = state.task, state.seed, state.variant
+            for name, control in (
+                ("samples", self.samples),
+                ("sampler", self.sampler),
+                ("steps", self.steps),
+                ("sample_seed", self.sample_seed),
+            ):
+                if getattr(state, name) is not None:
+                    control.value = getattr(state, name)
+        finally:
+            self._quiet = False
+        if not self.load_selected():
+            return False
+        lift = self.session.plan_config.lift
+        tuned = dataclasses.replace(
+            lift,
+            lam=lift.lam if state.lam is None else state.lam,
+            use_prior=lift.use_prior if state.use_prior is None else state.use_prior,
+            prior_skill=lift.prior_skill if state.template is None else (state.template or None),
+            prior_scale=lift.prior_scale if state.prior_scale is None else state.prior_scale,
+        )
+        self.session.set_lift(tuned)
+        if state.instruction:
+            self.instruction.value = state.instruction
+            ok = self.detect(state.instruction)
+        else:
+            ok = True
+        self.update_link()
+        return ok
 
     # ------------------------------------------------------------ actions
     def load_selected(self) -> bool:
@@ -407,6 +500,7 @@ class Panels:
                 self.status_md.content = (
                     f"Planned **{plan.skill}** for the *{md_escape(plan.target_phrase)}* in {total:.2f} s."
                 )
+                self.update_link()
                 return True
 
     @contextlib.contextmanager

@@ -281,6 +281,8 @@ class PlanPanels:
         self.download.on_click(lambda _: self._download())
         self.upload.on_upload(lambda _: self.open_plan_file(self.upload.value.name, self.upload.value.content))
         self.on_plan_opened: Callable[[], None] | None = None
+        self.on_retuned: Callable[[], None] | None = None
+        """Called after a re-solve from the tuning controls succeeded (the tab's link follows it)."""
         """Set by the tab: redraw the episode and detections after a plan file is opened."""
         self.on_playback_frame: Callable[[int], None] | None = None
         """Set by the tab: called with each playback frame shown (a sequence marks its step)."""
@@ -503,6 +505,8 @@ class PlanPanels:
                 self.last_resolve_ms["motion"] = 1000 * (time.perf_counter() - t1)
                 self._show_executed_sample()
                 self._draw_motion()
+                if self.on_retuned is not None:
+                    self.on_retuned()
                 return True
             except Exception as e:
                 self._error("Re-solving failed", e)

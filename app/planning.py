@@ -132,6 +132,11 @@ class Planning:
             raise
         return plan
 
+    def set_lift(self, lift: LiftSettings) -> None:
+        """The lifting settings the next plan uses (a link restores its tuning so)."""
+        with self._lock:
+            self.plan_config = dataclasses.replace(self.plan_config, lift=lift)
+
     def relift(self, lift: LiftSettings) -> LiftedFlows:
         """Re-solve the lifting of the current flows with ``lift`` (no re-sampling); the motion
         is stale until :meth:`resolve_motion`.

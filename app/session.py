@@ -288,6 +288,11 @@ class Session:
             self.error = ""
             return plan
 
+    def set_lift(self, lift: LiftSettings) -> None:
+        """Lift the next plan with ``lift`` (:meth:`Planning.set_lift`)."""
+        with self.lock:
+            self.planning.set_lift(lift)
+
     def relift(self, lift: LiftSettings) -> LiftedFlows:
         """Re-solve the lifting of the current flows with ``lift`` (no re-sampling); the motion
         is stale until :meth:`resolve_motion`. This is the live-tuning path: tens of ms."""

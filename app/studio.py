@@ -15,6 +15,7 @@ from app.panels import Panels, metaworld_planner
 from app.planner_service import PlannerService
 from app.scene_source import check_episode_choice, episode_tasks
 from app.session import Session
+from app.share_link import LinkError, parse_link_query, tab_request
 from sadiff_core.perception.detect import Detector
 
 __all__ = ["StudioApp"]
@@ -135,8 +136,18 @@ class StudioApp:
     def url(self) -> str:
         return f"http://{self.config.host}:{self.port}"
 
-    def new_tab(self, gui: viser.GuiApi, scene: viser.SceneApi, notify=None, send_file=None) -> Panels:
-        """Build a tab's session and panels on the given GUI/scene APIs and load its first episode."""
+    def new_tab(
+        self,
+        gui: viser.GuiApi,
+        scene: viser.SceneApi,
+        notify=None,
+        send_file=None,
+        link_host: str = "",
+        link_query: str = "",
+    ) -> Panels:
+        """Build a tab's session and panels on the given GUI/scene APIs and load its first
+        episode: the one ``link_query`` (a link's, :mod:`app.share_link`) names, else the default.
+        ``link_host``: the address the browser reached the studio at, for the tab's own link."""
         panels = Panels(
             gui,
             scene,
@@ -147,8 +158,17 @@ class StudioApp:
             executors=self.executors,
             planners=self.planners,
             metaworld=MetaWorldSession(self.config, self.metaworld_planner),
+            link_host=link_host,
         )
-        panels.load_selected()
+        problem = None
+        try:
+            opened = bool(link_query) and (panels.restore(parse_link_query(link_query)) or True)
+        except LinkError as e:
+            opened, problem = False, e
+        if not opened:
+            panels.load_selected()
+        if problem is not None:  # said after the default scene loaded, which clears the error panel
+            panels.errors.show("Could not open the link", problem, panels.error_md, expected=True)
         if panels.robots is not None:
             with self._lock:
                 self._robot_panels.add(panels.robots)
@@ -159,7 +179,8 @@ class StudioApp:
             client.add_notification(title, body, color=colour, auto_close_seconds=8.0)
 
         client.scene.configure_default_lights(cast_shadow=self.config.shadows)
-        panels = self.new_tab(client.gui, client.scene, notify, client.send_file_download)
+        host, query = tab_request(self.server, client.client_id)
+        panels = self.new_tab(client.gui, client.scene, notify, client.send_file_download, host, query)
         with self._lock:
             self.tabs[client.client_id] = panels
 

@@ -328,3 +328,52 @@ def test_every_symbol_the_page_shows_has_a_glyph_in_the_installed_font():
                     if ord(ch) > 127 and ord(ch) not in cmap:
                         missing.setdefault(ch, src.name)
     assert not missing, f"characters without a glyph in DejaVu Sans: {missing}"
+
+
+def test_a_link_reopens_the_scene_and_the_same_plan():
+    """A tab's link carries its scene, instruction, sampling and tuning: a tab opened from it
+    rebuilds that scene, fills the instruction and, on Plan, makes the same plan. A link the
+    studio cannot open says why and leaves the default scene."""
+    import urllib.parse
+
+    from app.share_link import LinkError, TabState, parse_link_query
+
+    cfg = StudioConfig(port=_free_port(), task="pick_block_plate", seed=1, display_px=96, warm_up=False)
+    with StudioApp(cfg) as app:
+        a = app.new_tab(app.server.gui, app.server.scene, link_host="127.0.0.1:9")
+        a.seed.value = 4
+        a.steps.value, a.samples.value, a.sample_seed.value = 4, 2, 7
+        instruction = (
+            f"put the {a.session.episode.objects['obj'].phrase} on the {a.session.episode.objects['dest'].phrase}"
+        )
+        a.instruction.value = instruction
+        assert a.plan(instruction)
+        a.planning.lam.value = 3.5  # re-tuned: the link follows
+        link = a.link_md.content.split("(", 1)[1].split(")", 1)[0]
+        ws = urllib.parse.parse_qs(urllib.parse.urlsplit(link).query)["websocket"][0]
+        assert ws.startswith("ws://127.0.0.1:9/open?")
+        state = parse_link_query(urllib.parse.urlsplit(ws).query)
+        assert (state.task, state.seed, state.instruction, state.lam, state.sample_seed) == (
+            "pick_block_plate",
+            4,
+            instruction,
+            3.5,
+            7,
+        )
+        plan_a = a.session.plan
+
+        b = app.new_tab(app.server.gui, app.server.scene, link_query=state.query())
+        assert b.seed.value == 4 and b.instruction.value == instruction and b.session.plan is None
+        assert b.plan(b.instruction.value)
+        plan_b = b.session.plan
+        assert np.array_equal(plan_a.flows_px, plan_b.flows_px) and plan_b.lam == 3.5 and plan_b.best == plan_a.best
+        assert np.allclose(plan_a.centroid_base_m, plan_b.centroid_base_m) and np.allclose(plan_a.q_rad, plan_b.q_rad)
+
+        c = app.new_tab(app.server.gui, app.server.scene, link_query="task=pick_block_plate&seed=many")
+        assert c.error_md.visible and "seed must be a whole number" in c.error_md.content and c.seed.value == 1
+        d = app.new_tab(app.server.gui, app.server.scene, link_query=TabState("no_such_task", 0, "train").query())
+        assert d.error_md.visible and "unknown task" in d.error_md.content and d.task.value == "pick_block_plate"
+        with pytest.raises(LinkError, match="unknown field"):
+            parse_link_query("task=push_puck&colour=red")
+        for t in (a, b, c, d):
+            t.planning.close()
