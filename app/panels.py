@@ -24,6 +24,8 @@ import viser
 from app.config import StudioConfig
 from app.error_display import ErrorDisplay
 from app.heap import release_freed_heap
+from app.history import PlanHistory
+from app.history_panel import HistoryPanel
 from app.image_view import draw_boxes
 from app.markdown import md_escape
 from app.metaworld_panel import MetaWorldPanel
@@ -200,7 +202,10 @@ class Panels:
             self._lock,
             on_open=self._after_metaworld_opened,
         )
+        self.history = PlanHistory()
+        self.history_panel = HistoryPanel(gui, self.history, self.plan_view, self._open_history_entry)
         self.planning.on_plan_opened = self._after_plan_opened
+        self.planning.on_executed = self._after_run
         self.planning.on_playback_frame = self._on_playback_frame
         self._playing_step: int | None = None
 
@@ -223,7 +228,48 @@ class Panels:
         self.step_pick.on_update(lambda _: self._quiet or self.show_step(int(self.step_pick.value) - 1))
         for control in (self.instruction, self.samples, self.sampler, self.steps, self.sample_seed):
             control.on_update(lambda _: self.update_link())
-        self.planning.on_retuned = self.update_link
+        self.planning.on_retuned = self._after_retune
+        if self.robots is not None:
+            self.robots.on_state = self._after_forwarded_state
+
+    # ------------------------------------------------------------ history
+    def _record_plan(self, retuned: bool = False) -> None:
+        """Add the tab's new plan to its history and redraw the History folder."""
+        plan = self.session.plan
+        if plan is None:
+            return
+        template = "" if self.planning.template.value == AUTO_TEMPLATE else str(self.planning.template.value)
+        entry = self.history.add(plan, template, retuned=retuned)
+        self.history_panel.refresh(entry.number)
+
+    def _after_retune(self) -> None:
+        self._record_plan(retuned=True)
+        self.update_link()
+
+    def _after_run(self) -> None:
+        """A plan ran in MuJoCo: its history entry says how it went."""
+        s = self.session
+        if s.plan is not None and s.playback is not None:
+            verdict = "ran: success" if s.playback.success else "ran: failure"
+            if self.history.mark(s.plan.id, verdict) is None:  # the closed loop's re-plan: a plan of its own
+                self._record_plan()
+                self.history.mark(s.plan.id, verdict)
+            self.history_panel.refresh()
+
+    def _after_forwarded_state(self, plan_id: str, state: str) -> None:
+        if self.history.mark(plan_id, f"forwarded: {state}") is not None:
+            self.history_panel.refresh()
+
+    def _open_history_entry(self, number: int) -> None:
+        """Show history entry ``number``'s plan again, re-tunable from its flows."""
+        try:
+            entry = self.history.get(number)
+            self.planning.show_plan_record(entry.plan)
+        except Exception as e:
+            self.errors.show(f"Could not open plan #{number}", e, self.error_md, expected=isinstance(e, KeyError))
+            return
+        self.status_md.content = f"Showing plan #{number} of this tab's history."
+        self.update_link()
 
     # ------------------------------------------------------------ links
     def tab_state(self) -> TabState:
@@ -500,6 +546,7 @@ class Panels:
                 self.status_md.content = (
                     f"Planned **{plan.skill}** for the *{md_escape(plan.target_phrase)}* in {total:.2f} s."
                 )
+                self._record_plan()
                 self.update_link()
                 return True
 
@@ -546,6 +593,7 @@ class Panels:
                     f"on worker `{worker}` "
                     f"in {time.perf_counter() - t:.2f} s."
                 )
+                self._record_plan()
                 return True
             except (ValueError, RemotePlanningError, PlanningError) as e:
                 self.errors.show("Could not plan", e, self.error_md, expected=True)

@@ -281,6 +281,8 @@ class PlanPanels:
         self.download.on_click(lambda _: self._download())
         self.upload.on_upload(lambda _: self.open_plan_file(self.upload.value.name, self.upload.value.content))
         self.on_plan_opened: Callable[[], None] | None = None
+        self.on_executed: Callable[[], None] | None = None
+        """Called after the plan ran in MuJoCo (once, or in the closed loop)."""
         self.on_retuned: Callable[[], None] | None = None
         """Called after a re-solve from the tuning controls succeeded (the tab's link follows it)."""
         """Set by the tab: redraw the episode and detections after a plan file is opened."""
@@ -578,6 +580,8 @@ class PlanPanels:
                 return False
             self.execute_button.disabled = False
             self.show_playback()
+            if self.on_executed is not None:
+                self.on_executed()
             return True
 
     def run_closed_loop(self) -> bool:
@@ -600,6 +604,8 @@ class PlanPanels:
             self.attempts_md.content = attempts_markdown(attempts)
             self.show_plan()
             self.show_playback()
+            if self.on_executed is not None:
+                self.on_executed()
             return True
 
     def show_playback(self) -> None:

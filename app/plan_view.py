@@ -15,7 +15,7 @@ import viser
 
 from app.image_view import track_colours
 
-__all__ = ["PlanView", "LiftGlyphs", "PATH_COLOURS", "PATH_LABELS", "PATH_WIDTH_PX"]
+__all__ = ["PlanView", "LiftGlyphs", "COMPARISON_COLOURS", "PATH_COLOURS", "PATH_LABELS", "PATH_WIDTH_PX"]
 
 PATH_WIDTH_PX = {"lifted": 9.0, "prior": 7.0, "tcp": 6.0}
 """Screen-space width of each path: thick enough to read against the robot in software WebGL."""
@@ -28,6 +28,8 @@ PATH_COLOURS = {
     "tcp": (60, 200, 90),  # the end-effector path
 }
 """RGB of each path, shared with the legend in the panel."""
+COMPARISON_COLOURS = ((230, 60, 160), (120, 90, 230))
+"""RGB of the first and second plan's object path in a side-by-side comparison."""
 
 
 @dataclass(frozen=True)
@@ -75,6 +77,7 @@ class PlanView:
         self._frames: list[viser.PointCloudHandle] = []
         self._tcp: viser.LineSegmentsHandle | None = None
         self._tcp_label: viser.LabelHandle | None = None
+        self._compare_root: viser.FrameHandle | None = None
         self._frame = 0
 
     @property
@@ -171,7 +174,34 @@ class PlanView:
             anchor="bottom-left",
         )
 
+    def show_comparison(self, paths: list[tuple[str, np.ndarray]]) -> None:
+        """Replace the side-by-side paths: each (label, (T, 3) lifted object path, base frame m),
+        in :data:`COMPARISON_COLOURS`, labelled at its end; [] removes them."""
+        if self._compare_root is not None:
+            self._compare_root.remove()
+            self._compare_root = None
+        if not paths:
+            return
+        self._compare_root = self.scene.add_frame(f"{self.root}/compare", show_axes=False)
+        for k, (label, path) in enumerate(paths):
+            p = np.asarray(path, np.float64)
+            self.scene.add_line_segments(
+                f"{self.root}/compare/path{k}",
+                _polyline(p),
+                COMPARISON_COLOURS[k % len(COMPARISON_COLOURS)],
+                thickness=PATH_WIDTH_PX["lifted"],
+                thickness_units="screen",
+            )
+            self.scene.add_label(
+                f"{self.root}/compare/label{k}",
+                f"plan {label}",
+                position=tuple(float(v) for v in p[-1]),
+                depth_test=False,
+                anchor="top-left",
+            )
+
     def clear(self) -> None:
+        self.show_comparison([])
         if self._lift_root is not None:
             self._lift_root.remove()
         self._lift_root = None

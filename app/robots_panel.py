@@ -9,6 +9,7 @@ redraws them (called by the app whenever the client sees a change, and after eac
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 
 import viser
 
@@ -37,6 +38,8 @@ class RobotsPanel:
         self.planners = planners  # a PlannerClient, or None
         self._lock = threading.Lock()
         self.forwarded: list[tuple[str, str]] = []  # (plan id, executor), newest last
+        self.on_state: Callable[[str, str], None] | None = None
+        """on_state(plan id, state): called at each refresh for every forwarded plan listed."""
         self._last: str | None = None
         with gui.add_folder("Robots (Zenoh)"):
             self.plan_on = gui.add_dropdown(
@@ -116,6 +119,8 @@ class RobotsPanel:
             for pid, name in reversed(rows):
                 st = self.client.status(pid)
                 state = st.state if st else "sent"
+                if self.on_state is not None:
+                    self.on_state(pid, state)
                 colour = _STATE_COLOUR.get(state)
                 shown = f"<span style='color:{colour}'>{state}</span>" if colour else state
                 detail = ""

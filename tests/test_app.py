@@ -362,6 +362,22 @@ def test_a_link_reopens_the_scene_and_the_same_plan():
         )
         plan_a = a.session.plan
 
+        # The tab's history: the plan and its re-tuning; dragging λ further folds into that entry.
+        a.planning.lam.value = 3.0
+        a.planning.lam.value = 3.5
+        h = a.history
+        assert h.numbers() == [1, 2] and h.get(2).retuned_from == 1 and h.get(2).plan.id == a.session.plan.id
+        assert (
+            "| **2** (re-tuned #1) |" in a.history_panel.table_md.content
+            and "λ 3.5" in a.history_panel.table_md.content
+        )
+        a.history_panel.compare(1, 2)
+        assert (
+            "| tuning | λ 1 · prior on" in a.history_panel.compare_md.content and a.plan_view._compare_root is not None
+        )
+        a.history_panel.open(1)  # back to the plan as first made
+        assert a.session.plan.id == h.get(1).plan.id and a.session.plan.lam == 1.0 and a.planning.lam.value == 1.0
+
         b = app.new_tab(app.server.gui, app.server.scene, link_query=state.query())
         assert b.seed.value == 4 and b.instruction.value == instruction and b.session.plan is None
         assert b.plan(b.instruction.value)
