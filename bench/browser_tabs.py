@@ -36,6 +36,7 @@ __all__ = [
     "start_studio",
     "stop_process",
     "run_tabs",
+    "run_plan_latency",
 ]
 
 REPO = Path(__file__).resolve().parents[1]
@@ -65,6 +66,21 @@ _WAIT_TEXT_JS = """([texts, timeoutMs]) => new Promise((resolve) => {
   });
   obs.observe(document.body, {subtree: true, childList: true, characterData: true});
   timer = setTimeout(() => { obs.disconnect(); resolve([null, performance.now() - t0]); }, timeoutMs);
+})"""
+
+
+# Resolves with ms until the page no longer shows `before` but shows `still` again (a redraw
+# of that line), or null at the timeout.
+_WAIT_REDRAWN_JS = """([before, still, timeoutMs]) => new Promise((resolve) => {
+  const t0 = performance.now();
+  const done = () => { const s = document.body.textContent; return !s.includes(before) && s.includes(still); };
+  if (done()) { resolve(0); return; }
+  let timer = null;
+  const obs = new MutationObserver(() => {
+    if (done()) { obs.disconnect(); clearTimeout(timer); resolve(performance.now() - t0); }
+  });
+  obs.observe(document.body, {subtree: true, childList: true, characterData: true});
+  timer = setTimeout(() => { obs.disconnect(); resolve(null); }, timeoutMs);
 })"""
 
 
@@ -316,3 +332,56 @@ def run_tabs(
         return pool.submit(
             asyncio.run, _run(url, jobs, first_task, forward, timeout_s, warmup, draw_3d, screenshot)
         ).result()
+
+
+async def _plan_latency(url: str, jobs: list[TabJob], first_task: str, timeout_s: float) -> dict:
+    """One tab, WebGL on: each job planned by a click, then λ moved by its slider's keys."""
+    from playwright.async_api import async_playwright
+
+    plan_s, lam_s, errors = [], [], []
+    async with async_playwright() as p:
+        browser = await p.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS)
+        try:
+            t = time.perf_counter()
+            ctx, page = await _open(browser, url, timeout_s, draw_3d=True)
+            first_screen_s = time.perf_counter() - t
+            thumb = page.locator(
+                ".mantine-Flex-root:has(label:text-is('λ (prior weight)')) .mantine-Slider-thumb"
+            ).first
+            task = first_task
+            for k, job in enumerate(jobs):
+                await _choose(page, job, task, timeout_s)
+                task = job.task
+                t = time.perf_counter()
+                await page.get_by_role("button", name="Plan", exact=True).click()
+                hit, _ = await _wait_text(page, ["Plan ready", "Could not plan"], timeout_s)
+                if hit != "Plan ready":
+                    errors.append(f"{job.task} seed {job.seed}: " + ("refused" if hit else "no plan in time"))
+                    continue
+                plan_s.append(time.perf_counter() - t)
+                line = page.get_by_text("reprojection RMS", exact=False).first
+                before = (await line.inner_text()).split("\n")[0]
+                await thumb.focus()
+                t = time.perf_counter()
+                await thumb.press("End" if k % 2 == 0 else "Home")  # λ to 10, or to 0: one re-tune
+                ms = await page.evaluate(_WAIT_REDRAWN_JS, [before, "reprojection RMS", timeout_s * 1000.0])
+                if ms is None:
+                    errors.append(f"{job.task} seed {job.seed}: λ change not redrawn in time")
+                else:
+                    lam_s.append(time.perf_counter() - t)
+            await ctx.close()
+        finally:
+            await browser.close()
+    return {"first_screen_s": first_screen_s, "plan_s": plan_s, "lam_s": lam_s, "errors": errors}
+
+
+def run_plan_latency(url: str, jobs: list[TabJob], first_task: str, timeout_s: float = 120.0) -> dict:
+    """Open one tab on the studio at ``url`` (whose tabs open on ``first_task``), its WebGL
+    drawing, and plan each of ``jobs`` by clicking *Plan*; after each plan move λ with the
+    slider's keyboard (to its end, then its start) and wait for the lifting's line to be
+    redrawn. Returns {first_screen_s (page opened → first detections shown), plan_s (click →
+    "Plan ready"), lam_s (key → redrawn), errors}."""
+    if why := browser_unavailable():
+        raise RuntimeError(f"a browser tab cannot run: {why}")
+    with ThreadPoolExecutor(1, thread_name_prefix="browser-tab") as pool:
+        return pool.submit(asyncio.run, _plan_latency(url, jobs, first_task, timeout_s)).result()

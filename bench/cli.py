@@ -1,6 +1,6 @@
 """``sadiff-bench``: every benchmark of SADiff Studio behind one command.
 
-sadiff-bench studio [--plans 50] [--json FILE]          the studio's latencies and memory (bench/studio.py)
+sadiff-bench studio [--plans 50] [--browser] [--json FILE]  the studio's latencies and memory (bench/studio.py)
 sadiff-bench compound [--seeds 0-9] [--replans N] [--json FILE]   the long-horizon scenes (bench/compound.py)
 sadiff-bench zenoh [...]                                 forwarding plans over Zenoh (bench/zenoh_link.py)
 sadiff-bench model [--data DIR] [--checkpoint DIR] [--json FILE]     the flow model (bench/model.py)
@@ -41,12 +41,28 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--plans", type=int, default=50, help="instructions planned (default 50)")
     ap.add_argument("--checkpoint", default=None, help="flow model (default checkpoints/sadiff_flow)")
     ap.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    ap.add_argument(
+        "--browser",
+        action="store_true",
+        help="through server.py and one real Chromium tab instead (click → 'Plan ready', λ key → redrawn)",
+    )
     ap.add_argument("--json", type=Path, default=None, help="write the figures as JSON here")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv[1:])
     if args.plans < 1:
         ap.error(f"--plans must be ≥ 1, got {args.plans}")
     os.environ.setdefault("MUJOCO_GL", "egl")
+    if args.browser:
+        from bench.browser_tabs import browser_unavailable
+        from bench.studio import format_studio_browser_bench, run_studio_browser_bench
+
+        if why := browser_unavailable():
+            ap.error(f"--browser needs a browser: {why}")
+        if args.checkpoint or args.threads:
+            ap.error("--browser runs server.py as it ships: --checkpoint and --threads do not apply")
+        r = run_studio_browser_bench(args.plans)
+        _report_text(format_studio_browser_bench(r), r, args.json)
+        return 0
     r = run_studio_bench(args.plans, args.checkpoint, args.threads, progress=not args.no_progress)
     _report_text(format_studio_bench(r), r, args.json)
     return 0

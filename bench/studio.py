@@ -1,6 +1,6 @@
 """The studio's latencies and memory.
 
-    sadiff-bench studio [--plans 50] [--json FILE]
+    sadiff-bench studio [--plans 50] [--browser] [--json FILE]
 
 drives the studio's own planning path in process — a real viser server and one tab's panels,
 no browser — and reports, over ``--plans`` instructions on varied scenes:
@@ -12,6 +12,11 @@ no browser — and reports, over ``--plans`` instructions on varied scenes:
 - the cold start: the studio's construction with its warm-up (until it listens), then a new
   tab's first plan drawn;
 - the process's resident memory after the warm-up plan and after the last, to show it does not grow.
+
+``--browser`` measures the path an operator meets instead: ``server.py`` started as its own
+process (its warm-up included), one real Chromium tab with its WebGL drawing (Debian's, in
+software on this machine's cores), and over ``--plans`` plans on the five skills the click on
+*Plan* → "Plan ready" in the page and the λ slider's key → the lifting's line redrawn.
 """
 
 from __future__ import annotations
@@ -23,7 +28,13 @@ import numpy as np
 
 from bench.ports import free_port
 
-__all__ = ["TASKS", "run_studio_bench", "format_studio_bench"]
+__all__ = [
+    "TASKS",
+    "run_studio_bench",
+    "format_studio_bench",
+    "run_studio_browser_bench",
+    "format_studio_browser_bench",
+]
 
 TASKS = ("pick_block_plate", "push_puck", "open_drawer", "open_cabinet_door", "pour_cup_bowl")
 
@@ -128,4 +139,52 @@ def format_studio_bench(r: dict) -> str:
         + ", ".join(f"{n}: {m:.0f}" for n, m in r["rss_mib"].get("trace", []))
         + " MiB.",
     ]
+    return "\n".join(lines)
+
+
+def run_studio_browser_bench(plans: int = 20, timeout_s: float = 120.0) -> dict:
+    """The studio as a process and one Chromium tab; see the module docstring."""
+    from bench.browser_tabs import TabJob, run_plan_latency, start_studio, stop_process
+    from scenes.registry import make_episode
+
+    jobs = [
+        TabJob(TASKS[i % len(TASKS)], 50_000 + i, make_episode(TASKS[i % len(TASKS)], 50_000 + i).instruction)
+        for i in range(plans)
+    ]
+    port = free_port()
+    t = time.perf_counter()
+    proc = start_studio(port, "--task", TASKS[0], "--seed", "0", timeout_s=timeout_s)
+    serving_s = time.perf_counter() - t
+    try:
+        r = run_plan_latency(f"http://127.0.0.1:{port}", jobs, TASKS[0], timeout_s)
+    finally:
+        stop_process(proc)
+    ms = lambda xs: [1000 * x for x in xs]  # noqa: E731
+    return {
+        "plans": plans,
+        "planned": len(r["plan_s"]),
+        "process_start_to_serving_s": serving_s,
+        "page_open_to_first_screen_s": r["first_screen_s"],
+        "click_to_plan_ready": _stats(ms(r["plan_s"])) if r["plan_s"] else None,
+        "lam_key_to_redrawn": _stats(ms(r["lam_s"])) if r["lam_s"] else None,
+        "errors": r["errors"],
+    }
+
+
+def format_studio_browser_bench(r: dict) -> str:
+    a, b = r["click_to_plan_ready"], r["lam_key_to_redrawn"]
+    row = lambda name, x: f"| {name} | {x['median_ms']:.0f} | {x['p95_ms']:.0f} |" if x else f"| {name} | — | — |"  # noqa: E731
+    lines = [
+        f"### studio in a browser ({r['planned']} of {r['plans']} plans made; one Chromium tab, WebGL on)",
+        "",
+        "| path | median ms | p95 ms |",
+        "|---|---|---|",
+        row("click on Plan → “Plan ready” in the page", a),
+        row("λ slider key → the lifting's line redrawn", b),
+        "",
+        f"`server.py` served {r['process_start_to_serving_s']:.1f} s after it was started (warm-up included); "
+        f"the tab showed its first detections {r['page_open_to_first_screen_s']:.1f} s after it was opened.",
+    ]
+    if r["errors"]:
+        lines += ["", "Not planned: " + "; ".join(r["errors"])]
     return "\n".join(lines)
