@@ -20,8 +20,11 @@ from sadiff_core.perception.detect import Detector
 
 __all__ = ["StudioApp"]
 
-CAMERA_POSITION_M = (1.65, -1.05, 1.05)
 CAMERA_LOOK_AT_M = (0.42, 0.0, 0.08)
+CAMERA_POSITION_M = (1.90, -1.26, 1.24)
+"""The 3D view's first camera: in front of the table's right corner, far enough back that the
+whole table, the robot and the camera's frustum fit beside the panel (1.2× the earlier
+distance, which cut the table's far corner)."""
 
 
 class StudioApp:
