@@ -50,7 +50,8 @@ CHROMIUM_ARGS = [
     "--disable-sync",
 ]
 FINAL = ("succeeded", "failed", "rejected", "interrupted")
-_FINAL_CELL = re.compile(r"\b(" + "|".join(FINAL) + r")\b")
+# A Robots-table state cell holds the state alone ("forwarded: succeeded" in the History is not one).
+_FINAL_CELL = re.compile(r"^\s*(" + "|".join(FINAL) + r")\s*$")
 _PLAN_ID_CELL = re.compile(r"^[0-9a-f]{8}$")  # the Robots table's first column: a plan id's first 8 hex digits
 
 # Resolves with [the first of `texts` found in the page, ms waited], or [null, ms] at the timeout.
