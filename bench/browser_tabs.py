@@ -350,21 +350,25 @@ async def _plan_latency(url: str, jobs: list[TabJob], first_task: str, timeout_s
                 ".mantine-Flex-root:has(label:text-is('λ (prior weight)')) .mantine-Slider-thumb"
             ).first
             task = first_task
-            for k, job in enumerate(jobs):
+            for job in jobs:
                 await _choose(page, job, task, timeout_s)
                 task = job.task
                 t = time.perf_counter()
                 await page.get_by_role("button", name="Plan", exact=True).click()
-                hit, _ = await _wait_text(page, ["Plan ready", "Could not plan"], timeout_s)
-                if hit != "Plan ready":
-                    errors.append(f"{job.task} seed {job.seed}: " + ("refused" if hit else "no plan in time"))
+                # A drawn plan ends in "Plan ready" or, where its motion cannot be executed, "Not executable".
+                hit, _ = await _wait_text(
+                    page, ["Plan ready", "Not executable", "Could not plan", "Planning failed"], timeout_s
+                )
+                if hit not in ("Plan ready", "Not executable"):
+                    errors.append(f"{job.task} seed {job.seed}: " + (f"{hit!r}" if hit else "no plan in time"))
                     continue
                 plan_s.append(time.perf_counter() - t)
                 line = page.get_by_text("reprojection RMS", exact=False).first
                 before = (await line.inner_text()).split("\n")[0]
+                lam = float(await labelled_input(page, "λ (prior weight)").input_value() or 1.0)
                 await thumb.focus()
                 t = time.perf_counter()
-                await thumb.press("End" if k % 2 == 0 else "Home")  # λ to 10, or to 0: one re-tune
+                await thumb.press("Home" if lam > 5.0 else "End")  # λ to 0, or to 10: one re-tune
                 ms = await page.evaluate(_WAIT_REDRAWN_JS, [before, "reprojection RMS", timeout_s * 1000.0])
                 if ms is None:
                     errors.append(f"{job.task} seed {job.seed}: λ change not redrawn in time")
