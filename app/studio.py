@@ -20,11 +20,11 @@ from sadiff_core.perception.detect import Detector
 
 __all__ = ["StudioApp"]
 
-CAMERA_LOOK_AT_M = (0.42, 0.0, 0.08)
-CAMERA_POSITION_M = (1.90, -1.26, 1.24)
-"""The 3D view's first camera: in front of the table's right corner, far enough back that the
-whole table, the robot and the camera's frustum fit beside the panel (1.2× the earlier
-distance, which cut the table's far corner)."""
+CAMERA_LOOK_AT_M = (0.615, 0.228, 0.08)
+CAMERA_POSITION_M = (1.968, -0.927, 1.147)
+"""The 3D view's first camera: in front of the table's right corner, 1.1× as far back as it
+was and moved 0.3 m to its right, so that the whole table, the robot and the camera's frustum
+sit in the part of the view the panel leaves free."""
 
 
 class StudioApp:

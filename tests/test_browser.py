@@ -151,21 +151,34 @@ def test_first_screen(page, studio_url, tmp_path):
 PLAN_TIMEOUT_MS = 120_000  # the first plan loads the model; SwiftShader draws every frame
 
 
-def test_plan_tune_and_play_in_the_browser(page, studio_url, tmp_path):
-    """Plan the episode's instruction; the skill, flow, lifting and motion appear; λ moves the
-    lifting; MuJoCo plays the plan with a verdict; a bad instruction is refused and the next
-    good one plans. A screenshot of the planned studio for the
-    README."""
+def test_plan_tune_and_play_in_the_browser(page, studio_url, studio_log, tmp_path):
+    """The studio warmed up before it served, so this fresh tab's first plan is as fast as
+    any. Plan the episode's instruction; the skill, flow, lifting and motion appear, objects
+    named by their phrases (never the scene's internal names); λ moves the lifting; MuJoCo
+    plays the plan with a verdict; a bad instruction is refused and leaves no folder saying
+    "Planning…"; the next good one plans. The tab's plans are listed, the first re-opened and
+    two compared side by side; the tab's link opens the same scene and instruction in a new
+    tab. Screenshots of the planned studio and of the history for the README."""
+    import re
+
     from playwright.sync_api import expect
 
+    log = studio_log.read_text()
+    assert f"planning {TASK} seed {SEED} once to warm up" in log and "warm in" in log, log
     ep = make_episode(TASK, SEED)
+    obj = ep.objects["obj"]
     instruction = _open(page, studio_url, ep, height_px=1000, expect_timeout_ms=PLAN_TIMEOUT_MS)
 
     page.get_by_role("button", name="Plan", exact=True).click()
-    expect(page.get_by_text(f"Planned {ep.task.skill}", exact=False)).to_be_visible()
+    planned = page.get_by_text(f"Planned {ep.task.skill} for the {obj.phrase} in", exact=False)
+    expect(planned).to_be_visible()
+    seconds = float(re.search(r" in ([0-9.]+) s", planned.inner_text()).group(1))
+    assert seconds < 6.0, f"a warm studio's first plan took {seconds} s (a cold one took 17 s)"
     expect(page.get_by_role("cell", name=ep.task.skill, exact=True).first).to_be_visible()  # the skill chart
     expect(page.get_by_text("reprojection RMS", exact=False)).to_be_visible()  # the lifting's figures
     expect(page.get_by_text("Plan ready", exact=False)).to_be_visible()  # the motion
+    words = set(re.findall(r"[a-z_0-9]+", page.locator("body").inner_text()))
+    assert not {"obj", "dest", "src"} & words  # the scene's internal names never reach the page
     before = page.get_by_text("reprojection RMS", exact=False).inner_text()
 
     # λ: the slider's thumb takes the keyboard (End: its largest weight, one re-tune).
@@ -198,11 +211,50 @@ def test_plan_tune_and_play_in_the_browser(page, studio_url, tmp_path):
     expect(page.get_by_text('names "purple banana", which is not in the scene', exact=False).first).to_be_visible()
     expect(page.get_by_text("Plan ready", exact=False)).to_have_count(0)
     expect(page.get_by_text("Closed loop:", exact=False)).to_have_count(0)  # the attempts went with the plan
+    expect(page.get_by_text("No plan: see the message above", exact=False)).to_be_visible()
+    expect(page.get_by_text("Planning…", exact=False)).to_have_count(0)
     instruction.fill(ep.instruction)
     page.wait_for_timeout(200)
     instruction.press("Enter")
     expect(page.get_by_text(f"Planned {ep.task.skill}", exact=False)).to_be_visible()
     expect(page.get_by_text("Could not plan.", exact=False)).to_have_count(0)
+
+    # The history: the plan, its re-tuning, the closed loop's last plan, the plan made again.
+    page.get_by_text("History", exact=True).click()
+    expect(page.get_by_role("cell", name="2 (re-tuned #1)", exact=False)).to_be_visible()
+    expect(page.get_by_role("cell", name="λ 10 · prior on", exact=False).first).to_be_visible()
+    expect(page.get_by_role("cell", name="ran: ", exact=False).first).to_be_visible()
+    labelled_input(page, "Plan").click()
+    page.get_by_role("option", name="1", exact=True).click()
+    page.get_by_role("button", name="Open this plan").click()
+    expect(page.get_by_text("Showing plan #1 of this tab's history", exact=False)).to_be_visible()
+    labelled_input(page, "Compare with").click()
+    page.get_by_role("option", name="2", exact=True).click()
+    page.get_by_role("button", name="Side by side").click()
+    expect(page.get_by_role("cell", name="object moved (start → end)", exact=True)).to_be_visible()
+    _close_notifications(page)
+    page.get_by_role("button", name="Side by side").scroll_into_view_if_needed()
+    page.wait_for_timeout(1500)
+    shot = tmp_path / "studio-history.png"
+    page.screenshot(path=str(shot))
+    assert shot.stat().st_size > 20_000
+    if os.environ.get("SADIFF_UPDATE_SCREENSHOT") == "1":
+        (REPO / "static" / "studio-history.png").write_bytes(shot.read_bytes())
+
+    # The tab's link: a new tab opens on its scene and instruction.
+    seed = labelled_input(page, "Seed")
+    seed.fill("2")
+    seed.press("Tab")
+    other = make_episode(TASK, 2)
+    expect(instruction).to_have_value(other.instruction)
+    link = page.get_by_role("link", name="Link to this tab").get_attribute("href")
+    assert link and "websocket=" in link
+    page2 = page.context.new_page()
+    page2.set_viewport_size({"width": 900, "height": 700})
+    page2.goto(link)
+    expect(labelled_input(page2, "Instruction")).to_have_value(other.instruction)
+    expect(labelled_input(page2, "Seed")).to_have_value("2")
+    page2.close()
 
 
 def test_a_compound_instruction_plays_its_steps_in_the_browser(page, studio_url, tmp_path):
@@ -285,78 +337,3 @@ def test_a_metaworld_episode_opens_plans_and_plays_in_the_browser(page, studio_u
     page.screenshot(path=str(shot))
     if os.environ.get("SADIFF_UPDATE_SCREENSHOT") == "1":
         (REPO / "static" / "metaworld.png").write_bytes(shot.read_bytes())
-
-
-def test_an_operators_day_in_the_browser(page, studio_url, studio_log, tmp_path):
-    """The studio warmed up before it served, so a fresh tab's first plan is as fast as any;
-    the page names objects by their phrases; a refusal leaves no folder saying "Planning…";
-    the tab's plans are listed, one re-opened and two compared side by side; the tab's link
-    opens the same scene and instruction in a new tab. The README's history screenshot."""
-    import re
-
-    from playwright.sync_api import expect
-
-    log = studio_log.read_text()
-    assert "planning pick_block_plate seed 0 once to warm up" in log and "warm in" in log, log
-    ep = make_episode(TASK, SEED)
-    obj, dest = ep.objects["obj"], ep.objects["dest"]
-    instruction = _open(page, studio_url, ep, height_px=1400, expect_timeout_ms=PLAN_TIMEOUT_MS)
-
-    page.get_by_role("button", name="Plan", exact=True).click()
-    planned = page.get_by_text(f"Planned pick_place for the {obj.phrase} in", exact=False)
-    expect(planned).to_be_visible()
-    expect(page.get_by_text("Plan ready", exact=False)).to_be_visible()
-    seconds = float(re.search(r" in ([0-9.]+) s", planned.inner_text()).group(1))
-    assert seconds < 6.0, f"a warm studio's first plan took {seconds} s (a cold one took 17 s)"
-    words = set(re.findall(r"[a-z_0-9]+", page.locator("body").inner_text()))
-    assert not {"obj", "dest", "src"} & words  # the scene's internal names never reach the page
-
-    # Refused: no folder keeps saying "Planning…".
-    instruction.fill("put the purple banana in the box")
-    page.wait_for_timeout(200)
-    instruction.press("Enter")
-    expect(page.get_by_text('names "purple banana"', exact=False).first).to_be_visible()
-    expect(page.get_by_text("No plan: see the message above", exact=False)).to_be_visible()
-    expect(page.get_by_text("Planning…", exact=False)).to_have_count(0)
-
-    # A second plan, re-tuned; the history lists them; the first re-opens; two side by side.
-    instruction.fill(f"place the {obj.phrase} onto the {dest.phrase}")
-    page.wait_for_timeout(200)
-    instruction.press("Enter")
-    expect(page.get_by_text("Plan ready", exact=False)).to_be_visible()
-    thumb = page.locator(".mantine-Flex-root:has(label:text-is('λ (prior weight)')) .mantine-Slider-thumb").first
-    thumb.focus()
-    thumb.press("End")
-    page.get_by_text("History", exact=True).click()
-    expect(page.get_by_role("cell", name="3 (re-tuned #2)", exact=False)).to_be_visible()
-    expect(page.get_by_role("cell", name="λ 10 · prior on", exact=False)).to_be_visible()
-    labelled_input(page, "Plan").click()
-    page.get_by_role("option", name="1", exact=True).click()
-    page.get_by_role("button", name="Open this plan").click()
-    expect(page.get_by_text("Showing plan #1 of this tab's history", exact=False)).to_be_visible()
-    labelled_input(page, "Compare with").click()
-    page.get_by_role("option", name="3", exact=True).click()
-    page.get_by_role("button", name="Side by side").click()
-    expect(page.get_by_role("cell", name="object moved (start → end)", exact=True)).to_be_visible()
-    _close_notifications(page)
-    page.get_by_role("button", name="Side by side").scroll_into_view_if_needed()
-    page.wait_for_timeout(1500)
-    shot = tmp_path / "studio-history.png"
-    page.screenshot(path=str(shot))
-    assert shot.stat().st_size > 20_000
-    if os.environ.get("SADIFF_UPDATE_SCREENSHOT") == "1":
-        (REPO / "static" / "studio-history.png").write_bytes(shot.read_bytes())
-
-    # The tab's link: a new tab opens on its scene and instruction.
-    labelled_input(page, "Seed").fill("2")
-    labelled_input(page, "Seed").press("Tab")
-    other = make_episode(TASK, 2)
-    expect(instruction).to_have_value(other.instruction)
-    link = page.get_by_role("link", name="Link to this tab").get_attribute("href")
-    assert link and "websocket=" in link
-    page2 = page.context.new_page()
-    page2.set_viewport_size({"width": 900, "height": 700})
-    page2.goto(link)
-    expect(labelled_input(page2, "Instruction")).to_have_value(other.instruction)
-    expect(labelled_input(page2, "Seed")).to_have_value("2")
-    page2.close()
