@@ -205,6 +205,19 @@ async def _choose(page, job: TabJob, current_task: str, timeout_s: float) -> Non
     await expect(page.get_by_text("Plan ready", exact=False)).to_have_count(0, timeout=timeout_s * 1000)
 
 
+_DRAWN = ("Plan ready", "Not executable")
+"""How a drawn plan's motion line starts: ready, or drawn but not executable."""
+
+
+async def _click_plan(page, timeout_s: float) -> tuple[str | None, float]:
+    """Click *Plan* and wait for the plan to be drawn or refused: (the text seen — one of
+    :data:`_DRAWN` when drawn — or None at the timeout, seconds from the click)."""
+    t = time.perf_counter()
+    await page.get_by_role("button", name="Plan", exact=True).click()
+    hit, _ = await _wait_text(page, [*_DRAWN, "Could not plan", "Planning failed"], timeout_s)
+    return hit, time.perf_counter() - t
+
+
 async def _open(browser, url: str, timeout_s: float, draw_3d: bool):
     """A new page (its own browser context) on the studio, once its first detections show."""
     from playwright.async_api import expect
@@ -232,13 +245,10 @@ async def _tab(
         for job in jobs:
             await _choose(page, job, task, timeout_s)
             task = job.task
-            t = time.perf_counter()
-            await page.get_by_role("button", name="Plan", exact=True).click()
-            hit, _ = await _wait_text(page, ["Plan ready", "Could not plan"], timeout_s)
-            dt = time.perf_counter() - t
-            if hit != "Plan ready":
+            hit, dt = await _click_plan(page, timeout_s)
+            if hit not in _DRAWN:
                 res.errors.append(
-                    f"{job.task} seed {job.seed}: " + ("refused" if hit else f"no plan in {timeout_s:.0f} s")
+                    f"{job.task} seed {job.seed}: " + (f"{hit!r}" if hit else f"no plan in {timeout_s:.0f} s")
                 )
                 continue
             res.plan_s.append(dt)
@@ -353,16 +363,11 @@ async def _plan_latency(url: str, jobs: list[TabJob], first_task: str, timeout_s
             for job in jobs:
                 await _choose(page, job, task, timeout_s)
                 task = job.task
-                t = time.perf_counter()
-                await page.get_by_role("button", name="Plan", exact=True).click()
-                # A drawn plan ends in "Plan ready" or, where its motion cannot be executed, "Not executable".
-                hit, _ = await _wait_text(
-                    page, ["Plan ready", "Not executable", "Could not plan", "Planning failed"], timeout_s
-                )
-                if hit not in ("Plan ready", "Not executable"):
+                hit, dt = await _click_plan(page, timeout_s)
+                if hit not in _DRAWN:
                     errors.append(f"{job.task} seed {job.seed}: " + (f"{hit!r}" if hit else "no plan in time"))
                     continue
-                plan_s.append(time.perf_counter() - t)
+                plan_s.append(dt)
                 line = page.get_by_text("reprojection RMS", exact=False).first
                 before = (await line.inner_text()).split("\n")[0]
                 lam = float(await labelled_input(page, "λ (prior weight)").input_value() or 1.0)

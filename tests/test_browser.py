@@ -87,6 +87,17 @@ def _close_notifications(page) -> None:
         page.wait_for_timeout(150)
 
 
+def _screenshot(page, tmp_path: Path, name: str) -> None:
+    """The page as ``name`` in the test's tmp dir, checked not blank; with
+    ``SADIFF_UPDATE_SCREENSHOT=1`` also into ``static/`` (the README's pictures)."""
+    shot = tmp_path / name
+    page.screenshot(path=str(shot))
+    assert shot.stat().st_size > 20_000
+    if os.environ.get("SADIFF_UPDATE_SCREENSHOT") == "1":
+        (REPO / "static").mkdir(exist_ok=True)
+        (REPO / "static" / name).write_bytes(shot.read_bytes())
+
+
 def test_first_screen(page, studio_url, tmp_path):
     from playwright.sync_api import expect
 
@@ -123,12 +134,7 @@ def test_first_screen(page, studio_url, tmp_path):
     # The picture for the README, taken on the first screen with its boxes.
     _close_notifications(page)
     page.wait_for_timeout(1500)  # SwiftShader needs a moment to draw the meshes
-    shot = tmp_path / "screenshot.png"
-    page.screenshot(path=str(shot))
-    assert shot.stat().st_size > 20_000
-    if os.environ.get("SADIFF_UPDATE_SCREENSHOT") == "1":
-        (REPO / "static").mkdir(exist_ok=True)
-        (REPO / "static" / "screenshot.png").write_bytes(shot.read_bytes())
+    _screenshot(page, tmp_path, "screenshot.png")
 
     # Changing the seed rebuilds the episode and prefills its instruction.
     other = make_episode(TASK, 3)
@@ -192,11 +198,7 @@ def test_plan_tune_and_play_in_the_browser(page, studio_url, studio_log, tmp_pat
     expect(page.get_by_text("by the task's physical predicate", exact=False)).to_be_visible()
     _close_notifications(page)
     page.wait_for_timeout(2500)  # the playback runs; SwiftShader draws it
-    shot = tmp_path / "studio-plan.png"
-    page.screenshot(path=str(shot))
-    assert shot.stat().st_size > 20_000
-    if os.environ.get("SADIFF_UPDATE_SCREENSHOT") == "1":
-        (REPO / "static" / "studio-plan.png").write_bytes(shot.read_bytes())
+    _screenshot(page, tmp_path, "studio-plan.png")
 
     # The closed loop: run, look, re-plan where the goal is not seen met; every attempt listed.
     page.get_by_role("button", name="Run until seen done").click()
@@ -235,11 +237,7 @@ def test_plan_tune_and_play_in_the_browser(page, studio_url, studio_log, tmp_pat
     _close_notifications(page)
     page.get_by_role("button", name="Side by side").scroll_into_view_if_needed()
     page.wait_for_timeout(1500)
-    shot = tmp_path / "studio-history.png"
-    page.screenshot(path=str(shot))
-    assert shot.stat().st_size > 20_000
-    if os.environ.get("SADIFF_UPDATE_SCREENSHOT") == "1":
-        (REPO / "static" / "studio-history.png").write_bytes(shot.read_bytes())
+    _screenshot(page, tmp_path, "studio-history.png")
 
     # The tab's link: a new tab opens on its scene and instruction.
     seed = labelled_input(page, "Seed")
@@ -281,11 +279,7 @@ def test_a_compound_instruction_plays_its_steps_in_the_browser(page, studio_url,
     expect(page.get_by_role("cell", name="ran", exact=False).first).to_be_visible()
     _close_notifications(page)
     page.wait_for_timeout(2500)
-    shot = tmp_path / "studio-steps.png"
-    page.screenshot(path=str(shot))
-    assert shot.stat().st_size > 20_000
-    if os.environ.get("SADIFF_UPDATE_SCREENSHOT") == "1":
-        (REPO / "static" / "studio-steps.png").write_bytes(shot.read_bytes())
+    _screenshot(page, tmp_path, "studio-steps.png")
 
 
 def test_paraphrases_and_out_of_scope_requests_in_the_browser(page, studio_url):
@@ -333,7 +327,4 @@ def test_a_metaworld_episode_opens_plans_and_plays_in_the_browser(page, studio_u
     _close_notifications(page)
     page.get_by_text("MW frame", exact=True).first.scroll_into_view_if_needed()
     page.wait_for_timeout(1500)
-    shot = tmp_path / "metaworld.png"
-    page.screenshot(path=str(shot))
-    if os.environ.get("SADIFF_UPDATE_SCREENSHOT") == "1":
-        (REPO / "static" / "metaworld.png").write_bytes(shot.read_bytes())
+    _screenshot(page, tmp_path, "metaworld.png")
