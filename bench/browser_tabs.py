@@ -209,13 +209,17 @@ _DRAWN = ("Plan ready", "Not executable")
 """How a drawn plan's motion line starts: ready, or drawn but not executable."""
 
 
-async def _click_plan(page, timeout_s: float) -> tuple[str | None, float]:
-    """Click *Plan* and wait for the plan to be drawn or refused: (the text seen — one of
-    :data:`_DRAWN` when drawn — or None at the timeout, seconds from the click)."""
+async def _plan_job(page, job: TabJob, current_task: str, timeout_s: float) -> tuple[str | None, float]:
+    """Pick ``job``'s scene, click *Plan* and wait for the plan to be drawn or refused:
+    (None when drawn, else why not in words; seconds from the click)."""
+    await _choose(page, job, current_task, timeout_s)
     t = time.perf_counter()
     await page.get_by_role("button", name="Plan", exact=True).click()
     hit, _ = await _wait_text(page, [*_DRAWN, "Could not plan", "Planning failed"], timeout_s)
-    return hit, time.perf_counter() - t
+    dt = time.perf_counter() - t
+    if hit in _DRAWN:
+        return None, dt
+    return f"{job.task} seed {job.seed}: " + (f"{hit!r}" if hit else f"no plan in {timeout_s:.0f} s"), dt
 
 
 async def _open(browser, url: str, timeout_s: float, draw_3d: bool):
@@ -243,13 +247,10 @@ async def _tab(
     try:
         task = first_task
         for job in jobs:
-            await _choose(page, job, task, timeout_s)
+            why, dt = await _plan_job(page, job, task, timeout_s)
             task = job.task
-            hit, dt = await _click_plan(page, timeout_s)
-            if hit not in _DRAWN:
-                res.errors.append(
-                    f"{job.task} seed {job.seed}: " + (f"{hit!r}" if hit else f"no plan in {timeout_s:.0f} s")
-                )
+            if why:
+                res.errors.append(why)
                 continue
             res.plan_s.append(dt)
             if forward:
@@ -361,11 +362,10 @@ async def _plan_latency(url: str, jobs: list[TabJob], first_task: str, timeout_s
             ).first
             task = first_task
             for job in jobs:
-                await _choose(page, job, task, timeout_s)
+                why, dt = await _plan_job(page, job, task, timeout_s)
                 task = job.task
-                hit, dt = await _click_plan(page, timeout_s)
-                if hit not in _DRAWN:
-                    errors.append(f"{job.task} seed {job.seed}: " + (f"{hit!r}" if hit else "no plan in time"))
+                if why:
+                    errors.append(why)
                     continue
                 plan_s.append(dt)
                 line = page.get_by_text("reprojection RMS", exact=False).first
