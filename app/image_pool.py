@@ -7,8 +7,8 @@ frames and re-adding the next plan's grew that buffer by about 40 messages per p
 image instead sends one update each, which viser's buffer replaces in place.
 
 Frames drawn at the browser's size cost milliseconds each to draw and encode, and a plan has
-32 flow frames and a dozen denoising steps: :meth:`ImagePool.fill` can take a drawing function
-instead of the images, and then each frame is drawn and sent the first time it is shown
+32 flow frames and a dozen denoising steps: :meth:`ImagePool.fill_lazy` takes a drawing function
+instead of the images, and each frame is drawn and sent the first time it is shown
 (:meth:`ImagePool.ready`), so a plan is drawn as soon as its first frame is.
 """
 
@@ -36,38 +36,36 @@ class ImagePool:
         self.shown: list[viser.GuiImageHandle] = []
         self._pending: dict[int, Callable[[], np.ndarray]] = {}  # frame k → its drawing, not sent yet
 
-    def fill(
-        self, images: Iterable[np.ndarray] | tuple[int, Callable[[int], np.ndarray]], labels: Iterable[str]
-    ) -> list[viser.GuiImageHandle]:
+    def fill(self, images: Iterable[np.ndarray], labels: Iterable[str]) -> list[viser.GuiImageHandle]:
         """Put ``images`` (each (H, W, 3) uint8) into hidden elements, adding elements only when
-        there are too few; returns the filled ones, in order (also :attr:`shown`).
-
-        ``images`` may be ``(n, draw)`` instead: n frames, frame k being ``draw(k)``, each drawn
-        and sent by :meth:`ready` when it is first shown."""
+        there are too few; returns the filled ones, in order (also :attr:`shown`)."""
         self.hide()
-        self._pending = {}
-        if isinstance(images, tuple) and len(images) == 2 and callable(images[1]):
-            n, draw = images
-            images = (None for _ in range(n))
-        else:
-            draw = None
-        out = []
-        for k, (img, label) in enumerate(zip(images, labels)):
-            if img is None:
-                self._pending[k] = lambda k=k: draw(k)
-            if k < len(self._elements):
-                h = self._elements[k]
-                if img is not None:
-                    h.image = img
-                h.label = label
-            else:
-                with self.folder:
-                    first = img if img is not None else np.zeros((1, 1, 3), np.uint8)
-                    h = self.gui.add_image(first, label=label, format=self.fmt, visible=False, order=self.order)
-                self._elements.append(h)
-            out.append(h)
+        out = [self._element(k, img, label) for k, (img, label) in enumerate(zip(images, labels))]
         self.shown = out
         return out
+
+    def fill_lazy(self, n: int, draw: Callable[[int], np.ndarray], labels: Iterable[str]) -> list[viser.GuiImageHandle]:
+        """As :meth:`fill` with n frames, frame k being ``draw(k)``, each drawn and sent by
+        :meth:`ready` the first time it is shown."""
+        self.hide()
+        out = [self._element(k, None, label) for k, label in zip(range(n), labels)]
+        self._pending = {k: (lambda k=k: draw(k)) for k in range(len(out))}
+        self.shown = out
+        return out
+
+    def _element(self, k: int, img: np.ndarray | None, label: str) -> viser.GuiImageHandle:
+        """Element k, hidden, labelled, with ``img`` (None: its image is set later)."""
+        if k < len(self._elements):
+            h = self._elements[k]
+            if img is not None:
+                h.image = img
+            h.label = label
+            return h
+        with self.folder:
+            first = img if img is not None else np.zeros((1, 1, 3), np.uint8)
+            h = self.gui.add_image(first, label=label, format=self.fmt, visible=False, order=self.order)
+        self._elements.append(h)
+        return h
 
     def ready(self, handle: viser.GuiImageHandle) -> None:
         """Draw and send ``handle``'s frame if it is one of this fill's not drawn yet (no-op otherwise)."""

@@ -30,7 +30,6 @@ from app.image_view import draw_boxes
 from app.markdown import md_escape
 from app.metaworld_panel import MetaWorldPanel
 from app.metaworld_session import MetaWorldSession
-from app.plan_panels import AUTO as AUTO_TEMPLATE
 from app.plan_panels import PlanPanels
 from app.plan_view import PlanView
 from app.robots_panel import RobotsPanel
@@ -238,8 +237,7 @@ class Panels:
         plan = self.session.plan
         if plan is None:
             return
-        template = "" if self.planning.template.value == AUTO_TEMPLATE else str(self.planning.template.value)
-        entry = self.history.add(plan, template, retuned=retuned)
+        entry = self.history.add(plan, self.planning.template_skill, retuned=retuned)
         self.history_panel.refresh(entry.number)
 
     def _after_retune(self) -> None:
@@ -287,7 +285,7 @@ class Panels:
             sample_seed=int(self.sample_seed.value),
             lam=float(pp.lam.value) if tuned else None,
             use_prior=bool(pp.use_prior.value) if tuned else None,
-            template=("" if pp.template.value == AUTO_TEMPLATE else str(pp.template.value)) if tuned else None,
+            template=pp.template_skill if tuned else None,
             prior_scale=float(pp.scale.value) if tuned else None,
         )
 

@@ -281,11 +281,11 @@ class PlanPanels:
         self.download.on_click(lambda _: self._download())
         self.upload.on_upload(lambda _: self.open_plan_file(self.upload.value.name, self.upload.value.content))
         self.on_plan_opened: Callable[[], None] | None = None
+        """Set by the tab: redraw the episode and detections after a plan file is opened."""
         self.on_executed: Callable[[], None] | None = None
         """Called after the plan ran in MuJoCo (once, or in the closed loop)."""
         self.on_retuned: Callable[[], None] | None = None
         """Called after a re-solve from the tuning controls succeeded (the tab's link follows it)."""
-        """Set by the tab: redraw the episode and detections after a plan file is opened."""
         self.on_playback_frame: Callable[[int], None] | None = None
         """Set by the tab: called with each playback frame shown (a sequence marks its step)."""
 
@@ -380,11 +380,12 @@ class PlanPanels:
         self._shown_image = None
         # Drawn now (incrementally, cheap), each sent to the browser when first shown.
         frames = draw_track_frames(rgb, flow, px)
-        self._flow_images = self._frame_pool.fill(
-            (T, frames.__getitem__), (f"flow · frame {t + 1} of {T}" for t in range(T))
+        self._flow_images = self._frame_pool.fill_lazy(
+            T, frames.__getitem__, (f"flow · frame {t + 1} of {T}" for t in range(T))
         )
-        self._step_images = self._step_pool.fill(
-            (len(steps) - 1, lambda k: draw_tracks(rgb, steps[k], T - 1, px)) if steps else [],
+        self._step_images = self._step_pool.fill_lazy(
+            max(0, len(steps) - 1),
+            lambda k: draw_tracks(rgb, steps[k], T - 1, px),
             (f"denoising · step {k + 1} of {len(steps)}" for k in range(len(steps) - 1)),
         )
         self.frame_slider.max = T - 1
@@ -477,6 +478,11 @@ class PlanPanels:
         self.plan_md.content = f"plan `{plan.id[:12]}` · {stages}"
 
     # ------------------------------------------------------------ tuning
+    @property
+    def template_skill(self) -> str:
+        """The Template picker's skill, "" for the predicted skill's template."""
+        return "" if self.template.value == AUTO else str(self.template.value)
+
     def current_lift(self) -> LiftSettings:
         base = self.session.plan_config.lift
         return LiftSettings(
@@ -485,7 +491,7 @@ class PlanPanels:
             prior_sigma_m=base.prior_sigma_m,
             rotation_prior=base.rotation_prior,
             prior_sigma_rad=base.prior_sigma_rad,
-            prior_skill=None if self.template.value == AUTO else self.template.value,
+            prior_skill=self.template_skill or None,
             prior_scale=float(self.scale.value),
             solver=base.solver,
         )

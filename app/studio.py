@@ -163,15 +163,14 @@ class StudioApp:
             metaworld=MetaWorldSession(self.config, self.metaworld_planner),
             link_host=link_host,
         )
-        problem = None
         try:
-            opened = bool(link_query) and (panels.restore(parse_link_query(link_query)) or True)
+            if not link_query:
+                panels.load_selected()
+            else:
+                panels.restore(parse_link_query(link_query))
         except LinkError as e:
-            opened, problem = False, e
-        if not opened:
-            panels.load_selected()
-        if problem is not None:  # said after the default scene loaded, which clears the error panel
-            panels.errors.show("Could not open the link", problem, panels.error_md, expected=True)
+            panels.load_selected()  # the default scene, then the reason (loading clears the error panel)
+            panels.errors.show("Could not open the link", e, panels.error_md, expected=True)
         if panels.robots is not None:
             with self._lock:
                 self._robot_panels.add(panels.robots)

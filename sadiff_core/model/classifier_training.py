@@ -162,7 +162,7 @@ def build_examples(
     observed = pool.imap(_render_scene, renders, chunksize=4) if pool else map(_render_scene, renders)
     try:
         for (task, skill, seed), obs in tqdm(zip(jobs, observed), total=len(jobs), desc="scenes", disable=not progress):
-            ep = make_episode(task, seed, "train")
+            ep = make_episode(task, seed, "train")  # rebuilt here: a MuJoCo episode does not cross processes
             table = table_mask(obs) if cfg.looks else None
             images.append(np.stack([obs.rgb] + [randomise_look(obs, look_rng, table=table) for _ in range(cfg.looks)]))
             target = _target_name(ep, skill)
