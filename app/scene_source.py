@@ -18,6 +18,7 @@ import numpy as np
 
 from app.config import StudioConfig
 from app.gl_thread import GLThread
+from app.render_cache import RenderCache
 from robot.camera import Observation
 from robot.names import VARIANTS
 from sadiff_core.perception.detect import DetectionError
@@ -83,11 +84,13 @@ class SceneSource:
     Args:
         config: studio settings (image sizes, largest seed).
         gl: the thread every MuJoCo renderer runs on.
+        render_cache: fresh episodes' views shared by the studio's tabs (None: every opening renders).
     """
 
-    def __init__(self, config: StudioConfig, gl: GLThread) -> None:
+    def __init__(self, config: StudioConfig, gl: GLThread, render_cache: RenderCache | None = None) -> None:
         self.config = config
         self.gl = gl
+        self.render_cache = render_cache
         self._lock = threading.Lock()
         self.episode: Episode | None = None
         self.loaded: LoadedObservation | None = None
@@ -105,7 +108,7 @@ class SceneSource:
         """
         seed = check_episode_choice(task, variant, seed, self.config.max_seed)
         ep = Episode(get_task(task), seed, variant)
-        obs, rgb = self.observe(ep)
+        obs, rgb = self.observe(ep, fresh=True)
         K = ep.camera(self.config.display_px, self.config.display_px)[0]
         with self._lock:
             self.episode, self.loaded = ep, None
@@ -218,10 +221,17 @@ class SceneSource:
         ep = self.episode
         return Episode(ep.task, ep.seed, ep.variant) if ep is not None else None
 
-    def observe(self, ep: Episode) -> tuple[Observation, np.ndarray]:
+    def observe(self, ep: Episode, fresh: bool = False) -> tuple[Observation, np.ndarray]:
         """The model-resolution observation of ``ep``'s state and its (display_px, display_px, 3)
-        uint8 display image, rendered on the GL thread."""
-        return self.gl.run(self._render, ep)
+        uint8 display image, rendered on the GL thread. ``fresh``: ``ep`` was just built from
+        its seed, so its view may come from the render cache (read-only arrays)."""
+        key = (ep.task.name, ep.seed, ep.variant, self.config.model_px, self.config.display_px)
+        view = self.render_cache.get(key) if fresh and self.render_cache is not None else None
+        if view is None:
+            view = self.gl.run(self._render_exact, ep)
+            if fresh and self.render_cache is not None:
+                self.render_cache.put(key, *view)
+        return self._perceived(ep, *view)
 
     def describe(self) -> dict:
         """Plain data: the episode's names, or the observation's source, robot and objects."""
@@ -233,16 +243,20 @@ class SceneSource:
                                                         "objects": [o.name for o in loaded.objects]},
         }  # fmt: skip
 
-    def _render(self, ep: Episode) -> tuple[Observation, np.ndarray]:
-        """On the GL thread: the model-resolution observation and the display image. With
-        ``perception="observed"`` the observation's boxes and masks are a detector's (noisy
-        boxes, masks from depth; :mod:`sadiff_core.eval.observed_perception`), drawn afresh
-        for each frame from the episode's seed, task and the frame's number."""
+    def _render_exact(self, ep: Episode) -> tuple[Observation, np.ndarray]:
+        """On the GL thread: the model-resolution observation and the display image."""
         px, dpx = self.config.model_px, self.config.display_px
         with ep.renderer(RenderConfig(width_px=px, height_px=px)) as r:
             obs = r.observe(ep.data)
         with ep.renderer(RenderConfig(width_px=dpx, height_px=dpx)) as r:
             rgb = r.rgb(ep.data)
+        return obs, rgb
+
+    def _perceived(self, ep: Episode, obs: Observation, rgb: np.ndarray) -> tuple[Observation, np.ndarray]:
+        """The exact view as the studio's perception sees it. With ``perception="observed"`` the
+        observation's boxes and masks are a detector's (noisy boxes, masks from depth;
+        :mod:`sadiff_core.eval.observed_perception`), drawn afresh for each frame from the
+        episode's seed, task and the frame's number."""
         if self.config.perception == "observed":
             import zlib
 

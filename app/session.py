@@ -39,6 +39,7 @@ from app.perception import Detection, Perception
 from app.plan_files import PlanFiles
 from app.planner_service import PlannerService
 from app.planning import LowConfidenceError, Planning
+from app.render_cache import RenderCache
 from app.scene_source import SceneSource
 from app.sequence import Sequence, Stage, step_object_names
 from robot.camera import Observation
@@ -60,6 +61,7 @@ class Session:
         gl: the thread every MuJoCo renderer runs on.
         detector: the detector to use (default: the grounding detector with ``config.detector``).
         planner: the flow model (default: loaded from ``config.checkpoint``; the studio shares one).
+        render_cache: fresh episodes' views, shared by the studio's tabs (None: each renders its own).
     """
 
     def __init__(
@@ -68,6 +70,7 @@ class Session:
         gl: GLThread,
         detector: Detector | None = None,
         planner: PlannerService | None = None,
+        render_cache: RenderCache | None = None,
     ) -> None:
         self.config = config
         self.gl = gl
@@ -75,7 +78,7 @@ class Session:
         self.planner = planner or PlannerService(config.checkpoint)
         self.lock = threading.RLock()
         """One action of the tab at a time (see the module docstring); guards :attr:`error`."""
-        self.source = SceneSource(config, gl)
+        self.source = SceneSource(config, gl, render_cache)
         self.perception = Perception(config, self.source, self.detector)
         self.planning = Planning(config, self.planner, self.source, self.perception)
         self.execution = Execution(config, gl)

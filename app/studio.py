@@ -13,6 +13,7 @@ from app.gl_thread import GLThread
 from app.metaworld_session import MetaWorldSession
 from app.panels import Panels, metaworld_planner
 from app.planner_service import PlannerService
+from app.render_cache import RenderCache
 from app.scene_source import check_episode_choice, episode_tasks
 from app.session import Session
 from app.share_link import LinkError, parse_link_query, tab_request
@@ -25,6 +26,28 @@ CAMERA_POSITION_M = (1.968, -0.927, 1.147)
 """The 3D view's first camera: in front of the table's right corner, 1.1× as far back as it
 was and moved 0.3 m to its right, so that the whole table, the robot and the camera's frustum
 sit in the part of the view the panel leaves free."""
+
+
+PANEL_ICONS = (
+    "camera", "download", "folder-open", "layout-columns", "photo", "player-pause", "player-play",
+    "repeat", "route", "search", "send", "stack-2", "upload",
+)  # fmt: skip
+"""Every icon a tab's panels show (``tests/test_app.py`` checks the list against ``app/``).
+
+viser reads each icon from its zip of 5,000 the first time it is used (``viser._icons.
+svg_from_icon``, cached by ``lru_cache``): about 40 ms each, half a second for a first tab.
+The warm-up reads them once so that no tab pays for it."""
+
+
+def read_panel_icons() -> None:
+    """Fill viser's icon cache with :data:`PANEL_ICONS` (a private function of viser's; without
+    it the icons are read as before, at the first tab)."""
+    try:
+        from viser._icons import svg_from_icon
+    except ImportError:  # pragma: no cover - a later viser
+        return
+    for name in PANEL_ICONS:
+        svg_from_icon(name)
 
 
 class StudioApp:
@@ -48,6 +71,7 @@ class StudioApp:
         check_episode_choice(self.config.task or episode_tasks()[0], self.config.variant)
         self.gl = GLThread()
         self.planner = PlannerService(self.config.checkpoint)
+        self.render_cache = RenderCache()
         self.warm_up_s: dict[str, float] = {}
         """Seconds the warm-up took: "load" (model, text encoder, templates), "plan" (the first
         tab's scene planned once); empty without one."""
@@ -90,10 +114,11 @@ class StudioApp:
         except Exception as e:
             log(f"the flow model did not load, the tabs will say why at their first plan: {e}")
             return times
+        read_panel_icons()
         times["load"] = time.perf_counter() - t
         log(f"loaded in {times['load']:.1f} s; planning {task} seed {cfg.seed} once to warm up …")
         t = time.perf_counter()
-        session = Session(cfg, self.gl, self.detector, self.planner)
+        session = Session(cfg, self.gl, self.detector, self.planner, self.render_cache)
         try:
             ep = session.load(task, cfg.seed, cfg.variant)
             steps = session.subtasks(ep.instruction)  # a compound scene: its first step
@@ -154,7 +179,7 @@ class StudioApp:
         panels = Panels(
             gui,
             scene,
-            Session(self.config, self.gl, self.detector, self.planner),
+            Session(self.config, self.gl, self.detector, self.planner, self.render_cache),
             self.config,
             notify,
             send_file,

@@ -88,7 +88,7 @@ _WAIT_REDRAWN_JS = """([before, still, timeoutMs]) => new Promise((resolve) => {
 # The page's WebGL draw calls become no-ops: the 3D scene still arrives, is built and its
 # buffers uploaded, and three.js runs its render loop; only the rasterising (the operator's
 # own machine's work, here Chromium's software WebGL on the studio's cores) is left out.
-_SKIP_DRAWS_JS = """(() => {
+SKIP_DRAWS_JS = """(() => {
   for (const C of [window.WebGLRenderingContext, window.WebGL2RenderingContext]) {
     if (!C) continue;
     for (const f of ["drawArrays", "drawElements", "drawArraysInstanced", "drawElementsInstanced", "drawRangeElements"]) {
@@ -230,7 +230,7 @@ async def _open(browser, url: str, timeout_s: float, draw_3d: bool):
     page = await ctx.new_page()
     page.set_default_timeout(timeout_s * 1000)  # a click waits for a stable frame: slow under load
     if not draw_3d:
-        await page.add_init_script(_SKIP_DRAWS_JS)
+        await page.add_init_script(SKIP_DRAWS_JS)
     await page.goto(url)
     await expect(page.get_by_text("detected", exact=False).first).to_be_visible(timeout=timeout_s * 1000)
     return ctx, page

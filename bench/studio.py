@@ -127,10 +127,11 @@ def format_studio_bench(r: dict) -> str:
         f"| λ change → lifting re-solved and drawn | {b['median_ms']:.0f} | {b['p95_ms']:.0f} |",
         f"| … then the motion re-planned | {c['median_ms']:.0f} | {c['p95_ms']:.0f} |",
         "",
-        f"Cold start: the studio serves {cold['serving_s']:.1f} s after it is started (the model, "
-        f"text encoder and templates loaded in {cold.get('load', float('nan')):.1f} s, the first scene "
-        f"planned once in {cold.get('plan', float('nan')):.1f} s); a new tab's first plan is drawn "
-        f"{cold['first_plan_drawn_s']:.2f} s after it opens.",
+        f"Cold start: {cold['serving_s'] + cold['first_plan_drawn_s']:.1f} s from the studio's start to a "
+        f"first plan drawn in process (goal ≤ 3 s). It serves {cold['serving_s']:.1f} s after it is "
+        f"started (the model, text encoder and templates loaded in {cold.get('load', float('nan')):.1f} s, "
+        f"the first scene planned once in {cold.get('plan', float('nan')):.1f} s); a new tab's first plan "
+        f"is drawn {cold['first_plan_drawn_s']:.2f} s after it opens.",
         "",
         "Stages (median ms): " + ", ".join(f"{k} {v:.0f}" for k, v in r["stage_median_ms"].items()),
         "",

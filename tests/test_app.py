@@ -71,6 +71,41 @@ def test_session_load_and_detect(gl):
     assert [d["name"] for d in s.describe()["detections"]] == ["dest"] and s.error == ""
 
 
+def test_tabs_share_fresh_scenes_views_but_not_a_changed_state(gl):
+    from app.render_cache import RenderCache, RenderCacheConfig
+
+    cache = RenderCache(RenderCacheConfig(scenes=2))
+    a, b = (Session(StudioConfig(**SMALL), gl, render_cache=cache) for _ in range(2))
+    a.load("pick_block_plate", 2, "train")
+    b.load("pick_block_plate", 2, "train")  # the second tab opens the same scene: no render
+    assert (cache.misses, cache.hits) == (1, 1)
+    assert b.observation is a.observation and not b.observation.rgb.flags.writeable
+    alone = Session(StudioConfig(**SMALL), gl)  # no cache: its own render, the same pixels
+    alone.load("pick_block_plate", 2, "train")
+    assert np.array_equal(alone.observation.rgb, a.observation.rgb)
+    assert np.array_equal(alone.display_rgb, b.display_rgb)
+    ep = a.episode
+    ep.data.qpos[ep.model.jnt_qposadr[0]] += 0.05  # a state a run changed is rendered, never looked up
+    mujoco.mj_forward(ep.model, ep.data)
+    moved, _ = a.source.observe(ep)
+    assert (cache.misses, cache.hits) == (1, 1) and not np.array_equal(moved.rgb, a.observation.rgb)
+    for seed in (3, 4):
+        a.load("pick_block_plate", seed, "train")
+    assert len(cache) == 2  # bounded: the least recently opened went
+
+
+def test_panel_icons_lists_every_icon_the_app_uses():
+    import re
+    from pathlib import Path
+
+    from app.studio import PANEL_ICONS
+
+    used = set()
+    for f in Path("app").glob("*.py"):
+        used |= {m.lower().replace("_", "-") for m in re.findall(r"Icon\.([A-Z0-9_]+)", f.read_text())}
+    assert used and used == set(PANEL_ICONS)
+
+
 def test_session_rejects_bad_episode_choices(gl):
     s = Session(StudioConfig(**SMALL), gl)
     with pytest.raises(DetectionError, match="No scene is loaded"):

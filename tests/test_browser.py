@@ -5,7 +5,8 @@ instruction, a bad one (the error shows, the page keeps working) and a good one 
 the seed, open a second tab (its own session), take a screenshot. Planning: plan by the
 button, tune λ, run in MuJoCo, refuse a vague instruction, plan again by Enter. A compound
 instruction: its steps shown, planned and run in turn. Set ``SADIFF_UPDATE_SCREENSHOT=1`` to
-write the screenshots to ``static/`` (the README's pictures) besides the test's tmp dir.
+write the screenshots to ``static/`` (the README's pictures) besides the test's tmp dir; only
+then does the page's WebGL rasterise its frames (see ``_webgl_draws``).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from bench.browser_tabs import CHROMIUM, labelled_input, start_studio, stop_process
+from bench.browser_tabs import CHROMIUM, SKIP_DRAWS_JS, labelled_input, start_studio, stop_process
 from scenes.registry import make_episode
 
 pytestmark = pytest.mark.browser
@@ -28,6 +29,19 @@ UI_TIMEOUT_MS = 30_000
 
 if not Path(CHROMIUM).exists():
     pytest.skip(f"{CHROMIUM} is missing (apt-get install -y chromium)", allow_module_level=True)
+
+
+UPDATE_SCREENSHOTS = os.environ.get("SADIFF_UPDATE_SCREENSHOT") == "1"
+
+
+@pytest.fixture(autouse=True)
+def _webgl_draws(context):
+    """WebGL draws only when the README's pictures are taken. Otherwise every page of the test
+    gets the harness's init script that makes WebGL's draw calls no-ops: the scene graph, the
+    messages and every panel are the same, but SwiftShader (software WebGL) no longer
+    rasterises each frame on the cores the studio plans on (it took most of one)."""
+    if not UPDATE_SCREENSHOTS:
+        context.add_init_script(SKIP_DRAWS_JS)
 
 
 def _free_port() -> int:
@@ -87,13 +101,30 @@ def _close_notifications(page) -> None:
         page.wait_for_timeout(150)
 
 
+def _pick_option(page, label: str, option: str, tries: int = 3) -> None:
+    """Choose ``option`` in the dropdown ``label``. The history's dropdowns get new options when
+    an entry is added (a run's verdict, a plan arriving), and an open list closes when they do:
+    on a loaded machine that can happen between the click that opens it and the one that picks."""
+    from playwright.sync_api import TimeoutError as PlaywrightTimeout
+
+    for i in range(tries):
+        labelled_input(page, label).click()
+        try:
+            page.get_by_role("option", name=option, exact=True).click(timeout=10_000)
+            return
+        except PlaywrightTimeout:
+            if i == tries - 1:
+                raise
+            page.keyboard.press("Escape")
+
+
 def _screenshot(page, tmp_path: Path, name: str) -> None:
     """The page as ``name`` in the test's tmp dir, checked not blank; with
     ``SADIFF_UPDATE_SCREENSHOT=1`` also into ``static/`` (the README's pictures)."""
     shot = tmp_path / name
     page.screenshot(path=str(shot))
     assert shot.stat().st_size > 20_000
-    if os.environ.get("SADIFF_UPDATE_SCREENSHOT") == "1":
+    if UPDATE_SCREENSHOTS:
         (REPO / "static").mkdir(exist_ok=True)
         (REPO / "static" / name).write_bytes(shot.read_bytes())
 
@@ -226,12 +257,10 @@ def test_plan_tune_and_play_in_the_browser(page, studio_url, studio_log, tmp_pat
     expect(page.get_by_role("cell", name="2 (re-tuned #1)", exact=False)).to_be_visible()
     expect(page.get_by_role("cell", name="λ 10 · prior on", exact=False).first).to_be_visible()
     expect(page.get_by_role("cell", name="ran: ", exact=False).first).to_be_visible()
-    labelled_input(page, "Plan").click()
-    page.get_by_role("option", name="1", exact=True).click()
+    _pick_option(page, "Plan", "1")
     page.get_by_role("button", name="Open this plan").click()
     expect(page.get_by_text("Showing plan #1 of this tab's history", exact=False)).to_be_visible()
-    labelled_input(page, "Compare with").click()
-    page.get_by_role("option", name="2", exact=True).click()
+    _pick_option(page, "Compare with", "2")
     page.get_by_role("button", name="Side by side").click()
     expect(page.get_by_role("cell", name="object moved (start → end)", exact=True)).to_be_visible()
     _close_notifications(page)
