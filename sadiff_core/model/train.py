@@ -435,11 +435,18 @@ class _Run:
 
     def _ema_update(self, step: int) -> None:
         decay = min(self.cfg.ema_decay, (1 + step) / (10 + step))
+        pairs = getattr(self, "_ema_pairs", None)
+        if pairs is None or pairs[0] is not self.ema:
+            # The tensors listed once: walking the modules for them each step took a tenth of a
+            # tiny model's step, and one foreach kernel replaces a lerp per tensor.
+            pairs = (self.ema, list(self.ema.parameters()), list(self.model.parameters()),
+                     list(self.ema.buffers()), list(self.model.buffers()))  # fmt: skip
+            self._ema_pairs = pairs
+        _, pe, pm, be, bm = pairs
         with torch.no_grad():
-            for pe, pm in zip(self.ema.parameters(), self.model.parameters()):
-                pe.lerp_(pm, 1.0 - decay)
-            for be, bm in zip(self.ema.buffers(), self.model.buffers()):
-                be.copy_(bm)
+            torch._foreach_lerp_(pe, pm, 1.0 - decay)
+            for b_ema, b_model in zip(be, bm):
+                b_ema.copy_(b_model)
 
     def _ae_step(self, idx):
         return self.model.flow_ae.loss(self.flows01[idx].to(self.dev))
