@@ -6,6 +6,7 @@ import argparse
 
 import sadiff_core  # noqa: F401  (sets MUJOCO_GL=egl before MuJoCo loads)
 from app.config import StudioConfig
+from app.door import read_token
 from app.studio import StudioApp
 
 
@@ -55,6 +56,17 @@ def main(argv: list[str] | None = None) -> None:
         help="listen at once and load the flow model at the first plan (default: load it and plan the "
         "first scene once before listening, so the first plan is as fast as any)",
     )
+    p.add_argument(
+        "--token-file",
+        default="",
+        help="a file whose first line is the access token (at least 16 characters) browsers must give; "
+        "else $SADIFF_STUDIO_TOKEN. Required when --host is not a loopback address",
+    )
+    p.add_argument("--max-tabs", type=int, default=16, help="tabs open at once (default 16; 0: no cap)")
+    p.add_argument(
+        "--max-plans-per-minute", type=int, default=30, help="plans a tab may start a minute (default 30; 0: no cap)"
+    )
+    p.add_argument("--max-upload-mib", type=float, default=32.0, help="largest file a tab may upload (default 32)")
     args = p.parse_args(argv)
     try:
         config = StudioConfig(
@@ -71,10 +83,15 @@ def main(argv: list[str] | None = None) -> None:
             zenoh_config=args.zenoh_config,
             perception=args.perception,
             warm_up=not args.no_warm_up,
+            max_tabs=args.max_tabs,
+            max_plans_per_minute=args.max_plans_per_minute,
+            max_upload_mib=args.max_upload_mib,
+            token=read_token(args.token_file),
         )
-    except ValueError as e:
+        app = StudioApp(config)
+    except ValueError as e:  # DoorError and TaskError among them
         p.error(str(e))
-    StudioApp(config).serve_forever()
+    app.serve_forever()
 
 
 if __name__ == "__main__":

@@ -61,6 +61,13 @@ class StudioConfig:
         warm_up: before the server listens, load the flow model, the text encoder and the
             templates and plan the first tab's scene once (progress in the terminal), so a
             tab's first plan costs what any plan costs. Off: they load at the first plan.
+        max_tabs: tabs open at once; a tab beyond it gets a message and no session (0: no cap).
+        max_plans_per_minute: plans a tab may start in any minute (0: no cap); the sampler
+            serves the tabs in turn either way.
+        max_upload_mib: largest file a tab may upload (an observation, its parts, a plan record).
+        token: the access token (≥ 16 characters) a browser must give before it gets the page
+            and a session (:mod:`app.door`); required when ``host`` is not a loopback address,
+            optional on loopback ("": none).
     """
 
     host: str = "127.0.0.1"
@@ -87,6 +94,10 @@ class StudioConfig:
     metaworld_checkpoint: str = str(DEFAULT_METAWORLD_CHECKPOINT)
     metaworld_frame_every: int = 5
     warm_up: bool = True
+    max_tabs: int = 16
+    max_plans_per_minute: int = 30
+    max_upload_mib: float = 32.0
+    token: str = field(default="", repr=False)
 
     def __post_init__(self) -> None:
         if self.perception not in PERCEPTIONS:
@@ -112,5 +123,12 @@ class StudioConfig:
             raise ValueError(f"zenoh_port must lie in 1…65535, got {self.zenoh_port}")
         if not 1 <= self.metaworld_frame_every <= 100:
             raise ValueError(f"metaworld_frame_every must lie in 1…100, got {self.metaworld_frame_every}")
+        if self.max_tabs < 0 or self.max_plans_per_minute < 0:
+            raise ValueError(
+                f"max_tabs and max_plans_per_minute must be ≥ 0 (0: no cap), got {self.max_tabs}, "
+                f"{self.max_plans_per_minute}"
+            )
+        if not 0 < self.max_upload_mib <= 1024:
+            raise ValueError(f"max_upload_mib must lie in (0, 1024], got {self.max_upload_mib}")
         if not 1 <= self.camera_every_frames <= 100:
             raise ValueError(f"camera_every_frames must lie in 1…100, got {self.camera_every_frames}")

@@ -27,6 +27,7 @@ from app.heap import release_freed_heap
 from app.history import PlanHistory
 from app.history_panel import HistoryPanel
 from app.image_view import draw_boxes
+from app.limits import LimitError, check_upload
 from app.markdown import md_escape
 from app.metaworld_panel import MetaWorldPanel
 from app.metaworld_session import MetaWorldSession
@@ -210,9 +211,16 @@ class Panels:
 
         self.send_file = send_file
         self._obs_parts: dict[str, bytes] = {}
-        self.obs_zip.on_upload(lambda _: self.open_observation_zip(self.obs_zip.value.content))
+        self.obs_zip.on_upload(
+            lambda _: self._within_cap(self.obs_zip.value) and self.open_observation_zip(self.obs_zip.value.content)
+        )
         for key, button in (("rgb", self.obs_rgb), ("depth", self.obs_depth), ("camera", self.obs_camera)):
-            button.on_upload(lambda _, key=key, button=button: self._observation_part(key, button.value.content))
+            button.on_upload(
+                lambda _, key=key, button=button: (
+                    self._within_cap(button.value) and self._observation_part(key, button.value.content)
+                )
+            )
+        session.planning.on_wait = self._show_waiting
         self.obs_save.on_click(lambda _: self._save_observation())
         self._offer: tuple[str, str] | None = None  # (instruction, skill) the offer button plans
         self.offer_button.on_click(lambda _: self._take_offer())
@@ -377,6 +385,16 @@ class Panels:
             self.instruction.value = ep.instruction
             return self.detect(ep.instruction)
 
+    def _within_cap(self, upload) -> bool:
+        """Whether an uploaded file (viser's ``UploadedFile``) is within the studio's size cap;
+        a larger one is refused in the error panel, before it is decoded."""
+        try:
+            check_upload(upload.name, upload.content, self.config.max_upload_mib)
+        except LimitError as e:
+            self.errors.show("Upload refused", e, self.error_md, expected=True)
+            return False
+        return True
+
     def _observation_part(self, key: str, content: bytes) -> None:
         self._obs_parts[key] = content
         missing = [k for k in ("rgb", "depth", "camera") if k not in self._obs_parts]
@@ -461,9 +479,16 @@ class Panels:
         )
 
     def close(self) -> None:
-        """The tab closed: stop its players and its Meta-World worker."""
+        """The tab closed: its waiting plan leaves the sampler's queue; stop its players and
+        its Meta-World worker."""
+        self.session.close()
         self.planning.close()
         self.metaworld.close()
+
+    def _show_waiting(self, ahead: int) -> None:
+        """The status line while the tab's plan waits for the sampler (other tabs are planning)."""
+        plans = "plan" if ahead == 1 else "plans"
+        self.status_md.content = f"Waiting: {ahead} {plans} ahead of this tab's (other tabs are planning)…"
 
     def _save_observation(self) -> None:
         try:

@@ -36,6 +36,7 @@ from app.closed_loop import MAX_REPLANS, Attempt
 from app.error_display import ErrorDisplay
 from app.image_pool import ImagePool
 from app.image_view import draw_samples, draw_track_frames, draw_tracks, sample_grid, sample_tiles
+from app.limits import check_upload
 from app.markdown import md_escape
 from app.plan_view import PATH_COLOURS, LiftGlyphs, PlanView
 from app.player import Player
@@ -684,6 +685,7 @@ class PlanPanels:
     def open_plan_file(self, name: str, content: bytes) -> bool:
         """Open an uploaded plan record; a malformed one is refused with what was wrong."""
         try:
+            check_upload(name, content, self.session.config.max_upload_mib)
             plan = Plan.from_json(content.decode("utf-8"))
             self.show_plan_record(plan)
         except Exception as e:

@@ -2,7 +2,8 @@
 
 Loading the checkpoint takes seconds and its weights tens of megabytes, so the tabs share one
 :class:`~sadiff_core.planner.Planner`. Sampling flows runs torch on every core, so one tab
-samples at a time (the others wait for :meth:`PlannerService.propose`); the lifting
+samples at a time: the others wait in :attr:`PlannerService.queue`, served in turn
+(:mod:`app.plan_queue`); the lifting
 (:meth:`PlannerService.lift`) and the motion (:meth:`PlannerService.solve`, primitive and IK)
 are numpy and run in each tab's own callback thread, several tabs at once. The tabs call these
 three methods, never the planner itself, so the service decides what is serialised.
@@ -10,9 +11,12 @@ three methods, never the planner itself, so the service decides what is serialis
 
 from __future__ import annotations
 
+import itertools
 import threading
+from collections.abc import Callable
 from pathlib import Path
 
+from app.plan_queue import PlanQueue
 from sadiff_core.lifting.lift import LiftedFlows, LiftSettings
 from sadiff_core.plan import Plan
 from sadiff_core.planner import Planner, Proposal
@@ -40,8 +44,9 @@ class PlannerService:
         self.get_one = get_one
         self._planner: Planner | None = None
         self._load_lock = threading.Lock()
-        self.sample_lock = threading.Lock()
-        """Held while flows are sampled (one tab at a time on a small CPU)."""
+        self.queue = PlanQueue()
+        """Turns at the sampler (one tab at a time on a small CPU, first come first served)."""
+        self._anonymous = itertools.count(-1, -1)  # keys of callers that name no tab
 
     @property
     def planner(self) -> Planner:
@@ -73,16 +78,22 @@ class PlannerService:
         t = self.planner.templates
         return list(t.modes) if t is not None else []
 
-    def propose(self, *args, **kwargs) -> Proposal:
-        """:meth:`Planner.propose` (detection, skill, flow samples) under :attr:`sample_lock`."""
+    def propose(
+        self, *args, tab: int | None = None, on_wait: Callable[[int], None] | None = None, **kwargs
+    ) -> Proposal:
+        """:meth:`Planner.propose` (detection, skill, flow samples) in ``tab``'s turn.
+
+        ``tab``: the asking tab's key (None: a caller of its own, queued like a tab);
+        ``on_wait(n)``: told the plans ahead while it waits. Raises what :meth:`PlanQueue.turn` raises.
+        """
         planner = self.planner
-        with self.sample_lock:
+        with self.queue.turn(next(self._anonymous) if tab is None else tab, on_wait):
             return planner.propose(*args, **kwargs)
 
     def lift(self, proposal: Proposal, settings: LiftSettings | None = None) -> LiftedFlows:
         """:meth:`Planner.lift`: every flow sample of ``proposal`` lifted to 3D with ``settings``.
 
-        Not under :attr:`sample_lock`: a lifting is tens of ms of numpy, and a tab tuning λ must
+        Not in the sampler's queue: a lifting is tens of ms of numpy, and a tab tuning λ must
         not wait for another tab's sampling.
         """
         return self.planner.lift(proposal, settings)
@@ -90,5 +101,5 @@ class PlannerService:
     def solve(self, proposal: Proposal, **kwargs) -> Plan:
         """:meth:`Planner.solve`: the motion (primitive and IK) of ``proposal``'s lifting
         (keyword arguments as there: robot, ik, q0, grip0, scene, config, lifted, sample).
-        Not under :attr:`sample_lock`, like :meth:`lift`."""
+        Not in the sampler's queue, like :meth:`lift`."""
         return self.planner.solve(proposal, **kwargs)

@@ -15,7 +15,9 @@ import threading
 from collections.abc import Callable
 
 from app.config import StudioConfig
+from app.limits import PlanRate
 from app.perception import Perception
+from app.plan_queue import TabClosedError
 from app.planner_service import PlannerService
 from app.scene_source import SceneSource, episode_record
 from sadiff_core.lifting.lift import LiftedFlows, LiftSettings
@@ -44,20 +46,37 @@ class Planning:
         config: studio settings (``min_skill_prob``).
         planner: the flow model shared by every tab.
         source: the scene planned on. perception: where the boxes planned on are shown.
+        tab: the tab's key in the sampler's queue (None: queued as a caller of its own).
     """
 
     def __init__(
-        self, config: StudioConfig, planner: PlannerService, source: SceneSource, perception: Perception
+        self,
+        config: StudioConfig,
+        planner: PlannerService,
+        source: SceneSource,
+        perception: Perception,
+        tab: int | None = None,
     ) -> None:
         self.config = config
         self.planner = planner
         self.source = source
         self.perception = perception
+        self.tab = tab
+        self.rate = PlanRate(config.max_plans_per_minute)
+        self.on_wait: Callable[[int], None] | None = None
+        """Told the plans ahead of this tab's while it waits for the sampler (the panels show it)."""
+        self.closed = False
         self._lock = threading.Lock()
         self.proposal: Proposal | None = None
         self.lifted: LiftedFlows | None = None
         self.plan: Plan | None = None
         self.plan_config: PlannerConfig = PlannerConfig(return_intermediates=True)
+
+    def close(self) -> None:
+        """The tab closed: a plan waiting for the sampler leaves the queue, and no more start."""
+        self.closed = True
+        if self.tab is not None:
+            self.planner.queue.leave(self.tab)
 
     # ------------------------------------------------------------ the shown plan
     def clear(self) -> None:
@@ -98,9 +117,18 @@ class Planning:
         names, or none when nothing was found. On failure the proposal is gone, except after a
         :class:`LowConfidenceError` (its probabilities are shown).
         """
+        if self.closed:
+            raise TabClosedError("the tab is closed")
+        self.rate.take()
         try:
             prop = self.planner.propose(
-                self.source.observation, instruction, self.source.objects, config=config, skill=skill
+                self.source.observation,
+                instruction,
+                self.source.objects,
+                config=config,
+                skill=skill,
+                tab=self.tab,
+                on_wait=self.on_wait,
             )
             self.perception.show(prop.boxes)
             with self._lock:

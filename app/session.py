@@ -62,6 +62,8 @@ class Session:
         detector: the detector to use (default: the grounding detector with ``config.detector``).
         planner: the flow model (default: loaded from ``config.checkpoint``; the studio shares one).
         render_cache: fresh episodes' views, shared by the studio's tabs (None: each renders its own).
+        tab: the tab's key in the sampler's queue (the studio numbers its tabs; None: a session
+            of its own, queued per plan).
     """
 
     def __init__(
@@ -71,6 +73,7 @@ class Session:
         detector: Detector | None = None,
         planner: PlannerService | None = None,
         render_cache: RenderCache | None = None,
+        tab: int | None = None,
     ) -> None:
         self.config = config
         self.gl = gl
@@ -80,7 +83,7 @@ class Session:
         """One action of the tab at a time (see the module docstring); guards :attr:`error`."""
         self.source = SceneSource(config, gl, render_cache)
         self.perception = Perception(config, self.source, self.detector)
-        self.planning = Planning(config, self.planner, self.source, self.perception)
+        self.planning = Planning(config, self.planner, self.source, self.perception, tab)
         self.execution = Execution(config, gl)
         self.sequence = Sequence(config, self.planner, self.source, self.perception, self.planning, self.execution)
         self.plan_files = PlanFiles(self.source, self.perception, self.planning)
@@ -165,6 +168,10 @@ class Session:
         return rgb if rgb is not None else self.source.display_rgb
 
     # ------------------------------------------------------------ scene
+    def close(self) -> None:
+        """The tab closed: its plan waiting for the sampler leaves the queue; no more start."""
+        self.planning.close()
+
     def load(self, task: str, seed: int, variant: str) -> Episode:
         """Build episode (task, seed, variant), render its camera and reset detections and plan.
 

@@ -126,4 +126,7 @@ def tab_request(server, client_id: int) -> tuple[str, str]:
     if request is None:
         return "", ""
     path, _, query = str(request.path).partition("?")
-    return request.headers.get("host", ""), query if path == OPEN_PATH else ""
+    # Behind the door (app/door.py) viser sees the door's request: the browser's address is in
+    # X-Forwarded-Host.
+    host = request.headers.get("x-forwarded-host") or request.headers.get("host", "")
+    return host, query if path == OPEN_PATH else ""

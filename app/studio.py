@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import threading
 import time
 import weakref
@@ -9,6 +10,7 @@ import weakref
 import viser
 
 from app.config import StudioConfig
+from app.door import MIN_TOKEN_CHARS, Door, DoorConfig, DoorError, is_loopback
 from app.gl_thread import GLThread
 from app.metaworld_session import MetaWorldSession
 from app.panels import Panels, metaworld_planner
@@ -69,6 +71,12 @@ class StudioApp:
         self.detector = detector
         # Refused before the server starts, in the words the episode picker uses ("" = the first task).
         check_episode_choice(self.config.task or episode_tasks()[0], self.config.variant)
+        if not self.config.token and not is_loopback(self.config.host):
+            raise DoorError(
+                f"--host {self.config.host} opens the studio to the network, where anyone who reaches the port "
+                "could plan and forward plans to robots: give it an access token with --token-file FILE or "
+                f"$SADIFF_STUDIO_TOKEN (at least {MIN_TOKEN_CHARS} characters), or bind 127.0.0.1"
+            )
         self.gl = GLThread()
         self.planner = PlannerService(self.config.checkpoint)
         self.render_cache = RenderCache()
@@ -80,10 +88,21 @@ class StudioApp:
         self.metaworld_planner = metaworld_planner(self.config)  # loaded when a tab first plans Meta-World
         self._lock = threading.Lock()
         self.tabs: dict[int, Panels] = {}
+        self._opening: set[int] = set()  # clients whose tabs are being built (counted against max_tabs)
+        self._gone: set[int] = set()  # … of which the page closed meanwhile
+        self._tab_numbers = itertools.count(1)  # each tab's key in the sampler's queue
         self._robot_panels: weakref.WeakSet = weakref.WeakSet()  # every tab's, refreshed on Zenoh changes
+        # With a token, viser listens on a loopback port of its own and the door where asked.
+        behind_door = bool(self.config.token)
         self.server = viser.ViserServer(
-            host=self.config.host, port=self.config.port, label="SADiff Studio", verbose=False
+            host="127.0.0.1" if behind_door else self.config.host,
+            port=0 if behind_door else self.config.port,
+            label="SADiff Studio",
+            verbose=False,
         )
+        self.door: Door | None = None
+        if behind_door:
+            self.door = Door(DoorConfig(self.config.host, self.config.port, self.server.get_port(), self.config.token))
         self.server.gui.configure_theme(
             control_width="large", show_share_button=False, show_logo=False, brand_color=(38, 110, 200)
         )
@@ -158,7 +177,8 @@ class StudioApp:
 
     @property
     def port(self) -> int:
-        return self.server.get_port()
+        """Where browsers connect: the door's port when there is one, else viser's."""
+        return self.config.port if self.door is not None else self.server.get_port()
 
     @property
     def url(self) -> str:
@@ -179,7 +199,7 @@ class StudioApp:
         panels = Panels(
             gui,
             scene,
-            Session(self.config, self.gl, self.detector, self.planner, self.render_cache),
+            Session(self.config, self.gl, self.detector, self.planner, self.render_cache, next(self._tab_numbers)),
             self.config,
             notify,
             send_file,
@@ -205,15 +225,40 @@ class StudioApp:
         def notify(title: str, body: str, colour: str) -> None:
             client.add_notification(title, body, color=colour, auto_close_seconds=8.0)
 
-        client.scene.configure_default_lights(cast_shadow=self.config.shadows)
-        host, query = tab_request(self.server, client.client_id)
-        panels = self.new_tab(client.gui, client.scene, notify, client.send_file_download, host, query)
+        cap = self.config.max_tabs
         with self._lock:
-            self.tabs[client.client_id] = panels
+            full = cap and len(self.tabs) + len(self._opening) >= cap
+            if not full:
+                self._opening.add(client.client_id)
+        if full:
+            client.gui.add_markdown(
+                f"**The studio has {cap} tabs open, its limit.** Close one of them and reload this page "
+                "(the limit is `server.py --max-tabs`)."
+            )
+            return
+        panels = None
+        try:
+            client.scene.configure_default_lights(cast_shadow=self.config.shadows)
+            host, query = tab_request(self.server, client.client_id)
+            panels = self.new_tab(client.gui, client.scene, notify, client.send_file_download, host, query)
+        finally:
+            # viser runs this callback on its thread pool without waiting for it, so the page may
+            # have closed (and _on_disconnect run) while the tab was being built: such a tab is
+            # closed here instead of being kept for a client that is gone.
+            with self._lock:
+                self._opening.discard(client.client_id)
+                gone = client.client_id in self._gone
+                self._gone.discard(client.client_id)
+                if panels is not None and not gone:
+                    self.tabs[client.client_id] = panels
+            if panels is not None and gone:
+                panels.close()
 
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
         with self._lock:
             panels = self.tabs.pop(client.client_id, None)
+            if client.client_id in self._opening:
+                self._gone.add(client.client_id)
         if panels is not None:
             panels.close()
 
@@ -229,6 +274,8 @@ class StudioApp:
             self.stop()
 
     def stop(self) -> None:
+        if self.door is not None:
+            self.door.close()
         self.server.stop()
         if self.executors is not None:
             self.executors.close()
