@@ -12,6 +12,8 @@ plans are ahead of it each time that changes, and a tab closed while waiting lea
 from __future__ import annotations
 
 import threading
+import time
+from collections import deque
 from collections.abc import Callable, Hashable, Iterator
 from contextlib import contextmanager
 
@@ -42,6 +44,8 @@ class PlanQueue:
         self._serving: Hashable | None = None
         self._left: set[Hashable] = set()  # tabs that left while waiting: their threads raise
         self.served = 0
+        self.waits: deque[tuple[Hashable, float]] = deque(maxlen=4096)
+        """(tab, seconds from asking to being served) of the latest turns."""
 
     def ahead_of(self, tab: Hashable) -> int:
         """Plans that will be served before ``tab``'s (the one being served counted); 0 when it
@@ -69,6 +73,7 @@ class PlanQueue:
             if tab in self._waiting or self._serving == tab:
                 raise AlreadyWaitingError("a plan of this tab is already waiting for its turn; wait for it")
             self._waiting.append(tab)
+            asked = time.monotonic()
             try:
                 told = 0
                 while not (self._serving is None and self._waiting[0] == tab):
@@ -92,6 +97,7 @@ class PlanQueue:
                 raise
             self._waiting.pop(0)
             self._serving = tab
+            self.waits.append((tab, time.monotonic() - asked))
         try:
             yield
         finally:

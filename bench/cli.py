@@ -3,6 +3,7 @@
 sadiff-bench studio [--plans 50] [--browser] [--json FILE]  the studio's latencies and memory (bench/studio.py)
 sadiff-bench compound [--seeds 0-9] [--replans N] [--json FILE]   the long-horizon scenes (bench/compound.py)
 sadiff-bench zenoh [...]                                 forwarding plans over Zenoh (bench/zenoh_link.py)
+sadiff-bench soak [--minutes 30] [--tabs 4] [--zenoh] [--fairness] [--json FILE]   a studio left running (bench/soak.py)
 sadiff-bench model [--data DIR] [--checkpoint DIR] [--json FILE]     the flow model (bench/model.py)
 sadiff-bench lifting [--data DIR] [--json FILE]         the batched lifting (bench/lifting.py)
 sadiff-bench all [--plans 20] [--json FILE]              studio, lifting and model in one run, one table (bench/all.py)
@@ -28,6 +29,10 @@ def main(argv: list[str] | None = None) -> int:
         return compound_main(argv[1:])
     if argv and argv[0] == "all":
         return all_main(argv[1:])
+    if argv and argv[0] == "soak":
+        from bench.soak import main as soak_main
+
+        return soak_main(argv[1:])
     if argv and argv[0] == "zenoh":
         from bench.zenoh_link import main as zenoh_main
 

@@ -66,7 +66,8 @@ def run_studio_bench(
     kw = {} if checkpoint is None else {"checkpoint": checkpoint}
     plan_ms, relift_ms, motion_ms, stage_s = [], [], [], []
     t_start = time.perf_counter()
-    with StudioApp(StudioConfig(port=free_port(), task=TASKS[0], seed=0, **kw)) as app:
+    # No plan-rate cap: this measures one tab planning back to back, faster than an operator.
+    with StudioApp(StudioConfig(port=free_port(), task=TASKS[0], seed=0, max_plans_per_minute=0, **kw)) as app:
         # The cold start as an operator meets it: the studio warms up (model, text encoder,
         # templates, one plan of the first scene) before it listens; then a tab opens and plans.
         serving_s = time.perf_counter() - t_start
@@ -154,7 +155,7 @@ def run_studio_browser_bench(plans: int = 20, timeout_s: float = 120.0) -> dict:
     ]
     port = free_port()
     t = time.perf_counter()
-    proc = start_studio(port, "--task", TASKS[0], "--seed", "0", timeout_s=timeout_s)
+    proc = start_studio(port, "--task", TASKS[0], "--seed", "0", "--max-plans-per-minute", "0", timeout_s=timeout_s)
     serving_s = time.perf_counter() - t
     try:
         r = run_plan_latency(f"http://127.0.0.1:{port}", jobs, TASKS[0], timeout_s)
