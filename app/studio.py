@@ -12,6 +12,7 @@ import viser
 from app.config import StudioConfig
 from app.door import MIN_TOKEN_CHARS, Door, DoorConfig, DoorError, is_loopback
 from app.gl_thread import GLThread
+from app.heap import release_freed_heap
 from app.metaworld_session import MetaWorldSession
 from app.panels import Panels, metaworld_planner
 from app.planner_service import PlannerService
@@ -261,6 +262,8 @@ class StudioApp:
                 self._gone.add(client.client_id)
         if panels is not None:
             panels.close()
+            del panels
+            release_freed_heap()  # the tab's buffers back to the system, not kept in an arena
 
     def serve_forever(self) -> None:
         """Block until interrupted (Ctrl-C), then stop."""

@@ -17,7 +17,11 @@ median and p95 per quarter of the run and the drift of the p95 from the first qu
 last, the sampler's queue waits per tab, and, with ``--zenoh``, the forwarded plans that never
 reached a final state in the executor's journal ("lost").
 
-A second mode, ``--fairness``, needs no browser: ``--tabs`` sessions of the studio plan in
+``--churn N`` measures tab churn alone: ``server.py`` in its own process, N tabs opened and
+closed one after another (every 4th closed while its tab is being built), the server's
+resident memory after each.
+
+Another mode, ``--fairness``, needs no browser: ``--tabs`` sessions of the studio plan in
 loops at once and each tab's waits for the sampler are compared (issue 21's goal: every tab's
 median wait within 1.5× of the others').
 """
@@ -36,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["run_soak", "format_soak", "run_fairness", "format_fairness", "main"]
+__all__ = ["run_soak", "format_soak", "run_churn", "format_churn", "run_fairness", "format_fairness", "main"]
 
 SCENES = ("pick_block_plate", "push_puck", "open_drawer", "pour_cup_bowl", "open_cabinet_door")
 """One task per skill; the tabs take them in turn with seeds 60000– (no run here tunes on them)."""
@@ -299,6 +303,70 @@ def format_soak(r: dict) -> str:
     return "\n".join(lines)
 
 
+def run_churn(tabs: int = 100, early_every: int = 4, timeout_s: float = 120.0, progress: bool = True) -> dict:
+    """Tab churn as issue 21 measured it: ``server.py`` in its own process and ``tabs`` Chromium
+    tabs opened one after another, each until its panel shows and then closed; every
+    ``early_every``-th is closed 1 s after it was opened instead (while its tab is being built).
+    The server's resident memory is read from ``/proc`` after each tab."""
+    from playwright.sync_api import expect, sync_playwright
+
+    from bench.browser_tabs import CHROMIUM, CHROMIUM_ARGS, SKIP_DRAWS_JS, start_studio, stop_process
+    from bench.ports import free_port
+
+    def rss(pid: int) -> float:
+        with open(f"/proc/{pid}/status") as f:
+            return next(int(line.split()[1]) / 1024 for line in f if line.startswith("VmRSS"))
+
+    port = free_port()
+    proc = start_studio(port, "--task", SCENES[0], "--seed", "0", timeout_s=180)
+    trace: list[float] = []
+    try:
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS, headless=True)
+            for k in range(tabs):
+                page = browser.new_page(viewport={"width": 1000, "height": 760})
+                page.add_init_script(SKIP_DRAWS_JS)
+                page.goto(f"http://127.0.0.1:{port}")
+                if early_every and k % early_every == early_every - 1:
+                    page.wait_for_timeout(1000)
+                else:
+                    expect(page.get_by_text("detected", exact=False).first).to_be_visible(timeout=timeout_s * 1000)
+                page.close()
+                time.sleep(0.5)  # the disconnect reaches the studio
+                trace.append(rss(proc.pid))
+                if progress and (k + 1) % 10 == 0:
+                    print(f"churn: {k + 1} tabs, rss {trace[-1]:.0f} MiB", flush=True)
+            browser.close()
+        time.sleep(3.0)
+        trace.append(rss(proc.pid))
+    finally:
+        stop_process(proc)
+    n = len(trace) - 1
+    return {
+        "tabs": tabs,
+        "early_every": early_every,
+        "rss_after_first_tab_mib": trace[0],
+        "rss_end_mib": trace[-1],
+        "mib_per_tab": (trace[-1] - trace[0]) / max(n - 1, 1),
+        "mib_per_tab_after_10": (trace[-1] - trace[9]) / max(n - 10, 1) if n > 10 else None,
+        "trace_mib": trace,
+    }
+
+
+def format_churn(r: dict) -> str:
+    after10 = r["mib_per_tab_after_10"]
+    return (
+        f"### tab churn ({r['tabs']} tabs opened and closed in turn, every {r['early_every']}th closed while "
+        f"being built; server.py in its own process)\n\n"
+        f"Resident memory {r['rss_after_first_tab_mib']:.0f} MiB after the first tab, {r['rss_end_mib']:.0f} MiB "
+        f"after the last: {r['mib_per_tab']:+.3f} MiB per tab (goal ≤ 0.2)"
+        + (f"; {after10:+.3f} MiB per tab after the first 10." if after10 is not None else ".")
+        + "\nAfter every 10 tabs: "
+        + ", ".join(f"{m:.0f}" for m in r["trace_mib"][9::10])
+        + " MiB."
+    )
+
+
 def run_fairness(tabs: int = 4, plans: int = 12) -> dict:
     """``tabs`` sessions of one studio plan in loops at once (``plans`` each, the five skills in
     turn, tab k starting at the k-th): each tab opens its next scene and plans it, back to back.
@@ -362,6 +430,7 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--zenoh", action="store_true", help="forward each plan to an executor (its own process)")
     ap.add_argument("--warmup-minutes", type=float, default=5.0, help="left out of the slope (default 5)")
     ap.add_argument("--fairness", action="store_true", help="no browser: --tabs sessions planning in loops")
+    ap.add_argument("--churn", type=int, default=0, help="instead: N tabs opened and closed in turn (server.py)")
     ap.add_argument("--plans", type=int, default=12, help="with --fairness: plans per tab (default 12)")
     ap.add_argument("--json", type=Path, default=None, help="write the figures as JSON here")
     args = ap.parse_args(argv)
@@ -371,6 +440,9 @@ def main(argv: list[str]) -> int:
     if args.fairness:
         r = run_fairness(args.tabs, args.plans)
         text = format_fairness(r)
+    elif args.churn:
+        r = run_churn(args.churn)
+        text = format_churn(r)
     else:
         from bench.browser_tabs import browser_unavailable
 
