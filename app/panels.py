@@ -221,6 +221,7 @@ class Panels:
                 )
             )
         session.planning.on_wait = self._show_waiting
+        self._busy_status = ""
         self.obs_save.on_click(lambda _: self._save_observation())
         self._offer: tuple[str, str] | None = None  # (instruction, skill) the offer button plans
         self.offer_button.on_click(lambda _: self._take_offer())
@@ -486,7 +487,11 @@ class Panels:
         self.metaworld.close()
 
     def _show_waiting(self, ahead: int) -> None:
-        """The status line while the tab's plan waits for the sampler (other tabs are planning)."""
+        """The status line while the tab's plan waits for the sampler (other tabs are planning);
+        back to the plan's own once it is served (``ahead`` 0)."""
+        if ahead == 0:
+            self.status_md.content = self._busy_status
+            return
         plans = "plan" if ahead == 1 else "plans"
         self.status_md.content = f"Waiting: {ahead} {plans} ahead of this tab's (other tabs are planning)…"
 
@@ -581,7 +586,7 @@ class Panels:
         self.plan_button.disabled = self.detect_button.disabled = True
         self.progress.visible = True
         self.progress.value = progress
-        self.status_md.content = status
+        self.status_md.content = self._busy_status = status
         self.planning.clear(placeholder)
         try:
             yield

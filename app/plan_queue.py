@@ -63,7 +63,8 @@ class PlanQueue:
         """Wait for ``tab``'s turn, then hold it for the ``with`` block.
 
         ``on_wait(n)`` is called (outside the queue's lock) whenever the number of plans ahead
-        of this one changes while it waits, never when it is served at once.
+        of this one changes while it waits, and with 0 when it is then served; never when it
+        is served at once.
 
         Raises:
             AlreadyWaitingError: ``tab`` already has a plan waiting or being served.
@@ -98,6 +99,8 @@ class PlanQueue:
             self._waiting.pop(0)
             self._serving = tab
             self.waits.append((tab, time.monotonic() - asked))
+        if on_wait is not None and told:
+            on_wait(0)  # served: whoever was told a place hears that the wait is over
         try:
             yield
         finally:

@@ -222,6 +222,12 @@ class StudioApp:
                 self._robot_panels.add(panels.robots)
         return panels
 
+    def _forget_robots_panel(self, panels: Panels) -> None:
+        """A closed tab's Robots panel is refreshed no more (its page is gone)."""
+        if panels.robots is not None:
+            with self._lock:
+                self._robot_panels.discard(panels.robots)
+
     def _on_connect(self, client: viser.ClientHandle) -> None:
         def notify(title: str, body: str, colour: str) -> None:
             client.add_notification(title, body, color=colour, auto_close_seconds=8.0)
@@ -253,6 +259,7 @@ class StudioApp:
                 if panels is not None and not gone:
                     self.tabs[client.client_id] = panels
             if panels is not None and gone:
+                self._forget_robots_panel(panels)
                 panels.close()
 
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
@@ -261,6 +268,7 @@ class StudioApp:
             if client.client_id in self._opening:
                 self._gone.add(client.client_id)
         if panels is not None:
+            self._forget_robots_panel(panels)
             panels.close()
             del panels
             release_freed_heap()  # the tab's buffers back to the system, not kept in an arena

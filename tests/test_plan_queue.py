@@ -79,7 +79,7 @@ def test_a_waiting_tab_is_told_its_place_and_leaves_when_closed():
         assert len(errors) == 1 and "closed while its plan waited" in str(errors[0])
         _wait_until(lambda: told[2] == [2, 1])  # one plan ahead now: the one being served
     b.join(5)
-    assert served == [2] and told[1] == [1] and len(q) == 0
+    assert served == [2] and told[1] == [1] and told[2] == [2, 1, 0] and len(q) == 0
     with q.turn(1):  # nothing of the closed tab was kept: its key may be used again
         pass
 
@@ -126,3 +126,26 @@ def test_the_page_says_when_a_tab_reaches_the_plan_rate_or_an_upload_is_too_big(
         assert "scene.zip is 0.0 MiB; the studio accepts uploads of at most 0.01 MiB" in p.error_md.content
         assert not p.planning.open_plan_file("plan.json", b"{" * 20_000)
         assert "at most 0.01 MiB" in p.planning.plan_md.content
+
+    # A plan that waits for the sampler says how many are ahead, then plans; closed, it leaves.
+    cfg = StudioConfig(port=_free_port(), task="push_puck", seed=1, display_px=96, warm_up=False)
+    with StudioApp(cfg) as app:
+        p = app.new_tab(app.server.gui, app.server.scene)
+        p.samples.value = 1
+        p.steps.value = 4
+        instruction = p.session.episode.instruction
+        assert p.plan(instruction)  # the model loads outside the wait below
+        result: list[bool] = []
+        with app.planner.queue.turn("another tab"):
+            t = threading.Thread(target=lambda: result.append(p.plan(instruction)))
+            t.start()
+            _wait_until(lambda: "Waiting: 1 plan ahead of this tab's" in p.status_md.content)
+        t.join(60)
+        assert result == [True] and "Waiting" not in p.status_md.content
+        with app.planner.queue.turn("another tab"):
+            t = threading.Thread(target=lambda: result.append(p.plan(instruction)))
+            t.start()
+            _wait_until(lambda: len(app.planner.queue) == 1)
+            p.close()  # the page closed while its plan waited
+            t.join(10)
+        assert result == [True, False] and len(app.planner.queue) == 0
