@@ -52,7 +52,7 @@ CHROMIUM_ARGS = [
 FINAL = ("succeeded", "failed", "rejected", "interrupted")
 # A Robots-table state cell holds the state alone ("forwarded: succeeded" in the History is not one).
 _FINAL_CELL = re.compile(r"^\s*(" + "|".join(FINAL) + r")\s*$")
-_PLAN_ID_CELL = re.compile(r"^[0-9a-f]{8}$")  # the Robots table's first column: a plan id's first 8 hex digits
+PLAN_ID_CELL = re.compile(r"^[0-9a-f]{8}$")  # the Robots table's first column: a plan id's first 8 hex digits
 
 # Resolves with [the first of `texts` found in the page, ms waited], or [null, ms] at the timeout.
 _WAIT_TEXT_JS = """([texts, timeoutMs]) => new Promise((resolve) => {
@@ -186,7 +186,7 @@ def labelled_input(page, label: str):
     return page.locator(f".mantine-Flex-root:has(label:text-is('{label}')) input").first
 
 
-async def _wait_text(page, texts: list[str], timeout_s: float) -> tuple[str | None, float]:
+async def wait_text(page, texts: list[str], timeout_s: float) -> tuple[str | None, float]:
     hit, ms = await page.evaluate(_WAIT_TEXT_JS, [texts, timeout_s * 1000.0])
     return hit, ms / 1000.0
 
@@ -209,13 +209,13 @@ _DRAWN = ("Plan ready", "Not executable")
 """How a drawn plan's motion line starts: ready, or drawn but not executable."""
 
 
-async def _plan_job(page, job: TabJob, current_task: str, timeout_s: float) -> tuple[str | None, float]:
+async def plan_job(page, job: TabJob, current_task: str, timeout_s: float) -> tuple[str | None, float]:
     """Pick ``job``'s scene, click *Plan* and wait for the plan to be drawn or refused:
     (None when drawn, else why not in words; seconds from the click)."""
     await _choose(page, job, current_task, timeout_s)
     t = time.perf_counter()
     await page.get_by_role("button", name="Plan", exact=True).click()
-    hit, _ = await _wait_text(page, [*_DRAWN, "Could not plan", "Planning failed"], timeout_s)
+    hit, _ = await wait_text(page, [*_DRAWN, "Could not plan", "Planning failed"], timeout_s)
     dt = time.perf_counter() - t
     if hit in _DRAWN:
         return None, dt
@@ -242,12 +242,12 @@ async def _tab(
     from playwright.async_api import expect
 
     res = TabResult(k)
-    rows = page.locator("td").filter(has_text=_PLAN_ID_CELL)
+    rows = page.locator("td").filter(has_text=PLAN_ID_CELL)
     final = page.locator("td").filter(has_text=_FINAL_CELL)
     try:
         task = first_task
         for job in jobs:
-            why, dt = await _plan_job(page, job, task, timeout_s)
+            why, dt = await plan_job(page, job, task, timeout_s)
             task = job.task
             if why:
                 res.errors.append(why)
@@ -362,7 +362,7 @@ async def _plan_latency(url: str, jobs: list[TabJob], first_task: str, timeout_s
             ).first
             task = first_task
             for job in jobs:
-                why, dt = await _plan_job(page, job, task, timeout_s)
+                why, dt = await plan_job(page, job, task, timeout_s)
                 task = job.task
                 if why:
                     errors.append(why)

@@ -90,7 +90,7 @@ async def _cycle(browser, url: str, k: int, n: int, forward: bool, timeout_s: fl
     """One operator's visit: open, plan, tune, run, (forward,) reload, close."""
     from playwright.async_api import expect
 
-    from bench.browser_tabs import _PLAN_ID_CELL, SKIP_DRAWS_JS, TabJob, _plan_job, _wait_text
+    from bench.browser_tabs import PLAN_ID_CELL, SKIP_DRAWS_JS, TabJob, plan_job, wait_text
     from scenes.registry import make_episode
 
     task = SCENES[(k + n) % len(SCENES)]
@@ -103,7 +103,7 @@ async def _cycle(browser, url: str, k: int, n: int, forward: bool, timeout_s: fl
         page.set_default_timeout(timeout_s * 1000)
         await page.goto(url)
         await expect(page.get_by_text("detected", exact=False).first).to_be_visible(timeout=timeout_s * 1000)
-        why, dt = await _plan_job(page, job, SCENES[0], timeout_s)
+        why, dt = await plan_job(page, job, SCENES[0], timeout_s)
         if why:
             tally.errors.append(why)
         else:
@@ -115,7 +115,7 @@ async def _cycle(browser, url: str, k: int, n: int, forward: bool, timeout_s: fl
             await thumb.first.press("End")
             await expect(rms).not_to_have_text(before, timeout=timeout_s * 1000)
             await page.get_by_role("button", name="Run in MuJoCo").click()
-            hit, _ = await _wait_text(page, ["by the task's physical predicate", "Run failed"], timeout_s)
+            hit, _ = await wait_text(page, ["by the task's physical predicate", "Run failed"], timeout_s)
             if hit != "by the task's physical predicate":
                 tally.errors.append(f"{task} seed {seed}: the run gave {hit!r}")
             else:
@@ -124,7 +124,7 @@ async def _cycle(browser, url: str, k: int, n: int, forward: bool, timeout_s: fl
                 button = page.get_by_role("button", name="Forward plan")
                 await expect(button).to_be_enabled(timeout=timeout_s * 1000)
                 await button.click()
-                rows = page.locator("td").filter(has_text=_PLAN_ID_CELL)  # the Robots table's plan ids
+                rows = page.locator("td").filter(has_text=PLAN_ID_CELL)  # the Robots table's plan ids
                 await expect(rows).to_have_count(1, timeout=timeout_s * 1000)
                 tally.forwarded += 1
         await page.reload()
@@ -178,13 +178,13 @@ def run_soak(
     state_dir = tempfile.mkdtemp(prefix="sadiff-soak-")
     with StudioApp(cfg) as app:
         if zenoh:
-            from bench.zenoh_link import _spawn, _wait
+            from bench.zenoh_link import spawn_module, wait_for
 
-            executor = _spawn(
+            executor = spawn_module(
                 "sadiff_core.remote.executor", "--robot", "panda", "--name", "soak-arm", "--port", str(zport),
                 "--state-dir", state_dir,
             )  # fmt: skip
-            _wait(lambda: "soak-arm" in app.executors.executors(), 120, "the executor")
+            wait_for(lambda: "soak-arm" in app.executors.executors(), 120, "the executor")
         t0 = time.monotonic()
         stop = threading.Event()
 
@@ -232,9 +232,9 @@ def run_soak(
             lost = max(tally.forwarded - finals(), 0)
         waits = list(app.planner.queue.waits)
     if executor is not None:
-        from bench.zenoh_link import _stop
+        from bench.zenoh_link import stop_processes
 
-        _stop([executor])
+        stop_processes([executor])
 
     after = [s for s in samples if s["minute"] >= warmup_minutes] or samples
     t = [s["minute"] for s in after]

@@ -62,14 +62,14 @@ def _pct(xs: list[float]) -> dict:
     )
 
 
-def _spawn(module: str, *args: str) -> subprocess.Popen:
+def spawn_module(module: str, *args: str) -> subprocess.Popen:
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), "PYTHONUNBUFFERED": "1"}
     return subprocess.Popen(
         [sys.executable, "-m", module, *args], cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
     )
 
 
-def _stop(procs: list[subprocess.Popen]) -> None:
+def stop_processes(procs: list[subprocess.Popen]) -> None:
     for p in procs:
         p.terminate()
     for p in procs:
@@ -79,7 +79,7 @@ def _stop(procs: list[subprocess.Popen]) -> None:
             p.kill()
 
 
-def _wait(pred, timeout_s: float, what: str) -> None:
+def wait_for(pred, timeout_s: float, what: str) -> None:
     end = time.monotonic() + timeout_s
     while not pred():
         if time.monotonic() > end:
@@ -109,13 +109,13 @@ def _throughput(port: int, n_workers: int, requests: list, callers: int = 4) -> 
 
     threads = str(max(1, 2 // n_workers))
     procs = [
-        _spawn("sadiff_core.remote.planner_worker", "--name", f"w{k}", "--port", str(port), "--threads", threads)
+        spawn_module("sadiff_core.remote.planner_worker", "--name", f"w{k}", "--port", str(port), "--threads", threads)
         for k in range(n_workers)
     ]
     session = ZenohConfig.loopback(port, listen=True).open()
     client = PlannerClient(session)
     try:
-        _wait(lambda: len(client.workers()) == n_workers, 120, f"{n_workers} workers")
+        wait_for(lambda: len(client.workers()) == n_workers, 120, f"{n_workers} workers")
         client.plan(requests[0], timeout_s=120)  # warm-up: each worker's first plan loads lazily
         if n_workers > 1:
             client.plan(requests[1], timeout_s=120)
@@ -143,7 +143,7 @@ def _throughput(port: int, n_workers: int, requests: list, callers: int = 4) -> 
     finally:
         client.close()
         session.close()
-        _stop(procs)
+        stop_processes(procs)
 
 
 def _load(port: int, clients: int, stream: int, state_dir: str) -> dict:
@@ -152,11 +152,11 @@ def _load(port: int, clients: int, stream: int, state_dir: str) -> dict:
     from sadiff_core.remote.zenoh_config import ZenohConfig
 
     procs = [
-        _spawn("sadiff_core.remote.planner_worker", "--name", f"w{k}", "--port", str(port), "--threads", "1")
+        spawn_module("sadiff_core.remote.planner_worker", "--name", f"w{k}", "--port", str(port), "--threads", "1")
         for k in range(2)
     ]
     procs.append(
-        _spawn(
+        spawn_module(
             "sadiff_core.remote.executor",
             "--robot",
             "panda",
@@ -172,7 +172,9 @@ def _load(port: int, clients: int, stream: int, state_dir: str) -> dict:
     watcher = ExecutorClient(hub)
     try:
         planners = PlannerClient(hub)
-        _wait(lambda: len(planners.workers()) == 2 and "bench-arm" in watcher.executors(), 120, "workers and executor")
+        wait_for(
+            lambda: len(planners.workers()) == 2 and "bench-arm" in watcher.executors(), 120, "workers and executor"
+        )
         plan_lat, ack_lat, forwarded, errors, plans = [], [], [], [], []
         lock = threading.Lock()
 
@@ -180,7 +182,7 @@ def _load(port: int, clients: int, stream: int, state_dir: str) -> dict:
             s = ZenohConfig.loopback(port).open()
             pc, ec = PlannerClient(s), ExecutorClient(s)
             try:
-                _wait(lambda: len(pc.workers()) == 2 and "bench-arm" in ec.executors(), 60, "discovery")
+                wait_for(lambda: len(pc.workers()) == 2 and "bench-arm" in ec.executors(), 60, "discovery")
                 for req in _requests(3, 70_000 + 10 * k):
                     t = time.perf_counter()
                     try:
@@ -249,7 +251,7 @@ def _load(port: int, clients: int, stream: int, state_dir: str) -> dict:
     finally:
         watcher.close()
         hub.close()
-        _stop(procs)
+        stop_processes(procs)
 
 
 def _studio_tabs(tabs: int, state_dir: str) -> dict:
@@ -264,7 +266,7 @@ def _studio_tabs(tabs: int, state_dir: str) -> dict:
 
     zport = free_port()
     with StudioApp(StudioConfig(port=free_port(), task=SCENES[0][0], seed=0, zenoh=True, zenoh_port=zport)) as app:
-        proc = _spawn(
+        proc = spawn_module(
             "sadiff_core.remote.executor",
             "--robot",
             "panda",
@@ -277,7 +279,7 @@ def _studio_tabs(tabs: int, state_dir: str) -> dict:
         )
         try:
             sessions = [Session(app.config, app.gl, app.detector, app.planner) for _ in range(tabs)]
-            _wait(lambda: "bench-arm" in app.executors.executors(), 120, "the executor")
+            wait_for(lambda: "bench-arm" in app.executors.executors(), 120, "the executor")
             lat, errors, ids, unacked = [], [], [], []
             lock = threading.Lock()
 
@@ -321,7 +323,7 @@ def _studio_tabs(tabs: int, state_dir: str) -> dict:
                 "lost": states.get("lost", 0),
             }
         finally:
-            _stop([proc])
+            stop_processes([proc])
 
 
 def _browser_tabs(tabs: int, state_dir: str, plans_per_tab: int = 3, draw_3d: bool = False) -> dict:
@@ -341,7 +343,7 @@ def _browser_tabs(tabs: int, state_dir: str, plans_per_tab: int = 3, draw_3d: bo
     first = SCENES[0][0]
     studio = start_studio(hport, "--zenoh", "--zenoh-port", str(zport), "--task", first)
     procs = [
-        _spawn(
+        spawn_module(
             "sadiff_core.remote.executor",
             "--robot",
             "panda",
@@ -356,7 +358,7 @@ def _browser_tabs(tabs: int, state_dir: str, plans_per_tab: int = 3, draw_3d: bo
     watch = ZenohConfig.loopback(zport).open()
     watcher = ExecutorClient(watch)
     try:
-        _wait(lambda: "bench-arm" in watcher.executors(), 120, "the executor")
+        wait_for(lambda: "bench-arm" in watcher.executors(), 120, "the executor")
 
         def job(task: str, seed: int) -> TabJob:
             return TabJob(task, seed, make_episode(task, seed).instruction)
@@ -378,7 +380,7 @@ def _browser_tabs(tabs: int, state_dir: str, plans_per_tab: int = 3, draw_3d: bo
         wall = time.perf_counter() - t0
         forwarded = sum(r.forwarded for r in results)  # rows in the pages' Robots tables
         try:  # every plan the executor acknowledged, whoever sent it (none but the tabs here)
-            _wait(lambda: len(watcher.statuses()) >= forwarded, 60, "a status for every forwarded plan")
+            wait_for(lambda: len(watcher.statuses()) >= forwarded, 60, "a status for every forwarded plan")
         except RuntimeError:
             pass  # counted below as unacknowledged
         finals = {pid: watcher.wait_final(pid, 300) for pid in watcher.statuses()}
@@ -402,7 +404,7 @@ def _browser_tabs(tabs: int, state_dir: str, plans_per_tab: int = 3, draw_3d: bo
     finally:
         watcher.close()
         watch.close()
-        _stop(procs)
+        stop_processes(procs)
         stop_process(studio)
 
 
