@@ -32,6 +32,10 @@ class Player:
         self._playing = threading.Event()
         self._closed = False
         self._lock = threading.Lock()
+        # Held while a frame is chosen and drawn, by the player's thread and by seek: a frame the
+        # thread had chosen just before a pause and a seek would otherwise be drawn after the
+        # seek's, leaving the view on a frame other than ``frame``.
+        self._draw = threading.RLock()
         self._thread = threading.Thread(target=self._run, daemon=True, name="studio-player")
         self._thread.start()
 
@@ -61,12 +65,13 @@ class Player:
 
     def seek(self, frame: int) -> None:
         """Show ``frame`` now (clamped); playing continues from there."""
-        with self._lock:
-            if self.n_frames == 0:
-                return
-            self.frame = min(max(0, int(frame)), self.n_frames - 1)
-            k = self.frame
-        self.on_frame(k)
+        with self._draw:
+            with self._lock:
+                if self.n_frames == 0:
+                    return
+                self.frame = min(max(0, int(frame)), self.n_frames - 1)
+                k = self.frame
+            self.on_frame(k)
 
     def close(self) -> None:
         self._closed = True
@@ -83,17 +88,18 @@ class Player:
                 return
             next_t += 1.0 / self.fps
             time.sleep(max(0.0, next_t - time.perf_counter()))
-            with self._lock:
-                if not self._playing.is_set() or self.n_frames == 0:
-                    continue
-                k = self.frame + 1
-                if k >= self.n_frames:
-                    if not self.loop:
-                        self._playing.clear()
+            with self._draw:
+                with self._lock:
+                    if not self._playing.is_set() or self.n_frames == 0:
                         continue
-                    k = 0
-                self.frame = k
-            try:
-                self.on_frame(k)
-            except Exception:  # a closed tab's handles: stop quietly
-                self._playing.clear()
+                    k = self.frame + 1
+                    if k >= self.n_frames:
+                        if not self.loop:
+                            self._playing.clear()
+                            continue
+                        k = 0
+                    self.frame = k
+                try:
+                    self.on_frame(k)
+                except Exception:  # a closed tab's handles: stop quietly
+                    self._playing.clear()
