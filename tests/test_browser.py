@@ -210,7 +210,7 @@ def test_plan_tune_and_play_in_the_browser(page, studio_url, studio_log, tmp_pat
     planned = page.get_by_text(f"Planned {ep.task.skill} for the {obj.phrase} in", exact=False)
     expect(planned).to_be_visible()
     seconds = float(re.search(r" in ([0-9.]+) s", planned.inner_text()).group(1))
-    assert seconds < 6.0, f"a warm studio's first plan took {seconds} s (a cold one took 17 s)"
+    assert seconds < 3.0, f"a warm studio's first plan took {seconds} s (goal ≤ 3 s; a cold one took 17 s)"
     expect(page.get_by_role("cell", name=ep.task.skill, exact=True).first).to_be_visible()  # the skill chart
     expect(page.get_by_text("reprojection RMS", exact=False)).to_be_visible()  # the lifting's figures
     expect(page.get_by_text("Plan ready", exact=False)).to_be_visible()  # the motion
