@@ -251,7 +251,7 @@ class Door:
                         async for message in src:
                             await dst.send(message)
                     except ConnectionClosed:
-                        pass
+                        pass  # one side closed: close the other (below) and end this direction
                     finally:
                         await dst.close()
 

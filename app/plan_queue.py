@@ -47,13 +47,9 @@ class PlanQueue:
         self.waits: deque[tuple[Hashable, float]] = deque(maxlen=4096)
         """(tab, seconds from asking to being served) of the latest turns."""
 
-    def ahead_of(self, tab: Hashable) -> int:
-        """Plans that will be served before ``tab``'s (the one being served counted); 0 when it
-        is not waiting."""
-        with self._cond:
-            return self._ahead(tab)
-
     def _ahead(self, tab: Hashable) -> int:
+        """Plans that will be served before ``tab``'s (the one being served counted); 0 when it
+        is not waiting. Called under the lock."""
         if tab not in self._waiting:
             return 0
         return self._waiting.index(tab) + (self._serving is not None)

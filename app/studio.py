@@ -222,11 +222,14 @@ class StudioApp:
                 self._robot_panels.add(panels.robots)
         return panels
 
-    def _forget_robots_panel(self, panels: Panels) -> None:
-        """A closed tab's Robots panel is refreshed no more (its page is gone)."""
+    def _close_tab(self, panels: Panels) -> None:
+        """A tab whose page is gone: its Robots panel is refreshed no more, its panels close, and
+        its buffers go back to the system rather than stay in an arena."""
         if panels.robots is not None:
             with self._lock:
                 self._robot_panels.discard(panels.robots)
+        panels.close()
+        release_freed_heap()
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
         def notify(title: str, body: str, colour: str) -> None:
@@ -259,8 +262,7 @@ class StudioApp:
                 if panels is not None and not gone:
                     self.tabs[client.client_id] = panels
             if panels is not None and gone:
-                self._forget_robots_panel(panels)
-                panels.close()
+                self._close_tab(panels)
 
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
         with self._lock:
@@ -268,10 +270,7 @@ class StudioApp:
             if client.client_id in self._opening:
                 self._gone.add(client.client_id)
         if panels is not None:
-            self._forget_robots_panel(panels)
-            panels.close()
-            del panels
-            release_freed_heap()  # the tab's buffers back to the system, not kept in an arena
+            self._close_tab(panels)
 
     def serve_forever(self) -> None:
         """Block until interrupted (Ctrl-C), then stop."""

@@ -70,11 +70,10 @@ def _slope_per_hour(t_min: list[float], y: list[float]) -> float | None:
     return float(np.polyfit(np.asarray(t_min) / 60.0, np.asarray(y), 1)[0])
 
 
-def _pct(xs: list[float]) -> dict:
-    a = np.asarray(xs, float) * 1000
-    if not len(a):
-        return {"n": 0, "median_ms": None, "p95_ms": None}
-    return {"n": int(len(a)), "median_ms": float(np.median(a)), "p95_ms": float(np.percentile(a, 95))}
+def _pct(seconds: list[float]) -> dict:
+    from bench.studio import latency_stats
+
+    return latency_stats([1000.0 * x for x in seconds])
 
 
 @dataclass
@@ -177,64 +176,70 @@ def run_soak(
     executor = None
     state_dir = tempfile.mkdtemp(prefix="sadiff-soak-")
     with StudioApp(cfg) as app:
-        if zenoh:
-            from bench.zenoh_link import spawn_module, wait_for
-
-            executor = spawn_module(
-                "sadiff_core.remote.executor", "--robot", "panda", "--name", "soak-arm", "--port", str(zport),
-                "--state-dir", state_dir,
-            )  # fmt: skip
-            wait_for(lambda: "soak-arm" in app.executors.executors(), 120, "the executor")
         t0 = time.monotonic()
-        stop = threading.Event()
 
-        def sample() -> None:
-            while True:
-                s = {
-                    "minute": (time.monotonic() - t0) / 60.0,
-                    **_proc_stats(),
-                    "sessions": _live_sessions(),
-                    "tabs_open": len(app.tabs),
-                    "cycles": tally.cycles,
-                    "plans": len(tally.plans),
-                }
-                samples.append(s)
-                if progress:
-                    print(
-                        f"soak {s['minute']:5.1f} min: rss {s['rss_mib']:.0f} MiB, threads {s['threads']}, fds "
-                        f"{s['fds']}, sessions {s['sessions']} ({s['tabs_open']} tabs open), {s['cycles']} cycles, "
-                        f"{s['plans']} plans, {len(tally.errors)} errors",
-                        flush=True,
-                    )
-                if stop.wait(sample_every_s):
-                    return
+        def snapshot() -> dict:
+            return {
+                "minute": (time.monotonic() - t0) / 60.0,
+                **_proc_stats(),
+                "sessions": _live_sessions(),
+                "tabs_open": len(app.tabs),
+                "cycles": tally.cycles,
+                "plans": len(tally.plans),
+            }
 
-        sampler = threading.Thread(target=sample, daemon=True)
-        sampler.start()
         try:
-            asyncio.run(_tabs(app.url, tabs, minutes, zenoh, timeout_s, tally, t0))
+            if zenoh:
+                from bench.zenoh_link import spawn_module, wait_for
+
+                executor = spawn_module(
+                    "sadiff_core.remote.executor", "--robot", "panda", "--name", "soak-arm", "--port", str(zport),
+                    "--state-dir", state_dir,
+                )  # fmt: skip
+                wait_for(lambda: "soak-arm" in app.executors.executors(), 120, "the executor")
+                t0 = time.monotonic()
+            stop = threading.Event()
+
+            def sample() -> None:
+                while True:
+                    s = snapshot()
+                    samples.append(s)
+                    if progress:
+                        print(
+                            f"soak {s['minute']:5.1f} min: rss {s['rss_mib']:.0f} MiB, threads {s['threads']}, fds "
+                            f"{s['fds']}, sessions {s['sessions']} ({s['tabs_open']} tabs open), {s['cycles']} "
+                            f"cycles, {s['plans']} plans, {len(tally.errors)} errors",
+                            flush=True,
+                        )
+                    if stop.wait(sample_every_s):
+                        return
+
+            sampler = threading.Thread(target=sample, daemon=True)
+            sampler.start()
+            try:
+                asyncio.run(_tabs(app.url, tabs, minutes, zenoh, timeout_s, tally, t0))
+            finally:
+                stop.set()
+                sampler.join()
+            time.sleep(2.0)  # the last tabs' disconnects
+            samples.append(snapshot())
+            lost = None
+            if zenoh:  # every plan the tabs sent must reach a final state in the executor
+                from sadiff_core.remote.status import FINAL_STATES
+
+                def finals() -> int:
+                    return sum(1 for st in app.executors.statuses().values() if st.state in FINAL_STATES)
+
+                deadline = time.monotonic() + 300
+                while finals() < tally.forwarded and time.monotonic() < deadline:
+                    time.sleep(1.0)
+                lost = max(tally.forwarded - finals(), 0)
+            waits = list(app.planner.queue.waits)
         finally:
-            stop.set()
-            sampler.join()
-        time.sleep(2.0)  # the last tabs' disconnects
-        samples.append({"minute": (time.monotonic() - t0) / 60.0, **_proc_stats(), "sessions": _live_sessions(),
-                        "tabs_open": len(app.tabs), "cycles": tally.cycles, "plans": len(tally.plans)})  # fmt: skip
-        lost = None
-        if zenoh:  # every plan the tabs sent must reach a final state in the executor
-            from sadiff_core.remote.status import FINAL_STATES
+            if executor is not None:
+                from bench.zenoh_link import stop_processes
 
-            def finals() -> int:
-                return sum(1 for st in app.executors.statuses().values() if st.state in FINAL_STATES)
-
-            deadline = time.monotonic() + 300
-            while finals() < tally.forwarded and time.monotonic() < deadline:
-                time.sleep(1.0)
-            lost = max(tally.forwarded - finals(), 0)
-        waits = list(app.planner.queue.waits)
-    if executor is not None:
-        from bench.zenoh_link import stop_processes
-
-        stop_processes([executor])
+                stop_processes([executor])
 
     after = [s for s in samples if s["minute"] >= warmup_minutes] or samples
     t = [s["minute"] for s in after]

@@ -34,6 +34,7 @@ __all__ = [
     "format_studio_bench",
     "run_studio_browser_bench",
     "format_studio_browser_bench",
+    "latency_stats",
 ]
 
 TASKS = ("pick_block_plate", "push_puck", "open_drawer", "open_cabinet_door", "pour_cup_bowl")
@@ -46,8 +47,11 @@ def _rss_mib() -> float:
     return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
 
 
-def _stats(xs: list[float]) -> dict:
-    a = np.asarray(xs, float)
+def latency_stats(ms: list[float]) -> dict:
+    """Median, p95 and count of latencies in ms (None for both when there are none)."""
+    a = np.asarray(ms, float)
+    if not len(a):
+        return {"median_ms": None, "p95_ms": None, "n": 0}
     return {"median_ms": float(np.median(a)), "p95_ms": float(np.percentile(a, 95)), "n": int(len(a))}
 
 
@@ -103,10 +107,10 @@ def run_studio_bench(
         "planned": len(stage_s),
         "threads": torch.get_num_threads(),
         "cold_start": cold,
-        "instruction_to_plan_drawn": _stats(plan_ms),
+        "instruction_to_plan_drawn": latency_stats(plan_ms),
         "stage_median_ms": stages,
-        "relift_redrawn": _stats(relift_ms),
-        "motion_replan": _stats(motion_ms),
+        "relift_redrawn": latency_stats(relift_ms),
+        "motion_replan": latency_stats(motion_ms),
         "rss_mib": {
             "after_warmup": rss_warm,
             "after_all": rss_end,
@@ -167,8 +171,8 @@ def run_studio_browser_bench(plans: int = 20, timeout_s: float = 120.0) -> dict:
         "planned": len(r["plan_s"]),
         "process_start_to_serving_s": serving_s,
         "page_open_to_first_screen_s": r["first_screen_s"],
-        "click_to_plan_ready": _stats(ms(r["plan_s"])) if r["plan_s"] else None,
-        "lam_key_to_redrawn": _stats(ms(r["lam_s"])) if r["lam_s"] else None,
+        "click_to_plan_ready": latency_stats(ms(r["plan_s"])) if r["plan_s"] else None,
+        "lam_key_to_redrawn": latency_stats(ms(r["lam_s"])) if r["lam_s"] else None,
         "errors": r["errors"],
     }
 
